@@ -1,0 +1,3 @@
+from lmsel.cli import main
+
+raise SystemExit(main())

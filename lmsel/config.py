@@ -1,0 +1,345 @@
+"""Every parameter of lmsel, as frozen dataclasses with documented defaults.
+
+The defaults are chosen so that landmark selection matters (see docs/PARAMETERS.md for the
+measurements behind each choice). A TOML file may override any field; its sections mirror the
+dataclasses below:
+
+    [world]      arena, start, goal, number of landmarks
+    [robot]      time step, speed and acceleration limits, motion noise, unmodelled drift
+    [sensor]     range-bearing sensor: reach, field of view, noise
+    [filter]     UKF-SLAM: capacity, unscented-transform parameters, filter noise model
+    [controller] go-to-subgoal controller gains and tolerance
+    [task]       episode step cap
+
+Validation turns every bad value into a :class:`ConfigError` whose message names the field,
+e.g. ``filter.capacity: must be >= 1, got 0``. The CLI prints it on one line and exits 2.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field, fields, replace
+from pathlib import Path
+from typing import Any
+
+try:  # Python 3.11+
+    import tomllib
+except ModuleNotFoundError:  # pragma: no cover - exercised only on 3.10
+    import tomli as tomllib  # type: ignore[no-redef]
+
+from lmsel.errors import ConfigError
+
+TASKS = ("single-goal", "round-trip")
+
+
+@dataclass(frozen=True)
+class WorldConfig:
+    """The arena: landmarks are redrawn uniformly inside it for every episode."""
+
+    width: float = 60.0  # m, x extent
+    height: float = 30.0  # m, y extent
+    n_landmarks: int = 50  # N
+    start: tuple[float, float] = (8.0, 15.0)  # A, m
+    goal: tuple[float, float] = (52.0, 15.0)  # B, m; |B - A| = 44 m as in the paper
+
+
+@dataclass(frozen=True)
+class RobotConfig:
+    """A unicycle commanded in translational and rotational acceleration.
+
+    True motion over one step (constant velocities, exact arc):
+        v_true = v + speed_noise * |v| * n1
+        w_true = w + (turn_noise_per_metre * |v| + turn_noise * |w|) * n2 + drift * v_true
+    ``drift`` is the unmodelled rotational bias in rad per metre travelled: the filter does not
+    know it, which is what makes landmarks necessary.
+    """
+
+    dt: float = 0.5  # s, control and sensing period
+    max_speed: float = 1.0  # m/s
+    max_turn_rate: float = 1.0  # rad/s
+    max_accel: float = 0.5  # m/s^2
+    max_turn_accel: float = 1.5  # rad/s^2
+    speed_noise: float = 0.05  # std of the speed error as a fraction of the speed
+    turn_noise_per_metre: float = 0.01  # rad/m: std of the turn-rate error per m/s of speed
+    turn_noise: float = 0.05  # std of the turn-rate error as a fraction of the turn rate
+    drift: float = 0.01  # rad/m, unmodelled rotational bias
+
+
+@dataclass(frozen=True)
+class SensorConfig:
+    """Range-bearing sensor with known landmark identities (visual markers)."""
+
+    max_range: float = 12.0  # m
+    min_range: float = 0.2  # m, closer landmarks are not detected
+    fov: float = 2.0 * math.pi  # rad, full field of view centred on the heading
+    range_noise: float = 0.1  # m, std
+    bearing_noise: float = 0.02  # rad, std
+
+
+@dataclass(frozen=True)
+class FilterConfig:
+    """Fixed-capacity UKF-SLAM.
+
+    The unscented transform uses a fixed spread ``c = n + lambda`` for every sub-state it draws
+    sigma points over; with that choice, taking sigma points over the pose and the observed
+    landmarks only is *exactly* the full-state UKF (see lmsel/slam/unscented.py).
+    """
+
+    capacity: int = 10  # M, landmark slots
+    update_batch: int = 2  # at most this many observations share one joint update
+    ut_beta: float = 2.0  # covariance weight correction of the centre point (2: Gaussian)
+    process_noise_scale: float = 2.0  # filter motion noise std / true one; >1 absorbs drift
+    observation_noise_scale: float = 1.0  # the filter's sensor noise std / the true one
+    initial_position_std: float = 0.01  # m, the start pose is known up to this
+    initial_heading_std: float = 0.005  # rad
+
+    @property
+    def sigma_spread(self) -> float:
+        """c = n + lambda: the squared sigma-point distance, the same for every sub-state.
+
+        The largest sub-state is a joint update of ``update_batch`` landmarks (3 + 2B); the
+        prediction and the landmark initialisation draw over 5 dimensions. Taking c at least the
+        largest dimension keeps the centre weight W0 = 1 - d/c non-negative everywhere.
+        """
+        return float(max(5, 3 + 2 * self.update_batch))
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    """Go-to-subgoal controller (paper sec. 5.1)."""
+
+    heading_gain: float = 1.5  # 1/s, desired turn rate per rad of heading error
+    goal_tolerance: float = 0.3  # m, a subgoal is reached when the estimate is this close
+
+
+@dataclass(frozen=True)
+class TaskConfig:
+    name: str = "single-goal"
+    step_cap_factor: float = 3.0  # cap = factor * nominal steps of the whole route + 40
+
+
+@dataclass(frozen=True)
+class Config:
+    world: WorldConfig = field(default_factory=WorldConfig)
+    robot: RobotConfig = field(default_factory=RobotConfig)
+    sensor: SensorConfig = field(default_factory=SensorConfig)
+    filter: FilterConfig = field(default_factory=FilterConfig)
+    controller: ControllerConfig = field(default_factory=ControllerConfig)
+    task: TaskConfig = field(default_factory=TaskConfig)
+
+    def with_overrides(self, **dotted: Any) -> Config:
+        """Return a validated copy with fields replaced, e.g. ``{"filter.capacity": 5}``."""
+        config = self
+        for key, value in dotted.items():
+            if value is None:
+                continue
+            section_name, _, field_name = key.partition(".")
+            section = getattr(config, section_name)
+            config = replace(config, **{section_name: replace(section, **{field_name: value})})
+        validate(config)
+        return config
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+# ---------------------------------------------------------------------------------------------
+# Validation
+
+
+def _check(ok: bool, name: str, message: str, value: Any) -> None:
+    if not ok:
+        raise ConfigError(f"{name}: {message}, got {value!r}")
+
+
+def _finite(name: str, value: Any) -> None:
+    _check(
+        isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value),
+        name,
+        "must be a finite number",
+        value,
+    )
+
+
+def _positive(name: str, value: Any) -> None:
+    _finite(name, value)
+    _check(value > 0, name, "must be > 0", value)
+
+
+def _non_negative(name: str, value: Any) -> None:
+    _finite(name, value)
+    _check(value >= 0, name, "must be >= 0", value)
+
+
+def _whole(name: str, value: Any, minimum: int) -> None:
+    _check(
+        isinstance(value, int) and not isinstance(value, bool), name, "must be an integer", value
+    )
+    _check(value >= minimum, name, f"must be >= {minimum}", value)
+
+
+def validate(config: Config) -> None:
+    """Raise ConfigError naming the first field that is out of its domain."""
+    w, r, s, f, c, t = (
+        config.world,
+        config.robot,
+        config.sensor,
+        config.filter,
+        config.controller,
+        config.task,
+    )
+    _positive("world.width", w.width)
+    _positive("world.height", w.height)
+    _whole("world.n_landmarks", w.n_landmarks, 0)
+    for name, point in (("world.start", w.start), ("world.goal", w.goal)):
+        _check(len(point) == 2, name, "must be a pair [x, y]", point)
+        for v in point:
+            _finite(name, v)
+        _check(
+            0 <= point[0] <= w.width and 0 <= point[1] <= w.height,
+            name,
+            f"must lie inside the {w.width} x {w.height} arena",
+            point,
+        )
+    _check(math.dist(w.start, w.goal) > 0, "world.goal", "must differ from world.start", w.goal)
+
+    _positive("robot.dt", r.dt)
+    _positive("robot.max_speed", r.max_speed)
+    _positive("robot.max_turn_rate", r.max_turn_rate)
+    _positive("robot.max_accel", r.max_accel)
+    _positive("robot.max_turn_accel", r.max_turn_accel)
+    _non_negative("robot.speed_noise", r.speed_noise)
+    _non_negative("robot.turn_noise_per_metre", r.turn_noise_per_metre)
+    _non_negative("robot.turn_noise", r.turn_noise)
+    _finite("robot.drift", r.drift)
+
+    _positive("sensor.max_range", s.max_range)
+    _non_negative("sensor.min_range", s.min_range)
+    _check(s.min_range < s.max_range, "sensor.min_range", "must be < sensor.max_range", s.min_range)
+    _positive("sensor.fov", s.fov)
+    _check(s.fov <= 2 * math.pi, "sensor.fov", "must be <= 2*pi rad", s.fov)
+    _positive("sensor.range_noise", s.range_noise)
+    _positive("sensor.bearing_noise", s.bearing_noise)
+
+    _whole("filter.capacity", f.capacity, 1)
+    _check(
+        f.capacity <= max(w.n_landmarks, 1),
+        "filter.capacity",
+        f"must be <= world.n_landmarks ({w.n_landmarks})",
+        f.capacity,
+    )
+    _whole("filter.update_batch", f.update_batch, 1)
+    _non_negative("filter.ut_beta", f.ut_beta)
+    _positive("filter.process_noise_scale", f.process_noise_scale)
+    _positive("filter.observation_noise_scale", f.observation_noise_scale)
+    _positive("filter.initial_position_std", f.initial_position_std)
+    _positive("filter.initial_heading_std", f.initial_heading_std)
+
+    _positive("controller.heading_gain", c.heading_gain)
+    _positive("controller.goal_tolerance", c.goal_tolerance)
+
+    _check(t.name in TASKS, "task.name", f"must be one of {', '.join(TASKS)}", t.name)
+    _positive("task.step_cap_factor", t.step_cap_factor)
+    _check(t.step_cap_factor >= 1, "task.step_cap_factor", "must be >= 1", t.step_cap_factor)
+
+
+# ---------------------------------------------------------------------------------------------
+# TOML
+
+
+def _coerce(name: str, default: Any, value: Any) -> Any:
+    """Turn a TOML value into the type of the field's default, refusing what does not fit."""
+    if isinstance(default, bool):
+        _check(isinstance(value, bool), name, "must be true or false", value)
+        return value
+    if isinstance(default, int):
+        _check(
+            isinstance(value, int) and not isinstance(value, bool),
+            name,
+            "must be an integer",
+            value,
+        )
+        return value
+    if isinstance(default, float):
+        _check(
+            isinstance(value, (int, float)) and not isinstance(value, bool),
+            name,
+            "must be a number",
+            value,
+        )
+        return float(value)
+    if isinstance(default, tuple):
+        _check(
+            isinstance(value, list) and len(value) == len(default),
+            name,
+            f"must be a list of {len(default)} numbers",
+            value,
+        )
+        return tuple(_coerce(name, d, v) for d, v in zip(default, value, strict=True))
+    if isinstance(default, str):
+        _check(isinstance(value, str), name, "must be a string", value)
+        return value
+    raise ConfigError(f"{name}: unsupported field type")  # pragma: no cover
+
+
+def from_mapping(data: dict[str, Any], base: Config | None = None) -> Config:
+    """Build a validated Config from nested mappings (as read from TOML); unknown keys fail."""
+    config = base or Config()
+    sections = {f.name: f for f in fields(Config)}
+    for section_name, values in data.items():
+        if section_name not in sections:
+            raise ConfigError(f"{section_name}: unknown section (known: {', '.join(sections)})")
+        if not isinstance(values, dict):
+            raise ConfigError(f"{section_name}: must be a table")
+        section = getattr(config, section_name)
+        known = {f.name: f for f in fields(section)}
+        updates = {}
+        for key, value in values.items():
+            name = f"{section_name}.{key}"
+            if key not in known:
+                raise ConfigError(f"{name}: unknown field (known: {', '.join(known)})")
+            updates[key] = _coerce(name, getattr(section, key), value)
+        config = replace(config, **{section_name: replace(section, **updates)})
+    validate(config)
+    return config
+
+
+def load(path: str | Path) -> Config:
+    """Read a TOML config file; any problem becomes a one-line ConfigError naming the file."""
+    path = Path(path)
+    try:
+        with path.open("rb") as handle:
+            data = tomllib.load(handle)
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: no such config file") from None
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read: {exc.strerror}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{path}: not valid TOML: {exc}") from None
+    try:
+        return from_mapping(data)
+    except ConfigError as exc:
+        raise ConfigError(f"{path}: {exc}") from None
+
+
+def to_toml(config: Config) -> str:
+    """Render a Config as TOML that :func:`load` reads back to an equal Config."""
+    lines: list[str] = []
+    for section in fields(Config):
+        lines.append(f"[{section.name}]")
+        for f in fields(getattr(config, section.name)):
+            value = getattr(getattr(config, section.name), f.name)
+            lines.append(f"{f.name} = {_toml_value(value)}")
+        lines.append("")
+    return "\n".join(lines)
+
+
+def _toml_value(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, (int, float)):
+        return repr(value)
+    if isinstance(value, tuple):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    return '"' + str(value).replace("\\", "\\\\").replace('"', '\\"') + '"'

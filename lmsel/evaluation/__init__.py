@@ -1,0 +1,1 @@
+"""Layer 4, experiments: many episodes, statistics and figures."""

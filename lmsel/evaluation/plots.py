@@ -1,0 +1,84 @@
+"""Figures (matplotlib, Agg backend: no display needed)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+from matplotlib.patches import Ellipse
+
+from lmsel.io import atomic_write
+from lmsel.tasks import EpisodeResult
+
+
+def _ellipse(mean_xy, cov_xy, sigmas: float = 2.0, **style) -> Ellipse:
+    values, vectors = np.linalg.eigh(cov_xy)
+    values = np.clip(values, 0.0, None)
+    angle = np.degrees(np.arctan2(vectors[1, 1], vectors[0, 1]))
+    width, height = 2 * sigmas * np.sqrt(values[::-1])
+    return Ellipse(mean_xy, width, height, angle=angle, **style)
+
+
+def plot_episode(
+    result: EpisodeResult, config, path: str | Path, title: str, metadata: dict
+) -> Path:
+    """True and estimated trajectories, all landmarks (integrated ones marked), and 2-sigma
+    pose covariance ellipses along the way. ``metadata`` goes into the PNG's text chunks."""
+    trace = result.trace
+    if trace is None:
+        raise ValueError("the episode was run without record=True")
+    world = config.world
+    fig, ax = plt.subplots(figsize=(11, 6.2), constrained_layout=True)
+    ax.set_xlim(-1, world.width + 1)
+    ax.set_ylim(-1, world.height + 1)
+    ax.set_aspect("equal")
+    ax.add_patch(plt.Rectangle((0, 0), world.width, world.height, fill=False, lw=0.8, color="0.6"))
+    lm = trace.landmarks
+    ax.scatter(lm[:, 0], lm[:, 1], s=18, c="0.65", marker="^", label=f"landmarks (N={len(lm)})")
+    if trace.integrated_ids:
+        chosen = lm[trace.integrated_ids]
+        ax.scatter(
+            chosen[:, 0],
+            chosen[:, 1],
+            s=70,
+            facecolors="none",
+            edgecolors="tab:green",
+            linewidths=1.6,
+            marker="o",
+            label=f"integrated ({len(chosen)} of capacity {config.filter.capacity})",
+        )
+    ax.plot(*trace.true_pose[:, :2].T, color="black", lw=1.6, label="true trajectory")
+    ax.plot(*trace.est_pose[:, :2].T, color="tab:red", lw=1.2, ls="--", label="estimate")
+    every = max(1, len(trace.est_pose) // 15)
+    for k in range(0, len(trace.est_pose), every):
+        ax.add_patch(
+            _ellipse(
+                trace.est_pose[k, :2],
+                trace.pose_cov[k, :2, :2],
+                fill=False,
+                color="tab:blue",
+                lw=0.9,
+            )
+        )
+    ax.plot([], [], color="tab:blue", lw=0.9, label="2-sigma pose covariance")
+    for name, point in (("A", world.start), ("B", world.goal)):
+        ax.plot(*point, marker="*", ms=14, color="tab:orange", mec="black")
+        ax.annotate(name, point, xytext=(6, 6), textcoords="offset points", fontsize=12)
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    outcome = "reached" if result.success else "FAILED (step cap)"
+    ax.set_title(f"{title}: error {result.error:.2f} m, {result.steps} steps, {outcome}")
+    ax.legend(loc="upper left", fontsize=8, framealpha=0.9)
+    text = {
+        key: value if isinstance(value, str) else json.dumps(value)
+        for key, value in metadata.items()
+    }
+    path = Path(path)
+    atomic_write(path, lambda tmp: fig.savefig(tmp, format="png", dpi=110, metadata=text))
+    plt.close(fig)
+    return path

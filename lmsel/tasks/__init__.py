@@ -1,0 +1,16 @@
+"""Layer 3a, tasks: the controller, the navigation tasks and the closed-loop episode."""
+
+from lmsel.tasks.episode import EpisodeResult, Trace, run_episode
+from lmsel.tasks.selection import DecisionContext, EpisodeInfo, Selector
+from lmsel.tasks.tasks import Task, make_task
+
+__all__ = [
+    "DecisionContext",
+    "EpisodeInfo",
+    "EpisodeResult",
+    "Selector",
+    "Task",
+    "Trace",
+    "make_task",
+    "run_episode",
+]

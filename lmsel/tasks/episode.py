@@ -1,0 +1,181 @@
+"""One closed-loop episode: the world, the robot's filter and controller, and a selector.
+
+Per step t:
+  1. the world senses from the true pose (noise row t);
+  2. the filter fuses the observations of integrated landmarks (in slot order, in joint
+     batches of ``filter.update_batch``);
+  3. each first sighting (ascending identity) goes to the selector while selection is allowed
+     and a slot is free; accepted landmarks are initialised from that observation;
+  4. the position error |true - estimate| is recorded, and the subgoal advances when the
+     estimate is within ``controller.goal_tolerance`` of it (whatever the true position);
+  5. the controller commands (v, w); the world moves (noise row t); the filter predicts.
+The episode succeeds when the last subgoal is reached and fails at the step cap; a failed
+episode is scored like any other, at the step where it stopped, and reported as a failure.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from lmsel.config import Config
+from lmsel.slam import UkfSlam
+from lmsel.tasks.controller import control
+from lmsel.tasks.selection import DecisionContext, EpisodeInfo, Selector
+from lmsel.tasks.tasks import Task
+from lmsel.world import EpisodeWorld
+
+
+@dataclass
+class Trace:
+    """Per-step record of an episode, for plots and tests."""
+
+    landmarks: np.ndarray
+    true_pose: np.ndarray  # (T, 3)
+    est_pose: np.ndarray  # (T, 3)
+    pose_cov: np.ndarray  # (T, 3, 3)
+    integrated_ids: list[int]
+
+
+@dataclass
+class EpisodeResult:
+    task: str
+    error: float
+    success: bool
+    steps: int
+    decision_steps: np.ndarray  # step of each decision
+    decision_ids: np.ndarray  # landmark of each decision
+    accepted: np.ndarray  # bool, the selector's answer
+    returns: np.ndarray  # Monte-Carlo return of each decision (eq. 6 / eq. 7)
+    n_integrated: int
+    trace: Trace | None = field(default=None, repr=False)
+
+
+def run_episode(
+    config: Config,
+    task: Task,
+    selector: Selector,
+    seed: np.random.SeedSequence,
+    record: bool = False,
+) -> EpisodeResult:
+    cap = task.step_cap(config)
+    world = EpisodeWorld(config, seed, cap)
+    estimator = UkfSlam.from_config(config)
+    robot, gains, dt = config.robot, config.controller, config.robot.dt
+    tolerance = gains.goal_tolerance
+    n_ids = config.world.n_landmarks
+    seen = np.zeros(n_ids, dtype=bool)
+    subgoals = task.subgoals
+    selector.reset(
+        EpisodeInfo(
+            capacity=estimator.capacity,
+            n_landmarks=n_ids,
+            selection_length=task.first_leg_length,
+            task=task.name,
+        )
+    )
+    true_xy = np.empty((cap, 2))
+    est_xy = np.empty((cap, 2))
+    if record:
+        true_pose, est_pose, pose_cov = (
+            np.empty((cap, 3)),
+            np.empty((cap, 3)),
+            np.empty((cap, 3, 3)),
+        )
+    decision_steps: list[int] = []
+    decision_ids: list[int] = []
+    accepted: list[bool] = []
+    v = w = travelled = 0.0
+    leg = 0
+    success = False
+    step = 0
+    for step in range(cap):
+        obs = world.sense(step)
+        if obs.ids.size:
+            new = ~seen[obs.ids]
+            if not new.all():
+                _fuse_integrated(estimator, obs, ~new)
+            if new.any():
+                seen[obs.ids[new]] = True
+                if leg < task.selection_legs:
+                    for index in np.flatnonzero(new):
+                        if estimator.is_full:
+                            break
+                        landmark = int(obs.ids[index])
+                        context = DecisionContext(
+                            step=step,
+                            landmark_id=landmark,
+                            range=float(obs.ranges[index]),
+                            bearing=float(obs.bearings[index]),
+                            estimator=estimator,
+                            subgoal=subgoals[leg],
+                            leg=leg,
+                            travelled=travelled,
+                            uniforms=world.decision_uniforms[landmark],
+                        )
+                        accept = bool(selector.decide(context))
+                        decision_steps.append(step)
+                        decision_ids.append(landmark)
+                        accepted.append(accept)
+                        if accept:
+                            estimator.add_landmark(landmark, context.range, context.bearing)
+        mean = estimator.mean
+        x, y, theta = float(mean[0]), float(mean[1]), float(mean[2])
+        true_xy[step] = world.x, world.y
+        est_xy[step] = x, y
+        if record:
+            true_pose[step] = world.pose
+            est_pose[step] = mean[:3]
+            pose_cov[step] = estimator.cov[:3, :3]
+        goal = subgoals[leg]
+        if math.hypot(goal[0] - x, goal[1] - y) < tolerance:
+            leg += 1
+            if leg == len(subgoals):
+                success = True
+                break
+            goal = subgoals[leg]
+        v, w = control(robot, gains, (x, y, theta), v, w, goal)
+        world.move(step, v, w)
+        estimator.predict(v, w, dt)
+        travelled += v * dt
+    steps = step + 1
+    true_xy, est_xy = true_xy[:steps], est_xy[:steps]
+    decision_steps_arr = np.asarray(decision_steps, dtype=int)
+    trace = None
+    if record:
+        trace = Trace(
+            landmarks=world.landmarks,
+            true_pose=true_pose[:steps],
+            est_pose=est_pose[:steps],
+            pose_cov=pose_cov[:steps],
+            integrated_ids=list(estimator.slot_ids),
+        )
+    return EpisodeResult(
+        task=task.name,
+        error=task.error(subgoals[-1], true_xy, est_xy),
+        success=success,
+        steps=steps,
+        decision_steps=decision_steps_arr,
+        decision_ids=np.asarray(decision_ids, dtype=int),
+        accepted=np.asarray(accepted, dtype=bool),
+        returns=task.decision_returns(decision_steps_arr, true_xy, est_xy),
+        n_integrated=estimator.n_landmarks,
+        trace=trace,
+    )
+
+
+def _fuse_integrated(estimator: UkfSlam, obs, known: np.ndarray) -> None:
+    """Update with the observations of integrated landmarks, in slot order."""
+    slot_of = estimator.slot_of
+    picked = [
+        (slot_of[int(landmark)], i)
+        for i, landmark in zip(np.flatnonzero(known), obs.ids[known], strict=True)
+        if int(landmark) in slot_of
+    ]
+    if not picked:
+        return
+    picked.sort()
+    rows = [i for _, i in picked]
+    estimator.update(obs.ids[rows], obs.ranges[rows], obs.bearings[rows])

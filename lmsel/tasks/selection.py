@@ -1,0 +1,59 @@
+"""The selector interface: what a landmark-selection policy sees and must answer.
+
+A selector is asked once per landmark, at its first sighting, while selection is allowed and
+the filter has a free slot. It answers accept (True) or reject (False); a rejected landmark is
+never offered again. Heuristic, learned and compressed policies all implement this protocol.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Protocol
+
+import numpy as np
+
+if TYPE_CHECKING:
+    from lmsel.slam import UkfSlam
+
+
+@dataclass(frozen=True)
+class EpisodeInfo:
+    """What a selector may know before the episode starts."""
+
+    capacity: int  # M
+    n_landmarks: int  # N, the number of identities the sensor can report
+    selection_length: float  # m, length of the route on which selection is allowed
+    task: str
+
+
+@dataclass(frozen=True)
+class DecisionContext:
+    """Everything available at a first sighting. Arrays are read-only views: do not modify."""
+
+    step: int
+    landmark_id: int
+    range: float  # m, measured
+    bearing: float  # rad, measured, in [-pi, pi)
+    estimator: UkfSlam  # the filter, for pose, covariance, integrated landmarks, entropy
+    subgoal: tuple[float, float]
+    leg: int
+    travelled: float  # m, odometry distance since the start
+    uniforms: np.ndarray  # this landmark's reserved U(0,1) draws (common random numbers)
+
+    @property
+    def n_integrated(self) -> int:
+        return self.estimator.n_landmarks
+
+    @property
+    def capacity(self) -> int:
+        return self.estimator.capacity
+
+
+class Selector(Protocol):
+    name: str
+
+    def reset(self, info: EpisodeInfo) -> None:
+        """Called at the start of every episode."""
+
+    def decide(self, context: DecisionContext) -> bool:
+        """True to integrate the landmark."""

@@ -1,0 +1,20 @@
+import pytest
+
+from lmsel.config import Config
+
+
+@pytest.fixture
+def config() -> Config:
+    return Config()
+
+
+def quiet(config: Config, **extra) -> Config:
+    """The default config with no motion or sensor noise and no drift (plus overrides)."""
+    overrides = {
+        "robot.speed_noise": 0.0,
+        "robot.turn_noise_per_metre": 0.0,
+        "robot.turn_noise": 0.0,
+        "robot.drift": 0.0,
+    }
+    overrides.update(extra)
+    return config.with_overrides(**overrides)

@@ -1,0 +1,95 @@
+import json
+import subprocess
+import sys
+
+import pytest
+
+from lmsel.cli import main
+
+
+def run_cli(*args):
+    """Run the installed entry point in a subprocess, as a user would."""
+    return subprocess.run(
+        [sys.executable, "-m", "lmsel", *args], capture_output=True, text=True, timeout=300
+    )
+
+
+def test_evaluate_json(capsys):
+    assert main(["evaluate", "--policy", "m-first", "--episodes", "3", "--seed", "4", "--json"]) == 0
+    record = json.loads(capsys.readouterr().out)
+    assert record["policy"] == "m-first" and record["episodes"] == 3 and record["seed"] == 4
+    assert len(record["ci95"]) == 2 and record["failures"] == 0
+
+
+def test_evaluate_several_policies_gives_paired_tests(capsys, tmp_path):
+    out = tmp_path / "r.json"
+    code = main(["evaluate", "--policy", "none,equidistant", "--episodes", "3", "--json",
+                 "--out", str(out)])
+    assert code == 0
+    printed = json.loads(capsys.readouterr().out)
+    assert json.loads(out.read_text()) == printed
+    assert [r["policy"] for r in printed["results"]] == ["none", "equidistant"]
+    assert printed["paired_tests"][0]["test"] == "paired t-test"
+
+
+def test_simulate_writes_a_png_that_records_config_seed_and_version(tmp_path):
+    from PIL import Image
+
+    picture = tmp_path / "ep.png"
+    code = main(["simulate", "--task", "round-trip", "--policy", "equidistant", "--seed", "2",
+                 "--plot", str(picture)])
+    assert code == 0
+    info = Image.open(picture).info
+    assert json.loads(info["config"])["task"]["name"] == "round-trip"
+    assert info["seed"] == "2" and info["version"]
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["evaluate", "--policy", "m-first", "--capacity", "0"], "filter.capacity: must be >= 1"),
+        (["evaluate", "--policy", "m-first", "--capacity", "80"], "filter.capacity: must be <="),
+        (["evaluate", "--policy", "telepathy"], "unknown policy 'telepathy'"),
+        (["evaluate", "--policy", "none", "--config", "/nonexistent.toml"], "no such config file"),
+        (["evaluate", "--policy", "none", "--episodes", "0"], "must be a positive integer"),
+        (["simulate", "--seed", "-3"], "must be a non-negative integer"),
+    ],
+)
+def test_user_mistakes_give_one_line_and_exit_2(args, message):
+    result = run_cli(*args)
+    assert result.returncode == 2
+    assert message in result.stderr
+    assert "Traceback" not in result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1
+
+
+def test_a_bad_config_file_is_one_line(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[sensor]\nrange_noise = -1.0\n")
+    result = run_cli("evaluate", "--policy", "none", "--config", str(bad))
+    assert result.returncode == 2
+    assert result.stderr.strip() == f"lmsel: error: {bad}: sensor.range_noise: must be > 0, got -1.0"
+
+
+def test_a_failed_run_leaves_an_existing_output_untouched(tmp_path):
+    out = tmp_path / "keep.json"
+    out.write_text('{"precious": true}\n')
+    result = run_cli("evaluate", "--policy", "m-first,nonsense", "--episodes", "2", "--out", str(out))
+    assert result.returncode == 2
+    assert out.read_text() == '{"precious": true}\n'
+    assert list(tmp_path.iterdir()) == [out]  # no temporary file left behind
+
+
+def test_atomic_write_keeps_the_old_file_when_writing_fails(tmp_path):
+    from lmsel.io import atomic_write
+
+    target = tmp_path / "x.txt"
+    target.write_text("old")
+
+    def explode(tmp):
+        tmp.write_text("half")
+        raise RuntimeError("disk on fire")
+
+    with pytest.raises(RuntimeError):
+        atomic_write(target, explode)
+    assert target.read_text() == "old" and list(tmp_path.iterdir()) == [target]

@@ -1,0 +1,55 @@
+import numpy as np
+import pytest
+from scipy import stats
+
+from lmsel.config import Config
+from lmsel.evaluation.evaluate import compare, evaluate_policy
+from lmsel.evaluation.stats import one_sample_test, paired_test, summarize, two_sample_test
+
+
+def test_results_do_not_depend_on_the_number_of_workers():
+    config = Config()
+    one = evaluate_policy(config, "single-goal", "random", 8, seed=3, jobs=1)
+    two = evaluate_policy(config, "single-goal", "random", 8, seed=3, jobs=2)
+    assert one.errors.tobytes() == two.errors.tobytes()
+    assert np.array_equal(one.steps, two.steps)
+
+
+def test_episode_i_is_the_same_in_a_longer_evaluation():
+    config = Config()
+    short = evaluate_policy(config, "single-goal", "m-first", 3, seed=9)
+    longer = evaluate_policy(config, "single-goal", "m-first", 6, seed=9)
+    assert short.errors.tobytes() == longer.errors[:3].tobytes()
+    other_seed = evaluate_policy(config, "single-goal", "m-first", 3, seed=10)
+    assert not np.array_equal(short.errors, other_seed.errors)
+
+
+def test_summary_uses_the_t_interval():
+    values = np.array([1.0, 2.0, 4.0, 4.5, 3.0])
+    summary = summarize(values)
+    low, high = stats.t.interval(0.95, 4, loc=values.mean(), scale=stats.sem(values))
+    assert summary.mean == pytest.approx(values.mean())
+    assert summary.std == pytest.approx(values.std(ddof=1))
+    assert summary.ci95 == pytest.approx((low, high))
+
+
+def test_tests_are_scipys():
+    rng = np.random.default_rng(0)
+    a, b = rng.normal(size=20), rng.normal(0.5, size=20)
+    assert paired_test(a, b).p_value == pytest.approx(stats.ttest_rel(a, b).pvalue)
+    assert one_sample_test(a, 0.3).p_value == pytest.approx(stats.ttest_1samp(a, 0.3).pvalue)
+    assert two_sample_test(a, b).p_value == pytest.approx(
+        stats.ttest_ind(a, b, equal_var=False).pvalue
+    )
+
+
+def test_evaluation_record_has_the_documented_keys():
+    evaluation = evaluate_policy(Config(), "round-trip", "equidistant", 2, seed=1)
+    record = evaluation.to_dict()
+    for key in ("mean_error", "std", "ci95", "episodes", "failures", "task", "policy",
+                "landmarks", "capacity", "seed", "version", "config"):
+        assert key in record
+    assert record["task"] == "round-trip" and record["episodes"] == 2
+    assert record["config"]["filter"]["capacity"] == 10
+    pair = compare([evaluation, evaluate_policy(Config(), "round-trip", "none", 2, seed=1)])
+    assert pair[0]["first"] == "equidistant" and pair[0]["second"] == "none"

@@ -1,0 +1,46 @@
+"""Imports point downward only: the layer table of docs/ARCHITECTURE.md, enforced."""
+
+import ast
+from pathlib import Path
+
+import lmsel
+
+LAYERS = {
+    "lmsel.errors": 0, "lmsel.angles": 0, "lmsel.config": 0, "lmsel.seeding": 0, "lmsel.io": 0,
+    "lmsel.world": 1,
+    "lmsel.slam": 2,
+    "lmsel.tasks": 3,
+    "lmsel.selectors": 4,
+    "lmsel.evaluation": 5,
+    "lmsel.cli": 6, "lmsel.__main__": 6,
+}
+
+
+def layer_of(module: str) -> int:
+    parts = module.split(".")
+    for end in range(len(parts), 0, -1):
+        prefix = ".".join(parts[:end])
+        if prefix in LAYERS:
+            return LAYERS[prefix]
+    raise AssertionError(f"{module} is in no layer: add it to LAYERS and ARCHITECTURE.md")
+
+
+def test_imports_point_downward():
+    root = Path(lmsel.__file__).parent
+    violations = []
+    for path in sorted(root.rglob("*.py")):
+        module = ".".join(path.relative_to(root.parent).with_suffix("").parts)
+        module = module.removesuffix(".__init__")
+        if module == "lmsel":
+            continue
+        own = layer_of(module)
+        for node in ast.walk(ast.parse(path.read_text())):
+            names = []
+            if isinstance(node, ast.Import):
+                names = [alias.name for alias in node.names]
+            elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+                names = [node.module]
+            for name in names:
+                if name.startswith("lmsel.") and layer_of(name) > own:
+                    violations.append(f"{module} (layer {own}) imports {name} (layer {layer_of(name)})")
+    assert not violations, "\n".join(violations)
