@@ -87,7 +87,7 @@ class FilterConfig:
     """
 
     capacity: int = 10  # M, landmark slots
-    update_batch: int = 2  # at most this many observations share one joint update
+    update_batch: int = 4  # at most this many observations share one joint update
     ut_beta: float = 2.0  # covariance weight correction of the centre point (2: Gaussian)
     process_noise_scale: float = 2.0  # filter motion noise std / true one; >1 absorbs drift
     observation_noise_scale: float = 1.0  # the filter's sensor noise std / the true one

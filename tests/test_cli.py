@@ -15,7 +15,9 @@ def run_cli(*args):
 
 
 def test_evaluate_json(capsys):
-    assert main(["evaluate", "--policy", "m-first", "--episodes", "3", "--seed", "4", "--json"]) == 0
+    assert (
+        main(["evaluate", "--policy", "m-first", "--episodes", "3", "--seed", "4", "--json"]) == 0
+    )
     record = json.loads(capsys.readouterr().out)
     assert record["policy"] == "m-first" and record["episodes"] == 3 and record["seed"] == 4
     assert len(record["ci95"]) == 2 and record["failures"] == 0
@@ -23,8 +25,9 @@ def test_evaluate_json(capsys):
 
 def test_evaluate_several_policies_gives_paired_tests(capsys, tmp_path):
     out = tmp_path / "r.json"
-    code = main(["evaluate", "--policy", "none,equidistant", "--episodes", "3", "--json",
-                 "--out", str(out)])
+    code = main(
+        ["evaluate", "--policy", "none,equidistant", "--episodes", "3", "--json", "--out", str(out)]
+    )
     assert code == 0
     printed = json.loads(capsys.readouterr().out)
     assert json.loads(out.read_text()) == printed
@@ -36,8 +39,19 @@ def test_simulate_writes_a_png_that_records_config_seed_and_version(tmp_path):
     from PIL import Image
 
     picture = tmp_path / "ep.png"
-    code = main(["simulate", "--task", "round-trip", "--policy", "equidistant", "--seed", "2",
-                 "--plot", str(picture)])
+    code = main(
+        [
+            "simulate",
+            "--task",
+            "round-trip",
+            "--policy",
+            "equidistant",
+            "--seed",
+            "2",
+            "--plot",
+            str(picture),
+        ]
+    )
     assert code == 0
     info = Image.open(picture).info
     assert json.loads(info["config"])["task"]["name"] == "round-trip"
@@ -68,13 +82,17 @@ def test_a_bad_config_file_is_one_line(tmp_path):
     bad.write_text("[sensor]\nrange_noise = -1.0\n")
     result = run_cli("evaluate", "--policy", "none", "--config", str(bad))
     assert result.returncode == 2
-    assert result.stderr.strip() == f"lmsel: error: {bad}: sensor.range_noise: must be > 0, got -1.0"
+    assert (
+        result.stderr.strip() == f"lmsel: error: {bad}: sensor.range_noise: must be > 0, got -1.0"
+    )
 
 
 def test_a_failed_run_leaves_an_existing_output_untouched(tmp_path):
     out = tmp_path / "keep.json"
     out.write_text('{"precious": true}\n')
-    result = run_cli("evaluate", "--policy", "m-first,nonsense", "--episodes", "2", "--out", str(out))
+    result = run_cli(
+        "evaluate", "--policy", "m-first,nonsense", "--episodes", "2", "--out", str(out)
+    )
     assert result.returncode == 2
     assert out.read_text() == '{"precious": true}\n'
     assert list(tmp_path.iterdir()) == [out]  # no temporary file left behind

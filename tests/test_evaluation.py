@@ -46,8 +46,20 @@ def test_tests_are_scipys():
 def test_evaluation_record_has_the_documented_keys():
     evaluation = evaluate_policy(Config(), "round-trip", "equidistant", 2, seed=1)
     record = evaluation.to_dict()
-    for key in ("mean_error", "std", "ci95", "episodes", "failures", "task", "policy",
-                "landmarks", "capacity", "seed", "version", "config"):
+    for key in (
+        "mean_error",
+        "std",
+        "ci95",
+        "episodes",
+        "failures",
+        "task",
+        "policy",
+        "landmarks",
+        "capacity",
+        "seed",
+        "version",
+        "config",
+    ):
         assert key in record
     assert record["task"] == "round-trip" and record["episodes"] == 2
     assert record["config"]["filter"]["capacity"] == 10

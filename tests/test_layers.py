@@ -6,13 +6,18 @@ from pathlib import Path
 import lmsel
 
 LAYERS = {
-    "lmsel.errors": 0, "lmsel.angles": 0, "lmsel.config": 0, "lmsel.seeding": 0, "lmsel.io": 0,
+    "lmsel.errors": 0,
+    "lmsel.angles": 0,
+    "lmsel.config": 0,
+    "lmsel.seeding": 0,
+    "lmsel.io": 0,
     "lmsel.world": 1,
     "lmsel.slam": 2,
     "lmsel.tasks": 3,
     "lmsel.selectors": 4,
     "lmsel.evaluation": 5,
-    "lmsel.cli": 6, "lmsel.__main__": 6,
+    "lmsel.cli": 6,
+    "lmsel.__main__": 6,
 }
 
 
@@ -42,5 +47,7 @@ def test_imports_point_downward():
                 names = [node.module]
             for name in names:
                 if name.startswith("lmsel.") and layer_of(name) > own:
-                    violations.append(f"{module} (layer {own}) imports {name} (layer {layer_of(name)})")
+                    violations.append(
+                        f"{module} (layer {own}) imports {name} (layer {layer_of(name)})"
+                    )
     assert not violations, "\n".join(violations)

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from lmsel.config import Config
+from lmsel.errors import UserError
 from lmsel.evaluation.stats import paired_test
 from lmsel.seeding import Purpose, episode_seed
 from lmsel.selectors import (
@@ -14,13 +14,15 @@ from lmsel.selectors import (
 )
 from lmsel.selectors.calibration import expected_visible
 from lmsel.selectors.registry import effective_config
-from lmsel.errors import UserError
 from lmsel.tasks import make_task, run_episode
 
 
 def episodes(config, selector, count, seed=11):
     task = make_task(config)
-    return [run_episode(config, task, selector, episode_seed(seed, Purpose.EVALUATION, i)) for i in range(count)]
+    return [
+        run_episode(config, task, selector, episode_seed(seed, Purpose.EVALUATION, i))
+        for i in range(count)
+    ]
 
 
 def test_none_and_m_first_and_all(config):
@@ -86,7 +88,9 @@ def test_landmarks_matter_and_heuristics_differ(config):
     errors = {}
     for name in ("none", "m-first", "equidistant", "all"):
         selector = build_selector(name, config, "single-goal", 0)
-        errors[name] = np.array([r.error for r in episodes(effective_config(selector, config), selector, 60)])
+        errors[name] = np.array(
+            [r.error for r in episodes(effective_config(selector, config), selector, 60)]
+        )
     assert errors["all"].mean() * 5 < errors["none"].mean()
     test = paired_test(errors["equidistant"], errors["m-first"])
     assert test.mean_difference < 0 and test.p_value < 0.01

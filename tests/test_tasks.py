@@ -3,8 +3,8 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-
 from conftest import quiet
+
 from lmsel.config import Config
 from lmsel.seeding import Purpose, episode_seed
 from lmsel.selectors import MFirstSelector, NoneSelector
@@ -36,7 +36,9 @@ def test_controller_turns_on_the_spot_when_facing_away():
 
 def test_noise_free_single_goal_reaches_b(config):
     config = quiet(config)
-    result = run_episode(config, make_task(config), NoneSelector(), episode_seed(0, Purpose.EVALUATION, 0))
+    result = run_episode(
+        config, make_task(config), NoneSelector(), episode_seed(0, Purpose.EVALUATION, 0)
+    )
     assert result.success
     assert result.error < config.controller.goal_tolerance
 
@@ -45,7 +47,9 @@ def test_round_trip_visits_b_a_b_a_and_selects_only_on_the_first_leg(config):
     config = quiet(config, **{"task.name": "round-trip"})
     task = make_task(config)
     assert task.subgoals == (config.world.goal, config.world.start) * 2
-    result = run_episode(config, task, MFirstSelector(), episode_seed(0, Purpose.EVALUATION, 0), record=True)
+    result = run_episode(
+        config, task, MFirstSelector(), episode_seed(0, Purpose.EVALUATION, 0), record=True
+    )
     assert result.success
     xy = result.trace.true_pose[:, :2]
     near_b = np.flatnonzero(np.hypot(*(xy - config.world.goal).T) < 0.5)

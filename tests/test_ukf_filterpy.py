@@ -55,7 +55,9 @@ def busy_filter(n_landmarks: int, seed: int, batch: int = 2) -> UkfSlam:
         f.add_landmark(j, rng.uniform(2, 10), rng.uniform(-3, 3))
     for _ in range(3):
         f.predict(0.8, 0.2, 0.5)
-        f.update(np.arange(n_landmarks), rng.uniform(2, 10, n_landmarks), rng.uniform(-3, 3, n_landmarks))
+        f.update(
+            np.arange(n_landmarks), rng.uniform(2, 10, n_landmarks), rng.uniform(-3, 3, n_landmarks)
+        )
     return f
 
 
@@ -90,8 +92,14 @@ def test_update_equals_full_state_ukf(observed):
         return models.range_bearing(state[None, :], k)[0]
 
     ukf = UnscentedKalmanFilter(
-        dim_x=n, dim_z=2 * k, dt=1.0, hx=hx, fx=lambda s, dt: s, points=points,
-        z_mean_fn=circular_mean_fn(bearing_cols), residual_z=residual_fn(bearing_cols),
+        dim_x=n,
+        dim_z=2 * k,
+        dt=1.0,
+        hx=hx,
+        fx=lambda s, dt: s,
+        points=points,
+        z_mean_fn=circular_mean_fn(bearing_cols),
+        residual_z=residual_fn(bearing_cols),
         residual_x=residual_fn([2]),
     )
     ukf.x, ukf.P = x, p
@@ -128,8 +136,14 @@ def test_predict_equals_full_state_ukf(v, w):
 
     points = MerweScaledSigmaPoints(full, alpha=1.0, beta=f.beta, kappa=f.spread - full)
     ukf = UnscentedKalmanFilter(
-        dim_x=full, dim_z=1, dt=dt, hx=lambda s: s[:1], fx=fx, points=points,
-        x_mean_fn=circular_mean_fn([2]), residual_x=residual_fn([2]),
+        dim_x=full,
+        dim_z=1,
+        dt=dt,
+        hx=lambda s: s[:1],
+        fx=fx,
+        points=points,
+        x_mean_fn=circular_mean_fn([2]),
+        residual_x=residual_fn([2]),
     )
     ukf.x, ukf.P, ukf.Q = x, p, np.zeros((full, full))
     ukf.predict()

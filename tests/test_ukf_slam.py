@@ -29,7 +29,11 @@ def test_nees_is_consistent_with_a_matched_model():
     nees = []
     for i in range(runs):
         trace = run_episode(
-            config, task, EquidistantSelector(), episode_seed(2024, Purpose.TRAINING, i), record=True
+            config,
+            task,
+            EquidistantSelector(),
+            episode_seed(2024, Purpose.TRAINING, i),
+            record=True,
         ).trace
         error = trace.true_pose - trace.est_pose
         error[:, 2] = wrap(error[:, 2])
@@ -56,8 +60,11 @@ def test_filter_is_invariant_to_a_half_turn_across_plus_minus_pi():
             f.add_landmark(j, r, phi)
         for step in range(6):
             f.predict(1.0, 0.3, 0.5)
-            f.update(np.array([0, 1, 2]), np.array([4.0, 6.1, 3.0]) - 0.1 * step,
-                     np.array([0.5, math.pi - 0.02, 2.0]) - 0.15 * step)
+            f.update(
+                np.array([0, 1, 2]),
+                np.array([4.0, 6.1, 3.0]) - 0.1 * step,
+                np.array([0.5, math.pi - 0.02, 2.0]) - 0.15 * step,
+            )
     n = a.dim
     flip = np.ones(n)
     flip[[0, 1, *range(3, n)]] = -1.0
@@ -94,11 +101,15 @@ def test_landmark_initialisation_matches_first_order_propagation():
     r, phi = 5.0, -0.7
     f.add_landmark(7, r, phi)
     direction = 0.3 + phi
-    np.testing.assert_allclose(f.mean[3:5], [1 + r * math.cos(direction), 2 + r * math.sin(direction)])
-    jac = np.array([
-        [1, 0, -r * math.sin(direction), math.cos(direction), -r * math.sin(direction)],
-        [0, 1, r * math.cos(direction), math.sin(direction), r * math.cos(direction)],
-    ])
+    np.testing.assert_allclose(
+        f.mean[3:5], [1 + r * math.cos(direction), 2 + r * math.sin(direction)]
+    )
+    jac = np.array(
+        [
+            [1, 0, -r * math.sin(direction), math.cos(direction), -r * math.sin(direction)],
+            [0, 1, r * math.cos(direction), math.sin(direction), r * math.cos(direction)],
+        ]
+    )
     joint = np.diag(np.square([*std, 1e-4, 1e-5]))
     np.testing.assert_allclose(f.cov[3:5, 3:5], jac @ joint @ jac.T, rtol=1e-3)
     np.testing.assert_allclose(f.cov[3:5, :3], jac[:, :3] @ joint[:3, :3], rtol=1e-3, atol=1e-15)
@@ -182,6 +193,8 @@ def test_episode_at_full_capacity_stops_asking_the_selector(config):
             calls.append(context.n_integrated)
             return True
 
-    result = run_episode(config, make_task(config), Counting(), episode_seed(3, Purpose.EVALUATION, 0))
+    result = run_episode(
+        config, make_task(config), Counting(), episode_seed(3, Purpose.EVALUATION, 0)
+    )
     assert calls == [0, 1]
     assert result.n_integrated == 2 and result.success

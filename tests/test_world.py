@@ -28,7 +28,9 @@ def test_seed_streams_are_disjoint_by_purpose(config):
 
 def test_sensor_respects_range_and_field_of_view(config):
     sensor = config.sensor.__class__(max_range=10.0, min_range=0.5, fov=math.pi)
-    landmarks = np.array([[5.0, 0.0], [-5.0, 0.0], [0.0, 9.9], [11.0, 0.0], [0.2, 0.0], [0.0, -3.0]])
+    landmarks = np.array(
+        [[5.0, 0.0], [-5.0, 0.0], [0.0, 9.9], [11.0, 0.0], [0.2, 0.0], [0.0, -3.0]]
+    )
     ids, ranges, bearings = sense(sensor, 0.0, 0.0, 0.0, landmarks, np.zeros((6, 2)))
     # behind (id 1) is outside a 180 degree field of view; id 3 too far; id 4 too close
     assert ids.tolist() == [0, 2, 5]
@@ -46,7 +48,9 @@ def test_bearings_are_wrapped_behind_the_robot(config):
 
 
 def test_drift_turns_the_robot_by_its_rate_per_metre(config):
-    robot = config.robot.__class__(drift=0.1, speed_noise=0.0, turn_noise=0.0, turn_noise_per_metre=0.0)
+    robot = config.robot.__class__(
+        drift=0.1, speed_noise=0.0, turn_noise=0.0, turn_noise_per_metre=0.0
+    )
     v_true, w_true = true_velocities(robot, 1.0, 0.0, 0.3, -0.7)
     assert v_true == 1.0 and math.isclose(w_true, 0.1)
     x, y, theta = 0.0, 0.0, 0.0

@@ -16,9 +16,11 @@ state through the cross-covariances (statistical linearisation). With the fixed 
 * landmark initialisation: sigma points over [pose, n_rho, n_phi] (d = 5), appended in one
   step from the first observation, O(n).
 
-Angles: the mean of sigma-point angles is the centre angle plus the weighted mean of the
-wrapped deviations from it (the intrinsic mean on the circle, exact while the spread is below
-pi, and valid with negative weights); every angular residual is wrapped to [-pi, pi).
+Angles: sigma-point headings are offsets of one heading and never wrapped, so their weighted
+mean is already circular. Predicted bearings come wrapped out of atan2; their mean is the
+centre bearing plus the weighted mean of the wrapped deviations from it (the intrinsic mean on
+the circle, exact while the spread is below pi, valid with negative weights). Every angular
+residual is wrapped, and so is the heading after every change.
 """
 
 from __future__ import annotations
@@ -186,7 +188,11 @@ class UkfSlam:
         offsets[10, 4] = -offsets[5, 4]
         self._predict_centre[:3] = self.mean[:3]
         moved = models.motion(self._predict_centre + offsets, v, w, dt)
-        new_pose, deviations = self._mean_and_deviations(moved, self._wm5, angle_col=2)
+        # The moved headings are the prior heading plus offsets and turns, never wrapped, so
+        # their plain weighted mean is the circular mean; only the result is wrapped.
+        new_pose = self._wm5 @ moved
+        deviations = moved - new_pose
+        new_pose[2] = wrap_scalar(float(new_pose[2]))
         self.mean[:3] = new_pose
         if n > 3:
             paired = deviations[1:4] - deviations[6:9]  # (3, 3)
@@ -201,8 +207,8 @@ class UkfSlam:
     def update(self, ids, ranges, bearings) -> None:
         """Fuse observations of already-integrated landmarks, ``update_batch`` at a time.
 
-        Observations are processed in the order given (the episode loop passes them sorted by
-        slot); every batch is one joint UKF update over [pose, its landmarks].
+        Observations are processed in the order given (the episode loop passes them in
+        ascending identity); every batch is one joint UKF update over [pose, its landmarks].
         """
         count = len(ids)
         z = np.empty(2 * count)

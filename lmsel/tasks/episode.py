@@ -2,8 +2,8 @@
 
 Per step t:
   1. the world senses from the true pose (noise row t);
-  2. the filter fuses the observations of integrated landmarks (in slot order, in joint
-     batches of ``filter.update_batch``);
+  2. the filter fuses the observations of integrated landmarks, in ascending identity order,
+     in joint updates of at most ``filter.update_batch`` observations;
   3. each first sighting (ascending identity) goes to the selector while selection is allowed
      and a slot is free; accepted landmarks are initialised from that observation;
   4. the position error |true - estimate| is recorded, and the subgoal advances when the
@@ -26,6 +26,8 @@ from lmsel.tasks.controller import control
 from lmsel.tasks.selection import DecisionContext, EpisodeInfo, Selector
 from lmsel.tasks.tasks import Task
 from lmsel.world import EpisodeWorld
+
+UNSEEN, REJECTED = -2, -1
 
 
 @dataclass
@@ -66,7 +68,7 @@ def run_episode(
     robot, gains, dt = config.robot, config.controller, config.robot.dt
     tolerance = gains.goal_tolerance
     n_ids = config.world.n_landmarks
-    seen = np.zeros(n_ids, dtype=bool)
+    status = np.full(n_ids, UNSEEN, dtype=np.int64)  # UNSEEN, REJECTED or the filter slot
     subgoals = task.subgoals
     selector.reset(
         EpisodeInfo(
@@ -93,17 +95,20 @@ def run_episode(
     step = 0
     for step in range(cap):
         obs = world.sense(step)
-        if obs.ids.size:
-            new = ~seen[obs.ids]
-            if not new.all():
-                _fuse_integrated(estimator, obs, ~new)
-            if new.any():
-                seen[obs.ids[new]] = True
+        ids = obs.ids
+        if ids.size:
+            state = status[ids]
+            integrated = (state >= 0).nonzero()[0]
+            if integrated.size:
+                estimator.update(ids[integrated], obs.ranges[integrated], obs.bearings[integrated])
+            fresh = (state == UNSEEN).nonzero()[0]
+            if fresh.size:
+                status[ids[fresh]] = REJECTED
                 if leg < task.selection_legs:
-                    for index in np.flatnonzero(new):
+                    for index in fresh:
                         if estimator.is_full:
                             break
-                        landmark = int(obs.ids[index])
+                        landmark = int(ids[index])
                         context = DecisionContext(
                             step=step,
                             landmark_id=landmark,
@@ -120,7 +125,9 @@ def run_episode(
                         decision_ids.append(landmark)
                         accepted.append(accept)
                         if accept:
-                            estimator.add_landmark(landmark, context.range, context.bearing)
+                            status[landmark] = estimator.add_landmark(
+                                landmark, context.range, context.bearing
+                            )
         mean = estimator.mean
         x, y, theta = float(mean[0]), float(mean[1]), float(mean[2])
         true_xy[step] = world.x, world.y
@@ -164,18 +171,3 @@ def run_episode(
         n_integrated=estimator.n_landmarks,
         trace=trace,
     )
-
-
-def _fuse_integrated(estimator: UkfSlam, obs, known: np.ndarray) -> None:
-    """Update with the observations of integrated landmarks, in slot order."""
-    slot_of = estimator.slot_of
-    picked = [
-        (slot_of[int(landmark)], i)
-        for i, landmark in zip(np.flatnonzero(known), obs.ids[known], strict=True)
-        if int(landmark) in slot_of
-    ]
-    if not picked:
-        return
-    picked.sort()
-    rows = [i for _, i in picked]
-    estimator.update(obs.ids[rows], obs.ranges[rows], obs.bearings[rows])

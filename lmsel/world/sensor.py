@@ -27,11 +27,12 @@ def sense(
     """
     dx = landmarks[:, 0] - x
     dy = landmarks[:, 1] - y
-    true_bearing = wrap(np.arctan2(dy, dx) - theta)
     measured_range = np.hypot(dx, dy) + sensor.range_noise * noise[:, 0]
     detected = (measured_range >= sensor.min_range) & (measured_range <= sensor.max_range)
+    ids = detected.nonzero()[0]
+    true_bearing = wrap(np.arctan2(dy[ids], dx[ids]) - theta)
     if sensor.fov < 2.0 * np.pi:
-        detected &= np.abs(true_bearing) <= 0.5 * sensor.fov
-    ids = np.flatnonzero(detected)
-    bearings = wrap(true_bearing[ids] + sensor.bearing_noise * noise[ids, 1])
+        inside = np.abs(true_bearing) <= 0.5 * sensor.fov
+        ids, true_bearing = ids[inside], true_bearing[inside]
+    bearings = wrap(true_bearing + sensor.bearing_noise * noise[ids, 1])
     return ids, measured_range[ids], bearings
