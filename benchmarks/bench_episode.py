@@ -36,7 +36,7 @@ def main() -> None:
         config = effective_config(selector, base)
         runners.append((name, config, make_task(config), selector))
     times = {name: [] for name in policies}
-    for name, config, task, selector in runners:  # warm-up
+    for _name, config, task, selector in runners:  # warm-up
         run_episode(config, task, selector, episode_seed(0, Purpose.CALIBRATION, 0))
     for i in range(args.episodes):
         seed = episode_seed(0, Purpose.EVALUATION, i)

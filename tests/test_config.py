@@ -64,7 +64,7 @@ def test_bad_files_name_the_file(tmp_path):
         load(tmp_path / "missing.toml")
     broken = tmp_path / "broken.toml"
     broken.write_text("[world\nn_landmarks = 3\n")
-    with pytest.raises(ConfigError, match="broken.toml: not valid TOML"):
+    with pytest.raises(ConfigError, match=r"broken\.toml: not valid TOML"):
         load(broken)
     bad = tmp_path / "bad.toml"
     bad.write_text("[filter]\ncapacity = 0\n")
