@@ -16,19 +16,22 @@ test:  ## the default test run (CI runs exactly this)
 	$(PY) -m pytest -n $(JOBS) -q
 
 lint:  ## ruff lint and format check
-	$(VENV)/bin/ruff check lmsel tests benchmarks
-	$(VENV)/bin/ruff format --check lmsel tests benchmarks
+	$(VENV)/bin/ruff check lmsel tests benchmarks scripts
+	$(VENV)/bin/ruff format --check lmsel tests benchmarks scripts
 
 format:
-	$(VENV)/bin/ruff check --fix lmsel tests benchmarks
-	$(VENV)/bin/ruff format lmsel tests benchmarks
+	$(VENV)/bin/ruff check --fix lmsel tests benchmarks scripts
+	$(VENV)/bin/ruff format lmsel tests benchmarks scripts
 
 run:  ## the main job on built-in defaults: the heuristic baselines, paired
 	$(LMSEL) evaluate --policy none,m-first,equidistant,random,all --episodes 200 --jobs $(JOBS)
 
-baselines:  ## the README's baseline table: 1000 single-goal episodes, N=50, M=10
+baselines:  ## the README's baseline tables: 1000 episodes per task, N=50, M=10
 	$(LMSEL) evaluate --task single-goal --policy none,all,m-first,equidistant,random \
 		--landmarks 50 --capacity 10 --episodes 1000 --seed 0 --jobs $(JOBS) --out results/baselines.json
+	$(LMSEL) evaluate --task round-trip --policy none,all,m-first,equidistant,random \
+		--landmarks 50 --capacity 10 --episodes 1000 --seed 0 --jobs $(JOBS) \
+		--out results/baselines-round-trip.json
 
 bench: bench-episode bench-update
 
