@@ -67,25 +67,25 @@ def _add_scenario(parser: argparse.ArgumentParser) -> None:
 
 
 def cmd_evaluate(args) -> int:
-    from lmsel.evaluation.evaluate import compare, evaluate_policy
+    from lmsel.evaluation.evaluate import compare, evaluate
     from lmsel.io import write_json
 
     config = _base_config(args)
     task = config.task.name
-    evaluations = [
-        evaluate_policy(config, task, name, args.episodes, args.seed, jobs=args.jobs)
+    groups = [
+        evaluate(config, task, name, args.episodes, args.seed, jobs=args.jobs)
         for name in _policies(args.policy)
     ]
-    if len(evaluations) == 1:
-        payload = evaluations[0].to_dict()
+    if len(groups) == 1:
+        payload = groups[0].to_dict()
     else:
         payload = {
             "task": task,
             "episodes": args.episodes,
             "seed": args.seed,
             "version": __version__,
-            "results": [e.to_dict() for e in evaluations],
-            "paired_tests": compare(evaluations),
+            "results": [g.to_dict() for g in groups],
+            "tests": compare(groups),
         }
     if args.out:
         write_json(args.out, payload)
@@ -93,33 +93,57 @@ def cmd_evaluate(args) -> int:
         print(json.dumps(payload))
         return 0
     print(f"task {task}, N={config.world.n_landmarks}, {args.episodes} episodes, seed {args.seed}")
-    print(f"{'policy':<14}{'M':>4}{'mean error [m]':>16}{'std':>8}{'95% CI':>20}{'failures':>10}")
-    for e in evaluations:
-        s = e.summary
+    print(f"{'policy':<20}{'M':>4}{'mean error [m]':>16}{'std':>8}{'95% CI':>20}{'failures':>10}")
+    for g in groups:
+        s = g.summary
         ci = f"[{s.ci95[0]:.3f}, {s.ci95[1]:.3f}]"
+        runs = f"  ({len(g.members)} runs; CI across runs)" if g.learned else ""
         print(
-            f"{e.policy:<14}{e.config.filter.capacity:>4}{s.mean:>16.3f}{s.std:>8.3f}"
-            f"{ci:>20}{e.failures:>10}"
+            f"{g.label:<20}{g.members[0].config.filter.capacity:>4}{s.mean:>16.3f}"
+            f"{s.std:>8.3f}{ci:>20}{sum(m.failures for m in g.members):>10}{runs}"
         )
-    if len(evaluations) > 1:
-        print("paired t-tests (first - second):")
-        for row in compare(evaluations):
+    if len(groups) > 1:
+        print("tests (first - second):")
+        for row in compare(groups):
             print(
-                f"  {row['first']:>12} - {row['second']:<12} {row['mean_difference']:+.3f} m"
-                f"  t={row['statistic']:+.2f}  p={row['p_value']:.2g}"
+                f"  {row['first']:>18} - {row['second']:<18} {row['mean_difference']:+.3f} m"
+                f"  {row['test']}: t={row['statistic']:+.2f}  p={row['p_value']:.2g}"
             )
+    return 0
+
+
+def cmd_train(args) -> int:
+    from pathlib import Path
+
+    from lmsel.learning.training import TrainingSpec, train
+
+    config = _base_config(args).with_overrides(
+        **{
+            "learning.features": args.features,
+            "learning.episodes": args.episodes,
+            "learning.checkpoint_every": args.checkpoint_every,
+        }
+    )
+    spec = TrainingSpec(
+        config=config, task=config.task.name, seed=args.seed, runs=args.runs, out=Path(args.out)
+    )
+    paths = train(spec, jobs=args.jobs, resume=args.resume, quiet=args.quiet)
+    if not args.quiet:
+        print(f"trained {len(paths)} runs of {spec.episodes} episodes into {spec.out}")
     return 0
 
 
 def cmd_simulate(args) -> int:
     from lmsel.evaluation.plots import plot_episode
+    from lmsel.evaluation.policies import resolve
     from lmsel.seeding import Purpose, episode_seed
-    from lmsel.selectors.registry import build_selector, effective_config
+    from lmsel.selectors.registry import effective_config
     from lmsel.tasks import make_task, run_episode
 
     config = _base_config(args)
     (policy,) = _policies([args.policy])
-    selector = build_selector(policy, config, config.task.name, args.seed)
+    group = resolve(policy, config, config.task.name, args.seed)
+    policy, selector = group.members[0] if group.learned else (policy, group.members[0][1])
     config = effective_config(selector, config)
     task = make_task(config)
     result = run_episode(
@@ -196,6 +220,29 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--json", action="store_true", help="print one JSON object")
     ev.add_argument("--out", metavar="FILE.json", help="also write the JSON to this file")
     ev.set_defaults(func=cmd_evaluate)
+
+    tr = sub.add_parser("train", help="learn selection policies by Monte-Carlo RL")
+    _add_scenario(tr)
+    tr.add_argument("--features", type=int, choices=(2, 4, 5), help="state features (default 4)")
+    tr.add_argument("--episodes", type=_positive_int, help="episodes per run (default 1000)")
+    tr.add_argument("--runs", type=_positive_int, default=10, help="independent runs (default 10)")
+    tr.add_argument("--out", required=True, metavar="DIR", help="training directory")
+    tr.add_argument(
+        "--jobs",
+        type=_positive_int,
+        default=1,
+        metavar="J",
+        help="worker processes; results do not depend on it",
+    )
+    tr.add_argument(
+        "--checkpoint-every",
+        type=_positive_int,
+        metavar="K",
+        help="episodes between checkpoints (default 100)",
+    )
+    tr.add_argument("--resume", action="store_true", help="continue an interrupted training")
+    tr.add_argument("--quiet", action="store_true", help="no progress bar")
+    tr.set_defaults(func=cmd_train)
 
     sim = sub.add_parser("simulate", help="run one episode, optionally plot it")
     _add_scenario(sim)

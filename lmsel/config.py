@@ -10,6 +10,7 @@ dataclasses below:
     [filter]     UKF-SLAM: capacity, unscented-transform parameters, filter noise model
     [controller] go-to-subgoal controller gains and tolerance
     [task]       episode step cap
+    [learning]   Monte-Carlo learning: features, k-NN Q-function, exploration, checkpoints
 
 Validation turns every bad value into a :class:`ConfigError` whose message names the field,
 e.g. ``filter.capacity: must be >= 1, got 0``. The CLI prints it on one line and exits 2.
@@ -31,6 +32,7 @@ except ModuleNotFoundError:  # pragma: no cover - exercised only on 3.10
 from lmsel.errors import ConfigError
 
 TASKS = ("single-goal", "round-trip")
+FEATURE_SETS = (2, 4, 5)
 
 
 @dataclass(frozen=True)
@@ -120,6 +122,21 @@ class TaskConfig:
 
 
 @dataclass(frozen=True)
+class LearningConfig:
+    """Monte-Carlo learning with a k-NN Q-function (paper sec. 3.3 and 5.2)."""
+
+    features: int = 4  # 2, 4 or 5 state features (sec. 5.2)
+    episodes: int = 1000  # training episodes per run
+    k: int = 50  # neighbours averaged by a Q query
+    k_min: int = 10  # fewer neighbours inside the radius -> R_prior
+    radius: float = 0.15  # query radius in the normalised feature space [0, 1]^d
+    epsilon: float = 0.1  # exploration probability of the soft policy (eq. 14)
+    rebuild_fraction: float = 0.1  # rebuild a kd-tree when its buffer passes this share
+    checkpoint_every: int = 100  # episodes between checkpoints of a run
+    calibration_episodes: int = 50  # rollouts that estimate N_visible and R_prior
+
+
+@dataclass(frozen=True)
 class Config:
     world: WorldConfig = field(default_factory=WorldConfig)
     robot: RobotConfig = field(default_factory=RobotConfig)
@@ -127,6 +144,7 @@ class Config:
     filter: FilterConfig = field(default_factory=FilterConfig)
     controller: ControllerConfig = field(default_factory=ControllerConfig)
     task: TaskConfig = field(default_factory=TaskConfig)
+    learning: LearningConfig = field(default_factory=LearningConfig)
 
     def with_overrides(self, **dotted: Any) -> Config:
         """Return a validated copy with fields replaced, e.g. ``{"filter.capacity": 5}``."""
@@ -181,13 +199,14 @@ def _whole(name: str, value: Any, minimum: int) -> None:
 
 def validate(config: Config) -> None:
     """Raise ConfigError naming the first field that is out of its domain."""
-    w, r, s, f, c, t = (
+    w, r, s, f, c, t, lc = (
         config.world,
         config.robot,
         config.sensor,
         config.filter,
         config.controller,
         config.task,
+        config.learning,
     )
     _positive("world.width", w.width)
     _positive("world.height", w.height)
@@ -242,6 +261,23 @@ def validate(config: Config) -> None:
     _check(t.name in TASKS, "task.name", f"must be one of {', '.join(TASKS)}", t.name)
     _positive("task.step_cap_factor", t.step_cap_factor)
     _check(t.step_cap_factor >= 1, "task.step_cap_factor", "must be >= 1", t.step_cap_factor)
+
+    _check(
+        lc.features in FEATURE_SETS,
+        "learning.features",
+        f"must be one of {', '.join(map(str, FEATURE_SETS))}",
+        lc.features,
+    )
+    _whole("learning.episodes", lc.episodes, 1)
+    _whole("learning.k", lc.k, 1)
+    _whole("learning.k_min", lc.k_min, 1)
+    _check(lc.k_min <= lc.k, "learning.k_min", f"must be <= learning.k ({lc.k})", lc.k_min)
+    _positive("learning.radius", lc.radius)
+    _finite("learning.epsilon", lc.epsilon)
+    _check(0 <= lc.epsilon <= 1, "learning.epsilon", "must be in [0, 1]", lc.epsilon)
+    _positive("learning.rebuild_fraction", lc.rebuild_fraction)
+    _whole("learning.checkpoint_every", lc.checkpoint_every, 1)
+    _whole("learning.calibration_episodes", lc.calibration_episodes, 1)
 
 
 # ---------------------------------------------------------------------------------------------

@@ -32,7 +32,7 @@ def test_evaluate_several_policies_gives_paired_tests(capsys, tmp_path):
     printed = json.loads(capsys.readouterr().out)
     assert json.loads(out.read_text()) == printed
     assert [r["policy"] for r in printed["results"]] == ["none", "equidistant"]
-    assert printed["paired_tests"][0]["test"] == "paired t-test"
+    assert printed["tests"][0]["test"] == "paired t-test"
 
 
 def test_simulate_writes_a_png_that_records_config_seed_and_version(tmp_path):

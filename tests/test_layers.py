@@ -14,10 +14,12 @@ LAYERS = {
     "lmsel.world": 1,
     "lmsel.slam": 2,
     "lmsel.tasks": 3,
+    "lmsel.features": 4,
     "lmsel.selectors": 4,
-    "lmsel.evaluation": 5,
-    "lmsel.cli": 6,
-    "lmsel.__main__": 6,
+    "lmsel.learning": 5,
+    "lmsel.evaluation": 6,
+    "lmsel.cli": 7,
+    "lmsel.__main__": 7,
 }
 
 

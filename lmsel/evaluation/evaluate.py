@@ -1,7 +1,12 @@
-"""Run a policy over many episodes and summarise its error.
+"""Run policies over many episodes and summarise their error.
 
 Episode i of an evaluation with seed S always uses ``episode_seed(S, EVALUATION, i)``: the same
-landmarks and noise for every policy (paired comparisons) and for any number of workers.
+landmarks and noise for every policy (paired comparisons) and for any number of workers. Test
+episodes can never be training episodes: their spawn keys differ by purpose.
+
+A learned policy is a group of independent training runs. As in the paper's Fig. 3 it is
+reported as the mean over its runs with the 95% confidence interval across runs; each run's
+own summary is kept too.
 """
 
 from __future__ import annotations
@@ -14,14 +19,23 @@ from joblib import Parallel, delayed
 
 from lmsel import __version__
 from lmsel.config import Config
-from lmsel.evaluation.stats import Summary, paired_test, summarize
+from lmsel.evaluation.policies import PolicyGroup, resolve
+from lmsel.evaluation.stats import (
+    Summary,
+    one_sample_test,
+    paired_test,
+    summarize,
+    two_sample_test,
+)
 from lmsel.seeding import Purpose, episode_seed
-from lmsel.selectors.registry import build_selector, effective_config
+from lmsel.selectors.registry import effective_config
 from lmsel.tasks import make_task, run_episode
 
 
 @dataclass
 class PolicyEvaluation:
+    """One selector on E episodes."""
+
     policy: str
     task: str
     seed: int
@@ -59,6 +73,61 @@ class PolicyEvaluation:
         }
 
 
+@dataclass
+class GroupEvaluation:
+    """A heuristic (one member) or a learned policy (one member per training run)."""
+
+    label: str
+    learned: bool
+    members: list[PolicyEvaluation]
+
+    @property
+    def run_means(self) -> np.ndarray:
+        return np.array([m.summary.mean for m in self.members])
+
+    @property
+    def episode_errors(self) -> np.ndarray:
+        """Per-episode error, averaged over the runs (for paired tests against heuristics)."""
+        return np.mean([m.errors for m in self.members], axis=0)
+
+    @property
+    def mean(self) -> float:
+        return float(self.run_means.mean())
+
+    @property
+    def summary(self) -> Summary:
+        return summarize(self.run_means) if self.learned else self.members[0].summary
+
+    def to_dict(self) -> dict:
+        if not self.learned:
+            return {**self.members[0].to_dict(), "kind": "heuristic"}
+        across = summarize(self.run_means)
+        first = self.members[0].to_dict()
+        return {
+            **{k: first[k] for k in ("task", "landmarks", "capacity", "seed", "version", "config")},
+            "policy": self.label,
+            "kind": "learned",
+            "mean_error": across.mean,
+            "std": across.std,
+            "ci95": list(across.ci95),
+            "ci95_across": "runs",
+            "runs": len(self.members),
+            "episodes": first["episodes"],
+            "failures": sum(m.failures for m in self.members),
+            "mean_integrated": float(np.mean([m.n_integrated.mean() for m in self.members])),
+            "per_run": [
+                {
+                    "run": m.policy,
+                    "mean_error": m.summary.mean,
+                    "std": m.summary.std,
+                    "ci95": list(m.summary.ci95),
+                    "failures": m.failures,
+                }
+                for m in self.members
+            ],
+        }
+
+
 def _run_chunk(config: Config, task_name: str, selector, seed: int, indices: range):
     task = make_task(config, task_name)
     rows = []
@@ -73,16 +142,10 @@ def _chunks(count: int, parts: int) -> list[range]:
     return [range(a, b) for a, b in pairwise(bounds) if b > a]
 
 
-def evaluate_policy(
-    config: Config,
-    task_name: str,
-    policy: str,
-    episodes: int,
-    seed: int,
-    jobs: int = 1,
+def evaluate_selector(
+    config: Config, task_name: str, name: str, selector, episodes: int, seed: int, jobs: int = 1
 ) -> PolicyEvaluation:
-    """Evaluate one policy on episodes 0..episodes-1 of evaluation seed ``seed``."""
-    selector = build_selector(policy, config, task_name, seed)
+    """One selector on evaluation episodes 0..episodes-1 of seed ``seed``."""
     config = effective_config(selector, config)
     jobs = max(1, min(jobs, episodes))
     if jobs == 1:
@@ -95,7 +158,7 @@ def evaluate_policy(
         rows = [row for part in parts for row in part]
     errors, success, steps, integrated = (np.array(column) for column in zip(*rows, strict=True))
     return PolicyEvaluation(
-        policy=policy,
+        policy=name,
         task=task_name,
         seed=seed,
         config=config,
@@ -106,10 +169,60 @@ def evaluate_policy(
     )
 
 
-def compare(evaluations: list[PolicyEvaluation]) -> list[dict]:
-    """Paired t-tests between every pair of policies evaluated on the same episodes."""
+def evaluate_group(
+    config: Config, task_name: str, group: PolicyGroup, episodes: int, seed: int, jobs: int = 1
+) -> GroupEvaluation:
+    members = [
+        evaluate_selector(config, task_name, name, selector, episodes, seed, jobs)
+        for name, selector in group.members
+    ]
+    return GroupEvaluation(group.label, group.learned, members)
+
+
+def evaluate(
+    config: Config, task_name: str, policy: str, episodes: int, seed: int, jobs: int = 1
+) -> GroupEvaluation:
+    """Evaluate a policy as named on the command line (heuristic name or path)."""
+    return evaluate_group(
+        config, task_name, resolve(policy, config, task_name, seed), episodes, seed, jobs
+    )
+
+
+def evaluate_policy(
+    config: Config, task_name: str, policy: str, episodes: int, seed: int, jobs: int = 1
+) -> PolicyEvaluation:
+    """A heuristic (or a single run) as one PolicyEvaluation."""
+    group = evaluate(config, task_name, policy, episodes, seed, jobs)
+    if len(group.members) != 1:
+        raise ValueError(f"{policy} has {len(group.members)} runs; use evaluate()")
+    return group.members[0]
+
+
+def compare(groups: list) -> list[dict]:
+    """Tests between every pair evaluated on the same episodes.
+
+    heuristic vs heuristic: paired t-test over episodes;
+    learned vs heuristic: one-sample t-test of the runs' means against the heuristic's mean
+        (the paper's test), plus a paired t-test of the run-averaged per-episode errors;
+    learned vs learned: Welch two-sample t-test of the runs' means.
+    """
+    groups = [
+        g if isinstance(g, GroupEvaluation) else GroupEvaluation(g.policy, False, [g])
+        for g in groups
+    ]
     out = []
-    for a, b in combinations(evaluations, 2):
-        test = paired_test(a.errors, b.errors)
-        out.append({"first": a.policy, "second": b.policy, **test.to_dict()})
+    for a, b in combinations(groups, 2):
+        row = {"first": a.label, "second": b.label}
+        if a.learned and b.learned:
+            out.append({**row, **two_sample_test(a.run_means, b.run_means).to_dict()})
+        elif a.learned or b.learned:
+            learned, other = (a, b) if a.learned else (b, a)
+            sign = 1.0 if a.learned else -1.0
+            test = one_sample_test(learned.run_means, other.mean).to_dict()
+            test["mean_difference"] *= sign
+            test["statistic"] *= sign
+            paired = paired_test(a.episode_errors, b.episode_errors).to_dict()
+            out.append({**row, **test, "paired_over_episodes": paired})
+        else:
+            out.append({**row, **paired_test(a.members[0].errors, b.members[0].errors).to_dict()})
     return out

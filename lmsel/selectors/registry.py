@@ -12,7 +12,7 @@ from lmsel.selectors.heuristics import (
     RandomSelector,
 )
 
-HEURISTICS = ("none", "all", "m-first", "equidistant", "random")
+HEURISTICS = ("none", "all", "m-first", "equidistant", "random", "information-gain")
 
 
 def build_selector(name: str, config: Config, task_name: str, seed: int):
@@ -29,6 +29,12 @@ def build_selector(name: str, config: Config, task_name: str, seed: int):
         from lmsel.selectors.calibration import expected_visible
 
         return RandomSelector(expected_visible(config, task_name, seed))
+    if name == "information-gain":
+        from lmsel.selectors.calibration import information_gain_threshold
+        from lmsel.selectors.information_gain import InformationGainSelector
+
+        threshold = information_gain_threshold(config, task_name, seed)
+        return InformationGainSelector(threshold, config.robot.max_speed, config.robot.dt)
     raise UserError(f"unknown policy {name!r} (known: {', '.join(HEURISTICS)})")
 
 

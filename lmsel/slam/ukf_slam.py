@@ -130,6 +130,20 @@ class UkfSlam:
             update_batch=f.update_batch,
         )
 
+    def copy(self) -> UkfSlam:
+        """An independent filter in the same state (for look-ahead computations)."""
+        other = object.__new__(UkfSlam)
+        other.__dict__.update(self.__dict__)
+        n = self.dim
+        other.mean = self.mean.copy()
+        other.cov = np.zeros_like(self.cov)
+        other.cov[:n, :n] = self.cov[:n, :n]
+        other.slot_ids = list(self.slot_ids)
+        other.slot_of = dict(self.slot_of)
+        other._predict_offsets = np.zeros_like(self._predict_offsets)
+        other._predict_centre = np.zeros_like(self._predict_centre)
+        return other
+
     # -- views -----------------------------------------------------------------------------
 
     @property

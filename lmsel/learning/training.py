@@ -1,0 +1,279 @@
+"""Monte-Carlo training runs (paper sec. 3.3).
+
+Every episode runs in a new random environment. The soft policy of eq. 14 picks the actions;
+at the end each decision's (state, action) is labelled with its Monte-Carlo return (eq. 6 or
+eq. 7, from :class:`lmsel.tasks.Task`) and inserted into the k-NN Q-function.
+
+Seeds. Run r of a training with seed S uses the episodes
+``SeedSequence(S).spawn(4)[TRAINING].spawn(runs)[r].spawn(episodes)[i]`` (built directly as
+``episode_seed(S, TRAINING, i, run=r)``; the test-suite checks the two agree). Evaluation
+episodes live under ``spawn(4)[EVALUATION]``: disjoint by construction. Calibration
+(N_visible, R_prior) uses ``spawn(4)[CALIBRATION]``, shared by all runs.
+
+Runs are independent processes (joblib, loky by default), so results do not depend on the
+number of workers. Each run checkpoints atomically every ``learning.checkpoint_every``
+episodes into one file, ``run-XX/checkpoint.npz``; ``resume=True`` continues from it and ends
+bit-identical to an uninterrupted run.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import sys
+import threading
+from collections import deque
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from joblib import Parallel, delayed
+
+from lmsel import __version__
+from lmsel.config import Config
+from lmsel.errors import UserError
+from lmsel.features import FeatureSpec
+from lmsel.io import atomic_write, write_json
+from lmsel.learning.knn_policy import KnnPolicy
+from lmsel.learning.policy_file import save_policy
+from lmsel.learning.qfunction import KnnQ
+from lmsel.seeding import Purpose, episode_seed
+from lmsel.selectors.calibration import expected_visible, prior_return
+from lmsel.tasks import make_task, run_episode
+
+CHECKPOINT = "checkpoint.npz"
+
+
+@dataclass(frozen=True)
+class TrainingSpec:
+    config: Config
+    task: str
+    seed: int
+    runs: int
+    out: Path
+
+    @property
+    def episodes(self) -> int:
+        return self.config.learning.episodes
+
+    def identity(self) -> dict:
+        """What a checkpoint or a finished run must match to be resumed or kept."""
+        return {"task": self.task, "seed": self.seed, "config": self.config.to_dict()}
+
+
+def run_dir(spec: TrainingSpec, run: int) -> Path:
+    return spec.out / f"run-{run:02d}"
+
+
+def calibrate(spec: TrainingSpec) -> tuple[float, float]:
+    """(N_visible, R_prior) from calibration rollouts, shared by all runs."""
+    episodes = spec.config.learning.calibration_episodes
+    n_visible = expected_visible(spec.config, spec.task, spec.seed, episodes)
+    return n_visible, prior_return(spec.config, spec.task, spec.seed, n_visible, episodes)
+
+
+def new_q(spec: TrainingSpec, r_prior: float) -> KnnQ:
+    lc = spec.config.learning
+    return KnnQ(
+        lc.features,
+        k=lc.k,
+        k_min=lc.k_min,
+        radius=lc.radius,
+        r_prior=r_prior,
+        rebuild_fraction=lc.rebuild_fraction,
+    )
+
+
+def _save_checkpoint(path: Path, q: KnnQ, errors: list[float], meta: dict) -> None:
+    arrays = q.to_arrays()
+    arrays["errors"] = np.asarray(errors, dtype=float)
+    arrays["meta"] = np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8)
+
+    def write(tmp: Path) -> None:
+        with open(tmp, "wb") as handle:
+            np.savez(handle, **arrays)
+
+    atomic_write(path, write)
+
+
+def _load_checkpoint(path: Path, spec: TrainingSpec, run: int):
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            arrays = {name: np.array(data[name]) for name in data.files}
+        meta = json.loads(bytes(arrays.pop("meta")).decode())
+    except Exception as exc:  # any unreadable checkpoint is the same problem to the user
+        raise UserError(f"{path}: unreadable checkpoint ({exc})") from None
+    if meta.get("identity") != spec.identity() or meta.get("run") != run:
+        raise UserError(f"{path}: checkpoint of a different training (config, task or seed)")
+    errors = list(arrays.pop("errors"))
+    lc = spec.config.learning
+    q = KnnQ.from_arrays(
+        arrays,
+        dim=lc.features,
+        k=lc.k,
+        k_min=lc.k_min,
+        radius=lc.radius,
+        r_prior=meta["r_prior"],
+        rebuild_fraction=lc.rebuild_fraction,
+    )
+    return q, errors, meta
+
+
+def train_run(
+    spec: TrainingSpec,
+    run: int,
+    n_visible: float,
+    r_prior: float,
+    resume: bool = False,
+    progress=None,
+) -> Path:
+    """Train run ``run`` to ``spec.episodes`` episodes; returns its policy.json."""
+    config, lc = spec.config, spec.config.learning
+    task = make_task(config, spec.task)
+    directory = run_dir(spec, run)
+    directory.mkdir(parents=True, exist_ok=True)
+    checkpoint = directory / CHECKPOINT
+    if resume and checkpoint.exists():
+        q, errors, meta = _load_checkpoint(checkpoint, spec, run)
+        n_visible, r_prior = meta["n_visible"], meta["r_prior"]
+    else:
+        q, errors = new_q(spec, r_prior), []
+    meta = {"identity": spec.identity(), "run": run, "n_visible": n_visible, "r_prior": r_prior}
+    features = FeatureSpec.for_scenario(lc.features, config, task)
+    policy = KnnPolicy(f"run-{run:02d}", q, features, n_visible, epsilon=lc.epsilon, record=True)
+    for episode in range(len(errors), spec.episodes):
+        seed = episode_seed(spec.seed, Purpose.TRAINING, episode, run=run)
+        result = run_episode(config, task, policy, seed)
+        if policy.states:
+            q.insert(np.array(policy.states), np.array(policy.actions), result.returns)
+        errors.append(result.error)
+        if progress is not None:
+            progress(run, result.error)
+        if (episode + 1) % lc.checkpoint_every == 0 and episode + 1 < spec.episodes:
+            _save_checkpoint(checkpoint, q, errors, meta)
+    manifest = {
+        "task": spec.task,
+        "seed": spec.seed,
+        "run": run,
+        "episodes": spec.episodes,
+        "epsilon": lc.epsilon,
+        "n_visible": n_visible,
+        "training_error_last_100": float(np.mean(errors[-100:])),
+        "training_config": config.to_dict(),
+    }
+    path = save_policy(directory, q, features, manifest)
+    _save_errors(directory, errors)
+    checkpoint.unlink(missing_ok=True)
+    return path
+
+
+def _save_errors(directory: Path, errors: list[float]) -> None:
+    buffer = io.BytesIO()
+    np.save(buffer, np.asarray(errors, dtype=float), allow_pickle=False)
+    atomic_write(directory / "training_errors.npy", lambda tmp: tmp.write_bytes(buffer.getvalue()))
+
+
+class _QueueProgress:
+    """Picklable progress callback for worker processes."""
+
+    def __init__(self, queue):
+        self.queue = queue
+
+    def __call__(self, run: int, error: float) -> None:
+        self.queue.put((run, error))
+
+
+def train(
+    spec: TrainingSpec, jobs: int = 1, resume: bool = False, quiet: bool = False
+) -> list[Path]:
+    """Train ``spec.runs`` independent runs; returns their policy.json paths in run order."""
+    from tqdm import tqdm
+
+    spec.out.mkdir(parents=True, exist_ok=True)
+    invocation = spec.out / "training.json"
+    record = {
+        "format": "lmsel-training",
+        "lmsel_version": __version__,
+        "runs": spec.runs,
+        "episodes": spec.episodes,
+        **spec.identity(),
+    }
+    if invocation.exists():
+        previous = json.loads(invocation.read_text())
+        same = {k: previous.get(k) for k in ("task", "seed", "config")} == spec.identity()
+        if not resume:
+            raise UserError(
+                f"{spec.out}: already holds a training; pass --resume to continue it "
+                "or choose another --out"
+            )
+        if not same:
+            raise UserError(f"{spec.out}: holds a training with another config, task or seed")
+    write_json(invocation, record)
+    n_visible, r_prior = calibrate(spec)
+    todo = [r for r in range(spec.runs) if not (resume and _finished(spec, r))]
+    bar = tqdm(
+        total=len(todo) * spec.episodes,
+        unit="ep",
+        desc=f"train {spec.task}",
+        disable=quiet or not sys.stderr.isatty(),
+        smoothing=0.05,
+    )
+    recent: deque[float] = deque(maxlen=100)
+
+    def advance(run: int, error: float) -> None:
+        recent.append(error)
+        bar.update(1)
+        bar.set_postfix(mean_error=f"{np.mean(recent):.3f} m", refresh=False)
+
+    try:
+        if jobs <= 1 or len(todo) <= 1:
+            for r in todo:
+                train_run(spec, r, n_visible, r_prior, resume, advance if not bar.disable else None)
+        else:
+            _train_parallel(spec, todo, jobs, n_visible, r_prior, resume, bar, advance)
+    finally:
+        bar.close()
+    return [run_dir(spec, r) / "policy.json" for r in range(spec.runs)]
+
+
+def _finished(spec: TrainingSpec, run: int) -> bool:
+    path = run_dir(spec, run) / "policy.json"
+    if not path.exists():
+        return False
+    manifest = json.loads(path.read_text())
+    return (
+        manifest.get("episodes") == spec.episodes
+        and {
+            "task": manifest.get("task"),
+            "seed": manifest.get("seed"),
+            "config": manifest.get("training_config"),
+        }
+        == spec.identity()
+    )
+
+
+def _train_parallel(spec, todo, jobs, n_visible, r_prior, resume, bar, advance) -> None:
+    if bar.disable:
+        Parallel(n_jobs=jobs, backend="loky")(
+            delayed(train_run)(spec, r, n_visible, r_prior, resume) for r in todo
+        )
+        return
+    import multiprocessing
+
+    with multiprocessing.Manager() as manager:
+        queue = manager.Queue()
+
+        def consume() -> None:
+            while (message := queue.get()) is not None:
+                advance(*message)
+
+        reader = threading.Thread(target=consume, daemon=True)
+        reader.start()
+        try:
+            Parallel(n_jobs=jobs, backend="loky")(
+                delayed(train_run)(spec, r, n_visible, r_prior, resume, _QueueProgress(queue))
+                for r in todo
+            )
+        finally:
+            queue.put(None)
+            reader.join()
