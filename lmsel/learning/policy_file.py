@@ -27,7 +27,7 @@ from lmsel.learning.qfunction import KnnQ
 
 FORMAT = "lmsel-knn-policy"
 FORMAT_VERSION = 1
-ARRAYS = ("points_reject", "returns_reject", "points_accept", "returns_accept", "static_counts")
+ARRAYS = ("points", "actions", "returns", "static_count")
 
 
 class PolicyFileError(UserError):
@@ -67,6 +67,8 @@ def save_policy(run_dir: Path, q: KnnQ, features: FeatureSpec, manifest: dict) -
         "r_prior": q.r_prior,
         "rebuild_fraction": q.rebuild_fraction,
         "points": {"reject": q.size(0), "accept": q.size(1)},
+        "arrays_layout": "points (n, d), actions (n,) 0/1, returns (n,), static_count: "
+        "insertion order; the first static_count points form the kd-tree",
         **manifest,
         "arrays": {"file": npz.name, "sha256": sha256_of(npz)},
     }
@@ -153,20 +155,18 @@ def load_policy(path: str | Path) -> LoadedPolicy:
         _fail(npz, f"missing array {exc}")
     except (zipfile.BadZipFile, ValueError, OSError, EOFError) as exc:
         _fail(npz, f"not a readable .npz ({exc})")
-    for action in ("reject", "accept"):
-        points, returns = arrays[f"points_{action}"], arrays[f"returns_{action}"]
-        if points.ndim != 2 or points.shape[1] != count:
-            _fail(npz, f"points_{action} has shape {points.shape}, expected (n, {count})")
-        if returns.shape != (points.shape[0],):
-            _fail(npz, f"returns_{action} has shape {returns.shape}, expected ({points.shape[0]},)")
-        if not (np.isfinite(points).all() and np.isfinite(returns).all()):
-            _fail(npz, f"points_{action} or returns_{action} holds NaN or Inf")
-    static = arrays["static_counts"]
-    sizes = (len(arrays["returns_reject"]), len(arrays["returns_accept"]))
-    if static.shape != (2,) or not all(
-        0 <= int(s) <= n for s, n in zip(static, sizes, strict=True)
-    ):
-        _fail(npz, "static_counts is inconsistent with the arrays")
+    points, actions, returns = arrays["points"], arrays["actions"], arrays["returns"]
+    if points.ndim != 2 or points.shape[1] != count:
+        _fail(npz, f"points has shape {points.shape}, expected (n, {count})")
+    n = points.shape[0]
+    if returns.shape != (n,) or actions.shape != (n,):
+        _fail(npz, f"returns {returns.shape} and actions {actions.shape} must both be ({n},)")
+    if not (np.isfinite(points).all() and np.isfinite(returns).all()):
+        _fail(npz, "points or returns hold NaN or Inf")
+    if not np.isin(actions, (0, 1)).all():
+        _fail(npz, "actions must be 0 (reject) or 1 (accept)")
+    if arrays["static_count"].shape != () or not 0 <= int(arrays["static_count"]) <= n:
+        _fail(npz, "static_count is inconsistent with the arrays")
     q = KnnQ.from_arrays(
         arrays,
         dim=count,

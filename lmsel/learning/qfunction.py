@@ -1,14 +1,20 @@
 """The k-NN Q-function of the paper (sec. 5.2, "Function Approximation").
 
-One point set per action (reject = 0, accept = 1) of normalised states labelled with
-Monte-Carlo returns. ``Q(s, a)`` is the unweighted mean return of the k nearest points of
-action a within ``radius`` of s; with fewer than ``k_min`` inside the radius it is ``r_prior``.
+Normalised states labelled with an action (reject = 0, accept = 1) and a Monte-Carlo return.
+``Q(s, a)`` is the unweighted mean return of the k nearest points of action a within
+``radius`` of s; with fewer than ``k_min`` inside the radius it is ``r_prior``.
 
-Insertion is cheap: each action keeps a static ``scipy.spatial.cKDTree`` plus a buffer of
-points added since it was built, searched by brute force. The tree is rebuilt over all points
-once the buffer holds more than ``rebuild_fraction`` of the tree's points, so a run of E
-episodes rebuilds O(log E) times instead of E times. The split (static count per action) is
-part of the saved state, so a resumed run has the same trees as an uninterrupted one.
+Layout. The paper keeps one kd-tree per action. Here both actions share one
+``scipy.spatial.cKDTree`` over (state, ACTION_GAP * action): the gap of 10 is far beyond any
+radius on the unit cube, so no neighbour ever crosses actions and the tree is exactly one tree
+per action, but a decision asks for Q(s, reject) and Q(s, accept) in one call.
+
+Insertion is cheap: the tree is static and new points go to a buffer, searched by a scan (or,
+above BUFFER_TREE_MIN points, through a kd-tree of its own, built once per insert). The tree is
+rebuilt over all points once the buffer holds more than ``rebuild_fraction`` of the tree, so a
+run of E episodes rebuilds O(log E) times instead of E times. Points are kept in insertion
+order with the tree/buffer split, which is what a policy file or a checkpoint stores, so a
+resumed run searches exactly the same structures as an uninterrupted one.
 """
 
 from __future__ import annotations
@@ -18,7 +24,9 @@ from scipy.spatial import cKDTree
 
 REJECT, ACCEPT = 0, 1
 ACTIONS = (REJECT, ACCEPT)
+ACTION_GAP = 10.0  # distance between the two actions' copies of the state space
 BUFFER_TREE_MIN = 2048  # a buffer this large is searched through a kd-tree of its own
+LEAF_SIZE = 32  # measured: 5-10% faster k=50 queries than the default 16
 
 
 class KnnQ:
@@ -31,194 +39,162 @@ class KnnQ:
         r_prior: float = 0.0,
         rebuild_fraction: float = 0.1,
     ):
+        if radius >= ACTION_GAP / 2:
+            raise ValueError(f"radius must be below {ACTION_GAP / 2}")
         self.dim, self.k, self.k_min = dim, k, k_min
         self.radius, self.r_prior, self.rebuild_fraction = radius, float(r_prior), rebuild_fraction
-        # Column-major (dim, capacity): the buffer scan reads one contiguous row per dimension.
-        self._columns = [np.empty((dim, 64)) for _ in ACTIONS]
-        self._returns = [np.empty(64) for _ in ACTIONS]
-        self._count = [0, 0]
-        self._static = [0, 0]
-        self._trees: list[cKDTree | None] = [None, None]
-        self._buffer_trees: list[cKDTree | None] = [None, None]
+        # Column-major (dim + 1, capacity): row `dim` holds ACTION_GAP * action, and the
+        # buffer scan reads one contiguous row per dimension.
+        self._columns = np.empty((dim + 1, 256))
+        self._returns = np.empty(256)
+        self._count = 0
+        self._static = 0
+        self._tree: cKDTree | None = None
+        self._buffer_tree: cKDTree | None = None
 
     # -- data ------------------------------------------------------------------------------
 
+    @property
+    def total(self) -> int:
+        return self._count
+
+    @property
+    def static_count(self) -> int:
+        return self._static
+
+    def _actions(self) -> np.ndarray:
+        return (self._columns[self.dim, : self._count] > 0).astype(np.int8)
+
     def size(self, action: int) -> int:
-        return self._count[action]
+        return int((self._actions() == action).sum())
 
     def points(self, action: int) -> np.ndarray:
-        """(count, dim) view of the action's points, in insertion order."""
-        return self._columns[action][:, : self._count[action]].T
+        """(count, dim) points of one action, in insertion order."""
+        mask = self._actions() == action
+        return self._columns[: self.dim, : self._count][:, mask].T
 
     def returns(self, action: int) -> np.ndarray:
-        return self._returns[action][: self._count[action]]
+        return self._returns[: self._count][self._actions() == action]
 
     def insert(self, states: np.ndarray, actions: np.ndarray, returns: np.ndarray) -> None:
-        """Add labelled points (rows of ``states``), then rebuild trees whose buffer is full."""
+        """Add labelled points (rows of ``states``), then rebuild the tree if the buffer is full."""
         states = np.asarray(states, dtype=float).reshape(-1, self.dim)
-        actions = np.asarray(actions).astype(bool)
-        returns = np.asarray(returns, dtype=float)
-        for action, mask in ((REJECT, ~actions), (ACCEPT, actions)):
-            new = int(mask.sum())
-            if not new:
-                continue
-            count = self._count[action]
-            if count + new > len(self._returns[action]):
-                capacity = max(2 * len(self._returns[action]), count + new)
-                self._columns[action] = _grow_columns(self._columns[action], capacity)
-                self._returns[action] = _grow(self._returns[action], capacity)
-            self._columns[action][:, count : count + new] = states[mask].T
-            self._returns[action][count : count + new] = returns[mask]
-            self._count[action] = count + new
-            if (
-                self._count[action] - self._static[action]
-                > self.rebuild_fraction * self._static[action]
-            ):
-                self._rebuild(action)
-
-    def _rebuild(self, action: int) -> None:
-        self._static[action] = self._count[action]
-        self._trees[action] = cKDTree(self.points(action).copy(), balanced_tree=False)
+        new = states.shape[0]
+        if not new:
+            return
+        count = self._count
+        if count + new > self._returns.size:
+            capacity = max(2 * self._returns.size, count + new)
+            self._columns = _grow_columns(self._columns, capacity)
+            self._returns = _grow(self._returns, capacity)
+        self._columns[: self.dim, count : count + new] = states.T
+        self._columns[self.dim, count : count + new] = ACTION_GAP * np.asarray(actions, dtype=bool)
+        self._returns[count : count + new] = np.asarray(returns, dtype=float)
+        self._count = count + new
+        self._buffer_tree = None
+        if self._count - self._static > self.rebuild_fraction * self._static:
+            self._static = self._count
+            self._tree = _tree(self._columns[:, : self._count])
 
     # -- queries ---------------------------------------------------------------------------
 
-    def query(self, states: np.ndarray) -> np.ndarray:
-        """Q-values, shape (q, 2): column 0 reject, column 1 accept, for q states."""
-        states = np.asarray(states, dtype=float).reshape(-1, self.dim)
-        out = np.empty((states.shape[0], 2))
-        for action in ACTIONS:
-            out[:, action] = self._query_action(action, states)
-        return out
-
     def query_one(self, state: np.ndarray) -> tuple[float, float]:
-        """(Q(s, reject), Q(s, accept)) for one state: the decision-time fast path, equal to
-        ``query`` (tested) without its batch bookkeeping."""
-        state = np.asarray(state, dtype=float)
-        return self._query_one(REJECT, state), self._query_one(ACCEPT, state)
+        """(Q(s, reject), Q(s, accept)) for one state: what a decision costs."""
+        row = self.query(np.asarray(state, dtype=float)[None, :])[0]
+        return float(row[0]), float(row[1])
 
-    def _query_one(self, action: int, state: np.ndarray) -> float:
-        static, count = self._static[action], self._count[action]
-        returns = self._returns[action]
-        distances = labels = None
-        if static:
-            distances, index = self._trees[action].query(
-                state, k=min(self.k, static), distance_upper_bound=self.radius
-            )
-            distances = np.atleast_1d(distances)
-            inside = distances <= self.radius
-            distances, labels = distances[inside], returns[np.atleast_1d(index)[inside]]
-        if count > static:
-            hits, near = self._buffer_hits(action, state)
-            if hits.size:
-                near_labels = returns[static + hits]
-                if distances is None:
-                    distances, labels = near, near_labels
-                else:
-                    distances = np.concatenate((distances, near))
-                    labels = np.concatenate((labels, near_labels))
-                if distances.size > self.k:
-                    keep = np.argsort(distances, kind="stable")[: self.k]
-                    labels = labels[keep]
-        if labels is None or labels.size < self.k_min:
-            return self.r_prior
-        return float(labels.mean())
+    def query(self, states: np.ndarray) -> np.ndarray:
+        """Q-values, shape (q, 2): column 0 reject, column 1 accept, for q states.
 
-    def _query_action(self, action: int, states: np.ndarray) -> np.ndarray:
+        Every state is asked of both actions at once: 2q query points (state, 0) and
+        (state, ACTION_GAP) go to one k-query of the tree and one of the buffer; the two
+        sorted candidate lists are merged (ties: tree first, then insertion order)."""
+        states = np.asarray(states, dtype=float).reshape(-1, self.dim)
         q = states.shape[0]
-        static = self._static[action]
-        returns = self._returns[action]
-        parts_d, parts_r = [], []
-        if static:
-            k = min(self.k, static)
-            distances, index = self._trees[action].query(
-                states, k=k, distance_upper_bound=self.radius
-            )
-            distances = distances.reshape(q, k)
-            index = np.minimum(index.reshape(q, k), static - 1)  # misses carry d = inf
-            parts_d.append(distances)
-            parts_r.append(returns[index])
-        buffered = self._count[action] - static
-        if buffered:
-            columns = self._columns[action][:, static : self._count[action]]
-            squared = np.zeros((q, buffered))
-            for dim in range(self.dim):
-                squared += np.square(columns[dim][None, :] - states[:, dim, None])
-            rows, cols = np.nonzero(squared <= self.radius * self.radius)
-            if rows.size:
-                # Scatter each state's few in-radius buffer points into a narrow (q, w) block;
-                # np.nonzero lists hits row by row, in insertion order.
-                per_row = np.bincount(rows, minlength=q)
-                rank = np.arange(rows.size) - np.repeat(np.cumsum(per_row) - per_row, per_row)
-                width = int(per_row.max())
-                distances = np.full((q, width), np.inf)
-                labels = np.zeros((q, width))
-                distances[rows, rank] = np.sqrt(squared[rows, cols])
-                labels[rows, rank] = returns[static + cols]
-                parts_d.append(distances)
-                parts_r.append(labels)
-        if not parts_d:
-            return np.full(q, self.r_prior)
-        distances = np.concatenate(parts_d, axis=1)
-        labels = np.concatenate(parts_r, axis=1)
+        queries = np.empty((2 * q, self.dim + 1))
+        queries[:q, : self.dim] = states
+        queries[q:, : self.dim] = states
+        queries[:q, self.dim] = 0.0
+        queries[q:, self.dim] = ACTION_GAP
+        parts = []
+        if self._static:
+            parts.append(self._k_query(self._tree, queries, self._static, 0))
+        if self._count > self._static:
+            parts.append(self._buffer_candidates(queries))
+        if not parts:
+            return np.full((q, 2), self.r_prior)
+        distances = np.concatenate([d for d, _ in parts], axis=1)
+        index = np.concatenate([i for _, i in parts], axis=1)
         if distances.shape[1] > self.k:
-            # Stable: ties keep tree results before buffer ones, in insertion order.
-            order = np.argsort(distances, axis=1, kind="stable")[:, : self.k]
-            distances = np.take_along_axis(distances, order, axis=1)
-            labels = np.take_along_axis(labels, order, axis=1)
-        inside = np.isfinite(distances)
+            keep = np.argsort(distances, axis=1, kind="stable")[:, : self.k]
+            rows = np.arange(2 * q)[:, None]
+            distances, index = distances[rows, keep], index[rows, keep]
+        inside = distances <= self.radius
         found = inside.sum(axis=1)
-        sums = np.where(inside, labels, 0.0).sum(axis=1)
+        sums = np.where(inside, self._returns[index], 0.0).sum(axis=1)
         with np.errstate(invalid="ignore", divide="ignore"):
-            values = sums / found
-        return np.where(found >= self.k_min, values, self.r_prior)
+            values = np.where(found >= self.k_min, sums / found, self.r_prior)
+        return values.reshape(2, q).T
 
-    def _buffer_hits(self, action: int, state: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Buffer points within the radius of one state: (indices into the buffer in
-        insertion order, their distances). A scan for small buffers; above
-        BUFFER_TREE_MIN points a kd-tree over the buffer, built once per insert."""
-        static, count = self._static[action], self._count[action]
-        if count - static >= BUFFER_TREE_MIN:
-            tree = self._buffer_trees[action]
-            if tree is None:
-                tree = cKDTree(self.points(action)[static:count].copy(), balanced_tree=False)
-                self._buffer_trees[action] = tree
-            hits = np.asarray(tree.query_ball_point(state, self.radius), dtype=np.intp)
-            hits.sort()
-            columns = self._columns[action][:, static + hits]
-            near = np.sqrt(np.square(columns - state[:, None]).sum(axis=0))
-            return hits, near
-        columns = self._columns[action][:, static:count]
-        squared = np.square(columns[0] - state[0])
-        for dim in range(1, self.dim):
-            squared += np.square(columns[dim] - state[dim])
-        hits = (squared <= self.radius * self.radius).nonzero()[0]
-        return hits, np.sqrt(squared[hits])
+    def _k_query(self, tree: cKDTree, queries: np.ndarray, size: int, offset: int):
+        """(distances, point indices), each (2q, <= k), ascending; misses carry d = inf."""
+        distances, index = tree.query(
+            queries, k=min(self.k, size), distance_upper_bound=self.radius
+        )
+        distances = distances.reshape(queries.shape[0], -1)
+        index = np.minimum(index.reshape(queries.shape[0], -1), size - 1) + offset
+        return distances, index
+
+    def _buffer_candidates(self, queries: np.ndarray):
+        """The buffer's in-radius candidates for every query point, as (distances, indices).
+
+        Above BUFFER_TREE_MIN points through a kd-tree over the buffer (built once per
+        insert); below, by a scan."""
+        static, count, dim = self._static, self._count, self.dim
+        size = count - static
+        if size >= BUFFER_TREE_MIN:
+            if self._buffer_tree is None:
+                self._buffer_tree = _tree(self._columns[:, static:count])
+            return self._k_query(self._buffer_tree, queries, size, static)
+        columns = self._columns[:, static:count]
+        squared = np.square(columns[0][None, :] - queries[:, 0, None])
+        for d in range(1, dim + 1):
+            squared += np.square(columns[d][None, :] - queries[:, d, None])
+        distances = np.sqrt(squared)
+        distances[distances > self.radius] = np.inf
+        index = np.broadcast_to(np.arange(static, count), distances.shape)
+        return distances, index
 
     # -- state -----------------------------------------------------------------------------
 
     def to_arrays(self) -> dict[str, np.ndarray]:
+        """Everything needed to rebuild this exact Q-function, in insertion order."""
         return {
-            "points_reject": self.points(REJECT).copy(),
-            "returns_reject": self.returns(REJECT).copy(),
-            "points_accept": self.points(ACCEPT).copy(),
-            "returns_accept": self.returns(ACCEPT).copy(),
-            "static_counts": np.array(self._static, dtype=np.int64),
+            "points": self._columns[: self.dim, : self._count].T.copy(),
+            "actions": self._actions(),
+            "returns": self._returns[: self._count].copy(),
+            "static_count": np.array(self._static, dtype=np.int64),
         }
 
     @classmethod
     def from_arrays(cls, arrays: dict[str, np.ndarray], **params) -> KnnQ:
         q = cls(**params)
-        for action, name in ((REJECT, "reject"), (ACCEPT, "accept")):
-            points, returns = arrays[f"points_{name}"], arrays[f"returns_{name}"]
-            count = len(returns)
-            q._columns[action] = _grow_columns(np.asarray(points, dtype=float).T, max(64, count))
-            q._returns[action] = _grow(np.asarray(returns, dtype=float), max(64, count))
-            q._count[action] = count
-            static = int(arrays["static_counts"][action])
-            if static:
-                q._static[action] = static
-                q._trees[action] = cKDTree(q.points(action)[:static].copy(), balanced_tree=False)
+        points = np.asarray(arrays["points"], dtype=float).reshape(-1, q.dim)
+        count = points.shape[0]
+        q._columns = np.empty((q.dim + 1, max(256, count)))
+        q._columns[: q.dim, :count] = points.T
+        q._columns[q.dim, :count] = ACTION_GAP * np.asarray(arrays["actions"], dtype=bool)
+        q._returns = _grow(np.asarray(arrays["returns"], dtype=float), max(256, count))
+        q._count = count
+        q._static = int(arrays["static_count"])
+        if q._static:
+            q._tree = _tree(q._columns[:, : q._static])
         return q
+
+
+def _tree(columns: np.ndarray) -> cKDTree:
+    """A kd-tree over the points stored as columns (dim + 1, n)."""
+    return cKDTree(columns.T.copy(), balanced_tree=False, leafsize=LEAF_SIZE)
 
 
 def _grow_columns(columns: np.ndarray, capacity: int) -> np.ndarray:

@@ -57,8 +57,11 @@ class TrainingSpec:
         return self.config.learning.episodes
 
     def identity(self) -> dict:
-        """What a checkpoint or a finished run must match to be resumed or kept."""
-        return {"task": self.task, "seed": self.seed, "config": self.config.to_dict()}
+        """What a checkpoint or a finished run must match to be resumed or kept, in its JSON
+        form (tuples become lists), so that it compares equal to what was saved."""
+        return json.loads(
+            json.dumps({"task": self.task, "seed": self.seed, "config": self.config.to_dict()})
+        )
 
 
 def run_dir(spec: TrainingSpec, run: int) -> Path:
