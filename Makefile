@@ -5,7 +5,8 @@ PY := $(VENV)/bin/python
 LMSEL := $(VENV)/bin/lmsel
 JOBS ?= 2
 
-.PHONY: install test lint format run baselines bench bench-episode bench-update clean
+.PHONY: install test lint format run baselines claims bench bench-episode bench-update \
+	bench-qfunction bench-training clean
 
 install:  ## create the virtual environment and install lmsel with its dev tools
 	$(PYTHON) -m venv $(VENV)
@@ -33,13 +34,23 @@ baselines:  ## the README's baseline tables: 1000 episodes per task, N=50, M=10
 		--landmarks 50 --capacity 10 --episodes 1000 --seed 0 --jobs $(JOBS) \
 		--out results/baselines-round-trip.json
 
-bench: bench-episode bench-update
+claims:  ## the paper's claims C1-C3: 3 x 10 runs x 1000 episodes, 1000 test episodes (~13 min)
+	$(PY) -m lmsel.evaluation.claims --out results/claims --runs 10 --episodes 1000 \
+		--test-episodes 1000 --seed 0 --jobs $(JOBS)
+
+bench: bench-episode bench-update bench-qfunction bench-training
 
 bench-episode:  ## median wall time of one single-goal episode, one core
 	$(PY) benchmarks/bench_episode.py
 
 bench-update:  ## observation-update cost against capacity, and filterpy's full-state UKF
 	$(PY) benchmarks/bench_update.py
+
+bench-qfunction:  ## Q-function query time at 100k points per action
+	$(PY) benchmarks/bench_qfunction.py
+
+bench-training:  ## training episodes/s per core and the learning overhead
+	$(PY) benchmarks/bench_training.py --episodes 1000
 
 clean:
 	rm -rf build dist *.egg-info .pytest_cache .ruff_cache

@@ -66,6 +66,16 @@ def _add_scenario(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=_seed, default=0, help="root seed (default 0)")
 
 
+def _add_jobs(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--jobs",
+        type=_positive_int,
+        default=1,
+        metavar="J",
+        help="worker processes; results do not depend on it",
+    )
+
+
 def cmd_evaluate(args) -> int:
     from lmsel.evaluation.evaluate import compare, evaluate
     from lmsel.io import write_json
@@ -210,13 +220,7 @@ def build_parser() -> argparse.ArgumentParser:
         "repeat or comma-separate for a paired comparison",
     )
     ev.add_argument("--episodes", type=_positive_int, default=100, metavar="E")
-    ev.add_argument(
-        "--jobs",
-        type=_positive_int,
-        default=1,
-        metavar="J",
-        help="worker processes; results do not depend on it",
-    )
+    _add_jobs(ev)
     ev.add_argument("--json", action="store_true", help="print one JSON object")
     ev.add_argument("--out", metavar="FILE.json", help="also write the JSON to this file")
     ev.set_defaults(func=cmd_evaluate)
@@ -227,13 +231,7 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--episodes", type=_positive_int, help="episodes per run (default 1000)")
     tr.add_argument("--runs", type=_positive_int, default=10, help="independent runs (default 10)")
     tr.add_argument("--out", required=True, metavar="DIR", help="training directory")
-    tr.add_argument(
-        "--jobs",
-        type=_positive_int,
-        default=1,
-        metavar="J",
-        help="worker processes; results do not depend on it",
-    )
+    _add_jobs(tr)
     tr.add_argument(
         "--checkpoint-every",
         type=_positive_int,

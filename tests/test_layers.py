@@ -17,6 +17,7 @@ LAYERS = {
     "lmsel.features": 4,
     "lmsel.selectors": 4,
     "lmsel.learning": 5,
+    "lmsel.compression": 5,
     "lmsel.evaluation": 6,
     "lmsel.cli": 7,
     "lmsel.__main__": 7,

@@ -126,15 +126,11 @@ def test_training_refuses_to_overwrite_and_resumes_finished_runs(tmp_path):
     assert path.read_bytes() == before
 
 
-def test_a_run_killed_with_sigkill_resumes_bit_identically(tmp_path):
-    config = small_config(**{"learning.episodes": 60, "learning.checkpoint_every": 5})
-    reference = tmp_path / "reference"
-    train(TrainingSpec(config, "single-goal", 7, 1, reference), quiet=True)
-
+def train_command(tmp_path, config, out, *extra):
+    """The CLI command that trains one run of ``config`` into ``out``."""
     toml = tmp_path / "c.toml"
     toml.write_text(to_toml(config))
-    killed = tmp_path / "killed"
-    command = [
+    return [
         sys.executable,
         "-m",
         "lmsel",
@@ -143,12 +139,25 @@ def test_a_run_killed_with_sigkill_resumes_bit_identically(tmp_path):
         str(toml),
         "--runs",
         "1",
-        "--seed",
-        "7",
         "--out",
-        str(killed),
-        "--quiet",
+        str(out),
+        *extra,
     ]
+
+
+def _train_command(tmp_path, *extra):
+    return train_command(
+        tmp_path, small_config(**{"learning.episodes": 8}), tmp_path / "out", *extra
+    )
+
+
+def test_a_run_killed_with_sigkill_resumes_bit_identically(tmp_path):
+    config = small_config(**{"learning.episodes": 60, "learning.checkpoint_every": 5})
+    reference = tmp_path / "reference"
+    train(TrainingSpec(config, "single-goal", 7, 1, reference), quiet=True)
+
+    killed = tmp_path / "killed"
+    command = train_command(tmp_path, config, killed, "--seed", "7", "--quiet")
     process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     checkpoint = killed / "run-00" / "checkpoint.npz"
     deadline = time.monotonic() + 120
@@ -187,24 +196,6 @@ def test_checkpoint_of_another_training_is_refused(tmp_path):
     _save_checkpoint(tmp_path / "run-00" / "checkpoint.npz", KnnQ(4), [1.0], meta)
     with pytest.raises(UserError, match="checkpoint of a different training"):
         train(spec, resume=True, quiet=True)
-
-
-def _train_command(tmp_path, *extra):
-    toml = tmp_path / "c.toml"
-    toml.write_text(to_toml(small_config(**{"learning.episodes": 8})))
-    return [
-        sys.executable,
-        "-m",
-        "lmsel",
-        "train",
-        "--config",
-        str(toml),
-        "--runs",
-        "1",
-        "--out",
-        str(tmp_path / "out"),
-        *extra,
-    ]
 
 
 def test_progress_is_quiet_when_stderr_is_not_a_terminal(tmp_path):

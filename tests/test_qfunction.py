@@ -9,9 +9,12 @@ def brute_force(q: KnnQ, action: int, state: np.ndarray) -> float:
     if not len(points):
         return q.r_prior
     distances = np.sqrt(((points - state) ** 2).sum(axis=1))
-    order = np.argsort(distances, kind="stable")[: q.k]
-    order = order[distances[order] <= q.radius]
-    return float(returns[order].mean()) if len(order) >= q.k_min else q.r_prior
+    inside = np.sort(distances[distances <= q.radius])
+    if inside.size > q.k:  # the k nearest, and every point tied with the k-th
+        chosen = distances <= inside[q.k - 1]
+    else:
+        chosen = distances <= q.radius
+    return float(returns[chosen].mean()) if chosen.sum() >= q.k_min else q.r_prior
 
 
 def check_against_brute_force(q: KnnQ, rng, queries: int = 40) -> None:
@@ -74,3 +77,26 @@ def test_rebuilds_are_rare_and_the_state_round_trips():
     states = rng.random((50, 3))
     assert np.array_equal(q.query(states), restored.query(states))
     assert restored.static_count == q.static_count and restored.total == q.total
+
+
+def test_ties_are_averaged_whatever_the_insertion_order():
+    """Many exact duplicates (as in the 2-D feature set): the k-th nearest is tied with far
+    more than k points; the value must be their mean, whatever order they were stored in."""
+    rng = np.random.default_rng(5)
+    grid = rng.integers(0, 4, size=(3000, 2)) / 4.0  # 16 distinct states, ~190 copies each
+    actions = rng.random(3000) < 0.5
+    returns = rng.normal(size=3000)
+    states = rng.random((30, 2)) * 0.8
+    answers = []
+    for permutation in (np.arange(3000), rng.permutation(3000), rng.permutation(3000)):
+        q = KnnQ(2, k=50, k_min=10, radius=0.3, r_prior=0.0)
+        for chunk in np.array_split(permutation, 7):  # tree plus buffer
+            q.insert(grid[chunk], actions[chunk], returns[chunk])
+        answers.append(q.query(states))
+        for state in states[:10]:
+            for action in (REJECT, ACCEPT):
+                assert q.query_one(state)[action] == pytest.approx(
+                    brute_force(q, action, state), rel=1e-9, abs=1e-12
+                )
+    np.testing.assert_allclose(answers[0], answers[1], rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(answers[0], answers[2], rtol=1e-12, atol=1e-12)

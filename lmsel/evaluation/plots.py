@@ -82,3 +82,71 @@ def plot_episode(
     atomic_write(path, lambda tmp: fig.savefig(tmp, format="png", dpi=110, metadata=text))
     plt.close(fig)
     return path
+
+
+def plot_projections(panels: list[tuple[str, np.ndarray, np.ndarray]], names, path, title: str):
+    """Fig. 6/8 style: logged (state, action) pairs projected onto feature dimensions 1-2 and
+    3-4, one row per policy. ``panels`` holds (label, states (n, d), actions (n,) bool)."""
+    pairs = [(0, 1), (2, 3)] if len(names) >= 4 else [(0, 1)]
+    fig, axes = plt.subplots(
+        len(panels),
+        len(pairs),
+        figsize=(5.2 * len(pairs), 4.4 * len(panels)),
+        squeeze=False,
+        constrained_layout=True,
+    )
+    for row, (label, states, actions) in enumerate(panels):
+        for col, (i, j) in enumerate(pairs):
+            ax = axes[row, col]
+            for accept, color, text in (
+                (False, "tab:red", "reject"),
+                (True, "tab:green", "accept"),
+            ):
+                chosen = states[actions == accept]
+                ax.scatter(
+                    chosen[:, i],
+                    chosen[:, j],
+                    s=3,
+                    alpha=0.25,
+                    color=color,
+                    label=f"{text} ({len(chosen)})",
+                    rasterized=True,
+                )
+            ax.set_xlim(-0.02, 1.02)
+            ax.set_ylim(-0.02, 1.02)
+            ax.set_xlabel(f"{names[i]} (normalised)")
+            ax.set_ylabel(f"{names[j]} (normalised)")
+            ax.set_title(f"{label}: dimensions {i + 1}-{j + 1}")
+            ax.legend(loc="upper right", markerscale=4, fontsize=8)
+    fig.suptitle(title)
+    path = Path(path)
+    atomic_write(path, lambda tmp: fig.savefig(tmp, format="png", dpi=100))
+    plt.close(fig)
+    return path
+
+
+def plot_comparison(
+    groups: dict[str, list[tuple[str, float, tuple[float, float]]]], path, title: str
+):
+    """Fig. 7 style: per panel (task), policies as the mean error over runs with 95% CIs.
+    ``groups`` maps a panel title to [(policy label, mean, (low, high)), ...]."""
+    fig, axes = plt.subplots(
+        len(groups), 1, figsize=(6.5, 2.6 * len(groups)), squeeze=False, constrained_layout=True
+    )
+    for ax, (panel, rows) in zip(axes[:, 0], groups.items(), strict=True):
+        labels = [r[0] for r in rows]
+        means = np.array([r[1] for r in rows])
+        low = means - np.array([r[2][0] for r in rows])
+        high = np.array([r[2][1] for r in rows]) - means
+        y = np.arange(len(rows))
+        ax.barh(y, means, xerr=[low, high], color="0.75", edgecolor="black", capsize=5)
+        ax.set_yticks(y, labels)
+        ax.invert_yaxis()
+        ax.set_xlabel("mean error [m] (mean over runs, 95% CI)")
+        ax.set_title(panel)
+        ax.set_xlim(0, max(means + high) * 1.15)
+    fig.suptitle(title)
+    path = Path(path)
+    atomic_write(path, lambda tmp: fig.savefig(tmp, format="png", dpi=110))
+    plt.close(fig)
+    return path

@@ -2,7 +2,10 @@
 
 Normalised states labelled with an action (reject = 0, accept = 1) and a Monte-Carlo return.
 ``Q(s, a)`` is the unweighted mean return of the k nearest points of action a within
-``radius`` of s; with fewer than ``k_min`` inside the radius it is ``r_prior``.
+``radius`` of s; with fewer than ``k_min`` inside the radius it is ``r_prior``. Where several
+points tie with the k-th nearest (exact duplicates are common: every first sighting of one
+step shares its 2-D state), all of them are averaged, so the value never depends on the order
+in which a kd-tree happens to return equidistant points.
 
 Layout. The paper keeps one kd-tree per action. Here both actions share one
 ``scipy.spatial.cKDTree`` over (state, ACTION_GAP * action): the gap of 10 is far beyond any
@@ -126,20 +129,48 @@ class KnnQ:
         distances = np.concatenate([d for d, _ in parts], axis=1)
         index = np.concatenate([i for _, i in parts], axis=1)
         if distances.shape[1] > self.k:
-            keep = np.argsort(distances, axis=1, kind="stable")[:, : self.k]
+            order = np.argsort(distances, axis=1, kind="stable")[:, : self.k + 1]
             rows = np.arange(2 * q)[:, None]
-            distances, index = distances[rows, keep], index[rows, keep]
+            distances, index = distances[rows, order], index[rows, order]
+        tied = np.zeros(2 * q, dtype=bool)
+        if distances.shape[1] > self.k:
+            kth = distances[:, self.k - 1]
+            tied = (distances[:, self.k] == kth) & (kth <= self.radius)
+            distances, index = distances[:, : self.k], index[:, : self.k]
         inside = distances <= self.radius
         found = inside.sum(axis=1)
         sums = np.where(inside, self._returns[index], 0.0).sum(axis=1)
+        for row in np.flatnonzero(tied):
+            # More points lie at the k-th distance than fit: average them all, so that the
+            # answer does not depend on which of the tied points a kd-tree returns first.
+            members = self._within(queries[row], int(index[row, self.k - 1]))
+            found[row], sums[row] = members.size, self._returns[members].sum()
         with np.errstate(invalid="ignore", divide="ignore"):
             values = np.where(found >= self.k_min, sums / found, self.r_prior)
         return values.reshape(2, q).T
 
+    def _within(self, query: np.ndarray, kth: int) -> np.ndarray:
+        """Indices of all points of the query's action at most as far as point ``kth``.
+
+        Membership compares squared distances computed one way for every point (the ball
+        query only proposes candidates, from a slightly larger ball), so exact duplicates of
+        the k-th point are always in."""
+        limit = float(np.square(self._columns[:, kth] - query).sum())
+        reach = np.sqrt(limit) * (1.0 + 1e-9) + 1e-12
+        candidates = []
+        if self._static:
+            candidates.append(np.asarray(self._tree.query_ball_point(query, reach), np.intp))
+        if self._count > self._static:
+            candidates.append(np.arange(self._static, self._count))
+        candidates = np.concatenate(candidates)
+        squared = np.square(self._columns[:, candidates] - query[:, None]).sum(axis=0)
+        return candidates[squared <= limit]
+
     def _k_query(self, tree: cKDTree, queries: np.ndarray, size: int, offset: int):
-        """(distances, point indices), each (2q, <= k), ascending; misses carry d = inf."""
+        """(distances, point indices), each (2q, <= k + 1), ascending; misses carry d = inf.
+        The extra neighbour reveals a tie at the k-th distance."""
         distances, index = tree.query(
-            queries, k=min(self.k, size), distance_upper_bound=self.radius
+            queries, k=min(self.k + 1, size), distance_upper_bound=self.radius
         )
         distances = distances.reshape(queries.shape[0], -1)
         index = np.minimum(index.reshape(queries.shape[0], -1), size - 1) + offset

@@ -1,0 +1,97 @@
+"""Per-decision cost and size: the k-NN policy against its 19-parameter compression.
+
+    python benchmarks/bench_selector.py --knn RUN_DIR --network RUN.json [--decisions 2000]
+
+Decision contexts are captured from real single-goal episodes (the filter is copied at each
+first sighting), then both selectors decide on the same contexts: features plus k-NN
+queries, against features plus the network. Best of 7 interleaved rounds.
+"""
+
+import argparse
+import dataclasses
+import json
+import time
+from pathlib import Path
+
+import _single_core  # noqa: F401  (must precede numpy)
+
+from lmsel.compression.mlp_policy import MlpPolicy, load_compressed
+from lmsel.config import Config, from_mapping
+from lmsel.features import FeatureSpec
+from lmsel.learning.knn_policy import KnnPolicy
+from lmsel.learning.policy_file import load_policy
+from lmsel.seeding import Purpose, episode_seed
+from lmsel.tasks import EpisodeInfo, make_task, run_episode
+
+
+class Capture:
+    name = "capture"
+
+    def __init__(self):
+        self.contexts = []
+
+    def reset(self, info):
+        self.info = info
+
+    def decide(self, context):
+        self.contexts.append(dataclasses.replace(context, estimator=context.estimator.copy()))
+        return context.uniforms[0] < 0.3
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--knn", required=True, type=Path)
+    parser.add_argument("--network", required=True, type=Path)
+    parser.add_argument("--decisions", type=int, default=2000)
+    args = parser.parse_args()
+    knn = load_policy(args.knn)
+    network = load_compressed(args.network)
+    config = (
+        from_mapping(knn.manifest["training_config"])
+        if knn.manifest.get("training_config")
+        else Config()
+    )
+    task = make_task(config, "single-goal")
+    features = FeatureSpec.for_scenario(knn.features.count, config, task)
+    capture = Capture()
+    i = 0
+    while len(capture.contexts) < args.decisions:
+        run_episode(config, task, capture, episode_seed(0, Purpose.CALIBRATION, i))
+        i += 1
+    contexts = capture.contexts[: args.decisions]
+    info = EpisodeInfo(
+        config.filter.capacity, config.world.n_landmarks, task.first_leg_length, task.name
+    )
+    selectors = {
+        "knn": KnnPolicy("knn", knn.q, features, float(knn.manifest["n_visible"])),
+        "network": MlpPolicy("network", network.theta, features),
+    }
+    best = dict.fromkeys(selectors, float("inf"))
+    for _ in range(7):
+        for name, selector in selectors.items():
+            selector.reset(info)
+            start = time.perf_counter()
+            for context in contexts:
+                selector.decide(context)
+            best[name] = min(best[name], (time.perf_counter() - start) / len(contexts))
+    points = knn.q.total
+    npz = Path(knn.name) / "policy.npz"
+    print(
+        json.dumps(
+            {
+                "decisions": len(contexts),
+                "per_decision_us": {k: round(v * 1e6, 1) for k, v in best.items()},
+                "knn_points": points,
+                "knn_parameters_states": points * knn.features.count,
+                "knn_parameters_with_returns": points * (knn.features.count + 1),
+                "knn_npz_bytes": npz.stat().st_size,
+                "network_parameters": len(network.theta),
+                "network_bytes_float32": 4 * len(network.theta),
+                "network_json_bytes": args.network.stat().st_size,
+            }
+        )
+    )
+
+
+if __name__ == "__main__":
+    main()

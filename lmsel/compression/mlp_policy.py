@@ -1,0 +1,182 @@
+"""A compressed policy: the d-3-1 network as a selector, and its JSON file.
+
+The file is the interface the code generator reads. It holds the format version, the 4d + 7
+parameters as exact round-trip text (``float.hex``), the feature set with its normalisation
+bounds, the decision threshold, how the network was trained, and the source k-NN run's
+manifest. Loading checks every part; a defect is one line naming the file (exit 2 in the CLI).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from lmsel import __version__
+from lmsel.compression.network import HIDDEN, forward, parameter_count, unpack
+from lmsel.config import FEATURE_SETS
+from lmsel.errors import UserError
+from lmsel.features import FEATURE_NAMES, FeatureSpec
+from lmsel.io import write_json
+from lmsel.tasks import DecisionContext, EpisodeInfo
+
+FORMAT = "lmsel-mlp-policy"
+FORMAT_VERSION = 1
+THRESHOLD = 0.5
+
+
+class CompressedPolicyError(UserError):
+    """A compressed policy file is missing, malformed, of another version or holds NaN."""
+
+
+@dataclass
+class CompressedPolicy:
+    name: str
+    theta: np.ndarray
+    features: FeatureSpec
+    manifest: dict
+
+    @property
+    def inputs(self) -> int:
+        return self.features.count
+
+
+class MlpPolicy:
+    """Selector: accept when the network's output is at least 1/2."""
+
+    def __init__(self, name: str, theta: np.ndarray, features: FeatureSpec, record: bool = False):
+        self.name = name
+        self.theta = np.asarray(theta, dtype=float)
+        self.features = features
+        self.record = record
+        self.states: list[np.ndarray] = []
+        self.actions: list[bool] = []
+
+    def reset(self, info: EpisodeInfo) -> None:
+        self.states, self.actions = [], []
+
+    def decide(self, context: DecisionContext) -> bool:
+        state = self.features(context)
+        accept = bool(forward(self.theta, state[None, :])[0] >= THRESHOLD)
+        if self.record:
+            self.states.append(state)
+            self.actions.append(accept)
+        return accept
+
+
+def parameters_to_json(theta: np.ndarray, inputs: int) -> dict:
+    """The parameters as float.hex strings, grouped by tensor."""
+    parts = unpack(theta, inputs)
+    return {
+        "w1": [[float(v).hex() for v in row] for row in parts.w1],
+        "b1": [float(v).hex() for v in parts.b1],
+        "w2": [float(v).hex() for v in parts.w2],
+        "b2": float(parts.b2).hex(),
+    }
+
+
+def save_compressed(
+    path: Path, theta: np.ndarray, features: FeatureSpec, training: dict, source: dict
+) -> Path:
+    record = {
+        "format": FORMAT,
+        "format_version": FORMAT_VERSION,
+        "lmsel_version": __version__,
+        "architecture": {
+            "inputs": features.count,
+            "hidden": HIDDEN,
+            "outputs": 1,
+            "activation": "logistic",
+            "parameters": parameter_count(features.count),
+            "layout": "w1 (hidden x inputs, row-major), b1, w2, b2",
+        },
+        "threshold": THRESHOLD,
+        "features": features.to_dict(),
+        "parameters": parameters_to_json(theta, features.count),
+        "training": training,
+        "source": source,
+    }
+    return write_json(path, record)
+
+
+def _fail(path: Path, problem: str):
+    raise CompressedPolicyError(f"{path}: {problem}")
+
+
+def _hex_values(path: Path, values, where: str) -> list[float]:
+    out = []
+    for value in values:
+        if not isinstance(value, str):
+            _fail(path, f"{where}: parameters must be float.hex strings, got {value!r}")
+        try:
+            number = float.fromhex(value)
+        except ValueError:
+            _fail(path, f"{where}: {value!r} is not a float.hex number")
+        if not math.isfinite(number):
+            _fail(path, f"{where}: parameter is {value} (NaN or Inf)")
+        out.append(number)
+    return out
+
+
+def load_compressed(path: str | Path) -> CompressedPolicy:
+    path = Path(path)
+    try:
+        record = json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        _fail(path, "no such file")
+    except (OSError, UnicodeDecodeError) as exc:
+        _fail(path, f"cannot read: {exc}")
+    except json.JSONDecodeError as exc:
+        _fail(path, f"not valid JSON ({exc.msg} at line {exc.lineno})")
+    if not isinstance(record, dict) or record.get("format") != FORMAT:
+        _fail(path, "not an lmsel compressed policy")
+    if record.get("format_version") != FORMAT_VERSION:
+        _fail(
+            path,
+            f"format version {record.get('format_version')!r} is not supported "
+            f"(this lmsel reads {FORMAT_VERSION})",
+        )
+    features = record.get("features")
+    if not isinstance(features, dict) or features.get("count") not in FEATURE_SETS:
+        _fail(path, f"'features' must name a count in {FEATURE_SETS}")
+    count = features["count"]
+    low, high = features.get("low"), features.get("high")
+    if (
+        not isinstance(low, list)
+        or not isinstance(high, list)
+        or len(low) != count
+        or len(high) != count
+        or features.get("names") != list(FEATURE_NAMES[:count])
+    ):
+        _fail(path, f"feature bounds must be {count} low and {count} high values")
+    if record.get("threshold") != THRESHOLD:
+        _fail(path, f"threshold must be {THRESHOLD}")
+    p = record.get("parameters")
+    if not isinstance(p, dict):
+        _fail(path, "'parameters' is missing")
+    w1 = p.get("w1")
+    if (
+        not isinstance(w1, list)
+        or len(w1) != HIDDEN
+        or any(not isinstance(row, list) or len(row) != count for row in w1)
+    ):
+        _fail(path, f"w1 must be {HIDDEN} rows of {count} values")
+    for name in ("b1", "w2"):
+        if not isinstance(p.get(name), list) or len(p[name]) != HIDDEN:
+            _fail(path, f"{name} must hold {HIDDEN} values")
+    values = (
+        _hex_values(path, [v for row in w1 for v in row], "w1")
+        + _hex_values(path, p["b1"], "b1")
+        + _hex_values(path, p["w2"], "w2")
+        + _hex_values(path, [p.get("b2")], "b2")
+    )
+    spec = FeatureSpec(count, tuple(map(float, low)), tuple(map(float, high)))
+    return CompressedPolicy(path.stem, np.array(values), spec, record)
+
+
+def compressed_files(path: Path) -> list[Path]:
+    """The compressed runs in a directory (run-XX.json), in order."""
+    return sorted(path.glob("run-*.json"))

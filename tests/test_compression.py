@@ -1,0 +1,110 @@
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from lmsel.cli import main
+from lmsel.compression.compress import compress
+from lmsel.compression.mlp_policy import CompressedPolicyError, load_compressed
+from lmsel.compression.network import forward
+from lmsel.config import Config
+from lmsel.learning.training import TrainingSpec, train
+
+
+@pytest.fixture(scope="module")
+def compressed(tmp_path_factory):
+    config = Config().with_overrides(
+        **{"learning.episodes": 15, "learning.calibration_episodes": 4}
+    )
+    root = tmp_path_factory.mktemp("c")
+    train(TrainingSpec(config, "single-goal", 3, 2, root / "knn"), quiet=True)
+    paths = compress(root / "knn", root / "mlp", rollouts=12, jobs=1)
+    return root, paths
+
+
+def test_compress_writes_one_exact_file_per_run(compressed):
+    _, paths = compressed
+    assert [p.name for p in paths] == ["run-00.json", "run-01.json"]
+    record = json.loads(paths[0].read_text())
+    assert record["architecture"]["parameters"] == 19
+    assert record["features"]["count"] == 4 and record["threshold"] == 0.5
+    assert record["source"]["manifest"]["run"] == 0
+    policy = load_compressed(paths[0])
+    # float.hex is exact: the text gives back the very same doubles
+    hexes = [float.fromhex(v) for row in record["parameters"]["w1"] for v in row]
+    assert np.array_equal(policy.theta[:12], hexes)
+    training = record["training"]
+    assert training["algorithm"] == "iRprop+" and training["decisions"] > 0
+    assert 0.0 <= training["train_accuracy"] <= 1.0
+    assert "agreement_with_ours" in training["cross_check"] or "skipped" in training["cross_check"]
+
+
+def test_compression_is_deterministic(compressed, tmp_path):
+    root, paths = compressed
+    again = compress(root / "knn" / "run-00", tmp_path, rollouts=12)
+    assert (
+        json.loads(again[0].read_text())["parameters"]
+        == json.loads(paths[0].read_text())["parameters"]
+    )
+
+
+def test_a_compressed_policy_is_a_selector(compressed, capsys):
+    root, paths = compressed
+    assert (
+        main(["evaluate", "--policy", f"{paths[0]},{root / 'mlp'}", "--episodes", "3", "--json"])
+        == 0
+    )
+    single, directory = json.loads(capsys.readouterr().out)["results"]
+    assert single["kind"] == "learned" and single["runs"] == 1
+    assert directory["runs"] == 2 and len(directory["per_run"]) == 2
+
+
+def tamper(path, edit):
+    record = json.loads(path.read_text())
+    edit(record)
+    path.write_text(json.dumps(record))
+
+
+@pytest.mark.parametrize(
+    "edit, message",
+    [
+        (lambda r: r["parameters"]["w1"][0].__setitem__(0, float("nan").hex()), "NaN or Inf"),
+        (lambda r: r["parameters"]["b1"].__setitem__(1, 0.25), "must be float.hex strings"),
+        (lambda r: r["parameters"]["w2"].__setitem__(0, "0xnope"), "is not a float.hex number"),
+        (lambda r: r["parameters"].__setitem__("w1", [["0x1p0"] * 4] * 2), "w1 must be 3 rows"),
+        (lambda r: r.__setitem__("format_version", 7), "format version 7 is not supported"),
+        (lambda r: r.__setitem__("format", "onnx"), "not an lmsel compressed policy"),
+        (lambda r: r["features"].__setitem__("count", 3), "'features' must name a count"),
+    ],
+)
+def test_bad_compressed_files_are_refused_in_one_line(compressed, tmp_path, edit, message):
+    _, paths = compressed
+    bad = tmp_path / "run-00.json"
+    bad.write_text(paths[0].read_text())
+    tamper(bad, edit)
+    with pytest.raises(CompressedPolicyError) as info:
+        load_compressed(bad)
+    assert message in str(info.value) and str(bad) in str(info.value)
+
+
+def test_malformed_json_exits_2_in_the_cli(tmp_path):
+    bad = tmp_path / "policy.json"
+    bad.write_text('{"format": "lmsel-mlp-policy", ')
+    result = subprocess.run(
+        [sys.executable, "-m", "lmsel", "evaluate", "--policy", str(bad), "--episodes", "2"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert result.returncode == 2 and "Traceback" not in result.stderr
+    assert "not valid JSON" in result.stderr and len(result.stderr.strip().splitlines()) == 1
+
+
+def test_network_output_threshold_decides(compressed):
+    _, paths = compressed
+    policy = load_compressed(paths[0])
+    x = np.random.default_rng(0).random((50, 4))
+    y = forward(policy.theta, x)
+    assert ((y >= 0.5) | (y < 0.5)).all() and ((0 < y) & (y < 1)).all()
