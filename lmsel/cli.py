@@ -143,6 +143,22 @@ def cmd_train(args) -> int:
     return 0
 
 
+def cmd_compress(args) -> int:
+    from pathlib import Path
+
+    from lmsel.compression.compress import compress
+
+    paths = compress(Path(args.policy_dir), Path(args.out), rollouts=args.rollouts, jobs=args.jobs)
+    for path in paths:
+        training = json.loads(path.read_text())["training"]
+        print(
+            f"{path}: {training['decisions']} decisions, accuracy "
+            f"{training['train_accuracy']:.3f}, loss {training['final_loss']:.4f}, "
+            f"{training['epochs']} epochs"
+        )
+    return 0
+
+
 def cmd_simulate(args) -> int:
     from lmsel.evaluation.plots import plot_episode
     from lmsel.evaluation.policies import resolve
@@ -241,6 +257,18 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--resume", action="store_true", help="continue an interrupted training")
     tr.add_argument("--quiet", action="store_true", help="no progress bar")
     tr.set_defaults(func=cmd_train)
+
+    co = sub.add_parser("compress", help="compress learned runs into 19-parameter networks")
+    co.add_argument("policy_dir", metavar="POLICY_DIR", help="a training directory or one run")
+    co.add_argument("--out", required=True, metavar="OUT", help="directory for run-XX.json")
+    co.add_argument(
+        "--rollouts",
+        type=_positive_int,
+        default=1000,
+        help="greedy rollouts whose decisions are logged (default 1000)",
+    )
+    _add_jobs(co)
+    co.set_defaults(func=cmd_compress)
 
     sim = sub.add_parser("simulate", help="run one episode, optionally plot it")
     _add_scenario(sim)

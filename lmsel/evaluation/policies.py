@@ -1,10 +1,12 @@
-"""What ``--policy`` names: a heuristic, one trained run, or a whole training directory."""
+"""What ``--policy`` names: a heuristic; a trained k-NN run (its directory or policy.json) or a
+training directory; a compressed policy (run-XX.json) or a directory of them."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
 
+from lmsel.compression.mlp_policy import MlpPolicy, compressed_files, load_compressed
 from lmsel.config import Config
 from lmsel.errors import UserError
 from lmsel.features import FeatureSpec
@@ -32,13 +34,25 @@ def resolve(spec: str, config: Config, task_name: str, seed: int) -> PolicyGroup
         raise UserError(
             f"unknown policy {spec!r}: neither a heuristic ({', '.join(HEURISTICS)}) nor a path"
         )
+    task = make_task(config, task_name)
+    label = path.name if path.name not in ("policy.json", "") else path.parent.name
+    compressed = _compressed_members(path)
+    if compressed is not None:
+        members = []
+        for file in compressed:
+            policy = load_compressed(file)
+            features = FeatureSpec.for_scenario(policy.features.count, config, task)
+            members.append((file.stem, MlpPolicy(file.stem, policy.theta, features)))
+        return PolicyGroup(label, members, True)
     if path.is_dir() and not (path / "policy.json").exists():
         runs = run_dirs(path)
         if not runs:
-            raise UserError(f"{path}: no trained runs (run-XX/policy.json) inside")
+            raise UserError(
+                f"{path}: no trained runs (run-XX/policy.json) or compressed runs "
+                "(run-XX.json) inside"
+            )
     else:
         runs = [path]
-    task = make_task(config, task_name)
     n_visible = expected_visible(config, task_name, seed)
     members = []
     for run in runs:
@@ -46,5 +60,14 @@ def resolve(spec: str, config: Config, task_name: str, seed: int) -> PolicyGroup
         features = FeatureSpec.for_scenario(loaded.features.count, config, task)
         name = Path(loaded.name).name
         members.append((name, KnnPolicy(name, loaded.q, features, n_visible, epsilon=0.0)))
-    label = path.name if path.name not in ("policy.json", "") else path.parent.name
     return PolicyGroup(label, members, True)
+
+
+def _compressed_members(path: Path) -> list[Path] | None:
+    """The compressed policy files ``path`` names, or None if it names a k-NN policy."""
+    if path.is_file():
+        return None if path.name == "policy.json" else [path]
+    if (path / "policy.json").exists():
+        return None
+    files = compressed_files(path)
+    return files or None
