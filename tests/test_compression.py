@@ -108,3 +108,16 @@ def test_network_output_threshold_decides(compressed):
     x = np.random.default_rng(0).random((50, 4))
     y = forward(policy.theta, x)
     assert ((y >= 0.5) | (y < 0.5)).all() and ((0 < y) & (y < 1)).all()
+
+
+def test_the_compress_command(compressed, tmp_path, capsys):
+    root, _ = compressed
+    assert (
+        main(["compress", str(root / "knn"), "--out", str(tmp_path / "out"), "--rollouts", "4"])
+        == 0
+    )
+    printed = capsys.readouterr().out
+    assert printed.count("decisions, accuracy") == 2
+    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["run-00.json", "run-01.json"]
+    assert main(["compress", str(tmp_path), "--out", str(tmp_path / "x")]) == 2
+    assert "no trained runs" in capsys.readouterr().err
