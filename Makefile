@@ -6,7 +6,7 @@ LMSEL := $(VENV)/bin/lmsel
 JOBS ?= 2
 
 .PHONY: install test lint format run baselines claims bench bench-episode bench-update \
-	bench-qfunction bench-training clean
+	bench-qfunction bench-training c6 bench-selector clean
 
 install:  ## create the virtual environment and install lmsel with its dev tools
 	$(PYTHON) -m venv $(VENV)
@@ -38,6 +38,10 @@ claims:  ## the paper's claims C1-C3: 3 x 10 runs x 1000 episodes, 1000 test epi
 	$(PY) -m lmsel.evaluation.claims --out results/claims --runs 10 --episodes 1000 \
 		--test-episodes 1000 --seed 0 --jobs $(JOBS)
 
+c6:  ## claim C6 and Figs. 6-8: 2 tasks x 10 runs, compressed vs uncompressed (~30 min)
+	$(PY) -m lmsel.evaluation.compression_claims --out results/c6 --runs 10 --episodes 1000 \
+		--rollouts 1000 --test-episodes 1000 --seed 0 --jobs $(JOBS)
+
 bench: bench-episode bench-update bench-qfunction bench-training
 
 bench-episode:  ## median wall time of one single-goal episode, one core
@@ -51,6 +55,10 @@ bench-qfunction:  ## Q-function query time at 100k points per action
 
 bench-training:  ## training episodes/s per core and the learning overhead
 	$(PY) benchmarks/bench_training.py --episodes 1000
+
+bench-selector:  ## per-decision cost and size, k-NN against its compression (needs `make c6`)
+	$(PY) benchmarks/bench_selector.py --knn results/c6/knn-single-goal/run-00 \
+		--network results/c6/mlp-single-goal/run-00.json
 
 clean:
 	rm -rf build dist *.egg-info .pytest_cache .ruff_cache
