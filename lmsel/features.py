@@ -76,6 +76,24 @@ class FeatureSpec:
         )
         return cls(count, low[:count], high[:count])
 
+    @classmethod
+    def from_dict(cls, data) -> FeatureSpec:
+        """The inverse of :meth:`to_dict`, for files; ValueError names what is wrong."""
+        if not isinstance(data, dict) or data.get("count") not in FEATURE_SETS:
+            raise ValueError(f"'features' must name a count in {FEATURE_SETS}")
+        count = data["count"]
+        low, high = data.get("low"), data.get("high")
+        if (
+            not isinstance(low, list)
+            or not isinstance(high, list)
+            or len(low) != count
+            or len(high) != count
+            or data.get("names") != list(FEATURE_NAMES[:count])
+            or not all(isinstance(v, (int, float)) and math.isfinite(v) for v in low + high)
+        ):
+            raise ValueError(f"feature bounds must be {count} finite low and high values")
+        return cls(count, tuple(map(float, low)), tuple(map(float, high)))
+
     def to_dict(self) -> dict:
         return {
             "count": self.count,

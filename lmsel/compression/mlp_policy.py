@@ -17,9 +17,8 @@ import numpy as np
 
 from lmsel import __version__
 from lmsel.compression.network import HIDDEN, forward, parameter_count, unpack
-from lmsel.config import FEATURE_SETS
 from lmsel.errors import UserError
-from lmsel.features import FEATURE_NAMES, FeatureSpec
+from lmsel.features import FeatureSpec
 from lmsel.io import write_json
 from lmsel.tasks import DecisionContext, EpisodeInfo
 
@@ -139,19 +138,11 @@ def load_compressed(path: str | Path) -> CompressedPolicy:
             f"format version {record.get('format_version')!r} is not supported "
             f"(this lmsel reads {FORMAT_VERSION})",
         )
-    features = record.get("features")
-    if not isinstance(features, dict) or features.get("count") not in FEATURE_SETS:
-        _fail(path, f"'features' must name a count in {FEATURE_SETS}")
-    count = features["count"]
-    low, high = features.get("low"), features.get("high")
-    if (
-        not isinstance(low, list)
-        or not isinstance(high, list)
-        or len(low) != count
-        or len(high) != count
-        or features.get("names") != list(FEATURE_NAMES[:count])
-    ):
-        _fail(path, f"feature bounds must be {count} low and {count} high values")
+    try:
+        spec = FeatureSpec.from_dict(record.get("features"))
+    except ValueError as exc:
+        _fail(path, str(exc))
+    count = spec.count
     if record.get("threshold") != THRESHOLD:
         _fail(path, f"threshold must be {THRESHOLD}")
     p = record.get("parameters")
@@ -173,7 +164,6 @@ def load_compressed(path: str | Path) -> CompressedPolicy:
         + _hex_values(path, p["w2"], "w2")
         + _hex_values(path, [p.get("b2")], "b2")
     )
-    spec = FeatureSpec(count, tuple(map(float, low)), tuple(map(float, high)))
     return CompressedPolicy(path.stem, np.array(values), spec, record)
 
 

@@ -171,9 +171,10 @@ def render(record: dict, groups: dict) -> str:
     return "\n".join(lines)
 
 
-def main(argv=None) -> int:
+def experiment_parser(doc: str) -> argparse.ArgumentParser:
+    """The options every experiment module shares."""
     parser = argparse.ArgumentParser(
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+        description=doc, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     parser.add_argument("--out", required=True, type=Path)
     parser.add_argument("--runs", type=int, default=10)
@@ -182,16 +183,29 @@ def main(argv=None) -> int:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--quiet", action="store_true")
-    args = parser.parse_args(argv)
+    return parser
+
+
+def run_experiment(name: str, experiment, report: Path) -> int:
+    """Run ``experiment()``, print its report; a user's mistake is one line and exit 2."""
     try:
-        run(
-            args.out, args.runs, args.episodes, args.test_episodes, args.seed, args.jobs, args.quiet
-        )
+        experiment()
     except UserError as exc:
-        print(f"claims: error: {exc}", file=sys.stderr)
+        print(f"{name}: error: {exc}", file=sys.stderr)
         return 2
-    print((args.out / "claims.md").read_text())
+    print(report.read_text())
     return 0
+
+
+def main(argv=None) -> int:
+    args = experiment_parser(__doc__).parse_args(argv)
+    return run_experiment(
+        "claims",
+        lambda: run(
+            args.out, args.runs, args.episodes, args.test_episodes, args.seed, args.jobs, args.quiet
+        ),
+        args.out / "claims.md",
+    )
 
 
 if __name__ == "__main__":

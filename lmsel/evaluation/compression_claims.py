@@ -17,8 +17,6 @@ episodes), fig7_compressed_vs_uncompressed.png.
 
 from __future__ import annotations
 
-import argparse
-import sys
 import time
 from pathlib import Path
 
@@ -26,7 +24,7 @@ from lmsel import __version__
 from lmsel.compression.compress import compress, log_decisions
 from lmsel.compression.mlp_policy import MlpPolicy, load_compressed
 from lmsel.config import Config
-from lmsel.errors import UserError
+from lmsel.evaluation.claims import experiment_parser, run_experiment
 from lmsel.evaluation.evaluate import evaluate
 from lmsel.evaluation.plots import plot_comparison, plot_projections
 from lmsel.evaluation.stats import paired_test
@@ -191,20 +189,12 @@ def render(record: dict) -> str:
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
-    )
-    parser.add_argument("--out", required=True, type=Path)
-    parser.add_argument("--runs", type=int, default=10)
-    parser.add_argument("--episodes", type=int, default=1000)
+    parser = experiment_parser(__doc__)
     parser.add_argument("--rollouts", type=int, default=1000)
-    parser.add_argument("--test-episodes", type=int, default=1000)
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--jobs", type=int, default=2)
-    parser.add_argument("--quiet", action="store_true")
     args = parser.parse_args(argv)
-    try:
-        run(
+    return run_experiment(
+        "c6",
+        lambda: run(
             args.out,
             args.runs,
             args.episodes,
@@ -213,12 +203,9 @@ def main(argv=None) -> int:
             args.seed,
             args.jobs,
             args.quiet,
-        )
-    except UserError as exc:
-        print(f"c6: error: {exc}", file=sys.stderr)
-        return 2
-    print((args.out / "c6.md").read_text())
-    return 0
+        ),
+        args.out / "c6.md",
+    )
 
 
 if __name__ == "__main__":

@@ -19,9 +19,8 @@ from pathlib import Path
 import numpy as np
 
 from lmsel import __version__
-from lmsel.config import FEATURE_SETS
 from lmsel.errors import UserError
-from lmsel.features import FEATURE_NAMES, FeatureSpec
+from lmsel.features import FeatureSpec
 from lmsel.io import atomic_write, write_json
 from lmsel.learning.qfunction import KnnQ
 
@@ -122,19 +121,11 @@ def load_policy(path: str | Path) -> LoadedPolicy:
         _fail(
             path, f"format version {version!r} is not supported (this lmsel reads {FORMAT_VERSION})"
         )
-    features = manifest.get("features")
-    if not isinstance(features, dict) or features.get("count") not in FEATURE_SETS:
-        _fail(path, f"manifest field 'features' must name a count in {FEATURE_SETS}")
-    count = features["count"]
-    low, high = features.get("low"), features.get("high")
-    if (
-        not isinstance(low, list)
-        or not isinstance(high, list)
-        or len(low) != count
-        or len(high) != count
-        or features.get("names") != list(FEATURE_NAMES[:count])
-    ):
-        _fail(path, f"feature bounds must be {count} low and {count} high values")
+    try:
+        spec = FeatureSpec.from_dict(manifest.get("features"))
+    except ValueError as exc:
+        _fail(path, str(exc))
+    count = spec.count
     k = _number(path, manifest, "k", positive=True)
     k_min = _number(path, manifest, "k_min", positive=True)
     radius = _number(path, manifest, "radius", positive=True)
@@ -176,7 +167,6 @@ def load_policy(path: str | Path) -> LoadedPolicy:
         r_prior=float(r_prior),
         rebuild_fraction=float(rebuild),
     )
-    spec = FeatureSpec(count, tuple(map(float, low)), tuple(map(float, high)))
     return LoadedPolicy(name=str(path.parent), q=q, features=spec, manifest=manifest)
 
 
