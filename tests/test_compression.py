@@ -102,12 +102,25 @@ def test_malformed_json_exits_2_in_the_cli(tmp_path):
     assert "not valid JSON" in result.stderr and len(result.stderr.strip().splitlines()) == 1
 
 
-def test_network_output_threshold_decides(compressed):
+def test_the_selector_accepts_exactly_when_the_output_reaches_one_half(compressed):
+    from lmsel.compression.mlp_policy import MlpPolicy
+    from lmsel.features import FeatureSpec
+    from lmsel.seeding import Purpose, episode_seed
+    from lmsel.tasks import make_task, run_episode
+
     _, paths = compressed
     policy = load_compressed(paths[0])
-    x = np.random.default_rng(0).random((50, 4))
-    y = forward(policy.theta, x)
-    assert ((y >= 0.5) | (y < 0.5)).all() and ((0 < y) & (y < 1)).all()
+    config = Config()
+    task = make_task(config)
+    selector = MlpPolicy("p", policy.theta, FeatureSpec.for_scenario(4, config, task), record=True)
+    states, actions = [], []
+    for i in range(5):
+        run_episode(config, task, selector, episode_seed(0, Purpose.CALIBRATION, i))
+        states += selector.states
+        actions += selector.actions
+    y = forward(policy.theta, np.array(states))
+    assert ((0 < y) & (y < 1)).all()
+    assert np.array_equal(np.array(actions), y >= 0.5)
 
 
 def test_the_compress_command(compressed, tmp_path, capsys):
