@@ -125,9 +125,14 @@ class FeatureSpec:
             values.append(estimator.pose_entropy())
         return values
 
+    def __post_init__(self):
+        # Built once: normalise runs at every decision.
+        low = np.asarray(self.low, dtype=float)
+        object.__setattr__(self, "_low", low)
+        object.__setattr__(self, "_span", np.asarray(self.high, dtype=float) - low)
+
     def normalise(self, values) -> np.ndarray:
-        low, high = np.asarray(self.low), np.asarray(self.high)
-        return np.clip((np.asarray(values, dtype=float) - low) / (high - low), 0.0, 1.0)
+        return np.clip((np.asarray(values, dtype=float) - self._low) / self._span, 0.0, 1.0)
 
     def __call__(self, context: DecisionContext) -> np.ndarray:
         """The normalised feature vector, shape (count,)."""
