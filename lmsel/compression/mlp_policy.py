@@ -1,6 +1,6 @@
 """A compressed policy: the d-3-1 network as a selector, and its JSON file.
 
-The file is the interface the code generator reads. It holds the format version, the 4d + 7
+The file is the interface the code generator reads. It holds the format version, the 3d + 7
 parameters as exact round-trip text (``float.hex``), the feature set with its normalisation
 bounds, the decision threshold, how the network was trained, and the source k-NN run's
 manifest. Loading checks every part; a defect is one line naming the file (exit 2 in the CLI).

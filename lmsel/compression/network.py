@@ -5,7 +5,7 @@ r"""The d-3-1 sigmoid network of the paper (sec. 5.4): 19 parameters for d = 4.
     \text{accept} \iff y \ge 1/2
 
 Parameters travel as one flat vector, in this order: W1 (3 x d, row-major), b1 (3), w2 (3),
-b2 (1); 4 d + 7 of them.
+b2 (1); 3 d + 7 of them.
 
 Loss: the mean binary cross-entropy of y against the logged action t (1 = accept),
 

@@ -1,0 +1,526 @@
+r"""The exact engine: a Python model of the generated firmware, operation for operation.
+
+This is the specification of ``codegen/templates/c/lmsel.c.j2``. It implements the same
+filter as :mod:`lmsel.slam.ukf_slam` (sub-state sigma points with the dimension-independent
+spread, joint updates of at most ``update_batch`` observations), the controller, the
+features and the d-3-1 selector, but the way the C does: in one scalar type, with the
+transcendentals of :mod:`lmsel.exact.numerics`, and with every sum written out in a fixed
+order. numpy is used only elementwise: where the C loops over i and j, the model computes all
+(i, j) at once but walks every reduction index k in the C's order, so each element sees the
+same IEEE operations in the same order. There is no ``@``, ``sum`` or LAPACK call here,
+because their summation order is their own.
+
+The covariance is stored packed, the lower triangle row by row:
+:math:`P_{ij} = \mathtt{cov}[i(i+1)/2 + j]` for :math:`j \le i`; an element is only ever
+computed once, from the lower-triangle indices, and read through the same index for (i, j)
+and (j, i).
+
+Weighted sums over sigma points follow one rule, used for means and covariances alike:
+
+.. math::  \textstyle\sum_i W_i f_i = W_0 f_0 + W_i \bigl(\ldots((f_1 + f_2) + f_3) \ldots + f_{2d}\bigr)
+
+(all non-centre weights are equal), and every other sum starts from zero and adds its terms in
+ascending index order.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from lmsel.exact.spec import FirmwareSpec
+from lmsel.exact.status import LANDMARK_REJECTED, LANDMARK_UNSEEN, Status
+
+
+class FirmwareFault(Exception):
+    """A firmware call returned an error status (carried as ``status``)."""
+
+    def __init__(self, status: Status, where: str):
+        super().__init__(f"{where}: {status.name}")
+        self.status = status
+
+
+@dataclass
+class StepOutput:
+    """What one step reports (mirrors ``lmsel_output`` in the C header)."""
+
+    status: Status
+    v: np.generic
+    w: np.generic
+    x: np.generic  # the estimate after the step's updates, before the prediction
+    y: np.generic
+    theta: np.generic
+    done: bool
+    decision_ids: list[int] = field(default_factory=list)
+    accepted: list[bool] = field(default_factory=list)
+
+
+class FirmwareModel:
+    """The firmware's state and functions, in the spec's scalar type."""
+
+    def __init__(self, spec: FirmwareSpec, decide=None):
+        self.spec = spec
+        self.num = spec.numerics
+        self.T = self.num.T
+        self.k = spec.constants()
+        self.decide = decide  # None: the built-in network; else f(landmark, features) -> bool
+        self._subgoals = spec.subgoals()
+        size = spec.state_dim
+        rows, cols = np.indices((size, size))
+        high, low = np.maximum(rows, cols), np.minimum(rows, cols)
+        self._packed = high * (high + 1) // 2 + low  # (i, j) -> packed index
+        self._low = np.array(spec.feature_low(), dtype=self.T)
+        self._span = np.array(spec.feature_span(), dtype=self.T)
+        net = spec.network()
+        if net is not None:
+            self._w1 = np.array(net["w1"], dtype=self.T)
+            self._b1 = np.array(net["b1"], dtype=self.T)
+            self._w2 = np.array(net["w2"], dtype=self.T)
+            self._b2 = net["b2"]
+        self.init()
+
+    # -- state -----------------------------------------------------------------------------
+
+    def init(self) -> None:
+        s, k = self.spec, self.k
+        self.mean = np.zeros(s.state_dim, dtype=self.T)
+        self.cov = np.zeros(s.packed_size, dtype=self.T)
+        self.mean[:3] = (k["INITIAL_X"], k["INITIAL_Y"], k["INITIAL_THETA"])
+        self.cov[[0, 2]] = k["INITIAL_POSITION_VAR"]
+        self.cov[5] = k["INITIAL_HEADING_VAR"]
+        self.n_landmarks = 0
+        self.slot_id = np.full(s.capacity, -1, dtype=np.int32)
+        self.status = np.full(s.n_ids, LANDMARK_UNSEEN, dtype=np.int16)
+        self.v = self.T(0)
+        self.w = self.T(0)
+        self.travelled = self.T(0)
+        self.leg = 0
+        self.done = False
+
+    @property
+    def dim(self) -> int:
+        return 3 + 2 * self.n_landmarks
+
+    def full(self, rows, cols) -> np.ndarray:
+        """The covariance block P[rows][cols] as a dense copy."""
+        return self.cov[self._packed[np.ix_(rows, cols)]]
+
+    def snapshot(self) -> dict[str, bytes]:
+        """The bytes that verification compares, per field."""
+        return {
+            "mean": self.mean.tobytes(),
+            "cov": self.cov.tobytes(),
+            "n_landmarks": np.int32(self.n_landmarks).tobytes(),
+            "slot_id": self.slot_id.tobytes(),
+            "status": self.status.tobytes(),
+            "v": self.v.tobytes(),
+            "w": self.w.tobytes(),
+            "travelled": self.travelled.tobytes(),
+            "leg": np.int32(self.leg).tobytes(),
+        }
+
+    # -- linear algebra (C: cholesky, solve_lower, solve_lower_t) --------------------------
+
+    def cholesky(self, a: np.ndarray) -> np.ndarray | None:
+        """Lower factor of the d x d matrix a, or None when a is not positive definite."""
+        d = a.shape[0]
+        lower = np.zeros((d, d), dtype=self.T)
+        for j in range(d):
+            s = a[j, j]
+            for k in range(j):
+                s = s - lower[j, k] * lower[j, k]
+            if not s > self.num.zero:
+                return None
+            lower[j, j] = np.sqrt(s)
+            col = a[j + 1 :, j].copy()
+            for k in range(j):
+                col = col - lower[j + 1 :, k] * lower[j, k]
+            lower[j + 1 :, j] = col / lower[j, j]
+        return lower
+
+    @staticmethod
+    def solve_lower(lower: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """x with L x = b, for every column of b (rows of b index the unknowns)."""
+        x = np.empty_like(b)
+        for i in range(lower.shape[0]):
+            t = b[i].copy()
+            for k in range(i):
+                t = t - lower[i, k] * x[k]
+            x[i] = t / lower[i, i]
+        return x
+
+    @staticmethod
+    def solve_lower_t(lower: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """x with L^T x = b, for every column of b."""
+        d = lower.shape[0]
+        x = np.empty_like(b)
+        for i in range(d - 1, -1, -1):
+            t = b[i].copy()
+            for k in range(i + 1, d):
+                t = t - lower[k, i] * x[k]
+            x[i] = t / lower[i, i]
+        return x
+
+    # -- the unscented transform -----------------------------------------------------------
+
+    def sigma_points(self, centre: np.ndarray, lower: np.ndarray) -> np.ndarray:
+        """(2d+1, d): centre, centre + sqrt(c) L_i, centre - sqrt(c) L_i."""
+        d = centre.shape[0]
+        offsets = self.k["ROOT_C"] * lower.T  # row i: sqrt(c) times column i of L
+        points = np.empty((2 * d + 1, d), dtype=self.T)
+        points[0] = centre
+        points[1 : d + 1] = centre + offsets
+        points[d + 1 :] = centre - offsets
+        return points
+
+    def weighted_mean(self, values: np.ndarray, d: int) -> np.ndarray:
+        acc = values[1].copy()
+        for i in range(2, 2 * d + 1):
+            acc = acc + values[i]
+        return self.k[f"WM0_{d}"] * values[0] + self.k["W_I"] * acc
+
+    def weighted_cov(self, dev: np.ndarray, d: int) -> np.ndarray:
+        """Sum_i Wc_i dev_i dev_i^T as a dense (columns x columns) matrix."""
+        acc = dev[1][:, None] * dev[1][None, :]
+        for i in range(2, 2 * d + 1):
+            acc = acc + dev[i][:, None] * dev[i][None, :]
+        centre = dev[0][:, None] * dev[0][None, :]
+        return self.k[f"WC0_{d}"] * centre + self.k["W_I"] * acc
+
+    def _lower_of_pose(self) -> np.ndarray | None:
+        return self.cholesky(self.full([0, 1, 2], [0, 1, 2]))
+
+    def _write_block(self, rows, cols, block: np.ndarray) -> None:
+        """Write block[i][j] to P[rows[i]][cols[j]] for the lower-triangle positions."""
+        r, c = np.meshgrid(rows, cols, indexing="ij")
+        keep = r >= c
+        self.cov[self._packed[r[keep], c[keep]]] = block[keep]
+
+    # -- predict ---------------------------------------------------------------------------
+
+    def predict(self, v, w, dt) -> Status:
+        num, k, T = self.num, self.k, self.T
+        v, w, dt = T(v), T(w), T(dt)
+        if not (dt - dt == num.zero and dt > num.zero):
+            return Status.ERR_DT
+        if not (v - v == num.zero and w - w == num.zero):
+            return Status.ERR_CONTROL
+        lower3 = self._lower_of_pose()
+        if lower3 is None:
+            return Status.ERR_DIVERGED
+        n = self.dim
+        std_v = k["SPEED_NOISE"] * num.abs(v)
+        std_w = k["TURN_NOISE_PER_METRE"] * num.abs(v) + k["TURN_NOISE"] * num.abs(w)
+        lower = np.zeros((5, 5), dtype=T)
+        lower[:3, :3] = lower3
+        lower[3, 3], lower[4, 4] = std_v, std_w
+        centre = np.zeros(5, dtype=T)
+        centre[:3] = self.mean[:3]
+        p = self.sigma_points(centre, lower)
+        speed = v + p[:, 3]
+        turn = (w + p[:, 4]) * dt
+        mid = p[:, 2] + num.half * turn
+        step = speed * dt
+        sin, cos = num.sincos(mid)
+        moved = np.empty((11, 3), dtype=T)
+        moved[:, 0] = p[:, 0] + step * cos
+        moved[:, 1] = p[:, 1] + step * sin
+        moved[:, 2] = p[:, 2] + turn
+        new_pose = self.weighted_mean(moved, 5)
+        dev = moved - new_pose
+        if n > 3:
+            paired = dev[1:4] - dev[6:9]  # (pair i, component r)
+            basis = self.solve_lower(lower3, self.full([0, 1, 2], list(range(3, n))))
+            acc = np.zeros((3, n - 3), dtype=T)
+            for i in range(3):
+                acc = acc + paired[i][:, None] * basis[i][None, :]
+            cross = acc * k["INV_TWO_ROOT_C"]
+            # P[3 + j][r] lives in the lower triangle
+            self._write_block(list(range(3, n)), [0, 1, 2], cross.T)
+        self._write_block([0, 1, 2], [0, 1, 2], self.weighted_cov(dev, 5))
+        self.mean[0], self.mean[1] = new_pose[0], new_pose[1]
+        self.mean[2] = num.wrap(new_pose[2])
+        return Status.OK
+
+    # -- update ----------------------------------------------------------------------------
+
+    def update_batch(self, slots: list[int], z: np.ndarray) -> Status:
+        """One joint update; z interleaves (range, bearing), one pair per slot."""
+        num, k, T = self.num, self.k, self.T
+        count = len(slots)
+        d = 3 + 2 * count
+        n = self.dim
+        sub = [0, 1, 2]
+        for slot in slots:
+            sub += [3 + 2 * slot, 4 + 2 * slot]
+        lower = self.cholesky(self.full(sub, sub))
+        if lower is None:
+            return Status.ERR_DIVERGED
+        p = self.sigma_points(self.mean[sub], lower)
+        predicted = np.empty((2 * d + 1, 2 * count), dtype=T)
+        for j in range(count):
+            dx = p[:, 3 + 2 * j] - p[:, 0]
+            dy = p[:, 4 + 2 * j] - p[:, 1]
+            predicted[:, 2 * j] = np.sqrt(dx * dx + dy * dy)
+            predicted[:, 2 * j + 1] = num.atan2(dy, dx) - p[:, 2]
+        # intrinsic mean: deviations from the centre point, wrapped in the bearing columns
+        centre = predicted[0].copy()
+        dev = predicted - centre
+        dev[:, 1::2] = num.wrap_near(dev[:, 1::2])
+        shift = self.weighted_mean(dev, d)
+        dev = dev - shift
+        z_mean = centre + shift
+        z_mean[1::2] = num.wrap_near(z_mean[1::2])
+        innovation = self.weighted_cov(dev, d)
+        for j in range(count):
+            innovation[2 * j, 2 * j] = innovation[2 * j, 2 * j] + k["RANGE_VAR"]
+            innovation[2 * j + 1, 2 * j + 1] = innovation[2 * j + 1, 2 * j + 1] + k["BEARING_VAR"]
+        s_lower = self.cholesky(innovation)
+        if s_lower is None:
+            return Status.ERR_DIVERGED
+        paired = dev[1 : d + 1] - dev[d + 1 :]  # (d, 2 count)
+        gain_basis = self.solve_lower_t(lower, paired)
+        p_xs = self.full(list(range(n)), sub)  # (n, d)
+        acc = np.zeros((n, 2 * count), dtype=T)
+        for i in range(d):
+            acc = acc + p_xs[:, i][:, None] * gain_basis[i][None, :]
+        cross = acc * k["INV_TWO_ROOT_C"]
+        gain = self.solve_lower(s_lower, cross.T).T  # (n, 2 count): cross S_L^-T
+        residual = z - z_mean
+        residual[1::2] = num.wrap_near(residual[1::2])
+        whitened = self.solve_lower(s_lower, residual)
+        acc = np.zeros(n, dtype=T)
+        for a in range(2 * count):
+            acc = acc + gain[:, a] * whitened[a]
+        self.mean[:n] = self.mean[:n] + acc
+        self.mean[2] = num.wrap(self.mean[2])
+        acc = np.zeros((n, n), dtype=T)
+        for a in range(2 * count):
+            acc = acc + gain[:, a][:, None] * gain[:, a][None, :]
+        full = self.full(list(range(n)), list(range(n)))
+        self._write_block(list(range(n)), list(range(n)), full - acc)
+        return Status.OK
+
+    # -- landmark initialisation -----------------------------------------------------------
+
+    def add_landmark(self, landmark: int, rng, bearing) -> Status:
+        num, k, T = self.num, self.k, self.T
+        if not 0 <= landmark < self.spec.n_ids:
+            return Status.ERR_ID
+        if self.n_landmarks >= self.spec.capacity:
+            return Status.ERR_FULL
+        if self.status[landmark] >= 0:
+            return Status.ERR_ALREADY_INTEGRATED
+        rng, bearing = T(rng), T(bearing)
+        if not self._observation_ok(rng, bearing):
+            return Status.ERR_OBSERVATION
+        lower3 = self._lower_of_pose()
+        if lower3 is None:
+            return Status.ERR_DIVERGED
+        n = self.dim
+        lower = np.zeros((5, 5), dtype=T)
+        lower[:3, :3] = lower3
+        lower[3, 3], lower[4, 4] = k["RANGE_STD"], k["BEARING_STD"]
+        centre = np.zeros(5, dtype=T)
+        centre[:3] = self.mean[:3]
+        p = self.sigma_points(centre, lower)
+        reach = rng + p[:, 3]
+        direction = (p[:, 2] + bearing) + p[:, 4]
+        sin, cos = num.sincos(direction)
+        placed = np.empty((11, 2), dtype=T)
+        placed[:, 0] = p[:, 0] + reach * cos
+        placed[:, 1] = p[:, 1] + reach * sin
+        position = self.weighted_mean(placed, 5)
+        dev = placed - position
+        paired = dev[1:4] - dev[6:9]  # (3, 2)
+        basis = self.solve_lower_t(lower3, paired) * k["INV_TWO_ROOT_C"]
+        p_x_pose = self.full(list(range(n)), [0, 1, 2])  # (n, 3)
+        acc = np.zeros((n, 2), dtype=T)
+        for i in range(3):
+            acc = acc + p_x_pose[:, i][:, None] * basis[i][None, :]
+        self.mean[n : n + 2] = position
+        self._write_block([n, n + 1], list(range(n)), acc.T)
+        self._write_block([n, n + 1], [n, n + 1], self.weighted_cov(dev, 5))
+        slot = self.n_landmarks
+        self.slot_id[slot] = landmark
+        self.status[landmark] = slot
+        self.n_landmarks += 1
+        return Status.OK
+
+    # -- decisions -------------------------------------------------------------------------
+
+    def features(self, rng, bearing) -> np.ndarray | None:
+        """The normalised feature vector of a first sighting, or None if it came out NaN."""
+        num, k, T = self.num, self.k, self.T
+        spec = self.spec
+        x, y, theta = self.mean[0], self.mean[1], self.mean[2]
+        gx, gy = self._subgoals[self.leg]
+        dx, dy = gx - x, gy - y
+        values = [np.sqrt(dx * dx + dy * dy), T(self.n_landmarks) / T(spec.capacity)]
+        if spec.feature_count >= 4:
+            sin, cos = num.sincos(bearing + theta)
+            new_x = x + rng * cos
+            new_y = y + rng * sin
+            nearest = spec.nearest_default()
+            for slot in range(self.n_landmarks):
+                ex = self.mean[3 + 2 * slot] - new_x
+                ey = self.mean[4 + 2 * slot] - new_y
+                distance = np.sqrt(ex * ex + ey * ey)
+                if distance < nearest:
+                    nearest = distance
+            values += [bearing, nearest]
+        if spec.feature_count >= 5:
+            values.append(self.pose_entropy())
+        u = (np.array(values, dtype=T) - self._low) / self._span
+        u = num.select(u < num.zero, num.zero, u)
+        u = num.select(u > num.one, num.one, u)
+        if np.any(u != u):
+            return None
+        return u
+
+    def pose_entropy(self):
+        """H = 3/2 ln(2 pi e) + 1/2 ln det P_pp, the determinant by cofactors of row 0."""
+        num = self.num
+        a = self.full([0, 1, 2], [0, 1, 2])
+        minor0 = a[1, 1] * a[2, 2] - a[1, 2] * a[2, 1]
+        minor1 = a[1, 0] * a[2, 2] - a[1, 2] * a[2, 0]
+        minor2 = a[1, 0] * a[2, 1] - a[1, 1] * a[2, 0]
+        det = (a[0, 0] * minor0 - a[0, 1] * minor1) + a[0, 2] * minor2
+        return self.k["HALF_LOG_2PI_E_CUBED"] + num.half * num.log(det)
+
+    def network(self, u: np.ndarray) -> bool:
+        num, T = self.num, self.T
+        hidden = np.empty(3, dtype=T)
+        for j in range(3):
+            acc = T(0)
+            for i in range(u.shape[0]):
+                acc = acc + self._w1[j, i] * u[i]
+            hidden[j] = num.sigmoid(acc + self._b1[j])
+        acc = T(0)
+        for j in range(3):
+            acc = acc + self._w2[j] * hidden[j]
+        return bool(num.sigmoid(acc + self._b2) >= num.half)
+
+    # -- controller ------------------------------------------------------------------------
+
+    @staticmethod
+    def _min(a, b):
+        return b if b < a else a
+
+    @staticmethod
+    def _max(a, b):
+        return b if b > a else a
+
+    def _clip(self, value, bound):
+        return self._max(-bound, self._min(bound, value))
+
+    def control(self, x, y, theta, goal):
+        num, k = self.num, self.k
+        dx, dy = goal[0] - x, goal[1] - y
+        distance = np.sqrt(dx * dx + dy * dy)
+        heading_error = num.wrap(num.atan2(dy, dx) - theta)
+        braking = np.sqrt(
+            k["TWO_MAX_ACCEL"] * self._max(distance - k["HALF_GOAL_TOLERANCE"], num.zero)
+        )
+        v_des = self._min(k["MAX_SPEED"], braking) * self._max(num.zero, num.cos(heading_error))
+        w_des = self._clip(k["HEADING_GAIN"] * heading_error, k["MAX_TURN_RATE"])
+        dt = k["DT"]
+        a_v = self._clip((v_des - self.v) / dt, k["MAX_ACCEL"])
+        a_w = self._clip((w_des - self.w) / dt, k["MAX_TURN_ACCEL"])
+        v_next = self._min(k["MAX_SPEED"], self._max(num.zero, self.v + a_v * dt))
+        w_next = self._clip(self.w + a_w * dt, k["MAX_TURN_RATE"])
+        return self.T(v_next), self.T(w_next)
+
+    # -- one step --------------------------------------------------------------------------
+
+    def _observation_ok(self, rng, bearing) -> bool:
+        num, k = self.num, self.k
+        finite = rng - rng == num.zero and bearing - bearing == num.zero
+        return bool(
+            finite
+            and num.zero <= rng <= k["MAX_RANGE"]
+            and -num.pi <= bearing <= num.pi
+        )
+
+    def check_observations(self, ids, ranges, bearings) -> Status:
+        if len(ids) > self.spec.n_ids:
+            return Status.ERR_COUNT
+        previous = -1
+        for landmark, rng, bearing in zip(ids, ranges, bearings):
+            if not 0 <= landmark < self.spec.n_ids:
+                return Status.ERR_ID
+            if landmark <= previous:
+                return Status.ERR_ORDER
+            previous = landmark
+            if not self._observation_ok(rng, bearing):
+                return Status.ERR_OBSERVATION
+        return Status.OK
+
+    def step(self, ids, ranges, bearings) -> StepOutput:
+        """Fuse, decide, steer and predict; the world then applies (v, w)."""
+        num, T = self.num, self.T
+        ids = [int(i) for i in ids]
+        ranges = [T(r) for r in ranges]
+        bearings = [T(b) for b in bearings]
+        out = StepOutput(Status.OK, self.v, self.w, *self.mean[:3], done=self.done)
+
+        def finish(status: Status) -> StepOutput:
+            out.status = status
+            out.v, out.w, out.done = self.v, self.w, self.done
+            return out
+
+        if self.done:
+            return finish(Status.ERR_FINISHED)
+        status = self.check_observations(ids, ranges, bearings)
+        if status != Status.OK:
+            return finish(status)
+        slots, z = [], []
+        batch = self.spec.update_batch
+        for landmark, rng, bearing in zip(ids, ranges, bearings):
+            if self.status[landmark] >= 0:
+                slots.append(int(self.status[landmark]))
+                z += [rng, bearing]
+                if len(slots) == batch:
+                    status = self.update_batch(slots, np.array(z, dtype=T))
+                    if status != Status.OK:
+                        return finish(status)
+                    slots, z = [], []
+        if slots:
+            status = self.update_batch(slots, np.array(z, dtype=T))
+            if status != Status.OK:
+                return finish(status)
+        fresh = [i for i, landmark in enumerate(ids) if self.status[landmark] == LANDMARK_UNSEEN]
+        for i in fresh:
+            self.status[ids[i]] = LANDMARK_REJECTED
+        if self.leg < self.spec.task.selection_legs:
+            for i in fresh:
+                if self.n_landmarks >= self.spec.capacity:
+                    break
+                u = self.features(ranges[i], bearings[i])
+                if u is None:
+                    return finish(Status.ERR_FEATURES)
+                accept = self.decide(ids[i], u) if self.decide else self.network(u)
+                out.decision_ids.append(ids[i])
+                out.accepted.append(bool(accept))
+                if accept:
+                    status = self.add_landmark(ids[i], ranges[i], bearings[i])
+                    if status != Status.OK:
+                        return finish(status)
+        x, y, theta = self.mean[0], self.mean[1], self.mean[2]
+        out.x, out.y, out.theta = x, y, theta
+        goal = self._subgoals[self.leg]
+        dx, dy = goal[0] - x, goal[1] - y
+        if np.sqrt(dx * dx + dy * dy) < self.k["GOAL_TOLERANCE"]:
+            self.leg += 1
+            if self.leg == len(self._subgoals):
+                self.done = True
+                return finish(Status.OK)
+            goal = self._subgoals[self.leg]
+        v, w = self.control(x, y, theta, goal)
+        self.v, self.w = v, w
+        status = self.predict(v, w, self.k["DT"])
+        if status != Status.OK:
+            return finish(status)
+        self.travelled = self.travelled + v * self.k["DT"]
+        return finish(Status.OK)

@@ -1,0 +1,220 @@
+"""One firmware configuration: every constant the generated C and its Python model share.
+
+A :class:`FirmwareSpec` is built from a :class:`~lmsel.config.Config`, a task, a compressed
+policy (or a feature spec alone, for an external selector) and the scalar type. Each real
+constant is computed once in double from the configuration and rounded once to the scalar
+type; the Python model computes with exactly these values and the code generator emits them
+as exact hex literals, so the two cannot drift apart.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from lmsel import __version__
+from lmsel.compression.network import parameter_count
+from lmsel.config import Config
+from lmsel.errors import UserError
+from lmsel.exact.numerics import Numerics, numerics
+from lmsel.features import ENTROPY_BOUNDS, HALF_LOG_2PI_E_CUBED, FeatureSpec
+from lmsel.tasks import Task
+
+# Bumped whenever the C API or the state layout changes; Python refuses a library that reports
+# another version.
+FORMAT_VERSION = 1
+SCALARS = ("float", "double")
+
+
+class ExportError(UserError):
+    """A firmware request that cannot be honoured (inconsistent policy and configuration)."""
+
+
+@dataclass(frozen=True)
+class FirmwareSpec:
+    scalar: str  # "float" or "double"
+    config: Config
+    task: Task
+    features: FeatureSpec
+    theta: tuple[float, ...] | None  # the d-3-1 network, or None for an external selector
+    policy_name: str
+
+    # -- sizes -----------------------------------------------------------------------------
+
+    @property
+    def numerics(self) -> Numerics:
+        return numerics(self.scalar)
+
+    @property
+    def capacity(self) -> int:
+        return self.config.filter.capacity
+
+    @property
+    def state_dim(self) -> int:
+        return 3 + 2 * self.capacity
+
+    @property
+    def packed_size(self) -> int:
+        return self.state_dim * (self.state_dim + 1) // 2
+
+    @property
+    def n_ids(self) -> int:
+        return self.config.world.n_landmarks
+
+    @property
+    def update_batch(self) -> int:
+        return self.config.filter.update_batch
+
+    @property
+    def max_sub_dim(self) -> int:
+        return 3 + 2 * self.update_batch
+
+    @property
+    def feature_count(self) -> int:
+        return self.features.count
+
+    @property
+    def has_network(self) -> bool:
+        return self.theta is not None
+
+    @property
+    def uses_log(self) -> bool:
+        return self.features.count >= 5
+
+    # -- constants, in the scalar type -----------------------------------------------------
+
+    def constants(self) -> dict[str, np.generic]:
+        """Every real constant by its C name (without the LMSEL_ prefix)."""
+        r = self.numerics.round
+        c = self.config
+        f, robot, sensor, gains = c.filter, c.robot, c.sensor, c.controller
+        spread = f.sigma_spread
+        (ax, ay), (bx, by) = c.world.start, c.world.goal
+        scale_q, scale_r = f.process_noise_scale, f.observation_noise_scale
+        out = {
+            "DT": r(robot.dt),
+            "ROOT_C": r(math.sqrt(spread)),
+            "INV_TWO_ROOT_C": r(1.0 / (2.0 * math.sqrt(spread))),
+            "W_I": r(1.0 / (2.0 * spread)),
+            "SPEED_NOISE": r(robot.speed_noise * scale_q),
+            "TURN_NOISE_PER_METRE": r(robot.turn_noise_per_metre * scale_q),
+            "TURN_NOISE": r(robot.turn_noise * scale_q),
+            "RANGE_STD": r(sensor.range_noise * scale_r),
+            "BEARING_STD": r(sensor.bearing_noise * scale_r),
+            "RANGE_VAR": r((sensor.range_noise * scale_r) ** 2),
+            "BEARING_VAR": r((sensor.bearing_noise * scale_r) ** 2),
+            "MAX_RANGE": r(sensor.max_range),
+            "INITIAL_X": r(ax),
+            "INITIAL_Y": r(ay),
+            "INITIAL_THETA": r(math.atan2(by - ay, bx - ax)),
+            "INITIAL_POSITION_VAR": r(f.initial_position_std**2),
+            "INITIAL_HEADING_VAR": r(f.initial_heading_std**2),
+            "MAX_SPEED": r(robot.max_speed),
+            "MAX_TURN_RATE": r(robot.max_turn_rate),
+            "MAX_ACCEL": r(robot.max_accel),
+            "TWO_MAX_ACCEL": r(2.0 * robot.max_accel),
+            "MAX_TURN_ACCEL": r(robot.max_turn_accel),
+            "HEADING_GAIN": r(gains.heading_gain),
+            "GOAL_TOLERANCE": r(gains.goal_tolerance),
+            "HALF_GOAL_TOLERANCE": r(0.5 * gains.goal_tolerance),
+            "HALF_LOG_2PI_E_CUBED": r(HALF_LOG_2PI_E_CUBED),
+        }
+        for d in [5, *(3 + 2 * k for k in range(1, self.update_batch + 1))]:
+            out[f"WM0_{d}"] = r(1.0 - d / spread)
+            out[f"WC0_{d}"] = r(1.0 - d / spread + f.ut_beta)
+        return out
+
+    def subgoals(self) -> list[tuple[np.generic, np.generic]]:
+        r = self.numerics.round
+        return [(r(x), r(y)) for x, y in self.task.subgoals]
+
+    def feature_low(self) -> list[np.generic]:
+        return [self.numerics.round(v) for v in self.features.low]
+
+    def feature_span(self) -> list[np.generic]:
+        return [
+            self.numerics.round(h - lo) for lo, h in zip(self.features.low, self.features.high)
+        ]
+
+    def nearest_default(self) -> np.generic:
+        """d_l before any landmark is integrated: the top of its normalisation range."""
+        return self.numerics.round(self.features.high[3]) if self.feature_count >= 4 else None
+
+    def network(self) -> dict[str, list] | None:
+        if self.theta is None:
+            return None
+        r = self.numerics.round
+        d = self.feature_count
+        theta = self.theta
+        cut = 3 * d
+        return {
+            "w1": [[r(theta[j * d + i]) for i in range(d)] for j in range(3)],
+            "b1": [r(v) for v in theta[cut : cut + 3]],
+            "w2": [r(v) for v in theta[cut + 3 : cut + 6]],
+            "b2": r(theta[-1]),
+        }
+
+    # -- identity --------------------------------------------------------------------------
+
+    def describe(self) -> dict:
+        """What a generated library is, for its banner, its README and the ABI check."""
+        return {
+            "lmsel_version": __version__,
+            "format_version": FORMAT_VERSION,
+            "scalar": self.scalar,
+            "capacity": self.capacity,
+            "state_dim": self.state_dim,
+            "n_ids": self.n_ids,
+            "update_batch": self.update_batch,
+            "task": self.task.name,
+            "features": self.features.to_dict(),
+            "selector": self.policy_name if self.has_network else "external",
+        }
+
+    def fingerprint(self) -> str:
+        """A short hash of everything that changes the generated code."""
+        record = {
+            "describe": self.describe(),
+            "config": self.config.to_dict(),
+            "theta": [float(v).hex() for v in self.theta] if self.theta is not None else None,
+        }
+        text = json.dumps(record, sort_keys=True)
+        return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def firmware_spec(
+    config: Config,
+    task: Task,
+    features: FeatureSpec,
+    theta=None,
+    scalar: str = "float",
+    policy_name: str = "external",
+) -> FirmwareSpec:
+    """Check that the request is consistent and build the spec; ExportError names the problem."""
+    if scalar not in SCALARS:
+        raise ExportError(f"scalar must be one of {SCALARS}, got {scalar!r}")
+    if theta is not None:
+        theta = tuple(float(v) for v in theta)
+        if len(theta) != parameter_count(features.count):
+            raise ExportError(
+                f"policy has {len(theta)} parameters; {features.count} features need "
+                f"{parameter_count(features.count)}"
+            )
+    expected = FeatureSpec.for_scenario(features.count, config, task)
+    if features.count >= 4 and features.high[3] != expected.high[3]:
+        # d_l's bound comes from the sensor reach: a policy normalised for another sensor
+        # would see shifted features. The other bounds are the policy's own choice.
+        raise ExportError(
+            f"policy normalises d_l to [0, {features.high[3]}] but the configuration's sensor "
+            f"gives [0, {expected.high[3]}] (sensor.max_range = {config.sensor.max_range})"
+        )
+    if features.count >= 5 and tuple(features.low[4:]) + tuple(features.high[4:]) != (
+        ENTROPY_BOUNDS[0],
+        ENTROPY_BOUNDS[1],
+    ):
+        raise ExportError("policy's entropy bounds differ from this lmsel's")
+    return FirmwareSpec(scalar, config, task, features, theta, policy_name)

@@ -1,0 +1,1 @@
+"""The generated C, compiled with cffi and driven from Python: the c engine and its checks."""

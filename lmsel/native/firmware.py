@@ -1,0 +1,115 @@
+"""The compiled firmware behind the interface of :class:`lmsel.exact.firmware.FirmwareModel`.
+
+``init``, ``step`` and ``snapshot`` mean exactly what they mean for the model, so that the
+episode driver and the lock-step verifier treat the two alike. An external selector (a
+Python callable ``decide(landmark, features) -> bool``) is called back from C through cffi's
+``extern "Python"``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from lmsel.exact.firmware import StepOutput
+from lmsel.exact.status import Status
+from lmsel.native.build import NativeModule, build
+
+_REGISTERED: set[int] = set()
+
+
+def _register_callback(native: NativeModule) -> None:
+    if id(native.ffi) in _REGISTERED:
+        return
+    ffi = native.ffi
+    count = native.spec.feature_count
+    dtype = native.spec.numerics.dtype
+
+    @ffi.def_extern(name="lmsel_python_decide")
+    def _decide(user, landmark, features):
+        firmware = ffi.from_handle(user)
+        values = np.frombuffer(ffi.buffer(features, count * dtype.itemsize), dtype=dtype).copy()
+        return 1 if firmware.decide(int(landmark), values) else 0
+
+    _REGISTERED.add(id(native.ffi))
+
+
+class CFirmware:
+    """One firmware instance in C memory (an ``lmsel_state``)."""
+
+    def __init__(self, spec_or_native, decide=None, sanitize: bool = False):
+        native = spec_or_native
+        if not isinstance(native, NativeModule):
+            native = build(spec_or_native, sanitize=sanitize)
+        self.native = native
+        self.spec = native.spec
+        self.ffi, self.lib = native.ffi, native.lib
+        self.T = self.spec.numerics.T
+        self.decide = decide
+        ffi = self.ffi
+        self.state = ffi.new("lmsel_state *")
+        self.out = ffi.new("lmsel_output *")
+        n = self.spec.n_ids
+        self._ids = np.zeros(n, dtype=np.int32)
+        self._ranges = np.zeros(n, dtype=self.T)
+        self._bearings = np.zeros(n, dtype=self.T)
+        self._ids_p = ffi.cast("int32_t *", ffi.from_buffer(self._ids))
+        self._ranges_p = ffi.cast("lmsel_scalar *", ffi.from_buffer(self._ranges))
+        self._bearings_p = ffi.cast("lmsel_scalar *", ffi.from_buffer(self._bearings))
+        if decide is not None:
+            _register_callback(native)
+            self._handle = ffi.new_handle(self)
+        self.init()
+
+    def init(self) -> None:
+        self.lib.lmsel_init(self.state)
+
+    def step(self, ids, ranges, bearings) -> StepOutput:
+        count = len(ids)
+        if count > self.spec.n_ids:  # the C would refuse it too; the buffers cannot hold it
+            return StepOutput(Status.ERR_COUNT, self.T(0), self.T(0), *[self.T(0)] * 3, False)
+        self._ids[:count] = ids
+        self._ranges[:count] = ranges
+        self._bearings[:count] = bearings
+        out = self.out
+        if self.decide is None:
+            status = self.lib.lmsel_step(
+                self.state, count, self._ids_p, self._ranges_p, self._bearings_p, out
+            )
+        else:
+            status = self.lib.lmsel_step_external(
+                self.state,
+                count,
+                self._ids_p,
+                self._ranges_p,
+                self._bearings_p,
+                self.lib.lmsel_python_decide,
+                self._handle,
+                out,
+            )
+        T = self.T
+        decisions = out.n_decisions
+        return StepOutput(
+            Status(status),
+            T(out.v),
+            T(out.w),
+            T(out.x),
+            T(out.y),
+            T(out.theta),
+            bool(out.done),
+            [int(out.decision_id[i]) for i in range(decisions)],
+            [bool(out.accepted[i]) for i in range(decisions)],
+        )
+
+    def snapshot(self) -> dict[str, bytes]:
+        st, ffi, T = self.state, self.ffi, self.T
+        return {
+            "mean": bytes(ffi.buffer(st.mean)),
+            "cov": bytes(ffi.buffer(st.cov)),
+            "n_landmarks": np.int32(st.n_landmarks).tobytes(),
+            "slot_id": bytes(ffi.buffer(st.slot_id)),
+            "status": bytes(ffi.buffer(st.status)),
+            "v": T(st.v).tobytes(),
+            "w": T(st.w).tobytes(),
+            "travelled": T(st.travelled).tobytes(),
+            "leg": np.int32(st.leg).tobytes(),
+        }
