@@ -6,7 +6,8 @@ LMSEL := $(VENV)/bin/lmsel
 JOBS ?= 2
 
 .PHONY: install test lint format run baselines claims bench bench-episode bench-update \
-	bench-qfunction bench-training c6 bench-selector clean
+	bench-qfunction bench-training c6 bench-selector clean \
+	reference-policy export test-firmware bench-engines
 
 install:  ## create the virtual environment and install lmsel with its dev tools
 	$(PYTHON) -m venv $(VENV)
@@ -62,3 +63,28 @@ bench-selector:  ## per-decision cost and size, k-NN against its compression (ne
 
 clean:
 	rm -rf build dist *.egg-info .pytest_cache .ruff_cache
+
+reference-policy:  ## retrain the reference compressed policy shipped in lmsel/data (~1 min)
+	$(LMSEL) train --task single-goal --features 4 --episodes 1000 --runs 1 --seed 0 \
+		--out build/reference/knn --jobs 1 --quiet
+	$(LMSEL) compress build/reference/knn --out build/reference/mlp --jobs 1
+	cp build/reference/mlp/run-00.json lmsel/data/reference_policy.json
+
+FIRMWARE_FLAGS := -std=c99 -ffp-contract=off -fno-fast-math -O2 -Wall -Wextra -Wpedantic \
+	-Wdouble-promotion -Wfloat-conversion -Wshadow -Werror
+FIRMWARE_EPISODES ?= 5
+CC ?= cc
+
+export:  ## generate the reference firmware (float, defaults) into build/firmware-float
+	$(LMSEL) export --target c --scalar float --out build/firmware-float
+
+test-firmware:  ## the exported C and firmware/replay.c on golden episodes, float and double
+	@for scalar in float double; do \
+		dir=build/firmware-$$scalar; \
+		$(LMSEL) export --target c --scalar $$scalar --out $$dir || exit 1; \
+		$(LMSEL) verify --scalar $$scalar --episodes $(FIRMWARE_EPISODES) --seed 0 \
+			--golden $$dir/golden_vectors.c || exit 1; \
+		$(CC) $(FIRMWARE_FLAGS) -I$$dir -Ifirmware firmware/replay.c $$dir/lmsel.c \
+			$$dir/golden_vectors.c -lm -o $$dir/replay || exit 1; \
+		$$dir/replay || exit 1; \
+	done

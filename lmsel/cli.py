@@ -207,6 +207,61 @@ def cmd_simulate(args) -> int:
     return 0
 
 
+def _firmware_spec(args):
+    from lmsel.native.request import spec_from_request
+
+    return spec_from_request(_base_config(args), args.policy, args.scalar)
+
+
+def cmd_export(args) -> int:
+    from lmsel.codegen.generate import write_c
+
+    spec = _firmware_spec(args)
+    paths = write_c(spec, args.out)
+    info = spec.describe()
+    print(
+        f"wrote {len(paths)} files to {args.out}: {info['scalar']}, M={info['capacity']}, "
+        f"task {info['task']}, selector {info['selector']} (fingerprint {spec.fingerprint()})"
+    )
+    return 0
+
+
+def cmd_verify(args) -> int:
+    from lmsel.native.golden import GoldenRecorder
+    from lmsel.native.verify import DivergenceError, verify
+
+    spec = _firmware_spec(args)
+    recorder = GoldenRecorder(spec.scalar) if args.golden else None
+    try:
+        report = verify(spec, args.episodes, args.seed, recorder=recorder)
+    except DivergenceError as exc:
+        print(f"DIVERGED: {exc}")
+        return 1
+    if recorder is not None:
+        recorder.write(args.golden)
+    print(
+        f"bit-identical: {report.episodes} episodes, {report.steps} steps, "
+        f"{report.decisions} decisions ({report.accepted} accepted, {report.full_episodes} "
+        f"episodes filled all {spec.capacity} slots); {spec.scalar}, task {spec.task.name}, "
+        f"C (cffi) vs exact engine"
+    )
+    if recorder is not None:
+        print(f"wrote golden vectors to {args.golden}")
+    return 0
+
+
+def _add_firmware(parser: argparse.ArgumentParser) -> None:
+    _add_scenario(parser)
+    parser.add_argument(
+        "--policy",
+        metavar="FILE.json",
+        help="compressed policy (default: the reference policy shipped with lmsel)",
+    )
+    parser.add_argument(
+        "--scalar", choices=("float", "double"), default="float", help="C scalar type"
+    )
+
+
 def cmd_config(args) -> int:
     config = load(args.config) if args.config else Config()
     text = to_toml(config)
@@ -276,6 +331,18 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--plot", metavar="OUT.png", help="save a picture of the episode")
     sim.add_argument("--json", action="store_true", help="print one JSON object")
     sim.set_defaults(func=cmd_simulate)
+
+    ex = sub.add_parser("export", help="generate the firmware: C headers and sources")
+    ex.add_argument("--target", choices=("c",), default="c", help="code generation backend")
+    _add_firmware(ex)
+    ex.add_argument("--out", default="lmsel-firmware", metavar="DIR", help="output directory")
+    ex.set_defaults(func=cmd_export)
+
+    ve = sub.add_parser("verify", help="check the compiled C against the exact engine, bit for bit")
+    _add_firmware(ve)
+    ve.add_argument("--episodes", type=_positive_int, default=10, metavar="E")
+    ve.add_argument("--golden", metavar="FILE.c", help="also write golden vectors for the harness")
+    ve.set_defaults(func=cmd_verify)
 
     cfg = sub.add_parser("config", help="print the resolved configuration as TOML")
     cfg.add_argument("--config", metavar="FILE", help="TOML file overriding the defaults")

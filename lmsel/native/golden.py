@@ -1,0 +1,122 @@
+"""Golden episode vectors for the standalone C replay harness (``make test-firmware``).
+
+Recorded during a verified lock-step run, so every expected value is one that the exact
+engine and the cffi build already agreed on. Written as a C source of constant arrays, not a
+data file, so the same vectors run on a host and on a bare-metal target with no file system.
+Per step: the observations (identities and the raw bits of ranges and bearings) and the
+expected status, command, estimate, done flag, decisions, and FNV-1a 64-bit hashes of the
+bytes of the mean and of the packed covariance (little-endian, as both targets store them).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from lmsel import __version__
+from lmsel.exact.firmware import StepOutput
+from lmsel.io import write_text
+
+FNV_OFFSET = 0xCBF29CE484222325
+FNV_PRIME = 0x100000001B3
+
+
+def fnv1a64(data: bytes) -> int:
+    h = FNV_OFFSET
+    for byte in data:
+        h = ((h ^ byte) * FNV_PRIME) & 0xFFFFFFFFFFFFFFFF
+    return h
+
+
+class GoldenRecorder:
+    def __init__(self, scalar: str):
+        self.scalar = scalar
+        self.dtype = np.dtype(np.float32 if scalar == "float" else np.float64)
+        self.bits = np.uint32 if scalar == "float" else np.uint64
+        self.steps: list[tuple] = []
+        self.ids: list[int] = []
+        self.ranges: list[int] = []
+        self.bearings: list[int] = []
+        self.decision_ids: list[int] = []
+        self.accepted: list[int] = []
+
+    def _bits(self, value) -> int:
+        return int(np.asarray(value, dtype=self.dtype).view(self.bits))
+
+    def record(self, episode: int, step: int, inputs, out: StepOutput, state: dict) -> None:
+        ids, ranges, bearings = inputs
+        obs_start, dec_start = len(self.ids), len(self.decision_ids)
+        self.ids += [int(i) for i in ids]
+        self.ranges += [self._bits(self.dtype.type(r)) for r in ranges]
+        self.bearings += [self._bits(self.dtype.type(b)) for b in bearings]
+        self.decision_ids += list(out.decision_ids)
+        self.accepted += [int(a) for a in out.accepted]
+        self.steps.append(
+            (
+                episode,
+                step,
+                len(ids),
+                obs_start,
+                int(out.status),
+                *(self._bits(v) for v in (out.v, out.w, out.x, out.y, out.theta)),
+                int(out.done),
+                len(out.decision_ids),
+                dec_start,
+                fnv1a64(state["mean"]),
+                fnv1a64(state["cov"]),
+            )
+        )
+
+    def c_source(self) -> str:
+        bits_type = "uint32_t" if self.scalar == "float" else "uint64_t"
+        width = 8 if self.scalar == "float" else 16
+        suffix = "u" if self.scalar == "float" else "ull"
+
+        def hexes(values, w, s):
+            return ",\n    ".join(
+                ", ".join(f"0x{v:0{w}x}{s}" for v in values[i : i + 6])
+                for i in range(0, len(values), 6)
+            ) or "0"
+
+        def ints(values):
+            return ",\n    ".join(
+                ", ".join(str(v) for v in values[i : i + 16]) for i in range(0, len(values), 16)
+            ) or "0"
+
+        rows = []
+        for row in self.steps:
+            e, s, count, obs, status, v, w, x, y, th, done, n_dec, dec, hm, hc = row
+            rows.append(
+                f"    {{{e}, {s}, {count}, {obs}, {status}, "
+                + ", ".join(f"0x{b:0{width}x}{suffix}" for b in (v, w, x, y, th))
+                + f", {done}, {n_dec}, {dec}, 0x{hm:016x}ull, 0x{hc:016x}ull}}"
+            )
+        table = ",\n".join(rows)
+        return f"""/* Golden vectors for firmware/replay.c, recorded by lmsel {__version__} during a
+ * verified lock-step run ({self.scalar}). DO NOT EDIT: regenerate with `make test-firmware`. */
+#include "golden_vectors.h"
+
+const uint32_t golden_step_count = {len(self.steps)}u;
+const golden_step golden_steps[] = {{
+{table}
+}};
+const int32_t golden_ids[] = {{
+    {ints(self.ids)}
+}};
+const {bits_type} golden_range_bits[] = {{
+    {hexes(self.ranges, width, suffix)}
+}};
+const {bits_type} golden_bearing_bits[] = {{
+    {hexes(self.bearings, width, suffix)}
+}};
+const int16_t golden_decision_ids[] = {{
+    {ints(self.decision_ids)}
+}};
+const uint8_t golden_accepted[] = {{
+    {ints(self.accepted)}
+}};
+"""
+
+    def write(self, path: Path) -> Path:
+        return write_text(path, self.c_source())

@@ -1,0 +1,166 @@
+"""Lock-step verification: the compiled C against the exact engine, every byte of every step.
+
+Both firmwares receive the same observations from one world. After each step the outputs
+(status, command, estimate, decisions) and the whole state (mean, packed covariance, slot
+table, identity table, command, distance, leg) must be identical bytes; the first difference
+stops the run with the step, the field and both values in hex. Because the outputs agree,
+the world moves identically, so the comparison holds over whole closed-loop episodes.
+
+The same run can record golden vectors (:mod:`lmsel.native.golden`) for the standalone C
+replay harness.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from lmsel.exact.episode import run_firmware_episode
+from lmsel.exact.firmware import FirmwareModel, StepOutput
+from lmsel.exact.spec import FirmwareSpec
+from lmsel.native.firmware import CFirmware
+from lmsel.seeding import Purpose, episode_seed
+
+OUTPUT_FIELDS = ("status", "v", "w", "x", "y", "theta", "done", "decision_ids", "accepted")
+
+
+class DivergenceError(AssertionError):
+    """The C and the model disagree; the message names episode, step, field and values."""
+
+
+def describe_value(data: bytes, dtype: np.dtype, index: int | None = None) -> str:
+    """A value as its float.hex and its raw bits, e.g. ``0x1.8p+1 (0x40400000)``."""
+    values = np.frombuffer(data, dtype=dtype)
+    value = values[index or 0]
+    if np.issubdtype(dtype, np.floating):
+        bits = value.view(np.uint32 if dtype.itemsize == 4 else np.uint64)
+        return f"{float(value).hex()} (0x{int(bits):0{dtype.itemsize * 2}x})"
+    return str(int(value))
+
+
+STATE_DTYPES = {
+    "mean": "scalar",
+    "cov": "scalar",
+    "v": "scalar",
+    "w": "scalar",
+    "travelled": "scalar",
+    "n_landmarks": np.int32,
+    "slot_id": np.int32,
+    "status": np.int16,
+    "leg": np.int32,
+}
+
+
+def first_difference(a: dict[str, bytes], b: dict[str, bytes], scalar: np.dtype) -> str | None:
+    for name in a:
+        if a[name] == b[name]:
+            continue
+        dtype = np.dtype(scalar if STATE_DTYPES[name] == "scalar" else STATE_DTYPES[name])
+        left = np.frombuffer(a[name], dtype=dtype)
+        right = np.frombuffer(b[name], dtype=dtype)
+        index = 0
+        for i in range(len(left)):
+            if left[i : i + 1].tobytes() != right[i : i + 1].tobytes():
+                index = i
+                break
+        where = f"{name}[{index}]" if len(left) > 1 else name
+        return (
+            f"{where}: exact {describe_value(a[name], dtype, index)} vs "
+            f"c {describe_value(b[name], dtype, index)}"
+        )
+    return None
+
+
+def _output_bytes(out: StepOutput) -> dict[str, object]:
+    return {
+        "status": int(out.status),
+        "v": out.v.tobytes(),
+        "w": out.w.tobytes(),
+        "x": out.x.tobytes(),
+        "y": out.y.tobytes(),
+        "theta": out.theta.tobytes(),
+        "done": bool(out.done),
+        "decision_ids": list(out.decision_ids),
+        "accepted": list(out.accepted),
+    }
+
+
+class LockStep:
+    """Steps the model and the C together and compares everything after each step."""
+
+    def __init__(self, model: FirmwareModel, compiled: CFirmware, episode: int = 0):
+        self.model, self.compiled = model, compiled
+        self.episode = episode
+        self.step_index = 0
+        self.dtype = np.dtype(model.spec.numerics.dtype)
+
+    def init(self) -> None:
+        self.model.init()
+        self.compiled.init()
+        self.step_index = 0
+        self._compare_state("init")
+
+    def _compare_state(self, when: str) -> None:
+        problem = first_difference(self.model.snapshot(), self.compiled.snapshot(), self.dtype)
+        if problem:
+            raise DivergenceError(f"episode {self.episode} step {when}: state {problem}")
+
+    def step(self, ids, ranges, bearings) -> StepOutput:
+        expected = self.model.step(ids, ranges, bearings)
+        got = self.compiled.step(ids, ranges, bearings)
+        a, b = _output_bytes(expected), _output_bytes(got)
+        for name in OUTPUT_FIELDS:
+            if a[name] != b[name]:
+                if isinstance(a[name], bytes):
+                    values = (describe_value(a[name], self.dtype), describe_value(b[name], self.dtype))
+                else:
+                    values = (a[name], b[name])
+                raise DivergenceError(
+                    f"episode {self.episode} step {self.step_index}: output {name}: "
+                    f"exact {values[0]} vs c {values[1]}"
+                )
+        self._compare_state(str(self.step_index))
+        self.step_index += 1
+        return expected
+
+
+@dataclass
+class VerifyReport:
+    episodes: int = 0
+    steps: int = 0
+    decisions: int = 0
+    accepted: int = 0
+    full_episodes: int = 0  # episodes that filled every slot
+    errors: list[float] = field(default_factory=list)
+
+
+def verify(
+    spec: FirmwareSpec,
+    episodes: int,
+    seed: int,
+    compiled: CFirmware | None = None,
+    recorder=None,
+) -> VerifyReport:
+    """Run ``episodes`` closed-loop episodes in lock step; raises DivergenceError."""
+    config, task = spec.config, spec.task
+    model = FirmwareModel(spec)
+    compiled = compiled or CFirmware(spec)
+    report = VerifyReport()
+    for index in range(episodes):
+        lock = LockStep(model, compiled, episode=index)
+
+        def on_step(step, inputs, out, index=index):
+            if recorder is not None:
+                recorder.record(index, step, inputs, out, model.snapshot())
+
+        result = run_firmware_episode(
+            config, task, lock, episode_seed(seed, Purpose.EVALUATION, index), on_step
+        )
+        report.episodes += 1
+        report.steps += result.steps
+        report.decisions += len(result.accepted)
+        report.accepted += int(result.accepted.sum())
+        report.full_episodes += int(model.n_landmarks == spec.capacity)
+        report.errors.append(result.error)
+    return report
