@@ -36,6 +36,10 @@ def c_literal(value, scalar: str) -> str:
         text = float(np.float64(value)).hex()
     if not np.isfinite(value):
         raise ValueError(f"constant {value!r} is not finite")
+    mantissa, exponent = text.split("p")
+    if "." in mantissa:  # float.hex pads to 13 hex digits; the shortest text is the same value
+        mantissa = mantissa.rstrip("0").rstrip(".")
+    text = f"{mantissa}p{exponent}"
     return f"({text})" if text.startswith("-") else text
 
 

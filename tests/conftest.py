@@ -18,3 +18,11 @@ def quiet(config: Config, **extra) -> Config:
     }
     overrides.update(extra)
     return config.with_overrides(**overrides)
+
+
+def pytest_addoption(parser):
+    parser.addoption(
+        "--update-golden",
+        action="store_true",
+        help="rewrite tests/golden/ from the current templates instead of comparing",
+    )

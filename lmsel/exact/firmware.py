@@ -436,7 +436,8 @@ class FirmwareModel:
 
     def _observation_ok(self, rng, bearing) -> bool:
         num, k = self.num, self.k
-        finite = rng - rng == num.zero and bearing - bearing == num.zero
+        with np.errstate(invalid="ignore"):  # Inf - Inf is the NaN this test looks for
+            finite = rng - rng == num.zero and bearing - bearing == num.zero
         return bool(
             finite
             and num.zero <= rng <= k["MAX_RANGE"]

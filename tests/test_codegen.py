@@ -1,0 +1,158 @@
+"""The generated C: golden copy, reproducible bytes, exact literals, clean builds, no heap."""
+
+import os
+import re
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from lmsel.codegen.generate import c_literal, render_c, write_c
+from lmsel.config import Config
+from lmsel.native.request import spec_from_request
+from lmsel.native.resources import measure
+
+GOLDEN = Path(__file__).parent / "golden" / "c-float-reference"
+ROOT = Path(__file__).parent.parent
+WARNINGS = [
+    "-std=c99", "-Wall", "-Wextra", "-Wpedantic", "-Wdouble-promotion", "-Wfloat-conversion",
+    "-Wshadow", "-Werror", "-ffp-contract=off", "-fno-fast-math", "-O2",
+]
+
+
+def reference_spec(scalar="float", **overrides):
+    return spec_from_request(Config().with_overrides(**overrides), None, scalar)
+
+
+def test_generated_code_matches_the_golden_copy(request):
+    """Every change to the generated C shows up in review: `pytest --update-golden`."""
+    files = render_c(reference_spec())
+    if request.config.getoption("--update-golden"):
+        GOLDEN.mkdir(parents=True, exist_ok=True)
+        for name, text in files.items():
+            (GOLDEN / name).write_text(text)
+    for name, text in files.items():
+        golden = (GOLDEN / name).read_text()
+        assert text == golden, f"{name} differs from tests/golden: run pytest --update-golden"
+
+
+def test_generation_is_reproducible_and_bannered():
+    first, second = render_c(reference_spec()), render_c(reference_spec())
+    assert first == second
+    for name, text in first.items():
+        head = text[:600]
+        assert "DO NOT EDIT" in head or "do not edit" in head, name
+        assert "lmsel 0." in head and ".j2" in head, name
+        assert not re.search(r"20\d\d-\d\d-\d\d|\d\d:\d\d:\d\d", text), f"timestamp in {name}"
+
+
+@pytest.mark.parametrize("scalar", ["float", "double"])
+def test_constants_are_exact_round_trip_literals(scalar):
+    spec = reference_spec(scalar)
+    header = render_c(spec)["lmsel_config.h"]
+    dtype = spec.numerics.dtype
+    for name, value in spec.constants().items():
+        match = re.search(rf"#define LMSEL_{name} \(?(-?0x[0-9a-f.]+p[+-]\d+)f?\)?$", header, re.M)
+        assert match, name
+        assert dtype.type(float.fromhex(match.group(1))).tobytes() == value.tobytes(), name
+    assert not re.search(r"\d\.\d{6}f?\b", header.replace("0x", "")), "a %f-style literal"
+    assert c_literal(np.float32(0.1), "float") == "0x1.99999ap-4f"
+    assert c_literal(-0.1, "double") == "(-0x1.999999999999ap-4)"
+
+
+def _compilers():
+    found = [cc for cc in ("gcc", "clang") if shutil.which(cc)]
+    if os.environ.get("CI") and len(found) < 2:
+        pytest.fail("CI must provide both gcc and clang (.ci/run installs clang)")
+    return found
+
+
+@pytest.mark.parametrize("scalar", ["float", "double"])
+def test_compiles_warning_free_with_gcc_and_clang_and_allocates_nothing(scalar, tmp_path):
+    write_c(reference_spec(scalar, **{"learning.features": 4}), tmp_path)
+    for cc in _compilers():
+        obj = tmp_path / f"lmsel-{cc}.o"
+        subprocess.run([cc, *WARNINGS, "-c", str(tmp_path / "lmsel.c"), "-o", str(obj)],
+                       check=True)
+        symbols = subprocess.run(["nm", str(obj)], check=True, capture_output=True, text=True)
+        undefined = {line.split()[-1] for line in symbols.stdout.splitlines() if " U " in line}
+        allocators = undefined & {"malloc", "calloc", "realloc", "free", "alloca", "__builtin_alloca"}
+        assert not allocators, f"{cc}: {allocators}"
+        assert undefined <= {"memcpy", "memset", "sqrt", "sqrtf"}, f"{cc}: {undefined}"
+        if scalar == "float":  # no double arithmetic hides in the float build
+            assert "sqrt" not in undefined
+
+
+def test_fast_math_is_refused(tmp_path):
+    write_c(reference_spec(), tmp_path)
+    result = subprocess.run(
+        ["gcc", "-std=c99", "-ffast-math", "-c", str(tmp_path / "lmsel.c"), "-o", "/dev/null"],
+        capture_output=True, text=True,
+    )
+    assert result.returncode != 0 and "fast-math" in result.stderr
+
+
+def test_resources_are_reported_and_bounded():
+    r = measure(reference_spec(**{"filter.capacity": 10}), opt="-Os")
+    assert r.data == 0 and r.bss == 0  # all state is the caller's struct
+    assert 0 < r.stack_bytes < 2048 and r.deepest[0].startswith("lmsel_")
+    bigger = measure(reference_spec(**{"filter.capacity": 15}), opt="-Os")
+    assert bigger.state_bytes > r.state_bytes
+
+
+def test_harness_fails_on_a_corrupted_golden_vector(tmp_path):
+    """make test-firmware's failure path: one flipped bit in an expected command fails."""
+    from lmsel.native.golden import GoldenRecorder
+    from lmsel.native.verify import verify
+
+    spec = reference_spec(**{"filter.capacity": 3})
+    write_c(spec, tmp_path)
+    recorder = GoldenRecorder("float")
+    verify(spec, episodes=1, seed=0, recorder=recorder)
+    row = list(recorder.steps[20])
+    row[6] ^= 1  # the lowest bit of w at step 20
+    recorder.steps[20] = tuple(row)
+    recorder.write(tmp_path / "golden_vectors.c")
+    binary = tmp_path / "replay"
+    subprocess.run(["gcc", *WARNINGS, f"-I{tmp_path}", f"-I{ROOT / 'firmware'}",
+                    str(ROOT / "firmware" / "replay.c"), str(tmp_path / "lmsel.c"),
+                    str(tmp_path / "golden_vectors.c"), "-lm", "-o", str(binary)], check=True)
+    result = subprocess.run([str(binary)], capture_output=True, text=True)
+    assert result.returncode == 1
+    assert "FAIL episode 0 step 20: w expected" in result.stdout
+
+
+def test_fuzz_under_address_and_undefined_sanitizers():
+    """100k random and garbage calls through cffi into the ASan+UBSan build."""
+    libs = [subprocess.run(["gcc", f"-print-file-name={lib}"], capture_output=True,
+                           text=True, check=True).stdout.strip() for lib in ("libasan.so", "libubsan.so")]
+    env = dict(os.environ, LD_PRELOAD=":".join(libs), ASAN_OPTIONS="detect_leaks=0")
+    result = subprocess.run(
+        [sys.executable, "-m", "lmsel.native.fuzz", "--calls", "100000", "--seed", "7"],
+        env=env, capture_output=True, text=True, timeout=600,
+    )
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert "fuzz: 100000 calls" in result.stdout
+    for status in (2, 3, 4, 6, 8, 9):  # garbage really reached the checks
+        assert f" {status}: " in result.stdout or f"{{{status}: " in result.stdout
+
+
+def test_export_works_from_a_non_editable_install(tmp_path):
+    """The templates and the reference policy ship as package data."""
+    target = tmp_path / "site"
+    subprocess.run([sys.executable, "-m", "pip", "install", "--quiet", "--no-deps",
+                    "--target", str(target), str(ROOT)], check=True)
+    env = dict(os.environ, PYTHONPATH=str(target))
+    out = tmp_path / "fw"
+    result = subprocess.run(
+        [sys.executable, "-c", "import lmsel, sys; from lmsel.cli import main; "
+         "assert str(lmsel.__file__).startswith(sys.argv[1]), lmsel.__file__; "
+         "sys.exit(main(['export', '--target', 'c', '--out', sys.argv[2]]))",
+         str(target), str(out)],
+        env=env, cwd=tmp_path, capture_output=True, text=True,
+    )
+    assert result.returncode == 0, result.stderr
+    assert (out / "lmsel.c").read_text() == render_c(reference_spec())["lmsel.c"]

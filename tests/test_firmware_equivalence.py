@@ -1,0 +1,113 @@
+"""The compiled C and the exact engine agree on every byte of every step (lmsel verify)."""
+
+import numpy as np
+import pytest
+
+from lmsel.config import Config
+from lmsel.exact.firmware import FirmwareModel
+from lmsel.exact.spec import firmware_spec
+from lmsel.exact.status import Status
+from lmsel.features import FeatureSpec
+from lmsel.native.firmware import CFirmware
+from lmsel.native.request import spec_from_request
+from lmsel.native.verify import DivergenceError, LockStep, verify
+from lmsel.tasks import make_task
+
+
+@pytest.mark.parametrize("scalar", ["float", "double"])
+@pytest.mark.parametrize("task", ["single-goal", "round-trip"])
+@pytest.mark.parametrize("capacity", [1, 5, 10, 15])
+def test_closed_loop_episodes_are_bit_identical(scalar, task, capacity):
+    config = Config().with_overrides(**{"filter.capacity": capacity, "task.name": task})
+    spec = spec_from_request(config, None, scalar)
+    report = verify(spec, episodes=2 if task == "single-goal" else 1, seed=11)
+    assert report.steps > 50 and report.decisions > 0
+    if capacity <= 5:  # small filters fill up: the full-capacity path is exercised
+        assert report.full_episodes >= 1
+
+
+def test_a_divergence_is_reported_with_step_field_and_hex():
+    spec = spec_from_request(Config().with_overrides(**{"filter.capacity": 3}), None, "float")
+    model, compiled = FirmwareModel(spec), CFirmware(spec)
+    lock = LockStep(model, compiled)
+    lock.init()
+    lock.step([], [], [])
+    compiled.state.cov[4] = compiled.state.cov[4] * 2  # one covariance element, one step in
+    with pytest.raises(DivergenceError, match=r"step 1: state mean\[\d\]: exact 0x.* vs c 0x"):
+        lock.step([], [], [])
+
+
+def _external_spec(config, scalar):
+    task = make_task(config)
+    features = FeatureSpec.for_scenario(4, config, task)
+    return firmware_spec(config, task, features, None, scalar)
+
+
+def _lock(spec, decide):
+    lock = LockStep(FirmwareModel(spec, decide=decide), CFirmware(spec, decide=decide))
+    lock.init()
+    return lock
+
+
+@pytest.mark.parametrize("scalar", ["float", "double"])
+def test_an_episode_with_no_landmark_ever_in_view(scalar):
+    config = Config()
+    lock = _lock(_external_spec(config, scalar), decide=lambda landmark, u: True)
+    for _ in range(make_task(config).step_cap(config)):
+        out = lock.step([], [], [])
+        assert out.status == Status.OK
+        if out.done:
+            break
+    assert out.done  # dead reckoning alone reaches the (estimated) goal
+    assert lock.model.n_landmarks == 0
+
+
+@pytest.mark.parametrize("scalar", ["float", "double"])
+def test_adversarial_geometry(scalar):
+    """A landmark at range ~0, one dead astern at bearing +-pi, and a heading that wraps: the
+    robot starts facing exactly pi. Observations are made from the filter's own estimate, so
+    they are consistent with the motion."""
+    config = Config().with_overrides(
+        **{"world.start": [52.0, 15.0], "world.goal": [8.0, 15.0], "filter.capacity": 4}
+    )
+    spec = _external_spec(config, scalar)
+    lock = _lock(spec, decide=lambda landmark, u: True)
+    pi = float(spec.numerics.pi)
+    landmarks = np.array([[52.0, 15.0], [55.0, 15.0], [52.0, 16.0], [40.0, 15.0]])
+    headings = []
+    for step in range(80):
+        x, y, theta = (float(v) for v in lock.model.mean[:3])
+        dx, dy = landmarks[:, 0] - x, landmarks[:, 1] - y
+        ranges = np.hypot(dx, dy) + (1e-6 if step == 0 else 0.0)
+        bearings = np.arctan2(dy, dx) - theta
+        bearings = np.clip(bearings - 2 * np.pi * np.round(bearings / (2 * np.pi)), -pi, pi)
+        if step == 0:
+            bearings[1] = pi  # dead astern, exactly at the wrap
+        visible = ranges <= 12.0
+        out = lock.step(np.flatnonzero(visible), ranges[visible], bearings[visible])
+        assert out.status == Status.OK
+        headings.append(float(out.theta))
+    assert lock.model.n_landmarks == 4
+    assert min(headings) < -3.0 and max(headings) > 3.0  # the heading crossed +-pi
+
+
+def test_bad_observations_give_the_same_status_in_c_and_model():
+    spec = spec_from_request(Config(), None, "float")
+    model, compiled = FirmwareModel(spec), CFirmware(spec)
+    cases = {
+        Status.ERR_OBSERVATION: ([1], [np.nan], [0.0]),
+        Status.ERR_ID: ([spec.n_ids], [1.0], [0.0]),
+        Status.ERR_ORDER: ([3, 2], [1.0, 1.0], [0.0, 0.0]),
+    }
+    extra = {
+        Status.ERR_OBSERVATION: [([1], [1.0], [np.inf]), ([1], [1e3], [0.0]), ([1], [-1.0], [0.0]),
+                                 ([1], [1.0], [3.2])],
+        Status.ERR_ORDER: [([2, 2], [1.0, 1.0], [0.0, 0.0])],
+    }
+    for status, case in [(s, c) for s, c in cases.items()] + [
+        (s, c) for s, cs in extra.items() for c in cs
+    ]:
+        before_m, before_c = model.snapshot(), compiled.snapshot()
+        assert model.step(*case).status == status
+        assert compiled.step(*case).status == status
+        assert model.snapshot() == before_m and compiled.snapshot() == before_c
