@@ -18,12 +18,12 @@ test:  ## the default test run (CI runs exactly this)
 	$(PY) -m pytest -n $(JOBS) -q
 
 lint:  ## ruff lint and format check
-	$(VENV)/bin/ruff check lmsel tests benchmarks scripts
-	$(VENV)/bin/ruff format --check lmsel tests benchmarks scripts
+	$(VENV)/bin/ruff check lmsel codegen tests benchmarks scripts
+	$(VENV)/bin/ruff format --check lmsel codegen tests benchmarks scripts
 
 format:
-	$(VENV)/bin/ruff check --fix lmsel tests benchmarks scripts
-	$(VENV)/bin/ruff format lmsel tests benchmarks scripts
+	$(VENV)/bin/ruff check --fix lmsel codegen tests benchmarks scripts
+	$(VENV)/bin/ruff format lmsel codegen tests benchmarks scripts
 
 run:  ## the main job on built-in defaults: the heuristic baselines, paired
 	$(LMSEL) evaluate --policy none,m-first,equidistant,random,all --episodes 200 --jobs $(JOBS)

@@ -9,8 +9,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from lmsel.codegen.generate import c_literal, render_c, write_c
+
 from lmsel.config import Config
 from lmsel.native.request import spec_from_request
 from lmsel.native.resources import measure
@@ -18,8 +18,17 @@ from lmsel.native.resources import measure
 GOLDEN = Path(__file__).parent / "golden" / "c-float-reference"
 ROOT = Path(__file__).parent.parent
 WARNINGS = [
-    "-std=c99", "-Wall", "-Wextra", "-Wpedantic", "-Wdouble-promotion", "-Wfloat-conversion",
-    "-Wshadow", "-Werror", "-ffp-contract=off", "-fno-fast-math", "-O2",
+    "-std=c99",
+    "-Wall",
+    "-Wextra",
+    "-Wpedantic",
+    "-Wdouble-promotion",
+    "-Wfloat-conversion",
+    "-Wshadow",
+    "-Werror",
+    "-ffp-contract=off",
+    "-fno-fast-math",
+    "-O2",
 ]
 
 
@@ -75,11 +84,17 @@ def test_compiles_warning_free_with_gcc_and_clang_and_allocates_nothing(scalar, 
     write_c(reference_spec(scalar, **{"learning.features": 4}), tmp_path)
     for cc in _compilers():
         obj = tmp_path / f"lmsel-{cc}.o"
-        subprocess.run([cc, *WARNINGS, "-c", str(tmp_path / "lmsel.c"), "-o", str(obj)],
-                       check=True)
+        subprocess.run([cc, *WARNINGS, "-c", str(tmp_path / "lmsel.c"), "-o", str(obj)], check=True)
         symbols = subprocess.run(["nm", str(obj)], check=True, capture_output=True, text=True)
         undefined = {line.split()[-1] for line in symbols.stdout.splitlines() if " U " in line}
-        allocators = undefined & {"malloc", "calloc", "realloc", "free", "alloca", "__builtin_alloca"}
+        allocators = undefined & {
+            "malloc",
+            "calloc",
+            "realloc",
+            "free",
+            "alloca",
+            "__builtin_alloca",
+        }
         assert not allocators, f"{cc}: {allocators}"
         assert undefined <= {"memcpy", "memset", "sqrt", "sqrtf"}, f"{cc}: {undefined}"
         if scalar == "float":  # no double arithmetic hides in the float build
@@ -90,7 +105,8 @@ def test_fast_math_is_refused(tmp_path):
     write_c(reference_spec(), tmp_path)
     result = subprocess.run(
         ["gcc", "-std=c99", "-ffast-math", "-c", str(tmp_path / "lmsel.c"), "-o", "/dev/null"],
-        capture_output=True, text=True,
+        capture_output=True,
+        text=True,
     )
     assert result.returncode != 0 and "fast-math" in result.stderr
 
@@ -117,9 +133,21 @@ def test_harness_fails_on_a_corrupted_golden_vector(tmp_path):
     recorder.steps[20] = tuple(row)
     recorder.write(tmp_path / "golden_vectors.c")
     binary = tmp_path / "replay"
-    subprocess.run(["gcc", *WARNINGS, f"-I{tmp_path}", f"-I{ROOT / 'firmware'}",
-                    str(ROOT / "firmware" / "replay.c"), str(tmp_path / "lmsel.c"),
-                    str(tmp_path / "golden_vectors.c"), "-lm", "-o", str(binary)], check=True)
+    subprocess.run(
+        [
+            "gcc",
+            *WARNINGS,
+            f"-I{tmp_path}",
+            f"-I{ROOT / 'firmware'}",
+            str(ROOT / "firmware" / "replay.c"),
+            str(tmp_path / "lmsel.c"),
+            str(tmp_path / "golden_vectors.c"),
+            "-lm",
+            "-o",
+            str(binary),
+        ],
+        check=True,
+    )
     result = subprocess.run([str(binary)], capture_output=True, text=True)
     assert result.returncode == 1
     assert "FAIL episode 0 step 20: w expected" in result.stdout
@@ -127,12 +155,19 @@ def test_harness_fails_on_a_corrupted_golden_vector(tmp_path):
 
 def test_fuzz_under_address_and_undefined_sanitizers():
     """100k random and garbage calls through cffi into the ASan+UBSan build."""
-    libs = [subprocess.run(["gcc", f"-print-file-name={lib}"], capture_output=True,
-                           text=True, check=True).stdout.strip() for lib in ("libasan.so", "libubsan.so")]
+    libs = [
+        subprocess.run(
+            ["gcc", f"-print-file-name={lib}"], capture_output=True, text=True, check=True
+        ).stdout.strip()
+        for lib in ("libasan.so", "libubsan.so")
+    ]
     env = dict(os.environ, LD_PRELOAD=":".join(libs), ASAN_OPTIONS="detect_leaks=0")
     result = subprocess.run(
         [sys.executable, "-m", "lmsel.native.fuzz", "--calls", "100000", "--seed", "7"],
-        env=env, capture_output=True, text=True, timeout=600,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=600,
     )
     assert result.returncode == 0, result.stderr[-3000:]
     assert "fuzz: 100000 calls" in result.stdout
@@ -143,16 +178,36 @@ def test_fuzz_under_address_and_undefined_sanitizers():
 def test_export_works_from_a_non_editable_install(tmp_path):
     """The templates and the reference policy ship as package data."""
     target = tmp_path / "site"
-    subprocess.run([sys.executable, "-m", "pip", "install", "--quiet", "--no-deps",
-                    "--target", str(target), str(ROOT)], check=True)
+    subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "pip",
+            "install",
+            "--quiet",
+            "--no-deps",
+            "--target",
+            str(target),
+            str(ROOT),
+        ],
+        check=True,
+    )
     env = dict(os.environ, PYTHONPATH=str(target))
     out = tmp_path / "fw"
     result = subprocess.run(
-        [sys.executable, "-c", "import lmsel, sys; from lmsel.cli import main; "
-         "assert str(lmsel.__file__).startswith(sys.argv[1]), lmsel.__file__; "
-         "sys.exit(main(['export', '--target', 'c', '--out', sys.argv[2]]))",
-         str(target), str(out)],
-        env=env, cwd=tmp_path, capture_output=True, text=True,
+        [
+            sys.executable,
+            "-c",
+            "import lmsel, sys; from lmsel.cli import main; "
+            "assert str(lmsel.__file__).startswith(sys.argv[1]), lmsel.__file__; "
+            "sys.exit(main(['export', '--target', 'c', '--out', sys.argv[2]]))",
+            str(target),
+            str(out),
+        ],
+        env=env,
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
     )
     assert result.returncode == 0, result.stderr
     assert (out / "lmsel.c").read_text() == render_c(reference_spec())["lmsel.c"]

@@ -100,8 +100,12 @@ def test_bad_observations_give_the_same_status_in_c_and_model():
         Status.ERR_ORDER: ([3, 2], [1.0, 1.0], [0.0, 0.0]),
     }
     extra = {
-        Status.ERR_OBSERVATION: [([1], [1.0], [np.inf]), ([1], [1e3], [0.0]), ([1], [-1.0], [0.0]),
-                                 ([1], [1.0], [3.2])],
+        Status.ERR_OBSERVATION: [
+            ([1], [1.0], [np.inf]),
+            ([1], [1e3], [0.0]),
+            ([1], [-1.0], [0.0]),
+            ([1], [1.0], [3.2]),
+        ],
         Status.ERR_ORDER: [([2, 2], [1.0, 1.0], [0.0, 0.0])],
     }
     for status, case in [(s, c) for s, c in cases.items()] + [

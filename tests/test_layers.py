@@ -18,9 +18,13 @@ LAYERS = {
     "lmsel.selectors": 4,
     "lmsel.learning": 5,
     "lmsel.compression": 5,
-    "lmsel.evaluation": 6,
-    "lmsel.cli": 7,
-    "lmsel.__main__": 7,
+    "lmsel.data": 0,
+    "lmsel.exact": 6,
+    "lmsel.codegen": 6,
+    "lmsel.native": 6,
+    "lmsel.evaluation": 7,
+    "lmsel.cli": 8,
+    "lmsel.__main__": 8,
 }
 
 
@@ -35,9 +39,15 @@ def layer_of(module: str) -> int:
 
 def test_imports_point_downward():
     root = Path(lmsel.__file__).parent
+    codegen = root.parent / "codegen"  # installed as lmsel.codegen
     violations = []
-    for path in sorted(root.rglob("*.py")):
-        module = ".".join(path.relative_to(root.parent).with_suffix("").parts)
+    paths = [(p, root.parent) for p in sorted(root.rglob("*.py"))]
+    paths += [(p, None) for p in sorted(codegen.rglob("*.py"))]
+    for path, base in paths:
+        if base is None:
+            module = "lmsel.codegen." + ".".join(path.relative_to(codegen).with_suffix("").parts)
+        else:
+            module = ".".join(path.relative_to(base).with_suffix("").parts)
         module = module.removesuffix(".__init__")
         if module == "lmsel":
             continue

@@ -12,7 +12,6 @@ import pytest
 from lmsel.config import Config
 from lmsel.exact.numerics import numerics
 from lmsel.native.build import build
-from lmsel.native.request import spec_from_request
 
 BOUNDS = {  # maximum ulps
     "float": {"sin": 1.5, "cos": 1.5, "atan2": 3.0, "exp": 1.5, "log": 2.0},
@@ -101,7 +100,7 @@ def test_c_math_is_bit_identical_to_the_model(native):
         assert nm.T(pair[1]).tobytes() == cos[i].tobytes(), f"cos({a!r})"
     y, x = data["y"][:count], data["x"][:count]
     expected = nm.atan2(y, x)
-    got = np.array([lib.lmsel_atan2(a, b) for a, b in zip(y, x)], dtype=nm.dtype)
+    got = np.array([lib.lmsel_atan2(a, b) for a, b in zip(y, x, strict=True)], dtype=nm.dtype)
     assert got.tobytes() == expected.tobytes()
     for name, values in (("exp", data["exp"]), ("log", data["log"]), ("wrap", data["angle"])):
         expected = getattr(nm, name)(values[:count])

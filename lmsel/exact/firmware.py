@@ -17,7 +17,8 @@ and (j, i).
 
 Weighted sums over sigma points follow one rule, used for means and covariances alike:
 
-.. math::  \textstyle\sum_i W_i f_i = W_0 f_0 + W_i \bigl(\ldots((f_1 + f_2) + f_3) \ldots + f_{2d}\bigr)
+.. math::
+    \textstyle\sum_i W_i f_i = W_0 f_0 + W_i \bigl(\ldots((f_1 + f_2) + f_3) \ldots + f_{2d}\bigr)
 
 (all non-centre weights are equal), and every other sum starts from zero and adds its terms in
 ascending index order.
@@ -352,7 +353,7 @@ class FirmwareModel:
 
     def features(self, rng, bearing) -> np.ndarray | None:
         """The normalised feature vector of a first sighting, or None if it came out NaN."""
-        num, k, T = self.num, self.k, self.T
+        num, _k, T = self.num, self.k, self.T
         spec = self.spec
         x, y, theta = self.mean[0], self.mean[1], self.mean[2]
         gx, gy = self._subgoals[self.leg]
@@ -438,17 +439,13 @@ class FirmwareModel:
         num, k = self.num, self.k
         with np.errstate(invalid="ignore"):  # Inf - Inf is the NaN this test looks for
             finite = rng - rng == num.zero and bearing - bearing == num.zero
-        return bool(
-            finite
-            and num.zero <= rng <= k["MAX_RANGE"]
-            and -num.pi <= bearing <= num.pi
-        )
+        return bool(finite and num.zero <= rng <= k["MAX_RANGE"] and -num.pi <= bearing <= num.pi)
 
     def check_observations(self, ids, ranges, bearings) -> Status:
         if len(ids) > self.spec.n_ids:
             return Status.ERR_COUNT
         previous = -1
-        for landmark, rng, bearing in zip(ids, ranges, bearings):
+        for landmark, rng, bearing in zip(ids, ranges, bearings, strict=True):
             if not 0 <= landmark < self.spec.n_ids:
                 return Status.ERR_ID
             if landmark <= previous:
@@ -460,7 +457,7 @@ class FirmwareModel:
 
     def step(self, ids, ranges, bearings) -> StepOutput:
         """Fuse, decide, steer and predict; the world then applies (v, w)."""
-        num, T = self.num, self.T
+        _num, T = self.num, self.T
         ids = [int(i) for i in ids]
         ranges = [T(r) for r in ranges]
         bearings = [T(b) for b in bearings]
@@ -478,7 +475,7 @@ class FirmwareModel:
             return finish(status)
         slots, z = [], []
         batch = self.spec.update_batch
-        for landmark, rng, bearing in zip(ids, ranges, bearings):
+        for landmark, rng, bearing in zip(ids, ranges, bearings, strict=True):
             if self.status[landmark] >= 0:
                 slots.append(int(self.status[landmark]))
                 z += [rng, bearing]

@@ -190,8 +190,12 @@ class Numerics:
         s = r + (r * z) * self.horner(self.sin_coeffs[1:], z)
         c = self.one + z * self.horner(self.cos_coeffs[1:], z)
         quadrant = k.astype(self.int_type) & 3
-        sin = self.select(quadrant == 0, s, self.select(quadrant == 1, c, self.select(quadrant == 2, -s, -c)))
-        cos = self.select(quadrant == 0, c, self.select(quadrant == 1, -s, self.select(quadrant == 2, -c, s)))
+        sin = self.select(
+            quadrant == 0, s, self.select(quadrant == 1, c, self.select(quadrant == 2, -s, -c))
+        )
+        cos = self.select(
+            quadrant == 0, c, self.select(quadrant == 1, -s, self.select(quadrant == 2, -c, s))
+        )
         nan = self.T(np.nan)
         return self.select(valid, sin, nan), self.select(valid, cos, nan)
 

@@ -137,7 +137,8 @@ class FirmwareSpec:
 
     def feature_span(self) -> list[np.generic]:
         return [
-            self.numerics.round(h - lo) for lo, h in zip(self.features.low, self.features.high)
+            self.numerics.round(h - lo)
+            for lo, h in zip(self.features.low, self.features.high, strict=True)
         ]
 
     def nearest_default(self) -> np.generic:

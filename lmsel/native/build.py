@@ -25,7 +25,12 @@ from lmsel.codegen.generate import render_c
 from lmsel.exact.spec import FORMAT_VERSION, FirmwareSpec
 
 FIRMWARE_FLAGS = ("-std=c99", "-ffp-contract=off", "-fno-fast-math", "-O2")
-SANITIZER_FLAGS = ("-fsanitize=address,undefined", "-fno-sanitize-recover=all", "-fno-omit-frame-pointer", "-g")
+SANITIZER_FLAGS = (
+    "-fsanitize=address,undefined",
+    "-fno-sanitize-recover=all",
+    "-fno-omit-frame-pointer",
+    "-g",
+)
 
 
 class AbiMismatch(RuntimeError):
@@ -118,7 +123,9 @@ def _key(spec: FirmwareSpec, files: dict[str, str], flags: tuple[str, ...]) -> s
         digest.update(name.encode() + b"\0" + files[name].encode() + b"\0")
     digest.update(cdef(spec).encode())
     digest.update(" ".join(flags).encode())
-    digest.update(sysconfig.get_config_var("CC").encode() if sysconfig.get_config_var("CC") else b"")
+    digest.update(
+        sysconfig.get_config_var("CC").encode() if sysconfig.get_config_var("CC") else b""
+    )
     digest.update(sys.version.encode())
     return digest.hexdigest()[:20]
 

@@ -113,9 +113,11 @@ def fuzz(calls: int, seed: int, scalar: str = "float", capacity: int = 3, saniti
                 lib.lmsel_select(features_p, accept)
         elif kind == 8:
             bits = rng.integers(0, 2**63, dtype=np.int64).astype(np.uint64)
-            x = np.array([bits]).view(np.float64)[0] if T == np.float64 else np.array(
-                [np.uint32(bits & np.uint64(0xFFFFFFFF))]
-            ).view(np.float32)[0]
+            x = (
+                np.array([bits]).view(np.float64)[0]
+                if T == np.float64
+                else np.array([np.uint32(bits & np.uint64(0xFFFFFFFF))]).view(np.float32)[0]
+            )
             lib.lmsel_sincos(x, sin_cos, sin_cos + 1)
             lib.lmsel_atan2(x, rng.normal())
             lib.lmsel_exp(x)

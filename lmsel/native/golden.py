@@ -74,15 +74,21 @@ class GoldenRecorder:
         suffix = "u" if self.scalar == "float" else "ull"
 
         def hexes(values, w, s):
-            return ",\n    ".join(
-                ", ".join(f"0x{v:0{w}x}{s}" for v in values[i : i + 6])
-                for i in range(0, len(values), 6)
-            ) or "0"
+            return (
+                ",\n    ".join(
+                    ", ".join(f"0x{v:0{w}x}{s}" for v in values[i : i + 6])
+                    for i in range(0, len(values), 6)
+                )
+                or "0"
+            )
 
         def ints(values):
-            return ",\n    ".join(
-                ", ".join(str(v) for v in values[i : i + 16]) for i in range(0, len(values), 16)
-            ) or "0"
+            return (
+                ",\n    ".join(
+                    ", ".join(str(v) for v in values[i : i + 16]) for i in range(0, len(values), 16)
+                )
+                or "0"
+            )
 
         rows = []
         for row in self.steps:

@@ -43,7 +43,9 @@ def _sections(obj: Path, size_tool: str) -> dict[str, int]:
         parts = line.split()
         if len(parts) >= 2 and parts[1].isdigit():
             name = parts[0]
-            key = next((k for k in ("text", "rodata", "data", "bss") if name.startswith("." + k)), None)
+            key = next(
+                (k for k in ("text", "rodata", "data", "bss") if name.startswith("." + k)), None
+            )
             if key:
                 sizes[key] = sizes.get(key, 0) + int(parts[1])
     return sizes
@@ -79,8 +81,18 @@ def measure(spec: FirmwareSpec, cc: str = "gcc", opt: str = "-O2", extra=(), siz
         write_c(spec, work)
         obj = work / "lmsel.o"
         subprocess.run(
-            [cc, *FLAGS, opt, *extra, "-fstack-usage", "-fcallgraph-info=su", "-c",
-             str(work / "lmsel.c"), "-o", str(obj)],
+            [
+                cc,
+                *FLAGS,
+                opt,
+                *extra,
+                "-fstack-usage",
+                "-fcallgraph-info=su",
+                "-c",
+                str(work / "lmsel.c"),
+                "-o",
+                str(obj),
+            ],
             check=True,
             cwd=work,
         )
@@ -88,8 +100,13 @@ def measure(spec: FirmwareSpec, cc: str = "gcc", opt: str = "-O2", extra=(), siz
         stack, chain = _stack(work / "lmsel.ci")
         state = _read_probe(work, cc, extra)
         return Resources(
-            sizes.get("text", 0), sizes.get("rodata", 0), sizes.get("data", 0),
-            sizes.get("bss", 0), state, stack, chain,
+            sizes.get("text", 0),
+            sizes.get("rodata", 0),
+            sizes.get("data", 0),
+            sizes.get("bss", 0),
+            state,
+            stack,
+            chain,
         )
 
 
@@ -103,9 +120,12 @@ def _read_probe(work: Path, cc: str, extra) -> int:
         test.write_text(
             f'#include "lmsel.h"\ntypedef char bound[(sizeof(lmsel_state) <= {mid}) ? 1 : -1];\n'
         )
-        ok = subprocess.run(
-            [cc, *FLAGS, *extra, "-c", str(test), "-o", str(work / "bound.o")],
-            capture_output=True,
-        ).returncode == 0
+        ok = (
+            subprocess.run(
+                [cc, *FLAGS, *extra, "-c", str(test), "-o", str(work / "bound.o")],
+                capture_output=True,
+            ).returncode
+            == 0
+        )
         low, high = (low, mid) if ok else (mid + 1, high)
     return low

@@ -113,7 +113,10 @@ class LockStep:
         for name in OUTPUT_FIELDS:
             if a[name] != b[name]:
                 if isinstance(a[name], bytes):
-                    values = (describe_value(a[name], self.dtype), describe_value(b[name], self.dtype))
+                    values = (
+                        describe_value(a[name], self.dtype),
+                        describe_value(b[name], self.dtype),
+                    )
                 else:
                     values = (a[name], b[name])
                 raise DivergenceError(
