@@ -88,3 +88,6 @@ test-firmware:  ## the exported C and firmware/replay.c on golden episodes, floa
 			$$dir/golden_vectors.c -lm -o $$dir/replay || exit 1; \
 		$$dir/replay || exit 1; \
 	done
+
+bench-engines:  ## episodes/s of the numpy, exact and c engines, side by side
+	$(PY) benchmarks/bench_engines.py

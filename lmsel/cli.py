@@ -83,7 +83,7 @@ def cmd_evaluate(args) -> int:
     config = _base_config(args)
     task = config.task.name
     groups = [
-        evaluate(config, task, name, args.episodes, args.seed, jobs=args.jobs)
+        evaluate(config, task, name, args.episodes, args.seed, args.jobs, args.engine, args.scalar)
         for name in _policies(args.policy)
     ]
     if len(groups) == 1:
@@ -291,6 +291,16 @@ def build_parser() -> argparse.ArgumentParser:
         "repeat or comma-separate for a paired comparison",
     )
     ev.add_argument("--episodes", type=_positive_int, default=100, metavar="E")
+    ev.add_argument(
+        "--engine",
+        choices=("numpy", "exact", "c"),
+        default="numpy",
+        help="numpy (research), exact (the firmware's Python model) or c (the generated C); "
+        "exact and c run compressed policies",
+    )
+    ev.add_argument(
+        "--scalar", choices=("float", "double"), default="float", help="firmware scalar type"
+    )
     _add_jobs(ev)
     ev.add_argument("--json", action="store_true", help="print one JSON object")
     ev.add_argument("--out", metavar="FILE.json", help="also write the JSON to this file")

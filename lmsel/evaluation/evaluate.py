@@ -19,6 +19,7 @@ from joblib import Parallel, delayed
 
 from lmsel import __version__
 from lmsel.config import Config
+from lmsel.errors import UserError
 from lmsel.evaluation.policies import PolicyGroup, resolve
 from lmsel.evaluation.stats import (
     Summary,
@@ -128,11 +129,48 @@ class GroupEvaluation:
         }
 
 
-def _run_chunk(config: Config, task_name: str, selector, seed: int, indices: range):
+ENGINES = ("numpy", "exact", "c")
+
+
+def firmware_for(config: Config, task_name: str, selector, engine: str, scalar: str):
+    """The exact-engine model or the compiled C for a compressed policy's selector."""
+    from lmsel.compression.mlp_policy import MlpPolicy
+    from lmsel.exact.firmware import FirmwareModel
+    from lmsel.exact.spec import firmware_spec
+    from lmsel.native.firmware import CFirmware
+
+    if not isinstance(selector, MlpPolicy):
+        raise UserError(
+            f"--engine {engine} runs the firmware, whose selector is a compressed policy "
+            f"(run-XX.json); {selector.name!r} is not one (use --engine numpy)"
+        )
     task = make_task(config, task_name)
+    spec = firmware_spec(config, task, selector.features, selector.theta, scalar, selector.name)
+    return FirmwareModel(spec) if engine == "exact" else CFirmware(spec)
+
+
+def _run_chunk(
+    config: Config,
+    task_name: str,
+    selector,
+    seed: int,
+    indices: range,
+    engine: str = "numpy",
+    scalar: str = "float",
+):
+    from lmsel.exact.episode import run_firmware_episode
+
+    task = make_task(config, task_name)
+    firmware = (
+        None if engine == "numpy" else firmware_for(config, task_name, selector, engine, scalar)
+    )
     rows = []
     for i in indices:
-        result = run_episode(config, task, selector, episode_seed(seed, Purpose.EVALUATION, i))
+        seed_i = episode_seed(seed, Purpose.EVALUATION, i)
+        if firmware is None:
+            result = run_episode(config, task, selector, seed_i)
+        else:
+            result = run_firmware_episode(config, task, firmware, seed_i)
         rows.append((result.error, result.success, result.steps, result.n_integrated))
     return rows
 
@@ -143,16 +181,26 @@ def _chunks(count: int, parts: int) -> list[range]:
 
 
 def evaluate_selector(
-    config: Config, task_name: str, name: str, selector, episodes: int, seed: int, jobs: int = 1
+    config: Config,
+    task_name: str,
+    name: str,
+    selector,
+    episodes: int,
+    seed: int,
+    jobs: int = 1,
+    engine: str = "numpy",
+    scalar: str = "float",
 ) -> PolicyEvaluation:
     """One selector on evaluation episodes 0..episodes-1 of seed ``seed``."""
     config = effective_config(selector, config)
     jobs = max(1, min(jobs, episodes))
+    if engine != "numpy":  # fail here, once, on a selector the firmware cannot run
+        firmware_for(config, task_name, selector, engine, scalar)
     if jobs == 1:
-        rows = _run_chunk(config, task_name, selector, seed, range(episodes))
+        rows = _run_chunk(config, task_name, selector, seed, range(episodes), engine, scalar)
     else:
         parts = Parallel(n_jobs=jobs, backend="loky")(
-            delayed(_run_chunk)(config, task_name, selector, seed, chunk)
+            delayed(_run_chunk)(config, task_name, selector, seed, chunk, engine, scalar)
             for chunk in _chunks(episodes, jobs * 4)
         )
         rows = [row for part in parts for row in part]
@@ -170,22 +218,35 @@ def evaluate_selector(
 
 
 def evaluate_group(
-    config: Config, task_name: str, group: PolicyGroup, episodes: int, seed: int, jobs: int = 1
+    config: Config,
+    task_name: str,
+    group: PolicyGroup,
+    episodes: int,
+    seed: int,
+    jobs: int = 1,
+    engine: str = "numpy",
+    scalar: str = "float",
 ) -> GroupEvaluation:
     members = [
-        evaluate_selector(config, task_name, name, selector, episodes, seed, jobs)
+        evaluate_selector(config, task_name, name, selector, episodes, seed, jobs, engine, scalar)
         for name, selector in group.members
     ]
     return GroupEvaluation(group.label, group.learned, members)
 
 
 def evaluate(
-    config: Config, task_name: str, policy: str, episodes: int, seed: int, jobs: int = 1
+    config: Config,
+    task_name: str,
+    policy: str,
+    episodes: int,
+    seed: int,
+    jobs: int = 1,
+    engine: str = "numpy",
+    scalar: str = "float",
 ) -> GroupEvaluation:
     """Evaluate a policy as named on the command line (heuristic name or path)."""
-    return evaluate_group(
-        config, task_name, resolve(policy, config, task_name, seed), episodes, seed, jobs
-    )
+    group = resolve(policy, config, task_name, seed)
+    return evaluate_group(config, task_name, group, episodes, seed, jobs, engine, scalar)
 
 
 def evaluate_policy(
