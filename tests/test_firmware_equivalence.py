@@ -115,3 +115,16 @@ def test_bad_observations_give_the_same_status_in_c_and_model():
         assert model.step(*case).status == status
         assert compiled.step(*case).status == status
         assert model.snapshot() == before_m and compiled.snapshot() == before_c
+
+
+def test_evaluate_engines_exact_and_c_give_identical_errors():
+    from lmsel.evaluation.evaluate import evaluate_policy
+    from lmsel.native.request import reference_policy_path
+
+    config = Config().with_overrides(**{"filter.capacity": 5})
+    policy = str(reference_policy_path())
+    exact = evaluate_policy(config, "single-goal", policy, 3, 4, engine="exact")
+    c = evaluate_policy(config, "single-goal", policy, 3, 4, engine="c")
+    numpy_engine = evaluate_policy(config, "single-goal", policy, 3, 4)
+    assert exact.errors.tobytes() == c.errors.tobytes()
+    assert np.allclose(exact.errors, numpy_engine.errors, atol=0.05)
