@@ -154,7 +154,8 @@ def test_harness_fails_on_a_corrupted_golden_vector(tmp_path):
 
 
 def test_fuzz_under_address_and_undefined_sanitizers():
-    """100k random and garbage calls through cffi into the ASan+UBSan build."""
+    """100k random and garbage calls through cffi into the ASan+UBSan build, then verify
+    episodes on the same build."""
     libs = [
         subprocess.run(
             ["gcc", f"-print-file-name={lib}"], capture_output=True, text=True, check=True
@@ -163,7 +164,17 @@ def test_fuzz_under_address_and_undefined_sanitizers():
     ]
     env = dict(os.environ, LD_PRELOAD=":".join(libs), ASAN_OPTIONS="detect_leaks=0")
     result = subprocess.run(
-        [sys.executable, "-m", "lmsel.native.fuzz", "--calls", "100000", "--seed", "7"],
+        [
+            sys.executable,
+            "-m",
+            "lmsel.native.fuzz",
+            "--calls",
+            "100000",
+            "--seed",
+            "7",
+            "--verify-episodes",
+            "2",
+        ],
         env=env,
         capture_output=True,
         text=True,
@@ -171,6 +182,7 @@ def test_fuzz_under_address_and_undefined_sanitizers():
     )
     assert result.returncode == 0, result.stderr[-3000:]
     assert "fuzz: 100000 calls" in result.stdout
+    assert "verify: 2 episodes" in result.stdout  # the verify episodes run clean too
     for status in (2, 3, 4, 6, 8, 9):  # garbage really reached the checks
         assert f" {status}: " in result.stdout or f"{{{status}: " in result.stdout
 

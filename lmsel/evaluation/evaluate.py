@@ -250,10 +250,17 @@ def evaluate(
 
 
 def evaluate_policy(
-    config: Config, task_name: str, policy: str, episodes: int, seed: int, jobs: int = 1
+    config: Config,
+    task_name: str,
+    policy: str,
+    episodes: int,
+    seed: int,
+    jobs: int = 1,
+    engine: str = "numpy",
+    scalar: str = "float",
 ) -> PolicyEvaluation:
     """A heuristic (or a single run) as one PolicyEvaluation."""
-    group = evaluate(config, task_name, policy, episodes, seed, jobs)
+    group = evaluate(config, task_name, policy, episodes, seed, jobs, engine, scalar)
     if len(group.members) != 1:
         raise ValueError(f"{policy} has {len(group.members)} runs; use evaluate()")
     return group.members[0]

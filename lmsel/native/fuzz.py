@@ -136,9 +136,20 @@ def main(argv=None) -> int:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--scalar", choices=("float", "double"), default="float")
     parser.add_argument("--no-sanitize", action="store_true")
+    parser.add_argument(
+        "--verify-episodes", type=int, default=0, help="also run lock-step verify episodes"
+    )
     args = parser.parse_args(argv)
     counts = fuzz(args.calls, args.seed, args.scalar, sanitize=not args.no_sanitize)
     print(f"fuzz: {args.calls} calls, statuses {dict(sorted(counts.items()))}")
+    if args.verify_episodes:
+        from lmsel.native.firmware import CFirmware
+        from lmsel.native.verify import verify
+
+        spec = spec_from_request(Config(), None, args.scalar)
+        compiled = CFirmware(build(spec, sanitize=not args.no_sanitize))
+        report = verify(spec, args.verify_episodes, args.seed, compiled=compiled)
+        print(f"verify: {report.episodes} episodes, {report.steps} steps bit-identical")
     return 0
 
 
