@@ -9,6 +9,7 @@ configuration's fingerprint, and carry no timestamp: generating twice gives iden
 
 from __future__ import annotations
 
+import math
 from importlib import resources
 from pathlib import Path
 
@@ -173,6 +174,47 @@ def render_c(spec: FirmwareSpec) -> dict[str, str]:
     return {
         name: env.get_template(template).render(file=name, template=template, **ctx)
         for name, template in C_FILES.items()
+    }
+
+
+SIM_FILES = {"lmsel_sim.h": "lmsel_sim.h.j2", "sim.c": "sim.c.j2"}
+
+
+def world_constants(spec: FirmwareSpec) -> dict:
+    """The simulated world's parameters (true noise, not the filter's belief), as doubles."""
+    from lmsel.exact.world import TURN_EPSILON
+
+    c = spec.config
+    robot, sensor = c.robot, c.sensor
+
+    def lit(v):
+        return c_literal(float(v), "double")
+
+    return {
+        "range_noise": lit(sensor.range_noise),
+        "bearing_noise": lit(sensor.bearing_noise),
+        "min_range": lit(sensor.min_range),
+        "max_range": lit(sensor.max_range),
+        "limited_fov": sensor.fov < 2.0 * math.pi,
+        "half_fov": lit(0.5 * sensor.fov),
+        "speed_noise": lit(robot.speed_noise),
+        "turn_noise_per_metre": lit(robot.turn_noise_per_metre),
+        "turn_noise": lit(robot.turn_noise),
+        "drift": lit(robot.drift),
+        "dt": lit(robot.dt),
+        "turn_epsilon": lit(TURN_EPSILON),
+    }
+
+
+def render_sim(spec: FirmwareSpec) -> dict[str, str]:
+    """The c engine's episode loop (world + firmware), compiled with the firmware by lmsel."""
+    env = environment()
+    ctx = context(spec)
+    md = dict(math_constants(spec, "double"), with_log=False)
+    ctx.update(md=md, world=world_constants(spec), scalar=spec.scalar)
+    return {
+        name: env.get_template(template).render(file=name, template=template, **ctx)
+        for name, template in SIM_FILES.items()
     }
 
 

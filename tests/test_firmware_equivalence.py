@@ -128,3 +128,57 @@ def test_evaluate_engines_exact_and_c_give_identical_errors():
     numpy_engine = evaluate_policy(config, "single-goal", policy, 3, 4)
     assert exact.errors.tobytes() == c.errors.tobytes()
     assert np.allclose(exact.errors, numpy_engine.errors, atol=0.05)
+
+
+@pytest.mark.parametrize("scalar", ["float", "double"])
+def test_compiled_loop_draws_sensor_noise_in_chunks_without_changing_it(scalar):
+    """The c engine extends the sensor noise as the episode goes; the values are those of one
+    full draw (the exact engine's), so results and per-step state hashes are identical."""
+    from lmsel.exact.episode import run_firmware_episode
+    from lmsel.native.engine import FusedEngine
+    from lmsel.native.golden import fnv1a64
+    from lmsel.seeding import Purpose, episode_seed
+
+    spec = spec_from_request(Config().with_overrides(**{"filter.capacity": 4}), None, scalar)
+    engine = FusedEngine(spec)
+    engine.first_rows = 7  # force many extensions
+    model = FirmwareModel(spec)
+    seed = episode_seed(3, Purpose.EVALUATION, 1)
+    hashes = []
+
+    def on_step(step, inputs, out):
+        state = model.snapshot()
+        hashes.append(fnv1a64(state["mean"] + state["cov"]))
+
+    expected = run_firmware_episode(spec.config, spec.task, model, seed, on_step)
+    got, got_hashes = engine.run(seed, hashes=True)
+    assert got.steps == expected.steps > 7
+    assert got.error == expected.error
+    assert got_hashes.tolist() == hashes
+
+
+def test_training_on_the_exact_and_c_engines_is_bit_identical(tmp_path):
+    """k-NN training with decisions called back from the firmware: same Q arrays."""
+    from lmsel.learning.policy_file import load_policy
+    from lmsel.learning.training import TrainingSpec, train
+    from lmsel.native.engine import FirmwareRunner
+
+    config = Config().with_overrides(
+        **{"filter.capacity": 4, "learning.episodes": 8, "learning.calibration_episodes": 5}
+    )
+    arrays = {}
+    for engine in ("exact", "c"):
+        spec = TrainingSpec(config, "single-goal", 2, 1, tmp_path / engine, FirmwareRunner(engine))
+        (path,) = train(spec, jobs=1, quiet=True)
+        q = load_policy(path.parent).q.to_arrays()
+        arrays[engine] = {k: np.asarray(v).tobytes() for k, v in q.items()}
+    assert arrays["exact"] == arrays["c"]
+    assert len(arrays["c"]["returns"]) > 0
+
+
+def test_heuristics_are_refused_by_the_firmware_engines():
+    from lmsel.errors import UserError
+    from lmsel.evaluation.evaluate import evaluate
+
+    with pytest.raises(UserError, match="heuristic"):
+        evaluate(Config(), "single-goal", "m-first", 2, 0, engine="c")

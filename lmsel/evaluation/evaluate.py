@@ -19,7 +19,6 @@ from joblib import Parallel, delayed
 
 from lmsel import __version__
 from lmsel.config import Config
-from lmsel.errors import UserError
 from lmsel.evaluation.policies import PolicyGroup, resolve
 from lmsel.evaluation.stats import (
     Summary,
@@ -28,6 +27,7 @@ from lmsel.evaluation.stats import (
     summarize,
     two_sample_test,
 )
+from lmsel.native.engine import FirmwareRunner
 from lmsel.seeding import Purpose, episode_seed
 from lmsel.selectors.registry import effective_config
 from lmsel.tasks import make_task, run_episode
@@ -132,23 +132,6 @@ class GroupEvaluation:
 ENGINES = ("numpy", "exact", "c")
 
 
-def firmware_for(config: Config, task_name: str, selector, engine: str, scalar: str):
-    """The exact-engine model or the compiled C for a compressed policy's selector."""
-    from lmsel.compression.mlp_policy import MlpPolicy
-    from lmsel.exact.firmware import FirmwareModel
-    from lmsel.exact.spec import firmware_spec
-    from lmsel.native.firmware import CFirmware
-
-    if not isinstance(selector, MlpPolicy):
-        raise UserError(
-            f"--engine {engine} runs the firmware, whose selector is a compressed policy "
-            f"(run-XX.json); {selector.name!r} is not one (use --engine numpy)"
-        )
-    task = make_task(config, task_name)
-    spec = firmware_spec(config, task, selector.features, selector.theta, scalar, selector.name)
-    return FirmwareModel(spec) if engine == "exact" else CFirmware(spec)
-
-
 def _run_chunk(
     config: Config,
     task_name: str,
@@ -158,19 +141,16 @@ def _run_chunk(
     engine: str = "numpy",
     scalar: str = "float",
 ):
-    from lmsel.exact.episode import run_firmware_episode
-
     task = make_task(config, task_name)
-    firmware = (
-        None if engine == "numpy" else firmware_for(config, task_name, selector, engine, scalar)
-    )
+    if engine == "numpy":
+
+        def episode(seed_i):
+            return run_episode(config, task, selector, seed_i)
+    else:
+        episode = FirmwareRunner(engine, scalar)(config, task, selector)
     rows = []
     for i in indices:
-        seed_i = episode_seed(seed, Purpose.EVALUATION, i)
-        if firmware is None:
-            result = run_episode(config, task, selector, seed_i)
-        else:
-            result = run_firmware_episode(config, task, firmware, seed_i)
+        result = episode(episode_seed(seed, Purpose.EVALUATION, i))
         rows.append((result.error, result.success, result.steps, result.n_integrated))
     return rows
 
@@ -195,7 +175,7 @@ def evaluate_selector(
     config = effective_config(selector, config)
     jobs = max(1, min(jobs, episodes))
     if engine != "numpy":  # fail here, once, on a selector the firmware cannot run
-        firmware_for(config, task_name, selector, engine, scalar)
+        FirmwareRunner(engine, scalar)(config, make_task(config, task_name), selector)
     if jobs == 1:
         rows = _run_chunk(config, task_name, selector, seed, range(episodes), engine, scalar)
     else:

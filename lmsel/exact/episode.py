@@ -1,7 +1,8 @@
 """A closed-loop episode with the firmware on the robot's side and the research world outside.
 
-The world (:class:`~lmsel.world.EpisodeWorld`, double precision, pre-drawn noise) is the same
-one the numpy engine uses. Each step it senses; the firmware (the Python model, or the
+The world (:class:`~lmsel.exact.world.ModelWorld`: the numpy engine's layout and pre-drawn
+noise, sensed and moved with the firmware's own double-precision math, as the c engine's
+compiled loop does). Each step it senses; the firmware (the Python model, or the
 compiled C behind the same interface) fuses, decides, steers and predicts; the world applies
 the command. Anything with ``step(ids, ranges, bearings) -> StepOutput`` can be driven, which
 is what lets verification run the model and the C in lock step on identical inputs.
@@ -16,8 +17,8 @@ import numpy as np
 from lmsel.config import Config
 from lmsel.exact.firmware import FirmwareFault, StepOutput
 from lmsel.exact.status import Status
+from lmsel.exact.world import ModelWorld
 from lmsel.tasks import EpisodeResult, Task
-from lmsel.world import EpisodeWorld
 
 
 def run_firmware_episode(
@@ -26,14 +27,17 @@ def run_firmware_episode(
     firmware,
     seed: np.random.SeedSequence,
     on_step: Callable[[int, tuple, StepOutput], None] | None = None,
+    on_world: Callable[[ModelWorld], None] | None = None,
 ) -> EpisodeResult:
     """Run one episode; ``on_step(step, (ids, ranges, bearings), output)`` sees every step.
 
     A firmware error status ends the episode with :class:`FirmwareFault`.
     """
     cap = task.step_cap(config)
-    world = EpisodeWorld(config, seed, cap)
+    world = ModelWorld(config, seed, cap)
     firmware.init()
+    if on_world is not None:
+        on_world(world)
     true_xy = np.empty((cap, 2))
     est_xy = np.empty((cap, 2))
     decision_steps: list[int] = []
@@ -59,16 +63,25 @@ def run_firmware_episode(
             break
         world.move(step, float(out.v), float(out.w))
     steps = step + 1
-    true_xy, est_xy = true_xy[:steps], est_xy[:steps]
-    decision_steps_arr = np.asarray(decision_steps, dtype=int)
+    return episode_result(
+        task, true_xy[:steps], est_xy[:steps], success, decision_steps, decision_ids, accepted
+    )
+
+
+def episode_result(
+    task: Task, true_xy, est_xy, success: bool, decision_steps, decision_ids, accepted
+) -> EpisodeResult:
+    """The result of a firmware-driven episode from its trajectories and decisions."""
+    decision_steps = np.asarray(decision_steps, dtype=int)
+    accepted = np.asarray(accepted, dtype=bool)
     return EpisodeResult(
         task=task.name,
         error=task.error(task.subgoals[-1], true_xy, est_xy),
         success=success,
-        steps=steps,
-        decision_steps=decision_steps_arr,
+        steps=len(true_xy),
+        decision_steps=decision_steps,
         decision_ids=np.asarray(decision_ids, dtype=int),
-        accepted=np.asarray(accepted, dtype=bool),
-        returns=task.decision_returns(decision_steps_arr, true_xy, est_xy),
-        n_integrated=int(np.count_nonzero(np.asarray(accepted))),
+        accepted=accepted,
+        returns=task.decision_returns(decision_steps, true_xy, est_xy),
+        n_integrated=int(np.count_nonzero(accepted)),
     )

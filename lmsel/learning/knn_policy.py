@@ -52,9 +52,14 @@ class KnnPolicy:
         self.states, self.actions = [], []
 
     def decide(self, context: DecisionContext) -> bool:
-        state = self.features(context)
+        return self.decide_state(self.features(context), context.uniforms)
+
+    def decide_state(self, state: np.ndarray, uniforms: np.ndarray) -> bool:
+        """Eq. 14 from the normalised features and this landmark's uniforms; this is what an
+        external firmware selector calls (the firmware computes the features itself)."""
+        state = np.asarray(state, dtype=float)
         q_reject, q_accept = self.q.query_one(state)
-        chi_1, chi_2 = float(context.uniforms[1]), float(context.uniforms[2])
+        chi_1, chi_2 = float(uniforms[1]), float(uniforms[2])
         if q_reject != q_accept and chi_1 < 1.0 - self.epsilon:
             accept = q_accept > q_reject
         else:

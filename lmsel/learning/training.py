@@ -51,6 +51,14 @@ class TrainingSpec:
     seed: int
     runs: int
     out: Path
+    # Runs the episodes: None for the numpy engine, else a picklable factory
+    # runner(config, task, policy) -> (seed -> EpisodeResult) with a ``name`` (the exact and c
+    # engines of lmsel.native.engine, injected from above so that learning never imports them).
+    runner: object = None
+
+    @property
+    def engine(self) -> str:
+        return "numpy" if self.runner is None else self.runner.name
 
     @property
     def episodes(self) -> int:
@@ -60,7 +68,14 @@ class TrainingSpec:
         """What a checkpoint or a finished run must match to be resumed or kept, in its JSON
         form (tuples become lists), so that it compares equal to what was saved."""
         return json.loads(
-            json.dumps({"task": self.task, "seed": self.seed, "config": self.config.to_dict()})
+            json.dumps(
+                {
+                    "task": self.task,
+                    "seed": self.seed,
+                    "config": self.config.to_dict(),
+                    **({"engine": self.engine} if self.runner is not None else {}),
+                }
+            )
         )
 
 
@@ -144,15 +159,21 @@ def train_run(
     meta = {"identity": spec.identity(), "run": run, "n_visible": n_visible, "r_prior": r_prior}
     features = FeatureSpec.for_scenario(lc.features, config, task)
     policy = KnnPolicy(f"run-{run:02d}", q, features, n_visible, epsilon=lc.epsilon, record=True)
-    for episode in range(len(errors), spec.episodes):
-        seed = episode_seed(spec.seed, Purpose.TRAINING, episode, run=run)
-        result = run_episode(config, task, policy, seed)
+    if spec.runner is None:
+
+        def episode(seed):
+            return run_episode(config, task, policy, seed)
+    else:
+        episode = spec.runner(config, task, policy)
+    for index in range(len(errors), spec.episodes):
+        seed = episode_seed(spec.seed, Purpose.TRAINING, index, run=run)
+        result = episode(seed)
         if policy.states:
             q.insert(np.array(policy.states), np.array(policy.actions), result.returns)
         errors.append(result.error)
         if progress is not None:
             progress(run, result.error)
-        if (episode + 1) % lc.checkpoint_every == 0 and episode + 1 < spec.episodes:
+        if (index + 1) % lc.checkpoint_every == 0 and index + 1 < spec.episodes:
             _save_checkpoint(checkpoint, q, errors, meta)
     manifest = {
         "task": spec.task,
@@ -162,6 +183,7 @@ def train_run(
         "epsilon": lc.epsilon,
         "n_visible": n_visible,
         "training_error_last_100": float(np.mean(errors[-100:])),
+        "engine": spec.engine,
         "training_config": config.to_dict(),
     }
     path = save_policy(directory, q, features, manifest)

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from lmsel.codegen.generate import render_c
+from lmsel.codegen.generate import render_c, render_sim
 from lmsel.exact.spec import FORMAT_VERSION, FirmwareSpec
 
 FIRMWARE_FLAGS = ("-std=c99", "-ffp-contract=off", "-fno-fast-math", "-O2")
@@ -113,6 +113,20 @@ lmsel_scalar lmsel_atan2(lmsel_scalar y, lmsel_scalar x);
 lmsel_scalar lmsel_exp(lmsel_scalar x);
 lmsel_scalar lmsel_sigmoid(lmsel_scalar z);
 {"lmsel_scalar lmsel_log(lmsel_scalar x);" if s.uses_log else ""}
+typedef struct {{
+    double x, y, theta;
+    int32_t step;
+    int32_t cap;
+    int32_t rows_available;
+    int32_t status;
+    int32_t done;
+    int32_t n_decisions;
+}} lmsel_sim;
+int32_t lmsel_sim_run(lmsel_state *st, lmsel_sim *sim, const double *landmarks,
+                      const double *motion_noise, const double *sensor_noise,
+                      lmsel_decide_fn decide, void *user, double *true_xy, double *est_xy,
+                      int32_t *decision_step, int16_t *decision_id, uint8_t *accepted,
+                      uint64_t *state_hash);
 extern "Python" int lmsel_python_decide(void *user, int32_t landmark, const lmsel_scalar *features);
 """
 
@@ -134,7 +148,7 @@ def build(spec: FirmwareSpec, sanitize: bool = False) -> NativeModule:
     """Generate, compile (or reuse from the cache) and load the extension for ``spec``."""
     import cffi
 
-    files = render_c(spec)
+    files = {**render_c(spec), **render_sim(spec)}
     flags = FIRMWARE_FLAGS + (SANITIZER_FLAGS if sanitize else ())
     key = _key(spec, files, flags)
     name = f"_lmsel_fw_{key}"
@@ -152,8 +166,8 @@ def build(spec: FirmwareSpec, sanitize: bool = False) -> NativeModule:
             ffi.cdef(cdef(spec))
             ffi.set_source(
                 name,
-                '#include "lmsel.h"\n',
-                sources=[str(work / "lmsel.c")],
+                '#include "lmsel_sim.h"\n',
+                sources=[str(work / "lmsel.c"), str(work / "sim.c")],
                 include_dirs=[str(work)],
                 extra_compile_args=list(flags),
                 extra_link_args=list(SANITIZER_FLAGS[:1]) if sanitize else [],

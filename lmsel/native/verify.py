@@ -1,10 +1,14 @@
 """Lock-step verification: the compiled C against the exact engine, every byte of every step.
 
-Both firmwares receive the same observations from one world. After each step the outputs
-(status, command, estimate, decisions) and the whole state (mean, packed covariance, slot
-table, identity table, command, distance, leg) must be identical bytes; the first difference
-stops the run with the step, the field and both values in hex. Because the outputs agree,
-the world moves identically, so the comparison holds over whole closed-loop episodes.
+Both firmwares receive the same observations from one world (:mod:`lmsel.exact.world`).
+After each step the outputs (status, command, estimate, decisions) and the whole state
+(mean, packed covariance, slot table, identity table, command, distance, leg) must be
+identical bytes; the first difference stops the run with the step, the field and both
+values in hex. Because the outputs agree, the world moves identically, so the comparison
+holds over whole closed-loop episodes.
+
+Each episode is then run once more in the c engine's compiled loop (world and firmware in C)
+and must give the same steps, decisions, error and per-step state hashes.
 
 The same run can record golden vectors (:mod:`lmsel.native.golden`) for the standalone C
 replay harness.
@@ -19,7 +23,9 @@ import numpy as np
 from lmsel.exact.episode import run_firmware_episode
 from lmsel.exact.firmware import FirmwareModel, StepOutput
 from lmsel.exact.spec import FirmwareSpec
+from lmsel.native.engine import FusedEngine
 from lmsel.native.firmware import CFirmware
+from lmsel.native.golden import fnv1a64
 from lmsel.seeding import Purpose, episode_seed
 
 OUTPUT_FIELDS = ("status", "v", "w", "x", "y", "theta", "done", "decision_ids", "accepted")
@@ -128,6 +134,25 @@ class LockStep:
         return expected
 
 
+def _compare_fused(episode: int, expected, hashes, got, got_hashes) -> None:
+    """The compiled episode loop (world in C) against the lock-step run of the same seed."""
+    where = f"episode {episode}: c engine's compiled loop"
+    if got.steps != expected.steps:
+        raise DivergenceError(f"{where} ran {got.steps} steps, the exact engine {expected.steps}")
+    for name in ("decision_steps", "decision_ids", "accepted"):
+        if getattr(got, name).tolist() != getattr(expected, name).tolist():
+            raise DivergenceError(f"{where}: {name} differ")
+    mismatch = np.flatnonzero(np.asarray(hashes, dtype=np.uint64) != got_hashes)
+    if mismatch.size:
+        step = int(mismatch[0])
+        raise DivergenceError(
+            f"{where} step {step}: state hash 0x{int(got_hashes[step]):016x}, "
+            f"exact 0x{hashes[step]:016x}"
+        )
+    if got.error != expected.error:
+        raise DivergenceError(f"{where}: error {got.error!r} vs exact {expected.error!r}")
+
+
 @dataclass
 class VerifyReport:
     episodes: int = 0
@@ -149,17 +174,21 @@ def verify(
     config, task = spec.config, spec.task
     model = FirmwareModel(spec)
     compiled = compiled or CFirmware(spec)
+    fused = FusedEngine(spec, native=compiled.native)
     report = VerifyReport()
     for index in range(episodes):
         lock = LockStep(model, compiled, episode=index)
+        hashes = []
 
-        def on_step(step, inputs, out, index=index):
+        def on_step(step, inputs, out, index=index, hashes=hashes):
+            state = model.snapshot()
+            hashes.append(fnv1a64(state["mean"] + state["cov"]))
             if recorder is not None:
-                recorder.record(index, step, inputs, out, model.snapshot())
+                recorder.record(index, step, inputs, out, state)
 
-        result = run_firmware_episode(
-            config, task, lock, episode_seed(seed, Purpose.EVALUATION, index), on_step
-        )
+        episode = episode_seed(seed, Purpose.EVALUATION, index)
+        result = run_firmware_episode(config, task, lock, episode, on_step)
+        _compare_fused(index, result, hashes, *fused.run(episode, hashes=True))
         report.episodes += 1
         report.steps += result.steps
         report.decisions += len(result.accepted)

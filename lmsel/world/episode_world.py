@@ -32,17 +32,37 @@ class EpisodeWorld:
     loop consume the same streams later.
     """
 
-    def __init__(self, config: Config, episode_seed: np.random.SeedSequence, max_steps: int):
+    def __init__(
+        self,
+        config: Config,
+        episode_seed: np.random.SeedSequence,
+        max_steps: int,
+        sensor_rows: int | None = None,
+    ):
+        """``sensor_rows`` draws only the first rows of the sensor noise (the largest draw);
+        :meth:`extend_sensor_noise` continues the same stream, so the values are those of
+        a full draw (numpy's generators produce the same sequence in chunks)."""
         self.config = config
         n = config.world.n_landmarks
+        self.max_steps = max_steps
         self.landmarks = draw_landmarks(config.world, stream(episode_seed, Stream.LANDMARKS))
         self.motion_noise = stream(episode_seed, Stream.MOTION).standard_normal((max_steps, 2))
-        self.sensor_noise = stream(episode_seed, Stream.SENSOR).standard_normal((max_steps, n, 2))
+        self._sensor_stream = stream(episode_seed, Stream.SENSOR)
+        rows = max_steps if sensor_rows is None else min(sensor_rows, max_steps)
+        self.sensor_noise = self._sensor_stream.standard_normal((rows, n, 2))
         self.decision_uniforms = stream(episode_seed, Stream.DECISIONS).random(
             (n, DECISION_UNIFORMS)
         )
         (ax, ay), (bx, by) = config.world.start, config.world.goal
         self.x, self.y, self.theta = ax, ay, math.atan2(by - ay, bx - ax)
+
+    def extend_sensor_noise(self, rows: int) -> None:
+        """Draw sensor noise up to ``rows`` rows (at most the step cap)."""
+        rows = min(rows, self.max_steps)
+        have = self.sensor_noise.shape[0]
+        if rows > have:
+            more = self._sensor_stream.standard_normal((rows - have, *self.sensor_noise.shape[1:]))
+            self.sensor_noise = np.concatenate((self.sensor_noise, more))
 
     @property
     def pose(self) -> tuple[float, float, float]:

@@ -1,0 +1,187 @@
+"""The c engine: whole episodes in compiled C, world included.
+
+Python draws the episode's noise (the same SeedSequence streams as every other engine) and
+hands the arrays to ``lmsel_sim_run``, which senses, runs the firmware step and moves the
+robot until the task ends. Sensor noise, the largest draw, is drawn in chunks as the episode
+needs it; the values are those of one full draw. The world is the one of
+:mod:`lmsel.exact.world`, so an episode here is bit-identical to the exact engine's
+(``lmsel verify`` checks it, per-step state hashes included).
+
+Selectors: the firmware's built-in network (compressed policies), or any Python callable
+``decide(landmark, features, uniforms) -> bool`` called back from C at each first sighting
+(the k-NN policy during training).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from lmsel.config import Config
+from lmsel.errors import UserError
+from lmsel.exact.episode import episode_result, run_firmware_episode
+from lmsel.exact.firmware import FirmwareFault, FirmwareModel
+from lmsel.exact.spec import FirmwareSpec, firmware_spec
+from lmsel.exact.status import Status
+from lmsel.native.build import NativeModule, build
+from lmsel.native.firmware import CFirmware
+from lmsel.tasks import EpisodeInfo
+from lmsel.world import EpisodeWorld
+
+SIM_FINISHED, SIM_NEED_NOISE, SIM_FAULT = 0, 1, 2
+
+
+class FusedEngine:
+    """Runs episodes of one firmware configuration entirely in C."""
+
+    def __init__(self, spec: FirmwareSpec, native: NativeModule | None = None, decide=None):
+        self.spec = spec
+        self.decide = decide  # decide(landmark, features, uniforms) or None for the network
+        self._uniforms = None
+        external = None
+        if decide is not None:
+
+            def external(landmark, features):
+                return self.decide(landmark, features, self._uniforms[landmark])
+
+        self.firmware = CFirmware(native or build(spec), decide=external)
+        self.ffi, self.lib = self.firmware.ffi, self.firmware.lib
+        self.sim = self.ffi.new("lmsel_sim *")
+        self.config: Config = spec.config
+        self.task = spec.task
+        self.cap = self.task.step_cap(self.config)
+        nominal = self.task.route_length / (self.config.robot.max_speed * self.config.robot.dt)
+        self.first_rows = math.ceil(1.2 * nominal) + 10
+        n = spec.n_ids
+        self.true_xy = np.zeros((self.cap, 2))
+        self.est_xy = np.zeros((self.cap, 2))
+        self.decision_step = np.zeros(n, dtype=np.int32)
+        self.decision_id = np.zeros(n, dtype=np.int16)
+        self.accepted = np.zeros(n, dtype=np.uint8)
+        self.hashes = np.zeros(self.cap, dtype=np.uint64)
+
+    def _ptr(self, ctype: str, array: np.ndarray):
+        return self.ffi.cast(ctype, self.ffi.from_buffer(array))
+
+    def run(self, seed: np.random.SeedSequence, hashes: bool = False):
+        """One episode; returns its EpisodeResult (and the per-step state hashes if asked)."""
+        world = EpisodeWorld(self.config, seed, self.cap, sensor_rows=self.first_rows)
+        self._uniforms = world.decision_uniforms
+        self.firmware.init()
+        sim = self.sim
+        sim.x, sim.y, sim.theta = world.x, world.y, world.theta
+        sim.step, sim.cap, sim.status, sim.done, sim.n_decisions = 0, self.cap, 0, 0, 0
+        decide = self.lib.lmsel_python_decide if self.decide is not None else self.ffi.NULL
+        user = self.firmware._handle if self.decide is not None else self.ffi.NULL
+        landmarks = np.ascontiguousarray(world.landmarks)
+        motion = np.ascontiguousarray(world.motion_noise)
+        outputs = (
+            self._ptr("double *", self.true_xy),
+            self._ptr("double *", self.est_xy),
+            self._ptr("int32_t *", self.decision_step),
+            self._ptr("int16_t *", self.decision_id),
+            self._ptr("uint8_t *", self.accepted),
+            self._ptr("uint64_t *", self.hashes) if hashes else self.ffi.NULL,
+        )
+        while True:
+            sim.rows_available = world.sensor_noise.shape[0]
+            code = self.lib.lmsel_sim_run(
+                self.firmware.state,
+                sim,
+                self._ptr("double *", landmarks),
+                self._ptr("double *", motion),
+                self._ptr("double *", world.sensor_noise),
+                decide,
+                user,
+                *outputs,
+            )
+            if code != SIM_NEED_NOISE:
+                break
+            world.extend_sensor_noise(2 * world.sensor_noise.shape[0])
+        if code == SIM_FAULT:
+            raise FirmwareFault(Status(sim.status), f"step {sim.step}")
+        steps, decisions = sim.step, sim.n_decisions
+        result = episode_result(
+            self.task,
+            self.true_xy[:steps].copy(),
+            self.est_xy[:steps].copy(),
+            bool(sim.done),
+            self.decision_step[:decisions],
+            self.decision_id[:decisions],
+            self.accepted[:decisions].astype(bool),
+        )
+        return (result, self.hashes[:steps].copy()) if hashes else result
+
+
+def _episode_info(config: Config, task) -> EpisodeInfo:
+    return EpisodeInfo(
+        capacity=config.filter.capacity,
+        n_landmarks=config.world.n_landmarks,
+        selection_length=task.first_leg_length,
+        task=task.name,
+    )
+
+
+@dataclass(frozen=True)
+class FirmwareRunner:
+    """A picklable factory of episode functions on the exact or the c engine.
+
+    ``runner(config, task, selector)`` returns ``seed -> EpisodeResult``. A compressed policy
+    runs as the firmware's built-in network; a selector with ``decide_state(features,
+    uniforms)`` (the k-NN policy) is called back at each first sighting with the features the
+    firmware computed. Heuristics need the research engine's context and are refused.
+    """
+
+    engine: str  # "exact" or "c"
+    scalar: str = "float"
+
+    @property
+    def name(self) -> str:
+        return f"{self.engine}-{self.scalar}"
+
+    def __call__(self, config: Config, task, selector):
+        from lmsel.compression.mlp_policy import MlpPolicy
+
+        if isinstance(selector, MlpPolicy):
+            spec = firmware_spec(
+                config, task, selector.features, selector.theta, self.scalar, selector.name
+            )
+            decide = None
+        elif hasattr(selector, "decide_state"):
+            spec = firmware_spec(config, task, selector.features, None, self.scalar, selector.name)
+
+            def decide(landmark, features, uniforms):
+                return selector.decide_state(features, uniforms)
+        else:
+            raise UserError(
+                f"--engine {self.engine} runs the firmware, which takes a compressed or a k-NN "
+                f"policy; {getattr(selector, 'name', selector)!r} is a heuristic "
+                "(use --engine numpy)"
+            )
+        info = _episode_info(config, task)
+        if self.engine == "c":
+            engine = FusedEngine(spec, decide=decide)
+
+            def run(seed):
+                selector.reset(info)
+                return engine.run(seed)
+
+            return run
+        holder = {}
+        model = FirmwareModel(
+            spec,
+            decide=None
+            if decide is None
+            else (lambda landmark, u: decide(landmark, u, holder["u"][landmark])),
+        )
+
+        def on_world(world):
+            holder["u"] = world.decision_uniforms
+
+        def run(seed):
+            selector.reset(info)
+            return run_firmware_episode(config, task, model, seed, on_world=on_world)
+
+        return run
