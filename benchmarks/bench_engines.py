@@ -17,6 +17,7 @@ from lmsel.compression.mlp_policy import MlpPolicy
 from lmsel.config import Config
 from lmsel.exact.episode import run_firmware_episode
 from lmsel.exact.firmware import FirmwareModel
+from lmsel.native.engine import FusedEngine
 from lmsel.native.firmware import CFirmware
 from lmsel.native.request import spec_from_request
 from lmsel.seeding import Purpose, episode_seed
@@ -32,10 +33,14 @@ def main() -> None:
     spec = spec_from_request(Config(), None, args.scalar)
     selector = MlpPolicy("reference", np.array(spec.theta), spec.features)
     model, compiled = FirmwareModel(spec), CFirmware(spec)
+    fused = FusedEngine(spec, native=compiled.native)
     engines = {
         "numpy": lambda s: run_episode(spec.config, spec.task, selector, s),
         "exact": lambda s: run_firmware_episode(spec.config, spec.task, model, s),
-        "c": lambda s: run_firmware_episode(spec.config, spec.task, compiled, s),
+        # the compiled firmware stepped from Python, the world in Python (lmsel verify's mode)
+        "c-stepped": lambda s: run_firmware_episode(spec.config, spec.task, compiled, s),
+        # the c engine: whole episodes in C
+        "c": fused.run,
     }
     times: dict[str, list[float]] = {name: [] for name in engines}
     for i in range(args.episodes):
@@ -54,7 +59,10 @@ def main() -> None:
         }
         for name, t in times.items()
     }
-    result["c_over_numpy"] = result["c"]["episodes_per_s"] / result["numpy"]["episodes_per_s"]
+    for name in ("exact", "c-stepped", "c"):
+        result[f"{name}_over_numpy"] = (
+            result[name]["episodes_per_s"] / result["numpy"]["episodes_per_s"]
+        )
     result["scalar"] = args.scalar
     print(json.dumps(result, indent=1))
     with open(args.out, "w") as f:

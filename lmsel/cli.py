@@ -66,6 +66,22 @@ def _add_scenario(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=_seed, default=0, help="root seed (default 0)")
 
 
+def _add_engine(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--engine",
+        choices=("numpy", "exact", "c"),
+        default="numpy",
+        help="numpy (research), exact (the firmware's Python model) or c (the generated C, "
+        "whole episodes compiled); exact and c run compressed and k-NN policies",
+    )
+    parser.add_argument(
+        "--scalar",
+        choices=("float", "double"),
+        default="float",
+        help="firmware scalar type for --engine exact|c",
+    )
+
+
 def _add_jobs(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--jobs",
@@ -134,8 +150,18 @@ def cmd_train(args) -> int:
             "learning.checkpoint_every": args.checkpoint_every,
         }
     )
+    runner = None
+    if args.engine != "numpy":
+        from lmsel.native.engine import FirmwareRunner
+
+        runner = FirmwareRunner(args.engine, args.scalar)
     spec = TrainingSpec(
-        config=config, task=config.task.name, seed=args.seed, runs=args.runs, out=Path(args.out)
+        config=config,
+        task=config.task.name,
+        seed=args.seed,
+        runs=args.runs,
+        out=Path(args.out),
+        runner=runner,
     )
     paths = train(spec, jobs=args.jobs, resume=args.resume, quiet=args.quiet)
     if not args.quiet:
@@ -291,16 +317,7 @@ def build_parser() -> argparse.ArgumentParser:
         "repeat or comma-separate for a paired comparison",
     )
     ev.add_argument("--episodes", type=_positive_int, default=100, metavar="E")
-    ev.add_argument(
-        "--engine",
-        choices=("numpy", "exact", "c"),
-        default="numpy",
-        help="numpy (research), exact (the firmware's Python model) or c (the generated C); "
-        "exact and c run compressed policies",
-    )
-    ev.add_argument(
-        "--scalar", choices=("float", "double"), default="float", help="firmware scalar type"
-    )
+    _add_engine(ev)
     _add_jobs(ev)
     ev.add_argument("--json", action="store_true", help="print one JSON object")
     ev.add_argument("--out", metavar="FILE.json", help="also write the JSON to this file")
@@ -312,6 +329,7 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--episodes", type=_positive_int, help="episodes per run (default 1000)")
     tr.add_argument("--runs", type=_positive_int, default=10, help="independent runs (default 10)")
     tr.add_argument("--out", required=True, metavar="DIR", help="training directory")
+    _add_engine(tr)
     _add_jobs(tr)
     tr.add_argument(
         "--checkpoint-every",

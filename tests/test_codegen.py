@@ -17,6 +17,7 @@ from lmsel.native.resources import measure
 
 GOLDEN = Path(__file__).parent / "golden" / "c-float-reference"
 ROOT = Path(__file__).parent.parent
+OPT_LEVELS = ("-O1", "-O2", "-O3", "-Os")
 WARNINGS = [
     "-std=c99",
     "-Wall",

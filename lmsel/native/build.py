@@ -24,7 +24,7 @@ import numpy as np
 from lmsel.codegen.generate import render_c, render_sim
 from lmsel.exact.spec import FORMAT_VERSION, FirmwareSpec
 
-FIRMWARE_FLAGS = ("-std=c99", "-ffp-contract=off", "-fno-fast-math", "-O2")
+FIRMWARE_FLAGS = ("-std=c99", "-ffp-contract=off", "-fno-fast-math", "-O3")
 SANITIZER_FLAGS = (
     "-fsanitize=address,undefined",
     "-fno-sanitize-recover=all",

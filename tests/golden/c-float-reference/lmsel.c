@@ -274,7 +274,11 @@ static T weighted_cov(const T *dev, int32_t stride, int32_t r, int32_t s, int32_
 
 static T cov_get(const lmsel_state *st, int32_t i, int32_t j)
 {
-    return st->cov[PIDX(i, j)];
+    /* unsigned: every index is in [0, LMSEL_STATE_DIM), and saying so keeps GCC's -O3
+     * array-bounds analysis from inventing negative ones */
+    uint32_t high = (uint32_t)(i >= j ? i : j);
+    uint32_t low = (uint32_t)(i >= j ? j : i);
+    return st->cov[high * (high + 1u) / 2u + low];
 }
 
 static int pose_lower(lmsel_state *st, T lower[LMSEL_MAX_SUB][LMSEL_MAX_SUB])
@@ -444,6 +448,11 @@ static lmsel_status update_batch(lmsel_state *st, int32_t count, const int32_t *
     T wm0 = weight0(d, 0);
     T wc0 = weight0(d, 1);
     int32_t *sub = sc->sub;
+    for (j = 0; j < count; ++j) {
+        if (slots[j] < 0 || slots[j] >= st->n_landmarks) {
+            return LMSEL_ERR_NOT_INTEGRATED; /* defence in depth: unreachable through the API */
+        }
+    }
     sub[0] = 0;
     sub[1] = 1;
     sub[2] = 2;
@@ -512,21 +521,26 @@ static lmsel_status update_batch(lmsel_state *st, int32_t count, const int32_t *
             sc->basis[i][a] = t / sc->lower[i][i];
         }
     }
-    /* cross = P_xs basis / (2 sqrt c), then gain = cross S_L^-T, in place */
+    /* cross = P_xs basis / (2 sqrt c), then gain = cross S_L^-T in place; the gain is stored
+     * transposed (gain_t[a][x]) so that the rank-2k update below runs along contiguous rows */
     for (x = 0; x < n; ++x) {
+        T p_row[LMSEL_MAX_SUB];
+        for (i = 0; i < d; ++i) {
+            p_row[i] = cov_get(st, x, sub[i]);
+        }
         for (a = 0; a < m; ++a) {
             T acc = ZERO;
             for (i = 0; i < d; ++i) {
-                acc = acc + cov_get(st, x, sub[i]) * sc->basis[i][a];
+                acc = acc + p_row[i] * sc->basis[i][a];
             }
-            sc->gain[x][a] = acc * LMSEL_INV_TWO_ROOT_C;
+            sc->gain_t[a][x] = acc * LMSEL_INV_TWO_ROOT_C;
         }
         for (a = 0; a < m; ++a) {
-            T t = sc->gain[x][a];
+            T t = sc->gain_t[a][x];
             for (b = 0; b < a; ++b) {
-                t = t - sc->s_lower[a][b] * sc->gain[x][b];
+                t = t - sc->s_lower[a][b] * sc->gain_t[b][x];
             }
-            sc->gain[x][a] = t / sc->s_lower[a][a];
+            sc->gain_t[a][x] = t / sc->s_lower[a][a];
         }
     }
     for (j = 0; j < count; ++j) {
@@ -543,18 +557,27 @@ static lmsel_status update_batch(lmsel_state *st, int32_t count, const int32_t *
     for (x = 0; x < n; ++x) {
         T acc = ZERO;
         for (a = 0; a < m; ++a) {
-            acc = acc + sc->gain[x][a] * whitened[a];
+            acc = acc + sc->gain_t[a][x] * whitened[a];
         }
         st->mean[x] = st->mean[x] + acc;
     }
     st->mean[2] = lmsel_wrap(st->mean[2]);
+    /* P <- P - G G^T, lower triangle; per element the terms are added in ascending a */
     for (x = 0; x < n; ++x) {
+        T *row = &st->cov[x * (x + 1) / 2];
+        T acc[LMSEL_STATE_DIM];
         for (y = 0; y <= x; ++y) {
-            T acc = ZERO;
-            for (a = 0; a < m; ++a) {
-                acc = acc + sc->gain[x][a] * sc->gain[y][a];
+            acc[y] = ZERO;
+        }
+        for (a = 0; a < m; ++a) {
+            const T g = sc->gain_t[a][x];
+            const T *column = sc->gain_t[a];
+            for (y = 0; y <= x; ++y) {
+                acc[y] = acc[y] + g * column[y];
             }
-            st->cov[PIDX(x, y)] = st->cov[PIDX(x, y)] - acc;
+        }
+        for (y = 0; y <= x; ++y) {
+            row[y] = row[y] - acc[y];
         }
     }
     return LMSEL_OK;
@@ -704,14 +727,14 @@ lmsel_status lmsel_add_landmark(lmsel_state *st, int32_t id, T range, T bearing)
             for (i = 0; i < 3; ++i) {
                 acc = acc + cov_get(st, x, i) * basis[i][a];
             }
-            sc->gain[x][a] = acc;
+            sc->gain_t[a][x] = acc;
         }
     }
     st->mean[n] = position[0];
     st->mean[n + 1] = position[1];
     for (a = 0; a < 2; ++a) {
         for (x = 0; x < n; ++x) {
-            st->cov[PIDX(n + a, x)] = sc->gain[x][a];
+            st->cov[PIDX(n + a, x)] = sc->gain_t[a][x];
         }
         for (b = 0; b <= a; ++b) {
             st->cov[PIDX(n + a, n + b)] = weighted_cov(&placed[0][0], 2, a, b, 5, LMSEL_WC0_5);

@@ -54,7 +54,7 @@ typedef struct {
     lmsel_scalar values[2 * LMSEL_MAX_SUB + 1][LMSEL_MAX_OBS_DIM];
     lmsel_scalar s_lower[LMSEL_MAX_SUB][LMSEL_MAX_SUB];
     lmsel_scalar basis[LMSEL_MAX_SUB][LMSEL_STATE_DIM];
-    lmsel_scalar gain[LMSEL_STATE_DIM][LMSEL_MAX_OBS_DIM];
+    lmsel_scalar gain_t[LMSEL_MAX_OBS_DIM][LMSEL_STATE_DIM];
     lmsel_scalar z[LMSEL_MAX_OBS_DIM];
     int32_t sub[LMSEL_MAX_SUB];
 } lmsel_scratch;
