@@ -2,9 +2,12 @@
 
 Runs the same evaluation episodes through both, with the reference compressed policy, and
 reports: the share of episodes whose decision sequences are identical, the share of
-decisions that agree (compared in order, up to the first difference in each episode, plus
-the identical episodes' decisions), and the largest difference of the estimated and of the
-final true positions. Usage: python scripts/exact_agreement.py --episodes 1000 --jobs 2
+decisions that agree (compared in order, up to the first difference in each episode), the
+episode errors' differences, and the largest difference of the pose estimates (x, y, theta)
+at any step of the episodes whose decisions all agree. The two engines differ in arithmetic
+(float32 or float64 with own transcendentals and fixed summation order, against float64
+with libm and LAPACK) in the filter and in the world's sensing and motion.
+Usage: python scripts/exact_agreement.py --episodes 1000 --jobs 2
 """
 
 from __future__ import annotations
@@ -31,8 +34,15 @@ def compare(scalar: str, indices, seed: int):
     rows = []
     for i in indices:
         s = episode_seed(seed, Purpose.EVALUATION, i)
-        a = run_episode(spec.config, spec.task, selector, s)
-        b = run_firmware_episode(spec.config, spec.task, model, s)
+        a = run_episode(spec.config, spec.task, selector, s, record=True)
+        poses = []
+        b = run_firmware_episode(
+            spec.config,
+            spec.task,
+            model,
+            s,
+            on_step=lambda step, inputs, out, poses=poses: poses.append((out.x, out.y, out.theta)),
+        )
         da = list(zip(a.decision_ids.tolist(), a.accepted.tolist(), strict=True))
         db = list(zip(b.decision_ids.tolist(), b.accepted.tolist(), strict=True))
         agree = 0
@@ -40,7 +50,17 @@ def compare(scalar: str, indices, seed: int):
             if x != y:
                 break
             agree += 1
-        rows.append((da == db, agree, max(len(da), len(db)), abs(a.error - b.error)))
+        pose_gap = (np.nan, np.nan)
+        if da == db and a.steps == b.steps:
+            ours = np.array(poses, dtype=float)
+            theirs = a.trace.est_pose
+            dtheta = ours[:, 2] - theirs[:, 2]
+            dtheta -= 2 * np.pi * np.round(dtheta / (2 * np.pi))
+            pose_gap = (
+                float(np.max(np.hypot(*(ours[:, :2] - theirs[:, :2]).T))),
+                float(np.max(np.abs(dtheta))),
+            )
+        rows.append((da == db, agree, max(len(da), len(db)), abs(a.error - b.error), *pose_gap))
     return rows
 
 
@@ -68,6 +88,8 @@ def main() -> None:
                 "decisions": total,
                 "episode_error_difference_median_m": float(np.median(errors)),
                 "episode_error_difference_max_m": float(errors.max()),
+                "pose_estimate_difference_max_m": float(np.nanmax([r[4] for r in rows])),
+                "heading_estimate_difference_max_rad": float(np.nanmax([r[5] for r in rows])),
             }
         )
     )

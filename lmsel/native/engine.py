@@ -39,12 +39,12 @@ class FusedEngine:
     def __init__(self, spec: FirmwareSpec, native: NativeModule | None = None, decide=None):
         self.spec = spec
         self.decide = decide  # decide(landmark, features, uniforms) or None for the network
-        self._uniforms = None
+        self._world = None
         external = None
         if decide is not None:
 
             def external(landmark, features):
-                return self.decide(landmark, features, self._uniforms[landmark])
+                return self.decide(landmark, features, self._world.decision_uniforms[landmark])
 
         self.firmware = CFirmware(native or build(spec), decide=external)
         self.ffi, self.lib = self.firmware.ffi, self.firmware.lib
@@ -53,7 +53,8 @@ class FusedEngine:
         self.task = spec.task
         self.cap = self.task.step_cap(self.config)
         nominal = self.task.route_length / (self.config.robot.max_speed * self.config.robot.dt)
-        self.first_rows = math.ceil(1.2 * nominal) + 10
+        # sensor noise is drawn for slightly more than a nominal run, then in quarter steps
+        self.first_rows = math.ceil(1.05 * nominal) + 5
         n = spec.n_ids
         self.true_xy = np.zeros((self.cap, 2))
         self.est_xy = np.zeros((self.cap, 2))
@@ -68,7 +69,7 @@ class FusedEngine:
     def run(self, seed: np.random.SeedSequence, hashes: bool = False):
         """One episode; returns its EpisodeResult (and the per-step state hashes if asked)."""
         world = EpisodeWorld(self.config, seed, self.cap, sensor_rows=self.first_rows)
-        self._uniforms = world.decision_uniforms
+        self._world = world
         self.firmware.init()
         sim = self.sim
         sim.x, sim.y, sim.theta = world.x, world.y, world.theta
@@ -99,7 +100,8 @@ class FusedEngine:
             )
             if code != SIM_NEED_NOISE:
                 break
-            world.extend_sensor_noise(2 * world.sensor_noise.shape[0])
+            rows = world.sensor_noise.shape[0]
+            world.extend_sensor_noise(rows + max(rows // 4, 16))
         if code == SIM_FAULT:
             raise FirmwareFault(Status(sim.status), f"step {sim.step}")
         steps, decisions = sim.step, sim.n_decisions

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -50,11 +51,15 @@ class EpisodeWorld:
         self._sensor_stream = stream(episode_seed, Stream.SENSOR)
         rows = max_steps if sensor_rows is None else min(sensor_rows, max_steps)
         self.sensor_noise = self._sensor_stream.standard_normal((rows, n, 2))
-        self.decision_uniforms = stream(episode_seed, Stream.DECISIONS).random(
-            (n, DECISION_UNIFORMS)
-        )
+        self._episode_seed = episode_seed
         (ax, ay), (bx, by) = config.world.start, config.world.goal
         self.x, self.y, self.theta = ax, ay, math.atan2(by - ay, bx - ax)
+
+    @functools.cached_property
+    def decision_uniforms(self) -> np.ndarray:
+        """(N, 3) uniforms reserved per landmark; drawn on first use (their own stream)."""
+        n = self.config.world.n_landmarks
+        return stream(self._episode_seed, Stream.DECISIONS).random((n, DECISION_UNIFORMS))
 
     def extend_sensor_noise(self, rows: int) -> None:
         """Draw sensor noise up to ``rows`` rows (at most the step cap)."""
