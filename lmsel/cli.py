@@ -269,7 +269,7 @@ def cmd_verify(args) -> int:
         f"bit-identical: {report.episodes} episodes, {report.steps} steps, "
         f"{report.decisions} decisions ({report.accepted} accepted, {report.full_episodes} "
         f"episodes filled all {spec.capacity} slots); {spec.scalar}, task {spec.task.name}, "
-        f"C (cffi) vs exact engine"
+        f"the C stepped through cffi and its compiled episode loop vs the exact engine"
     )
     if recorder is not None:
         print(f"wrote golden vectors to {args.golden}")

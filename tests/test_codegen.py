@@ -224,3 +224,19 @@ def test_export_works_from_a_non_editable_install(tmp_path):
     )
     assert result.returncode == 0, result.stderr
     assert (out / "lmsel.c").read_text() == render_c(reference_spec())["lmsel.c"]
+
+
+def test_export_refuses_an_inconsistent_request_in_one_line(tmp_path, capsys):
+    from lmsel.cli import main
+
+    config = tmp_path / "two.toml"
+    config.write_text("[learning]\nfeatures = 2\n")
+    out = tmp_path / "fw"
+    assert main(["export", "--target", "c", "--config", str(config), "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "policy uses 4 features" in err and "features = 2" in err
+    assert not out.exists()  # nothing half-written
+    reach = tmp_path / "reach.toml"
+    reach.write_text("[sensor]\nmax_range = 6.0\n")
+    assert main(["export", "--config", str(reach), "--out", str(out)]) == 2
+    assert "d_l" in capsys.readouterr().err
