@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from lmsel.codegen.generate import render_c, render_sim
+from lmsel.errors import UserError
 from lmsel.exact.spec import FORMAT_VERSION, FirmwareSpec
 
 FIRMWARE_FLAGS = ("-std=c99", "-ffp-contract=off", "-fno-fast-math", "-O3")
@@ -31,6 +32,10 @@ SANITIZER_FLAGS = (
     "-fno-omit-frame-pointer",
     "-g",
 )
+
+
+class BuildError(UserError):
+    """The generated C could not be compiled here (no C compiler, or a broken one)."""
 
 
 class AbiMismatch(RuntimeError):
@@ -172,14 +177,17 @@ def build(spec: FirmwareSpec, sanitize: bool = False) -> NativeModule:
                 extra_compile_args=list(flags),
                 extra_link_args=list(SANITIZER_FLAGS[:1]) if sanitize else [],
             )
-            built = Path(ffi.compile(tmpdir=str(work), verbose=False))
+            try:
+                ffi.compile(tmpdir=str(work), verbose=False)
+            except Exception as exc:  # no compiler, or one that refuses the flags
+                detail = str(exc).strip().splitlines()[-1] if str(exc).strip() else type(exc)
+                raise BuildError(f"cannot compile the firmware with cffi: {detail}") from None
             try:
                 os.rename(work, target)  # atomic: another worker may have won the race
             except OSError:
                 pass
             else:
                 work = None
-            del built
         finally:
             if work is not None:
                 shutil.rmtree(work, ignore_errors=True)
