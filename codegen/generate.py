@@ -164,6 +164,7 @@ def context(spec: FirmwareSpec) -> dict:
         "sub_dims": [5, *(3 + 2 * k for k in range(1, spec.update_batch + 1) if 3 + 2 * k != 5)],
         "max_sub": max(5, spec.max_sub_dim),
         "with_log": spec.uses_log,
+        "slot_type": f"{spec.slot_dtype.name}_t",
     }
 
 

@@ -92,7 +92,7 @@ class FirmwareModel:
         self.cov[5] = k["INITIAL_HEADING_VAR"]
         self.n_landmarks = 0
         self.slot_id = np.full(s.capacity, -1, dtype=np.int32)
-        self.status = np.full(s.n_ids, LANDMARK_UNSEEN, dtype=np.int16)
+        self.status = np.full(s.n_ids, LANDMARK_UNSEEN, dtype=s.slot_dtype)
         self.v = self.T(0)
         self.w = self.T(0)
         self.travelled = self.T(0)

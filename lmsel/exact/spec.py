@@ -62,6 +62,11 @@ class FirmwareSpec:
         return self.state_dim * (self.state_dim + 1) // 2
 
     @property
+    def slot_dtype(self) -> np.dtype:
+        """The identity table's entries: a slot index or a negative marker; int8 fits M <= 127."""
+        return np.dtype(np.int8 if self.capacity <= 127 else np.int16)
+
+    @property
     def n_ids(self) -> int:
         return self.config.world.n_landmarks
 

@@ -66,7 +66,7 @@ typedef struct {{
     lmsel_scalar cov[{s.packed_size}];
     int32_t n_landmarks;
     int32_t slot_id[{s.capacity}];
-    int16_t status[{s.n_ids}];
+    {s.slot_dtype.name}_t status[{s.n_ids}];
     lmsel_scalar v, w;
     lmsel_scalar travelled;
     int32_t leg;

@@ -40,7 +40,7 @@ def check_sound(native, state) -> None:
     cov = np.frombuffer(ffi.buffer(state.cov), dtype=dtype)[: n * (n + 1) // 2]
     assert np.isfinite(mean).all(), "mean holds NaN or Inf"
     assert np.isfinite(cov).all(), "covariance holds NaN or Inf"
-    status = np.frombuffer(ffi.buffer(state.status), dtype=np.int16)
+    status = np.frombuffer(ffi.buffer(state.status), dtype=spec.slot_dtype)
     slots = np.frombuffer(ffi.buffer(state.slot_id), dtype=np.int32)
     for slot in range(m):
         assert status[slots[slot]] == slot, "slot table and identity table disagree"

@@ -53,16 +53,19 @@ STATE_DTYPES = {
     "travelled": "scalar",
     "n_landmarks": np.int32,
     "slot_id": np.int32,
-    "status": np.int16,
+    "status": "slot",
     "leg": np.int32,
 }
 
 
-def first_difference(a: dict[str, bytes], b: dict[str, bytes], scalar: np.dtype) -> str | None:
+def first_difference(
+    a: dict[str, bytes], b: dict[str, bytes], scalar: np.dtype, slot: np.dtype
+) -> str | None:
     for name in a:
         if a[name] == b[name]:
             continue
-        dtype = np.dtype(scalar if STATE_DTYPES[name] == "scalar" else STATE_DTYPES[name])
+        kind = STATE_DTYPES[name]
+        dtype = np.dtype(scalar if kind == "scalar" else slot if kind == "slot" else kind)
         left = np.frombuffer(a[name], dtype=dtype)
         right = np.frombuffer(b[name], dtype=dtype)
         index = 0
@@ -108,7 +111,9 @@ class LockStep:
         self._compare_state("init")
 
     def _compare_state(self, when: str) -> None:
-        problem = first_difference(self.model.snapshot(), self.compiled.snapshot(), self.dtype)
+        problem = first_difference(
+            self.model.snapshot(), self.compiled.snapshot(), self.dtype, self.model.spec.slot_dtype
+        )
         if problem:
             raise DivergenceError(f"episode {self.episode} step {when}: state {problem}")
 

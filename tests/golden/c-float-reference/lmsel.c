@@ -208,44 +208,56 @@ void lmsel_get_build_info(lmsel_build_info *info)
 
 /* ---- linear algebra (fixed sizes, every loop bounded by LMSEL_MAX_SUB or the state) -- */
 
-/* Lower Cholesky factor of a[d][d] (lower triangle read); 0 if not positive definite. */
-static int cholesky(T a[LMSEL_MAX_SUB][LMSEL_MAX_SUB], int32_t d, T lower[LMSEL_MAX_SUB][LMSEL_MAX_SUB])
+/* In-place lower Cholesky factor of the d x d matrix at a (row stride `stride`): the lower
+ * triangle is read and overwritten with L, the strict upper triangle is zeroed (sigma points
+ * read whole columns of L). Returns 0 if the matrix is not positive definite. */
+static int cholesky(T *a, int32_t stride, int32_t d)
 {
     int32_t i, j, k;
-    memset(lower, 0, sizeof(T) * LMSEL_MAX_SUB * LMSEL_MAX_SUB);
     for (j = 0; j < d; ++j) {
-        T s = a[j][j];
+        T *row_j = a + j * stride;
+        T s = row_j[j];
         for (k = 0; k < j; ++k) {
-            s = s - lower[j][k] * lower[j][k];
+            s = s - row_j[k] * row_j[k];
         }
         if (!(s > ZERO)) {
             return 0;
         }
-        lower[j][j] = SQRT(s);
+        row_j[j] = SQRT(s);
         for (i = j + 1; i < d; ++i) {
-            T t = a[i][j];
+            T *row_i = a + i * stride;
+            T t = row_i[j];
             for (k = 0; k < j; ++k) {
-                t = t - lower[i][k] * lower[j][k];
+                t = t - row_i[k] * row_j[k];
             }
-            lower[i][j] = t / lower[j][j];
+            row_i[j] = t / row_j[j];
+        }
+        for (k = j + 1; k < d; ++k) {
+            row_j[k] = ZERO;
         }
     }
     return 1;
 }
 
-/* sigma points over a d-dimensional sub-state: centre, centre + sqrt(c) L_i, centre - ... */
-static void sigma_points(const T centre[LMSEL_MAX_SUB], T lower[LMSEL_MAX_SUB][LMSEL_MAX_SUB],
-                         int32_t d, T points[2 * LMSEL_MAX_SUB + 1][LMSEL_MAX_SUB])
+/* Sigma point p of a d-dimensional sub-state, computed when needed rather than stored:
+ * the centre (p = 0), centre + sqrt(c) L_i (p = 1 + i), centre - sqrt(c) L_i (p = 1 + d + i). */
+static void sigma_point(const T *centre, T (*lower)[LMSEL_MAX_SUB], int32_t d,
+                        int32_t p, T *point)
 {
-    int32_t i, r;
-    for (r = 0; r < d; ++r) {
-        points[0][r] = centre[r];
-    }
-    for (i = 0; i < d; ++i) {
+    int32_t r;
+    if (p == 0) {
         for (r = 0; r < d; ++r) {
-            T offset = LMSEL_ROOT_C * lower[r][i];
-            points[1 + i][r] = centre[r] + offset;
-            points[1 + d + i][r] = centre[r] - offset;
+            point[r] = centre[r];
+        }
+    } else if (p <= d) {
+        for (r = 0; r < d; ++r) {
+            T offset = LMSEL_ROOT_C * lower[r][p - 1];
+            point[r] = centre[r] + offset;
+        }
+    } else {
+        for (r = 0; r < d; ++r) {
+            T offset = LMSEL_ROOT_C * lower[r][p - 1 - d];
+            point[r] = centre[r] - offset;
         }
     }
 }
@@ -281,16 +293,22 @@ static T cov_get(const lmsel_state *st, int32_t i, int32_t j)
     return st->cov[high * (high + 1u) / 2u + low];
 }
 
-static int pose_lower(lmsel_state *st, T lower[LMSEL_MAX_SUB][LMSEL_MAX_SUB])
+/* The 5 x 5 lower factor of [pose, two independent noises]: chol(P_pp) and the two noise
+ * standard deviations on the diagonal. Returns 0 if P_pp is not positive definite. */
+static int pose_lower(lmsel_state *st, T std_3, T std_4, T lower[LMSEL_MAX_SUB][LMSEL_MAX_SUB])
 {
     int32_t r, c;
-    T (*a)[LMSEL_MAX_SUB] = st->scratch.block;
-    for (r = 0; r < 3; ++r) {
-        for (c = 0; c < 3; ++c) {
-            a[r][c] = cov_get(st, r, c);
+    for (r = 0; r < 5; ++r) {
+        for (c = 0; c < 5; ++c) {
+            lower[r][c] = (r < 3 && c < 3) ? cov_get(st, r, c) : ZERO;
         }
     }
-    return cholesky(a, 3, lower);
+    if (!cholesky(&lower[0][0], LMSEL_MAX_SUB, 3)) {
+        return 0;
+    }
+    lower[3][3] = std_3;
+    lower[4][4] = std_4;
+    return 1;
 }
 
 static int observation_ok(T range, T bearing)
@@ -344,25 +362,23 @@ lmsel_status lmsel_predict(lmsel_state *st, T v, T w, T dt)
         return LMSEL_ERR_CONTROL;
     }
     sc = &st->scratch;
-    if (!pose_lower(st, sc->lower)) {
-        return LMSEL_ERR_DIVERGED;
-    }
     n = 3 + 2 * st->n_landmarks;
     std_v = LMSEL_SPEED_NOISE * lmsel_abs(v);
     std_w = LMSEL_TURN_NOISE_PER_METRE * lmsel_abs(v) + LMSEL_TURN_NOISE * lmsel_abs(w);
-    sc->lower[3][3] = std_v;
-    sc->lower[4][4] = std_w;
+    if (!pose_lower(st, std_v, std_w, sc->lower)) {
+        return LMSEL_ERR_DIVERGED;
+    }
     for (r = 0; r < 5; ++r) {
         centre[r] = r < 3 ? st->mean[r] : ZERO;
     }
-    sigma_points(centre, sc->lower, 5, sc->points);
     for (p = 0; p < 11; ++p) {
-        const T *pt = sc->points[p];
-        T speed = v + pt[3];
-        T turn = (w + pt[4]) * dt;
-        T mid = pt[2] + HALF * turn;
-        T step = speed * dt;
-        T s, co;
+        T pt[5];
+        T speed, turn, mid, step, s, co;
+        sigma_point(centre, sc->lower, 5, p, pt);
+        speed = v + pt[3];
+        turn = (w + pt[4]) * dt;
+        mid = pt[2] + HALF * turn;
+        step = speed * dt;
         lmsel_sincos(mid, &s, &co);
         moved[p][0] = pt[0] + step * co;
         moved[p][1] = pt[1] + step * s;
@@ -383,20 +399,21 @@ lmsel_status lmsel_predict(lmsel_state *st, T v, T w, T dt)
                 paired[i][r] = moved[1 + i][r] - moved[6 + i][r];
             }
         }
+        T (*basis)[LMSEL_STATE_DIM] = sc->shared.gain_t; /* free during a prediction */
         for (i = 0; i < 3; ++i) {
             for (j = 0; j < n - 3; ++j) {
                 T t = cov_get(st, i, 3 + j);
                 for (c = 0; c < i; ++c) {
-                    t = t - sc->lower[i][c] * sc->basis[c][j];
+                    t = t - sc->lower[i][c] * basis[c][j];
                 }
-                sc->basis[i][j] = t / sc->lower[i][i];
+                basis[i][j] = t / sc->lower[i][i];
             }
         }
         for (r = 0; r < 3; ++r) {
             for (j = 0; j < n - 3; ++j) {
                 T acc = ZERO;
                 for (i = 0; i < 3; ++i) {
-                    acc = acc + paired[i][r] * sc->basis[i][j];
+                    acc = acc + paired[i][r] * basis[i][j];
                 }
                 st->cov[PIDX(3 + j, r)] = acc * LMSEL_INV_TWO_ROOT_C;
             }
@@ -461,60 +478,60 @@ static lmsel_status update_batch(lmsel_state *st, int32_t count, const int32_t *
         sub[4 + 2 * j] = 4 + 2 * slots[j];
     }
     for (i = 0; i < d; ++i) {
-        for (j = 0; j < d; ++j) {
-            sc->block[i][j] = cov_get(st, sub[i], sub[j]);
+        for (j = 0; j <= i; ++j) {
+            sc->lower[i][j] = cov_get(st, sub[i], sub[j]);
         }
         centre[i] = st->mean[sub[i]];
     }
-    if (!cholesky(sc->block, d, sc->lower)) {
+    if (!cholesky(&sc->lower[0][0], LMSEL_MAX_SUB, d)) {
         return LMSEL_ERR_DIVERGED;
     }
-    sigma_points(centre, sc->lower, d, sc->points);
     for (p = 0; p < 2 * d + 1; ++p) {
-        const T *pt = sc->points[p];
+        T pt[LMSEL_MAX_SUB];
+        sigma_point(centre, sc->lower, d, p, pt);
         for (j = 0; j < count; ++j) {
             T dx = pt[3 + 2 * j] - pt[0];
             T dy = pt[4 + 2 * j] - pt[1];
-            sc->values[p][2 * j] = SQRT(dx * dx + dy * dy);
-            sc->values[p][2 * j + 1] = lmsel_atan2(dy, dx) - pt[2];
+            sc->shared.values[p][2 * j] = SQRT(dx * dx + dy * dy);
+            sc->shared.values[p][2 * j + 1] = lmsel_atan2(dy, dx) - pt[2];
         }
     }
     /* intrinsic mean: deviations from the centre point, wrapped in the bearing columns */
     for (a = 0; a < m; ++a) {
-        z_centre[a] = sc->values[0][a];
+        z_centre[a] = sc->shared.values[0][a];
     }
     for (p = 0; p < 2 * d + 1; ++p) {
         for (a = 0; a < m; ++a) {
-            T dev = sc->values[p][a] - z_centre[a];
-            sc->values[p][a] = (a & 1) ? lmsel_wrap_near(dev) : dev;
+            T dev = sc->shared.values[p][a] - z_centre[a];
+            sc->shared.values[p][a] = (a & 1) ? lmsel_wrap_near(dev) : dev;
         }
     }
     for (a = 0; a < m; ++a) {
-        shift[a] = weighted_mean(&sc->values[0][0], LMSEL_MAX_OBS_DIM, a, d, wm0);
+        shift[a] = weighted_mean(&sc->shared.values[0][0], LMSEL_MAX_OBS_DIM, a, d, wm0);
     }
     for (p = 0; p < 2 * d + 1; ++p) {
         for (a = 0; a < m; ++a) {
-            sc->values[p][a] = sc->values[p][a] - shift[a];
+            sc->shared.values[p][a] = sc->shared.values[p][a] - shift[a];
         }
     }
     for (a = 0; a < m; ++a) {
         T mean = z_centre[a] + shift[a];
         z_mean[a] = (a & 1) ? lmsel_wrap_near(mean) : mean;
     }
-    /* innovation covariance S, in block[][] */
+    /* innovation covariance S, factorised in place into s_lower */
     for (a = 0; a < m; ++a) {
         for (b = 0; b <= a; ++b) {
-            sc->block[a][b] = weighted_cov(&sc->values[0][0], LMSEL_MAX_OBS_DIM, a, b, d, wc0);
+            sc->s_lower[a][b] = weighted_cov(&sc->shared.values[0][0], LMSEL_MAX_OBS_DIM, a, b, d, wc0);
         }
-        sc->block[a][a] = sc->block[a][a] + ((a & 1) ? LMSEL_BEARING_VAR : LMSEL_RANGE_VAR);
+        sc->s_lower[a][a] = sc->s_lower[a][a] + ((a & 1) ? LMSEL_BEARING_VAR : LMSEL_RANGE_VAR);
     }
-    if (!cholesky(sc->block, m, sc->s_lower)) {
+    if (!cholesky(&sc->s_lower[0][0], LMSEL_MAX_OBS_DIM, m)) {
         return LMSEL_ERR_DIVERGED;
     }
     /* gain basis = L^-T (paired differences), d x m, in basis[][] */
     for (i = d - 1; i >= 0; --i) {
         for (a = 0; a < m; ++a) {
-            T t = sc->values[1 + i][a] - sc->values[1 + d + i][a];
+            T t = sc->shared.values[1 + i][a] - sc->shared.values[1 + d + i][a];
             for (j = i + 1; j < d; ++j) {
                 t = t - sc->lower[j][i] * sc->basis[j][a];
             }
@@ -533,14 +550,14 @@ static lmsel_status update_batch(lmsel_state *st, int32_t count, const int32_t *
             for (i = 0; i < d; ++i) {
                 acc = acc + p_row[i] * sc->basis[i][a];
             }
-            sc->gain_t[a][x] = acc * LMSEL_INV_TWO_ROOT_C;
+            sc->shared.gain_t[a][x] = acc * LMSEL_INV_TWO_ROOT_C;
         }
         for (a = 0; a < m; ++a) {
-            T t = sc->gain_t[a][x];
+            T t = sc->shared.gain_t[a][x];
             for (b = 0; b < a; ++b) {
-                t = t - sc->s_lower[a][b] * sc->gain_t[b][x];
+                t = t - sc->s_lower[a][b] * sc->shared.gain_t[b][x];
             }
-            sc->gain_t[a][x] = t / sc->s_lower[a][a];
+            sc->shared.gain_t[a][x] = t / sc->s_lower[a][a];
         }
     }
     for (j = 0; j < count; ++j) {
@@ -557,7 +574,7 @@ static lmsel_status update_batch(lmsel_state *st, int32_t count, const int32_t *
     for (x = 0; x < n; ++x) {
         T acc = ZERO;
         for (a = 0; a < m; ++a) {
-            acc = acc + sc->gain_t[a][x] * whitened[a];
+            acc = acc + sc->shared.gain_t[a][x] * whitened[a];
         }
         st->mean[x] = st->mean[x] + acc;
     }
@@ -570,8 +587,8 @@ static lmsel_status update_batch(lmsel_state *st, int32_t count, const int32_t *
             acc[y] = ZERO;
         }
         for (a = 0; a < m; ++a) {
-            const T g = sc->gain_t[a][x];
-            const T *column = sc->gain_t[a];
+            const T g = sc->shared.gain_t[a][x];
+            const T *column = sc->shared.gain_t[a];
             for (y = 0; y <= x; ++y) {
                 acc[y] = acc[y] + g * column[y];
             }
@@ -675,21 +692,19 @@ lmsel_status lmsel_add_landmark(lmsel_state *st, int32_t id, T range, T bearing)
         return LMSEL_ERR_OBSERVATION;
     }
     sc = &st->scratch;
-    if (!pose_lower(st, sc->lower)) {
+    if (!pose_lower(st, LMSEL_RANGE_STD, LMSEL_BEARING_STD, sc->lower)) {
         return LMSEL_ERR_DIVERGED;
     }
     n = 3 + 2 * st->n_landmarks;
-    sc->lower[3][3] = LMSEL_RANGE_STD;
-    sc->lower[4][4] = LMSEL_BEARING_STD;
     for (i = 0; i < 5; ++i) {
         centre[i] = i < 3 ? st->mean[i] : ZERO;
     }
-    sigma_points(centre, sc->lower, 5, sc->points);
     for (p = 0; p < 11; ++p) {
-        const T *pt = sc->points[p];
-        T reach = range + pt[3];
-        T direction = (pt[2] + bearing) + pt[4];
-        T s, co;
+        T pt[5];
+        T reach, direction, s, co;
+        sigma_point(centre, sc->lower, 5, p, pt);
+        reach = range + pt[3];
+        direction = (pt[2] + bearing) + pt[4];
         lmsel_sincos(direction, &s, &co);
         placed[p][0] = pt[0] + reach * co;
         placed[p][1] = pt[1] + reach * s;
@@ -727,14 +742,14 @@ lmsel_status lmsel_add_landmark(lmsel_state *st, int32_t id, T range, T bearing)
             for (i = 0; i < 3; ++i) {
                 acc = acc + cov_get(st, x, i) * basis[i][a];
             }
-            sc->gain_t[a][x] = acc;
+            sc->shared.gain_t[a][x] = acc;
         }
     }
     st->mean[n] = position[0];
     st->mean[n + 1] = position[1];
     for (a = 0; a < 2; ++a) {
         for (x = 0; x < n; ++x) {
-            st->cov[PIDX(n + a, x)] = sc->gain_t[a][x];
+            st->cov[PIDX(n + a, x)] = sc->shared.gain_t[a][x];
         }
         for (b = 0; b <= a; ++b) {
             st->cov[PIDX(n + a, n + b)] = weighted_cov(&placed[0][0], 2, a, b, 5, LMSEL_WC0_5);
@@ -742,7 +757,7 @@ lmsel_status lmsel_add_landmark(lmsel_state *st, int32_t id, T range, T bearing)
     }
     slot = st->n_landmarks;
     st->slot_id[slot] = id;
-    st->status[id] = (int16_t)slot;
+    st->status[id] = (lmsel_slot)slot;
     st->n_landmarks = slot + 1;
     return LMSEL_OK;
 }
@@ -911,11 +926,11 @@ lmsel_status lmsel_step_external(lmsel_state *st, int32_t count, const int32_t *
     }
     /* first sightings: every one is marked, and offered while a slot is free */
     {
-        int32_t fresh[LMSEL_N_IDS];
+        int16_t fresh[LMSEL_N_IDS];
         int32_t n_fresh = 0;
         for (i = 0; i < count; ++i) {
             if (st->status[ids[i]] == LMSEL_LANDMARK_UNSEEN) {
-                fresh[n_fresh++] = i;
+                fresh[n_fresh++] = (int16_t)i;
                 st->status[ids[i]] = LMSEL_LANDMARK_REJECTED;
             }
         }

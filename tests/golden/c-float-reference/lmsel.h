@@ -23,6 +23,7 @@ extern "C" {
 #endif
 
 typedef float lmsel_scalar;
+typedef int8_t lmsel_slot; /* a landmark's slot, or LMSEL_LANDMARK_UNSEEN / _REJECTED */
 
 /* Every function that can fail returns one of these. */
 typedef enum {
@@ -48,15 +49,14 @@ typedef enum {
 
 /* Working memory of one call; part of the state so that the stack stays small. */
 typedef struct {
-    lmsel_scalar lower[LMSEL_MAX_SUB][LMSEL_MAX_SUB];
-    lmsel_scalar block[LMSEL_MAX_SUB][LMSEL_MAX_SUB];
-    lmsel_scalar points[2 * LMSEL_MAX_SUB + 1][LMSEL_MAX_SUB];
-    lmsel_scalar values[2 * LMSEL_MAX_SUB + 1][LMSEL_MAX_OBS_DIM];
-    lmsel_scalar s_lower[LMSEL_MAX_SUB][LMSEL_MAX_SUB];
-    lmsel_scalar basis[LMSEL_MAX_SUB][LMSEL_STATE_DIM];
-    lmsel_scalar gain_t[LMSEL_MAX_OBS_DIM][LMSEL_STATE_DIM];
-    lmsel_scalar z[LMSEL_MAX_OBS_DIM];
-    int32_t sub[LMSEL_MAX_SUB];
+    lmsel_scalar lower[LMSEL_MAX_SUB][LMSEL_MAX_SUB];      /* Cholesky factor, in place */
+    lmsel_scalar s_lower[LMSEL_MAX_OBS_DIM][LMSEL_MAX_OBS_DIM];  /* innovation covariance */
+    lmsel_scalar basis[LMSEL_MAX_SUB][LMSEL_MAX_OBS_DIM];  /* L^-T of the paired deviations */
+    union {  /* never live at the same time: the deviations are spent before the gain exists */
+        lmsel_scalar values[2 * LMSEL_MAX_SUB + 1][LMSEL_MAX_OBS_DIM]; /* predicted, deviations */
+        lmsel_scalar gain_t[LMSEL_GAIN_ROWS][LMSEL_STATE_DIM];        /* the gain, transposed */
+    } shared;
+    int32_t sub[LMSEL_MAX_SUB];                            /* state index of each sub-state row */
 } lmsel_scratch;
 
 /* The whole firmware state: caller-owned, fixed size, no allocation anywhere. */
@@ -65,7 +65,7 @@ typedef struct {
     lmsel_scalar cov[LMSEL_PACKED_SIZE];  /* P[i][j], j <= i, at i (i + 1) / 2 + j */
     int32_t n_landmarks;                  /* slots in use, m */
     int32_t slot_id[LMSEL_CAPACITY];      /* identity held by each slot, -1 if free */
-    int16_t status[LMSEL_N_IDS];          /* slot, LMSEL_LANDMARK_UNSEEN or _REJECTED */
+    lmsel_slot status[LMSEL_N_IDS];       /* slot, LMSEL_LANDMARK_UNSEEN or _REJECTED */
     lmsel_scalar v, w;                    /* the last command */
     lmsel_scalar travelled;               /* commanded distance so far, m */
     int32_t leg;                          /* index of the current subgoal */

@@ -20,6 +20,7 @@
 #define LMSEL_UPDATE_BATCH 4  /* observations per joint update */
 #define LMSEL_MAX_SUB 11                 /* largest sigma-point sub-state */
 #define LMSEL_MAX_OBS_DIM 8
+#define LMSEL_GAIN_ROWS 8  /* gain_t also holds predict's 3 rows */
 #define LMSEL_FEATURE_COUNT 4
 #define LMSEL_N_SUBGOALS 1
 #define LMSEL_SELECTION_LEGS 1
