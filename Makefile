@@ -7,7 +7,8 @@ JOBS ?= 2
 
 .PHONY: install test lint format run baselines claims bench bench-episode bench-update \
 	bench-qfunction bench-training c6 bench-selector clean \
-	reference-policy export test-firmware bench-engines
+	reference-policy export test-firmware bench-engines arm-toolchain test-firmware-arm \
+	size-report instruction-counts
 
 install:  ## create the virtual environment and install lmsel with its dev tools
 	$(PYTHON) -m venv $(VENV)
@@ -91,3 +92,25 @@ test-firmware:  ## the exported C and firmware/replay.c on golden episodes, floa
 
 bench-engines:  ## episodes/s of the numpy, exact and c engines, side by side
 	$(PY) benchmarks/bench_engines.py
+
+ARM_PACKAGES := gcc-arm-none-eabi libnewlib-arm-none-eabi qemu-system-arm
+SUDO := $(shell [ "$$(id -u)" -ne 0 ] && echo sudo)
+
+arm-toolchain:  ## install the Cortex-M cross compiler, newlib and QEMU (Debian) when missing
+	@if ! command -v arm-none-eabi-gcc >/dev/null || ! command -v qemu-system-arm >/dev/null \
+		|| [ ! -f "$$(arm-none-eabi-gcc -print-file-name=libc.a 2>/dev/null)" ]; then \
+		echo "installing $(ARM_PACKAGES)"; \
+		$(SUDO) apt-get update -qq && DEBIAN_FRONTEND=noninteractive \
+			$(SUDO) apt-get install -y -qq $(ARM_PACKAGES) >/dev/null; \
+	fi
+	@arm-none-eabi-gcc --version | head -1; qemu-system-arm --version | head -1
+
+test-firmware-arm: arm-toolchain test-firmware  ## the golden vectors on Cortex-M4F (float) and M7 (double) under QEMU
+	firmware/arm/run.sh build/firmware-float mps2-an386 -mcpu=cortex-m4 -mfpu=fpv4-sp-d16
+	firmware/arm/run.sh build/firmware-double mps2-an500 -mcpu=cortex-m7 -mfpu=fpv5-d16
+
+size-report: arm-toolchain  ## flash, RAM and QEMU stack high-water on the M4, float, -Os, M = 5, 10, 15
+	$(PY) scripts/size_report.py --json results/size-report.json
+
+instruction-counts:  ## callgrind instructions per step and per decision, M = 5 ... 160
+	$(PY) scripts/instruction_counts.py --json results/instruction-counts.json

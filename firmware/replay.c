@@ -8,8 +8,11 @@
 #include "golden_vectors.h"
 #include "lmsel.h"
 
-#ifndef REPORT
-#define REPORT(...) printf(__VA_ARGS__)
+#ifdef LMSEL_ARM
+#include "arm_support.h"
+#define REPORT lmsel_arm_report
+#else
+#define REPORT printf
 #endif
 
 static lmsel_state state;
@@ -47,6 +50,17 @@ static int check_bits(const golden_step *g, const char *field, golden_bits expec
     }
     REPORT("FAIL episode %ld step %ld: %s expected 0x%llx got 0x%llx\n", (long)g->episode,
            (long)g->step, field, (unsigned long long)expected, (unsigned long long)to_bits(got));
+    return 0;
+}
+
+static int check_hash(const golden_step *g, const char *field, uint64_t expected, uint64_t got)
+{
+    if (expected == got) {
+        return 1;
+    }
+    REPORT("FAIL episode %ld step %ld: %s differs (FNV-1a of its bytes: expected 0x%llx got "
+           "0x%llx)\n", (long)g->episode, (long)g->step, field, (unsigned long long)expected,
+           (unsigned long long)got);
     return 0;
 }
 
@@ -94,8 +108,8 @@ int main(void)
                  && check_int(g, "accepted", golden_accepted[g->decision_start + i],
                               out.accepted[i]);
         }
-        ok = ok && check_int(g, "mean hash", 1, fnv1a64(state.mean, sizeof state.mean) == g->mean_hash);
-        ok = ok && check_int(g, "cov hash", 1, fnv1a64(state.cov, sizeof state.cov) == g->cov_hash);
+        ok = ok && check_hash(g, "state.mean", g->mean_hash, fnv1a64(state.mean, sizeof state.mean));
+        ok = ok && check_hash(g, "state.cov", g->cov_hash, fnv1a64(state.cov, sizeof state.cov));
         if (!ok) {
             return 1;
         }

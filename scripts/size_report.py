@@ -1,0 +1,154 @@
+"""Flash, RAM and stack of the firmware on the Cortex-M4 (float, -Os), for M = 5, 10, 15.
+
+For each capacity: export the firmware, record golden vectors (2 verified episodes), then
+  * flash = .text + .rodata + .data and RAM = .data + .bss of lmsel.o alone (no harness, no
+    libc start-up), from arm-none-eabi-size;
+  * sizeof(lmsel_state), the caller-owned state (all of the firmware's RAM);
+  * the stack high-water mark of the replay under QEMU (mps2-an386), measured by painting
+    the stack before main and scanning it after: an upper bound for lmsel_step, as it
+    includes the harness's own small frames.
+Usage: python scripts/size_report.py [--capacities 5 10 15] [--json results/size-report.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+M4 = ["-mcpu=cortex-m4", "-mthumb", "-mfloat-abi=hard", "-mfpu=fpv4-sp-d16"]
+FLAGS = ["-std=c99", "-ffp-contract=off", "-fno-fast-math", "-Os"]
+BUDGET_FLASH, BUDGET_RAM = 16 * 1024, 4 * 1024
+
+
+def sizes(obj: Path) -> dict[str, int]:
+    out = subprocess.run(
+        ["arm-none-eabi-size", "-A", str(obj)], check=True, capture_output=True, text=True
+    ).stdout
+    found = {"text": 0, "rodata": 0, "data": 0, "bss": 0}
+    for line in out.splitlines():
+        parts = line.split()
+        if len(parts) >= 2 and parts[1].isdigit():
+            for key in found:
+                if parts[0].startswith("." + key):
+                    found[key] += int(parts[1])
+    return found
+
+
+def state_bytes(directory: Path) -> int:
+    """sizeof(lmsel_state) for the target, by compiling negative-size-array probes."""
+    low, high = 0, 1 << 16
+    probe = directory / "probe.c"
+    while low < high:
+        mid = (low + high) // 2
+        probe.write_text(
+            f'#include "lmsel.h"\ntypedef char bound[(sizeof(lmsel_state) <= {mid}) ? 1 : -1];\n'
+        )
+        ok = (
+            subprocess.run(
+                [
+                    "arm-none-eabi-gcc",
+                    *M4,
+                    *FLAGS,
+                    f"-I{directory}",
+                    "-c",
+                    str(probe),
+                    "-o",
+                    str(directory / "probe.o"),
+                ],
+                capture_output=True,
+            ).returncode
+            == 0
+        )
+        low, high = (low, mid) if ok else (mid + 1, high)
+    return low
+
+
+def measure(capacity: int, work: Path) -> dict:
+    directory = work / f"m4-float-M{capacity}"
+    lmsel = [sys.executable, "-m", "lmsel"]
+    common = ["--scalar", "float", "--capacity", str(capacity)]
+    subprocess.run(
+        [*lmsel, "export", *common, "--out", str(directory)], check=True, capture_output=True
+    )
+    subprocess.run(
+        [
+            *lmsel,
+            "verify",
+            *common,
+            "--episodes",
+            "2",
+            "--golden",
+            str(directory / "golden_vectors.c"),
+        ],
+        check=True,
+        capture_output=True,
+    )
+    obj = directory / "lmsel-m4.o"
+    subprocess.run(
+        ["arm-none-eabi-gcc", *M4, *FLAGS, "-c", str(directory / "lmsel.c"), "-o", str(obj)],
+        check=True,
+    )
+    run = subprocess.run(
+        [
+            str(ROOT / "firmware/arm/run.sh"),
+            str(directory),
+            "mps2-an386",
+            "-mcpu=cortex-m4",
+            "-mfpu=fpv4-sp-d16",
+        ],
+        capture_output=True,
+        text=True,
+    )
+    if run.returncode != 0:
+        raise SystemExit(f"M={capacity}: the replay failed under QEMU:\n{run.stdout}{run.stderr}")
+    stack = int(re.search(r"stack high-water: (\d+) bytes", run.stdout + run.stderr).group(1))
+    s = sizes(obj)
+    state = state_bytes(directory)
+    return {
+        "capacity": capacity,
+        "flash": s["text"] + s["rodata"] + s["data"],
+        "text": s["text"],
+        "rodata": s["rodata"],
+        "library_ram": s["data"] + s["bss"],
+        "state": state,
+        "stack_high_water": stack,
+        "ram_plus_stack": s["data"] + s["bss"] + state + stack,
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--capacities", type=int, nargs="+", default=[5, 10, 15])
+    parser.add_argument("--work", default=str(ROOT / "build" / "size-report"))
+    parser.add_argument("--json", default=None)
+    args = parser.parse_args()
+    rows = [measure(m, Path(args.work)) for m in args.capacities]
+    print("Cortex-M4F, float, -Os (bytes)")
+    print(
+        "| M | flash (.text+.rodata+.data) | library .data+.bss | sizeof(lmsel_state) "
+        "| stack high-water (QEMU) | RAM + stack |"
+    )
+    print("|---|---|---|---|---|---|")
+    for r in rows:
+        print(
+            f"| {r['capacity']} | {r['flash']} | {r['library_ram']} | {r['state']} "
+            f"| {r['stack_high_water']} | {r['ram_plus_stack']} |"
+        )
+    ten = next((r for r in rows if r["capacity"] == 10), None)
+    if ten:
+        verdict = ten["flash"] <= BUDGET_FLASH and ten["ram_plus_stack"] <= BUDGET_RAM
+        print(
+            f"budget at M=10: flash {ten['flash']} <= {BUDGET_FLASH}, RAM + stack "
+            f"{ten['ram_plus_stack']} <= {BUDGET_RAM}: {'within' if verdict else 'OVER'}"
+        )
+    if args.json:
+        Path(args.json).write_text(json.dumps(rows, indent=1) + "\n")
+
+
+if __name__ == "__main__":
+    main()
