@@ -97,8 +97,9 @@ def main() -> None:
     for r in rows:
         exponent = ""
         if previous:
-            exponent = f"{math.log(r['step'] / previous['step']) / math.log(r['state_dim'] / previous['state_dim']):.2f}"
-            r["step_exponent"] = float(exponent)
+            growth = math.log(r["step"] / previous["step"])
+            r["step_exponent"] = growth / math.log(r["state_dim"] / previous["state_dim"])
+            exponent = f"{r['step_exponent']:.2f}"
         print(
             f"| {r['capacity']} | {r['state_dim']} | {r['step']} | {r['decision']} | {exponent} |"
         )

@@ -9,8 +9,8 @@ import subprocess
 from pathlib import Path
 
 import pytest
-
 from lmsel.codegen.generate import write_c
+
 from lmsel.config import Config
 from lmsel.native.golden import GoldenRecorder
 from lmsel.native.request import spec_from_request
