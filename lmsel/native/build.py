@@ -25,7 +25,11 @@ from lmsel.codegen.generate import render_c, render_sim
 from lmsel.errors import UserError
 from lmsel.exact.spec import FORMAT_VERSION, FirmwareSpec
 
-FIRMWARE_FLAGS = ("-std=c99", "-ffp-contract=off", "-fno-fast-math", "-O3")
+FIRMWARE_FLAGS = ("-std=c99", "-ffp-contract=off", "-fno-fast-math")
+# For the shared object only: the optimisation level, and no ELF interposition, so that the
+# library's public functions (lmsel_atan2, lmsel_sincos, ...) inline into their callers as they
+# do in a statically linked firmware. Neither changes a result.
+SHARED_OBJECT_FLAGS = ("-O3", "-fno-semantic-interposition")
 SANITIZER_FLAGS = (
     "-fsanitize=address,undefined",
     "-fno-sanitize-recover=all",
@@ -154,7 +158,7 @@ def build(spec: FirmwareSpec, sanitize: bool = False) -> NativeModule:
     import cffi
 
     files = {**render_c(spec), **render_sim(spec)}
-    flags = FIRMWARE_FLAGS + (SANITIZER_FLAGS if sanitize else ())
+    flags = FIRMWARE_FLAGS + SHARED_OBJECT_FLAGS + (SANITIZER_FLAGS if sanitize else ())
     key = _key(spec, files, flags)
     name = f"_lmsel_fw_{key}"
     root = cache_dir() / "ffi"

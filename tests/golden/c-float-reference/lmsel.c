@@ -488,10 +488,21 @@ static lmsel_status update_batch(lmsel_state *st, int32_t count, const int32_t *
     }
     for (p = 0; p < 2 * d + 1; ++p) {
         T pt[LMSEL_MAX_SUB];
+        int32_t column = p == 0 ? -1 : (p <= d ? p - 1 : p - 1 - d);
         sigma_point(centre, sc->lower, d, p, pt);
         for (j = 0; j < count; ++j) {
-            T dx = pt[3 + 2 * j] - pt[0];
-            T dy = pt[4 + 2 * j] - pt[1];
+            T dx, dy;
+            if (column > 4 + 2 * j) {
+                /* L is lower triangular: a column past landmark j's rows leaves the pose and
+                 * landmark j exactly at the centre (their offsets are sqrt(c) * 0), so the
+                 * prediction is the centre's, bit for bit (signed zeros included: range
+                 * squares them, and atan2 and the bearing difference are sign-blind at 0). */
+                sc->shared.values[p][2 * j] = sc->shared.values[0][2 * j];
+                sc->shared.values[p][2 * j + 1] = sc->shared.values[0][2 * j + 1];
+                continue;
+            }
+            dx = pt[3 + 2 * j] - pt[0];
+            dy = pt[4 + 2 * j] - pt[1];
             sc->shared.values[p][2 * j] = SQRT(dx * dx + dy * dy);
             sc->shared.values[p][2 * j + 1] = lmsel_atan2(dy, dx) - pt[2];
         }
