@@ -113,6 +113,7 @@ def cmd_evaluate(args) -> int:
             "results": [g.to_dict() for g in groups],
             "tests": compare(groups),
         }
+    payload["engine"] = args.engine if args.engine == "numpy" else f"{args.engine}-{args.scalar}"
     if args.out:
         write_json(args.out, payload)
     if args.json:
