@@ -66,6 +66,16 @@ def environment() -> jinja2.Environment:
     return env
 
 
+# The Numerics attributes that math.c.j2 reads: single constants, and tuples (series
+# coefficients, the three-part pi/2).
+MATH_REALS = (
+    "zero", "one", "half", "two", "magic", "pi", "two_pi", "half_pi", "quarter_pi",
+    "inv_two_pi", "two_over_pi", "sincos_limit", "tan_pi_8", "inv_ln2", "ln2_hi", "ln2_lo",
+    "sqrt2",
+)  # fmt: skip
+MATH_SERIES = ("pio2", "sin_coeffs", "cos_coeffs", "atan_coeffs", "exp_coeffs", "log_coeffs")
+
+
 def math_constants(spec: FirmwareSpec, scalar: str | None = None) -> dict:
     """The Numerics constants of a scalar type, as literals, for math.c.j2."""
     from lmsel.exact.numerics import numerics
@@ -78,30 +88,9 @@ def math_constants(spec: FirmwareSpec, scalar: str | None = None) -> dict:
 
     double = scalar == "double"
     return {
-        "zero": lit(nm.zero),
-        "one": lit(nm.one),
-        "half": lit(nm.half),
-        "two": lit(nm.two),
-        "magic": lit(nm.magic),
-        "pi": lit(nm.pi),
-        "two_pi": lit(nm.two_pi),
-        "half_pi": lit(nm.half_pi),
-        "quarter_pi": lit(nm.quarter_pi),
-        "inv_two_pi": lit(nm.inv_two_pi),
-        "two_over_pi": lit(nm.two_over_pi),
-        "pio2": [lit(v) for v in nm.pio2],
-        "sincos_limit": lit(nm.sincos_limit),
-        "sin_coeffs": [lit(v) for v in nm.sin_coeffs],
-        "cos_coeffs": [lit(v) for v in nm.cos_coeffs],
-        "tan_pi_8": lit(nm.tan_pi_8),
-        "atan_coeffs": [lit(v) for v in nm.atan_coeffs],
+        **{name: lit(getattr(nm, name)) for name in MATH_REALS},
+        **{name: [lit(v) for v in getattr(nm, name)] for name in MATH_SERIES},
         "exp_limit": lit(nm.T(nm.exp_limit)),
-        "inv_ln2": lit(nm.inv_ln2),
-        "ln2_hi": lit(nm.ln2_hi),
-        "ln2_lo": lit(nm.ln2_lo),
-        "exp_coeffs": [lit(v) for v in nm.exp_coeffs],
-        "sqrt2": lit(nm.sqrt2),
-        "log_coeffs": [lit(v) for v in nm.log_coeffs],
         "precision": nm.precision,
         "exponent_bias": nm.exponent_bias,
         "exponent_shift": nm.exponent_shift,
