@@ -1,0 +1,196 @@
+"""The UTIAS MRCLAM logs as the streams the filter consumes: odometry, observations, truth.
+
+One run folder holds ``Barcodes.dat``, ``Landmark_Groundtruth.dat`` and, per robot N,
+``RobotN_Odometry.dat``, ``RobotN_Measurement.dat`` and ``RobotN_Groundtruth.dat`` (each
+plain or ``.gz``; four ``#`` header lines; whitespace-separated columns). What the loader
+does, and why:
+
+* The measurement file's header says "Subject #" for column 2, but it holds the *barcode*;
+  the run's own ``Barcodes.dat`` maps barcodes to subjects (the mapping differs between runs).
+* Subjects 1-5 are the robots: sightings of another robot are dropped and counted, and so are
+  barcodes that ``Barcodes.dat`` does not know (clutter). The 15 landmarks (subjects 6-20)
+  become identities 0-14 in subject order.
+* Odometry rows with a timestamp equal to the previous row's are dropped and counted (the
+  first reading is kept); rows out of time order are an error, since the files are logs.
+* Several measurements may share a timestamp (one camera frame): they stay together, in file
+  order.
+* Ground truth is interpolated linearly in x and y and along the unwrapped heading, so that
+  a pose can be read at any measurement or odometry time.
+
+A missing, unreadable or malformed file raises :class:`DataError` naming the file (one line,
+exit 2 in the CLI).
+"""
+
+from __future__ import annotations
+
+import gzip
+import io
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from lmsel.errors import UserError
+
+ROBOTS = range(1, 6)
+FIRST_LANDMARK_SUBJECT = 6
+
+
+class DataError(UserError):
+    """A dataset file is missing, unreadable or malformed."""
+
+
+def _find(folder: Path, stem: str) -> Path:
+    for name in (stem, stem + ".gz"):
+        if (folder / name).is_file():
+            return folder / name
+    raise DataError(f"{folder / stem}: no such file (nor {stem}.gz)")
+
+
+def read_table(path: Path, columns: int) -> np.ndarray:
+    """A whitespace-separated numeric table with '#' comments, (rows, columns) float64."""
+    try:
+        raw = path.read_bytes()
+        if path.suffix == ".gz":
+            raw = gzip.decompress(raw)
+        text = raw.decode("ascii")
+    except (OSError, EOFError, gzip.BadGzipFile, UnicodeDecodeError) as exc:
+        raise DataError(f"{path}: cannot read ({exc})") from None
+    try:
+        table = np.loadtxt(io.StringIO(text), comments="#", ndmin=2)
+    except ValueError as exc:
+        raise DataError(f"{path}: malformed ({str(exc).splitlines()[0]})") from None
+    if table.size == 0:
+        return np.empty((0, columns))
+    if table.shape[1] != columns:
+        raise DataError(f"{path}: expected {columns} columns, found {table.shape[1]}")
+    if not np.isfinite(table).all():
+        row = int(np.flatnonzero(~np.isfinite(table).all(axis=1))[0])
+        raise DataError(f"{path}: non-finite value in data row {row + 1}")
+    return table
+
+
+def _check_time_order(path: Path, times: np.ndarray) -> None:
+    backwards = np.flatnonzero(np.diff(times) < 0)
+    if backwards.size:
+        raise DataError(f"{path}: time goes backwards at data row {int(backwards[0]) + 2}")
+
+
+@dataclass
+class RobotLog:
+    """One robot's run, in the filter's terms."""
+
+    robot: int
+    odometry: np.ndarray  # (K, 3): time, v [m/s], omega [rad/s]; strictly increasing times
+    times: np.ndarray  # (J,) measurement times, non-decreasing
+    landmark_ids: np.ndarray  # (J,) identity 0..14 (subject - 6)
+    ranges: np.ndarray  # (J,) m
+    bearings: np.ndarray  # (J,) rad, robot frame, counter-clockwise positive
+    groundtruth: np.ndarray  # (G, 4): time, x, y, theta (Vicon)
+    landmarks: np.ndarray  # (15, 2) true positions, by identity
+    subjects: np.ndarray  # (15,) subject number of each identity
+    dropped: dict[str, int] = field(default_factory=dict)
+
+    def pose_at(self, t) -> np.ndarray:
+        """Interpolated true pose(s) at time(s) t: (..., 3), heading wrapped to [-pi, pi)."""
+        gt = self.groundtruth
+        t = np.asarray(t, dtype=float)
+        x = np.interp(t, gt[:, 0], gt[:, 1])
+        y = np.interp(t, gt[:, 0], gt[:, 2])
+        heading = np.interp(t, gt[:, 0], np.unwrap(gt[:, 3]))
+        heading = heading - 2.0 * math.pi * np.floor((heading + math.pi) / (2.0 * math.pi))
+        return np.stack([x, y, heading], axis=-1)
+
+    def largest_gap(self) -> float:
+        """The longest stretch without a landmark observation, in seconds."""
+        return float(np.max(np.diff(self.times))) if self.times.size > 1 else math.inf
+
+
+def load_landmarks(folder: Path) -> tuple[dict[int, int], np.ndarray, np.ndarray]:
+    """(barcode -> subject, landmark positions (15, 2), landmark subjects (15,))."""
+    folder = Path(folder)
+    barcodes_path = _find(folder, "Barcodes.dat")
+    barcodes = read_table(barcodes_path, 2)
+    to_subject = {int(b): int(s) for s, b in barcodes}
+    if len(to_subject) != len(barcodes):
+        raise DataError(f"{barcodes_path}: a barcode is listed twice")
+    truth_path = _find(folder, "Landmark_Groundtruth.dat")
+    truth = read_table(truth_path, 5)
+    order = np.argsort(truth[:, 0], kind="stable")
+    truth = truth[order]
+    subjects = truth[:, 0].astype(int)
+    if subjects.size == 0 or subjects.min() < FIRST_LANDMARK_SUBJECT:
+        raise DataError(f"{truth_path}: landmark subjects must be >= {FIRST_LANDMARK_SUBJECT}")
+    expected = np.arange(FIRST_LANDMARK_SUBJECT, FIRST_LANDMARK_SUBJECT + subjects.size)
+    if not np.array_equal(subjects, expected):
+        raise DataError(f"{truth_path}: landmark subjects must be consecutive from 6")
+    return to_subject, truth[:, 1:3].copy(), subjects
+
+
+def load_robot(folder: str | Path, robot: int) -> RobotLog:
+    """Read one robot of a run folder."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise DataError(f"{folder}: not a folder")
+    if robot not in ROBOTS:
+        raise DataError(f"robot must be one of {list(ROBOTS)}, got {robot!r}")
+    to_subject, positions, subjects = load_landmarks(folder)
+    dropped: dict[str, int] = {}
+
+    odometry_path = _find(folder, f"Robot{robot}_Odometry.dat")
+    odometry = read_table(odometry_path, 3)
+    _check_time_order(odometry_path, odometry[:, 0])
+    keep = np.concatenate(([True], np.diff(odometry[:, 0]) > 0))
+    dropped["duplicate_odometry_times"] = int(np.count_nonzero(~keep))
+    odometry = odometry[keep]
+
+    measurement_path = _find(folder, f"Robot{robot}_Measurement.dat")
+    measurements = read_table(measurement_path, 4)
+    _check_time_order(measurement_path, measurements[:, 0])
+    subject = np.array([to_subject.get(int(b), -1) for b in measurements[:, 1]], dtype=int)
+    unknown = subject < 0
+    robot_sighting = (subject >= 1) & (subject < FIRST_LANDMARK_SUBJECT)
+    dropped["unknown_barcodes"] = int(np.count_nonzero(unknown))
+    dropped["robot_sightings"] = int(np.count_nonzero(robot_sighting))
+    landmark_rows = ~(unknown | robot_sighting)
+    measurements, subject = measurements[landmark_rows], subject[landmark_rows]
+    not_listed = subject > subjects[-1]
+    if not_listed.any():
+        raise DataError(
+            f"{measurement_path}: subject {int(subject[not_listed][0])} is neither a robot nor "
+            "a landmark of Landmark_Groundtruth.dat"
+        )
+
+    truth_path = _find(folder, f"Robot{robot}_Groundtruth.dat")
+    groundtruth = read_table(truth_path, 4)
+    _check_time_order(truth_path, groundtruth[:, 0])
+    if groundtruth.shape[0] < 2:
+        raise DataError(f"{truth_path}: fewer than two ground-truth samples")
+    return RobotLog(
+        robot=robot,
+        odometry=odometry,
+        times=measurements[:, 0].copy(),
+        landmark_ids=subject - FIRST_LANDMARK_SUBJECT,
+        ranges=measurements[:, 2].copy(),
+        bearings=measurements[:, 3].copy(),
+        groundtruth=groundtruth,
+        landmarks=positions,
+        subjects=subjects,
+        dropped=dropped,
+    )
+
+
+def load_run(folder: str | Path) -> list[RobotLog]:
+    """Every robot of a run folder that has its three files."""
+    folder = Path(folder)
+    logs = []
+    for robot in ROBOTS:
+        try:
+            _find(folder, f"Robot{robot}_Odometry.dat")
+        except DataError:
+            continue
+        logs.append(load_robot(folder, robot))
+    if not logs:
+        raise DataError(f"{folder}: no RobotN_Odometry.dat files")
+    return logs
