@@ -269,7 +269,8 @@ def cmd_verify(args) -> int:
     print(
         f"bit-identical: {report.episodes} episodes, {report.steps} steps, "
         f"{report.decisions} decisions ({report.accepted} accepted, {report.full_episodes} "
-        f"episodes filled all {spec.capacity} slots); {spec.scalar}, task {spec.task.name}, "
+        f"episodes filled all {spec.capacity} slots; {report.gated} observations gated); "
+        f"{spec.scalar}, task {spec.task.name}, "
         f"the C stepped through cffi and its compiled episode loop vs the exact engine"
     )
     if recorder is not None:

@@ -95,6 +95,16 @@ class FilterConfig:
     observation_noise_scale: float = 1.0  # the filter's sensor noise std / the true one
     initial_position_std: float = 0.01  # m, the start pose is known up to this
     initial_heading_std: float = 0.005  # rad
+    # Innovation gate: an observation whose Mahalanobis distance exceeds the chi-square
+    # quantile of this probability (2 degrees of freedom) is not fused, and is counted.
+    # 0 turns the gate off (the simulation's sensor never lies); real data needs it.
+    gate_probability: float = 0.0
+
+    @property
+    def gate_threshold(self) -> float:
+        """The chi-square(2) quantile: -2 ln(1 - p); infinite when the gate is off."""
+        p = self.gate_probability
+        return math.inf if p == 0 else -2.0 * math.log1p(-p)
 
     @property
     def sigma_spread(self) -> float:
@@ -254,6 +264,13 @@ def validate(config: Config) -> None:
     _positive("filter.observation_noise_scale", f.observation_noise_scale)
     _positive("filter.initial_position_std", f.initial_position_std)
     _positive("filter.initial_heading_std", f.initial_heading_std)
+    _finite("filter.gate_probability", f.gate_probability)
+    _check(
+        0.0 <= f.gate_probability < 1.0,
+        "filter.gate_probability",
+        "must be in [0, 1) (0: no gate)",
+        f.gate_probability,
+    )
 
     _positive("controller.heading_gain", c.heading_gain)
     _positive("controller.goal_tolerance", c.goal_tolerance)

@@ -182,3 +182,60 @@ def test_heuristics_are_refused_by_the_firmware_engines():
 
     with pytest.raises(UserError, match="heuristic"):
         evaluate(Config(), "single-goal", "m-first", 2, 0, engine="c")
+
+
+def _gated_config(**extra):
+    return Config().with_overrides(**{"filter.gate_probability": 0.999, **extra})
+
+
+@pytest.mark.parametrize("scalar", ["float", "double"])
+def test_the_innovation_gate_refuses_mislabelled_observations_alike_in_c_and_model(scalar):
+    """A landmark reported 4 m from where it is (a data-association error) is refused and
+    counted by both, in the middle of a joint batch; the consistent ones are still fused."""
+    config = _gated_config(**{"filter.capacity": 4})
+    lock = _lock(_external_spec(config, scalar), decide=lambda landmark, u: True)
+    landmarks = np.array([[12.0, 15.0], [10.0, 18.0], [10.0, 12.0], [14.0, 16.0]])
+    fused_steps = 0
+    outliers = []
+    for step in range(30):
+        x, y, theta = (float(v) for v in lock.model.mean[:3])
+        dx, dy = landmarks[:, 0] - x, landmarks[:, 1] - y
+        ranges = np.hypot(dx, dy)
+        bearings = np.arctan2(dy, dx) - theta
+        bearings = bearings - 2 * np.pi * np.round(bearings / (2 * np.pi))
+        if step >= 5 and step % 3 == 0 and lock.model.status[1] >= 0:
+            ranges[1] += 4.0  # the mislabelled target
+            outliers.append(ranges[1] <= config.sensor.max_range)
+        visible = ranges <= config.sensor.max_range
+        before = lock.model.n_gated
+        out = lock.step(np.flatnonzero(visible), ranges[visible], bearings[visible])
+        assert out.status == Status.OK
+        fused_steps += lock.model.n_gated == before
+    assert lock.model.n_gated > 0
+    assert lock.model.n_gated == sum(outliers)
+    assert lock.compiled.state.n_gated == lock.model.n_gated
+    assert fused_steps > 0
+
+
+def test_the_numpy_engine_gates_the_same_way():
+    from lmsel.slam import UkfSlam
+
+    config = _gated_config()
+    slam = UkfSlam.from_config(config)
+    slam.add_landmark(0, 5.0, 0.3)
+    slam.add_landmark(1, 6.0, -0.4)
+    cov = slam.cov.copy()
+    slam.update([0, 1], [5.0 + 4.0, 6.0], [0.3, -0.4])  # landmark 0 is 4 m off: refused
+    assert slam.n_gated == 1
+    assert not np.array_equal(slam.cov, cov)  # landmark 1 was fused
+    slam2 = UkfSlam.from_config(config)
+    slam2.add_landmark(0, 5.0, 0.3)
+    slam2.add_landmark(1, 6.0, -0.4)
+    slam2.update([1], [6.0], [-0.4])
+    assert np.allclose(slam.mean, slam2.mean, rtol=0, atol=1e-12)  # as if it was never seen
+    assert np.allclose(slam.cov, slam2.cov, rtol=0, atol=1e-12)
+    slam3 = UkfSlam.from_config(Config())  # gate off: the outlier is fused
+    slam3.add_landmark(0, 5.0, 0.3)
+    landmark = slam3.mean[3:5].copy()
+    slam3.update([0], [9.0], [0.3])
+    assert slam3.n_gated == 0 and np.linalg.norm(slam3.mean[3:5] - landmark) > 1.0

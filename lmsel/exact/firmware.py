@@ -98,6 +98,7 @@ class FirmwareModel:
         self.travelled = self.T(0)
         self.leg = 0
         self.done = False
+        self.n_gated = 0
 
     @property
     def dim(self) -> int:
@@ -119,6 +120,7 @@ class FirmwareModel:
             "w": self.w.tobytes(),
             "travelled": self.travelled.tobytes(),
             "leg": np.int32(self.leg).tobytes(),
+            "n_gated": np.uint32(self.n_gated).tobytes(),
         }
 
     # -- linear algebra (C: cholesky, solve_lower, solve_lower_t) --------------------------
@@ -246,8 +248,12 @@ class FirmwareModel:
 
     # -- update ----------------------------------------------------------------------------
 
-    def update_batch(self, slots: list[int], z: np.ndarray) -> Status:
-        """One joint update; z interleaves (range, bearing), one pair per slot."""
+    def update_batch(self, slots: list[int], z: np.ndarray, gate: bool = True) -> Status:
+        """One joint update; z interleaves (range, bearing), one pair per slot.
+
+        With the gate on, observations failing r^T S_jj^-1 r <= threshold are dropped and
+        counted before anything is written, and the rest is fused without a second test
+        (the C's update_batch / update_batch_once)."""
         num, k, T = self.num, self.k, self.T
         count = len(slots)
         d = 3 + 2 * count
@@ -277,6 +283,25 @@ class FirmwareModel:
         for j in range(count):
             innovation[2 * j, 2 * j] = innovation[2 * j, 2 * j] + k["RANGE_VAR"]
             innovation[2 * j + 1, 2 * j + 1] = innovation[2 * j + 1, 2 * j + 1] + k["BEARING_VAR"]
+        residual = z - z_mean
+        residual[1::2] = num.wrap_near(residual[1::2])
+        if gate and self.spec.has_gate:
+            threshold = k["GATE_THRESHOLD"]
+            refused = []
+            for j in range(count):
+                a = innovation[2 * j, 2 * j]
+                b = innovation[2 * j + 1, 2 * j]
+                c = innovation[2 * j + 1, 2 * j + 1]
+                r0, r1 = residual[2 * j], residual[2 * j + 1]
+                q = ((c * r0) * r0 - ((b + b) * r0) * r1) + (a * r1) * r1
+                refused.append(bool(q > threshold * (a * c - b * b)))
+            if any(refused):
+                self.n_gated += sum(refused)
+                keep = [j for j in range(count) if not refused[j]]
+                if not keep:
+                    return Status.OK
+                kept_z = np.array([z[2 * j + e] for j in keep for e in (0, 1)], dtype=T)
+                return self.update_batch([slots[j] for j in keep], kept_z, gate=False)
         s_lower = self.cholesky(innovation)
         if s_lower is None:
             return Status.ERR_DIVERGED
@@ -288,8 +313,6 @@ class FirmwareModel:
             acc = acc + p_xs[:, i][:, None] * gain_basis[i][None, :]
         cross = acc * k["INV_TWO_ROOT_C"]
         gain = self.solve_lower(s_lower, cross.T).T  # (n, 2 count): cross S_L^-T
-        residual = z - z_mean
-        residual[1::2] = num.wrap_near(residual[1::2])
         whitened = self.solve_lower(s_lower, residual)
         acc = np.zeros(n, dtype=T)
         for a in range(2 * count):

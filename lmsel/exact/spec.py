@@ -87,6 +87,10 @@ class FirmwareSpec:
         return self.theta is not None
 
     @property
+    def has_gate(self) -> bool:
+        return self.config.filter.gate_probability > 0
+
+    @property
     def uses_log(self) -> bool:
         return self.features.count >= 5
 
@@ -128,6 +132,8 @@ class FirmwareSpec:
             "HALF_GOAL_TOLERANCE": r(0.5 * gains.goal_tolerance),
             "HALF_LOG_2PI_E_CUBED": r(HALF_LOG_2PI_E_CUBED),
         }
+        if self.has_gate:
+            out["GATE_THRESHOLD"] = r(f.gate_threshold)
         for d in [5, *(3 + 2 * k for k in range(1, self.update_batch + 1))]:
             out[f"WM0_{d}"] = r(1.0 - d / spread)
             out[f"WC0_{d}"] = r(1.0 - d / spread + f.ut_beta)

@@ -75,6 +75,7 @@ typedef struct {{
     lmsel_scalar travelled;
     int32_t leg;
     int32_t done;
+    uint32_t n_gated;
     ...;
 }} lmsel_state;
 typedef struct {{

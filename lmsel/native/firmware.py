@@ -112,4 +112,5 @@ class CFirmware:
             "w": T(st.w).tobytes(),
             "travelled": T(st.travelled).tobytes(),
             "leg": np.int32(st.leg).tobytes(),
+            "n_gated": np.uint32(st.n_gated).tobytes(),
         }

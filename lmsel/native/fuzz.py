@@ -48,7 +48,9 @@ def check_sound(native, state) -> None:
 
 
 def fuzz(calls: int, seed: int, scalar: str = "float", capacity: int = 3, sanitize: bool = True):
-    config = Config().with_overrides(**{"filter.capacity": capacity, "world.n_landmarks": 20})
+    config = Config().with_overrides(
+        **{"filter.capacity": capacity, "world.n_landmarks": 20, "filter.gate_probability": 0.99}
+    )
     spec = spec_from_request(config, None, scalar)
     native = build(spec, sanitize=sanitize)
     ffi, lib = native.ffi, native.lib

@@ -55,6 +55,7 @@ STATE_DTYPES = {
     "slot_id": np.int32,
     "status": "slot",
     "leg": np.int32,
+    "n_gated": np.uint32,
 }
 
 
@@ -165,6 +166,7 @@ class VerifyReport:
     decisions: int = 0
     accepted: int = 0
     full_episodes: int = 0  # episodes that filled every slot
+    gated: int = 0  # observations refused by the innovation gate
     errors: list[float] = field(default_factory=list)
 
 
@@ -199,5 +201,6 @@ def verify(
         report.decisions += len(result.accepted)
         report.accepted += int(result.accepted.sum())
         report.full_episodes += int(model.n_landmarks == spec.capacity)
+        report.gated += model.n_gated
         report.errors.append(result.error)
     return report

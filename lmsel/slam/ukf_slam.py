@@ -85,6 +85,7 @@ class UkfSlam:
         spread: float = 5.0,
         beta: float = 2.0,
         update_batch: int = 2,
+        gate_threshold: float = math.inf,
     ):
         if capacity < 1:
             raise InputError(f"capacity must be >= 1, got {capacity}")
@@ -95,6 +96,8 @@ class UkfSlam:
         self.spread = float(spread)
         self.beta = float(beta)
         self.update_batch = update_batch
+        self.gate_threshold = float(gate_threshold)
+        self.n_gated = 0  # observations the innovation gate refused
         self._inv_two_root_c = 1.0 / (2.0 * math.sqrt(self.spread))
         self._root_c = math.sqrt(self.spread)
         self._wm5, self._wc5 = weights(5, self.spread, self.beta)
@@ -128,6 +131,7 @@ class UkfSlam:
             spread=f.sigma_spread,
             beta=f.ut_beta,
             update_batch=f.update_batch,
+            gate_threshold=f.gate_threshold,
         )
 
     def copy(self) -> UkfSlam:
@@ -235,8 +239,16 @@ class UkfSlam:
             stop = min(start + batch, count)
             self._update_batch(ids[start:stop], z[2 * start : 2 * stop])
 
-    def _update_batch(self, ids, z: np.ndarray) -> None:
-        """One joint update; z interleaves (range, bearing) per landmark."""
+    def _update_batch(self, ids, z: np.ndarray, gate: bool = True) -> None:
+        """One joint update; z interleaves (range, bearing) per landmark.
+
+        Innovation gate (when ``gate_threshold`` is finite): each observation j is tested with
+        its own 2 x 2 block S_jj of the joint innovation covariance (the single-landmark
+        innovation covariance: the sub-state transform is exact for marginals),
+        r_j^T S_jj^-1 r_j > threshold, written as q > threshold det(S_jj) with
+        q = c r0^2 - 2 b r0 r1 + a r1^2. The failing observations are dropped and counted,
+        and the rest of the batch is fused jointly, without a second test.
+        """
         k = len(ids)
         index = [0, 1, 2]
         for landmark in ids:
@@ -256,14 +268,28 @@ class UkfSlam:
 
         innovation_cov = (dz.T * wc) @ dz
         innovation_cov.flat[:: 2 * k + 1] += self._observation_variances[: 2 * k]
+        residual = z - z_mean
+        residual[1::2] = wrap_near(residual[1::2])
+        if gate and math.isfinite(self.gate_threshold):
+            a = innovation_cov[0::2, 0::2].diagonal()
+            c = innovation_cov[1::2, 1::2].diagonal()
+            b = innovation_cov[0::2, 1::2].diagonal()
+            r0, r1 = residual[0::2], residual[1::2]
+            q = ((c * r0) * r0 - ((b + b) * r0) * r1) + (a * r1) * r1
+            refused = q > self.gate_threshold * (a * c - b * b)
+            if refused.any():
+                self.n_gated += int(refused.sum())
+                keep = np.flatnonzero(~refused)
+                if keep.size:
+                    kept_z = np.stack([z[0::2][keep], z[1::2][keep]], axis=1).ravel()
+                    self._update_batch([ids[i] for i in keep], kept_z, gate=False)
+                return
         # P_xz = P_xs P_ss^-1 P_sz = P_xs (1/(2 sqrt c)) L^-T Delta.
         gain_basis = solve_lower_transposed(lower, paired_differences(dz))
         cross = cov[:n, sub] @ gain_basis  # (n, 2k), still without the 1/(2 sqrt c)
         cross *= self._inv_two_root_c
         s_lower = cholesky_lower(innovation_cov, "innovation covariance")
         g = solve_lower(s_lower, cross.T).T  # P_xz S_L^-T
-        residual = z - z_mean
-        residual[1::2] = wrap_near(residual[1::2])
         self.mean[:n] += g @ solve_lower(s_lower, residual)
         self.mean[2] = wrap_scalar(float(self.mean[2]))
         cov[:n, :n] -= g @ g.T
