@@ -1,0 +1,204 @@
+"""The replay task: a logged robot path closes the loop instead of the controller.
+
+A :class:`Segment` is a stretch of one robot's log (:mod:`lmsel.world.mrclam`). It is cut into
+control periods of ``robot.dt``; per period k the filter
+
+1. predicts with the period's odometry, averaged over the period (the odometry is piecewise
+   constant between its samples): v_k = (1/dt) integral v, w_k likewise;
+2. fuses each camera frame of the period in time order (the observations of one frame share
+   a timestamp and are put in ascending identity; a frame is stamped at the period's end);
+3. at a first sighting, asks the selector while selection is allowed: during the first
+   ``selection_fraction`` of the segment (like the round-trip task's first leg);
+4. records |true - estimated position| at the period's end, the truth interpolated from Vicon.
+
+The error of a segment is the mean of that position error over the periods after the
+selection part: the analogue of eq. 7. The robot's "plan" is the logged path: its subgoal, for
+the d_est feature and the M-first/equidistant heuristics, is the logged position at the end
+of the selection part, and the selection length is the odometry distance of that part.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from lmsel.config import Config
+from lmsel.slam import UkfSlam
+from lmsel.tasks.selection import DecisionContext, EpisodeInfo, Selector
+from lmsel.world.mrclam import RobotLog
+
+UNSEEN, REJECTED = -2, -1
+
+
+@dataclass(frozen=True)
+class Frame:
+    ids: np.ndarray  # ascending identities
+    ranges: np.ndarray
+    bearings: np.ndarray
+
+
+@dataclass(frozen=True)
+class Segment:
+    robot: int
+    index: int
+    start: float  # s, log time
+    dt: float
+    controls: np.ndarray  # (K, 2): mean v, w of each period
+    frames: tuple[tuple[Frame, ...], ...]  # per period, in time order
+    true_xy: np.ndarray  # (K, 2) at each period's end
+    initial_pose: tuple[float, float, float]
+    selection_periods: int  # periods 0 .. selection_periods - 1 allow selection
+    subgoal: tuple[float, float]
+    selection_length: float  # m, odometry distance of the selection part
+
+    @property
+    def periods(self) -> int:
+        return len(self.controls)
+
+
+def _mean_controls(odometry: np.ndarray, edges: np.ndarray) -> np.ndarray:
+    """Time-averaged (v, w) of piecewise-constant odometry over each [edges[k], edges[k+1])."""
+    t = odometry[:, 0]
+    # integral of each signal from t[0]: exact for a step function held until the next sample
+    held = np.diff(t, append=t[-1])
+    cumulative = np.concatenate(
+        [np.zeros((1, 2)), np.cumsum(odometry[:, 1:3] * held[:, None], axis=0)]
+    )
+
+    def integral(at: np.ndarray) -> np.ndarray:
+        i = np.clip(np.searchsorted(t, at, side="right") - 1, 0, len(t) - 1)
+        before = cumulative[i]
+        return before + odometry[i, 1:3] * np.clip(at - t[i], 0.0, None)[:, None]
+
+    values = integral(edges)
+    return np.diff(values, axis=0) / np.diff(edges)[:, None]
+
+
+def segments(log: RobotLog, config: Config, length: float, selection_fraction: float):
+    """Cut a robot's log into consecutive segments of ``length`` seconds, from the first
+    moment that odometry, measurements and ground truth all cover."""
+    dt = config.robot.dt
+    start = max(log.odometry[0, 0], log.groundtruth[0, 0], log.times[0] if log.times.size else 0)
+    stop = min(log.odometry[-1, 0], log.groundtruth[-1, 0])
+    periods = round(length / dt)
+    out = []
+    index = 0
+    while start + periods * dt <= stop:
+        edges = start + dt * np.arange(periods + 1)
+        controls = _mean_controls(log.odometry, edges)
+        period_of = np.searchsorted(edges, log.times, side="right") - 1
+        frames: list[list[Frame]] = [[] for _ in range(periods)]
+        inside = (period_of >= 0) & (period_of < periods)
+        for k in np.unique(period_of[inside]):
+            rows = np.flatnonzero(period_of == k)
+            for stamp in np.unique(log.times[rows]):
+                frame = rows[log.times[rows] == stamp]
+                order = frame[np.argsort(log.landmark_ids[frame], kind="stable")]
+                ids = log.landmark_ids[order]
+                keep = np.concatenate(([True], np.diff(ids) > 0))  # one reading per landmark
+                order = order[keep]
+                frames[k].append(Frame(ids[keep], log.ranges[order], log.bearings[order]))
+        truth = log.pose_at(edges)
+        selection = max(1, round(selection_fraction * periods))
+        travelled = np.abs(controls[:selection, 0]).sum() * dt
+        out.append(
+            Segment(
+                robot=log.robot,
+                index=index,
+                start=float(start),
+                dt=dt,
+                controls=controls,
+                frames=tuple(tuple(f) for f in frames),
+                true_xy=truth[1:, :2],
+                initial_pose=tuple(float(v) for v in truth[0]),
+                selection_periods=selection,
+                subgoal=(float(truth[selection, 0]), float(truth[selection, 1])),
+                selection_length=float(max(travelled, 1e-6)),
+            )
+        )
+        start += periods * dt
+        index += 1
+    return out
+
+
+@dataclass
+class ReplayResult:
+    robot: int
+    segment: int
+    error: float  # m, mean position error after the selection part
+    decisions: int
+    integrated: int
+    gated: int
+    est_xy: np.ndarray
+    true_xy: np.ndarray
+
+
+def run_replay(
+    config: Config, segment: Segment, selector: Selector, uniforms: np.ndarray
+) -> ReplayResult:
+    """One segment through the numpy engine; ``uniforms`` (N, 3) are the selector's coins."""
+    estimator = UkfSlam.from_config(config)
+    estimator.mean[:3] = segment.initial_pose
+    n_ids = config.world.n_landmarks
+    status = np.full(n_ids, UNSEEN, dtype=np.int64)
+    selector.reset(
+        EpisodeInfo(
+            capacity=estimator.capacity,
+            n_landmarks=n_ids,
+            selection_length=segment.selection_length,
+            task="replay",
+        )
+    )
+    est_xy = np.empty((segment.periods, 2))
+    travelled = 0.0
+    decisions = 0
+    for k in range(segment.periods):
+        v, w = (float(c) for c in segment.controls[k])
+        estimator.predict(v, w, segment.dt)
+        travelled += abs(v) * segment.dt
+        for frame in segment.frames[k]:
+            state = status[frame.ids]
+            integrated = (state >= 0).nonzero()[0]
+            if integrated.size:
+                estimator.update(
+                    frame.ids[integrated], frame.ranges[integrated], frame.bearings[integrated]
+                )
+            fresh = (state == UNSEEN).nonzero()[0]
+            if fresh.size:
+                status[frame.ids[fresh]] = REJECTED
+            if k < segment.selection_periods:
+                for index in fresh:
+                    if estimator.is_full:
+                        break
+                    landmark = int(frame.ids[index])
+                    context = DecisionContext(
+                        step=k,
+                        landmark_id=landmark,
+                        range=float(frame.ranges[index]),
+                        bearing=float(frame.bearings[index]),
+                        estimator=estimator,
+                        subgoal=segment.subgoal,
+                        leg=0,
+                        travelled=travelled,
+                        uniforms=uniforms[landmark],
+                    )
+                    decisions += 1
+                    if selector.decide(context):
+                        status[landmark] = estimator.add_landmark(
+                            landmark, context.range, context.bearing
+                        )
+        est_xy[k] = estimator.mean[:2]
+    after = slice(segment.selection_periods, None)
+    error = float(np.mean(np.hypot(*(segment.true_xy[after] - est_xy[after]).T)))
+    return ReplayResult(
+        robot=segment.robot,
+        segment=segment.index,
+        error=error if math.isfinite(error) else math.inf,
+        decisions=decisions,
+        integrated=estimator.n_landmarks,
+        gated=estimator.n_gated,
+        est_xy=est_xy,
+        true_xy=segment.true_xy,
+    )
