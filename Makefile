@@ -8,7 +8,7 @@ JOBS ?= 2
 .PHONY: install test lint format run baselines claims bench bench-episode bench-update \
 	bench-qfunction bench-training c6 bench-selector clean \
 	reference-policy export test-firmware bench-engines arm-toolchain test-firmware-arm \
-	size-report instruction-counts
+	size-report instruction-counts mrclam-policy
 
 install:  ## create the virtual environment and install lmsel with its dev tools
 	$(PYTHON) -m venv $(VENV)
@@ -114,3 +114,9 @@ size-report: arm-toolchain  ## flash, RAM and QEMU stack high-water on the M4, f
 
 instruction-counts:  ## callgrind instructions per step and per decision, M = 5 ... 160
 	$(PY) scripts/instruction_counts.py --json results/instruction-counts.json
+
+mrclam-policy:  ## the reference policy for the MRCLAM-matched simulation (round-trip, M=5, ~3 min)
+	$(LMSEL) train --config configs/mrclam.toml --task round-trip --capacity 5 --features 4 \
+		--episodes 1000 --runs 1 --seed 0 --out build/mrclam/knn --jobs 1 --quiet
+	$(LMSEL) compress build/mrclam/knn --out build/mrclam/mlp --jobs 1
+	cp build/mrclam/mlp/run-00.json lmsel/data/mrclam_policy.json

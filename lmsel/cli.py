@@ -290,6 +290,59 @@ def _add_firmware(parser: argparse.ArgumentParser) -> None:
     )
 
 
+def cmd_realdata(args) -> int:
+    from importlib import resources
+    from pathlib import Path
+
+    from lmsel.evaluation.realdata import REAL_DATA_HEURISTICS, evaluate_realdata
+    from lmsel.io import write_json
+    from lmsel.world.mrclam import load_run
+
+    data = resources.files("lmsel.data")
+    config = load(args.config or str(data / "mrclam.toml"))
+    config = config.with_overrides(**{"filter.capacity": args.capacity})
+    policies = (
+        _policies(args.policy)
+        if args.policy
+        else [
+            *REAL_DATA_HEURISTICS,
+            str(data / "mrclam_policy.json"),
+        ]
+    )
+    logs = load_run(args.data)
+    report = evaluate_realdata(config, logs, policies, seed=args.seed, length=args.segment_seconds)
+    report.update(version=__version__, data=str(args.data), config=config.to_dict())
+    if args.out:
+        write_json(args.out, report)
+    if args.plot:
+        from lmsel.evaluation.realdata import plot_segment
+
+        for path in plot_segment(config, logs, policies, args.seed, Path(args.plot),
+                                 length=args.segment_seconds):  # fmt: skip
+            print(f"wrote {path}")
+    if args.json:
+        print(json.dumps(report))
+        return 0
+    print(
+        f"real data {args.data}: {report['segments']} segments of {args.segment_seconds:g} s "
+        f"(robots {report['robots']}), M={args.capacity}, selection in the first third"
+    )
+    print(f"{'policy':<24}{'mean error [m]':>15}{'95% CI':>20}{'integrated':>12}{'gated':>8}")
+    for row in report["results"]:
+        ci = f"[{row['ci95'][0]:.3f}, {row['ci95'][1]:.3f}]"
+        print(
+            f"{row['policy']:<24}{row['mean']:>15.3f}{ci:>20}{row['mean_integrated']:>12.1f}"
+            f"{row['gated']:>8}"
+        )
+    print("paired t-tests (first - second):")
+    for t in report["tests"]:
+        print(
+            f"  {t['first']:>22} - {t['second']:<18} {t['mean_difference']:+.3f} m  "
+            f"t={t['statistic']:+.2f}  p={t['p_value']:.2g}"
+        )
+    return 0
+
+
 def cmd_config(args) -> int:
     config = load(args.config) if args.config else Config()
     text = to_toml(config)
@@ -373,6 +426,22 @@ def build_parser() -> argparse.ArgumentParser:
     ve.add_argument("--episodes", type=_positive_int, default=10, metavar="E")
     ve.add_argument("--golden", metavar="FILE.c", help="also write golden vectors for the harness")
     ve.set_defaults(func=cmd_verify)
+
+    rd = sub.add_parser("realdata", help="landmark selection on the MRCLAM logs, paired")
+    rd.add_argument("--data", required=True, metavar="PATH", help="an MRCLAM run folder")
+    rd.add_argument("--capacity", type=_positive_int, required=True, metavar="M")
+    rd.add_argument(
+        "--policy",
+        action="append",
+        help="policies (default: the heuristics and the shipped reference policy)",
+    )
+    rd.add_argument("--config", metavar="FILE", help="matched simulation (default: shipped)")
+    rd.add_argument("--seed", type=_seed, default=0)
+    rd.add_argument("--segment-seconds", type=float, default=60.0, metavar="S")
+    rd.add_argument("--json", action="store_true")
+    rd.add_argument("--out", metavar="FILE.json")
+    rd.add_argument("--plot", metavar="DIR", help="plot a segment's trajectories into DIR")
+    rd.set_defaults(func=cmd_realdata)
 
     cfg = sub.add_parser("config", help="print the resolved configuration as TOML")
     cfg.add_argument("--config", metavar="FILE", help="TOML file overriding the defaults")

@@ -23,6 +23,7 @@ class Purpose(IntEnum):
     TRAINING = 1
     CALIBRATION = 2
     DECISION_LOG = 3
+    REPLAY = 4  # real-data segments: the selectors' coins, per robot and segment
 
 
 class Stream(IntEnum):

@@ -67,3 +67,23 @@ def test_replay_runs_every_heuristic_and_landmarks_are_used(log, config):
         not np.allclose(a.est_xy, b.est_xy)
         for a, b in zip(results["none"], results["m-first"], strict=True)
     )
+
+
+def test_realdata_command_on_the_excerpt(tmp_path, capsys):
+    import json
+
+    from lmsel.cli import main
+
+    out = tmp_path / "real.json"
+    argv = ["realdata", "--data", str(EXCERPT), "--capacity", "3", "--policy",
+            "none,m-first,equidistant", "--segment-seconds", "10", "--out", str(out),
+            "--plot", str(tmp_path / "plots")]  # fmt: skip
+    assert main(argv) == 0
+    printed = capsys.readouterr().out
+    report = json.loads(out.read_text())
+    assert report["segments"] >= 2 and report["capacity"] == 3
+    assert {r["policy"] for r in report["results"]} == {"none", "m-first", "equidistant"}
+    assert "paired t-tests" in printed
+    assert list((tmp_path / "plots").glob("*.png"))
+    assert main(["realdata", "--data", str(tmp_path / "missing"), "--capacity", "3"]) == 2
+    assert "not a folder" in capsys.readouterr().err

@@ -150,3 +150,30 @@ def plot_comparison(
     atomic_write(path, lambda tmp: fig.savefig(tmp, format="png", dpi=110))
     plt.close(fig)
     return path
+
+
+def plot_replay(
+    segment, landmarks: np.ndarray, runs: dict, path: str | Path, title: str, metadata: dict
+) -> Path:
+    """A real-data segment: the Vicon trajectory, and the estimate of each named run (for
+    example the learned policy and odometry alone), with the true landmarks."""
+    fig, ax = plt.subplots(figsize=(6.5, 8), constrained_layout=True)
+    ax.set_aspect("equal")
+    ax.scatter(landmarks[:, 0], landmarks[:, 1], s=30, c="0.6", marker="^", label="landmarks")
+    true_xy = np.vstack([segment.initial_pose[:2], segment.true_xy])
+    ax.plot(*true_xy.T, color="black", lw=1.8, label="true (Vicon)")
+    styles = ["tab:red", "tab:blue", "tab:green", "tab:orange"]
+    for (label, result), color in zip(runs.items(), styles, strict=False):
+        est = np.vstack([segment.initial_pose[:2], result.est_xy])
+        ax.plot(*est.T, color=color, lw=1.2, ls="--", label=f"{label}: {result.error:.3f} m")
+    start = segment.selection_periods
+    ax.scatter(*segment.true_xy[start - 1], s=60, marker="x", c="black", zorder=5,
+               label="end of selection")  # fmt: skip
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_title(title)
+    ax.legend(loc="best", fontsize=8)
+    text = {"lmsel": json.dumps(metadata, default=str)}
+    atomic_write(path, lambda tmp: fig.savefig(tmp, format="png", dpi=110, metadata=text))
+    plt.close(fig)
+    return path

@@ -3,10 +3,12 @@
 A :class:`Segment` is a stretch of one robot's log (:mod:`lmsel.world.mrclam`). It is cut into
 control periods of ``robot.dt``; per period k the filter
 
-1. predicts with the period's odometry, averaged over the period (the odometry is piecewise
-   constant between its samples): v_k = (1/dt) integral v, w_k likewise;
-2. fuses each camera frame of the period in time order (the observations of one frame share
-   a timestamp and are put in ascending identity; a frame is stamped at the period's end);
+1. for each camera frame of the period, in time order, predicts up to the frame's timestamp
+   with the odometry averaged over that interval (the odometry is piecewise constant between
+   its samples: v = (1/dt) integral v, w likewise), then fuses the frame (its observations
+   share the timestamp and are put in ascending identity, one reading per landmark); a last
+   prediction reaches the period's end. Predicting to each frame's own time matters: at
+   0.57 rad/s a frame stamped half a period late would carry a bearing error of 0.14 rad;
 3. at a first sighting, asks the selector while selection is allowed: during the first
    ``selection_fraction`` of the segment (like the round-trip task's first leg);
 4. records |true - estimated position| at the period's end, the truth interpolated from Vicon.
@@ -40,6 +42,16 @@ class Frame:
 
 
 @dataclass(frozen=True)
+class Motion:
+    """Predict with (v, w) for dt, then fuse ``frame`` (None at a period's end)."""
+
+    v: float
+    w: float
+    dt: float
+    frame: Frame | None
+
+
+@dataclass(frozen=True)
 class Segment:
     robot: int
     index: int
@@ -47,6 +59,7 @@ class Segment:
     dt: float
     controls: np.ndarray  # (K, 2): mean v, w of each period
     frames: tuple[tuple[Frame, ...], ...]  # per period, in time order
+    motions: tuple[tuple[Motion, ...], ...]  # per period: the sub-steps to each frame
     true_xy: np.ndarray  # (K, 2) at each period's end
     initial_pose: tuple[float, float, float]
     selection_periods: int  # periods 0 .. selection_periods - 1 allow selection
@@ -90,6 +103,7 @@ def segments(log: RobotLog, config: Config, length: float, selection_fraction: f
         controls = _mean_controls(log.odometry, edges)
         period_of = np.searchsorted(edges, log.times, side="right") - 1
         frames: list[list[Frame]] = [[] for _ in range(periods)]
+        stamps: list[list[float]] = [[] for _ in range(periods)]
         inside = (period_of >= 0) & (period_of < periods)
         for k in np.unique(period_of[inside]):
             rows = np.flatnonzero(period_of == k)
@@ -100,6 +114,24 @@ def segments(log: RobotLog, config: Config, length: float, selection_fraction: f
                 keep = np.concatenate(([True], np.diff(ids) > 0))  # one reading per landmark
                 order = order[keep]
                 frames[k].append(Frame(ids[keep], log.ranges[order], log.bearings[order]))
+                stamps[k].append(float(stamp))
+        motions = []
+        for k in range(periods):
+            times = np.array([edges[k], *stamps[k], edges[k + 1]])
+            sub = np.diff(times)
+            means = _mean_controls(log.odometry, times) if (sub > 0).all() else None
+            steps = []
+            for i, frame in enumerate([*frames[k], None]):
+                if sub[i] > 0:
+                    v, w = (
+                        means[i]
+                        if means is not None
+                        else _mean_controls(log.odometry, times[i : i + 2])[0]
+                    )
+                    steps.append(Motion(float(v), float(w), float(sub[i]), frame))
+                else:
+                    steps.append(Motion(0.0, 0.0, 0.0, frame))  # at the period's start: no motion
+            motions.append(tuple(steps))
         truth = log.pose_at(edges)
         selection = max(1, round(selection_fraction * periods))
         travelled = np.abs(controls[:selection, 0]).sum() * dt
@@ -111,6 +143,7 @@ def segments(log: RobotLog, config: Config, length: float, selection_fraction: f
                 dt=dt,
                 controls=controls,
                 frames=tuple(tuple(f) for f in frames),
+                motions=tuple(motions),
                 true_xy=truth[1:, :2],
                 initial_pose=tuple(float(v) for v in truth[0]),
                 selection_periods=selection,
@@ -155,10 +188,13 @@ def run_replay(
     travelled = 0.0
     decisions = 0
     for k in range(segment.periods):
-        v, w = (float(c) for c in segment.controls[k])
-        estimator.predict(v, w, segment.dt)
-        travelled += abs(v) * segment.dt
-        for frame in segment.frames[k]:
+        for motion in segment.motions[k]:
+            if motion.dt > 0:
+                estimator.predict(motion.v, motion.w, motion.dt)
+                travelled += abs(motion.v) * motion.dt
+            frame = motion.frame
+            if frame is None:
+                continue
             state = status[frame.ids]
             integrated = (state >= 0).nonzero()[0]
             if integrated.size:

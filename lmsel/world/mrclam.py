@@ -184,6 +184,8 @@ def load_robot(folder: str | Path, robot: int) -> RobotLog:
 def load_run(folder: str | Path) -> list[RobotLog]:
     """Every robot of a run folder that has its three files."""
     folder = Path(folder)
+    if not folder.is_dir():
+        raise DataError(f"{folder}: not a folder")
     logs = []
     for robot in ROBOTS:
         try:
