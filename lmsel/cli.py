@@ -237,6 +237,16 @@ def cmd_simulate(args) -> int:
 def _firmware_spec(args):
     from lmsel.native.request import spec_from_request
 
+    if getattr(args, "data", None):  # real data: the matched simulation's config and policy
+        from importlib import resources
+
+        shipped = resources.files("lmsel.data")
+        if not args.config:
+            args.config = str(shipped / "mrclam.toml")
+        if not args.policy:
+            args.policy = str(shipped / "mrclam_policy.json")
+        if not args.task:
+            args.task = "round-trip"
     return spec_from_request(_base_config(args), args.policy, args.scalar)
 
 
@@ -258,6 +268,28 @@ def cmd_verify(args) -> int:
     from lmsel.native.verify import DivergenceError, verify
 
     spec = _firmware_spec(args)
+    if args.data:
+        from lmsel.native.verify import verify_replay
+        from lmsel.tasks.replay import segments
+        from lmsel.world.mrclam import load_run
+
+        cut = [
+            s
+            for log in load_run(args.data)
+            for s in segments(log, spec.config, args.segment_seconds, 1.0 / 3.0)
+        ]
+        try:
+            report = verify_replay(spec, cut)
+        except DivergenceError as exc:
+            print(f"DIVERGED: {exc}")
+            return 1
+        print(
+            f"bit-identical on real data: {report.episodes} replayed segments of "
+            f"{args.segment_seconds:g} s, {report.steps} firmware calls, {report.gated} "
+            f"observations gated, no fault; {spec.scalar}, M={spec.capacity}, the C (cffi) vs "
+            "the exact engine"
+        )
+        return 0
     recorder = GoldenRecorder(spec.scalar) if args.golden else None
     try:
         report = verify(spec, args.episodes, args.seed, recorder=recorder)
@@ -425,6 +457,13 @@ def build_parser() -> argparse.ArgumentParser:
     _add_firmware(ve)
     ve.add_argument("--episodes", type=_positive_int, default=10, metavar="E")
     ve.add_argument("--golden", metavar="FILE.c", help="also write golden vectors for the harness")
+    ve.add_argument(
+        "--data",
+        metavar="PATH",
+        help="replay the segments of an MRCLAM run instead of simulated episodes "
+        "(default config and policy: the shipped MRCLAM-matched ones)",
+    )
+    ve.add_argument("--segment-seconds", type=float, default=60.0, metavar="S")
     ve.set_defaults(func=cmd_verify)
 
     rd = sub.add_parser("realdata", help="landmark selection on the MRCLAM logs, paired")

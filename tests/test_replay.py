@@ -87,3 +87,17 @@ def test_realdata_command_on_the_excerpt(tmp_path, capsys):
     assert list((tmp_path / "plots").glob("*.png"))
     assert main(["realdata", "--data", str(tmp_path / "missing"), "--capacity", "3"]) == 2
     assert "not a folder" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("scalar", ["float", "double"])
+def test_the_firmware_replays_real_segments_bit_for_bit(scalar, capsys):
+    """lmsel verify --data: the C and the exact engine on every call of the real segments,
+    the gate included, with the shipped matched config and policy; no fault."""
+    from lmsel.cli import main
+
+    argv = ["verify", "--data", str(EXCERPT), "--capacity", "3", "--scalar", scalar,
+            "--segment-seconds", "10"]  # fmt: skip
+    assert main(argv) == 0
+    printed = capsys.readouterr().out
+    assert "bit-identical on real data: 2 replayed segments" in printed
+    assert " 0 observations gated" not in printed  # the real data exercises the gate

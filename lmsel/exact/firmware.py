@@ -100,6 +100,20 @@ class FirmwareModel:
         self.done = False
         self.n_gated = 0
 
+    def init_at(self, x, y, theta) -> Status:
+        """lmsel_init_at: the start pose given, the configured initial uncertainty."""
+        self.init()
+        T, num = self.T, self.num
+        x, y, theta = T(x), T(y), T(theta)
+        finite = all(v - v == num.zero for v in (x, y, theta))
+        if not (finite and num.abs(theta) <= num.pi):
+            return Status.ERR_OBSERVATION
+        self.mean[:3] = (x, y, theta)
+        return Status.OK
+
+    def mean_xy(self):
+        return self.mean[0], self.mean[1]
+
     @property
     def dim(self) -> int:
         return 3 + 2 * self.n_landmarks
@@ -374,12 +388,13 @@ class FirmwareModel:
 
     # -- decisions -------------------------------------------------------------------------
 
-    def features(self, rng, bearing) -> np.ndarray | None:
-        """The normalised feature vector of a first sighting, or None if it came out NaN."""
-        num, _k, T = self.num, self.k, self.T
+    def features(self, rng, bearing, goal=None) -> np.ndarray | None:
+        """The normalised feature vector of a first sighting, or None if it came out NaN;
+        d_est towards ``goal`` (default: the current subgoal)."""
+        num, T = self.num, self.T
         spec = self.spec
         x, y, theta = self.mean[0], self.mean[1], self.mean[2]
-        gx, gy = self._subgoals[self.leg]
+        gx, gy = self._subgoals[self.leg] if goal is None else goal
         dx, dy = gx - x, gy - y
         values = [np.sqrt(dx * dx + dy * dy), T(self.n_landmarks) / T(spec.capacity)]
         if spec.feature_count >= 4:
@@ -478,6 +493,59 @@ class FirmwareModel:
                 return Status.ERR_OBSERVATION
         return Status.OK
 
+    def _observe(self, ids, ranges, bearings, goal, allow_selection: bool, out) -> Status:
+        """Fuse, then decide on first sightings (C: observe); inputs already checked."""
+        T = self.T
+        slots, z = [], []
+        batch = self.spec.update_batch
+        for landmark, rng, bearing in zip(ids, ranges, bearings, strict=True):
+            if self.status[landmark] >= 0:
+                slots.append(int(self.status[landmark]))
+                z += [rng, bearing]
+                if len(slots) == batch:
+                    status = self.update_batch(slots, np.array(z, dtype=T))
+                    if status != Status.OK:
+                        return status
+                    slots, z = [], []
+        if slots:
+            status = self.update_batch(slots, np.array(z, dtype=T))
+            if status != Status.OK:
+                return status
+        fresh = [i for i, landmark in enumerate(ids) if self.status[landmark] == LANDMARK_UNSEEN]
+        for i in fresh:
+            self.status[ids[i]] = LANDMARK_REJECTED
+        if allow_selection:
+            for i in fresh:
+                if self.n_landmarks >= self.spec.capacity:
+                    break
+                u = self.features(ranges[i], bearings[i], goal)
+                if u is None:
+                    return Status.ERR_FEATURES
+                accept = self.decide(ids[i], u) if self.decide else self.network(u)
+                out.decision_ids.append(ids[i])
+                out.accepted.append(bool(accept))
+                if accept:
+                    status = self.add_landmark(ids[i], ranges[i], bearings[i])
+                    if status != Status.OK:
+                        return status
+        return Status.OK
+
+    def observe(self, ids, ranges, bearings, goal, allow_selection: bool) -> StepOutput:
+        """lmsel_observe: the step without the controller (a robot driven otherwise)."""
+        T = self.T
+        ids = [int(i) for i in ids]
+        ranges = [T(r) for r in ranges]
+        bearings = [T(b) for b in bearings]
+        goal = (T(goal[0]), T(goal[1]))
+        out = StepOutput(Status.OK, self.v, self.w, *self.mean[:3], done=self.done)
+        status = self.check_observations(ids, ranges, bearings)
+        if status == Status.OK:
+            status = self._observe(ids, ranges, bearings, goal, bool(allow_selection), out)
+        out.status = status
+        out.x, out.y, out.theta = self.mean[0], self.mean[1], self.mean[2]
+        out.v, out.w, out.done = self.v, self.w, self.done
+        return out
+
     def step(self, ids, ranges, bearings) -> StepOutput:
         """Fuse, decide, steer and predict; the world then applies (v, w)."""
         _num, T = self.num, self.T
@@ -496,38 +564,11 @@ class FirmwareModel:
         status = self.check_observations(ids, ranges, bearings)
         if status != Status.OK:
             return finish(status)
-        slots, z = [], []
-        batch = self.spec.update_batch
-        for landmark, rng, bearing in zip(ids, ranges, bearings, strict=True):
-            if self.status[landmark] >= 0:
-                slots.append(int(self.status[landmark]))
-                z += [rng, bearing]
-                if len(slots) == batch:
-                    status = self.update_batch(slots, np.array(z, dtype=T))
-                    if status != Status.OK:
-                        return finish(status)
-                    slots, z = [], []
-        if slots:
-            status = self.update_batch(slots, np.array(z, dtype=T))
-            if status != Status.OK:
-                return finish(status)
-        fresh = [i for i, landmark in enumerate(ids) if self.status[landmark] == LANDMARK_UNSEEN]
-        for i in fresh:
-            self.status[ids[i]] = LANDMARK_REJECTED
-        if self.leg < self.spec.task.selection_legs:
-            for i in fresh:
-                if self.n_landmarks >= self.spec.capacity:
-                    break
-                u = self.features(ranges[i], bearings[i])
-                if u is None:
-                    return finish(Status.ERR_FEATURES)
-                accept = self.decide(ids[i], u) if self.decide else self.network(u)
-                out.decision_ids.append(ids[i])
-                out.accepted.append(bool(accept))
-                if accept:
-                    status = self.add_landmark(ids[i], ranges[i], bearings[i])
-                    if status != Status.OK:
-                        return finish(status)
+        status = self._observe(
+            ids, ranges, bearings, None, self.leg < self.spec.task.selection_legs, out
+        )
+        if status != Status.OK:
+            return finish(status)
         x, y, theta = self.mean[0], self.mean[1], self.mean[2]
         out.x, out.y, out.theta = x, y, theta
         goal = self._subgoals[self.leg]

@@ -100,12 +100,17 @@ typedef struct {{
 typedef int (*lmsel_decide_fn)(void *user, int32_t landmark, const lmsel_scalar *features);
 void lmsel_get_build_info(lmsel_build_info *info);
 lmsel_status lmsel_init(lmsel_state *state);
+lmsel_status lmsel_init_at(lmsel_state *state, lmsel_scalar x, lmsel_scalar y, lmsel_scalar theta);
 lmsel_status lmsel_step(lmsel_state *state, int32_t count, const int32_t *ids,
                         const lmsel_scalar *ranges, const lmsel_scalar *bearings,
                         lmsel_output *out);
 lmsel_status lmsel_step_external(lmsel_state *state, int32_t count, const int32_t *ids,
                                  const lmsel_scalar *ranges, const lmsel_scalar *bearings,
                                  lmsel_decide_fn decide, void *user, lmsel_output *out);
+lmsel_status lmsel_observe(lmsel_state *state, int32_t count, const int32_t *ids,
+                           const lmsel_scalar *ranges, const lmsel_scalar *bearings,
+                           const lmsel_scalar *goal, int32_t allow_selection,
+                           lmsel_decide_fn decide, void *user, lmsel_output *out);
 lmsel_status lmsel_predict(lmsel_state *state, lmsel_scalar v, lmsel_scalar w, lmsel_scalar dt);
 lmsel_status lmsel_update(lmsel_state *state, int32_t count, const int32_t *ids,
                           const lmsel_scalar *ranges, const lmsel_scalar *bearings);

@@ -63,6 +63,32 @@ class CFirmware:
     def init(self) -> None:
         self.lib.lmsel_init(self.state)
 
+    def init_at(self, x, y, theta) -> Status:
+        return Status(self.lib.lmsel_init_at(self.state, self.T(x), self.T(y), self.T(theta)))
+
+    def observe(self, ids, ranges, bearings, goal, allow_selection: bool) -> StepOutput:
+        """lmsel_observe: fuse and decide, no controller."""
+        count = len(ids)
+        if count > self.spec.n_ids:
+            return StepOutput(Status.ERR_COUNT, self.T(0), self.T(0), *[self.T(0)] * 3, False)
+        self._ids[:count] = ids
+        self._ranges[:count] = ranges
+        self._bearings[:count] = bearings
+        goal_c = self.ffi.new("lmsel_scalar[2]", [float(goal[0]), float(goal[1])])
+        decide = self.lib.lmsel_python_decide if self.decide is not None else self.ffi.NULL
+        user = self._handle if self.decide is not None else self.ffi.NULL
+        status = self.lib.lmsel_observe(
+            self.state, count, self._ids_p, self._ranges_p, self._bearings_p, goal_c,
+            int(bool(allow_selection)), decide, user, self.out,
+        )  # fmt: skip
+        return self._output(status)
+
+    def mean_xy(self):
+        return self.T(self.state.mean[0]), self.T(self.state.mean[1])
+
+    def predict(self, v, w, dt) -> Status:
+        return Status(self.lib.lmsel_predict(self.state, self.T(v), self.T(w), self.T(dt)))
+
     def step(self, ids, ranges, bearings) -> StepOutput:
         count = len(ids)
         if count > self.spec.n_ids:  # the C would refuse it too; the buffers cannot hold it
@@ -86,7 +112,10 @@ class CFirmware:
                 self._handle,
                 out,
             )
-        T = self.T
+        return self._output(status)
+
+    def _output(self, status) -> StepOutput:
+        out, T = self.out, self.T
         decisions = out.n_decisions
         return StepOutput(
             Status(status),

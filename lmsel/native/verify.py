@@ -159,6 +159,60 @@ def _compare_fused(episode: int, expected, hashes, got, got_hashes) -> None:
         raise DivergenceError(f"{where}: error {got.error!r} vs exact {expected.error!r}")
 
 
+class ReplayLockStep(LockStep):
+    """The replay calls (init_at, predict, observe) on both firmwares, compared after each."""
+
+    def init_at(self, x, y, theta):
+        a, b = self.model.init_at(x, y, theta), self.compiled.init_at(x, y, theta)
+        if a != b:
+            raise DivergenceError(f"segment {self.episode}: init_at status {a!r} vs {b!r}")
+        self._compare_state("init")
+        return a
+
+    def predict(self, v, w, dt):
+        a, b = self.model.predict(v, w, dt), self.compiled.predict(v, w, dt)
+        if a != b:
+            raise DivergenceError(
+                f"segment {self.episode} call {self.step_index}: predict {a!r} vs {b!r}"
+            )
+        self._compare_state(str(self.step_index))
+        self.step_index += 1
+        return a
+
+    def observe(self, ids, ranges, bearings, goal, allow):
+        expected = self.model.observe(ids, ranges, bearings, goal, allow)
+        got = self.compiled.observe(ids, ranges, bearings, goal, allow)
+        a, b = _output_bytes(expected), _output_bytes(got)
+        for name in OUTPUT_FIELDS:
+            if a[name] != b[name]:
+                raise DivergenceError(
+                    f"segment {self.episode} call {self.step_index}: observe {name} differs"
+                )
+        self._compare_state(str(self.step_index))
+        self.step_index += 1
+        return expected
+
+    def mean_xy(self):
+        return self.model.mean_xy()
+
+
+def verify_replay(spec: FirmwareSpec, cut) -> VerifyReport:
+    """The model and the C on replayed real segments, every call compared."""
+    from lmsel.exact.replay import run_replay_firmware
+
+    model, compiled = FirmwareModel(spec), CFirmware(spec)
+    report = VerifyReport()
+    for number, segment in enumerate(cut):
+        lock = ReplayLockStep(model, compiled, episode=number)
+        result = run_replay_firmware(segment, lock)
+        report.episodes += 1
+        report.steps += lock.step_index
+        report.gated += model.n_gated
+        report.full_episodes += int(model.n_landmarks == spec.capacity)
+        report.errors.append(result["error"])
+    return report
+
+
 @dataclass
 class VerifyReport:
     episodes: int = 0
