@@ -341,6 +341,21 @@ lmsel_status lmsel_init(lmsel_state *st)
     return LMSEL_OK;
 }
 
+lmsel_status lmsel_init_at(lmsel_state *st, T x, T y, T theta)
+{
+    lmsel_status status = lmsel_init(st);
+    if (status != LMSEL_OK) {
+        return status;
+    }
+    if (!(FINITE(x) && FINITE(y) && FINITE(theta) && lmsel_abs(theta) <= 0x1.921fb6p+1f)) {
+        return LMSEL_ERR_OBSERVATION;
+    }
+    st->mean[0] = x;
+    st->mean[1] = y;
+    st->mean[2] = theta;
+    return LMSEL_OK;
+}
+
 /* ---- predict: sigma points over [pose, n_v, n_w], O(n) --------------------------------- */
 
 lmsel_status lmsel_predict(lmsel_state *st, T v, T w, T dt)
@@ -788,22 +803,18 @@ lmsel_status lmsel_add_landmark(lmsel_state *st, int32_t id, T range, T bearing)
 
 /* ---- decisions --------------------------------------------------------------------- */
 
-lmsel_status lmsel_features(lmsel_state *st, T range, T bearing, T u[LMSEL_FEATURE_COUNT])
+/* The normalised features of a first sighting, d_est measured towards `goal`. */
+static lmsel_status features_towards(lmsel_state *st, const T goal[2], T range, T bearing,
+                                     T u[LMSEL_FEATURE_COUNT])
 {
     T values[LMSEL_FEATURE_COUNT];
     T x, y, theta, dx, dy;
     int32_t i;
-    if (st == NULL || u == NULL) {
-        return LMSEL_ERR_NULL;
-    }
-    if (st->leg < 0 || st->leg >= LMSEL_N_SUBGOALS) {
-        return LMSEL_ERR_FINISHED; /* no subgoal left to measure d_est against */
-    }
     x = st->mean[0];
     y = st->mean[1];
     theta = st->mean[2];
-    dx = lmsel_subgoal[st->leg][0] - x;
-    dy = lmsel_subgoal[st->leg][1] - y;
+    dx = goal[0] - x;
+    dy = goal[1] - y;
     values[0] = SQRT(dx * dx + dy * dy);
     values[1] = (T)st->n_landmarks / (T)LMSEL_CAPACITY;
     {
@@ -833,6 +844,17 @@ lmsel_status lmsel_features(lmsel_state *st, T range, T bearing, T u[LMSEL_FEATU
         u[i] = v;
     }
     return LMSEL_OK;
+}
+
+lmsel_status lmsel_features(lmsel_state *st, T range, T bearing, T u[LMSEL_FEATURE_COUNT])
+{
+    if (st == NULL || u == NULL) {
+        return LMSEL_ERR_NULL;
+    }
+    if (st->leg < 0 || st->leg >= LMSEL_N_SUBGOALS) {
+        return LMSEL_ERR_FINISHED; /* no subgoal left to measure d_est against */
+    }
+    return features_towards(st, lmsel_subgoal[st->leg], range, bearing, u);
 }
 
 lmsel_status lmsel_select(const T u[LMSEL_FEATURE_COUNT], int32_t *accept)
@@ -901,17 +923,111 @@ static lmsel_status finish(const lmsel_state *st, lmsel_output *out, lmsel_statu
     return status;
 }
 
-lmsel_status lmsel_step_external(lmsel_state *st, int32_t count, const int32_t *ids,
-                                 const T *ranges, const T *bearings, lmsel_decide_fn decide,
-                                 void *user, lmsel_output *out)
+/* Fuse the observations of integrated landmarks, then put the first sightings to the selector
+ * (when allowed and a slot is free), d_est measured towards `goal`. The observations are
+ * already checked. */
+static lmsel_status observe(lmsel_state *st, int32_t count, const int32_t *ids, const T *ranges,
+                            const T *bearings, const T goal[2], int allow_selection,
+                            lmsel_decide_fn decide, void *user, lmsel_output *out)
 {
     int32_t slots[LMSEL_UPDATE_BATCH];
     T batch_ranges[LMSEL_UPDATE_BATCH];
     T batch_bearings[LMSEL_UPDATE_BATCH];
     T u[LMSEL_FEATURE_COUNT];
+    int32_t i, k = 0;
+    lmsel_status status;
+    for (i = 0; i < count; ++i) {
+        if (st->status[ids[i]] >= 0) {
+            slots[k] = st->status[ids[i]];
+            batch_ranges[k] = ranges[i];
+            batch_bearings[k] = bearings[i];
+            ++k;
+            if (k == LMSEL_UPDATE_BATCH) {
+                status = update_batch(st, k, slots, batch_ranges, batch_bearings);
+                if (status != LMSEL_OK) {
+                    return status;
+                }
+                k = 0;
+            }
+        }
+    }
+    if (k > 0) {
+        status = update_batch(st, k, slots, batch_ranges, batch_bearings);
+        if (status != LMSEL_OK) {
+            return status;
+        }
+    }
+    /* first sightings: every one is marked, and offered while a slot is free */
+    {
+        int16_t fresh[LMSEL_N_IDS];
+        int32_t n_fresh = 0;
+        for (i = 0; i < count; ++i) {
+            if (st->status[ids[i]] == LMSEL_LANDMARK_UNSEEN) {
+                fresh[n_fresh++] = (int16_t)i;
+                st->status[ids[i]] = LMSEL_LANDMARK_REJECTED;
+            }
+        }
+        if (allow_selection) {
+            for (k = 0; k < n_fresh; ++k) {
+                int32_t accept = 0;
+                i = fresh[k];
+                if (st->n_landmarks >= LMSEL_CAPACITY) {
+                    break;
+                }
+                status = features_towards(st, goal, ranges[i], bearings[i], u);
+                if (status != LMSEL_OK) {
+                    return status;
+                }
+                if (decide != NULL) {
+                    accept = decide(user, ids[i], u) ? 1 : 0;
+                } else {
+                    (void)lmsel_select(u, &accept);
+                }
+                out->decision_id[out->n_decisions] = (int16_t)ids[i];
+                out->accepted[out->n_decisions] = (uint8_t)accept;
+                out->n_decisions += 1;
+                if (accept) {
+                    status = lmsel_add_landmark(st, ids[i], ranges[i], bearings[i]);
+                    if (status != LMSEL_OK) {
+                        return status;
+                    }
+                }
+            }
+        }
+    }
+    return LMSEL_OK;
+}
+
+lmsel_status lmsel_observe(lmsel_state *st, int32_t count, const int32_t *ids, const T *ranges,
+                           const T *bearings, const T goal[2], int32_t allow_selection,
+                           lmsel_decide_fn decide, void *user, lmsel_output *out)
+{
+    lmsel_status status;
+    if (st == NULL || out == NULL || goal == NULL) {
+        return LMSEL_ERR_NULL;
+    }
+    out->n_decisions = 0;
+    if (decide == NULL && !LMSEL_HAS_NETWORK) {
+        status = LMSEL_ERR_NULL;
+    } else {
+        status = check_observations(st, count, ids, ranges, bearings);
+        if (status == LMSEL_OK) {
+            status = observe(st, count, ids, ranges, bearings, goal, allow_selection != 0, decide,
+                             user, out);
+        }
+    }
+    out->x = st->mean[0];
+    out->y = st->mean[1];
+    out->theta = st->mean[2];
+    return finish(st, out, status);
+}
+
+lmsel_status lmsel_step_external(lmsel_state *st, int32_t count, const int32_t *ids,
+                                 const T *ranges, const T *bearings, lmsel_decide_fn decide,
+                                 void *user, lmsel_output *out)
+{
     T x, y, theta, dx, dy, v, w;
     const T *goal;
-    int32_t i, k = 0;
     lmsel_status status;
     if (st == NULL || out == NULL) {
         return LMSEL_ERR_NULL;
@@ -930,64 +1046,10 @@ lmsel_status lmsel_step_external(lmsel_state *st, int32_t count, const int32_t *
     if (status != LMSEL_OK) {
         return finish(st, out, status);
     }
-    for (i = 0; i < count; ++i) {
-        if (st->status[ids[i]] >= 0) {
-            slots[k] = st->status[ids[i]];
-            batch_ranges[k] = ranges[i];
-            batch_bearings[k] = bearings[i];
-            ++k;
-            if (k == LMSEL_UPDATE_BATCH) {
-                status = update_batch(st, k, slots, batch_ranges, batch_bearings);
-                if (status != LMSEL_OK) {
-                    return finish(st, out, status);
-                }
-                k = 0;
-            }
-        }
-    }
-    if (k > 0) {
-        status = update_batch(st, k, slots, batch_ranges, batch_bearings);
-        if (status != LMSEL_OK) {
-            return finish(st, out, status);
-        }
-    }
-    /* first sightings: every one is marked, and offered while a slot is free */
-    {
-        int16_t fresh[LMSEL_N_IDS];
-        int32_t n_fresh = 0;
-        for (i = 0; i < count; ++i) {
-            if (st->status[ids[i]] == LMSEL_LANDMARK_UNSEEN) {
-                fresh[n_fresh++] = (int16_t)i;
-                st->status[ids[i]] = LMSEL_LANDMARK_REJECTED;
-            }
-        }
-        if (st->leg < LMSEL_SELECTION_LEGS) {
-            for (k = 0; k < n_fresh; ++k) {
-                int32_t accept = 0;
-                i = fresh[k];
-                if (st->n_landmarks >= LMSEL_CAPACITY) {
-                    break;
-                }
-                status = lmsel_features(st, ranges[i], bearings[i], u);
-                if (status != LMSEL_OK) {
-                    return finish(st, out, status);
-                }
-                if (decide != NULL) {
-                    accept = decide(user, ids[i], u) ? 1 : 0;
-                } else {
-                    (void)lmsel_select(u, &accept);
-                }
-                out->decision_id[out->n_decisions] = (int16_t)ids[i];
-                out->accepted[out->n_decisions] = (uint8_t)accept;
-                out->n_decisions += 1;
-                if (accept) {
-                    status = lmsel_add_landmark(st, ids[i], ranges[i], bearings[i]);
-                    if (status != LMSEL_OK) {
-                        return finish(st, out, status);
-                    }
-                }
-            }
-        }
+    status = observe(st, count, ids, ranges, bearings, lmsel_subgoal[st->leg],
+                     st->leg < LMSEL_SELECTION_LEGS, decide, user, out);
+    if (status != LMSEL_OK) {
+        return finish(st, out, status);
     }
     x = st->mean[0];
     y = st->mean[1];

@@ -105,6 +105,8 @@ void lmsel_get_build_info(lmsel_build_info *info);
 
 /* Reset to the start pose of the configured task. */
 lmsel_status lmsel_init(lmsel_state *state);
+/* Reset to a given start pose (theta in [-pi, pi]), with the configured initial uncertainty. */
+lmsel_status lmsel_init_at(lmsel_state *state, lmsel_scalar x, lmsel_scalar y, lmsel_scalar theta);
 
 /* One control period: fuse the observations of integrated landmarks (ascending identity,
  * joint updates of LMSEL_UPDATE_BATCH), put first sightings to the selector while selection
@@ -117,6 +119,14 @@ lmsel_status lmsel_step(lmsel_state *state, int32_t count, const int32_t *ids,
 lmsel_status lmsel_step_external(lmsel_state *state, int32_t count, const int32_t *ids,
                                  const lmsel_scalar *ranges, const lmsel_scalar *bearings,
                                  lmsel_decide_fn decide, void *user, lmsel_output *out);
+
+/* The first half of a step without the controller, for a robot that is driven otherwise (or
+ * a replayed log): fuse the observations and put first sightings to the selector while
+ * allow_selection is non-zero, d_est measured towards goal. Predict with lmsel_predict. */
+lmsel_status lmsel_observe(lmsel_state *state, int32_t count, const int32_t *ids,
+                           const lmsel_scalar *ranges, const lmsel_scalar *bearings,
+                           const lmsel_scalar goal[2], int32_t allow_selection,
+                           lmsel_decide_fn decide, void *user, lmsel_output *out);
 
 /* The pieces of a step, for firmware that schedules them itself. */
 lmsel_status lmsel_predict(lmsel_state *state, lmsel_scalar v, lmsel_scalar w, lmsel_scalar dt);
