@@ -89,6 +89,15 @@ test-firmware:  ## the exported C and firmware/replay.c on golden episodes, floa
 			$$dir/golden_vectors.c -lm -o $$dir/replay || exit 1; \
 		$$dir/replay || exit 1; \
 	done
+	@dir=build/firmware-mrclam; \
+	real="--config lmsel/data/mrclam.toml --policy lmsel/data/mrclam_policy.json \
+		--task round-trip --capacity 5"; \
+	$(LMSEL) export --target c $$real --out $$dir || exit 1; \
+	$(LMSEL) verify --data tests/data/mrclam-excerpt $$real --segment-seconds 10 \
+		--golden $$dir/golden_vectors.c || exit 1; \
+	$(CC) $(FIRMWARE_FLAGS) -I$$dir -Ifirmware firmware/replay.c $$dir/lmsel.c \
+		$$dir/golden_vectors.c -lm -o $$dir/replay || exit 1; \
+	$$dir/replay
 
 bench-engines:  ## episodes/s of the numpy, exact and c engines, side by side
 	$(PY) benchmarks/bench_engines.py
@@ -108,6 +117,7 @@ arm-toolchain:  ## install the Cortex-M cross compiler, newlib and QEMU (Debian)
 test-firmware-arm: arm-toolchain test-firmware  ## the golden vectors on Cortex-M4F (float) and M7 (double) under QEMU
 	firmware/arm/run.sh build/firmware-float mps2-an386 -mcpu=cortex-m4 -mfpu=fpv4-sp-d16
 	firmware/arm/run.sh build/firmware-double mps2-an500 -mcpu=cortex-m7 -mfpu=fpv5-d16
+	firmware/arm/run.sh build/firmware-mrclam mps2-an386 -mcpu=cortex-m4 -mfpu=fpv4-sp-d16
 
 size-report: arm-toolchain  ## flash, RAM and QEMU stack high-water on the M4, float, -Os, M = 5, 10, 15
 	$(PY) scripts/size_report.py --json results/size-report.json

@@ -21,7 +21,15 @@ typedef struct {
     int32_t done;
     int32_t n_decisions, decision_start;
     uint64_t mean_hash, cov_hash;  /* FNV-1a 64 of the bytes of state.mean and state.cov */
+    int32_t kind;               /* GOLDEN_STEP, or a replay call: _INIT_AT, _PREDICT, _OBSERVE */
+    golden_bits args[3];        /* init_at (x, y, theta), predict (v, w, dt), observe's goal */
+    int32_t allow;              /* observe: selection allowed */
 } golden_step;
+
+#define GOLDEN_STEP 0
+#define GOLDEN_INIT_AT 1
+#define GOLDEN_PREDICT 2
+#define GOLDEN_OBSERVE 3
 
 extern const uint32_t golden_step_count;
 extern const golden_step golden_steps[];

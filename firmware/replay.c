@@ -85,16 +85,38 @@ int main(void)
         const golden_step *g = &golden_steps[s];
         lmsel_status status;
         int ok = 1;
-        if (g->step == 0) {
-            lmsel_init(&state);
-        }
         for (i = 0; i < g->count && i < LMSEL_N_IDS; ++i) {
             ids[i] = golden_ids[g->obs_start + i];
             ranges[i] = from_bits(golden_range_bits[g->obs_start + i]);
             bearings[i] = from_bits(golden_bearing_bits[g->obs_start + i]);
         }
-        status = lmsel_step(&state, g->count, ids, ranges, bearings, &out);
+        if (g->kind == GOLDEN_INIT_AT) {
+            status = lmsel_init_at(&state, from_bits(g->args[0]), from_bits(g->args[1]),
+                                   from_bits(g->args[2]));
+        } else if (g->kind == GOLDEN_PREDICT) {
+            status = lmsel_predict(&state, from_bits(g->args[0]), from_bits(g->args[1]),
+                                   from_bits(g->args[2]));
+        } else if (g->kind == GOLDEN_OBSERVE) {
+            lmsel_scalar goal[2];
+            goal[0] = from_bits(g->args[0]);
+            goal[1] = from_bits(g->args[1]);
+            status = lmsel_observe(&state, g->count, ids, ranges, bearings, goal, g->allow, NULL,
+                                   NULL, &out);
+        } else {
+            if (g->step == 0) {
+                lmsel_init(&state);
+            }
+            status = lmsel_step(&state, g->count, ids, ranges, bearings, &out);
+        }
         ok = ok && check_int(g, "status", g->status, status);
+        if (g->kind == GOLDEN_INIT_AT || g->kind == GOLDEN_PREDICT) {
+            ok = ok && check_hash(g, "state.mean", g->mean_hash, fnv1a64(state.mean, sizeof state.mean));
+            ok = ok && check_hash(g, "state.cov", g->cov_hash, fnv1a64(state.cov, sizeof state.cov));
+            if (!ok) {
+                return 1;
+            }
+            continue;
+        }
         ok = ok && check_bits(g, "v", g->v, out.v);
         ok = ok && check_bits(g, "w", g->w, out.w);
         ok = ok && check_bits(g, "x", g->x, out.x);

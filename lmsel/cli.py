@@ -278,11 +278,14 @@ def cmd_verify(args) -> int:
             for log in load_run(args.data)
             for s in segments(log, spec.config, args.segment_seconds, 1.0 / 3.0)
         ]
+        recorder = GoldenRecorder(spec.scalar) if args.golden else None
         try:
-            report = verify_replay(spec, cut)
+            report = verify_replay(spec, cut, recorder=recorder)
         except DivergenceError as exc:
             print(f"DIVERGED: {exc}")
             return 1
+        if recorder is not None:
+            recorder.write(args.golden)
         print(
             f"bit-identical on real data: {report.episodes} replayed segments of "
             f"{args.segment_seconds:g} s, {report.steps} firmware calls, {report.gated} "

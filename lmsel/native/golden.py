@@ -18,6 +18,8 @@ from lmsel import __version__
 from lmsel.exact.firmware import StepOutput
 from lmsel.io import write_text
 
+# What a golden record replays (firmware/golden_vectors.h)
+STEP, INIT_AT, PREDICT, OBSERVE = 0, 1, 2, 3
 FNV_OFFSET = 0xCBF29CE484222325
 FNV_PRIME = 0x100000001B3
 
@@ -44,7 +46,19 @@ class GoldenRecorder:
     def _bits(self, value) -> int:
         return int(np.asarray(value, dtype=self.dtype).view(self.bits))
 
-    def record(self, episode: int, step: int, inputs, out: StepOutput, state: dict) -> None:
+    def record(
+        self,
+        episode: int,
+        step: int,
+        inputs,
+        out: StepOutput,
+        state: dict,
+        kind: int = STEP,
+        args=(0, 0, 0),
+        allow: int = 0,
+    ) -> None:
+        """One call: a whole step (kind STEP), or a replay's init_at, predict or observe
+        (their scalar arguments in ``args``; observe's goal in args[0:2])."""
         ids, ranges, bearings = inputs
         obs_start, dec_start = len(self.ids), len(self.decision_ids)
         self.ids += [int(i) for i in ids]
@@ -65,8 +79,17 @@ class GoldenRecorder:
                 dec_start,
                 fnv1a64(state["mean"]),
                 fnv1a64(state["cov"]),
+                kind,
+                *(self._bits(self.dtype.type(a)) for a in args),
+                int(allow),
             )
         )
+
+    def record_status(self, episode: int, step: int, status, state: dict, kind: int, args) -> None:
+        """A call that returns only a status (init_at, predict)."""
+        zero = self.dtype.type(0)
+        out = StepOutput(status, zero, zero, zero, zero, zero, False)
+        self.record(episode, step, ((), (), ()), out, state, kind, args)
 
     def c_source(self) -> str:
         bits_type = "uint32_t" if self.scalar == "float" else "uint64_t"
@@ -92,11 +115,15 @@ class GoldenRecorder:
 
         rows = []
         for row in self.steps:
-            e, s, count, obs, status, v, w, x, y, th, done, n_dec, dec, hm, hc = row
+            e, s, count, obs, status, v, w, x, y, th, done, n_dec, dec, hm, hc = row[:15]
+            kind, a0, a1, a2, allow = row[15:]
             rows.append(
                 f"    {{{e}, {s}, {count}, {obs}, {status}, "
                 + ", ".join(f"0x{b:0{width}x}{suffix}" for b in (v, w, x, y, th))
-                + f", {done}, {n_dec}, {dec}, 0x{hm:016x}ull, 0x{hc:016x}ull}}"
+                + f", {done}, {n_dec}, {dec}, 0x{hm:016x}ull, 0x{hc:016x}ull, {kind}, "
+                + "{"
+                + ", ".join(f"0x{b:0{width}x}{suffix}" for b in (a0, a1, a2))
+                + f"}}, {allow}}}"
             )
         table = ",\n".join(rows)
         return f"""/* Golden vectors for firmware/replay.c, recorded by lmsel {__version__} during a

@@ -25,7 +25,7 @@ from lmsel.exact.firmware import FirmwareModel, StepOutput
 from lmsel.exact.spec import FirmwareSpec
 from lmsel.native.engine import FusedEngine
 from lmsel.native.firmware import CFirmware
-from lmsel.native.golden import fnv1a64
+from lmsel.native.golden import INIT_AT, OBSERVE, PREDICT, fnv1a64
 from lmsel.seeding import Purpose, episode_seed
 
 OUTPUT_FIELDS = ("status", "v", "w", "x", "y", "theta", "done", "decision_ids", "accepted")
@@ -160,13 +160,26 @@ def _compare_fused(episode: int, expected, hashes, got, got_hashes) -> None:
 
 
 class ReplayLockStep(LockStep):
-    """The replay calls (init_at, predict, observe) on both firmwares, compared after each."""
+    """The replay calls (init_at, predict, observe) on both firmwares, compared after each,
+    and recorded as golden vectors when a recorder is given."""
+
+    def __init__(self, model, compiled, episode: int = 0, recorder=None):
+        super().__init__(model, compiled, episode)
+        self.recorder = recorder
+
+    def _record_status(self, kind: int, status, args) -> None:
+        if self.recorder is not None:
+            self.recorder.record_status(
+                self.episode, self.step_index, status, self.model.snapshot(), kind, args
+            )
 
     def init_at(self, x, y, theta):
         a, b = self.model.init_at(x, y, theta), self.compiled.init_at(x, y, theta)
         if a != b:
             raise DivergenceError(f"segment {self.episode}: init_at status {a!r} vs {b!r}")
         self._compare_state("init")
+        self._record_status(INIT_AT, a, (x, y, theta))
+        self.step_index += 1
         return a
 
     def predict(self, v, w, dt):
@@ -176,6 +189,7 @@ class ReplayLockStep(LockStep):
                 f"segment {self.episode} call {self.step_index}: predict {a!r} vs {b!r}"
             )
         self._compare_state(str(self.step_index))
+        self._record_status(PREDICT, a, (v, w, dt))
         self.step_index += 1
         return a
 
@@ -189,6 +203,11 @@ class ReplayLockStep(LockStep):
                     f"segment {self.episode} call {self.step_index}: observe {name} differs"
                 )
         self._compare_state(str(self.step_index))
+        if self.recorder is not None:
+            self.recorder.record(
+                self.episode, self.step_index, (ids, ranges, bearings), expected,
+                self.model.snapshot(), OBSERVE, (goal[0], goal[1], 0.0), int(bool(allow)),
+            )  # fmt: skip
         self.step_index += 1
         return expected
 
@@ -196,14 +215,14 @@ class ReplayLockStep(LockStep):
         return self.model.mean_xy()
 
 
-def verify_replay(spec: FirmwareSpec, cut) -> VerifyReport:
+def verify_replay(spec: FirmwareSpec, cut, recorder=None) -> VerifyReport:
     """The model and the C on replayed real segments, every call compared."""
     from lmsel.exact.replay import run_replay_firmware
 
     model, compiled = FirmwareModel(spec), CFirmware(spec)
     report = VerifyReport()
     for number, segment in enumerate(cut):
-        lock = ReplayLockStep(model, compiled, episode=number)
+        lock = ReplayLockStep(model, compiled, episode=number, recorder=recorder)
         result = run_replay_firmware(segment, lock)
         report.episodes += 1
         report.steps += lock.step_index
