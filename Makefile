@@ -8,7 +8,7 @@ JOBS ?= 2
 .PHONY: install test lint format run baselines claims bench bench-episode bench-update \
 	bench-qfunction bench-training c6 bench-selector clean \
 	reference-policy export test-firmware bench-engines arm-toolchain test-firmware-arm \
-	size-report instruction-counts mrclam-policy
+	size-report instruction-counts mrclam-policy realdata
 
 install:  ## create the virtual environment and install lmsel with its dev tools
 	$(PYTHON) -m venv $(VENV)
@@ -130,3 +130,13 @@ mrclam-policy:  ## the reference policy for the MRCLAM-matched simulation (round
 		--episodes 1000 --runs 1 --seed 0 --out build/mrclam/knn --jobs 1 --quiet
 	$(LMSEL) compress build/mrclam/knn --out build/mrclam/mlp --jobs 1
 	cp build/mrclam/mlp/run-00.json lmsel/data/mrclam_policy.json
+
+MRCLAM ?= ../shared/data/mrclam/Dataset7
+REALDATA_POLICIES := none,all,m-first,equidistant,random,information-gain,build/mrclam/knn,lmsel/data/mrclam_policy.json
+
+realdata:  ## the README's real-data table: every policy on the MRCLAM segments, M = 3, 5, 8 (~6 min; after mrclam-policy)
+	@mkdir -p results/realdata
+	for m in 3 5 8; do \
+		$(LMSEL) realdata --data $(MRCLAM) --capacity $$m --policy $(REALDATA_POLICIES) \
+			--out results/realdata/M$$m.json --plot results/realdata | tee results/realdata/M$$m.txt; \
+	done

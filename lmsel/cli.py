@@ -369,6 +369,12 @@ def cmd_realdata(args) -> int:
             f"{row['policy']:<24}{row['mean']:>15.3f}{ci:>20}{row['mean_integrated']:>12.1f}"
             f"{row['gated']:>8}"
         )
+    print("observations refused by the innovation gate, per robot:")
+    for row in report["results"]:
+        per_robot = ", ".join(
+            f"{robot}: {n}" for robot, n in sorted(row["gated_per_robot"].items())
+        )
+        print(f"  {row['policy']:<22} {per_robot}")
     print("paired t-tests (first - second):")
     for t in report["tests"]:
         print(
