@@ -23,6 +23,7 @@ typedef lmsel_scalar T;
 #define ONE 0x1p+0f
 #define HALF 0x1p-1f
 #define SQRT(x) sqrtf(x)
+#define LANDMARK_PENDING (-3) /* a first sighting within one observe call */
 /* Packed lower-triangle index of P[i][j]. */
 #define PIDX(i, j) ((i) >= (j) ? (i) * ((i) + 1) / 2 + (j) : (j) * ((j) + 1) / 2 + (i))
 /* Finite: x - x is 0 for finite x and NaN for Inf and NaN. */
@@ -957,45 +958,40 @@ static lmsel_status observe(lmsel_state *st, int32_t count, const int32_t *ids, 
             return status;
         }
     }
-    /* first sightings: every one is marked, and offered while a slot is free */
-    {
-        int16_t fresh[LMSEL_N_IDS];
-        int32_t n_fresh = 0;
-        for (i = 0; i < count; ++i) {
-            if (st->status[ids[i]] == LMSEL_LANDMARK_UNSEEN) {
-                fresh[n_fresh++] = (int16_t)i;
-                st->status[ids[i]] = LMSEL_LANDMARK_REJECTED;
-            }
-        }
-        if (allow_selection) {
-            for (k = 0; k < n_fresh; ++k) {
-                int32_t accept = 0;
-                i = fresh[k];
-                if (st->n_landmarks >= LMSEL_CAPACITY) {
-                    break;
-                }
-                status = features_towards(st, goal, ranges[i], bearings[i], u);
-                if (status != LMSEL_OK) {
-                    return status;
-                }
-                if (decide != NULL) {
-                    accept = decide(user, ids[i], u) ? 1 : 0;
-                } else {
-                    (void)lmsel_select(u, &accept);
-                }
-                out->decision_id[out->n_decisions] = (int16_t)ids[i];
-                out->accepted[out->n_decisions] = (uint8_t)accept;
-                out->n_decisions += 1;
-                if (accept) {
-                    status = lmsel_add_landmark(st, ids[i], ranges[i], bearings[i]);
-                    if (status != LMSEL_OK) {
-                        return status;
-                    }
-                }
-            }
+    /* first sightings: every one is marked rejected, and offered in order while a slot is
+     * free. A pending mark, which never outlives this call, stands in for a list of them. */
+    for (i = 0; i < count; ++i) {
+        if (st->status[ids[i]] == LMSEL_LANDMARK_UNSEEN) {
+            st->status[ids[i]] = LANDMARK_PENDING;
         }
     }
-    return LMSEL_OK;
+    status = LMSEL_OK;
+    for (i = 0; i < count; ++i) {
+        int32_t accept = 0;
+        if (st->status[ids[i]] != LANDMARK_PENDING) {
+            continue;
+        }
+        st->status[ids[i]] = LMSEL_LANDMARK_REJECTED;
+        if (status != LMSEL_OK || !allow_selection || st->n_landmarks >= LMSEL_CAPACITY) {
+            continue; /* after an error, or without selection or a free slot: marked only */
+        }
+        status = features_towards(st, goal, ranges[i], bearings[i], u);
+        if (status != LMSEL_OK) {
+            continue;
+        }
+        if (decide != NULL) {
+            accept = decide(user, ids[i], u) ? 1 : 0;
+        } else {
+            (void)lmsel_select(u, &accept);
+        }
+        out->decision_id[out->n_decisions] = (int16_t)ids[i];
+        out->accepted[out->n_decisions] = (uint8_t)accept;
+        out->n_decisions += 1;
+        if (accept) {
+            status = lmsel_add_landmark(st, ids[i], ranges[i], bearings[i]);
+        }
+    }
+    return status;
 }
 
 lmsel_status lmsel_observe(lmsel_state *st, int32_t count, const int32_t *ids, const T *ranges,
