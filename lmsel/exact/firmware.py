@@ -548,7 +548,7 @@ class FirmwareModel:
 
     def step(self, ids, ranges, bearings) -> StepOutput:
         """Fuse, decide, steer and predict; the world then applies (v, w)."""
-        _num, T = self.num, self.T
+        T = self.T
         ids = [int(i) for i in ids]
         ranges = [T(r) for r in ranges]
         bearings = [T(b) for b in bearings]
