@@ -162,8 +162,9 @@ def plot_replay(
     ax.scatter(landmarks[:, 0], landmarks[:, 1], s=30, c="0.6", marker="^", label="landmarks")
     true_xy = np.vstack([segment.initial_pose[:2], segment.true_xy])
     ax.plot(*true_xy.T, color="black", lw=1.8, label="true (Vicon)")
-    styles = ["tab:red", "tab:blue", "tab:green", "tab:orange"]
-    for (label, result), color in zip(runs.items(), styles, strict=False):
+    colours = plt.cm.tab10(np.linspace(0, 1, 10))
+    for index, (label, result) in enumerate(runs.items()):
+        color = colours[index % len(colours)]
         est = np.vstack([segment.initial_pose[:2], result.est_xy])
         ax.plot(*est.T, color=color, lw=1.2, ls="--", label=f"{label}: {result.error:.3f} m")
     start = segment.selection_periods
