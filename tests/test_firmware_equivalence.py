@@ -239,3 +239,42 @@ def test_the_numpy_engine_gates_the_same_way():
     landmark = slam3.mean[3:5].copy()
     slam3.update([0], [9.0], [0.3])
     assert slam3.n_gated == 0 and np.linalg.norm(slam3.mean[3:5] - landmark) > 1.0
+
+
+def test_every_documented_failure_of_the_c_api_leaves_the_state_as_it_was():
+    """dt <= 0, non-finite controls, a full filter, unknown and repeated identities, and a
+    covariance that is no longer positive definite: each returns its status and writes
+    nothing (checked byte for byte on the whole state)."""
+    spec = spec_from_request(Config().with_overrides(**{"filter.capacity": 2}), None, "float")
+    c = CFirmware(spec)
+    lib, state = c.lib, c.state
+    assert lib.lmsel_add_landmark(state, 0, 3.0, 0.2) == Status.OK
+    assert lib.lmsel_add_landmark(state, 1, 4.0, -0.2) == Status.OK
+
+    def unchanged(call, status):
+        before = c.snapshot()
+        assert call() == status
+        assert c.snapshot() == before
+
+    unchanged(lambda: lib.lmsel_predict(state, 1.0, 0.0, 0.0), Status.ERR_DT)
+    unchanged(lambda: lib.lmsel_predict(state, 1.0, 0.0, -0.5), Status.ERR_DT)
+    unchanged(lambda: lib.lmsel_predict(state, float("nan"), 0.0, 0.5), Status.ERR_CONTROL)
+    unchanged(lambda: lib.lmsel_predict(state, 0.0, float("inf"), 0.5), Status.ERR_CONTROL)
+    unchanged(lambda: lib.lmsel_add_landmark(state, 2, 3.0, 0.0), Status.ERR_FULL)
+    unchanged(lambda: lib.lmsel_add_landmark(state, spec.n_ids, 3.0, 0.0), Status.ERR_ID)
+    ids = c.ffi.new("int32_t[1]", [5])
+    ranges = c.ffi.new("lmsel_scalar[1]", [3.0])
+    bearings = c.ffi.new("lmsel_scalar[1]", [0.0])
+    unchanged(lambda: lib.lmsel_update(state, 1, ids, ranges, bearings), Status.ERR_NOT_INTEGRATED)
+    unchanged(lambda: lib.lmsel_update(state, -1, ids, ranges, bearings), Status.ERR_COUNT)
+    # a covariance that lost positive definiteness: every call that factorises it refuses
+    state.cov[0] = -1.0
+    unchanged(lambda: lib.lmsel_predict(state, 1.0, 0.0, 0.5), Status.ERR_DIVERGED)
+    unchanged(lambda: lib.lmsel_add_landmark(state, 3, 3.0, 0.0), Status.ERR_FULL)
+    ids[0] = 0
+    unchanged(lambda: lib.lmsel_update(state, 1, ids, ranges, bearings), Status.ERR_DIVERGED)
+    c.init()
+    assert lib.lmsel_add_landmark(state, 0, 3.0, 0.2) == Status.OK
+    state.cov[0] = -1.0
+    unchanged(lambda: lib.lmsel_add_landmark(state, 1, 3.0, 0.0), Status.ERR_DIVERGED)
+    assert lib.lmsel_add_landmark(state, 0, 3.0, 0.0) == Status.ERR_ALREADY_INTEGRATED
