@@ -265,11 +265,11 @@ def cmd_export(args) -> int:
 
 def cmd_verify(args) -> int:
     from lmsel.native.golden import GoldenRecorder
-    from lmsel.native.verify import DivergenceError, verify
+    from lmsel.native.verify import DivergenceError, verify, verify_replay
 
     spec = _firmware_spec(args)
+    recorder = GoldenRecorder(spec.scalar) if args.golden else None
     if args.data:
-        from lmsel.native.verify import verify_replay
         from lmsel.tasks.replay import segments
         from lmsel.world.mrclam import load_run
 
@@ -278,36 +278,36 @@ def cmd_verify(args) -> int:
             for log in load_run(args.data)
             for s in segments(log, spec.config, args.segment_seconds, 1.0 / 3.0)
         ]
-        recorder = GoldenRecorder(spec.scalar) if args.golden else None
-        try:
-            report = verify_replay(spec, cut, recorder=recorder)
-        except DivergenceError as exc:
-            print(f"DIVERGED: {exc}")
-            return 1
-        if recorder is not None:
-            recorder.write(args.golden)
+
+        def run():
+            return verify_replay(spec, cut, recorder=recorder)
+    else:
+
+        def run():
+            return verify(spec, args.episodes, args.seed, recorder=recorder)
+
+    try:
+        report = run()
+    except DivergenceError as exc:
+        print(f"DIVERGED: {exc}")
+        return 1
+    if recorder is not None:
+        recorder.write(args.golden)
+    if args.data:
         print(
             f"bit-identical on real data: {report.episodes} replayed segments of "
             f"{args.segment_seconds:g} s, {report.steps} firmware calls, {report.gated} "
             f"observations gated, no fault; {spec.scalar}, M={spec.capacity}, the C (cffi) vs "
             "the exact engine"
         )
-        return 0
-    recorder = GoldenRecorder(spec.scalar) if args.golden else None
-    try:
-        report = verify(spec, args.episodes, args.seed, recorder=recorder)
-    except DivergenceError as exc:
-        print(f"DIVERGED: {exc}")
-        return 1
-    if recorder is not None:
-        recorder.write(args.golden)
-    print(
-        f"bit-identical: {report.episodes} episodes, {report.steps} steps, "
-        f"{report.decisions} decisions ({report.accepted} accepted, {report.full_episodes} "
-        f"episodes filled all {spec.capacity} slots; {report.gated} observations gated); "
-        f"{spec.scalar}, task {spec.task.name}, "
-        f"the C stepped through cffi and its compiled episode loop vs the exact engine"
-    )
+    else:
+        print(
+            f"bit-identical: {report.episodes} episodes, {report.steps} steps, "
+            f"{report.decisions} decisions ({report.accepted} accepted, {report.full_episodes} "
+            f"episodes filled all {spec.capacity} slots; {report.gated} observations gated); "
+            f"{spec.scalar}, task {spec.task.name}, "
+            f"the C stepped through cffi and its compiled episode loop vs the exact engine"
+        )
     if recorder is not None:
         print(f"wrote golden vectors to {args.golden}")
     return 0

@@ -22,7 +22,7 @@ import numpy as np
 
 from lmsel.config import Config, to_toml
 from lmsel.io import write_text
-from lmsel.tasks.replay import _mean_controls
+from lmsel.tasks.replay import mean_controls
 from lmsel.world.mrclam import load_run
 
 
@@ -44,7 +44,7 @@ def observation_errors(log):
 def odometry_errors(log, dt: float):
     start, stop = max(log.odometry[0, 0], log.groundtruth[0, 0]), log.odometry[-1, 0]
     edges = np.arange(start, stop, dt)
-    controls = _mean_controls(log.odometry, edges)
+    controls = mean_controls(log.odometry, edges)
     truth = log.pose_at(edges)
     step = truth[1:, :2] - truth[:-1, :2]
     heading = truth[:-1, 2] + 0.5 * wrap(truth[1:, 2] - truth[:-1, 2])

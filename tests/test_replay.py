@@ -7,7 +7,7 @@ import pytest
 
 from lmsel.config import load
 from lmsel.selectors.registry import build_selector
-from lmsel.tasks.replay import _mean_controls, run_replay, segments
+from lmsel.tasks.replay import mean_controls, run_replay, segments
 from lmsel.world.mrclam import load_robot
 
 ROOT = Path(__file__).parent.parent
@@ -26,7 +26,7 @@ def log():
 
 def test_period_controls_are_time_averages_of_the_held_odometry(log):
     edges = log.odometry[0, 0] + 0.5 * np.arange(20)
-    means = _mean_controls(log.odometry, edges)
+    means = mean_controls(log.odometry, edges)
     fine = edges[:-1, None] + 0.5 * (np.arange(10_000) + 0.5) / 10_000  # midpoints, 0.05 ms
     held = np.searchsorted(log.odometry[:, 0], fine, side="right") - 1
     brute = log.odometry[held, 1:3].mean(axis=1)

@@ -30,6 +30,40 @@ from lmsel.world import EpisodeWorld
 UNSEEN, REJECTED = -2, -1
 
 
+def fuse_and_select(estimator: UkfSlam, status: np.ndarray, ids, ranges, bearings, selector,
+                    allow_selection: bool, context_of) -> list[tuple[int, bool]]:  # fmt: skip
+    """What the robot does with one set of observations (a step, or a camera frame):
+
+    fuse those of integrated landmarks (in the order given: ascending identity), mark every
+    first sighting rejected, then offer the first sightings in order to ``selector`` while
+    selection is allowed and a slot is free, integrating the accepted ones. ``status`` holds
+    UNSEEN, REJECTED or the slot per identity; ``context_of(landmark, range, bearing)`` makes
+    the DecisionContext. Returns the (landmark, accepted) decisions.
+    """
+    decisions: list[tuple[int, bool]] = []
+    if not ids.size:
+        return decisions
+    state = status[ids]
+    integrated = (state >= 0).nonzero()[0]
+    if integrated.size:
+        estimator.update(ids[integrated], ranges[integrated], bearings[integrated])
+    fresh = (state == UNSEEN).nonzero()[0]
+    if not fresh.size:
+        return decisions
+    status[ids[fresh]] = REJECTED
+    if allow_selection:
+        for index in fresh:
+            if estimator.is_full:
+                break
+            landmark = int(ids[index])
+            context = context_of(landmark, float(ranges[index]), float(bearings[index]))
+            accept = bool(selector.decide(context))
+            decisions.append((landmark, accept))
+            if accept:
+                status[landmark] = estimator.add_landmark(landmark, context.range, context.bearing)
+    return decisions
+
+
 @dataclass
 class Trace:
     """Per-step record of an episode, for plots and tests."""
@@ -95,39 +129,27 @@ def run_episode(
     step = 0
     for step in range(cap):
         obs = world.sense(step)
-        ids = obs.ids
-        if ids.size:
-            state = status[ids]
-            integrated = (state >= 0).nonzero()[0]
-            if integrated.size:
-                estimator.update(ids[integrated], obs.ranges[integrated], obs.bearings[integrated])
-            fresh = (state == UNSEEN).nonzero()[0]
-            if fresh.size:
-                status[ids[fresh]] = REJECTED
-                if leg < task.selection_legs:
-                    for index in fresh:
-                        if estimator.is_full:
-                            break
-                        landmark = int(ids[index])
-                        context = DecisionContext(
-                            step=step,
-                            landmark_id=landmark,
-                            range=float(obs.ranges[index]),
-                            bearing=float(obs.bearings[index]),
-                            estimator=estimator,
-                            subgoal=subgoals[leg],
-                            leg=leg,
-                            travelled=travelled,
-                            uniforms=world.decision_uniforms[landmark],
-                        )
-                        accept = bool(selector.decide(context))
-                        decision_steps.append(step)
-                        decision_ids.append(landmark)
-                        accepted.append(accept)
-                        if accept:
-                            status[landmark] = estimator.add_landmark(
-                                landmark, context.range, context.bearing
-                            )
+
+        def context_of(landmark, rng, bearing, step=step, leg=leg, travelled=travelled):
+            return DecisionContext(
+                step=step,
+                landmark_id=landmark,
+                range=rng,
+                bearing=bearing,
+                estimator=estimator,
+                subgoal=subgoals[leg],
+                leg=leg,
+                travelled=travelled,
+                uniforms=world.decision_uniforms[landmark],
+            )
+
+        for landmark, accept in fuse_and_select(
+            estimator, status, obs.ids, obs.ranges, obs.bearings, selector,
+            leg < task.selection_legs, context_of,
+        ):  # fmt: skip
+            decision_steps.append(step)
+            decision_ids.append(landmark)
+            accepted.append(accept)
         mean = estimator.mean
         x, y, theta = float(mean[0]), float(mean[1]), float(mean[2])
         true_xy[step] = world.x, world.y

@@ -28,10 +28,9 @@ import numpy as np
 
 from lmsel.config import Config
 from lmsel.slam import UkfSlam
+from lmsel.tasks.episode import UNSEEN, fuse_and_select
 from lmsel.tasks.selection import DecisionContext, EpisodeInfo, Selector
 from lmsel.world.mrclam import RobotLog
-
-UNSEEN, REJECTED = -2, -1
 
 
 @dataclass(frozen=True)
@@ -71,7 +70,7 @@ class Segment:
         return len(self.controls)
 
 
-def _mean_controls(odometry: np.ndarray, edges: np.ndarray) -> np.ndarray:
+def mean_controls(odometry: np.ndarray, edges: np.ndarray) -> np.ndarray:
     """Time-averaged (v, w) of piecewise-constant odometry over each [edges[k], edges[k+1])."""
     t = odometry[:, 0]
     # integral of each signal from t[0]: exact for a step function held until the next sample
@@ -100,7 +99,7 @@ def segments(log: RobotLog, config: Config, length: float, selection_fraction: f
     index = 0
     while start + periods * dt <= stop:
         edges = start + dt * np.arange(periods + 1)
-        controls = _mean_controls(log.odometry, edges)
+        controls = mean_controls(log.odometry, edges)
         period_of = np.searchsorted(edges, log.times, side="right") - 1
         frames: list[list[Frame]] = [[] for _ in range(periods)]
         stamps: list[list[float]] = [[] for _ in range(periods)]
@@ -119,14 +118,14 @@ def segments(log: RobotLog, config: Config, length: float, selection_fraction: f
         for k in range(periods):
             times = np.array([edges[k], *stamps[k], edges[k + 1]])
             sub = np.diff(times)
-            means = _mean_controls(log.odometry, times) if (sub > 0).all() else None
+            means = mean_controls(log.odometry, times) if (sub > 0).all() else None
             steps = []
             for i, frame in enumerate([*frames[k], None]):
                 if sub[i] > 0:
                     v, w = (
                         means[i]
                         if means is not None
-                        else _mean_controls(log.odometry, times[i : i + 2])[0]
+                        else mean_controls(log.odometry, times[i : i + 2])[0]
                     )
                     steps.append(Motion(float(v), float(w), float(sub[i]), frame))
                 else:
@@ -195,36 +194,26 @@ def run_replay(
             frame = motion.frame
             if frame is None:
                 continue
-            state = status[frame.ids]
-            integrated = (state >= 0).nonzero()[0]
-            if integrated.size:
-                estimator.update(
-                    frame.ids[integrated], frame.ranges[integrated], frame.bearings[integrated]
+
+            def context_of(landmark, rng, bearing, k=k, travelled=travelled):
+                return DecisionContext(
+                    step=k,
+                    landmark_id=landmark,
+                    range=rng,
+                    bearing=bearing,
+                    estimator=estimator,
+                    subgoal=segment.subgoal,
+                    leg=0,
+                    travelled=travelled,
+                    uniforms=uniforms[landmark],
                 )
-            fresh = (state == UNSEEN).nonzero()[0]
-            if fresh.size:
-                status[frame.ids[fresh]] = REJECTED
-            if k < segment.selection_periods:
-                for index in fresh:
-                    if estimator.is_full:
-                        break
-                    landmark = int(frame.ids[index])
-                    context = DecisionContext(
-                        step=k,
-                        landmark_id=landmark,
-                        range=float(frame.ranges[index]),
-                        bearing=float(frame.bearings[index]),
-                        estimator=estimator,
-                        subgoal=segment.subgoal,
-                        leg=0,
-                        travelled=travelled,
-                        uniforms=uniforms[landmark],
-                    )
-                    decisions += 1
-                    if selector.decide(context):
-                        status[landmark] = estimator.add_landmark(
-                            landmark, context.range, context.bearing
-                        )
+
+            allow = k < segment.selection_periods
+            made = fuse_and_select(
+                estimator, status, frame.ids, frame.ranges, frame.bearings, selector, allow,
+                context_of,
+            )  # fmt: skip
+            decisions += len(made)
         est_xy[k] = estimator.mean[:2]
     after = slice(segment.selection_periods, None)
     error = float(np.mean(np.hypot(*(segment.true_xy[after] - est_xy[after]).T)))
