@@ -24,6 +24,18 @@ def _ellipse(mean_xy, cov_xy, sigmas: float = 2.0, **style) -> Ellipse:
     return Ellipse(mean_xy, width, height, angle=angle, **style)
 
 
+def _save_png(fig, path: str | Path, dpi: int, metadata: dict | None = None) -> Path:
+    """Write the figure atomically, ``metadata`` in the PNG's text chunks, and close it."""
+    text = {
+        key: value if isinstance(value, str) else json.dumps(value, default=str)
+        for key, value in (metadata or {}).items()
+    }
+    path = Path(path)
+    atomic_write(path, lambda tmp: fig.savefig(tmp, format="png", dpi=dpi, metadata=text))
+    plt.close(fig)
+    return path
+
+
 def plot_episode(
     result: EpisodeResult, config, path: str | Path, title: str, metadata: dict
 ) -> Path:
@@ -74,14 +86,7 @@ def plot_episode(
     outcome = "reached" if result.success else "FAILED (step cap)"
     ax.set_title(f"{title}: error {result.error:.2f} m, {result.steps} steps, {outcome}")
     ax.legend(loc="upper left", fontsize=8, framealpha=0.9)
-    text = {
-        key: value if isinstance(value, str) else json.dumps(value)
-        for key, value in metadata.items()
-    }
-    path = Path(path)
-    atomic_write(path, lambda tmp: fig.savefig(tmp, format="png", dpi=110, metadata=text))
-    plt.close(fig)
-    return path
+    return _save_png(fig, path, 110, metadata)
 
 
 def plot_projections(panels: list[tuple[str, np.ndarray, np.ndarray]], names, path, title: str):
@@ -119,10 +124,7 @@ def plot_projections(panels: list[tuple[str, np.ndarray, np.ndarray]], names, pa
             ax.set_title(f"{label}: dimensions {i + 1}-{j + 1}")
             ax.legend(loc="upper right", markerscale=4, fontsize=8)
     fig.suptitle(title)
-    path = Path(path)
-    atomic_write(path, lambda tmp: fig.savefig(tmp, format="png", dpi=100))
-    plt.close(fig)
-    return path
+    return _save_png(fig, path, 100)
 
 
 def plot_comparison(
@@ -146,10 +148,7 @@ def plot_comparison(
         ax.set_title(panel)
         ax.set_xlim(0, max(means + high) * 1.15)
     fig.suptitle(title)
-    path = Path(path)
-    atomic_write(path, lambda tmp: fig.savefig(tmp, format="png", dpi=110))
-    plt.close(fig)
-    return path
+    return _save_png(fig, path, 110)
 
 
 def plot_replay(
@@ -174,7 +173,4 @@ def plot_replay(
     ax.set_ylabel("y [m]")
     ax.set_title(title)
     ax.legend(loc="best", fontsize=8)
-    text = {"lmsel": json.dumps(metadata, default=str)}
-    atomic_write(path, lambda tmp: fig.savefig(tmp, format="png", dpi=110, metadata=text))
-    plt.close(fig)
-    return path
+    return _save_png(fig, path, 110, metadata)
