@@ -19,53 +19,13 @@ import subprocess
 import sys
 from pathlib import Path
 
+from lmsel.config import Config
+from lmsel.native import resources
+from lmsel.native.request import spec_from_request
+
 ROOT = Path(__file__).resolve().parent.parent
 M4 = ["-mcpu=cortex-m4", "-mthumb", "-mfloat-abi=hard", "-mfpu=fpv4-sp-d16"]
-FLAGS = ["-std=c99", "-ffp-contract=off", "-fno-fast-math", "-Os"]
 BUDGET_FLASH, BUDGET_RAM = 16 * 1024, 4 * 1024
-
-
-def sizes(obj: Path) -> dict[str, int]:
-    out = subprocess.run(
-        ["arm-none-eabi-size", "-A", str(obj)], check=True, capture_output=True, text=True
-    ).stdout
-    found = {"text": 0, "rodata": 0, "data": 0, "bss": 0}
-    for line in out.splitlines():
-        parts = line.split()
-        if len(parts) >= 2 and parts[1].isdigit():
-            for key in found:
-                if parts[0].startswith("." + key):
-                    found[key] += int(parts[1])
-    return found
-
-
-def state_bytes(directory: Path) -> int:
-    """sizeof(lmsel_state) for the target, by compiling negative-size-array probes."""
-    low, high = 0, 1 << 16
-    probe = directory / "probe.c"
-    while low < high:
-        mid = (low + high) // 2
-        probe.write_text(
-            f'#include "lmsel.h"\ntypedef char bound[(sizeof(lmsel_state) <= {mid}) ? 1 : -1];\n'
-        )
-        ok = (
-            subprocess.run(
-                [
-                    "arm-none-eabi-gcc",
-                    *M4,
-                    *FLAGS,
-                    f"-I{directory}",
-                    "-c",
-                    str(probe),
-                    "-o",
-                    str(directory / "probe.o"),
-                ],
-                capture_output=True,
-            ).returncode
-            == 0
-        )
-        low, high = (low, mid) if ok else (mid + 1, high)
-    return low
 
 
 def measure(capacity: int, work: Path) -> dict:
@@ -88,11 +48,6 @@ def measure(capacity: int, work: Path) -> dict:
         check=True,
         capture_output=True,
     )
-    obj = directory / "lmsel-m4.o"
-    subprocess.run(
-        ["arm-none-eabi-gcc", *M4, *FLAGS, "-c", str(directory / "lmsel.c"), "-o", str(obj)],
-        check=True,
-    )
     run = subprocess.run(
         [
             str(ROOT / "firmware/arm/run.sh"),
@@ -107,17 +62,21 @@ def measure(capacity: int, work: Path) -> dict:
     if run.returncode != 0:
         raise SystemExit(f"M={capacity}: the replay failed under QEMU:\n{run.stdout}{run.stderr}")
     stack = int(re.search(r"stack high-water: (\d+) bytes", run.stdout + run.stderr).group(1))
-    s = sizes(obj)
-    state = state_bytes(directory)
+    spec = spec_from_request(
+        Config().with_overrides(**{"filter.capacity": capacity}), None, "float"
+    )
+    r = resources.measure(
+        spec, cc="arm-none-eabi-gcc", opt="-Os", extra=M4, size_tool="arm-none-eabi-size"
+    )
     return {
         "capacity": capacity,
-        "flash": s["text"] + s["rodata"] + s["data"],
-        "text": s["text"],
-        "rodata": s["rodata"],
-        "library_ram": s["data"] + s["bss"],
-        "state": state,
+        "flash": r.flash,
+        "text": r.text,
+        "rodata": r.rodata,
+        "library_ram": r.data + r.bss,
+        "state": r.state_bytes,
         "stack_high_water": stack,
-        "ram_plus_stack": s["data"] + s["bss"] + state + stack,
+        "ram_plus_stack": r.data + r.bss + r.state_bytes + stack,
     }
 
 
