@@ -10,6 +10,7 @@ configuration's fingerprint, and carry no timestamp: generating twice gives iden
 from __future__ import annotations
 
 import math
+from functools import lru_cache
 from importlib import resources
 from pathlib import Path
 
@@ -52,7 +53,10 @@ def horner(coeffs: list[str], z: str) -> str:
     return text
 
 
+@lru_cache(maxsize=1)
 def environment() -> jinja2.Environment:
+    """One Environment per process: it caches compiled templates, and compiling them is most
+    of the cost of rendering (an evaluation piece renders its firmware to find its build)."""
     templates = resources.files("lmsel.codegen") / "templates" / "c"
     env = jinja2.Environment(
         loader=jinja2.FileSystemLoader(str(templates)),

@@ -24,6 +24,7 @@ from lmsel.compression.network import forward, loss_and_gradient, parameter_coun
 from lmsel.compression.rprop import RpropSettings, irprop_plus
 from lmsel.config import from_mapping
 from lmsel.errors import UserError
+from lmsel.io import atomic_write
 from lmsel.learning.knn_policy import KnnPolicy
 from lmsel.learning.policy_file import load_policy, run_dirs, sha256_of
 from lmsel.seeding import Purpose, episode_seed
@@ -32,15 +33,43 @@ from lmsel.tasks import make_task, run_episode
 RESTARTS = 5
 
 
-def log_decisions(config, task_name: str, selector, seed: int, run: int, rollouts: int):
-    """(states (n, d), actions (n,) bool) of ``rollouts`` episodes of a recording selector."""
+def log_decisions(
+    config, task_name: str, selector, seed: int, run: int, rollouts: int, runner=None
+):
+    """(states (n, d), actions (n,) bool) of ``rollouts`` episodes of a recording selector.
+
+    ``runner`` is None for the numpy engine, else a factory ``runner(config, task, selector)
+    -> (seed -> EpisodeResult)`` (lmsel.native.engine.FirmwareRunner, injected from above);
+    the firmware calls a k-NN selector back at every decision, so it records as it would."""
     task = make_task(config, task_name)
+    if runner is None:
+
+        def episode(seed_i):
+            return run_episode(config, task, selector, seed_i)
+    else:
+        episode = runner(config, task, selector)
     states, actions = [], []
     for i in range(rollouts):
-        run_episode(config, task, selector, episode_seed(seed, Purpose.DECISION_LOG, i, run=run))
+        episode(episode_seed(seed, Purpose.DECISION_LOG, i, run=run))
         states += selector.states
         actions += selector.actions
     return np.array(states).reshape(-1, selector.features.count), np.array(actions, dtype=bool)
+
+
+def save_decisions(path: Path, states: np.ndarray, actions: np.ndarray) -> Path:
+    """Logged decisions as an .npz (never pickle): states (n, d) and actions (n,) bool."""
+
+    def write(tmp: Path) -> None:
+        with open(tmp, "wb") as handle:
+            np.savez(handle, states=states, actions=actions)
+
+    return atomic_write(path, write)
+
+
+def load_decisions(path) -> tuple[np.ndarray, np.ndarray]:
+    """(states, actions) from a path or an open binary file."""
+    with np.load(path, allow_pickle=False) as data:
+        return np.array(data["states"]), np.array(data["actions"], dtype=bool)
 
 
 def fit_network(
@@ -108,7 +137,17 @@ def sklearn_cross_check(states: np.ndarray, actions: np.ndarray, theta: np.ndarr
     }
 
 
-def compress_run(run_dir: Path, out_path: Path, rollouts: int) -> Path:
+def compress_run(
+    run_dir: Path,
+    out_path: Path,
+    rollouts: int,
+    runner=None,
+    decisions_path: Path | None = None,
+    source_name: str | None = None,
+) -> Path:
+    """Compress one run into ``out_path``; the logged decisions (the network's training data,
+    Fig. 6) also go to ``decisions_path`` as an .npz of states and actions when given.
+    ``source_name`` is what the file records as its source run (default: the path)."""
     loaded = load_policy(run_dir)
     manifest = loaded.manifest
     try:
@@ -120,7 +159,9 @@ def compress_run(run_dir: Path, out_path: Path, rollouts: int) -> Path:
     greedy = KnnPolicy(
         Path(loaded.name).name, loaded.q, loaded.features, n_visible, epsilon=0.0, record=True
     )
-    states, actions = log_decisions(config, task_name, greedy, seed, run, rollouts)
+    states, actions = log_decisions(config, task_name, greedy, seed, run, rollouts, runner)
+    if decisions_path is not None:
+        save_decisions(decisions_path, states, actions)
     if not len(states):
         raise UserError(f"{run_dir}: the policy made no decision in {rollouts} rollouts")
     theta, training = fit_network(states, actions, seed, run)
@@ -133,7 +174,7 @@ def compress_run(run_dir: Path, out_path: Path, rollouts: int) -> Path:
         }
     )
     source = {
-        "run": str(run_dir),
+        "run": source_name or str(run_dir),
         "manifest_sha256": sha256_of(Path(run_dir) / "policy.json"),
         "manifest": manifest,
     }

@@ -132,7 +132,7 @@ class GroupEvaluation:
 ENGINES = ("numpy", "exact", "c")
 
 
-def _run_chunk(
+def run_episodes(
     config: Config,
     task_name: str,
     selector,
@@ -177,10 +177,10 @@ def evaluate_selector(
     if engine != "numpy":  # fail here, once, on a selector the firmware cannot run
         FirmwareRunner(engine, scalar)(config, make_task(config, task_name), selector)
     if jobs == 1:
-        rows = _run_chunk(config, task_name, selector, seed, range(episodes), engine, scalar)
+        rows = run_episodes(config, task_name, selector, seed, range(episodes), engine, scalar)
     else:
         parts = Parallel(n_jobs=jobs, backend="loky")(
-            delayed(_run_chunk)(config, task_name, selector, seed, chunk, engine, scalar)
+            delayed(run_episodes)(config, task_name, selector, seed, chunk, engine, scalar)
             for chunk in _chunks(episodes, jobs * 4)
         )
         rows = [row for part in parts for row in part]
