@@ -16,7 +16,7 @@ install:  ## create the virtual environment and install lmsel with its dev tools
 	$(PY) -m pip install --quiet -e ".[dev]"
 
 test:  ## the default test run (CI runs exactly this)
-	$(PY) -m pytest -n $(JOBS) -q
+	$(PY) -m pytest -n $(JOBS) --dist loadgroup -q
 
 lint:  ## ruff lint and format check
 	$(VENV)/bin/ruff check lmsel codegen tests benchmarks scripts

@@ -396,6 +396,37 @@ def cmd_config(args) -> int:
     return 0
 
 
+def cmd_reproduce(args) -> int:
+    from pathlib import Path
+
+    from lmsel.reproduce.plan import FULL, QUICK, load_base
+    from lmsel.reproduce.run import command_line, reproduce
+
+    record = reproduce(
+        Path(args.out),
+        QUICK if args.quick else FULL,
+        jobs=args.jobs,
+        engine=args.engine,
+        scalar=args.scalar,
+        backend=args.backend,
+        scheduler=args.scheduler,
+        seed=args.seed,
+        base=load_base(args.config),
+        quiet=args.quiet,
+        command=command_line(args.argv),
+    )
+    claims = record["results"]["claims"]
+    for claim in claims:
+        print(f"  {claim['verdict']:>15}  {claim['figure']}: {claim['claim']}")
+    reproduced = sum(c["verdict"] == "reproduced" for c in claims)
+    timing = record["timing"]
+    print(
+        f"{reproduced}/{len(claims)} claims reproduced; {timing['wall_seconds']:.0f} s; "
+        f"report: {Path(args.out) / 'report.md'}"
+    )
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(
         prog="lmsel", description="Learned landmark selection for fixed-capacity UKF-SLAM."
@@ -491,6 +522,43 @@ def build_parser() -> argparse.ArgumentParser:
     rd.add_argument("--plot", metavar="DIR", help="plot a segment's trajectories into DIR")
     rd.set_defaults(func=cmd_realdata)
 
+    rp = sub.add_parser(
+        "reproduce", help="every simulated experiment of the paper: figures, report, claims"
+    )
+    rp.add_argument("--out", required=True, metavar="DIR", help="results, figures and cache")
+    rp.add_argument(
+        "--quick", action="store_true", help="every figure and claim, fewer runs and episodes"
+    )
+    rp.add_argument(
+        "--jobs",
+        type=_positive_int,
+        default=2,
+        metavar="J",
+        help="local workers (loky, or the LocalCluster's); results do not depend on it",
+    )
+    rp.add_argument(
+        "--engine",
+        choices=("numpy", "exact", "c"),
+        default="c",
+        help="engine for training and learned policies (default c: the generated C)",
+    )
+    rp.add_argument(
+        "--scalar",
+        choices=("float", "double"),
+        default="double",
+        help="firmware scalar for --engine exact|c (default double)",
+    )
+    rp.add_argument("--backend", choices=("loky", "dask"), default="loky")
+    rp.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        help="a Dask scheduler (tcp://host:8786); default: a LocalCluster of --jobs workers",
+    )
+    rp.add_argument("--seed", type=_seed, default=0)
+    rp.add_argument("--config", metavar="FILE", help="TOML base config for every scenario")
+    rp.add_argument("--quiet", action="store_true")
+    rp.set_defaults(func=cmd_reproduce)
+
     cfg = sub.add_parser("config", help="print the resolved configuration as TOML")
     cfg.add_argument("--config", metavar="FILE", help="TOML file overriding the defaults")
     cfg.add_argument("--out", metavar="FILE.toml", help="write to a file instead of stdout")
@@ -501,6 +569,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    args.argv = list(sys.argv[1:] if argv is None else argv)
     try:
         return args.func(args)
     except UserError as exc:

@@ -128,9 +128,13 @@ def plot_projections(panels: list[tuple[str, np.ndarray, np.ndarray]], names, pa
 
 
 def plot_comparison(
-    groups: dict[str, list[tuple[str, float, tuple[float, float]]]], path, title: str
+    groups: dict[str, list[tuple[str, float, tuple[float, float]]]],
+    path,
+    title: str,
+    xlabel: str = "mean error [m] (mean over runs, 95% CI)",
+    metadata: dict | None = None,
 ):
-    """Fig. 7 style: per panel (task), policies as the mean error over runs with 95% CIs.
+    """Fig. 3/7 style: per panel (task), policies as the mean error with 95% CIs.
     ``groups`` maps a panel title to [(policy label, mean, (low, high)), ...]."""
     fig, axes = plt.subplots(
         len(groups), 1, figsize=(6.5, 2.6 * len(groups)), squeeze=False, constrained_layout=True
@@ -144,11 +148,13 @@ def plot_comparison(
         ax.barh(y, means, xerr=[low, high], color="0.75", edgecolor="black", capsize=5)
         ax.set_yticks(y, labels)
         ax.invert_yaxis()
-        ax.set_xlabel("mean error [m] (mean over runs, 95% CI)")
+        ax.set_xlabel(xlabel)
         ax.set_title(panel)
         ax.set_xlim(0, max(means + high) * 1.15)
+        for yi, (mean, top) in enumerate(zip(means, means + high, strict=True)):
+            ax.text(top, yi, f"  {mean:.3f}", va="center", fontsize=8)
     fig.suptitle(title)
-    return _save_png(fig, path, 110)
+    return _save_png(fig, path, 110, metadata)
 
 
 def plot_replay(
@@ -173,4 +179,67 @@ def plot_replay(
     ax.set_ylabel("y [m]")
     ax.set_title(title)
     ax.legend(loc="best", fontsize=8)
+    return _save_png(fig, path, 110, metadata)
+
+
+def plot_grid(
+    cells: dict,
+    trained: list,
+    tested: list,
+    equidistant: dict,
+    path,
+    title: str,
+    metadata: dict | None = None,
+):
+    """Fig. 4 style: the mean error over runs of every (trained on, tested in) pair as a
+    table of colours, with the std over runs, equidistant's error per test scenario below,
+    and the cells significantly better than equidistant outlined (the paper's dashed line).
+
+    ``cells[(train, test)]`` = (mean, std, significant); ``equidistant[test]`` = mean."""
+    from matplotlib.patches import Rectangle
+
+    means = np.array([[cells[(r, c)][0] for c in tested] for r in trained])
+    fig, ax = plt.subplots(
+        figsize=(1.45 * len(tested) + 3.2, 0.75 * len(trained) + 2.4), constrained_layout=True
+    )
+    image = ax.imshow(means, cmap="viridis_r", aspect="auto")
+    for i, row in enumerate(trained):
+        for j, col in enumerate(tested):
+            mean, std, significant = cells[(row, col)]
+            shade = image.norm(mean)
+            ax.text(
+                j,
+                i,
+                f"{mean:.2f}\n\u00b1{std:.2f}",
+                ha="center",
+                va="center",
+                fontsize=8,
+                color="white" if shade > 0.55 else "black",
+            )
+            if significant:
+                ax.add_patch(
+                    Rectangle(
+                        (j - 0.47, i - 0.47),
+                        0.94,
+                        0.94,
+                        fill=False,
+                        edgecolor="red",
+                        linewidth=2.0,
+                        linestyle="--",
+                    )
+                )
+    ax.set_xticks(
+        range(len(tested)),
+        [f"N={n}, M={m}\nequidistant {equidistant[(n, m)]:.2f}" for n, m in tested],
+        fontsize=8,
+    )
+    ax.set_yticks(range(len(trained)), [f"N={n}, M={m}" for n, m in trained], fontsize=8)
+    ax.set_xlabel("tested in (equidistant's mean error [m] below)")
+    ax.set_ylabel("trained in")
+    fig.colorbar(image, ax=ax, label="mean error over runs [m]")
+    ax.set_title(
+        f"{title}\nmean \u00b1 std over runs; red dashed: significantly better "
+        "than equidistant (one-sample t, alpha = 0.05)",
+        fontsize=9,
+    )
     return _save_png(fig, path, 110, metadata)

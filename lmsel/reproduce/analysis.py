@@ -1,0 +1,321 @@
+"""From stored pieces to every number of the reproduction, and a verdict per claim.
+
+The tests are the paper's where it names them, and scipy.stats' throughout
+(lmsel.evaluation.stats):
+
+* a learned policy against a heuristic: one-sample t-test of the runs' mean errors against the
+  heuristic's mean error on the same test episodes (Fig. 3, Fig. 4's dashed line);
+* one learned policy against another: Welch's two-sample t-test of the runs' means;
+* compressed against uncompressed: paired t-test over the runs (run r's network against run
+  r's k-NN policy, on the same episodes);
+* the lab's ten trials of each policy: Welch's two-sample t-test over trials, as the paper's
+  "t-test" over ten trials each; the paired test over the shared worlds is reported beside it.
+
+"Better" means significantly lower error at alpha = 0.05; "not different" means p >= 0.05.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from lmsel.evaluation.stats import one_sample_test, paired_test, summarize, two_sample_test
+from lmsel.reproduce.pieces import decisions_of, load_episodes
+from lmsel.reproduce.plan import GRID_CAPACITIES, GRID_LANDMARKS, Plan
+from lmsel.reproduce.store import Store
+
+ALPHA = 0.05
+PAPER_LAB = {"learned": (0.50, 0.08), "equidistant": (0.66, 0.07)}  # mean +- std [m]
+
+
+def _episodes(store: Store, blocks) -> dict[str, np.ndarray]:
+    parts = [load_episodes(store.read("evaluate", b.key)["episodes.npz"]) for b in blocks]
+    return {name: np.concatenate([p[name] for p in parts]) for name in parts[0]}
+
+
+def _group(store: Store, runs) -> dict:
+    """A policy over its runs (``runs``: one list of blocks per run; a heuristic has one)."""
+    episodes = [_episodes(store, blocks) for blocks in runs]
+    errors = np.array([e["errors"] for e in episodes])
+    run_means = errors.mean(axis=1)
+    learned = len(runs) > 1
+    summary = summarize(run_means if learned else errors[0])
+    return {
+        "runs": len(runs),
+        "episodes": int(errors.shape[1]),
+        "run_means": run_means.tolist(),
+        "mean_error": summary.mean,
+        "std": summary.std,
+        "ci95": list(summary.ci95),
+        "ci95_across": "runs" if learned else "episodes",
+        "failures": int(sum((~e["success"]).sum() for e in episodes)),
+        "mean_integrated": float(np.mean([e["integrated"].mean() for e in episodes])),
+        "_errors": errors,
+    }
+
+
+def _public(group: dict) -> dict:
+    return {k: v for k, v in group.items() if not k.startswith("_")}
+
+
+def _row(claim_id, figure, statement, test, verdict, **detail) -> dict:
+    return {
+        "id": claim_id,
+        "figure": figure,
+        "claim": statement,
+        **test.to_dict(),
+        "verdict": "reproduced" if verdict else "not reproduced",
+        **detail,
+    }
+
+
+def _better(test) -> bool:
+    return test.p_value < ALPHA and test.mean_difference < 0
+
+
+def analyse(plan: Plan, store: Store) -> dict:
+    results: dict = {"claims": []}
+    claims = results["claims"]
+
+    # Fig. 3
+    fig3 = {label: _group(store, runs) for label, runs in plan.fig3.items()}
+    equidistant = fig3["equidistant"]["mean_error"]
+    knn = {f: fig3[f"k-NN {f}-D"] for f in (2, 4, 5)}
+    for f in (4, 2, 5):
+        test = one_sample_test(knn[f]["run_means"], equidistant)
+        claims.append(
+            _row(
+                f"fig3-{f}d-vs-equidistant",
+                "Fig. 3",
+                f"{f}-D k-NN is significantly better than equidistant",
+                test,
+                _better(test),
+            )
+        )
+    c2 = two_sample_test(knn[4]["run_means"], knn[2]["run_means"])
+    claims.append(
+        _row(
+            "fig3-4d-vs-2d",
+            "Fig. 3",
+            "4-D k-NN is significantly better than 2-D k-NN",
+            c2,
+            _better(c2),
+        )
+    )
+    c3 = two_sample_test(knn[5]["run_means"], knn[4]["run_means"])
+    claims.append(
+        _row(
+            "fig3-5d-vs-4d",
+            "Fig. 3",
+            "5-D k-NN is not different from 4-D k-NN (not even at alpha = 0.25)",
+            c3,
+            c3.p_value >= 0.25,
+            significant_at_alpha_005=bool(c3.p_value < ALPHA),
+        )
+    )
+    gain = one_sample_test(knn[4]["run_means"], fig3["information-gain"]["mean_error"])
+    claims.append(
+        _row(
+            "fig3-4d-vs-information-gain",
+            "Fig. 3 (lmsel's addition)",
+            "4-D k-NN is significantly better than the information-gain baseline",
+            gain,
+            _better(gain),
+        )
+    )
+    results["fig3"] = {label: _public(g) for label, g in fig3.items()}
+
+    # Fig. 4a, 4b
+    results["grid"] = {}
+    cells = [(n, m) for n in GRID_LANDMARKS for m in GRID_CAPACITIES]
+    for task, letter in (("single-goal", "a"), ("round-trip", "b")):
+        rows = {}
+        for trained in cells:
+            for test_cell in cells:
+                group = _group(store, plan.grid[task][(trained, test_cell)])
+                heuristic = _group(store, [plan.grid_equidistant[task][test_cell]])
+                test = one_sample_test(group["run_means"], heuristic["mean_error"])
+                rows[f"{_cell(trained)} -> {_cell(test_cell)}"] = {
+                    "trained": list(trained),
+                    "tested": list(test_cell),
+                    **_public(group),
+                    "equidistant": heuristic["mean_error"],
+                    "equidistant_ci95": heuristic["ci95"],
+                    "test": test.to_dict(),
+                    "significantly_better": _better(test),
+                }
+        results["grid"][task] = rows
+        figure = f"Fig. 4{letter}"
+        own = [rows[f"{_cell(c)} -> {_cell(c)}"] for c in cells]
+        significant_own = sum(r["significantly_better"] for r in own)
+        worst_own = max(own, key=lambda r: r["test"]["p_value"])
+        claims.append(
+            _count_row(
+                f"fig4{letter}-own-scenario",
+                figure,
+                f"{task}: every policy is significantly better than equidistant in the scenario "
+                "it was trained in",
+                significant_own,
+                len(own),
+                worst_own,
+            )
+        )
+        if task == "single-goal":
+            transfer = [rows[f"{_cell((50, 5))} -> {_cell(c)}"] for c in cells]
+            significant = sum(r["significantly_better"] for r in transfer)
+            claims.append(
+                _count_row(
+                    "fig4a-n50-m5-everywhere",
+                    figure,
+                    "the policy trained at N = 50, M = 5 is significantly better than "
+                    "equidistant in all six test scenarios",
+                    significant,
+                    len(transfer),
+                    max(transfer, key=lambda r: r["test"]["p_value"]),
+                )
+            )
+        everywhere = list(rows.values())
+        claims.append(
+            _count_row(
+                f"fig4{letter}-generalisation",
+                figure,
+                f"{task}: policies generalise over N and M: significantly better than "
+                "equidistant in every (training, test) pair",
+                sum(r["significantly_better"] for r in everywhere),
+                len(everywhere),
+                max(everywhere, key=lambda r: r["test"]["p_value"]),
+            )
+        )
+
+    # Fig. 7
+    results["fig7"] = {}
+    for task in plan.fig7:
+        knn_group = _group(store, plan.fig7[task]["knn"])
+        network = _group(store, plan.fig7[task]["network"])
+        test = paired_test(network["run_means"], knn_group["run_means"])
+        worse = test.p_value < ALPHA and test.mean_difference > 0
+        results["fig7"][task] = {
+            "knn": _public(knn_group),
+            "network": _public(network),
+            "paired_over_runs": {**test.to_dict(), "order": "network - k-NN"},
+            "fits": [_fit(store, c) for c in plan.compressions[task]],
+        }
+        claims.append(
+            _row(
+                f"fig7-{task}-no-loss",
+                "Fig. 7",
+                f"{task}: the compressed policy is not worse than the uncompressed one",
+                test,
+                not worse,
+            )
+        )
+        if task == "single-goal":
+            claims.append(
+                _row(
+                    "fig7-single-goal-compressed-better",
+                    "Fig. 7",
+                    "single-goal: the compressed policy is significantly better than the "
+                    "uncompressed one",
+                    test,
+                    _better(test),
+                )
+            )
+
+    # Fig. 6, 8: the logged decisions behind the projections
+    results["projections"] = {}
+    for task, pieces in plan.projections.items():
+        _, knn_actions = decisions_of(store.read("compress", pieces["knn"].key)["decisions.npz"])
+        _, net_actions = decisions_of(
+            store.read("decisions", pieces["network"].key)["decisions.npz"]
+        )
+        results["projections"][task] = {
+            "knn": {"decisions": int(knn_actions.size), "accept_share": _share(knn_actions)},
+            "network": {"decisions": int(net_actions.size), "accept_share": _share(net_actions)},
+        }
+
+    # Sec. 6.2
+    learned = _group(store, [plan.lab_trials["learned"]])
+    heuristic = _group(store, [plan.lab_trials["equidistant"]])
+    trial_errors = learned["_errors"][0], heuristic["_errors"][0]
+    welch = two_sample_test(*trial_errors)
+    results["lab"] = {
+        "trials": {
+            "learned": _public(learned),
+            "equidistant": _public(heuristic),
+            "welch": welch.to_dict(),
+            "paired": paired_test(*trial_errors).to_dict(),
+            "paper": {k: {"mean": m, "std": s} for k, (m, s) in PAPER_LAB.items()},
+        },
+    }
+    claims.append(
+        _row(
+            "lab-trials",
+            "Sec. 6.2",
+            f"lab scenario, {learned['episodes']} trials each: the learned policy is "
+            "significantly better than equidistant (paper: 0.50 +- 0.08 m against "
+            "0.66 +- 0.07 m)",
+            welch,
+            _better(welch),
+            learned_mean=learned["mean_error"],
+            learned_std=learned["std"],
+            equidistant_mean=heuristic["mean_error"],
+            equidistant_std=heuristic["std"],
+        )
+    )
+    check = _group(store, plan.lab_check["learned"])
+    check_heuristic = _group(store, [plan.lab_check["equidistant"]])
+    check_test = one_sample_test(check["run_means"], check_heuristic["mean_error"])
+    results["lab"]["check"] = {
+        "learned": _public(check),
+        "equidistant": _public(check_heuristic),
+        "test": check_test.to_dict(),
+    }
+    claims.append(
+        _row(
+            "lab-check",
+            "Sec. 6.2 (lmsel's check)",
+            f"lab scenario, every run on {check['episodes']} episodes: the learned policy is "
+            "significantly better than equidistant",
+            check_test,
+            _better(check_test),
+        )
+    )
+    return results
+
+
+def _cell(cell) -> str:
+    return f"N={cell[0]},M={cell[1]}"
+
+
+def _share(actions: np.ndarray) -> float:
+    return float(actions.mean()) if actions.size else float("nan")
+
+
+def _fit(store: Store, piece) -> dict:
+    import json
+
+    record = json.loads(store.read("compress", piece.key)["compressed.json"])
+    training = record["training"]
+    return {
+        "train_accuracy": training["train_accuracy"],
+        "decisions": training["decisions"],
+        "sklearn_agreement": training["cross_check"].get("agreement_with_ours"),
+    }
+
+
+def _count_row(claim_id, figure, statement, significant, total, weakest) -> dict:
+    """A claim over many cells: reproduced when every cell is significantly better; the
+    weakest cell's test is the row's statistic."""
+    test = weakest["test"]
+    return {
+        "id": claim_id,
+        "figure": figure,
+        "claim": statement,
+        "test": f"one-sample t-test per cell ({significant}/{total} cells significant)",
+        "statistic": test["statistic"],
+        "p_value": test["p_value"],
+        "mean_difference": test["mean_difference"],
+        "weakest_cell": f"{_cell(weakest['trained'])} -> {_cell(weakest['tested'])}",
+        "cells_significant": significant,
+        "cells": total,
+        "verdict": "reproduced" if significant == total else "not reproduced",
+    }

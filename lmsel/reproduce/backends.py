@@ -1,0 +1,119 @@
+"""Where pieces run: local worker processes (loky) or a Dask cluster.
+
+Both are used the same way: ``submit(kind, params, inputs)`` returns a future of
+``(files, seconds)``; ``wait(futures)`` returns those that finished. A piece is a pure
+function of what it is sent (lmsel.reproduce.pieces), so the backend changes where and when
+pieces run, never what they compute: the results are bit-identical.
+
+Dask: with no address a LocalCluster of ``jobs`` single-threaded worker processes on this
+machine; with ``--scheduler tcp://host:8786`` the cluster behind that scheduler. Its workers
+need the same lmsel (and, for the c engine, a C compiler); they need no shared filesystem:
+inputs travel with the task (a policy sent to many evaluations is scattered once) and
+results come back to this process, which alone writes the store.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures
+
+from lmsel.errors import UserError
+from lmsel.reproduce.pieces import run_piece
+
+BACKENDS = ("loky", "dask")
+
+
+class LokyBackend:
+    name = "loky"
+
+    def __init__(self, jobs: int):
+        from joblib.externals.loky import get_reusable_executor
+
+        self.workers = jobs
+        self._executor = get_reusable_executor(max_workers=jobs, timeout=60)
+
+    def describe(self) -> str:
+        return f"loky, {self.workers} local worker processes"
+
+    def submit(self, kind: str, params: dict, inputs: dict, key: str):
+        return self._executor.submit(run_piece, kind, params, inputs)
+
+    def share(self, key: str, files: dict):
+        return files
+
+    def wait(self, futures):
+        done, _ = concurrent.futures.wait(futures, return_when=concurrent.futures.FIRST_COMPLETED)
+        return done
+
+    def cancel(self, futures) -> None:
+        for future in futures:
+            future.cancel()
+
+    def close(self) -> None:
+        pass  # the reusable executor outlives us and times its workers out
+
+
+class DaskBackend:
+    name = "dask"
+
+    def __init__(self, jobs: int, scheduler: str | None = None):
+        try:
+            from distributed import Client, LocalCluster
+        except ImportError:  # pragma: no cover - a dependency, but say what to install
+            raise UserError(
+                "--backend dask needs dask.distributed: pip install distributed"
+            ) from None
+        self._cluster = None
+        if scheduler is None:
+            self._cluster = LocalCluster(
+                n_workers=jobs,
+                threads_per_worker=1,
+                processes=True,
+                dashboard_address=":0",
+                silence_logs=40,
+            )
+            self._client = Client(self._cluster)
+        else:
+            try:
+                self._client = Client(scheduler, timeout=15)
+            except (OSError, TimeoutError, ValueError) as exc:
+                raise UserError(f"--scheduler {scheduler}: cannot connect ({exc})") from None
+        self.address = self._client.scheduler.address
+        self.workers = max(1, sum(self._client.nthreads().values()))
+        self._shared: dict = {}
+
+    def describe(self) -> str:
+        where = "LocalCluster" if self._cluster else "cluster"
+        return f"dask, {where} at {self.address} with {self.workers} worker threads"
+
+    def submit(self, kind: str, params: dict, inputs: dict, key: str):
+        return self._client.submit(run_piece, kind, params, inputs, key=f"{kind}-{key}", pure=False)
+
+    def share(self, key: str, files: dict):
+        """A piece's files on the cluster, sent once however many pieces read them."""
+        if key not in self._shared:
+            # a list, so that the dict travels whole (a dict would be scattered per file)
+            self._shared[key] = self._client.scatter([files], hash=False)[0]
+        return self._shared[key]
+
+    def wait(self, futures):
+        from distributed import wait
+
+        return wait(list(futures), return_when="FIRST_COMPLETED").done
+
+    def cancel(self, futures) -> None:
+        self._client.cancel(list(futures))
+
+    def close(self) -> None:
+        self._client.close()
+        if self._cluster is not None:
+            self._cluster.close()
+
+
+def make_backend(name: str, jobs: int, scheduler: str | None = None):
+    if name not in BACKENDS:
+        raise UserError(f"--backend: must be one of {', '.join(BACKENDS)}, got {name!r}")
+    if scheduler is not None and name != "dask":
+        raise UserError("--scheduler needs --backend dask")
+    if jobs < 1:
+        raise UserError(f"--jobs: must be at least 1, got {jobs}")
+    return LokyBackend(jobs) if name == "loky" else DaskBackend(jobs, scheduler)

@@ -1,0 +1,194 @@
+"""One piece of the reproduction: a pure function of its parameters and its inputs' files.
+
+A piece never reads the store and never writes outside a private temporary folder: its
+inputs arrive as ``{role: {file name: bytes}}`` and its outputs leave the same way. So a
+piece computes the same bytes on any worker of any backend (a loky process here, a Dask
+worker on another machine with no shared filesystem), and the scheduler alone decides what
+is stored where.
+
+Kinds (``params`` are JSON; every config is a full :meth:`Config.to_dict`):
+
+* ``calibrate``: N_visible (and R_prior for a training) from calibration rollouts of one
+  scenario; files ``calibration.json``;
+* ``train``: one Monte-Carlo training run; inputs ``calibration``; files ``policy.json``,
+  ``policy.npz``, ``training_errors.npy`` (the k-NN policy format of lmsel.learning);
+* ``compress``: one run compressed into the 19-parameter network; inputs ``policy``; files
+  ``compressed.json`` and ``decisions.npz`` (the logged greedy decisions: Fig. 6);
+* ``decisions``: a compressed policy's decisions over rollouts (Fig. 8); inputs ``policy``;
+* ``evaluate``: a block of test episodes of one policy in one scenario; inputs ``policy``
+  and ``calibration`` for a learned one; files ``episodes.npz`` (error, success, steps,
+  integrated landmarks per episode).
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from lmsel.compression.compress import compress_run, load_decisions, log_decisions, save_decisions
+from lmsel.compression.mlp_policy import MlpPolicy, load_compressed
+from lmsel.config import Config, from_mapping
+from lmsel.evaluation.evaluate import run_episodes
+from lmsel.features import FeatureSpec
+from lmsel.learning.knn_policy import KnnPolicy
+from lmsel.learning.policy_file import load_policy
+from lmsel.learning.training import TrainingSpec, train_run
+from lmsel.native.engine import FirmwareRunner
+from lmsel.selectors.calibration import expected_visible, prior_return
+from lmsel.selectors.registry import build_selector, effective_config
+from lmsel.tasks import make_task
+
+Files = dict[str, bytes]
+KINDS = ("calibrate", "train", "compress", "decisions", "evaluate")
+
+
+def run_piece(kind: str, params: dict, inputs: dict[str, Files]) -> tuple[Files, float]:
+    """Compute one piece; returns its files and the seconds it took on this worker.
+
+    BLAS is held to one thread: the pieces are the parallelism, and a worker that also
+    spawned BLAS threads would fight its neighbours for the same cores."""
+    from threadpoolctl import threadpool_limits
+
+    if kind not in KINDS:
+        raise ValueError(f"unknown piece kind {kind!r}")
+    start = time.perf_counter()
+    with threadpool_limits(1), tempfile.TemporaryDirectory(prefix="lmsel-piece-") as tmp:
+        folder = Path(tmp)
+        for role, files in inputs.items():
+            (folder / role).mkdir()
+            for name, data in files.items():
+                (folder / role / name).write_bytes(data)
+        files = _KIND_FUNCTIONS[kind](params, folder)
+    return files, time.perf_counter() - start
+
+
+def _config(params: dict) -> Config:
+    return from_mapping(params["config"])
+
+
+def _runner(params: dict):
+    """None for the numpy engine, else the firmware's engine (exact model or compiled C)."""
+    engine = params.get("engine", "numpy")
+    return None if engine == "numpy" else FirmwareRunner(engine, params["scalar"])
+
+
+def _read(folder: Path, *names: str) -> Files:
+    return {name: (folder / name).read_bytes() for name in names}
+
+
+def _json_bytes(data) -> bytes:
+    return (json.dumps(data, indent=2, sort_keys=True, allow_nan=False) + "\n").encode()
+
+
+def _calibrate(params: dict, folder: Path) -> Files:
+    config = _config(params)
+    episodes = config.learning.calibration_episodes
+    n_visible = expected_visible(config, params["task"], params["seed"], episodes)
+    record = {"n_visible": n_visible}
+    if params["prior"]:
+        record["r_prior"] = prior_return(
+            config, params["task"], params["seed"], n_visible, episodes
+        )
+    return {"calibration.json": _json_bytes(record)}
+
+
+def _calibration(folder: Path) -> dict:
+    return json.loads((folder / "calibration" / "calibration.json").read_text())
+
+
+def _train(params: dict, folder: Path) -> Files:
+    calibration = _calibration(folder)
+    run = params["run"]
+    spec = TrainingSpec(
+        _config(params), params["task"], params["seed"], run + 1, folder / "out", _runner(params)
+    )
+    path = train_run(spec, run, calibration["n_visible"], calibration["r_prior"])
+    return _read(path.parent, "policy.json", "policy.npz", "training_errors.npy")
+
+
+def _compress(params: dict, folder: Path) -> Files:
+    out = folder / "out"
+    out.mkdir()
+    compress_run(
+        folder / "policy",
+        out / "compressed.json",
+        params["rollouts"],
+        _runner(params),
+        decisions_path=out / "decisions.npz",
+        # not the temporary folder's name, which differs on every worker
+        source_name="the train piece this piece.json names as input 'policy'",
+    )
+    return _read(out, "compressed.json", "decisions.npz")
+
+
+def _decisions(params: dict, folder: Path) -> Files:
+    """The compressed policy's own decisions. The firmware runs the network inside, with no
+    call back to record, so these rollouts run on the numpy engine."""
+    config = _config(params)
+    compressed = load_compressed(folder / "policy" / "compressed.json")
+    task = make_task(config, params["task"])
+    features = FeatureSpec.for_scenario(compressed.features.count, config, task)
+    network = MlpPolicy("network", compressed.theta, features, record=True)
+    states, actions = log_decisions(
+        config, params["task"], network, params["seed"], params["run"], params["rollouts"]
+    )
+    save_decisions(folder / "decisions.npz", states, actions)
+    return _read(folder, "decisions.npz")
+
+
+def _evaluate(params: dict, folder: Path) -> Files:
+    config, task_name = _config(params), params["task"]
+    policy = params["policy"]
+    engine, scalar = params.get("engine", "numpy"), params.get("scalar", "float")
+    if policy["kind"] == "heuristic":
+        selector = build_selector(policy["name"], config, task_name, params["seed"])
+        config = effective_config(selector, config)
+        engine = "numpy"  # heuristics need the research engine's context
+    else:
+        task = make_task(config, task_name)
+        if policy["kind"] == "knn":
+            loaded = load_policy(folder / "policy")
+            features = FeatureSpec.for_scenario(loaded.features.count, config, task)
+            n_visible = _calibration(folder)["n_visible"]
+            selector = KnnPolicy("knn", loaded.q, features, n_visible, epsilon=0.0)
+        else:
+            compressed = load_compressed(folder / "policy" / "compressed.json")
+            features = FeatureSpec.for_scenario(compressed.features.count, config, task)
+            selector = MlpPolicy("network", compressed.theta, features)
+    start, count = params["start"], params["count"]
+    rows = run_episodes(
+        config, task_name, selector, params["seed"], range(start, start + count), engine, scalar
+    )
+    errors, success, steps, integrated = (np.array(c) for c in zip(*rows, strict=True))
+    buffer = io.BytesIO()
+    np.savez(
+        buffer,
+        errors=errors.astype(float),
+        success=success.astype(bool),
+        steps=steps.astype(np.int64),
+        integrated=integrated.astype(np.int64),
+    )
+    return {"episodes.npz": buffer.getvalue()}
+
+
+def load_episodes(data: bytes) -> dict[str, np.ndarray]:
+    with np.load(io.BytesIO(data), allow_pickle=False) as arrays:
+        return {name: np.array(arrays[name]) for name in arrays.files}
+
+
+def decisions_of(data: bytes) -> tuple[np.ndarray, np.ndarray]:
+    return load_decisions(io.BytesIO(data))
+
+
+_KIND_FUNCTIONS = {
+    "calibrate": _calibrate,
+    "train": _train,
+    "compress": _compress,
+    "decisions": _decisions,
+    "evaluate": _evaluate,
+}

@@ -1,0 +1,290 @@
+"""The reproduction as pieces: which runs are trained, which episodes evaluated, and by whom.
+
+Every experiment of sec. 6 in simulation (``Sizes`` sets how much of each; ``QUICK`` keeps every
+figure and every claim with fewer runs and episodes):
+
+* Fig. 3, single-goal, N = 50, M = 10: k-NN with 2, 4 and 5 features against M-first,
+  equidistant, random and information gain, on ``test_episodes`` test episodes;
+* Fig. 4a/4b: 4-D k-NN trained at N in {50, 100} x M in {5, 10, 15}, each tested in all six
+  scenarios with equidistant beside it, single-goal (a) and round-trip (b);
+* Fig. 7: the N = 50, M = 5 runs of both tasks compressed and tested against themselves;
+* Fig. 6/8: the logged decisions of run 0 before and after compression;
+* sec. 6.2: the N = 50, M = 5 single-goal policy tested in the lab scenario
+  (``lmsel/data/lab.toml``) against equidistant, ``lab_trials`` times as in the paper and on
+  ``lab_check_episodes`` more for every run.
+
+A piece appears once however many experiments read it (Fig. 3's 4-D runs are Fig. 4a's
+N = 50, M = 10 runs; Fig. 7's k-NN test episodes are the first ones of Fig. 4's), because its
+key is all it is.
+
+Seeds: one root seed. Training run r uses ``episode_seed(seed, TRAINING, i, run=r)``, test
+episode i ``episode_seed(seed, EVALUATION, i)`` in every scenario (common random numbers:
+every policy of a scenario meets the same worlds), calibrations ``CALIBRATION``, compression
+rollouts ``DECISION_LOG``. Disjoint by construction (lmsel.seeding).
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass, field
+from importlib import resources
+
+from lmsel.config import Config, from_mapping, load, tomllib
+from lmsel.errors import ConfigError
+from lmsel.reproduce.store import piece_key
+
+GRID_LANDMARKS = (50, 100)
+GRID_CAPACITIES = (5, 10, 15)
+FIG3_FEATURES = (2, 4, 5)
+FIG3_HEURISTICS = ("equidistant", "m-first", "random", "information-gain")
+COMPRESSED_SCENARIO = (50, 5)  # Fig. 7, and the policy taken to the lab
+TASKS = ("single-goal", "round-trip")
+ENGINES = ("numpy", "exact", "c")
+SCALARS = ("float", "double")
+
+
+@dataclass(frozen=True)
+class Sizes:
+    runs: int = 10
+    train_episodes: int = 1000
+    test_episodes: int = 1000  # Fig. 3 and Fig. 7
+    grid_test_episodes: int = 200  # Fig. 4: per run and test scenario
+    rollouts: int = 1000  # logged episodes per compression, and for Fig. 6/8
+    lab_trials: int = 10  # the paper's ten test runs
+    lab_check_episodes: int = 1000  # per run, the same claim on more episodes
+    block: int = 200  # test episodes per evaluation piece
+    calibration_episodes: int | None = None  # None: the config's
+
+    def __post_init__(self):
+        for name, value in asdict(self).items():
+            if value is None:
+                continue
+            minimum = 2 if name == "runs" else 1
+            if not isinstance(value, int) or isinstance(value, bool) or value < minimum:
+                raise ConfigError(f"sizes.{name}: must be an integer >= {minimum}, got {value!r}")
+
+
+FULL = Sizes()
+QUICK = Sizes(
+    runs=3,
+    train_episodes=120,
+    test_episodes=100,
+    grid_test_episodes=40,
+    rollouts=60,
+    lab_trials=10,
+    lab_check_episodes=100,
+    block=50,
+    calibration_episodes=20,
+)
+
+
+@dataclass(frozen=True)
+class Piece:
+    kind: str
+    params: dict = field(hash=False, compare=False)
+    inputs: dict = field(hash=False, compare=False)  # role -> Piece
+    key: str = ""
+
+    @classmethod
+    def make(cls, kind: str, params: dict, **inputs: Piece) -> Piece:
+        # The JSON form (tuples become lists) is what is hashed, stored and sent to workers.
+        params = json.loads(json.dumps(params, allow_nan=False))
+        key = piece_key(kind, params, {role: p.key for role, p in sorted(inputs.items())})
+        return cls(kind, params, inputs, key)
+
+
+@dataclass
+class Plan:
+    """Pieces by key, in the order they were named, and the experiments' views of them."""
+
+    base: Config
+    lab: Config
+    sizes: Sizes
+    seed: int
+    engine: str
+    scalar: str
+    pieces: dict = field(default_factory=dict)  # key -> Piece
+    fig3: dict = field(default_factory=dict)  # policy label -> [evaluation pieces per run]
+    grid: dict = field(default_factory=dict)  # task -> {(train N, M), (test N, M)): [...]}
+    grid_equidistant: dict = field(default_factory=dict)  # task -> {(N, M): [pieces]}
+    fig7: dict = field(default_factory=dict)  # task -> {"knn"|"network": [...]}
+    compressions: dict = field(default_factory=dict)  # task -> [compress piece per run]
+    projections: dict = field(default_factory=dict)  # task -> {"knn"|"network": piece}
+    lab_trials: dict = field(default_factory=dict)  # "learned"|"equidistant" -> [pieces]
+    lab_check: dict = field(default_factory=dict)  # "learned" -> [[per run]], "equidistant"
+    trainings: dict = field(default_factory=dict)  # (task, features, N, M) -> [train pieces]
+
+    def add(self, piece: Piece) -> Piece:
+        for child in piece.inputs.values():
+            self.add(child)
+        self.pieces.setdefault(piece.key, piece)
+        return self.pieces[piece.key]
+
+    def identity(self) -> dict:
+        return {
+            "seed": self.seed,
+            "engine": self.engine,
+            "scalar": self.scalar,
+            "sizes": asdict(self.sizes),
+            "base_config": self.base.to_dict(),
+            "lab_config": self.lab.to_dict(),
+        }
+
+
+def lab_config(base: Config) -> Config:
+    """The lab scenario: ``lmsel/data/lab.toml`` over the defaults."""
+    text = resources.files("lmsel.data").joinpath("lab.toml").read_text()
+    return from_mapping(tomllib.loads(text), base)
+
+
+def scenario(base: Config, task: str, landmarks: int, capacity: int) -> Config:
+    return base.with_overrides(
+        **{"world.n_landmarks": landmarks, "filter.capacity": capacity, "task.name": task}
+    )
+
+
+def build_plan(
+    sizes: Sizes = FULL,
+    seed: int = 0,
+    engine: str = "c",
+    scalar: str = "double",
+    base: Config | None = None,
+    lab: Config | None = None,
+) -> Plan:
+    if engine not in ENGINES:
+        raise ConfigError(f"engine: must be one of {', '.join(ENGINES)}, got {engine!r}")
+    if scalar not in SCALARS:
+        raise ConfigError(f"scalar: must be one of {', '.join(SCALARS)}, got {scalar!r}")
+    if not isinstance(seed, int) or seed < 0:
+        raise ConfigError(f"seed: must be a non-negative integer, got {seed!r}")
+    base = base or Config()
+    if sizes.calibration_episodes is not None:
+        base = base.with_overrides(**{"learning.calibration_episodes": sizes.calibration_episodes})
+    base = base.with_overrides(**{"learning.episodes": sizes.train_episodes})
+    lab = lab or lab_config(base)
+    if sizes.calibration_episodes is not None:
+        lab = lab.with_overrides(**{"learning.calibration_episodes": sizes.calibration_episodes})
+    plan = Plan(base, lab, sizes, seed, engine, scalar)
+    firmware = {"engine": engine, "scalar": scalar}
+
+    def calibration(config: Config, task: str, prior: bool) -> Piece:
+        params = {"config": config.to_dict(), "task": task, "seed": seed, "prior": prior}
+        return plan.add(Piece.make("calibrate", params))
+
+    def training(task: str, features: int, landmarks: int, capacity: int) -> list[Piece]:
+        name = (task, features, landmarks, capacity)
+        if name not in plan.trainings:
+            config = scenario(base, task, landmarks, capacity).with_overrides(
+                **{"learning.features": features}
+            )
+            calibrated = calibration(config, task, prior=True)
+            plan.trainings[name] = [
+                plan.add(
+                    Piece.make(
+                        "train",
+                        {"config": config.to_dict(), "task": task, "seed": seed, "run": run}
+                        | firmware,
+                        calibration=calibrated,
+                    )
+                )
+                for run in range(sizes.runs)
+            ]
+        return plan.trainings[name]
+
+    def evaluation(
+        config: Config,
+        task: str,
+        episodes: int,
+        policy: Piece | None = None,
+        kind: str = "knn",
+        heuristic: str = "",
+    ) -> list[Piece]:
+        """The blocks of test episodes 0..episodes-1 of one policy in one scenario."""
+        common = {"config": config.to_dict(), "task": task, "seed": seed}
+        if policy is None:
+            common["policy"] = {"kind": "heuristic", "name": heuristic}
+            inputs = {}
+        else:
+            common["policy"] = {"kind": kind}
+            common |= firmware
+            inputs = {"policy": policy}
+            if kind == "knn":
+                inputs["calibration"] = calibration(config, task, prior=False)
+        blocks = []
+        for start in range(0, episodes, sizes.block):
+            params = common | {"start": start, "count": min(sizes.block, episodes - start)}
+            blocks.append(plan.add(Piece.make("evaluate", params, **inputs)))
+        return blocks
+
+    # Fig. 3
+    fig3_config = scenario(base, "single-goal", 50, 10)
+    for features in FIG3_FEATURES:
+        plan.fig3[f"k-NN {features}-D"] = [
+            evaluation(fig3_config, "single-goal", sizes.test_episodes, run)
+            for run in training("single-goal", features, 50, 10)
+        ]
+    for name in FIG3_HEURISTICS:
+        plan.fig3[name] = [
+            evaluation(fig3_config, "single-goal", sizes.test_episodes, heuristic=name)
+        ]
+
+    # Fig. 4a, 4b
+    cells = [(n, m) for n in GRID_LANDMARKS for m in GRID_CAPACITIES]
+    for task in TASKS:
+        plan.grid[task], plan.grid_equidistant[task] = {}, {}
+        for test in cells:
+            config = scenario(base, task, *test)
+            plan.grid_equidistant[task][test] = evaluation(
+                config, task, sizes.grid_test_episodes, heuristic="equidistant"
+            )
+            for trained in cells:
+                plan.grid[task][(trained, test)] = [
+                    evaluation(config, task, sizes.grid_test_episodes, run)
+                    for run in training(task, 4, *trained)
+                ]
+
+    # Fig. 7, Fig. 6/8
+    for task in TASKS:
+        config = scenario(base, task, *COMPRESSED_SCENARIO)
+        runs = training(task, 4, *COMPRESSED_SCENARIO)
+        compressed = [
+            plan.add(Piece.make("compress", {"rollouts": sizes.rollouts} | firmware, policy=run))
+            for run in runs
+        ]
+        plan.compressions[task] = compressed
+        plan.fig7[task] = {
+            "knn": [evaluation(config, task, sizes.test_episodes, run) for run in runs],
+            "network": [
+                evaluation(config, task, sizes.test_episodes, c, kind="network") for c in compressed
+            ],
+        }
+        decisions = {"config": config.to_dict(), "task": task, "seed": seed, "run": 0}
+        plan.projections[task] = {
+            "knn": compressed[0],
+            "network": plan.add(
+                Piece.make(
+                    "decisions",
+                    decisions | {"rollouts": sizes.rollouts},
+                    policy=compressed[0],
+                )
+            ),
+        }
+
+    # Sec. 6.2: trained in the standard simulation, tested in the lab
+    lab_runs = training("single-goal", 4, *COMPRESSED_SCENARIO)
+    plan.lab_trials = {
+        "learned": evaluation(lab, "single-goal", sizes.lab_trials, lab_runs[0]),
+        "equidistant": evaluation(lab, "single-goal", sizes.lab_trials, heuristic="equidistant"),
+    }
+    plan.lab_check = {
+        "learned": [evaluation(lab, "single-goal", sizes.lab_check_episodes, r) for r in lab_runs],
+        "equidistant": evaluation(
+            lab, "single-goal", sizes.lab_check_episodes, heuristic="equidistant"
+        ),
+    }
+    return plan
+
+
+def load_base(path: str | None) -> Config:
+    """The base config every scenario starts from: the defaults, or a TOML file over them."""
+    return Config() if path is None else load(path)

@@ -1,0 +1,255 @@
+"""report.md: one row per claim of the paper, the numbers behind each figure, and how the
+result was made (config, seeds, version, sizes, wall times)."""
+
+from __future__ import annotations
+
+from lmsel.config import to_toml
+from lmsel.reproduce.plan import GRID_CAPACITIES, GRID_LANDMARKS
+
+SEEDS = (
+    "One root seed S. Training run r, episode i: SeedSequence(S, spawn_key=(TRAINING=1, r, i)); "
+    "test episode i: (EVALUATION=0, 0, i), the same worlds and noise for every policy of a "
+    "scenario; calibration rollouts (N_visible, R_prior, the information-gain threshold): "
+    "(CALIBRATION=2, 0, i); compression and Fig. 6/8 rollouts of run r: (DECISION_LOG=3, r, i). "
+    "Disjoint by construction."
+)
+
+
+def _p(p: float) -> str:
+    return f"{p:.2g}" if p >= 1e-4 else f"{p:.1e}"
+
+
+def _ci(group: dict) -> str:
+    low, high = group["ci95"]
+    return f"{group['mean_error']:.3f} [{low:.3f}, {high:.3f}]"
+
+
+def render(record: dict, base, lab) -> str:
+    """The report of ``record`` (what results.json holds); ``base``, ``lab``: the configs."""
+    results, sizes = record["results"], record["sizes"]
+    claims = results["claims"]
+    reproduced = sum(c["verdict"] == "reproduced" for c in claims)
+    lines = [
+        f"# lmsel reproduce: the paper's experiments ({record['mode']})",
+        "",
+        f"lmsel {record['lmsel_version']} (code {record['code_fingerprint'][:12]}), seed "
+        f"{record['seed']}, engine `{record['engine']}` ({record['scalar']}) for training and "
+        "learned policies (heuristics run on the numpy engine), backend: "
+        f"{record['timing']['backend']}.",
+        "",
+        f"Command: `{record['command']}`",
+        "",
+        f"Sizes: {sizes['runs']} runs x {sizes['train_episodes']} training episodes per "
+        f"policy; {sizes['test_episodes']} test episodes (Fig. 3, 7); "
+        f"{sizes['grid_test_episodes']} per run and test scenario (Fig. 4); "
+        f"{sizes['rollouts']} logged rollouts per compression (Fig. 6-8); lab: "
+        f"{sizes['lab_trials']} trials, then {sizes['lab_check_episodes']} episodes per run.",
+        "",
+        "## Claims",
+        "",
+        f"**{reproduced} of {len(claims)} reproduced.**",
+        "",
+        "| # | figure | claim | test | statistic | mean difference [m] | p | verdict |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for i, c in enumerate(claims, 1):
+        verdict = "reproduced" if c["verdict"] == "reproduced" else "**not reproduced**"
+        lines.append(
+            f"| {i} | {c['figure']} | {c['claim']} | {c['test']} | {c['statistic']:+.2f} | "
+            f"{c['mean_difference']:+.3f} | {_p(c['p_value'])} | {verdict} |"
+        )
+    failed = [c for c in claims if c["verdict"] != "reproduced"]
+    if failed:
+        lines += ["", "Not reproduced, plainly:", ""]
+        for c in failed:
+            lines.append(f"- {c['figure']}: {c['claim']}: {_why(c)}")
+    lines += _fig3(results) + _grid(results, sizes) + _fig7(results) + _projections(results)
+    lines += _lab(results) + _timing(record) + _config(base, lab)
+    return "\n".join(lines) + "\n"
+
+
+def _why(c: dict) -> str:
+    if "cells" in c:
+        return (
+            f"{c['cells_significant']} of {c['cells']} cells are significantly better; the "
+            f"weakest is {c['weakest_cell']} (difference {c['mean_difference']:+.3f} m, "
+            f"p = {_p(c['p_value'])})."
+        )
+    if c["id"] == "fig3-5d-vs-4d":
+        return (
+            f"p = {_p(c['p_value'])}: the difference ({c['mean_difference']:+.3f} m) is "
+            "significant at alpha = 0.25"
+            + (" and at 0.05." if c.get("significant_at_alpha_005") else ", not at 0.05.")
+        )
+    direction = "higher" if c["mean_difference"] > 0 else "lower"
+    return (
+        f"the error is {abs(c['mean_difference']):.3f} m {direction} "
+        f"(t = {c['statistic']:+.2f}, p = {_p(c['p_value'])})."
+    )
+
+
+def _fig3(results: dict) -> list[str]:
+    lines = [
+        "",
+        "## Fig. 3: single-goal, N = 50, M = 10",
+        "",
+        "![Fig. 3](figures/fig3.png)",
+        "",
+        "| policy | mean final error [m], 95% CI | CI across | failures |",
+        "|---|---|---|---|",
+    ]
+    for label, g in results["fig3"].items():
+        across = f"{g['runs']} runs" if g["ci95_across"] == "runs" else f"{g['episodes']} episodes"
+        lines.append(f"| {label} | {_ci(g)} | {across} | {g['failures']} |")
+    return lines
+
+
+def _grid(results: dict, sizes: dict) -> list[str]:
+    cells = [(n, m) for n in GRID_LANDMARKS for m in GRID_CAPACITIES]
+    lines = []
+    for task, letter in (("single-goal", "a"), ("round-trip", "b")):
+        rows = results["grid"][task]
+        lines += [
+            "",
+            f"## Fig. 4{letter}: generalisation, {task}, 4-D k-NN",
+            "",
+            f"![Fig. 4{letter}](figures/fig4{letter}.png)",
+            "",
+            "Mean error over runs +- std; `*`: significantly better than equidistant "
+            "(one-sample t-test of the run means, alpha = 0.05).",
+            "",
+            "| trained in \\ tested in | " + " | ".join(f"N={n}, M={m}" for n, m in cells) + " |",
+            "|---" * (len(cells) + 1) + "|",
+        ]
+        for trained in cells:
+            entries = []
+            for tested in cells:
+                r = rows[f"N={trained[0]},M={trained[1]} -> N={tested[0]},M={tested[1]}"]
+                star = "*" if r["significantly_better"] else ""
+                entries.append(f"{r['mean_error']:.3f} +- {r['std']:.3f}{star}")
+            lines.append(f"| N={trained[0]}, M={trained[1]} | " + " | ".join(entries) + " |")
+        equidistant = [rows[f"N=50,M=5 -> N={n},M={m}"]["equidistant"] for n, m in cells]
+        lines.append("| equidistant | " + " | ".join(f"{e:.3f}" for e in equidistant) + " |")
+    return lines
+
+
+def _fig7(results: dict) -> list[str]:
+    lines = [
+        "",
+        "## Fig. 7: compressed against uncompressed, N = 50, M = 5",
+        "",
+        "![Fig. 7](figures/fig7.png)",
+        "",
+        "| task | k-NN [m], 95% CI over runs | network [m] | network - k-NN | paired t | p |",
+        "|---|---|---|---|---|---|",
+    ]
+    for task, r in results["fig7"].items():
+        t = r["paired_over_runs"]
+        lines.append(
+            f"| {task} | {_ci(r['knn'])} | {_ci(r['network'])} | {t['mean_difference']:+.3f} | "
+            f"{t['statistic']:+.2f} | {_p(t['p_value'])} |"
+        )
+    lines += ["", "Network fits to the logged k-NN decisions (per run):", ""]
+    for task, r in results["fig7"].items():
+        accuracy = ", ".join(f"{f['train_accuracy']:.3f}" for f in r["fits"])
+        lines.append(f"- {task}: accuracy {accuracy}")
+    return lines
+
+
+def _projections(results: dict) -> list[str]:
+    lines = [
+        "",
+        "## Fig. 6 and Fig. 8: the policies, projected",
+        "",
+        "Logged decisions of run 0 (N = 50, M = 5), on dimensions 1-2 (d_est, m) and 3-4 "
+        "(phi, d_l), normalised.",
+        "",
+    ]
+    for task, r in results["projections"].items():
+        suffix = "" if task == "single-goal" else "-round-trip"
+        lines += [
+            f"- {task}: k-NN {r['knn']['decisions']} decisions, "
+            f"{r['knn']['accept_share']:.1%} accepted; network {r['network']['decisions']} "
+            f"decisions, {r['network']['accept_share']:.1%} accepted.",
+            "",
+            f"![Fig. 6, {task}](figures/fig6{suffix}.png)",
+            f"![Fig. 8, {task}](figures/fig8{suffix}.png)",
+            "",
+        ]
+    return lines
+
+
+def _lab(results: dict) -> list[str]:
+    lab = results["lab"]
+    t, c = lab["trials"], lab["check"]
+    learned, heuristic = t["learned"], t["equidistant"]
+    return [
+        "",
+        "## Sec. 6.2: the lab scenario",
+        "",
+        "A 2.5 m x 5 m area, 20 ceiling markers seen within 1.5 m, a rotational bias of "
+        "0.1 rad/m (lmsel/data/lab.toml); the single-goal N = 50, M = 5 policy trained in "
+        "the standard simulation, tested with M = 5.",
+        "",
+        "![lab](figures/lab.png)",
+        "",
+        "| | learned [m], mean +- std | equidistant [m] | test | p |",
+        "|---|---|---|---|---|",
+        "| paper (real robot, 10 trials each) | 0.50 +- 0.08 | 0.66 +- 0.07 | t-test | < 0.05 |",
+        f"| lmsel, {learned['episodes']} trials each (run 0) | {learned['mean_error']:.3f} +- "
+        f"{learned['std']:.3f} | {heuristic['mean_error']:.3f} +- {heuristic['std']:.3f} | "
+        f"Welch t = {t['welch']['statistic']:+.2f} (paired t = {t['paired']['statistic']:+.2f})"
+        f" | {_p(t['welch']['p_value'])} (paired {_p(t['paired']['p_value'])}) |",
+        f"| lmsel, {c['learned']['runs']} runs x {c['learned']['episodes']} episodes | "
+        f"{_ci(c['learned'])} (95% CI over runs) | {_ci(c['equidistant'])} | one-sample t = "
+        f"{c['test']['statistic']:+.2f} | {_p(c['test']['p_value'])} |",
+        "",
+        "The paper's numbers are from its real robot; these are from a simulation of its "
+        "setting, so only the comparison, not the metres, is the claim.",
+    ]
+
+
+def _timing(record: dict) -> list[str]:
+    timing = record["timing"]
+    lines = [
+        "",
+        "## Time",
+        "",
+        f"This invocation: {timing['wall_seconds']:.0f} s wall on {timing['backend']}. "
+        "Worker seconds are summed over pieces (the work); wall span runs from the first "
+        "piece of a phase started to its last finished (phases overlap). Stored: the worker "
+        "seconds of every piece as it was computed, by whichever invocation.",
+        "",
+        "| phase | computed now | found in store | worker s (now) | wall span s (now) | "
+        "worker s (stored) |",
+        "|---|---|---|---|---|---|",
+    ]
+    for phase, p in timing["phases"].items():
+        stored = record["stored_worker_seconds"].get(phase, 0.0)
+        lines.append(
+            f"| {phase} | {p['computed']} | {p['cached']} | {p['worker_seconds']:.0f} | "
+            f"{p['wall_span_seconds']:.0f} | {stored:.0f} |"
+        )
+    lines.append(f"| analysis, figures, report | | | | {record['report_seconds']:.0f} | |")
+    return lines
+
+
+def _config(base, lab) -> list[str]:
+    return [
+        "",
+        "## Config and seeds",
+        "",
+        SEEDS,
+        "",
+        "Every scenario is this base config with N, M and the task set per experiment:",
+        "",
+        "```toml",
+        to_toml(base).rstrip(),
+        "```",
+        "",
+        "The lab scenario:",
+        "",
+        "```toml",
+        to_toml(lab).rstrip(),
+        "```",
+    ]

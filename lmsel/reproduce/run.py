@@ -1,0 +1,88 @@
+"""``lmsel reproduce``: plan, compute what the store lacks, analyse, draw, report.
+
+Writes into DIR: ``results.json`` (every number, the claims, the config, seeds, sizes,
+version and timings), ``report.md``, ``figures/*.png``, and ``cache/`` (the store; delete it
+to recompute everything, or keep it and rerun to resume).
+"""
+
+from __future__ import annotations
+
+import shlex
+import sys
+import time
+from collections import Counter
+from dataclasses import asdict
+from pathlib import Path
+
+from lmsel import __version__
+from lmsel.config import Config
+from lmsel.io import write_json, write_text
+from lmsel.reproduce.analysis import analyse
+from lmsel.reproduce.backends import make_backend
+from lmsel.reproduce.figures import draw
+from lmsel.reproduce.plan import FULL, QUICK, Sizes, build_plan
+from lmsel.reproduce.report import render
+from lmsel.reproduce.scheduler import PHASES, execute
+from lmsel.reproduce.store import Store, code_fingerprint
+
+
+def reproduce(
+    out: Path,
+    sizes: Sizes = FULL,
+    jobs: int = 2,
+    engine: str = "c",
+    scalar: str = "double",
+    backend: str = "loky",
+    scheduler: str | None = None,
+    seed: int = 0,
+    base: Config | None = None,
+    quiet: bool = False,
+    on_stored=None,
+    command: str | None = None,
+) -> dict:
+    """Run (or resume) the whole reproduction into ``out``; returns the results.json record."""
+    out = Path(out)
+    plan = build_plan(sizes, seed, engine, scalar, base)
+    store = Store(out)
+    runner = make_backend(backend, jobs, scheduler)
+    try:
+        if not quiet:
+            print(
+                f"lmsel reproduce: {len(plan.pieces)} pieces, {runner.describe()}", file=sys.stderr
+            )
+        log = execute(plan, store, runner, on_stored=on_stored, quiet=quiet)
+    finally:
+        runner.close()
+    started = time.perf_counter()
+    results = analyse(plan, store)
+    stored = Counter()
+    for key, piece in plan.pieces.items():
+        stored[PHASES[piece.kind]] += store.meta(piece.kind, key)["seconds"]
+    mode = "quick" if sizes == QUICK else ("full" if sizes == FULL else "custom sizes")
+    record = {
+        "format": "lmsel-reproduce",
+        "mode": mode,
+        "command": command or "lmsel reproduce (Python API)",
+        "lmsel_version": __version__,
+        "code_fingerprint": code_fingerprint(),
+        "seed": seed,
+        "engine": engine,
+        "scalar": scalar,
+        "sizes": asdict(sizes),
+        "base_config": plan.base.to_dict(),
+        "lab_config": plan.lab.to_dict(),
+        "pieces": {key: piece.kind for key, piece in plan.pieces.items()},
+        "results": results,
+        "timing": log.to_dict(),
+        "stored_worker_seconds": dict(stored),
+    }
+    metadata = {"lmsel": __version__, "seed": str(seed), "sizes": asdict(sizes)}
+    record["figures"] = draw(plan, store, results, out / "figures", metadata)
+    record["report_seconds"] = time.perf_counter() - started
+    write_json(out / "results.json", record)
+    write_text(out / "report.md", render(record, plan.base, plan.lab))
+    return record
+
+
+def command_line(argv: list[str]) -> str:
+    return "lmsel " + " ".join(shlex.quote(a) for a in argv)

@@ -1,0 +1,208 @@
+"""lmsel reproduce: the whole structure on a tiny experiment, the store (reuse, resumption,
+recomputing only what a change touches), and Dask giving the same bytes as local processes."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from lmsel.reproduce.plan import Sizes, build_plan
+from lmsel.reproduce.run import reproduce
+from lmsel.reproduce.store import Store, piece_key
+
+# One xdist worker runs them all, so the tiny reproduction below is computed once.
+pytestmark = pytest.mark.xdist_group("reproduce")
+
+# Every figure and claim, at a size that runs in seconds. The numbers mean nothing here.
+TINY = Sizes(
+    runs=2,
+    train_episodes=12,
+    test_episodes=8,
+    grid_test_episodes=5,
+    rollouts=4,
+    lab_trials=4,
+    lab_check_episodes=5,
+    block=4,
+    calibration_episodes=3,
+)
+CLAIM_IDS = {
+    "fig3-4d-vs-equidistant",
+    "fig3-2d-vs-equidistant",
+    "fig3-5d-vs-equidistant",
+    "fig3-4d-vs-2d",
+    "fig3-5d-vs-4d",
+    "fig3-4d-vs-information-gain",
+    "fig4a-own-scenario",
+    "fig4a-n50-m5-everywhere",
+    "fig4a-generalisation",
+    "fig4b-own-scenario",
+    "fig4b-generalisation",
+    "fig7-single-goal-no-loss",
+    "fig7-single-goal-compressed-better",
+    "fig7-round-trip-no-loss",
+    "lab-trials",
+    "lab-check",
+}
+FIGURES = {
+    "fig3.png",
+    "fig4a.png",
+    "fig4b.png",
+    "fig6.png",
+    "fig8.png",
+    "fig6-round-trip.png",
+    "fig8-round-trip.png",
+    "fig7.png",
+    "lab.png",
+}
+
+
+def _piece_files(out: Path) -> dict:
+    """Every stored piece's files (not its timing record), by kind/key/name."""
+    files = {}
+    for path in sorted((out / "cache").glob("*/*/*")):
+        if path.name != "piece.json" and ".incoming" not in path.parts:
+            files[str(path.relative_to(out / "cache"))] = path.read_bytes()
+    return files
+
+
+@pytest.fixture(scope="module")
+def local_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("reproduce-local")
+    record = reproduce(out, TINY, jobs=2, backend="loky", engine="c", quiet=True)
+    return out, record
+
+
+def test_report_has_every_figure_and_claim(local_run):
+    out, record = local_run
+    results = json.loads((out / "results.json").read_text())
+    claims = results["results"]["claims"]
+    assert {c["id"] for c in claims} == CLAIM_IDS
+    assert all(c["verdict"] in ("reproduced", "not reproduced") for c in claims)
+    assert all(0.0 <= c["p_value"] <= 1.0 for c in claims)
+    assert set(results["figures"]) == FIGURES
+    for name in FIGURES:
+        assert (out / "figures" / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    report = (out / "report.md").read_text()
+    for claim in claims:
+        assert claim["claim"] in report
+    for name in FIGURES:
+        assert f"(figures/{name})" in report
+    for what in ("Config and seeds", "lmsel 0.1.0", "## Time", "training", "evaluation"):
+        assert what in report
+    assert results["sizes"]["runs"] == TINY.runs
+    grid = results["results"]["grid"]["single-goal"]
+    assert len(grid) == 36 and all(len(cell["run_means"]) == TINY.runs for cell in grid.values())
+
+
+def test_rerun_computes_nothing_and_gives_the_same_results(local_run, tmp_path):
+    out, record = local_run
+    again = reproduce(out, TINY, jobs=2, backend="loky", engine="c", quiet=True)
+    phases = again["timing"]["phases"]
+    assert sum(p["computed"] for p in phases.values()) == 0
+    assert sum(p["cached"] for p in phases.values()) == len(record["pieces"])
+    assert again["results"] == record["results"]
+
+
+def test_a_changed_parameter_recomputes_only_what_depends_on_it(local_run, tmp_path):
+    out, record = local_run
+    import shutil
+
+    copy = tmp_path / "changed"
+    shutil.copytree(out, copy)
+    changed = Sizes(**{**TINY.__dict__, "lab_trials": TINY.lab_trials + 2})
+    new_plan = build_plan(changed, engine="c")
+    new_keys = set(new_plan.pieces) - set(record["pieces"])
+    # Only the lab's trial evaluations read lab_trials: run 0's and equidistant's blocks.
+    assert new_keys and all(
+        new_plan.pieces[k].kind == "evaluate"
+        and new_plan.pieces[k].params["config"]["world"]["width"] == 2.5
+        for k in new_keys
+    )
+    again = reproduce(copy, changed, jobs=2, backend="loky", engine="c", quiet=True)
+    computed = {k: p["computed"] for k, p in again["timing"]["phases"].items() if p["computed"]}
+    assert computed == {"evaluation": len(new_keys)}
+    assert again["results"]["fig3"] == record["results"]["fig3"]
+    assert again["results"]["lab"]["trials"]["learned"]["episodes"] == TINY.lab_trials + 2
+
+
+def test_an_interrupted_run_resumes_where_it_stopped(local_run, tmp_path):
+    out, record = local_run
+    stored = []
+
+    def interrupt(piece):
+        stored.append(piece.key)
+        if len(stored) == 40:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        reproduce(
+            tmp_path, TINY, jobs=2, backend="loky", engine="c", quiet=True, on_stored=interrupt
+        )
+    assert not (tmp_path / "results.json").exists()
+    resumed = reproduce(tmp_path, TINY, jobs=2, backend="loky", engine="c", quiet=True)
+    phases = resumed["timing"]["phases"]
+    assert sum(p["cached"] for p in phases.values()) == 40
+    assert sum(p["computed"] for p in phases.values()) == len(record["pieces"]) - 40
+    assert resumed["results"] == record["results"]
+    assert _piece_files(tmp_path) == _piece_files(out)
+
+
+def test_dask_local_cluster_is_bit_identical_to_local_processes(local_run, tmp_path):
+    pytest.importorskip("distributed")
+    out, record = local_run
+    on_dask = reproduce(tmp_path, TINY, jobs=2, backend="dask", engine="c", quiet=True)
+    assert on_dask["timing"]["backend"].startswith("dask, LocalCluster")
+    assert on_dask["pieces"] == record["pieces"]
+    assert _piece_files(tmp_path) == _piece_files(out)
+    assert on_dask["results"] == record["results"]
+
+
+def test_keys_follow_parameters_and_inputs():
+    a = piece_key("train", {"seed": 0, "run": 1}, {"calibration": "x"})
+    assert a == piece_key("train", {"run": 1, "seed": 0}, {"calibration": "x"})
+    assert a != piece_key("train", {"seed": 1, "run": 1}, {"calibration": "x"})
+    assert a != piece_key("train", {"seed": 0, "run": 1}, {"calibration": "y"})
+    assert a != piece_key("evaluate", {"seed": 0, "run": 1}, {"calibration": "x"})
+
+
+def test_a_half_written_piece_is_not_taken_for_a_finished_one(tmp_path):
+    store = Store(tmp_path)
+    folder = tmp_path / "cache" / "train" / "k1"
+    folder.mkdir(parents=True)
+    (folder / "policy.npz").write_bytes(b"trunc")  # no piece.json: died while writing
+    assert not store.has("train", "k1")
+    store.write("train", "k1", {"policy.npz": b"whole"}, {"seconds": 1.0})
+    assert store.has("train", "k1") and store.read("train", "k1") == {"policy.npz": b"whole"}
+
+
+@pytest.mark.parametrize(
+    "arguments, message",
+    [
+        (["--scheduler", "tcp://127.0.0.1:9"], "--scheduler needs --backend dask"),
+        (["--backend", "dask", "--scheduler", "tcp://127.0.0.1:9"], "cannot connect"),
+        (["--config", "missing.toml"], "missing.toml: no such config file"),
+    ],
+)
+def test_user_mistakes_are_one_line_and_exit_2(tmp_path, arguments, message):
+    result = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "lmsel",
+            "reproduce",
+            "--out",
+            str(tmp_path / "o"),
+            "--quick",
+            *arguments,
+        ],
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+        timeout=120,
+    )
+    assert result.returncode == 2, result.stderr
+    assert message in result.stderr
+    assert "Traceback" not in result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1, result.stderr
