@@ -1,7 +1,15 @@
+import math
+
 import numpy as np
 import pytest
 
-from lmsel.learning.qfunction import ACCEPT, BUFFER_TREE_MIN, REJECT, KnnQ
+from lmsel.learning.qfunction import (
+    ACCEPT,
+    BUFFER_TREE_MIN,
+    REJECT,
+    KnnQ,
+    _largest_square_within,
+)
 
 
 def brute_force(q: KnnQ, action: int, state: np.ndarray) -> float:
@@ -100,3 +108,183 @@ def test_ties_are_averaged_whatever_the_insertion_order():
                 )
     np.testing.assert_allclose(answers[0], answers[1], rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(answers[0], answers[2], rtol=1e-12, atol=1e-12)
+
+
+# -- query_one against query, bit for bit -----------------------------------------------------
+
+
+def _bits(values) -> list[bytes]:
+    """The float64 bytes of each value: -0.0 differs from 0.0, a NaN equals one of its bits."""
+    return [np.float64(v).tobytes() for v in values]
+
+
+def _data(rng, kind: str, n: int, dim: int) -> np.ndarray:
+    if kind == "uniform":
+        return rng.random((n, dim))
+    # Few distinct states on a coarse grid: exact duplicates, and many equal distances from
+    # a state (on the grid or not), so ties at the k-th distance are common.
+    return rng.integers(0, 5, size=(n, dim)) / 4.0
+
+
+def _structure(rng, name: str, kind: str):
+    """A KnnQ of the named structure (see the parametrisation), filled with ``kind`` data."""
+    dim = 2 if kind == "grid" else 4
+    params = dict(k=50, k_min=10, radius=0.35, r_prior=-7.25)
+    sizes, static_only_buffer = {
+        "empty": ([], False),
+        "fewer than k": ([30], False),
+        "fewer than k, buffered": ([20, 25], False),
+        "tree below k + 1, buffered": ([40, 30], False),
+        "tree": ([3000], False),
+        "tree and scanned buffer": ([3000, 280], False),
+        "tree and buffer tree": ([2600, BUFFER_TREE_MIN + 300], False),
+        "scanned buffer, no tree": ([400], True),
+        "buffer tree, no tree": ([BUFFER_TREE_MIN + 200], True),
+        "k = 1, tree and buffer": ([500, 40], False),
+        "k_min = 0, tree and buffer": ([800, 60], False),
+        "k above the buffer tree's size": ([300, BUFFER_TREE_MIN + 100], False),
+    }[name]
+    if sum(sizes) <= 2 * params["k"]:
+        params.update(radius=1.2)  # all inside, so that so few points give values
+    if name.startswith("k = 1"):
+        params.update(k=1, k_min=1, radius=0.05)
+    if name.startswith("k_min = 0"):
+        params.update(k_min=0, radius=0.08)  # empty neighbourhoods: 0 / 0
+    if name.startswith("k above"):
+        params.update(k=BUFFER_TREE_MIN + 200)  # the buffer tree answers fewer than k + 1
+    q = KnnQ(dim, rebuild_fraction=10.0, **params)
+    for size in sizes:
+        q.insert(_data(rng, kind, size, dim), rng.random(size) < 0.5, rng.normal(size=size))
+    if static_only_buffer:  # every point in the buffer (as a policy file may store it)
+        arrays = q.to_arrays()
+        arrays["static_count"] = np.array(0)
+        q = KnnQ.from_arrays(arrays, dim=dim, rebuild_fraction=10.0, **params)
+    return q
+
+
+def _states(rng, q: KnnQ, kind: str, n: int) -> np.ndarray:
+    """Random states, stored points exactly, points just at the radius, far-away states."""
+    dim = q.dim
+    parts = [rng.uniform(-0.1, 1.1, size=(n, dim))]
+    if kind == "grid":
+        parts.append(_data(rng, kind, n, dim))
+    if q.total:
+        stored = q.to_arrays()["points"]
+        picked = stored[rng.integers(0, len(stored), n)]
+        parts.append(picked)
+        offset = np.zeros((n, dim))
+        offset[np.arange(n), rng.integers(0, dim, n)] = q.radius * rng.choice([-1.0, 1.0], n)
+        parts.append(picked + offset)  # at the radius, up to rounding
+    parts.append(np.full((3, dim), 5.0))  # no neighbour at all
+    return np.concatenate(parts)
+
+
+STRUCTURES = [
+    "empty",
+    "fewer than k",
+    "fewer than k, buffered",
+    "tree below k + 1, buffered",
+    "tree",
+    "tree and scanned buffer",
+    "tree and buffer tree",
+    "scanned buffer, no tree",
+    "buffer tree, no tree",
+    "k = 1, tree and buffer",
+    "k_min = 0, tree and buffer",
+    "k above the buffer tree's size",
+]
+
+
+@pytest.mark.parametrize("kind", ["uniform", "grid"])
+@pytest.mark.parametrize("name", STRUCTURES)
+def test_query_one_is_bit_identical_to_query(name, kind, monkeypatch):
+    """query_one returns the float64 bits of query(states)[i] for every state, whatever the
+    structure: same candidates, same tie handling, same summation layout."""
+    rng = np.random.default_rng([STRUCTURES.index(name), len(kind)])
+    q = _structure(rng, name, kind)
+    buffered = q.total - q.static_count
+    expected_layout = {
+        "empty": q.total == 0,
+        "fewer than k": 0 < q.total <= q.k and not buffered,
+        "fewer than k, buffered": q.total <= q.k and buffered and q.static_count,
+        "tree below k + 1, buffered": q.static_count <= q.k < q.total and buffered,
+        "tree": q.static_count > q.k and not buffered,
+        "tree and scanned buffer": q.static_count > q.k and 0 < buffered < BUFFER_TREE_MIN,
+        "tree and buffer tree": q.static_count > q.k and buffered >= BUFFER_TREE_MIN,
+        "scanned buffer, no tree": q.static_count == 0 and 0 < buffered < BUFFER_TREE_MIN,
+        "buffer tree, no tree": q.static_count == 0 and buffered >= BUFFER_TREE_MIN,
+        "k above the buffer tree's size": BUFFER_TREE_MIN <= buffered <= q.k < q.total,
+    }
+    assert expected_layout.get(name, q.static_count > q.k and buffered)
+    states = _states(rng, q, kind, 40 if q.k > 1000 else 300)
+    ties = []
+    within = KnnQ._within
+    with monkeypatch.context() as patch:
+        patch.setattr(KnnQ, "_within", lambda self, *a: ties.append(1) or within(self, *a))
+        answers = [q.query_one(state) for state in states]  # first: it builds the buffer tree
+    expected = q.query(states)
+    for state, got, row in zip(states, answers, expected, strict=True):
+        assert type(got[0]) is float and type(got[1]) is float
+        assert _bits(got) == _bits(row), (state, got, tuple(row))
+        assert got == tuple(row) or np.isnan(row).any()  # the same, as floats too
+    values = expected[np.isfinite(expected)]
+    assert (values != q.r_prior).any() or name == "empty"
+    if kind == "grid" and min(q.size(REJECT), q.size(ACCEPT)) > 10 * q.k:
+        assert ties  # query_one met ties at the k-th distance, and averaged them
+    if name.startswith("k_min = 0") and q.total:
+        assert np.isnan(expected).any()  # 0 / 0 where no point is inside the radius
+
+
+def test_the_bit_comparison_detects_one_ulp():
+    """The equivalence test fails on a one-ulp difference, or on the sign of a zero."""
+    x = 0.1 + 0.2
+    assert _bits([x]) != _bits([np.nextafter(x, np.inf)])
+    assert _bits([0.0]) != _bits([-0.0])
+    assert _bits([float("nan")]) == _bits([float("nan")])
+
+
+@pytest.mark.parametrize("name", ["tree", "tree and scanned buffer", "scanned buffer, no tree"])
+def test_query_one_refuses_or_answers_non_finite_states_like_query(name):
+    rng = np.random.default_rng(11)
+    q = _structure(rng, name, "uniform")
+    for bad in (np.nan, np.inf, -np.inf):
+        state = np.full(q.dim, 0.5)
+        state[1] = bad
+        try:
+            expected = q.query(state[None])[0]
+        except ValueError:
+            with pytest.raises(ValueError):
+                q.query_one(state)
+        else:
+            assert _bits(q.query_one(state)) == _bits(expected)
+
+
+def test_the_scan_compares_squares_as_query_compares_roots():
+    """query_one's scan keeps sqrt(d2) <= radius as d2 <= _largest_square_within(radius); half
+    of all radii need more than radius * radius for it."""
+    rng = np.random.default_rng(2)
+    for radius in (0.15, 0.35, 1.2, *rng.uniform(1e-6, 5.0, 2000)):
+        x = _largest_square_within(radius)
+        assert math.sqrt(x) <= radius < math.sqrt(math.nextafter(x, math.inf))
+
+
+def test_a_scanned_point_whose_root_rounds_onto_the_radius_counts():
+    """A buffered point with radius**2 < d2 but sqrt(d2) == radius is inside for query; so it
+    is for query_one, whose scan compares squares (a bound of radius * radius would lose it)."""
+    radius = 0.35
+    rng = np.random.default_rng(4)
+    edge = None
+    while edge is None:
+        a = rng.uniform(0.05, 0.3)
+        b = math.sqrt(radius * radius - a * a)
+        for step in range(-4, 5):  # b, a few ulps either way
+            c = b + step * math.ulp(b)
+            if radius * radius < a * a + c * c <= _largest_square_within(radius):
+                edge = (a, c)
+    q = KnnQ(2, k=5, k_min=1, radius=radius, r_prior=-1.0, rebuild_fraction=100.0)
+    q.insert(rng.uniform(0.8, 1.0, size=(20, 2)), np.ones(20, bool), np.zeros(20))  # the tree
+    q.insert(np.array([edge, (0.1, 0.1)]), np.ones(2, bool), np.array([1.0, 0.0]))  # buffered
+    assert q.static_count == 20 and q.total == 22
+    origin = np.zeros(2)
+    assert q.query(origin[None])[0, ACCEPT] == 0.5  # both buffered points are inside
+    assert _bits(q.query_one(origin)) == _bits(q.query(origin[None])[0])

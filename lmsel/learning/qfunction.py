@@ -18,9 +18,17 @@ rebuilt over all points once the buffer holds more than ``rebuild_fraction`` of 
 run of E episodes rebuilds O(log E) times instead of E times. Points are kept in insertion
 order with the tree/buffer split, which is what a policy file or a checkpoint stores, so a
 resumed run searches exactly the same structures as an uninterrupted one.
+
+A decision asks for one state (``query_one``, called back from C thousands of times a second
+in training and evaluation), and for one state the batch machinery of ``query`` (small-array
+numpy calls) cost more than the k-query itself; so it has a path of its own, which returns
+the same float64 bits as ``query``: same candidates, same order, same summation layout.
 """
 
 from __future__ import annotations
+
+import math
+from bisect import bisect_right
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -30,6 +38,7 @@ ACTIONS = (REJECT, ACCEPT)
 ACTION_GAP = 10.0  # distance between the two actions' copies of the state space
 BUFFER_TREE_MIN = 2048  # a buffer this large is searched through a kd-tree of its own
 LEAF_SIZE = 32  # measured: 5-10% faster k=50 queries than the default 16
+_ACCEPT_ROW = np.array([[False], [True]])  # query_one's query points: reject, then accept
 
 
 class KnnQ:
@@ -54,6 +63,15 @@ class KnnQ:
         self._static = 0
         self._tree: cKDTree | None = None
         self._buffer_tree: cKDTree | None = None
+        # k as the list 1..k + 1 of neighbours to return: scipy then neither builds it per
+        # call nor squeezes a k = 1 answer.
+        self._nearest = np.arange(1, k + 2)
+        # query_one's two query points, (state, 0) and (state, ACTION_GAP), state left zero.
+        self._query_pair = np.zeros((2, dim + 1))
+        self._query_pair[1, dim] = ACTION_GAP
+        # The largest squared distance whose square root is within the radius: sqrt is
+        # monotonic, so a scan compares squares and takes the root of the near ones only.
+        self._squared_radius = _largest_square_within(radius)
 
     # -- data ------------------------------------------------------------------------------
 
@@ -102,9 +120,60 @@ class KnnQ:
     # -- queries ---------------------------------------------------------------------------
 
     def query_one(self, state: np.ndarray) -> tuple[float, float]:
-        """(Q(s, reject), Q(s, accept)) for one state: what a decision costs."""
-        row = self.query(np.asarray(state, dtype=float)[None, :])[0]
-        return float(row[0]), float(row[1])
+        """(Q(s, reject), Q(s, accept)) for one state: what a decision costs.
+
+        Bit-identical to ``query(state[None])[0]``, without the batch machinery (for one
+        state it cost more than the k-query itself). The same candidates are taken in the
+        same order and the same k values are summed in the same layout, because the float
+        sum depends on both: the tree's k + 1 nearest come sorted, so without a buffer
+        nothing is merged; a buffer's candidates are merged by the same stable sort, those
+        of a scanned buffer only inside the radius (the others are misses, which sort last).
+        """
+        k, static = self.k, self._static
+        size = self._count - static
+        buffered = min(k + 1, size) if size >= BUFFER_TREE_MIN else size
+        if min(k + 1, static) + buffered <= k:
+            # At most k candidates: ``query`` sums them unsorted, tree then buffer. Only a
+            # Q-function of about k points gets here, so it asks ``query`` itself.
+            if not self._count:
+                return self.r_prior, self.r_prior
+            row = self.query(np.asarray(state, dtype=float)[None, :])[0]
+            return float(row[0]), float(row[1])
+        queries = self._query_pair.copy()
+        queries[:, : self.dim] = np.asarray(state, dtype=float).reshape(self.dim)
+        if static:
+            distances, index = self._tree.query(
+                queries, self._nearest[: min(k + 1, static)], distance_upper_bound=self.radius
+            )
+        else:
+            distances, index = np.empty((2, 0)), np.empty((2, 0), np.intp)
+        if size >= BUFFER_TREE_MIN:
+            if self._buffer_tree is None:
+                self._buffer_tree = _tree(self._columns[:, static : self._count])
+            more, more_index = self._buffer_tree.query(
+                queries, self._nearest[:buffered], distance_upper_bound=self.radius
+            )
+            more_index += static
+        elif size:
+            more, more_index = self._scan_one(queries)
+        else:
+            more = None
+        if more is not None:  # merged as ``query`` merges: stable, the tree's first
+            distances = np.concatenate((distances, more), axis=1)
+            index = np.concatenate((index, more_index), axis=1)
+            order = np.argsort(distances, axis=1, kind="stable")[:, : k + 1]
+            order[1] += distances.shape[1]  # into the flattened (2, width) arrays
+            distances, index = distances.take(order), index.take(order)
+        # Each query point's first k + 1 candidates, sorted; a scanned buffer's points
+        # beyond the radius are left out, so pad with the misses ``query`` lists last.
+        listed = distances.tolist()
+        if len(listed[0]) <= k:
+            for row in listed:
+                row += [np.inf] * (k + 1 - len(row))
+        return (
+            self._value(queries[0], listed[0], index[0]),
+            self._value(queries[1], listed[1], index[1]),
+        )
 
     def query(self, states: np.ndarray) -> np.ndarray:
         """Q-values, shape (q, 2): column 0 reject, column 1 accept, for q states.
@@ -166,6 +235,54 @@ class KnnQ:
         squared = np.square(self._columns[:, candidates] - query[:, None]).sum(axis=0)
         return candidates[squared <= limit]
 
+    def _scan_one(self, queries: np.ndarray):
+        """The scanned buffer's in-radius candidates for one state's two query points, as
+        (distances, indices), each (2, n), or (None, None) if there is none: what
+        ``_buffer_candidates`` finds for them, less the points it sets beyond the radius.
+
+        Only the state's coordinates are summed, in the same order: the action coordinate
+        adds exactly 0 for a point of the query point's action, and takes the other
+        action's points beyond the radius. A squared distance within ``_squared_radius`` is
+        one whose root is within the radius, so only the near ones are rooted."""
+        static, count, dim = self._static, self._count, self.dim
+        columns = self._columns[:, static:count]
+        squared = columns[:dim] - queries[0, :dim, None]
+        np.square(squared, out=squared)
+        squared = np.add.reduce(squared, axis=0)  # row by row: ((d0 + d1) + d2) + ...
+        near = (squared <= self._squared_radius).nonzero()[0]
+        if not near.size:
+            return None, None
+        own = (columns[dim, near] > 0) == _ACCEPT_ROW  # (2, n): the query point's action
+        index = np.empty(own.shape, np.intp)
+        index[:] = near + static
+        return np.where(own, np.sqrt(squared[near]), np.inf), index
+
+    def _value(self, query: np.ndarray, distances: list[float], index: np.ndarray) -> float:
+        """Q of one query point from its k + 1 first candidates, sorted by distance (misses
+        are inf), as ``query`` computes it: the sum runs over k values, those beyond the
+        radius as zeros, so that numpy's pairwise summation groups the terms identically."""
+        k, radius = self.k, self.radius
+        kth = distances[k - 1]
+        if kth <= radius and distances[k] == kth:
+            members = self._within(query, int(index[k - 1]))
+            found, total = members.size, self._returns[members].sum()
+        else:
+            found = bisect_right(distances, radius, 0, k)  # sorted: the inside ones lead
+            if found < self.k_min:
+                return self.r_prior
+            if found == k:
+                total = self._returns[index[:k]].sum()
+            else:
+                terms = np.zeros(k)
+                terms[:found] = self._returns[index[:found]]
+                total = terms.sum()
+        if found < self.k_min:
+            return self.r_prior
+        if not found:  # k_min <= 0: 0 / 0 by numpy, as in ``query`` (not math.nan's bits)
+            with np.errstate(invalid="ignore"):
+                return float(np.float64(total) / np.float64(found))
+        return float(total) / found
+
     def _k_query(self, tree: cKDTree, queries: np.ndarray, size: int, offset: int):
         """(distances, point indices), each (2q, <= k + 1), ascending; misses carry d = inf.
         The extra neighbour reveals a tie at the k-th distance."""
@@ -221,6 +338,18 @@ class KnnQ:
         if q._static:
             q._tree = _tree(q._columns[:, : q._static])
         return q
+
+
+def _largest_square_within(radius: float) -> float:
+    """The largest x with sqrt(x) <= radius (sqrt rounds correctly, so it is monotonic)."""
+    if radius < 0:
+        return -math.inf  # no distance is within
+    x = radius * radius
+    while math.sqrt(x) > radius:
+        x = math.nextafter(x, 0.0)
+    while math.sqrt(math.nextafter(x, math.inf)) <= radius:
+        x = math.nextafter(x, math.inf)
+    return x
 
 
 def _tree(columns: np.ndarray) -> cKDTree:
