@@ -8,7 +8,7 @@ JOBS ?= 2
 .PHONY: install test lint format run baselines claims bench bench-episode bench-update \
 	bench-qfunction bench-training c6 bench-selector clean \
 	reference-policy export test-firmware bench-engines arm-toolchain test-firmware-arm \
-	size-report instruction-counts mrclam-policy realdata
+	size-report instruction-counts mrclam-policy realdata reproduce
 
 install:  ## create the virtual environment and install lmsel with its dev tools
 	$(PYTHON) -m venv $(VENV)
@@ -26,8 +26,11 @@ format:
 	$(VENV)/bin/ruff check --fix lmsel codegen tests benchmarks scripts
 	$(VENV)/bin/ruff format lmsel codegen tests benchmarks scripts
 
-run:  ## the main job on built-in defaults: the heuristic baselines, paired
-	$(LMSEL) evaluate --policy none,m-first,equidistant,random,all --episodes 200 --jobs $(JOBS)
+run:  ## the main job on built-in defaults: every experiment of the paper, quick (~3 min)
+	$(LMSEL) reproduce --quick --out reproduce-quick --jobs $(JOBS)
+
+reproduce:  ## the full reproduction, the reference result in results/reproduce (~30 min)
+	$(LMSEL) reproduce --out results/reproduce --jobs $(JOBS)
 
 baselines:  ## the README's baseline tables: 1000 episodes per task, N=50, M=10
 	$(LMSEL) evaluate --task single-goal --policy none,all,m-first,equidistant,random \

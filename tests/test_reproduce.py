@@ -75,7 +75,7 @@ def local_run(tmp_path_factory):
 
 
 def test_report_has_every_figure_and_claim(local_run):
-    out, record = local_run
+    out, _ = local_run
     results = json.loads((out / "results.json").read_text())
     claims = results["results"]["claims"]
     assert {c["id"] for c in claims} == CLAIM_IDS
