@@ -146,31 +146,24 @@ def analyse(plan: Plan, store: Store) -> dict:
         results["grid"][task] = rows
         figure = f"Fig. 4{letter}"
         own = [rows[f"{_cell(c)} -> {_cell(c)}"] for c in cells]
-        significant_own = sum(r["significantly_better"] for r in own)
-        worst_own = max(own, key=lambda r: r["test"]["p_value"])
         claims.append(
             _count_row(
                 f"fig4{letter}-own-scenario",
                 figure,
                 f"{task}: every policy is significantly better than equidistant in the scenario "
                 "it was trained in",
-                significant_own,
-                len(own),
-                worst_own,
+                own,
             )
         )
         if task == "single-goal":
             transfer = [rows[f"{_cell((50, 5))} -> {_cell(c)}"] for c in cells]
-            significant = sum(r["significantly_better"] for r in transfer)
             claims.append(
                 _count_row(
                     "fig4a-n50-m5-everywhere",
                     figure,
                     "the policy trained at N = 50, M = 5 is significantly better than "
                     "equidistant in all six test scenarios",
-                    significant,
-                    len(transfer),
-                    max(transfer, key=lambda r: r["test"]["p_value"]),
+                    transfer,
                 )
             )
         everywhere = list(rows.values())
@@ -179,10 +172,9 @@ def analyse(plan: Plan, store: Store) -> dict:
                 f"fig4{letter}-generalisation",
                 figure,
                 f"{task}: policies generalise over N and M: significantly better than "
-                "equidistant in every (training, test) pair",
-                sum(r["significantly_better"] for r in everywhere),
-                len(everywhere),
-                max(everywhere, key=lambda r: r["test"]["p_value"]),
+                "equidistant in every (training, test) pair (lmsel's strict reading of the "
+                "paper's 'high degree of generalization')",
+                everywhere,
             )
         )
 
@@ -302,9 +294,12 @@ def _fit(store: Store, piece) -> dict:
     }
 
 
-def _count_row(claim_id, figure, statement, significant, total, weakest) -> dict:
+def _count_row(claim_id, figure, statement, rows) -> dict:
     """A claim over many cells: reproduced when every cell is significantly better; the
     weakest cell's test is the row's statistic."""
+    significant = sum(r["significantly_better"] for r in rows)
+    total = len(rows)
+    weakest = max(rows, key=lambda r: r["test"]["p_value"])
     test = weakest["test"]
     return {
         "id": claim_id,
@@ -317,5 +312,10 @@ def _count_row(claim_id, figure, statement, significant, total, weakest) -> dict
         "weakest_cell": f"{_cell(weakest['trained'])} -> {_cell(weakest['tested'])}",
         "cells_significant": significant,
         "cells": total,
+        "cells_not_significant": [
+            f"{_cell(r['trained'])} -> {_cell(r['tested'])}"
+            for r in rows
+            if not r["significantly_better"]
+        ],
         "verdict": "reproduced" if significant == total else "not reproduced",
     }

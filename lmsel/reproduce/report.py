@@ -71,9 +71,9 @@ def render(record: dict, base, lab) -> str:
 def _why(c: dict) -> str:
     if "cells" in c:
         return (
-            f"{c['cells_significant']} of {c['cells']} cells are significantly better; the "
-            f"weakest is {c['weakest_cell']} (difference {c['mean_difference']:+.3f} m, "
-            f"p = {_p(c['p_value'])})."
+            f"{c['cells_significant']} of {c['cells']} cells are significantly better; not: "
+            f"{', '.join(c['cells_not_significant'])}. The weakest is {c['weakest_cell']} "
+            f"(difference {c['mean_difference']:+.3f} m, p = {_p(c['p_value'])})."
         )
     if c["id"] == "fig3-5d-vs-4d":
         return (
@@ -231,6 +231,26 @@ def _timing(record: dict) -> list[str]:
             f"{p['wall_span_seconds']:.0f} | {stored:.0f} |"
         )
     lines.append(f"| analysis, figures, report | | | | {record['report_seconds']:.0f} | |")
+    working = [h for h in record["invocations"] if any(p["computed"] for p in h["phases"].values())]
+    if working:
+        lines += [
+            "",
+            "Invocations that computed pieces (runs.jsonl): pieces computed and worker seconds",
+            "per phase.",
+            "",
+            "| finished (UTC) | command | backend | wall s | training | compression | "
+            "evaluation | calibration |",
+            "|---|---|---|---|---|---|---|---|",
+        ]
+        for h in working:
+            cells = []
+            for phase in ("training", "compression", "evaluation", "calibration"):
+                p = h["phases"].get(phase, {"computed": 0, "worker_seconds": 0.0})
+                cells.append(f"{p['computed']}, {p['worker_seconds']:.0f} s")
+            lines.append(
+                f"| {h['finished']} | `{h['command']}` | {h['backend']} | "
+                f"{h['wall_seconds']:.0f} | " + " | ".join(cells) + " |"
+            )
     return lines
 
 

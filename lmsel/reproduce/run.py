@@ -1,12 +1,15 @@
 """``lmsel reproduce``: plan, compute what the store lacks, analyse, draw, report.
 
 Writes into DIR: ``results.json`` (every number, the claims, the config, seeds, sizes,
-version and timings), ``report.md``, ``figures/*.png``, and ``cache/`` (the store; delete it
-to recompute everything, or keep it and rerun to resume).
+version and timings), ``report.md``, ``figures/*.png``, ``cache/`` (the store; delete it
+to recompute everything, or keep it and rerun to resume) and ``runs.jsonl`` (one line per
+invocation: when, how, and what it computed in how long, so that the wall time of the run
+that did the work survives the reruns that only redraw the report).
 """
 
 from __future__ import annotations
 
+import json
 import shlex
 import sys
 import time
@@ -53,6 +56,7 @@ def reproduce(
         log = execute(plan, store, runner, on_stored=on_stored, quiet=quiet)
     finally:
         runner.close()
+    history = _record_invocation(out / "runs.jsonl", log.to_dict(), command)
     started = time.perf_counter()
     results = analyse(plan, store)
     stored = Counter()
@@ -74,6 +78,7 @@ def reproduce(
         "pieces": {key: piece.kind for key, piece in plan.pieces.items()},
         "results": results,
         "timing": log.to_dict(),
+        "invocations": history,
         "stored_worker_seconds": dict(stored),
     }
     metadata = {"lmsel": __version__, "seed": str(seed), "sizes": asdict(sizes)}
@@ -82,6 +87,27 @@ def reproduce(
     write_json(out / "results.json", record)
     write_text(out / "report.md", render(record, plan.base, plan.lab))
     return record
+
+
+def _record_invocation(path: Path, timing: dict, command: str | None) -> list[dict]:
+    """Append this invocation to ``runs.jsonl``; returns every invocation recorded there."""
+    from datetime import datetime, timezone
+
+    entry = {
+        "finished": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+        "command": command,
+        **timing,
+    }
+    history = []
+    if path.exists():
+        for line in path.read_text().splitlines():
+            try:
+                history.append(json.loads(line))
+            except json.JSONDecodeError:
+                continue  # a line cut by a crash: the history is a record, not an input
+    history.append(entry)
+    write_text(path, "".join(json.dumps(h, sort_keys=True) + "\n" for h in history))
+    return history
 
 
 def command_line(argv: list[str]) -> str:
