@@ -56,7 +56,7 @@ bench-update:  ## observation-update cost against capacity, and filterpy's full-
 	$(PY) benchmarks/bench_update.py
 
 bench-qfunction:  ## Q-function query time at 100k points per action
-	$(PY) benchmarks/bench_qfunction.py
+	$(PY) benchmarks/bench_qfunction.py --points 100000 13000 | tee results/bench_qfunction.jsonl
 
 bench-training:  ## training episodes/s per core and the learning overhead
 	$(PY) benchmarks/bench_training.py --episodes 1000
