@@ -402,19 +402,29 @@ def cmd_reproduce(args) -> int:
     from lmsel.reproduce.plan import FULL, QUICK, load_base
     from lmsel.reproduce.run import command_line, reproduce
 
-    record = reproduce(
-        Path(args.out),
-        QUICK if args.quick else FULL,
-        jobs=args.jobs,
-        engine=args.engine,
-        scalar=args.scalar,
-        backend=args.backend,
-        scheduler=args.scheduler,
-        seed=args.seed,
-        base=load_base(args.config),
-        quiet=args.quiet,
-        command=command_line(args.argv),
-    )
+    stored = []
+    try:
+        record = reproduce(
+            Path(args.out),
+            QUICK if args.quick else FULL,
+            jobs=args.jobs,
+            engine=args.engine,
+            scalar=args.scalar,
+            backend=args.backend,
+            scheduler=args.scheduler,
+            seed=args.seed,
+            base=load_base(args.config),
+            quiet=args.quiet,
+            on_stored=stored.append,
+            command=command_line(args.argv),
+        )
+    except KeyboardInterrupt:
+        print(
+            f"lmsel reproduce: interrupted; {len(stored)} pieces computed now are kept in "
+            f"{Path(args.out) / 'cache'}: run the same command to resume",
+            file=sys.stderr,
+        )
+        return 130
     claims = record["results"]["claims"]
     for claim in claims:
         print(f"  {claim['verdict']:>15}  {claim['figure']}: {claim['claim']}")

@@ -177,9 +177,25 @@ def test_a_half_written_piece_is_not_taken_for_a_finished_one(tmp_path):
     assert store.has("train", "k1") and store.read("train", "k1") == {"policy.npz": b"whole"}
 
 
+def test_a_damaged_piece_is_computed_again(local_run, tmp_path):
+    out, record = local_run
+    import shutil
+
+    copy = tmp_path / "damaged"
+    shutil.copytree(out, copy)
+    victim = sorted((copy / "cache" / "evaluate").iterdir())[0] / "episodes.npz"
+    victim.write_bytes(victim.read_bytes()[:-7])  # truncated, as by a full disk
+    again = reproduce(copy, TINY, jobs=2, backend="loky", engine="c", quiet=True)
+    computed = {k: p["computed"] for k, p in again["timing"]["phases"].items() if p["computed"]}
+    assert computed == {"evaluation": 1}
+    assert again["results"] == record["results"]
+    assert _piece_files(copy) == _piece_files(out)
+
+
 @pytest.mark.parametrize(
     "arguments, message",
     [
+        (["--jobs", "0"], "--jobs"),
         (["--scheduler", "tcp://127.0.0.1:9"], "--scheduler needs --backend dask"),
         (["--backend", "dask", "--scheduler", "tcp://127.0.0.1:9"], "cannot connect"),
         (["--config", "missing.toml"], "missing.toml: no such config file"),

@@ -120,19 +120,9 @@ class Plan:
         self.pieces.setdefault(piece.key, piece)
         return self.pieces[piece.key]
 
-    def identity(self) -> dict:
-        return {
-            "seed": self.seed,
-            "engine": self.engine,
-            "scalar": self.scalar,
-            "sizes": asdict(self.sizes),
-            "base_config": self.base.to_dict(),
-            "lab_config": self.lab.to_dict(),
-        }
-
 
 def lab_config(base: Config) -> Config:
-    """The lab scenario: ``lmsel/data/lab.toml`` over the defaults."""
+    """The lab scenario: ``lmsel/data/lab.toml`` over the base config."""
     text = resources.files("lmsel.data").joinpath("lab.toml").read_text()
     return from_mapping(tomllib.loads(text), base)
 

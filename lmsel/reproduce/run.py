@@ -19,6 +19,7 @@ from pathlib import Path
 
 from lmsel import __version__
 from lmsel.config import Config
+from lmsel.errors import UserError
 from lmsel.io import write_json, write_text
 from lmsel.reproduce.analysis import analyse
 from lmsel.reproduce.backends import make_backend
@@ -45,6 +46,12 @@ def reproduce(
 ) -> dict:
     """Run (or resume) the whole reproduction into ``out``; returns the results.json record."""
     out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise UserError(f"--out {out}: exists and is not a directory")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise UserError(f"--out {out}: cannot create it ({exc.strerror})") from None
     plan = build_plan(sizes, seed, engine, scalar, base)
     store = Store(out)
     runner = make_backend(backend, jobs, scheduler)

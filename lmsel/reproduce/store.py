@@ -9,7 +9,9 @@ file of the world, filter, tasks, features, selectors, learning, compression or 
 layers, templates included) changes every key, while editing the report or the plots does not.
 
 A piece is written into a private temporary folder and renamed into place, so an interrupted
-run leaves either the whole piece or none of it.
+run leaves either the whole piece or none of it. ``piece.json`` records the SHA-256 of each
+file; a piece whose files no longer match (edited, truncated, deleted) is not taken for
+finished, and the next run computes it again.
 """
 
 from __future__ import annotations
@@ -82,7 +84,16 @@ class Store:
         return self.root / kind / key
 
     def has(self, kind: str, key: str) -> bool:
-        return (self._folder(kind, key) / "piece.json").is_file()
+        """Whether the piece is stored whole: its record, and files matching the record."""
+        folder = self._folder(kind, key)
+        try:
+            recorded = json.loads((folder / "piece.json").read_text())["files"]
+        except (OSError, ValueError, KeyError, TypeError):
+            return False
+        present = {p.name for p in folder.iterdir() if p.name != "piece.json"}
+        if set(recorded) != present:
+            return False
+        return all(_sha256((folder / name).read_bytes()) == h for name, h in recorded.items())
 
     def read(self, kind: str, key: str) -> dict[str, bytes]:
         folder = self._folder(kind, key)
@@ -95,6 +106,7 @@ class Store:
         final = self._folder(kind, key)
         if self.has(kind, key):
             return
+        meta = {**meta, "files": {name: _sha256(data) for name, data in files.items()}}
         tmp = self.root / ".incoming" / f"{key}-{os.getpid()}"
         if tmp.exists():
             shutil.rmtree(tmp)
@@ -103,6 +115,10 @@ class Store:
             (tmp / name).write_bytes(data)
         (tmp / "piece.json").write_text(json.dumps(meta, indent=2, sort_keys=True) + "\n")
         final.parent.mkdir(parents=True, exist_ok=True)
-        if final.exists():  # a half-written folder from before atomic writes: replace it
+        if final.exists():  # a damaged piece: replace it whole
             shutil.rmtree(final)
         os.replace(tmp, final)
+
+
+def _sha256(data: bytes) -> str:
+    return hashlib.sha256(data).hexdigest()
