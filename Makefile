@@ -5,8 +5,8 @@ PY := $(VENV)/bin/python
 LMSEL := $(VENV)/bin/lmsel
 JOBS ?= 2
 
-.PHONY: install test lint format run baselines claims bench bench-episode bench-update \
-	bench-qfunction bench-training c6 bench-selector clean \
+.PHONY: install test lint format run baselines bench bench-episode bench-update \
+	bench-qfunction bench-training bench-selector clean \
 	reference-policy export test-firmware bench-engines arm-toolchain test-firmware-arm \
 	size-report instruction-counts mrclam-policy realdata reproduce
 
@@ -39,14 +39,6 @@ baselines:  ## the README's baseline tables: 1000 episodes per task, N=50, M=10
 		--landmarks 50 --capacity 10 --episodes 1000 --seed 0 --jobs $(JOBS) \
 		--out results/baselines-round-trip.json
 
-claims:  ## the paper's claims C1-C3: 3 x 10 runs x 1000 episodes, 1000 test episodes (~13 min)
-	$(PY) -m lmsel.evaluation.claims --out results/claims --runs 10 --episodes 1000 \
-		--test-episodes 1000 --seed 0 --jobs $(JOBS)
-
-c6:  ## claim C6 and Figs. 6-8: 2 tasks x 10 runs, compressed vs uncompressed (~30 min)
-	$(PY) -m lmsel.evaluation.compression_claims --out results/c6 --runs 10 --episodes 1000 \
-		--rollouts 1000 --test-episodes 1000 --seed 0 --jobs $(JOBS)
-
 bench: bench-episode bench-update bench-qfunction bench-training
 
 bench-episode:  ## median wall time of one single-goal episode, one core
@@ -61,9 +53,10 @@ bench-qfunction:  ## Q-function query time at 100k points per action
 bench-training:  ## training episodes/s per core and the learning overhead
 	$(PY) benchmarks/bench_training.py --episodes 1000
 
-bench-selector:  ## per-decision cost and size, k-NN against its compression (needs `make c6`)
-	$(PY) benchmarks/bench_selector.py --knn results/c6/knn-single-goal/run-00 \
-		--network results/c6/mlp-single-goal/run-00.json
+bench-selector:  ## per-decision cost and size, k-NN against its compression (needs `make reproduce`)
+	$(PY) benchmarks/bench_selector.py \
+		--knn results/reproduce/policies/single-goal/knn-4d-N50-M5/run-00 \
+		--network results/reproduce/policies/single-goal/network-N50-M5/run-00.json
 
 clean:
 	rm -rf build dist *.egg-info .pytest_cache .ruff_cache

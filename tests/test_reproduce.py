@@ -103,6 +103,13 @@ def test_rerun_computes_nothing_and_gives_the_same_results(local_run, tmp_path):
     assert sum(p["computed"] for p in phases.values()) == 0
     assert sum(p["cached"] for p in phases.values()) == len(record["pieces"])
     assert again["results"] == record["results"]
+    # runs.jsonl keeps the invocation that did the work, not the reruns that only redraw
+    history = (out / "runs.jsonl").read_text().splitlines()
+    assert len(history) == 1 and json.loads(history[0])["phases"]["training"]["computed"] > 0
+    assert "Invocations that computed pieces" in (out / "report.md").read_text()
+    links = sorted((out / "policies" / "single-goal").iterdir())
+    assert [p.name for p in links][:2] == ["knn-2d-N50-M10", "knn-4d-N100-M10"]
+    assert (out / "policies/single-goal/network-N50-M5/run-00.json").read_bytes().startswith(b"{")
 
 
 def test_a_changed_parameter_recomputes_only_what_depends_on_it(local_run, tmp_path):

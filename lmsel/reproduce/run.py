@@ -2,7 +2,9 @@
 
 Writes into DIR: ``results.json`` (every number, the claims, the config, seeds, sizes,
 version and timings), ``report.md``, ``figures/*.png``, ``cache/`` (the store; delete it
-to recompute everything, or keep it and rerun to resume) and ``runs.jsonl`` (one line per
+to recompute everything, or keep it and rerun to resume), ``policies/`` (every trained and
+compressed policy under a readable name, linked into the store, for ``lmsel evaluate`` and
+``lmsel export``) and ``runs.jsonl`` (one line per
 invocation: when, how, and what it computed in how long, so that the wall time of the run
 that did the work survives the reruns that only redraw the report).
 """
@@ -11,6 +13,7 @@ from __future__ import annotations
 
 import json
 import shlex
+import shutil
 import sys
 import time
 from collections import Counter
@@ -24,7 +27,7 @@ from lmsel.io import write_json, write_text
 from lmsel.reproduce.analysis import analyse
 from lmsel.reproduce.backends import make_backend
 from lmsel.reproduce.figures import draw
-from lmsel.reproduce.plan import FULL, QUICK, Sizes, build_plan
+from lmsel.reproduce.plan import COMPRESSED_SCENARIO, FULL, QUICK, Sizes, build_plan
 from lmsel.reproduce.report import render
 from lmsel.reproduce.scheduler import PHASES, execute
 from lmsel.reproduce.store import Store, code_fingerprint
@@ -64,6 +67,7 @@ def reproduce(
     finally:
         runner.close()
     history = _record_invocation(out / "runs.jsonl", log.to_dict(), command)
+    _link_policies(plan, store, out / "policies")
     started = time.perf_counter()
     results = analyse(plan, store)
     stored = Counter()
@@ -96,8 +100,39 @@ def reproduce(
     return record
 
 
+def _link_policies(plan, store: Store, folder: Path) -> None:
+    """``policies/<task>/knn-<d>d-N<n>-M<m>/run-XX`` (a training directory) and
+    ``policies/<task>/network-N50-M5/run-XX.json``: relative links into the store."""
+    import os
+
+    links = {}
+    for (task, features, landmarks, capacity), runs in plan.trainings.items():
+        name = f"{task}/knn-{features}d-N{landmarks}-M{capacity}"
+        for run, piece in enumerate(runs):
+            links[f"{name}/run-{run:02d}"] = store.folder("train", piece.key)
+    for task, pieces in plan.compressions.items():
+        name = f"{task}/network-N{COMPRESSED_SCENARIO[0]}-M{COMPRESSED_SCENARIO[1]}"
+        for run, piece in enumerate(pieces):
+            links[f"{name}/run-{run:02d}.json"] = store.folder("compress", piece.key) / (
+                "compressed.json"
+            )
+    for name, target in links.items():
+        link = folder / name
+        link.parent.mkdir(parents=True, exist_ok=True)
+        relative = os.path.relpath(target, link.parent)
+        if link.is_symlink() and os.readlink(link) == relative:
+            continue
+        if link.is_dir() and not link.is_symlink():  # e.g. a copy made without symlinks
+            shutil.rmtree(link)
+        elif link.is_symlink() or link.exists():
+            link.unlink()
+        link.symlink_to(relative)
+
+
 def _record_invocation(path: Path, timing: dict, command: str | None) -> list[dict]:
-    """Append this invocation to ``runs.jsonl``; returns every invocation recorded there."""
+    """Append this invocation to ``runs.jsonl`` if it computed anything (a rerun that only
+    redraws the report is no part of how the result was made); returns the recorded
+    invocations and this one."""
     from datetime import datetime, timezone
 
     entry = {
@@ -113,7 +148,8 @@ def _record_invocation(path: Path, timing: dict, command: str | None) -> list[di
             except json.JSONDecodeError:
                 continue  # a line cut by a crash: the history is a record, not an input
     history.append(entry)
-    write_text(path, "".join(json.dumps(h, sort_keys=True) + "\n" for h in history))
+    if any(phase["computed"] for phase in timing["phases"].values()):
+        write_text(path, "".join(json.dumps(h, sort_keys=True) + "\n" for h in history))
     return history
 
 

@@ -80,12 +80,12 @@ class Store:
     def __init__(self, root: Path):
         self.root = Path(root) / "cache"
 
-    def _folder(self, kind: str, key: str) -> Path:
+    def folder(self, kind: str, key: str) -> Path:
         return self.root / kind / key
 
     def has(self, kind: str, key: str) -> bool:
         """Whether the piece is stored whole: its record, and files matching the record."""
-        folder = self._folder(kind, key)
+        folder = self.folder(kind, key)
         try:
             recorded = json.loads((folder / "piece.json").read_text())["files"]
         except (OSError, ValueError, KeyError, TypeError):
@@ -96,14 +96,14 @@ class Store:
         return all(_sha256((folder / name).read_bytes()) == h for name, h in recorded.items())
 
     def read(self, kind: str, key: str) -> dict[str, bytes]:
-        folder = self._folder(kind, key)
+        folder = self.folder(kind, key)
         return {p.name: p.read_bytes() for p in sorted(folder.iterdir()) if p.name != "piece.json"}
 
     def meta(self, kind: str, key: str) -> dict:
-        return json.loads((self._folder(kind, key) / "piece.json").read_text())
+        return json.loads((self.folder(kind, key) / "piece.json").read_text())
 
     def write(self, kind: str, key: str, files: dict[str, bytes], meta: dict) -> None:
-        final = self._folder(kind, key)
+        final = self.folder(kind, key)
         if self.has(kind, key):
             return
         meta = {**meta, "files": {name: _sha256(data) for name, data in files.items()}}
