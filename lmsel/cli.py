@@ -399,6 +399,7 @@ def cmd_config(args) -> int:
 def cmd_reproduce(args) -> int:
     from pathlib import Path
 
+    from lmsel.native.build import BuildError
     from lmsel.reproduce.plan import FULL, QUICK, load_base
     from lmsel.reproduce.run import command_line, reproduce
 
@@ -418,6 +419,8 @@ def cmd_reproduce(args) -> int:
             on_stored=stored.append,
             command=command_line(args.argv),
         )
+    except BuildError as exc:
+        raise BuildError(f"{exc}; --engine numpy needs no compiler") from None
     except KeyboardInterrupt:
         print(
             f"lmsel reproduce: interrupted; {len(stored)} pieces computed now are kept in "
