@@ -37,7 +37,8 @@ def render(record: dict, base, lab) -> str:
         "learned policies (heuristics run on the numpy engine), backend: "
         f"{record['timing']['backend']}.",
         "",
-        f"Written by: `{record['command']}` (the invocations that computed the pieces are under Time).",
+        f"Written by: `{record['command']}` (the invocations that computed the pieces are "
+        "under Time).",
         "",
         f"Sizes: {sizes['runs']} runs x {sizes['train_episodes']} training episodes per "
         f"policy; {sizes['test_episodes']} test episodes (Fig. 3, 7); "
