@@ -56,7 +56,8 @@ bench-training:  ## training episodes/s per core and the learning overhead
 bench-selector:  ## per-decision cost and size, k-NN against its compression (needs `make reproduce`)
 	$(PY) benchmarks/bench_selector.py \
 		--knn results/reproduce/policies/single-goal/knn-4d-N50-M5/run-00 \
-		--network results/reproduce/policies/single-goal/network-N50-M5/run-00.json
+		--network results/reproduce/policies/single-goal/network-N50-M5/run-00.json \
+		| tee results/bench_selector.json
 
 clean:
 	rm -rf build dist *.egg-info .pytest_cache .ruff_cache
