@@ -28,7 +28,7 @@ from lmsel.io import atomic_write
 from lmsel.learning.knn_policy import KnnPolicy
 from lmsel.learning.policy_file import load_policy, run_dirs, sha256_of
 from lmsel.seeding import Purpose, episode_seed
-from lmsel.tasks import make_task, run_episode
+from lmsel.tasks import episode_function, make_task
 
 RESTARTS = 5
 
@@ -42,12 +42,7 @@ def log_decisions(
     -> (seed -> EpisodeResult)`` (lmsel.native.engine.FirmwareRunner, injected from above);
     the firmware calls a k-NN selector back at every decision, so it records as it would."""
     task = make_task(config, task_name)
-    if runner is None:
-
-        def episode(seed_i):
-            return run_episode(config, task, selector, seed_i)
-    else:
-        episode = runner(config, task, selector)
+    episode = episode_function(config, task, selector, runner)
     states, actions = [], []
     for i in range(rollouts):
         episode(episode_seed(seed, Purpose.DECISION_LOG, i, run=run))

@@ -30,7 +30,7 @@ from lmsel.evaluation.stats import (
 from lmsel.native.engine import FirmwareRunner
 from lmsel.seeding import Purpose, episode_seed
 from lmsel.selectors.registry import effective_config
-from lmsel.tasks import make_task, run_episode
+from lmsel.tasks import episode_function, make_task
 
 
 @dataclass
@@ -142,12 +142,8 @@ def run_episodes(
     scalar: str = "float",
 ):
     task = make_task(config, task_name)
-    if engine == "numpy":
-
-        def episode(seed_i):
-            return run_episode(config, task, selector, seed_i)
-    else:
-        episode = FirmwareRunner(engine, scalar)(config, task, selector)
+    runner = None if engine == "numpy" else FirmwareRunner(engine, scalar)
+    episode = episode_function(config, task, selector, runner)
     rows = []
     for i in indices:
         result = episode(episode_seed(seed, Purpose.EVALUATION, i))

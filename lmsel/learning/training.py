@@ -39,7 +39,7 @@ from lmsel.learning.policy_file import save_policy
 from lmsel.learning.qfunction import KnnQ
 from lmsel.seeding import Purpose, episode_seed
 from lmsel.selectors.calibration import expected_visible, prior_return
-from lmsel.tasks import make_task, run_episode
+from lmsel.tasks import episode_function, make_task
 
 CHECKPOINT = "checkpoint.npz"
 
@@ -159,12 +159,7 @@ def train_run(
     meta = {"identity": spec.identity(), "run": run, "n_visible": n_visible, "r_prior": r_prior}
     features = FeatureSpec.for_scenario(lc.features, config, task)
     policy = KnnPolicy(f"run-{run:02d}", q, features, n_visible, epsilon=lc.epsilon, record=True)
-    if spec.runner is None:
-
-        def episode(seed):
-            return run_episode(config, task, policy, seed)
-    else:
-        episode = spec.runner(config, task, policy)
+    episode = episode_function(config, task, policy, spec.runner)
     for index in range(len(errors), spec.episodes):
         seed = episode_seed(spec.seed, Purpose.TRAINING, index, run=run)
         result = episode(seed)

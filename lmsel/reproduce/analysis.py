@@ -16,6 +16,8 @@ The tests are the paper's where it names them, and scipy.stats' throughout
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 
 from lmsel.evaluation.stats import one_sample_test, paired_test, summarize, two_sample_test
@@ -129,10 +131,11 @@ def analyse(plan: Plan, store: Store) -> dict:
     cells = [(n, m) for n in GRID_LANDMARKS for m in GRID_CAPACITIES]
     for task, letter in (("single-goal", "a"), ("round-trip", "b")):
         rows = {}
+        equidistant_of = {c: _group(store, [plan.grid_equidistant[task][c]]) for c in cells}
         for trained in cells:
             for test_cell in cells:
                 group = _group(store, plan.grid[task][(trained, test_cell)])
-                heuristic = _group(store, [plan.grid_equidistant[task][test_cell]])
+                heuristic = equidistant_of[test_cell]
                 test = one_sample_test(group["run_means"], heuristic["mean_error"])
                 rows[f"{_cell(trained)} -> {_cell(test_cell)}"] = {
                     "trained": list(trained),
@@ -283,8 +286,6 @@ def _share(actions: np.ndarray) -> float:
 
 
 def _fit(store: Store, piece) -> dict:
-    import json
-
     record = json.loads(store.read("compress", piece.key)["compressed.json"])
     training = record["training"]
     return {

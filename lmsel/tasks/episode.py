@@ -193,3 +193,16 @@ def run_episode(
         n_integrated=estimator.n_landmarks,
         trace=trace,
     )
+
+
+def episode_function(config: Config, task: Task, selector, runner=None):
+    """``seed -> EpisodeResult`` for one selector: this numpy engine, or, when ``runner`` is
+    given, ``runner(config, task, selector)`` (the firmware's engines, injected from above by
+    whoever may import them)."""
+    if runner is not None:
+        return runner(config, task, selector)
+
+    def episode(seed):
+        return run_episode(config, task, selector, seed)
+
+    return episode
