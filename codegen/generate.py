@@ -17,8 +17,9 @@ from pathlib import Path
 import jinja2
 import numpy as np
 
+from lmsel.engines import LANDMARK_REJECTED, LANDMARK_UNSEEN
 from lmsel.exact.spec import FirmwareSpec
-from lmsel.exact.status import LANDMARK_REJECTED, LANDMARK_UNSEEN, Status
+from lmsel.exact.status import Status
 from lmsel.io import write_text
 
 C_FILES = {  # output file -> template

@@ -12,6 +12,7 @@ import sys
 
 from lmsel import __version__
 from lmsel.config import TASKS, Config, load, to_toml
+from lmsel.engines import ENGINES, SCALARS
 from lmsel.errors import UserError
 
 
@@ -69,14 +70,14 @@ def _add_scenario(parser: argparse.ArgumentParser) -> None:
 def _add_engine(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--engine",
-        choices=("numpy", "exact", "c"),
+        choices=ENGINES,
         default="numpy",
         help="numpy (research), exact (the firmware's Python model) or c (the generated C, "
         "whole episodes compiled); exact and c run compressed and k-NN policies",
     )
     parser.add_argument(
         "--scalar",
-        choices=("float", "double"),
+        choices=SCALARS,
         default="float",
         help="firmware scalar type for --engine exact|c",
     )
@@ -320,17 +321,16 @@ def _add_firmware(parser: argparse.ArgumentParser) -> None:
         metavar="FILE.json",
         help="compressed policy (default: the reference policy shipped with lmsel)",
     )
-    parser.add_argument(
-        "--scalar", choices=("float", "double"), default="float", help="C scalar type"
-    )
+    parser.add_argument("--scalar", choices=SCALARS, default="float", help="C scalar type")
 
 
 def cmd_realdata(args) -> int:
     from importlib import resources
     from pathlib import Path
 
-    from lmsel.evaluation.realdata import REAL_DATA_HEURISTICS, evaluate_realdata
+    from lmsel.evaluation.realdata import evaluate_realdata
     from lmsel.io import write_json
+    from lmsel.selectors.registry import HEURISTICS
     from lmsel.world.mrclam import load_run
 
     data = resources.files("lmsel.data")
@@ -340,7 +340,7 @@ def cmd_realdata(args) -> int:
         _policies(args.policy)
         if args.policy
         else [
-            *REAL_DATA_HEURISTICS,
+            *HEURISTICS,
             str(data / "mrclam_policy.json"),
         ]
     )
@@ -551,13 +551,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     rp.add_argument(
         "--engine",
-        choices=("numpy", "exact", "c"),
+        choices=ENGINES,
         default="c",
         help="engine for training and learned policies (default c: the generated C)",
     )
     rp.add_argument(
         "--scalar",
-        choices=("float", "double"),
+        choices=SCALARS,
         default="double",
         help="firmware scalar for --engine exact|c (default double)",
     )

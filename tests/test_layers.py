@@ -7,6 +7,7 @@ import lmsel
 
 LAYERS = {
     "lmsel.errors": 0,
+    "lmsel.engines": 0,
     "lmsel.angles": 0,
     "lmsel.config": 0,
     "lmsel.seeding": 0,

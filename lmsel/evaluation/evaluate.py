@@ -129,9 +129,6 @@ class GroupEvaluation:
         }
 
 
-ENGINES = ("numpy", "exact", "c")
-
-
 def run_episodes(
     config: Config,
     task_name: str,

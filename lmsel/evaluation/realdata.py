@@ -28,7 +28,6 @@ from lmsel.world.mrclam import RobotLog
 SEGMENT_SECONDS = 60.0
 SELECTION_FRACTION = 1.0 / 3.0
 TRAINING_TASK = "round-trip"  # the matched simulation's task: a trajectory-mean error, like eq. 7
-REAL_DATA_HEURISTICS = ("none", "all", "m-first", "equidistant", "random", "information-gain")
 
 
 @dataclass

@@ -30,8 +30,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from lmsel.engines import LANDMARK_REJECTED, LANDMARK_UNSEEN
 from lmsel.exact.spec import FirmwareSpec
-from lmsel.exact.status import LANDMARK_REJECTED, LANDMARK_UNSEEN, Status
+from lmsel.exact.status import Status
 
 
 class FirmwareFault(Exception):

@@ -19,6 +19,7 @@ import numpy as np
 from lmsel import __version__
 from lmsel.compression.network import parameter_count
 from lmsel.config import Config
+from lmsel.engines import SCALARS
 from lmsel.errors import UserError
 from lmsel.exact.numerics import Numerics, numerics
 from lmsel.features import ENTROPY_BOUNDS, HALF_LOG_2PI_E_CUBED, FeatureSpec
@@ -27,7 +28,6 @@ from lmsel.tasks import Task
 # Bumped whenever the C API or the state layout changes; Python refuses a library that reports
 # another version.
 FORMAT_VERSION = 1
-SCALARS = ("float", "double")
 
 
 class ExportError(UserError):

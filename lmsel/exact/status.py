@@ -27,7 +27,3 @@ class Status(IntEnum):
     ERR_DIVERGED = 11  # a covariance lost positive definiteness (Cholesky failed)
     ERR_FINISHED = 12  # step called after the task's last subgoal was reached
     ERR_FEATURES = 13  # a feature came out NaN (only if the state is corrupt)
-
-
-LANDMARK_UNSEEN = -2
-LANDMARK_REJECTED = -1

@@ -17,6 +17,7 @@ import sys
 import numpy as np
 
 from lmsel.config import Config
+from lmsel.engines import SCALARS
 from lmsel.native.build import build
 from lmsel.native.request import spec_from_request
 
@@ -136,7 +137,7 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--calls", type=int, default=100_000)
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--scalar", choices=("float", "double"), default="float")
+    parser.add_argument("--scalar", choices=SCALARS, default="float")
     parser.add_argument("--no-sanitize", action="store_true")
     parser.add_argument(
         "--verify-episodes", type=int, default=0, help="also run lock-step verify episodes"

@@ -30,6 +30,7 @@ from dataclasses import asdict, dataclass, field
 from importlib import resources
 
 from lmsel.config import Config, from_mapping, load, tomllib
+from lmsel.engines import ENGINES, SCALARS
 from lmsel.errors import ConfigError
 from lmsel.reproduce.store import piece_key
 
@@ -39,8 +40,6 @@ FIG3_FEATURES = (2, 4, 5)
 FIG3_HEURISTICS = ("equidistant", "m-first", "random", "information-gain")
 COMPRESSED_SCENARIO = (50, 5)  # Fig. 7, and the policy taken to the lab
 TASKS = ("single-goal", "round-trip")
-ENGINES = ("numpy", "exact", "c")
-SCALARS = ("float", "double")
 
 
 @dataclass(frozen=True)

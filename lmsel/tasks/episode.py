@@ -21,13 +21,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from lmsel.config import Config
+from lmsel.engines import LANDMARK_REJECTED, LANDMARK_UNSEEN
 from lmsel.slam import UkfSlam
 from lmsel.tasks.controller import control
 from lmsel.tasks.selection import DecisionContext, EpisodeInfo, Selector
 from lmsel.tasks.tasks import Task
 from lmsel.world import EpisodeWorld
-
-UNSEEN, REJECTED = -2, -1
 
 
 def fuse_and_select(estimator: UkfSlam, status: np.ndarray, ids, ranges, bearings, selector,
@@ -37,7 +36,8 @@ def fuse_and_select(estimator: UkfSlam, status: np.ndarray, ids, ranges, bearing
     fuse those of integrated landmarks (in the order given: ascending identity), mark every
     first sighting rejected, then offer the first sightings in order to ``selector`` while
     selection is allowed and a slot is free, integrating the accepted ones. ``status`` holds
-    UNSEEN, REJECTED or the slot per identity; ``context_of(landmark, range, bearing)`` makes
+    LANDMARK_UNSEEN, LANDMARK_REJECTED or the slot per identity;
+    ``context_of(landmark, range, bearing)`` makes
     the DecisionContext. Returns the (landmark, accepted) decisions.
     """
     decisions: list[tuple[int, bool]] = []
@@ -47,10 +47,10 @@ def fuse_and_select(estimator: UkfSlam, status: np.ndarray, ids, ranges, bearing
     integrated = (state >= 0).nonzero()[0]
     if integrated.size:
         estimator.update(ids[integrated], ranges[integrated], bearings[integrated])
-    fresh = (state == UNSEEN).nonzero()[0]
+    fresh = (state == LANDMARK_UNSEEN).nonzero()[0]
     if not fresh.size:
         return decisions
-    status[ids[fresh]] = REJECTED
+    status[ids[fresh]] = LANDMARK_REJECTED
     if allow_selection:
         for index in fresh:
             if estimator.is_full:
@@ -102,7 +102,7 @@ def run_episode(
     robot, gains, dt = config.robot, config.controller, config.robot.dt
     tolerance = gains.goal_tolerance
     n_ids = config.world.n_landmarks
-    status = np.full(n_ids, UNSEEN, dtype=np.int64)  # UNSEEN, REJECTED or the filter slot
+    status = np.full(n_ids, LANDMARK_UNSEEN, dtype=np.int64)  # marker or filter slot
     subgoals = task.subgoals
     selector.reset(
         EpisodeInfo(

@@ -27,8 +27,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from lmsel.config import Config
+from lmsel.engines import LANDMARK_UNSEEN
 from lmsel.slam import UkfSlam
-from lmsel.tasks.episode import UNSEEN, fuse_and_select
+from lmsel.tasks.episode import fuse_and_select
 from lmsel.tasks.selection import DecisionContext, EpisodeInfo, Selector
 from lmsel.world.mrclam import RobotLog
 
@@ -174,7 +175,7 @@ def run_replay(
     estimator = UkfSlam.from_config(config)
     estimator.mean[:3] = segment.initial_pose
     n_ids = config.world.n_landmarks
-    status = np.full(n_ids, UNSEEN, dtype=np.int64)
+    status = np.full(n_ids, LANDMARK_UNSEEN, dtype=np.int64)
     selector.reset(
         EpisodeInfo(
             capacity=estimator.capacity,
