@@ -52,7 +52,7 @@ def main() -> None:
         else Config()
     )
     task = make_task(config, "single-goal")
-    features = FeatureSpec.for_scenario(knn.features.count, config, task)
+    features = FeatureSpec.for_scenario(knn.features.names, config, task)
     capture = Capture()
     i = 0
     while len(capture.contexts) < args.decisions:

@@ -140,7 +140,6 @@ def context(spec: FirmwareSpec) -> dict:
             "w2": [lit(v) for v in network["w2"]],
             "b2": lit(network["b2"]),
         }
-    nearest = spec.nearest_default()
     return {
         "spec": spec,
         "info": spec.describe(),
@@ -153,7 +152,7 @@ def context(spec: FirmwareSpec) -> dict:
         "subgoals": [(lit(x), lit(y)) for x, y in spec.subgoals()],
         "feature_low": [lit(v) for v in spec.feature_low()],
         "feature_span": [lit(v) for v in spec.feature_span()],
-        "nearest_default": lit(nearest) if nearest is not None else None,
+        "feature_high": [lit(v) for v in spec.feature_high()],
         "network": network,
         "sub_dims": [5, *(3 + 2 * k for k in range(1, spec.update_batch + 1) if 3 + 2 * k != 5)],
         "max_sub": max(5, spec.max_sub_dim),

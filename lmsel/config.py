@@ -30,9 +30,9 @@ except ModuleNotFoundError:  # pragma: no cover - exercised only on 3.10
     import tomli as tomllib  # type: ignore[no-redef]
 
 from lmsel.errors import ConfigError
+from lmsel.features import FEATURE_SETS
 
 TASKS = ("single-goal", "round-trip")
-FEATURE_SETS = (2, 4, 5)
 
 
 @dataclass(frozen=True)

@@ -1,11 +1,23 @@
-r"""The state features of a landmark decision (paper sec. 5.2), normalised to [0, 1].
+r"""The feature registry: every state feature of a landmark decision, declared once by name.
 
 At a first sighting with range rho and bearing phi, from the pose estimate (x, y, theta), the
-new landmark would sit at (eq. 8)
+new landmark would sit at (paper eq. 8)
 
     l_new = (x + rho cos(phi + theta), y + rho sin(phi + theta)).
 
-The five features, in the paper's order, and their normalisation bounds:
+Each :class:`Feature` declares its definition, its normalisation bounds and how they scale
+with the scenario, whether the firmware needs a logarithm for it, its value in the numpy
+engine, and the names of its two firmware implementations: a function of
+``lmsel.exact.features`` (the exact engine) and a Jinja macro of
+``codegen/templates/c/features.c.j2`` (the C). A feature set is a tuple of names
+(:data:`FEATURE_SETS`); policy files, the firmware spec, the templates, the plots, the
+reproduction and the command line read names, never positions.
+
+Adding a feature: one :class:`Feature` entry here (and its place in a set), one function in
+``lmsel/exact/features.py``, one macro in ``codegen/templates/c/features.c.j2``;
+``tests/test_feature_registry.py`` checks that the three agree.
+
+The paper's five features (sec. 5.2), in its order:
 
 ======  =================================================  ====================================
 name    value                                              bounds [low, high]
@@ -16,29 +28,28 @@ m       integrated landmarks / capacity, m/M (eq. 10,      [0, 1]
         as a share so that policies generalise, 5.3)
 phi     bearing to the new landmark                        [-pi, pi]
 d_l     distance from l_new to the closest integrated      [0, 2 r_max], r_max the sensor reach
-        landmark (eq. 11); 2 r_max while none is           (two landmarks seen from one pose are
-        integrated yet ("nothing near")                    at most 2 r_max apart)
+        landmark (eq. 11); the top of its bounds while     (two landmarks seen from one pose are
+        none is integrated yet ("nothing near")            at most 2 r_max apart)
 H       pose entropy ln sqrt((2 pi e)^3 |Sigma_pp|)        [H(0.01 m, 0.01 m, 0.005 rad),
         (eq. 12)                                           H(5 m, 5 m, 0.5 rad)]
 ======  =================================================  ====================================
 
-Values outside the bounds are clipped. The 2-D set is (d_est, m), 4-D adds (phi, d_l), 5-D
-adds H. Bounds that scale with the scenario (L, r_max) let a policy trained in one arena act
-sensibly in another; the bounds actually used are recorded in every policy file.
+Values outside the bounds are clipped. Bounds that scale with the scenario (L, r_max) let a
+policy trained in one arena act sensibly in another; the bounds actually used are recorded in
+every policy file. This module is a foundation (layer 0): it reads the decision context, the
+configuration and the task by their attributes only.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 
-from lmsel.config import FEATURE_SETS, Config
 from lmsel.errors import ConfigError
-from lmsel.tasks import DecisionContext, Task
 
-FEATURE_NAMES = ("d_est", "m", "phi", "d_l", "H")
 HALF_LOG_2PI_E_CUBED = 1.5 * math.log(2.0 * math.pi * math.e)
 
 
@@ -50,49 +61,178 @@ def entropy_of_stds(std_x: float, std_y: float, std_theta: float) -> float:
 ENTROPY_BOUNDS = (entropy_of_stds(0.01, 0.01, 0.005), entropy_of_stds(5.0, 5.0, 0.5))
 
 
+class Sighting:
+    """What a feature may read at a first sighting, in the numpy engine: the decision
+    context, the pose estimate as Python floats, and the top of the feature's own bounds."""
+
+    __slots__ = ("context", "high", "theta", "x", "y")
+
+    def __init__(self, context):
+        self.context = context
+        mean = context.estimator.mean
+        self.x, self.y, self.theta = float(mean[0]), float(mean[1]), float(mean[2])
+        self.high = 0.0
+
+
+def _d_est(s: Sighting) -> float:
+    return math.hypot(s.context.subgoal[0] - s.x, s.context.subgoal[1] - s.y)
+
+
+def _m(s: Sighting) -> float:
+    estimator = s.context.estimator
+    return estimator.n_landmarks / estimator.capacity
+
+
+def _phi(s: Sighting) -> float:
+    return s.context.bearing
+
+
+def _d_l(s: Sighting) -> float:
+    context, estimator = s.context, s.context.estimator
+    if not estimator.n_landmarks:
+        return s.high
+    direction = context.bearing + s.theta
+    new_x = s.x + context.range * math.cos(direction)
+    new_y = s.y + context.range * math.sin(direction)
+    positions = estimator.landmark_positions()
+    return float(np.min(np.hypot(positions[:, 0] - new_x, positions[:, 1] - new_y)))
+
+
+def _entropy(s: Sighting) -> float:
+    return s.context.estimator.pose_entropy()
+
+
+@dataclass(frozen=True)
+class Feature:
+    """One state feature, declared once.
+
+    ``bounds(config, task)`` gives (low, high) for a scenario. ``bounds_from_scenario``: the
+    firmware requires a policy's bounds to equal the scenario's (they depend on the sensor or
+    are constants, not the policy's own choice of scaling). ``needs_log``: the firmware must
+    carry its own logarithm. ``exact`` and ``c`` name the implementations: a function in
+    ``lmsel.exact.features`` and a macro in ``codegen/templates/c/features.c.j2``.
+    """
+
+    name: str
+    definition: str
+    value: Callable[[Sighting], float]
+    bounds: Callable[[object, object], tuple[float, float]]
+    bounds_from_scenario: bool
+    needs_log: bool
+    exact: str
+    c: str
+
+
+FEATURES: dict[str, Feature] = {
+    f.name: f
+    for f in (
+        Feature(
+            "d_est", "distance from the pose estimate to the subgoal (eq. 9)", _d_est,
+            lambda config, task: (0.0, task.first_leg_length), False, False, "d_est", "d_est",
+        ),
+        Feature(
+            "m", "share of the capacity in use, m/M (eq. 10)", _m,
+            lambda config, task: (0.0, 1.0), False, False, "m", "m",
+        ),
+        Feature(
+            "phi", "bearing to the new landmark", _phi,
+            lambda config, task: (-math.pi, math.pi), False, False, "phi", "phi",
+        ),
+        Feature(
+            "d_l", "distance from the new landmark to the closest integrated one (eq. 11)", _d_l,
+            lambda config, task: (0.0, 2.0 * config.sensor.max_range), True, False, "d_l", "d_l",
+        ),
+        Feature(
+            "H", "pose entropy ln sqrt((2 pi e)^3 |Sigma_pp|) (eq. 12)", _entropy,
+            lambda config, task: ENTROPY_BOUNDS, True, True, "entropy", "entropy",
+        ),
+    )
+}  # fmt: skip
+
+# The paper's sets, by the name the configuration (learning.features) and the CLI use.
+FEATURE_SETS: dict[int, tuple[str, ...]] = {
+    2: ("d_est", "m"),
+    4: ("d_est", "m", "phi", "d_l"),
+    5: ("d_est", "m", "phi", "d_l", "H"),
+}
+
+
+def set_label(key) -> str:
+    """How reports name a feature set: '4-D'."""
+    return f"{len(FEATURE_SETS[key])}-D"
+
+
+def _names_of(which) -> tuple[str, ...]:
+    """A set's key, or a sequence of feature names, as the tuple of names."""
+    if isinstance(which, (list, tuple)):
+        names = tuple(which)
+        unknown = [n for n in names if n not in FEATURES]
+        if unknown or len(set(names)) != len(names) or not names:
+            raise ConfigError(
+                f"features: {list(names)!r} must be distinct names among {', '.join(FEATURES)}"
+            )
+        return names
+    if which not in FEATURE_SETS:
+        raise ConfigError(f"features: must be one of {tuple(FEATURE_SETS)}, got {which!r}")
+    return FEATURE_SETS[which]
+
+
 @dataclass(frozen=True)
 class FeatureSpec:
-    """Which features, and the bounds that map each to [0, 1]."""
+    """Which features, by name, and the bounds that map each to [0, 1]."""
 
-    count: int
+    names: tuple[str, ...]
     low: tuple[float, ...]
     high: tuple[float, ...]
 
     @property
-    def names(self) -> tuple[str, ...]:
-        return FEATURE_NAMES[: self.count]
+    def count(self) -> int:
+        return len(self.names)
+
+    @property
+    def features(self) -> tuple[Feature, ...]:
+        return tuple(FEATURES[n] for n in self.names)
+
+    @property
+    def needs_log(self) -> bool:
+        return any(f.needs_log for f in self.features)
+
+    def index(self, name: str) -> int | None:
+        """The position of a feature in this set, or None if the set lacks it."""
+        return self.names.index(name) if name in self.names else None
 
     @classmethod
-    def for_scenario(cls, count: int, config: Config, task: Task) -> FeatureSpec:
-        if count not in FEATURE_SETS:
-            raise ConfigError(f"features: must be one of {FEATURE_SETS}, got {count!r}")
-        low = (0.0, 0.0, -math.pi, 0.0, ENTROPY_BOUNDS[0])
-        high = (
-            task.first_leg_length,
-            1.0,
-            math.pi,
-            2.0 * config.sensor.max_range,
-            ENTROPY_BOUNDS[1],
-        )
-        return cls(count, low[:count], high[:count])
+    def for_scenario(cls, which, config, task) -> FeatureSpec:
+        """The bounds of a set (its key, or its names) in a scenario."""
+        names = _names_of(which)
+        bounds = [FEATURES[n].bounds(config, task) for n in names]
+        return cls(names, tuple(lo for lo, _ in bounds), tuple(hi for _, hi in bounds))
 
     @classmethod
     def from_dict(cls, data) -> FeatureSpec:
         """The inverse of :meth:`to_dict`, for files; ValueError names what is wrong."""
-        if not isinstance(data, dict) or data.get("count") not in FEATURE_SETS:
-            raise ValueError(f"'features' must name a count in {FEATURE_SETS}")
-        count = data["count"]
+        if not isinstance(data, dict):
+            raise ValueError("'features' must be a table of count, names, low and high")
+        names, count = data.get("names"), data.get("count")
+        if (
+            not isinstance(names, list)
+            or not names
+            or not all(isinstance(n, str) and n in FEATURES for n in names)
+            or len(set(names)) != len(names)
+        ):
+            raise ValueError(f"'features.names' must be distinct names among {list(FEATURES)}")
+        if count != len(names) or isinstance(count, bool):
+            raise ValueError(f"'features.count' must be {len(names)}, the number of names")
         low, high = data.get("low"), data.get("high")
         if (
             not isinstance(low, list)
             or not isinstance(high, list)
             or len(low) != count
             or len(high) != count
-            or data.get("names") != list(FEATURE_NAMES[:count])
             or not all(isinstance(v, (int, float)) and math.isfinite(v) for v in low + high)
         ):
             raise ValueError(f"feature bounds must be {count} finite low and high values")
-        return cls(count, tuple(map(float, low)), tuple(map(float, high)))
+        return cls(tuple(names), tuple(map(float, low)), tuple(map(float, high)))
 
     def to_dict(self) -> dict:
         return {
@@ -102,27 +242,13 @@ class FeatureSpec:
             "high": list(self.high),
         }
 
-    def raw(self, context: DecisionContext) -> list[float]:
+    def raw(self, context) -> list[float]:
         """The un-normalised feature values."""
-        estimator = context.estimator
-        mean = estimator.mean
-        x, y, theta = float(mean[0]), float(mean[1]), float(mean[2])
-        values = [
-            math.hypot(context.subgoal[0] - x, context.subgoal[1] - y),
-            estimator.n_landmarks / estimator.capacity,
-        ]
-        if self.count >= 4:
-            direction = context.bearing + theta
-            new_x = x + context.range * math.cos(direction)
-            new_y = y + context.range * math.sin(direction)
-            if estimator.n_landmarks:
-                positions = estimator.landmark_positions()
-                nearest = float(np.min(np.hypot(positions[:, 0] - new_x, positions[:, 1] - new_y)))
-            else:
-                nearest = self.high[3]
-            values += [context.bearing, nearest]
-        if self.count == 5:
-            values.append(estimator.pose_entropy())
+        sighting = Sighting(context)
+        values = []
+        for feature, high in zip(self.features, self.high, strict=True):
+            sighting.high = high
+            values.append(feature.value(sighting))
         return values
 
     def __post_init__(self):
@@ -134,6 +260,6 @@ class FeatureSpec:
     def normalise(self, values) -> np.ndarray:
         return np.clip((np.asarray(values, dtype=float) - self._low) / self._span, 0.0, 1.0)
 
-    def __call__(self, context: DecisionContext) -> np.ndarray:
+    def __call__(self, context) -> np.ndarray:
         """The normalised feature vector, shape (count,)."""
         return self.normalise(self.raw(context))

@@ -76,7 +76,7 @@ def tamper(path, edit):
         (lambda r: r["parameters"].__setitem__("w1", [["0x1p0"] * 4] * 2), "w1 must be 3 rows"),
         (lambda r: r.__setitem__("format_version", 7), "format version 7 is not supported"),
         (lambda r: r.__setitem__("format", "onnx"), "not an lmsel compressed policy"),
-        (lambda r: r["features"].__setitem__("count", 3), "'features' must name a count"),
+        (lambda r: r["features"].__setitem__("count", 3), "'features.count' must be 4"),
     ],
 )
 def test_bad_compressed_files_are_refused_in_one_line(compressed, tmp_path, edit, message):

@@ -8,6 +8,7 @@ import lmsel
 LAYERS = {
     "lmsel.errors": 0,
     "lmsel.engines": 0,
+    "lmsel.features": 0,
     "lmsel.angles": 0,
     "lmsel.config": 0,
     "lmsel.seeding": 0,
@@ -15,7 +16,6 @@ LAYERS = {
     "lmsel.world": 1,
     "lmsel.slam": 2,
     "lmsel.tasks": 3,
-    "lmsel.features": 4,
     "lmsel.selectors": 4,
     "lmsel.learning": 5,
     "lmsel.compression": 5,

@@ -98,7 +98,10 @@ def corrupt_flipped_byte(d):
             ),
             ", 4), expected (n, 5)",
         ),
-        (lambda d: rewrite_manifest(d, features={"count": 3}), "must name a count"),
+        (
+            lambda d: rewrite_manifest(d, features={"count": 3}),
+            "'features.names' must be distinct names",
+        ),
         (lambda d: resave_arrays(d, points=poisoned(d, "points")), "hold NaN or Inf"),
         (lambda d: resave_arrays(d, returns=np.zeros(3)), "returns (3,) and actions (200,)"),
         (lambda d: resave_arrays(d, actions=np.full(200, 7)), "actions must be 0 (reject) or 1"),

@@ -89,10 +89,16 @@ def plot_episode(
     return _save_png(fig, path, 110, metadata)
 
 
+# Fig. 6/8: the feature pairs a decision log is projected onto, by name.
+PROJECTIONS = (("d_est", "m"), ("phi", "d_l"))
+
+
 def plot_projections(panels: list[tuple[str, np.ndarray, np.ndarray]], names, path, title: str):
-    """Fig. 6/8 style: logged (state, action) pairs projected onto feature dimensions 1-2 and
-    3-4, one row per policy. ``panels`` holds (label, states (n, d), actions (n,) bool)."""
-    pairs = [(0, 1), (2, 3)] if len(names) >= 4 else [(0, 1)]
+    """Fig. 6/8 style: logged (state, action) pairs projected onto the feature pairs of
+    ``PROJECTIONS`` that the set holds (the paper's dimensions 1-2 and 3-4), one row per
+    policy. ``panels`` holds (label, states (n, d), actions (n,) bool)."""
+    names = list(names)
+    pairs = [(names.index(a), names.index(b)) for a, b in PROJECTIONS if a in names and b in names]
     fig, axes = plt.subplots(
         len(panels),
         len(pairs),

@@ -41,7 +41,7 @@ def resolve(spec: str, config: Config, task_name: str, seed: int) -> PolicyGroup
         members = []
         for file in compressed:
             policy = load_compressed(file)
-            features = FeatureSpec.for_scenario(policy.features.count, config, task)
+            features = FeatureSpec.for_scenario(policy.features.names, config, task)
             members.append((file.stem, MlpPolicy(file.stem, policy.theta, features)))
         return PolicyGroup(label, members, True)
     if path.is_dir() and not (path / "policy.json").exists():
@@ -57,7 +57,7 @@ def resolve(spec: str, config: Config, task_name: str, seed: int) -> PolicyGroup
     members = []
     for run in runs:
         loaded = load_policy(run)
-        features = FeatureSpec.for_scenario(loaded.features.count, config, task)
+        features = FeatureSpec.for_scenario(loaded.features.names, config, task)
         name = Path(loaded.name).name
         members.append((name, KnnPolicy(name, loaded.q, features, n_visible, epsilon=0.0)))
     return PolicyGroup(label, members, True)

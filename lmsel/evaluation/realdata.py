@@ -64,7 +64,7 @@ def _segment_features(selector, config: Config, segment: Segment) -> None:
     task = Task("replay", (segment.subgoal,), selection_legs=1, start=start)
     if task.first_leg_length <= 0:
         task = Task("replay", ((start[0] + 1e-3, start[1]),), selection_legs=1, start=start)
-    selector.features = FeatureSpec.for_scenario(features.count, config, task)
+    selector.features = FeatureSpec.for_scenario(features.names, config, task)
 
 
 def evaluate_policy_on(

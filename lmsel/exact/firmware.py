@@ -31,6 +31,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from lmsel.engines import LANDMARK_REJECTED, LANDMARK_UNSEEN
+from lmsel.exact import features as exact_features
+from lmsel.exact.features import ExactSighting
 from lmsel.exact.spec import FirmwareSpec
 from lmsel.exact.status import Status
 
@@ -74,6 +76,8 @@ class FirmwareModel:
         self._packed = high * (high + 1) // 2 + low  # (i, j) -> packed index
         self._low = np.array(spec.feature_low(), dtype=self.T)
         self._span = np.array(spec.feature_span(), dtype=self.T)
+        self._high = spec.feature_high()
+        self._feature_functions = [getattr(exact_features, f.exact) for f in spec.features.features]
         net = spec.network()
         if net is not None:
             self._w1 = np.array(net["w1"], dtype=self.T)
@@ -391,28 +395,18 @@ class FirmwareModel:
 
     def features(self, rng, bearing, goal=None) -> np.ndarray | None:
         """The normalised feature vector of a first sighting, or None if it came out NaN;
-        d_est towards ``goal`` (default: the current subgoal)."""
-        num, T = self.num, self.T
-        spec = self.spec
-        x, y, theta = self.mean[0], self.mean[1], self.mean[2]
-        gx, gy = self._subgoals[self.leg] if goal is None else goal
-        dx, dy = gx - x, gy - y
-        values = [np.sqrt(dx * dx + dy * dy), T(self.n_landmarks) / T(spec.capacity)]
-        if spec.feature_count >= 4:
-            sin, cos = num.sincos(bearing + theta)
-            new_x = x + rng * cos
-            new_y = y + rng * sin
-            nearest = spec.nearest_default()
-            for slot in range(self.n_landmarks):
-                ex = self.mean[3 + 2 * slot] - new_x
-                ey = self.mean[4 + 2 * slot] - new_y
-                distance = np.sqrt(ex * ex + ey * ey)
-                if distance < nearest:
-                    nearest = distance
-            values += [bearing, nearest]
-        if spec.feature_count >= 5:
-            values.append(self.pose_entropy())
-        u = (np.array(values, dtype=T) - self._low) / self._span
+        d_est towards ``goal`` (default: the current subgoal). Each feature's raw value comes
+        from its function in ``lmsel.exact.features``, in the set's order."""
+        num = self.num
+        sighting = ExactSighting(
+            self.mean[0], self.mean[1], self.mean[2],
+            self._subgoals[self.leg] if goal is None else goal, rng, bearing,
+        )  # fmt: skip
+        values = []
+        for implementation, high in zip(self._feature_functions, self._high, strict=True):
+            sighting.high = high
+            values.append(implementation(self, sighting))
+        u = (np.array(values, dtype=self.T) - self._low) / self._span
         u = num.select(u < num.zero, num.zero, u)
         u = num.select(u > num.one, num.one, u)
         if np.any(u != u):

@@ -22,7 +22,7 @@ from lmsel.config import Config
 from lmsel.engines import SCALARS
 from lmsel.errors import UserError
 from lmsel.exact.numerics import Numerics, numerics
-from lmsel.features import ENTROPY_BOUNDS, HALF_LOG_2PI_E_CUBED, FeatureSpec
+from lmsel.features import HALF_LOG_2PI_E_CUBED, FeatureSpec
 from lmsel.tasks import Task
 
 # Bumped whenever the C API or the state layout changes; Python refuses a library that reports
@@ -92,7 +92,7 @@ class FirmwareSpec:
 
     @property
     def uses_log(self) -> bool:
-        return self.features.count >= 5
+        return self.features.needs_log
 
     # -- constants, in the scalar type -----------------------------------------------------
 
@@ -146,15 +146,14 @@ class FirmwareSpec:
     def feature_low(self) -> list[np.generic]:
         return [self.numerics.round(v) for v in self.features.low]
 
+    def feature_high(self) -> list[np.generic]:
+        return [self.numerics.round(v) for v in self.features.high]
+
     def feature_span(self) -> list[np.generic]:
         return [
             self.numerics.round(h - lo)
             for lo, h in zip(self.features.low, self.features.high, strict=True)
         ]
-
-    def nearest_default(self) -> np.generic:
-        """d_l before any landmark is integrated: the top of its normalisation range."""
-        return self.numerics.round(self.features.high[3]) if self.feature_count >= 4 else None
 
     def network(self) -> dict[str, list] | None:
         if self.theta is None:
@@ -216,17 +215,14 @@ def firmware_spec(
                 f"policy has {len(theta)} parameters; {features.count} features need "
                 f"{parameter_count(features.count)}"
             )
-    expected = FeatureSpec.for_scenario(features.count, config, task)
-    if features.count >= 4 and features.high[3] != expected.high[3]:
-        # d_l's bound comes from the sensor reach: a policy normalised for another sensor
+    expected = FeatureSpec.for_scenario(features.names, config, task)
+    for i, feature in enumerate(features.features):
+        # Such bounds come from the sensor or are constants: a policy normalised otherwise
         # would see shifted features. The other bounds are the policy's own choice.
-        raise ExportError(
-            f"policy normalises d_l to [0, {features.high[3]}] but the configuration's sensor "
-            f"gives [0, {expected.high[3]}] (sensor.max_range = {config.sensor.max_range})"
-        )
-    if features.count >= 5 and tuple(features.low[4:]) + tuple(features.high[4:]) != (
-        ENTROPY_BOUNDS[0],
-        ENTROPY_BOUNDS[1],
-    ):
-        raise ExportError("policy's entropy bounds differ from this lmsel's")
+        ours, theirs = (features.low[i], features.high[i]), (expected.low[i], expected.high[i])
+        if feature.bounds_from_scenario and ours != theirs:
+            raise ExportError(
+                f"policy normalises {feature.name} to [{ours[0]}, {ours[1]}] but the "
+                f"configuration gives [{theirs[0]}, {theirs[1]}]"
+            )
     return FirmwareSpec(scalar, config, task, features, theta, policy_name)

@@ -7,7 +7,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from lmsel.evaluation.plots import plot_comparison, plot_grid, plot_projections
-from lmsel.features import FEATURE_NAMES
+from lmsel.features import FEATURE_SETS
 from lmsel.reproduce.pieces import decisions_of
 from lmsel.reproduce.plan import GRID_CAPACITIES, GRID_LANDMARKS, Plan
 from lmsel.reproduce.store import Store
@@ -69,7 +69,7 @@ def draw(plan: Plan, store: Store, results: dict, folder: Path, metadata: dict) 
             metadata=metadata,
         )
     )
-    names = FEATURE_NAMES[:4]
+    names = FEATURE_SETS[4]  # Fig. 6/8 show the 4-D policy
     for task, pieces in plan.projections.items():
         suffix = "" if task == "single-goal" else "-round-trip"
         for figure, kind, label, piece in (

@@ -132,7 +132,7 @@ def _decisions(params: dict, folder: Path) -> Files:
     config = _config(params)
     compressed = load_compressed(folder / "policy" / "compressed.json")
     task = make_task(config, params["task"])
-    features = FeatureSpec.for_scenario(compressed.features.count, config, task)
+    features = FeatureSpec.for_scenario(compressed.features.names, config, task)
     network = MlpPolicy("network", compressed.theta, features, record=True)
     states, actions = log_decisions(
         config, params["task"], network, params["seed"], params["run"], params["rollouts"]
@@ -153,12 +153,12 @@ def _evaluate(params: dict, folder: Path) -> Files:
         task = make_task(config, task_name)
         if policy["kind"] == "knn":
             loaded = load_policy(folder / "policy")
-            features = FeatureSpec.for_scenario(loaded.features.count, config, task)
+            features = FeatureSpec.for_scenario(loaded.features.names, config, task)
             n_visible = _calibration(folder)["n_visible"]
             selector = KnnPolicy("knn", loaded.q, features, n_visible, epsilon=0.0)
         else:
             compressed = load_compressed(folder / "policy" / "compressed.json")
-            features = FeatureSpec.for_scenario(compressed.features.count, config, task)
+            features = FeatureSpec.for_scenario(compressed.features.names, config, task)
             selector = MlpPolicy("network", compressed.theta, features)
     start, count = params["start"], params["count"]
     rows = run_episodes(

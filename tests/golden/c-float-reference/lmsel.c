@@ -809,16 +809,21 @@ static lmsel_status features_towards(lmsel_state *st, const T goal[2], T range, 
                                      T u[LMSEL_FEATURE_COUNT])
 {
     T values[LMSEL_FEATURE_COUNT];
-    T x, y, theta, dx, dy;
+    T x, y, theta;
     int32_t i;
     x = st->mean[0];
     y = st->mean[1];
     theta = st->mean[2];
-    dx = goal[0] - x;
-    dy = goal[1] - y;
-    values[0] = SQRT(dx * dx + dy * dy);
-    values[1] = (T)st->n_landmarks / (T)LMSEL_CAPACITY;
     {
+        /* twin: lmsel.exact.features.d_est */
+        T dx = goal[0] - x;
+        T dy = goal[1] - y;
+        values[0] = SQRT(dx * dx + dy * dy);
+    }
+    values[1] = (T)st->n_landmarks / (T)LMSEL_CAPACITY; /* twin: lmsel.exact.features.m */
+    values[2] = bearing; /* twin: lmsel.exact.features.phi */
+    {
+        /* twin: lmsel.exact.features.d_l */
         T s, co, new_x, new_y, nearest = 0x1.8p+4f;
         int32_t slot;
         lmsel_sincos(bearing + theta, &s, &co);
@@ -832,7 +837,6 @@ static lmsel_status features_towards(lmsel_state *st, const T goal[2], T range, 
                 nearest = distance;
             }
         }
-        values[2] = bearing;
         values[3] = nearest;
     }
     for (i = 0; i < LMSEL_FEATURE_COUNT; ++i) {
