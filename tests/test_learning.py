@@ -151,31 +151,40 @@ def _train_command(tmp_path, *extra):
     )
 
 
-def test_a_run_killed_with_sigkill_resumes_bit_identically(tmp_path):
-    config = small_config(**{"learning.episodes": 60, "learning.checkpoint_every": 5})
+# The c engine trains ~20x faster: it needs more episodes to be caught mid-run.
+@pytest.mark.parametrize("engine, episodes", [("numpy", 60), ("c", 3000)])
+def test_a_run_killed_with_sigkill_resumes_bit_identically(tmp_path, engine, episodes):
+    config = small_config(**{"learning.episodes": episodes, "learning.checkpoint_every": 5})
+    options = ("--seed", "7", "--quiet", "--engine", engine)
     reference = tmp_path / "reference"
-    train(TrainingSpec(config, "single-goal", 7, 1, reference), quiet=True)
+    done = subprocess.run(
+        train_command(tmp_path, config, reference, *options), capture_output=True, timeout=600
+    )
+    assert done.returncode == 0, done.stderr
 
     killed = tmp_path / "killed"
-    command = train_command(tmp_path, config, killed, "--seed", "7", "--quiet")
+    command = train_command(tmp_path, config, killed, *options)
     process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     checkpoint = killed / "run-00" / "checkpoint.npz"
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline and process.poll() is None:
         if checkpoint.exists() and len(arrays_of(checkpoint)["errors"]) >= 15:
             break
-        time.sleep(0.01)
+        time.sleep(0.005)
     assert process.poll() is None, "training finished before it could be killed"
     os.kill(process.pid, signal.SIGKILL)
     process.wait()
     assert process.returncode == -signal.SIGKILL
     assert not (killed / "run-00" / "policy.json").exists()
     done = len(arrays_of(checkpoint)["errors"])
-    assert 15 <= done < 60
+    assert 15 <= done < episodes
 
-    resumed = subprocess.run([*command, "--resume"], capture_output=True, text=True, timeout=300)
+    resumed = subprocess.run([*command, "--resume"], capture_output=True, text=True, timeout=600)
     assert resumed.returncode == 0, resumed.stderr
     assert not checkpoint.exists()
+    assert_same_policy(reference / "run-00", killed / "run-00")
+    again = subprocess.run([*command, "--resume"], capture_output=True, text=True, timeout=600)
+    assert again.returncode == 0, again.stderr  # a finished run is kept as it is
     assert_same_policy(reference / "run-00", killed / "run-00")
 
 

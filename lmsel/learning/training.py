@@ -64,6 +64,14 @@ class TrainingSpec:
     def episodes(self) -> int:
         return self.config.learning.episodes
 
+    def matches(self, record: dict, config_field: str = "config") -> bool:
+        """Whether a saved record (training.json, or a policy manifest, whose config is in
+        ``training_config``) is of this training: same task, seed, config and engine. A
+        record without an engine is of the numpy engine (its identity leaves it out)."""
+        identity = self.identity()
+        saved = {key: record.get(config_field if key == "config" else key) for key in identity}
+        return saved == identity and record.get("engine", "numpy") == self.engine
+
     def identity(self) -> dict:
         """What a checkpoint or a finished run must match to be resumed or kept, in its JSON
         form (tuples become lists), so that it compares equal to what was saved."""
@@ -220,14 +228,16 @@ def train(
     }
     if invocation.exists():
         previous = json.loads(invocation.read_text())
-        same = {k: previous.get(k) for k in ("task", "seed", "config")} == spec.identity()
+        same = isinstance(previous, dict) and spec.matches(previous)
         if not resume:
             raise UserError(
                 f"{spec.out}: already holds a training; pass --resume to continue it "
                 "or choose another --out"
             )
         if not same:
-            raise UserError(f"{spec.out}: holds a training with another config, task or seed")
+            raise UserError(
+                f"{spec.out}: holds a training with another config, task, seed or engine"
+            )
     write_json(invocation, record)
     n_visible, r_prior = calibrate(spec)
     todo = [r for r in range(spec.runs) if not (resume and _finished(spec, r))]
@@ -261,15 +271,7 @@ def _finished(spec: TrainingSpec, run: int) -> bool:
     if not path.exists():
         return False
     manifest = json.loads(path.read_text())
-    return (
-        manifest.get("episodes") == spec.episodes
-        and {
-            "task": manifest.get("task"),
-            "seed": manifest.get("seed"),
-            "config": manifest.get("training_config"),
-        }
-        == spec.identity()
-    )
+    return manifest.get("episodes") == spec.episodes and spec.matches(manifest, "training_config")
 
 
 def _train_parallel(spec, todo, jobs, n_visible, r_prior, resume, bar, advance) -> None:
