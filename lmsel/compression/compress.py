@@ -20,7 +20,7 @@ import numpy as np
 from joblib import Parallel, delayed
 
 from lmsel.compression.mlp_policy import save_compressed
-from lmsel.compression.network import forward, loss_and_gradient, parameter_count
+from lmsel.compression.network import CrossEntropy, forward, parameter_count
 from lmsel.compression.rprop import RpropSettings, irprop_plus
 from lmsel.config import from_mapping
 from lmsel.errors import UserError
@@ -77,7 +77,7 @@ def fit_network(
 ):
     """Best of ``restarts`` iRprop+ fits; returns (theta, details)."""
     settings = settings or RpropSettings()
-    targets = actions.astype(float)
+    objective = CrossEntropy(states, actions.astype(float))  # one workspace for every fit
     count = parameter_count(states.shape[1])
     best = None
     for restart in range(restarts):
@@ -87,7 +87,7 @@ def fit_network(
             )
         )
         theta = rng.uniform(-0.5, 0.5, count)
-        result = irprop_plus(lambda th: loss_and_gradient(th, states, targets), theta, settings)
+        result = irprop_plus(objective, theta, settings)
         if best is None or result.loss < best.loss:
             best, chosen = result, restart
     accuracy = float(np.mean((forward(best.theta, states) >= 0.5) == actions))

@@ -64,17 +64,68 @@ def forward(theta: np.ndarray, x: np.ndarray) -> np.ndarray:
 
 def loss_and_gradient(theta: np.ndarray, x: np.ndarray, t: np.ndarray) -> tuple[float, np.ndarray]:
     """Mean cross-entropy and its gradient with respect to the flat parameter vector."""
-    x = np.atleast_2d(x)
-    t = np.asarray(t, dtype=float)
-    n, d = x.shape
-    p = unpack(theta, d)
-    hidden = sigmoid(x @ p.w1.T + p.b1)  # (n, 3)
-    z = hidden @ p.w2 + p.b2  # (n,)
-    loss = float(np.mean(np.logaddexp(0.0, z) - t * z))
-    dz = (sigmoid(z) - t) / n  # dE/dz
-    g_w2 = hidden.T @ dz
-    g_b2 = dz.sum()
-    dh = np.outer(dz, p.w2) * hidden * (1.0 - hidden)  # (n, 3)
-    g_w1 = dh.T @ x
-    g_b1 = dh.sum(axis=0)
-    return loss, np.concatenate((g_w1.ravel(), g_b1, g_w2, [g_b2]))
+    return CrossEntropy(x, t)(theta)
+
+
+class CrossEntropy:
+    """The loss of :func:`loss_and_gradient` over fixed data, for many parameter vectors.
+
+    A fit evaluates it thousands of times on the same ~10^5 logged decisions. Its (n, 3)
+    and (n,) intermediates are allocated once and written in place (``out=``), with the
+    same operations in the same order as the plain expressions
+
+        hidden = sigmoid(x @ w1.T + b1);  z = hidden @ w2 + b2
+        E = mean(softplus(z) - t z);      dz = (sigmoid(z) - t) / n
+        dh = outer(dz, w2) * hidden * (1 - hidden)
+
+    so the results are bit-identical, while a fit no longer maps and faults in fresh pages
+    for every temporary. One restart over 40,000 decisions: 2.28 million page faults and
+    3.6 s system time before, 2,000 and 0.1 s now; in a Dask worker, where the faults were
+    3.6 million, 12-14 s of CPU became 7.5 s (README, "Compression on Dask").
+    """
+
+    def __init__(self, x: np.ndarray, t: np.ndarray):
+        self.x = np.atleast_2d(np.asarray(x, dtype=float))
+        self.t = np.asarray(t, dtype=float)
+        n = self.x.shape[0]
+        self._hidden = np.empty((n, HIDDEN))
+        self._dh = np.empty((n, HIDDEN))
+        self._complement = np.empty((n, HIDDEN))  # 1 - hidden
+        self._z = np.empty(n)
+        self._dz = np.empty(n)
+        self._work = np.empty(n)
+
+    @staticmethod
+    def _sigmoid_into(z: np.ndarray, out: np.ndarray) -> np.ndarray:
+        """``sigmoid(z)`` written into ``out`` (which may be ``z``), operation by operation."""
+        np.multiply(0.5, z, out=out)
+        np.tanh(out, out=out)
+        np.add(1.0, out, out=out)
+        return np.multiply(0.5, out, out=out)
+
+    def __call__(self, theta: np.ndarray) -> tuple[float, np.ndarray]:
+        x, t = self.x, self.t
+        n, d = x.shape
+        p = unpack(theta, d)
+        hidden, z, dz, work, dh = self._hidden, self._z, self._dz, self._work, self._dh
+        np.matmul(x, p.w1.T, out=hidden)
+        np.add(hidden, p.b1, out=hidden)
+        self._sigmoid_into(hidden, hidden)  # (n, 3)
+        np.matmul(hidden, p.w2, out=z)
+        np.add(z, p.b2, out=z)  # (n,)
+        np.logaddexp(0.0, z, out=work)
+        np.multiply(t, z, out=dz)
+        np.subtract(work, dz, out=work)
+        loss = float(np.mean(work))
+        self._sigmoid_into(z, dz)
+        np.subtract(dz, t, out=dz)
+        np.divide(dz, n, out=dz)  # dE/dz
+        g_w2 = hidden.T @ dz
+        g_b2 = dz.sum()
+        np.multiply(dz[:, None], p.w2[None, :], out=dh)  # outer(dz, w2)
+        np.multiply(dh, hidden, out=dh)
+        np.subtract(1.0, hidden, out=self._complement)
+        np.multiply(dh, self._complement, out=dh)  # (n, 3)
+        g_w1 = dh.T @ x
+        g_b1 = dh.sum(axis=0)
+        return loss, np.concatenate((g_w1.ravel(), g_b1, g_w2, [g_b2]))
