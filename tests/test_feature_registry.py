@@ -2,9 +2,9 @@
 
 import jinja2
 import pytest
+from lmsel.codegen.generate import environment
 
 from lmsel import features as registry
-from lmsel.codegen.generate import environment
 from lmsel.config import Config
 from lmsel.errors import ConfigError
 from lmsel.exact import features as exact_features
