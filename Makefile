@@ -6,7 +6,7 @@ LMSEL := $(VENV)/bin/lmsel
 JOBS ?= 2
 
 .PHONY: install test lint format run baselines bench bench-episode bench-update \
-	bench-qfunction bench-training bench-selector clean \
+	bench-qfunction bench-training bench-selector bench-compression-fit clean \
 	reference-policy export test-firmware bench-engines arm-toolchain test-firmware-arm \
 	size-report instruction-counts mrclam-policy realdata reproduce
 
@@ -52,6 +52,9 @@ bench-qfunction:  ## Q-function query time at 100k points per action
 
 bench-training:  ## training episodes/s per core and the learning overhead
 	$(PY) benchmarks/bench_training.py --episodes 1000
+
+bench-compression-fit:  ## page faults and CPU of one network fit, plain vs in place, process vs Dask worker
+	$(PY) benchmarks/bench_compression_fit.py | tee results/bench_compression_fit.jsonl
 
 bench-selector:  ## per-decision cost and size, k-NN against its compression (needs `make reproduce`)
 	$(PY) benchmarks/bench_selector.py \
