@@ -1,49 +1,54 @@
-"""Render a firmware configuration into C99 files, byte-for-byte reproducibly.
+"""Render a firmware configuration into a backend's files, byte-for-byte reproducibly.
+
+Everything specific to the target language comes from a :class:`~lmsel.codegen.backends.Backend`
+(default: C99, the only one today): its template folder, the files it renders, its literal
+printer and its type names. :func:`render_c`, :func:`render_sim` and :func:`write_c` are the
+C backend's entry points, kept for their callers.
 
 The Environment is strict (StrictUndefined: a missing value is an error, never an empty
 string), trims blocks, and keeps the trailing newline. Every real constant is emitted as an
-exact hex-float literal of the scalar type, so the C holds the very values the Python model
-computes with (``lmsel.exact.spec``). Banners name the lmsel version, the template and the
+exact literal of the scalar type (a hex float in C), so the C holds the very values the Python
+model computes with (``lmsel.exact.spec``). Banners name the lmsel version, the template and the
 configuration's fingerprint, and carry no timestamp: generating twice gives identical bytes.
 """
 
 from __future__ import annotations
 
 import math
-from functools import lru_cache
+from functools import cache
 from importlib import resources
 from pathlib import Path
 
 import jinja2
-import numpy as np
+from lmsel.codegen.backends import C_BACKEND, Backend, c_literal, get_backend
 
 from lmsel.engines import LANDMARK_REJECTED, LANDMARK_UNSEEN
 from lmsel.exact.spec import FirmwareSpec
 from lmsel.exact.status import Status
 from lmsel.io import write_text
 
-C_FILES = {  # output file -> template
-    "lmsel_config.h": "lmsel_config.h.j2",
-    "lmsel.h": "lmsel.h.j2",
-    "lmsel.c": "lmsel.c.j2",
-    "README.md": "README.md.j2",
-}
+# The C backend's files (output file -> template), kept for existing callers.
+C_FILES = C_BACKEND.firmware_files
+SIM_FILES = C_BACKEND.sim_files
+
+__all__ = [
+    "C_BACKEND",
+    "C_FILES",
+    "SIM_FILES",
+    "Backend",
+    "c_literal",
+    "context",
+    "get_backend",
+    "render",
+    "render_c",
+    "render_sim",
+    "write",
+    "write_c",
+]
 
 
-def c_literal(value, scalar: str) -> str:
-    """The exact C literal of a float32 or float64 value: a hex float with its suffix."""
-    if scalar == "float":
-        value = np.float32(value)
-        text = float(value).hex() + "f"
-    else:
-        text = float(np.float64(value)).hex()
-    if not np.isfinite(value):
-        raise ValueError(f"constant {value!r} is not finite")
-    mantissa, exponent = text.split("p")
-    if "." in mantissa:  # float.hex pads to 13 hex digits; the shortest text is the same value
-        mantissa = mantissa.rstrip("0").rstrip(".")
-    text = f"{mantissa}p{exponent}"
-    return f"({text})" if text.startswith("-") else text
+def _backend(backend: Backend | str) -> Backend:
+    return get_backend(backend) if isinstance(backend, str) else backend
 
 
 def horner(coeffs: list[str], z: str) -> str:
@@ -54,11 +59,12 @@ def horner(coeffs: list[str], z: str) -> str:
     return text
 
 
-@lru_cache(maxsize=1)
-def environment() -> jinja2.Environment:
-    """One Environment per process: it caches compiled templates, and compiling them is most
-    of the cost of rendering (an evaluation piece renders its firmware to find its build)."""
-    templates = resources.files("lmsel.codegen") / "templates" / "c"
+@cache
+def environment(template_dir: str = C_BACKEND.template_dir) -> jinja2.Environment:
+    """One Environment per process and template folder: it caches compiled templates, and
+    compiling them is most of the cost of rendering (an evaluation piece renders its
+    firmware to find its build)."""
+    templates = resources.files("lmsel.codegen") / "templates" / template_dir
     env = jinja2.Environment(
         loader=jinja2.FileSystemLoader(str(templates)),
         undefined=jinja2.StrictUndefined,
@@ -81,17 +87,18 @@ MATH_REALS = (
 MATH_SERIES = ("pio2", "sin_coeffs", "cos_coeffs", "atan_coeffs", "exp_coeffs", "log_coeffs")
 
 
-def math_constants(spec: FirmwareSpec, scalar: str | None = None) -> dict:
-    """The Numerics constants of a scalar type, as literals, for math.c.j2."""
+def math_constants(
+    spec: FirmwareSpec, scalar: str | None = None, backend: Backend = C_BACKEND
+) -> dict:
+    """The Numerics constants of a scalar type, as the backend's literals, for math.c.j2."""
     from lmsel.exact.numerics import numerics
 
     scalar = scalar or spec.scalar
     nm = numerics(scalar)
 
     def lit(v):
-        return c_literal(v, scalar)
+        return backend.literal(v, scalar)
 
-    double = scalar == "double"
     return {
         **{name: lit(getattr(nm, name)) for name in MATH_REALS},
         **{name: [lit(v) for v in getattr(nm, name)] for name in MATH_SERIES},
@@ -100,10 +107,10 @@ def math_constants(spec: FirmwareSpec, scalar: str | None = None) -> dict:
         "exponent_bias": nm.exponent_bias,
         "exponent_shift": nm.exponent_shift,
         "exponent_mask": hex(nm.exponent_mask),
-        "mantissa_mask": hex((1 << nm.exponent_shift) - 1) + ("ull" if double else "u"),
-        "nan": "((double)NAN)" if double else "NAN",
-        "uint": "uint64_t" if double else "uint32_t",
-        "int": "int64_t" if double else "int32_t",
+        "mantissa_mask": backend.unsigned_literal((1 << nm.exponent_shift) - 1, scalar),
+        "nan": backend.nan[scalar],
+        "uint": backend.int_type(nm.uint_type),
+        "int": backend.int_type(nm.int_type),
         "with_log": spec.uses_log,
     }
 
@@ -128,9 +135,11 @@ def _status_rows() -> list[dict]:
     return [{"name": s.name, "value": s.value, "comment": comments[s.name]} for s in Status]
 
 
-def context(spec: FirmwareSpec) -> dict:
+def context(spec: FirmwareSpec, backend: Backend = C_BACKEND) -> dict:
+    """The values every template of ``backend`` renders from, for one configuration."""
+
     def lit(v):
-        return c_literal(v, spec.scalar)
+        return backend.literal(v, spec.scalar)
 
     network = spec.network()
     if network is not None:
@@ -142,11 +151,12 @@ def context(spec: FirmwareSpec) -> dict:
         }
     nearest = spec.nearest_default()
     return {
+        "backend": backend,
         "spec": spec,
         "info": spec.describe(),
         "fingerprint": spec.fingerprint(),
         "constants": {name: lit(v) for name, v in spec.constants().items()},
-        "m": math_constants(spec),
+        "m": math_constants(spec, backend=backend),
         "statuses": _status_rows(),
         "unseen": LANDMARK_UNSEEN,
         "rejected": LANDMARK_REJECTED,
@@ -158,24 +168,31 @@ def context(spec: FirmwareSpec) -> dict:
         "sub_dims": [5, *(3 + 2 * k for k in range(1, spec.update_batch + 1) if 3 + 2 * k != 5)],
         "max_sub": max(5, spec.max_sub_dim),
         "with_log": spec.uses_log,
-        "slot_type": f"{spec.slot_dtype.name}_t",
+        "scalar_type": backend.scalar_type(spec.scalar),
+        "slot_type": backend.int_type(spec.slot_dtype),
     }
+
+
+def _render(backend: Backend, files, ctx: dict) -> dict[str, str]:
+    env = environment(backend.template_dir)
+    return {
+        name: env.get_template(template).render(file=name, template=template, **ctx)
+        for name, template in files.items()
+    }
+
+
+def render(spec: FirmwareSpec, backend: Backend | str = C_BACKEND) -> dict[str, str]:
+    """The firmware's files of one configuration in one backend: file name -> contents."""
+    backend = _backend(backend)
+    return _render(backend, backend.firmware_files, context(spec, backend))
 
 
 def render_c(spec: FirmwareSpec) -> dict[str, str]:
-    """File name -> contents, for one configuration."""
-    env = environment()
-    ctx = context(spec)
-    return {
-        name: env.get_template(template).render(file=name, template=template, **ctx)
-        for name, template in C_FILES.items()
-    }
+    """File name -> contents, for one configuration, in C (:func:`render` with the C backend)."""
+    return render(spec, C_BACKEND)
 
 
-SIM_FILES = {"lmsel_sim.h": "lmsel_sim.h.j2", "sim.c": "sim.c.j2"}
-
-
-def world_constants(spec: FirmwareSpec) -> dict:
+def world_constants(spec: FirmwareSpec, backend: Backend = C_BACKEND) -> dict:
     """The simulated world's parameters (true noise, not the filter's belief), as doubles."""
     from lmsel.exact.world import TURN_EPSILON
 
@@ -183,7 +200,7 @@ def world_constants(spec: FirmwareSpec) -> dict:
     robot, sensor = c.robot, c.sensor
 
     def lit(v):
-        return c_literal(float(v), "double")
+        return backend.literal(float(v), "double")
 
     return {
         "range_noise": lit(sensor.range_noise),
@@ -201,23 +218,27 @@ def world_constants(spec: FirmwareSpec) -> dict:
     }
 
 
-def render_sim(spec: FirmwareSpec) -> dict[str, str]:
-    """The c engine's episode loop (world + firmware), compiled with the firmware by lmsel."""
-    env = environment()
-    ctx = context(spec)
-    md = dict(math_constants(spec, "double"), with_log=False)
-    ctx.update(md=md, world=world_constants(spec), scalar=spec.scalar)
-    return {
-        name: env.get_template(template).render(file=name, template=template, **ctx)
-        for name, template in SIM_FILES.items()
-    }
+def render_sim(spec: FirmwareSpec, backend: Backend | str = C_BACKEND) -> dict[str, str]:
+    """The c engine's episode loop (world + firmware), compiled with the firmware by lmsel.
+
+    The world computes in double whatever the firmware's scalar type is."""
+    backend = _backend(backend)
+    ctx = context(spec, backend)
+    md = dict(math_constants(spec, "double", backend), with_log=False)
+    ctx.update(md=md, world=world_constants(spec, backend))
+    return _render(backend, backend.sim_files, ctx)
 
 
-def write_c(spec: FirmwareSpec, out: Path) -> list[Path]:
-    """Write the firmware files into ``out`` (created if needed); returns the paths."""
+def write(spec: FirmwareSpec, out: Path, backend: Backend | str = C_BACKEND) -> list[Path]:
+    """Write the firmware files of ``backend`` into ``out`` (created if needed); the paths."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     written = []
-    for name, text in render_c(spec).items():
+    for name, text in render(spec, backend).items():
         written.append(write_text(out / name, text))
     return written
+
+
+def write_c(spec: FirmwareSpec, out: Path) -> list[Path]:
+    """Write the C firmware files into ``out`` (created if needed); returns the paths."""
+    return write(spec, out, C_BACKEND)

@@ -1,5 +1,6 @@
 """The generated C: golden copy, reproducible bytes, exact literals, clean builds, no heap."""
 
+import dataclasses
 import os
 import re
 import shutil
@@ -240,3 +241,45 @@ def test_export_refuses_an_inconsistent_request_in_one_line(tmp_path, capsys):
     reach.write_text("[sensor]\nmax_range = 6.0\n")
     assert main(["export", "--config", str(reach), "--out", str(out)]) == 2
     assert "d_l" in capsys.readouterr().err
+
+
+def test_backends_are_looked_up_by_target_name_and_refused_in_one_line():
+    from lmsel.codegen.backends import BACKENDS, C_BACKEND, get_backend
+
+    from lmsel.errors import UserError
+
+    assert BACKENDS == {"c": C_BACKEND} and get_backend("c") is C_BACKEND
+    with pytest.raises(UserError) as info:
+        get_backend("rust")
+    assert str(info.value) == "--target: unknown target 'rust' (known: c)"
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        C_BACKEND.name = "rust"
+
+
+def test_the_generator_takes_everything_language_specific_from_its_backend():
+    """render() with the default backend is render_c(); a modified backend's literal printer,
+    name and type names are the ones that reach the files."""
+    from lmsel.codegen.backends import C_BACKEND
+    from lmsel.codegen.generate import render, render_sim
+
+    spec = reference_spec()
+    assert render(spec) == render(spec, "c") == render_c(spec)
+    assert set(render_c(spec)) == set(C_BACKEND.firmware_files)
+    assert set(render_sim(spec)) == set(C_BACKEND.sim_files)
+    printed = []
+
+    def literal(value, scalar):
+        printed.append(scalar)
+        return c_literal(value, scalar)
+
+    other = dataclasses.replace(
+        C_BACKEND,
+        name="c-test",
+        literal=literal,
+        int_types={**C_BACKEND.int_types, "int8": "signed_char_t"},
+    )
+    files = render(spec, other)
+    assert printed and set(printed) == {"float"}
+    assert "--target c-test" in files["lmsel.c"]
+    assert "typedef signed_char_t lmsel_slot;" in files["lmsel.h"]
+    assert files["lmsel.c"].replace("c-test", "c") == render_c(spec)["lmsel.c"]
