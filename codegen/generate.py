@@ -116,23 +116,8 @@ def math_constants(
 
 
 def _status_rows() -> list[dict]:
-    comments = {
-        "OK": "success",
-        "ERR_NULL": "a NULL pointer, or no selector",
-        "ERR_OBSERVATION": "range/bearing NaN, Inf or outside [0, max range] x [-pi, pi]",
-        "ERR_ID": "identity outside [0, N)",
-        "ERR_ORDER": "identities not strictly ascending",
-        "ERR_COUNT": "count < 0 or > N",
-        "ERR_DT": "dt <= 0, NaN or Inf",
-        "ERR_CONTROL": "v or w NaN or Inf",
-        "ERR_FULL": "no free landmark slot",
-        "ERR_NOT_INTEGRATED": "update of a landmark without a slot",
-        "ERR_ALREADY_INTEGRATED": "landmark added twice",
-        "ERR_DIVERGED": "a covariance lost positive definiteness",
-        "ERR_FINISHED": "step after the last subgoal",
-        "ERR_FEATURES": "a feature came out NaN",
-    }
-    return [{"name": s.name, "value": s.value, "comment": comments[s.name]} for s in Status]
+    """The status enum for lmsel.h, each member with its description (lmsel.exact.status)."""
+    return [{"name": s.name, "value": s.value, "comment": s.description} for s in Status]
 
 
 def context(spec: FirmwareSpec, backend: Backend = C_BACKEND) -> dict:

@@ -283,3 +283,14 @@ def test_the_generator_takes_everything_language_specific_from_its_backend():
     assert "--target c-test" in files["lmsel.c"]
     assert "typedef signed_char_t lmsel_slot;" in files["lmsel.h"]
     assert files["lmsel.c"].replace("c-test", "c") == render_c(spec)["lmsel.c"]
+
+
+def test_the_status_enum_and_its_comments_come_from_lmsel_exact_status():
+    from lmsel.exact.status import Status
+
+    header = render_c(reference_spec())["lmsel.h"]
+    rows = re.findall(r"^    LMSEL_(\w+) = (\d+),?  /\* (.*) \*/$", header, re.M)
+    assert [(name, int(value), text) for name, value, text in rows] == [
+        (s.name, s.value, s.description) for s in Status
+    ]
+    assert all(s.description and s.description in Status.__doc__ for s in Status)

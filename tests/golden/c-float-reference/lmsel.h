@@ -28,19 +28,19 @@ typedef int8_t lmsel_slot; /* a landmark's slot, or LMSEL_LANDMARK_UNSEEN / _REJ
 /* Every function that can fail returns one of these. */
 typedef enum {
     LMSEL_OK = 0,  /* success */
-    LMSEL_ERR_NULL = 1,  /* a NULL pointer, or no selector */
+    LMSEL_ERR_NULL = 1,  /* a NULL pointer, or no selector (no network, no decide) */
     LMSEL_ERR_OBSERVATION = 2,  /* range/bearing NaN, Inf or outside [0, max range] x [-pi, pi] */
-    LMSEL_ERR_ID = 3,  /* identity outside [0, N) */
+    LMSEL_ERR_ID = 3,  /* a landmark identity outside [0, N) */
     LMSEL_ERR_ORDER = 4,  /* identities not strictly ascending */
-    LMSEL_ERR_COUNT = 5,  /* count < 0 or > N */
+    LMSEL_ERR_COUNT = 5,  /* a count < 0 or > N (more observations than identities) */
     LMSEL_ERR_DT = 6,  /* dt <= 0, NaN or Inf */
     LMSEL_ERR_CONTROL = 7,  /* v or w NaN or Inf */
     LMSEL_ERR_FULL = 8,  /* no free landmark slot */
-    LMSEL_ERR_NOT_INTEGRATED = 9,  /* update of a landmark without a slot */
-    LMSEL_ERR_ALREADY_INTEGRATED = 10,  /* landmark added twice */
-    LMSEL_ERR_DIVERGED = 11,  /* a covariance lost positive definiteness */
-    LMSEL_ERR_FINISHED = 12,  /* step after the last subgoal */
-    LMSEL_ERR_FEATURES = 13  /* a feature came out NaN */
+    LMSEL_ERR_NOT_INTEGRATED = 9,  /* an update names a landmark without a slot */
+    LMSEL_ERR_ALREADY_INTEGRATED = 10,  /* a landmark added twice */
+    LMSEL_ERR_DIVERGED = 11,  /* a covariance lost positive definiteness (Cholesky failed) */
+    LMSEL_ERR_FINISHED = 12,  /* called after the task's last subgoal was reached */
+    LMSEL_ERR_FEATURES = 13  /* a feature came out NaN (only if the state is corrupt) */
 } lmsel_status;
 
 /* What a landmark identity is to the filter: a slot >= 0, or one of these. */
