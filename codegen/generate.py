@@ -21,6 +21,7 @@ from pathlib import Path
 
 import jinja2
 from lmsel.codegen.backends import C_BACKEND, Backend, c_literal, get_backend
+from lmsel.codegen.sim_codes import SimCode
 
 from lmsel.engines import LANDMARK_REJECTED, LANDMARK_UNSEEN
 from lmsel.exact.spec import FirmwareSpec
@@ -210,7 +211,7 @@ def render_sim(spec: FirmwareSpec, backend: Backend | str = C_BACKEND) -> dict[s
     backend = _backend(backend)
     ctx = context(spec, backend)
     md = dict(math_constants(spec, "double", backend), with_log=False)
-    ctx.update(md=md, world=world_constants(spec, backend))
+    ctx.update(md=md, world=world_constants(spec, backend), sim_codes=list(SimCode))
     return _render(backend, backend.sim_files, ctx)
 
 

@@ -294,3 +294,12 @@ def test_the_status_enum_and_its_comments_come_from_lmsel_exact_status():
         (s.name, s.value, s.description) for s in Status
     ]
     assert all(s.description and s.description in Status.__doc__ for s in Status)
+
+
+def test_the_sim_return_codes_come_from_lmsel_codegen_sim_codes():
+    from lmsel.codegen.generate import render_sim
+    from lmsel.codegen.sim_codes import SimCode
+
+    header = render_sim(reference_spec())["lmsel_sim.h"]
+    rows = re.findall(r"^#define LMSEL_SIM_(\w+) (\d+)  /\* (.*) \*/$", header, re.M)
+    assert rows == [(c.name, str(c.value), c.description) for c in SimCode]

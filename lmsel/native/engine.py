@@ -19,6 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from lmsel.codegen.sim_codes import SIM_FAULT, SIM_NEED_NOISE
 from lmsel.config import Config
 from lmsel.errors import UserError
 from lmsel.exact.episode import episode_result, run_firmware_episode
@@ -29,8 +30,6 @@ from lmsel.native.build import NativeModule, build
 from lmsel.native.firmware import CFirmware
 from lmsel.tasks import EpisodeInfo
 from lmsel.world import EpisodeWorld
-
-SIM_FINISHED, SIM_NEED_NOISE, SIM_FAULT = 0, 1, 2
 
 
 class FusedEngine:
