@@ -12,6 +12,7 @@ from __future__ import annotations
 import hashlib
 import importlib.util
 import os
+import re
 import shutil
 import sys
 import sysconfig
@@ -58,99 +59,101 @@ def cache_dir() -> Path:
     return Path(os.environ.get("LMSEL_CACHE", Path.home() / ".cache" / "lmsel"))
 
 
+# The generated headers cffi reads its declarations from, in include order, and the one that
+# holds their sizes as integer #defines.
+CDEF_HEADERS = ("lmsel.h", "lmsel_sim.h")
+SIZES_HEADER = "lmsel_config.h"
+# Structs whose layout Python never touches: declared opaque to cffi (the compiler knows them).
+OPAQUE_STRUCTS = ("lmsel_scratch",)
+# The one declaration that is cffi's, not the firmware's: the external selector's trampoline.
+PYTHON_CALLBACK = (
+    'extern "Python" int lmsel_python_decide(void *user, int32_t landmark, '
+    "const lmsel_scalar *features);\n"
+)
+# Conditions in the headers, as they hold for cffi's C compiler (a C, not C++, compiler
+# without -ffast-math); a condition not listed here is an error.
+_PREPROCESSOR_TRUTH = {
+    "#ifndef LMSEL_H": True,
+    "#ifndef LMSEL_SIM_H": True,
+    "#ifdef __cplusplus": False,
+    "#if defined(__FAST_MATH__)": False,
+}
+
+
+def _strip_comments(text: str) -> str:
+    text = re.sub(r"/\*.*?\*/", " ", text, flags=re.S)
+    return re.sub(r"//[^\n]*", "", text)
+
+
+def _preprocess(text: str, name: str) -> str:
+    """The header's declarations: preprocessor lines dropped, and the lines of conditional
+    blocks that do not hold (``#ifdef __cplusplus``, ...) with them."""
+    kept, active = [], []
+    for line in text.splitlines():
+        directive = line.strip()
+        if not directive.startswith("#"):
+            if all(active):
+                kept.append(line)
+            continue
+        if directive.startswith(("#if", "#ifdef", "#ifndef")):
+            if directive not in _PREPROCESSOR_TRUTH:
+                raise ValueError(f"{name}: cannot derive the cffi declarations past {directive!r}")
+            active.append(_PREPROCESSOR_TRUTH[directive])
+        elif directive.startswith("#else"):
+            active[-1] = not active[-1]
+        elif directive.startswith("#endif"):
+            active.pop()
+        elif directive.startswith("#error") and all(active):
+            raise ValueError(f"{name}: {directive}")
+        # #define and #include: the sizes are substituted below; the includes are these files
+    return "\n".join(kept)
+
+
+def _make_opaque(text: str, struct: str) -> str:
+    """``typedef struct { ... } struct;`` with its body replaced by cffi's ``...;``."""
+    end = re.search(rf"\}}\s*{struct}\s*;", text)
+    if end is None:
+        raise ValueError(f"no typedef struct {struct} in the headers")
+    depth, start = 0, end.start()
+    while True:  # back to the brace that opens this body
+        depth += {"}": 1, "{": -1}.get(text[start], 0)
+        if depth == 0:
+            break
+        start -= 1
+    return text[: start + 1] + " ...; " + text[end.start() :]
+
+
+def cdef_from_headers(files: dict[str, str]) -> str:
+    """The declarations cffi needs, derived from the generated headers themselves.
+
+    ``files`` are the rendered firmware and sim files (:func:`lmsel.codegen.generate.render_c`,
+    ``render_sim``). Comments and preprocessor lines go, the integer sizes of
+    ``lmsel_config.h`` are substituted into the array bounds, the structs of
+    :data:`OPAQUE_STRUCTS` become ``{ ...; }``, and the Python callback is appended. Every
+    type and function cffi sees is thus the header's own, and cannot drift from it.
+    """
+    sizes = dict(re.findall(r"^#define (LMSEL_\w+) (\d+)(?=\s|$)", files[SIZES_HEADER], re.M))
+    parts = []
+    for name in CDEF_HEADERS:
+        text = _preprocess(_strip_comments(files[name]), name)
+        parts.append(re.sub(r"\bLMSEL_\w+\b", lambda m: sizes.get(m[0], m[0]), text))
+    text = "\n".join(parts)
+    for struct in OPAQUE_STRUCTS:
+        text = _make_opaque(text, struct)
+    text = "\n".join(line.rstrip() for line in text.splitlines() if line.strip())
+    return text + "\n" + PYTHON_CALLBACK
+
+
 def cdef(spec: FirmwareSpec) -> str:
-    """The declarations cffi needs, with the sizes of this configuration spelled out."""
-    s = spec
-    return f"""
-typedef {s.scalar} lmsel_scalar;
-typedef int lmsel_status;
-typedef struct {{ ...; }} lmsel_scratch;
-typedef struct {{
-    lmsel_scalar mean[{s.state_dim}];
-    lmsel_scalar cov[{s.packed_size}];
-    int32_t n_landmarks;
-    int32_t slot_id[{s.capacity}];
-    {s.slot_dtype.name}_t status[{s.n_ids}];
-    lmsel_scalar v, w;
-    lmsel_scalar travelled;
-    int32_t leg;
-    int32_t done;
-    uint32_t n_gated;
-    ...;
-}} lmsel_state;
-typedef struct {{
-    lmsel_scalar v, w;
-    lmsel_scalar x, y, theta;
-    int32_t done;
-    int32_t n_decisions;
-    int16_t decision_id[{s.n_ids}];
-    uint8_t accepted[{s.n_ids}];
-}} lmsel_output;
-typedef struct {{
-    int32_t format_version;
-    int32_t scalar_bytes;
-    int32_t capacity;
-    int32_t state_dim;
-    int32_t n_ids;
-    int32_t feature_count;
-    int32_t has_network;
-    uint32_t state_bytes;
-    const char *fingerprint;
-}} lmsel_build_info;
-typedef int (*lmsel_decide_fn)(void *user, int32_t landmark, const lmsel_scalar *features);
-void lmsel_get_build_info(lmsel_build_info *info);
-lmsel_status lmsel_init(lmsel_state *state);
-lmsel_status lmsel_init_at(lmsel_state *state, lmsel_scalar x, lmsel_scalar y, lmsel_scalar theta);
-lmsel_status lmsel_step(lmsel_state *state, int32_t count, const int32_t *ids,
-                        const lmsel_scalar *ranges, const lmsel_scalar *bearings,
-                        lmsel_output *out);
-lmsel_status lmsel_step_external(lmsel_state *state, int32_t count, const int32_t *ids,
-                                 const lmsel_scalar *ranges, const lmsel_scalar *bearings,
-                                 lmsel_decide_fn decide, void *user, lmsel_output *out);
-lmsel_status lmsel_observe(lmsel_state *state, int32_t count, const int32_t *ids,
-                           const lmsel_scalar *ranges, const lmsel_scalar *bearings,
-                           const lmsel_scalar *goal, int32_t allow_selection,
-                           lmsel_decide_fn decide, void *user, lmsel_output *out);
-lmsel_status lmsel_predict(lmsel_state *state, lmsel_scalar v, lmsel_scalar w, lmsel_scalar dt);
-lmsel_status lmsel_update(lmsel_state *state, int32_t count, const int32_t *ids,
-                          const lmsel_scalar *ranges, const lmsel_scalar *bearings);
-lmsel_status lmsel_add_landmark(lmsel_state *state, int32_t id, lmsel_scalar range,
-                                lmsel_scalar bearing);
-lmsel_status lmsel_features(lmsel_state *state, lmsel_scalar range, lmsel_scalar bearing,
-                            lmsel_scalar *features);
-lmsel_status lmsel_select(const lmsel_scalar *features, int32_t *accept);
-lmsel_scalar lmsel_rint(lmsel_scalar x);
-lmsel_scalar lmsel_floor(lmsel_scalar x);
-lmsel_scalar lmsel_wrap(lmsel_scalar a);
-lmsel_scalar lmsel_wrap_near(lmsel_scalar a);
-void lmsel_sincos(lmsel_scalar x, lmsel_scalar *sin_out, lmsel_scalar *cos_out);
-lmsel_scalar lmsel_atan2(lmsel_scalar y, lmsel_scalar x);
-lmsel_scalar lmsel_exp(lmsel_scalar x);
-lmsel_scalar lmsel_sigmoid(lmsel_scalar z);
-{"lmsel_scalar lmsel_log(lmsel_scalar x);" if s.uses_log else ""}
-typedef struct {{
-    double x, y, theta;
-    int32_t step;
-    int32_t cap;
-    int32_t rows_available;
-    int32_t status;
-    int32_t done;
-    int32_t n_decisions;
-}} lmsel_sim;
-int32_t lmsel_sim_run(lmsel_state *st, lmsel_sim *sim, const double *landmarks,
-                      const double *motion_noise, const double *sensor_noise,
-                      lmsel_decide_fn decide, void *user, double *true_xy, double *est_xy,
-                      int32_t *decision_step, int16_t *decision_id, uint8_t *accepted,
-                      uint64_t *state_hash);
-extern "Python" int lmsel_python_decide(void *user, int32_t landmark, const lmsel_scalar *features);
-"""
+    """The declarations cffi needs for ``spec``, with its sizes spelled out."""
+    return cdef_from_headers({**render_c(spec), **render_sim(spec)})
 
 
-def _key(spec: FirmwareSpec, files: dict[str, str], flags: tuple[str, ...]) -> str:
+def _key(files: dict[str, str], declarations: str, flags: tuple[str, ...]) -> str:
     digest = hashlib.sha256()
     for name in sorted(files):
         digest.update(name.encode() + b"\0" + files[name].encode() + b"\0")
-    digest.update(cdef(spec).encode())
+    digest.update(declarations.encode())
     digest.update(" ".join(flags).encode())
     digest.update(
         sysconfig.get_config_var("CC").encode() if sysconfig.get_config_var("CC") else b""
@@ -164,8 +167,9 @@ def build(spec: FirmwareSpec, sanitize: bool = False) -> NativeModule:
     import cffi
 
     files = {**render_c(spec), **render_sim(spec)}
+    declarations = cdef_from_headers(files)
     flags = FIRMWARE_FLAGS + SHARED_OBJECT_FLAGS + (SANITIZER_FLAGS if sanitize else ())
-    key = _key(spec, files, flags)
+    key = _key(files, declarations, flags)
     name = f"_lmsel_fw_{key}"
     root = cache_dir() / "ffi"
     target = root / key
@@ -178,7 +182,7 @@ def build(spec: FirmwareSpec, sanitize: bool = False) -> NativeModule:
             for file_name, text in files.items():
                 (work / file_name).write_text(text)
             ffi = cffi.FFI()
-            ffi.cdef(cdef(spec))
+            ffi.cdef(declarations)
             ffi.set_source(
                 name,
                 '#include "lmsel_sim.h"\n',
