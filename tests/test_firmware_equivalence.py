@@ -278,3 +278,60 @@ def test_every_documented_failure_of_the_c_api_leaves_the_state_as_it_was():
     state.cov[0] = -1.0
     unchanged(lambda: lib.lmsel_add_landmark(state, 1, 3.0, 0.0), Status.ERR_DIVERGED)
     assert lib.lmsel_add_landmark(state, 0, 3.0, 0.0) == Status.ERR_ALREADY_INTEGRATED
+
+
+@pytest.mark.parametrize("scalar", ["float", "double"])
+@pytest.mark.parametrize("gate", [0.0, 0.999])
+def test_lmsel_update_and_the_step_pieces_are_bit_identical_in_c_and_model(scalar, gate):
+    """lmsel_update (and lmsel_predict, lmsel_add_landmark) called directly, in lock step
+    with FirmwareModel.update: joint batches of up to update_batch and a remainder, gated
+    outliers, and each documented refusal (not integrated, order, identity, count, a bad
+    observation), every state byte compared after every call."""
+    config = Config().with_overrides(
+        **{"filter.capacity": 6, "filter.gate_probability": gate, "world.n_landmarks": 12}
+    )
+    spec = _external_spec(config, scalar)
+    lock = _lock(spec, decide=lambda landmark, u: True)
+    rng = np.random.default_rng(5)
+    # beside the 6 m the robot drives from (8, 15): in range, outliers included, and never
+    # at range 0
+    side = rng.choice([-1.0, 1.0], size=12)
+    landmarks = np.column_stack(
+        [rng.uniform(7.0, 15.0, 12), 15.0 + side * rng.uniform(1.5, 2.5, 12)]
+    )
+
+    def observe(ids):
+        x, y, theta = (float(v) for v in lock.model.mean[:3])
+        dx, dy = landmarks[ids, 0] - x, landmarks[ids, 1] - y
+        ranges = np.hypot(dx, dy) + rng.normal(0.0, 0.05, len(ids))
+        bearings = np.arctan2(dy, dx) - theta + rng.normal(0.0, 0.01, len(ids))
+        return ranges, bearings - 2 * np.pi * np.round(bearings / (2 * np.pi))
+
+    integrated = [0, 2, 3, 5, 7, 8]
+    for landmark, r, b in zip(integrated, *observe(integrated), strict=True):
+        assert lock.add_landmark(landmark, r, b) == Status.OK
+    assert lock.add_landmark(9, *[v[0] for v in observe([9])]) == Status.ERR_FULL
+    assert spec.update_batch < len(integrated)
+    seen = []
+    for call in range(40):
+        assert lock.predict(0.3, 0.05 * np.sin(call), 0.5) == Status.OK
+        ids = sorted(rng.choice(integrated, size=rng.integers(1, 7), replace=False).tolist())
+        ranges, bearings = observe(ids)
+        if call % 5 == 1:
+            ranges[0] += 4.0  # an outlier: gated (or fused, gate off)
+        seen.append(lock.update(ids, ranges, bearings))
+        gated = lock.model.n_gated
+    bad = {
+        Status.ERR_NOT_INTEGRATED: ([2, 4], [3.0, 3.0], [0.1, 0.2]),
+        Status.ERR_ORDER: ([3, 2], [3.0, 3.0], [0.1, 0.2]),
+        Status.ERR_ID: ([2, 12], [3.0, 3.0], [0.1, 0.2]),
+        Status.ERR_OBSERVATION: ([2], [np.nan], [0.1]),
+        Status.ERR_COUNT: (list(range(13)), [3.0] * 13, [0.0] * 13),
+    }
+    for status, args in bad.items():
+        before = lock.model.snapshot()
+        assert lock.update(*args) == status
+        assert lock.model.snapshot() == before
+    assert lock.update([], [], []) == Status.OK
+    assert seen.count(Status.OK) == len(seen)
+    assert (gated > 0) == (gate > 0) and lock.compiled.state.n_gated == gated

@@ -138,7 +138,7 @@ class FirmwareModel:
             "n_gated": np.uint32(self.n_gated).tobytes(),
         }
 
-    # -- linear algebra (C: cholesky, solve_lower, solve_lower_t) --------------------------
+    # -- linear algebra (C: cholesky; the C writes the two triangular solves inline) ------
 
     def cholesky(self, a: np.ndarray) -> np.ndarray | None:
         """Lower factor of the d x d matrix a, or None when a is not positive definite."""
@@ -192,11 +192,16 @@ class FirmwareModel:
         points[d + 1 :] = centre - offsets
         return points
 
+    def weight0(self, d: int, covariance: bool):
+        """The centre point's weight for a d-dimensional sub-state: W_c0 or W_m0."""
+        return self.k[f"WC0_{d}" if covariance else f"WM0_{d}"]
+
     def weighted_mean(self, values: np.ndarray, d: int) -> np.ndarray:
+        """W_m0 f_0 + W_i (((f_1 + f_2) + f_3) ... + f_2d), for every column of values."""
         acc = values[1].copy()
         for i in range(2, 2 * d + 1):
             acc = acc + values[i]
-        return self.k[f"WM0_{d}"] * values[0] + self.k["W_I"] * acc
+        return self.weight0(d, False) * values[0] + self.k["W_I"] * acc
 
     def weighted_cov(self, dev: np.ndarray, d: int) -> np.ndarray:
         """Sum_i Wc_i dev_i dev_i^T as a dense (columns x columns) matrix."""
@@ -204,10 +209,18 @@ class FirmwareModel:
         for i in range(2, 2 * d + 1):
             acc = acc + dev[i][:, None] * dev[i][None, :]
         centre = dev[0][:, None] * dev[0][None, :]
-        return self.k[f"WC0_{d}"] * centre + self.k["W_I"] * acc
+        return self.weight0(d, True) * centre + self.k["W_I"] * acc
 
-    def _lower_of_pose(self) -> np.ndarray | None:
-        return self.cholesky(self.full([0, 1, 2], [0, 1, 2]))
+    def pose_lower(self, std_3, std_4) -> np.ndarray | None:
+        """The 5 x 5 lower factor of [pose, two independent noises]: chol(P_pp), and the two
+        noises' standard deviations on the diagonal; None if P_pp is not positive definite."""
+        lower3 = self.cholesky(self.full([0, 1, 2], [0, 1, 2]))
+        if lower3 is None:
+            return None
+        lower = np.zeros((5, 5), dtype=self.T)
+        lower[:3, :3] = lower3
+        lower[3, 3], lower[4, 4] = std_3, std_4
+        return lower
 
     def _write_block(self, rows, cols, block: np.ndarray) -> None:
         """Write block[i][j] to P[rows[i]][cols[j]] for the lower-triangle positions."""
@@ -224,15 +237,13 @@ class FirmwareModel:
             return Status.ERR_DT
         if not (v - v == num.zero and w - w == num.zero):
             return Status.ERR_CONTROL
-        lower3 = self._lower_of_pose()
-        if lower3 is None:
-            return Status.ERR_DIVERGED
         n = self.dim
         std_v = k["SPEED_NOISE"] * num.abs(v)
         std_w = k["TURN_NOISE_PER_METRE"] * num.abs(v) + k["TURN_NOISE"] * num.abs(w)
-        lower = np.zeros((5, 5), dtype=T)
-        lower[:3, :3] = lower3
-        lower[3, 3], lower[4, 4] = std_v, std_w
+        lower = self.pose_lower(std_v, std_w)
+        if lower is None:
+            return Status.ERR_DIVERGED
+        lower3 = lower[:3, :3]
         centre = np.zeros(5, dtype=T)
         centre[:3] = self.mean[:3]
         p = self.sigma_points(centre, lower)
@@ -263,16 +274,39 @@ class FirmwareModel:
 
     # -- update ----------------------------------------------------------------------------
 
-    def update_batch(self, slots: list[int], z: np.ndarray, gate: bool = True) -> Status:
-        """One joint update; z interleaves (range, bearing), one pair per slot.
+    def update_batch(self, slots: list[int], z: np.ndarray) -> Status:
+        """One batch through the innovation gate (when configured), then the joint update;
+        z interleaves (range, bearing), one pair per slot.
 
-        With the gate on, observations failing r^T S_jj^-1 r <= threshold are dropped and
-        counted before anything is written, and the rest is fused without a second test
-        (the C's update_batch / update_batch_once)."""
+        Observations failing r^T S_jj^-1 r <= threshold are counted in ``n_gated`` and
+        dropped before anything is written, and the rest is fused without a second test."""
+        if not self.spec.has_gate:
+            return self.update_batch_once(slots, z)
+        refused: list[bool] = []
+        status = self.update_batch_once(slots, z, refused)
+        if status != Status.OK or not any(refused):
+            return status
+        self.n_gated += sum(refused)
+        keep = [j for j in range(len(slots)) if not refused[j]]
+        if not keep:
+            return Status.OK
+        kept_z = np.array([z[2 * j + e] for j in keep for e in (0, 1)], dtype=self.T)
+        return self.update_batch_once([slots[j] for j in keep], kept_z)
+
+    def update_batch_once(
+        self, slots: list[int], z: np.ndarray, refused: list[bool] | None = None
+    ) -> Status:
+        """One joint update of the landmarks in ``slots``.
+
+        With ``refused`` given (the gate on), each observation's chi-square test is appended
+        to it, and if any fails the function returns before writing any state; the caller
+        then fuses the rest without a second test."""
         num, k, T = self.num, self.k, self.T
         count = len(slots)
         d = 3 + 2 * count
         n = self.dim
+        if not all(0 <= slot < self.n_landmarks for slot in slots):
+            return Status.ERR_NOT_INTEGRATED  # defence in depth: unreachable through the API
         sub = [0, 1, 2]
         for slot in slots:
             sub += [3 + 2 * slot, 4 + 2 * slot]
@@ -300,9 +334,8 @@ class FirmwareModel:
             innovation[2 * j + 1, 2 * j + 1] = innovation[2 * j + 1, 2 * j + 1] + k["BEARING_VAR"]
         residual = z - z_mean
         residual[1::2] = num.wrap_near(residual[1::2])
-        if gate and self.spec.has_gate:
+        if refused is not None:
             threshold = k["GATE_THRESHOLD"]
-            refused = []
             for j in range(count):
                 a = innovation[2 * j, 2 * j]
                 b = innovation[2 * j + 1, 2 * j]
@@ -311,12 +344,7 @@ class FirmwareModel:
                 q = ((c * r0) * r0 - ((b + b) * r0) * r1) + (a * r1) * r1
                 refused.append(bool(q > threshold * (a * c - b * b)))
             if any(refused):
-                self.n_gated += sum(refused)
-                keep = [j for j in range(count) if not refused[j]]
-                if not keep:
-                    return Status.OK
-                kept_z = np.array([z[2 * j + e] for j in keep for e in (0, 1)], dtype=T)
-                return self.update_batch([slots[j] for j in keep], kept_z, gate=False)
+                return Status.OK
         s_lower = self.cholesky(innovation)
         if s_lower is None:
             return Status.ERR_DIVERGED
@@ -352,15 +380,13 @@ class FirmwareModel:
         if self.status[landmark] >= 0:
             return Status.ERR_ALREADY_INTEGRATED
         rng, bearing = T(rng), T(bearing)
-        if not self._observation_ok(rng, bearing):
+        if not self.observation_ok(rng, bearing):
             return Status.ERR_OBSERVATION
-        lower3 = self._lower_of_pose()
-        if lower3 is None:
+        lower = self.pose_lower(k["RANGE_STD"], k["BEARING_STD"])
+        if lower is None:
             return Status.ERR_DIVERGED
+        lower3 = lower[:3, :3]
         n = self.dim
-        lower = np.zeros((5, 5), dtype=T)
-        lower[:3, :3] = lower3
-        lower[3, 3], lower[4, 4] = k["RANGE_STD"], k["BEARING_STD"]
         centre = np.zeros(5, dtype=T)
         centre[:3] = self.mean[:3]
         p = self.sigma_points(centre, lower)
@@ -429,7 +455,8 @@ class FirmwareModel:
         det = (a[0, 0] * minor0 - a[0, 1] * minor1) + a[0, 2] * minor2
         return self.k["HALF_LOG_2PI_E_CUBED"] + num.half * num.log(det)
 
-    def network(self, u: np.ndarray) -> bool:
+    def select(self, u: np.ndarray) -> bool:
+        """The built-in d-3-1 network: sigmoid(w2 . sigmoid(W1 u + b1) + b2) >= 1/2."""
         num, T = self.num, self.T
         hidden = np.empty(3, dtype=T)
         for j in range(3):
@@ -445,15 +472,15 @@ class FirmwareModel:
     # -- controller ------------------------------------------------------------------------
 
     @staticmethod
-    def _min(a, b):
+    def min2(a, b):
         return b if b < a else a
 
     @staticmethod
-    def _max(a, b):
+    def max2(a, b):
         return b if b > a else a
 
-    def _clip(self, value, bound):
-        return self._max(-bound, self._min(bound, value))
+    def clip(self, value, bound):
+        return self.max2(-bound, self.min2(bound, value))
 
     def control(self, x, y, theta, goal):
         num, k = self.num, self.k
@@ -461,20 +488,21 @@ class FirmwareModel:
         distance = np.sqrt(dx * dx + dy * dy)
         heading_error = num.wrap(num.atan2(dy, dx) - theta)
         braking = np.sqrt(
-            k["TWO_MAX_ACCEL"] * self._max(distance - k["HALF_GOAL_TOLERANCE"], num.zero)
+            k["TWO_MAX_ACCEL"] * self.max2(distance - k["HALF_GOAL_TOLERANCE"], num.zero)
         )
-        v_des = self._min(k["MAX_SPEED"], braking) * self._max(num.zero, num.cos(heading_error))
-        w_des = self._clip(k["HEADING_GAIN"] * heading_error, k["MAX_TURN_RATE"])
+        v_des = self.min2(k["MAX_SPEED"], braking) * self.max2(num.zero, num.cos(heading_error))
+        w_des = self.clip(k["HEADING_GAIN"] * heading_error, k["MAX_TURN_RATE"])
         dt = k["DT"]
-        a_v = self._clip((v_des - self.v) / dt, k["MAX_ACCEL"])
-        a_w = self._clip((w_des - self.w) / dt, k["MAX_TURN_ACCEL"])
-        v_next = self._min(k["MAX_SPEED"], self._max(num.zero, self.v + a_v * dt))
-        w_next = self._clip(self.w + a_w * dt, k["MAX_TURN_RATE"])
+        a_v = self.clip((v_des - self.v) / dt, k["MAX_ACCEL"])
+        a_w = self.clip((w_des - self.w) / dt, k["MAX_TURN_ACCEL"])
+        v_next = self.min2(k["MAX_SPEED"], self.max2(num.zero, self.v + a_v * dt))
+        w_next = self.clip(self.w + a_w * dt, k["MAX_TURN_RATE"])
         return self.T(v_next), self.T(w_next)
 
     # -- one step --------------------------------------------------------------------------
 
-    def _observation_ok(self, rng, bearing) -> bool:
+    def observation_ok(self, rng, bearing) -> bool:
+        """Range and bearing finite, and inside [0, max range] x [-pi, pi]."""
         num, k = self.num, self.k
         with np.errstate(invalid="ignore"):  # Inf - Inf is the NaN this test looks for
             finite = rng - rng == num.zero and bearing - bearing == num.zero
@@ -490,9 +518,38 @@ class FirmwareModel:
             if landmark <= previous:
                 return Status.ERR_ORDER
             previous = landmark
-            if not self._observation_ok(rng, bearing):
+            if not self.observation_ok(rng, bearing):
                 return Status.ERR_OBSERVATION
         return Status.OK
+
+    def update(self, ids, ranges, bearings) -> Status:
+        """lmsel_update: fuse observations of integrated landmarks, ``update_batch`` at a time
+        in the order given, with no selection. Identities without a slot are an error, found
+        before anything is fused (a step skips them itself)."""
+        T = self.T
+        ids = [int(i) for i in ids]
+        ranges = [T(r) for r in ranges]
+        bearings = [T(b) for b in bearings]
+        status = self.check_observations(ids, ranges, bearings)
+        if status != Status.OK:
+            return status
+        if any(self.status[landmark] < 0 for landmark in ids):
+            return Status.ERR_NOT_INTEGRATED
+        batch = self.spec.update_batch
+        for start in range(0, len(ids), batch):
+            chunk = range(start, min(start + batch, len(ids)))
+            slots = [int(self.status[ids[i]]) for i in chunk]
+            z = np.array([v for i in chunk for v in (ranges[i], bearings[i])], dtype=T)
+            status = self.update_batch(slots, z)
+            if status != Status.OK:
+                return status
+        return Status.OK
+
+    def finish(self, out: StepOutput, status: Status) -> StepOutput:
+        """The output as a call leaves it: its status, and the command and done flag."""
+        out.status = status
+        out.v, out.w, out.done = self.v, self.w, self.done
+        return out
 
     def _observe(self, ids, ranges, bearings, goal, allow_selection: bool, out) -> Status:
         """Fuse, then decide on first sightings (C: observe); inputs already checked."""
@@ -522,7 +579,7 @@ class FirmwareModel:
                 u = self.features(ranges[i], bearings[i], goal)
                 if u is None:
                     return Status.ERR_FEATURES
-                accept = self.decide(ids[i], u) if self.decide else self.network(u)
+                accept = self.decide(ids[i], u) if self.decide else self.select(u)
                 out.decision_ids.append(ids[i])
                 out.accepted.append(bool(accept))
                 if accept:
@@ -542,34 +599,27 @@ class FirmwareModel:
         status = self.check_observations(ids, ranges, bearings)
         if status == Status.OK:
             status = self._observe(ids, ranges, bearings, goal, bool(allow_selection), out)
-        out.status = status
         out.x, out.y, out.theta = self.mean[0], self.mean[1], self.mean[2]
-        out.v, out.w, out.done = self.v, self.w, self.done
-        return out
+        return self.finish(out, status)
 
     def step(self, ids, ranges, bearings) -> StepOutput:
-        """Fuse, decide, steer and predict; the world then applies (v, w)."""
+        """lmsel_step (the built-in network) or lmsel_step_external (``decide``): fuse,
+        decide, steer and predict; the world then applies (v, w)."""
         T = self.T
         ids = [int(i) for i in ids]
         ranges = [T(r) for r in ranges]
         bearings = [T(b) for b in bearings]
         out = StepOutput(Status.OK, self.v, self.w, *self.mean[:3], done=self.done)
-
-        def finish(status: Status) -> StepOutput:
-            out.status = status
-            out.v, out.w, out.done = self.v, self.w, self.done
-            return out
-
         if self.done:
-            return finish(Status.ERR_FINISHED)
+            return self.finish(out, Status.ERR_FINISHED)
         status = self.check_observations(ids, ranges, bearings)
         if status != Status.OK:
-            return finish(status)
+            return self.finish(out, status)
         status = self._observe(
             ids, ranges, bearings, None, self.leg < self.spec.task.selection_legs, out
         )
         if status != Status.OK:
-            return finish(status)
+            return self.finish(out, status)
         x, y, theta = self.mean[0], self.mean[1], self.mean[2]
         out.x, out.y, out.theta = x, y, theta
         goal = self._subgoals[self.leg]
@@ -578,12 +628,12 @@ class FirmwareModel:
             self.leg += 1
             if self.leg == len(self._subgoals):
                 self.done = True
-                return finish(Status.OK)
+                return self.finish(out, Status.OK)
             goal = self._subgoals[self.leg]
         v, w = self.control(x, y, theta, goal)
         self.v, self.w = v, w
         status = self.predict(v, w, self.k["DT"])
         if status != Status.OK:
-            return finish(status)
+            return self.finish(out, status)
         self.travelled = self.travelled + v * self.k["DT"]
-        return finish(Status.OK)
+        return self.finish(out, Status.OK)

@@ -157,6 +157,16 @@ class Numerics:
     def select(self, condition, a, b):
         return np.where(condition, a, b).astype(self.dtype, copy=False)
 
+    def bits_to_real(self, bits):
+        """The values whose bit patterns are ``bits`` (the C's memcpy from the integer)."""
+        bits = np.asarray(bits, dtype=self.uint_type)
+        return np.atleast_1d(bits).view(self.dtype).reshape(bits.shape)
+
+    def real_to_bits(self, x):
+        """The bit patterns of ``x`` as unsigned integers of its width (the C's memcpy)."""
+        x = self.array(x)
+        return np.atleast_1d(x).view(self.uint_type).reshape(x.shape)
+
     def rint(self, x):
         return (x + self.magic) - self.magic
 
@@ -227,7 +237,7 @@ class Numerics:
     def _power_of_two(self, k):
         """2^k from its exponent bits, for integer-valued k in the normal range."""
         bits = (k.astype(self.int_type) + self.exponent_bias).astype(self.uint_type)
-        return np.asarray(bits << self.uint_type(self.exponent_shift)).view(self.dtype)
+        return self.bits_to_real(bits << self.uint_type(self.exponent_shift))
 
     def exp(self, x):
         x = self.array(x)
@@ -246,13 +256,13 @@ class Numerics:
 
     def log(self, x):
         x = self.array(x)
-        bits = np.atleast_1d(x).view(self.uint_type).reshape(x.shape)
+        bits = self.real_to_bits(x)
         biased = (bits >> self.uint_type(self.exponent_shift)) & self.uint_type(self.exponent_mask)
         valid = (x > self.zero) & (biased != 0) & (biased != self.exponent_mask)
         mantissa_bits = (bits & self.uint_type((1 << self.exponent_shift) - 1)) | (
             self.uint_type(self.exponent_bias) << self.uint_type(self.exponent_shift)
         )
-        m = np.atleast_1d(mantissa_bits).view(self.dtype).reshape(x.shape)  # [1, 2)
+        m = self.bits_to_real(mantissa_bits)  # [1, 2)
         e = biased.astype(self.int_type) - self.exponent_bias
         high = m > self.sqrt2
         m = self.select(high, m * self.half, m)

@@ -1,7 +1,8 @@
 """The compiled firmware behind the interface of :class:`lmsel.exact.firmware.FirmwareModel`.
 
-``init``, ``step`` and ``snapshot`` mean exactly what they mean for the model, so that the
-episode driver and the lock-step verifier treat the two alike. An external selector (a
+``init``, ``step``, ``observe``, ``predict``, ``update``, ``add_landmark`` and ``snapshot``
+mean exactly what they mean for the model, so that the episode driver and the lock-step
+verifier treat the two alike. An external selector (a
 Python callable ``decide(landmark, features) -> bool``) is called back from C through cffi's
 ``extern "Python"``.
 """
@@ -88,6 +89,23 @@ class CFirmware:
 
     def predict(self, v, w, dt) -> Status:
         return Status(self.lib.lmsel_predict(self.state, self.T(v), self.T(w), self.T(dt)))
+
+    def update(self, ids, ranges, bearings) -> Status:
+        """lmsel_update: fuse observations of integrated landmarks, no selection."""
+        count = len(ids)
+        if count > self.spec.n_ids:  # the C would refuse it too; the buffers cannot hold it
+            return Status.ERR_COUNT
+        self._ids[:count] = ids
+        self._ranges[:count] = ranges
+        self._bearings[:count] = bearings
+        return Status(
+            self.lib.lmsel_update(self.state, count, self._ids_p, self._ranges_p, self._bearings_p)
+        )
+
+    def add_landmark(self, landmark, rng, bearing) -> Status:
+        return Status(
+            self.lib.lmsel_add_landmark(self.state, int(landmark), self.T(rng), self.T(bearing))
+        )
 
     def step(self, ids, ranges, bearings) -> StepOutput:
         count = len(ids)

@@ -10,6 +10,9 @@ holds over whole closed-loop episodes.
 Each episode is then run once more in the c engine's compiled loop (world and firmware in C)
 and must give the same steps, decisions, error and per-step state hashes.
 
+``LockStep`` also drives the pieces of a step (``predict``, ``update``, ``add_landmark``) on
+both, compared the same way, for the API calls a closed loop does not make on its own.
+
 The same run can record golden vectors (:mod:`lmsel.native.golden`) for the standalone C
 replay harness.
 """
@@ -138,6 +141,29 @@ class LockStep:
         self._compare_state(str(self.step_index))
         self.step_index += 1
         return expected
+
+    def _status_call(self, name: str, *args):
+        """One call that returns a status, on both; the statuses and then the states must be
+        equal."""
+        a, b = getattr(self.model, name)(*args), getattr(self.compiled, name)(*args)
+        if a != b:
+            raise DivergenceError(
+                f"episode {self.episode} call {self.step_index}: {name} status exact {a!r} vs "
+                f"c {b!r}"
+            )
+        self._compare_state(str(self.step_index))
+        self.step_index += 1
+        return a
+
+    def predict(self, v, w, dt):
+        return self._status_call("predict", v, w, dt)
+
+    def update(self, ids, ranges, bearings):
+        """lmsel_update against FirmwareModel.update."""
+        return self._status_call("update", ids, ranges, bearings)
+
+    def add_landmark(self, landmark, rng, bearing):
+        return self._status_call("add_landmark", landmark, rng, bearing)
 
 
 def _compare_fused(episode: int, expected, hashes, got, got_hashes) -> None:
