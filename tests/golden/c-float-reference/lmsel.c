@@ -48,6 +48,7 @@ static const T lmsel_w2[3] = { (-0x1.0d3fb2p+3f), 0x1.a7a7c2p+2f, 0x1.f51316p+2f
 #define LMSEL_B2 (-0x1.7e2218p+1f)
 /* ---- own arithmetic (T): + - * /, sqrt and bit operations only ---------------- */
 
+/* twin: lmsel.exact.numerics.Numerics.bits_to_real */
 static T lmsel_bits_to_real(uint32_t bits)
 {
     T value;
@@ -57,29 +58,34 @@ static T lmsel_bits_to_real(uint32_t bits)
 
 
 /* Round to nearest even, exact for |x| < 2^22: (x + M) - M. */
+/* twin: lmsel.exact.numerics.Numerics.rint */
 T lmsel_rint(T x)
 {
     return (x + 0x1.8p+23f) - 0x1.8p+23f;
 }
 
+/* twin: lmsel.exact.numerics.Numerics.floor */
 T lmsel_floor(T x)
 {
     T k = lmsel_rint(x);
     return k - (k > x ? 0x1p+0f : 0x0p+0f);
 }
 
+/* twin: lmsel.exact.numerics.Numerics.abs */
 T lmsel_abs(T x)
 {
     return x < 0x0p+0f ? -x : x;
 }
 
 /* a - 2 pi floor((a + pi) / 2 pi): [-pi, pi); angles inside come back unchanged. */
+/* twin: lmsel.exact.numerics.Numerics.wrap */
 T lmsel_wrap(T a)
 {
     return a - 0x1.921fb6p+2f * lmsel_floor((a + 0x1.921fb6p+1f) / 0x1.921fb6p+2f);
 }
 
 /* a - 2 pi rint(a / 2 pi), for |a| < 3 pi. */
+/* twin: lmsel.exact.numerics.Numerics.wrap_near */
 T lmsel_wrap_near(T a)
 {
     return a - 0x1.921fb6p+2f * lmsel_rint(a * 0x1.45f306p-3f);
@@ -87,6 +93,7 @@ T lmsel_wrap_near(T a)
 
 /* sin and cos together: Cody-Waite reduction by pi/2, Taylor polynomials on |r| <= pi/4.
  * |x| <= 0x1.9p+12f; outside it (or NaN, Inf) both are NaN. */
+/* twin: lmsel.exact.numerics.Numerics.sincos */
 void lmsel_sincos(T x, T *sin_out, T *cos_out)
 {
     T k, r, z, s, c;
@@ -117,6 +124,7 @@ void lmsel_sincos(T x, T *sin_out, T *cos_out)
     }
 }
 
+/* twin: lmsel.exact.numerics.Numerics.cos */
 T lmsel_cos(T x)
 {
     T s, c;
@@ -126,6 +134,7 @@ T lmsel_cos(T x)
 
 /* atan2 by octant: t = min/max, atan t = pi/4 + atan((t-1)/(t+1)) above tan(pi/8), a
  * Taylor polynomial below. atan2(+-0, +-0) = 0. */
+/* twin: lmsel.exact.numerics.Numerics.atan2 */
 T lmsel_atan2(T y, T x)
 {
     T ax, ay, big, small, t, u, base, z, a;
@@ -163,6 +172,7 @@ T lmsel_atan2(T y, T x)
 
 /* exp with the argument clamped to +-0x1.4p+6f: k = rint(x / ln 2), two-part ln 2,
  * Taylor on |r| <= ln2 / 2, 2^k from its exponent bits. */
+/* twin: lmsel.exact.numerics.Numerics.exp */
 T lmsel_exp(T x)
 {
     T k, r, e;
@@ -183,6 +193,7 @@ T lmsel_exp(T x)
     return e * lmsel_bits_to_real(bits);
 }
 
+/* twin: lmsel.exact.numerics.Numerics.sigmoid */
 T lmsel_sigmoid(T z)
 {
     return 0x1p+0f / (0x1p+0f + lmsel_exp(-z));
@@ -191,6 +202,7 @@ T lmsel_sigmoid(T z)
 
 /* ---- build information ------------------------------------------------------------ */
 
+/* twin: lmsel.exact.spec.FirmwareSpec.describe */
 void lmsel_get_build_info(lmsel_build_info *info)
 {
     if (info == NULL) {
@@ -212,6 +224,7 @@ void lmsel_get_build_info(lmsel_build_info *info)
 /* In-place lower Cholesky factor of the d x d matrix at a (row stride `stride`): the lower
  * triangle is read and overwritten with L, the strict upper triangle is zeroed (sigma points
  * read whole columns of L). Returns 0 if the matrix is not positive definite. */
+/* twin: lmsel.exact.firmware.FirmwareModel.cholesky */
 static int cholesky(T *a, int32_t stride, int32_t d)
 {
     int32_t i, j, k;
@@ -242,6 +255,7 @@ static int cholesky(T *a, int32_t stride, int32_t d)
 
 /* Sigma point p of a d-dimensional sub-state, computed when needed rather than stored:
  * the centre (p = 0), centre + sqrt(c) L_i (p = 1 + i), centre - sqrt(c) L_i (p = 1 + d + i). */
+/* twin: lmsel.exact.firmware.FirmwareModel.sigma_points */
 static void sigma_point(const T *centre, T (*lower)[LMSEL_MAX_SUB], int32_t d,
                         int32_t p, T *point)
 {
@@ -264,6 +278,7 @@ static void sigma_point(const T *centre, T (*lower)[LMSEL_MAX_SUB], int32_t d,
 }
 
 /* W0 f_0 + W_i (((f_1 + f_2) + f_3) ... + f_2d), column c of values (row stride cols). */
+/* twin: lmsel.exact.firmware.FirmwareModel.weighted_mean */
 static T weighted_mean(const T *values, int32_t stride, int32_t c, int32_t d, T w0)
 {
     int32_t i;
@@ -275,6 +290,7 @@ static T weighted_mean(const T *values, int32_t stride, int32_t c, int32_t d, T 
 }
 
 /* Wc0 dev_0r dev_0s + W_i sum_i dev_ir dev_is. */
+/* twin: lmsel.exact.firmware.FirmwareModel.weighted_cov */
 static T weighted_cov(const T *dev, int32_t stride, int32_t r, int32_t s, int32_t d, T wc0)
 {
     int32_t i;
@@ -285,6 +301,7 @@ static T weighted_cov(const T *dev, int32_t stride, int32_t r, int32_t s, int32_
     return wc0 * (dev[r] * dev[s]) + LMSEL_W_I * acc;
 }
 
+/* twin: lmsel.exact.firmware.FirmwareModel.full */
 static T cov_get(const lmsel_state *st, int32_t i, int32_t j)
 {
     /* unsigned: every index is in [0, LMSEL_STATE_DIM), and saying so keeps GCC's -O3
@@ -296,6 +313,7 @@ static T cov_get(const lmsel_state *st, int32_t i, int32_t j)
 
 /* The 5 x 5 lower factor of [pose, two independent noises]: chol(P_pp) and the two noise
  * standard deviations on the diagonal. Returns 0 if P_pp is not positive definite. */
+/* twin: lmsel.exact.firmware.FirmwareModel.pose_lower */
 static int pose_lower(lmsel_state *st, T std_3, T std_4, T lower[LMSEL_MAX_SUB][LMSEL_MAX_SUB])
 {
     int32_t r, c;
@@ -312,6 +330,7 @@ static int pose_lower(lmsel_state *st, T std_3, T std_4, T lower[LMSEL_MAX_SUB][
     return 1;
 }
 
+/* twin: lmsel.exact.firmware.FirmwareModel.observation_ok */
 static int observation_ok(T range, T bearing)
 {
     return FINITE(range) && FINITE(bearing) && range >= ZERO && range <= LMSEL_MAX_RANGE
@@ -320,6 +339,7 @@ static int observation_ok(T range, T bearing)
 
 /* ---- state ---------------------------------------------------------------------------- */
 
+/* twin: lmsel.exact.firmware.FirmwareModel.init */
 lmsel_status lmsel_init(lmsel_state *st)
 {
     int32_t i;
@@ -342,6 +362,7 @@ lmsel_status lmsel_init(lmsel_state *st)
     return LMSEL_OK;
 }
 
+/* twin: lmsel.exact.firmware.FirmwareModel.init_at */
 lmsel_status lmsel_init_at(lmsel_state *st, T x, T y, T theta)
 {
     lmsel_status status = lmsel_init(st);
@@ -359,6 +380,7 @@ lmsel_status lmsel_init_at(lmsel_state *st, T x, T y, T theta)
 
 /* ---- predict: sigma points over [pose, n_v, n_w], O(n) --------------------------------- */
 
+/* twin: lmsel.exact.firmware.FirmwareModel.predict */
 lmsel_status lmsel_predict(lmsel_state *st, T v, T w, T dt)
 {
     lmsel_scratch *sc;
@@ -448,6 +470,7 @@ lmsel_status lmsel_predict(lmsel_state *st, T v, T w, T dt)
 
 /* ---- update: one joint batch over [pose, k landmarks], O(n^2 k) ------------------------ */
 
+/* twin: lmsel.exact.firmware.FirmwareModel.weight0 */
 static T weight0(int32_t d, int covariance)
 {
     switch (d) {
@@ -467,6 +490,7 @@ static T weight0(int32_t d, int covariance)
 /* One joint update. With `refused` given (the gate on), observations whose innovation fails
  * the chi-square test are marked there, counted in *n_refused, and the function returns
  * before writing any state; the caller then fuses the rest without a second test. */
+/* twin: lmsel.exact.firmware.FirmwareModel.update_batch_once */
 static lmsel_status update_batch_once(lmsel_state *st, int32_t count, const int32_t *slots,
                                       const T *ranges, const T *bearings, uint8_t *refused,
                                       int32_t *n_refused)
@@ -634,12 +658,14 @@ static lmsel_status update_batch_once(lmsel_state *st, int32_t count, const int3
 }
 
 /* One batch through the innovation gate (when configured), then the joint update. */
+/* twin: lmsel.exact.firmware.FirmwareModel.update_batch */
 static lmsel_status update_batch(lmsel_state *st, int32_t count, const int32_t *slots,
                                  const T *ranges, const T *bearings)
 {
     return update_batch_once(st, count, slots, ranges, bearings, NULL, NULL);
 }
 
+/* twin: lmsel.exact.firmware.FirmwareModel.check_observations */
 static lmsel_status check_observations(const lmsel_state *st, int32_t count, const int32_t *ids,
                                        const T *ranges, const T *bearings)
 {
@@ -669,6 +695,7 @@ static lmsel_status check_observations(const lmsel_state *st, int32_t count, con
 
 /* Fuse observations of integrated landmarks, LMSEL_UPDATE_BATCH at a time, in the order
  * given; identities without a slot are an error (lmsel_step skips them itself). */
+/* twin: lmsel.exact.firmware.FirmwareModel.update */
 lmsel_status lmsel_update(lmsel_state *st, int32_t count, const int32_t *ids, const T *ranges,
                           const T *bearings)
 {
@@ -707,6 +734,7 @@ lmsel_status lmsel_update(lmsel_state *st, int32_t count, const int32_t *ids, co
 
 /* ---- landmark initialisation: sigma points over [pose, n_rho, n_phi], O(n) ----------- */
 
+/* twin: lmsel.exact.firmware.FirmwareModel.add_landmark */
 lmsel_status lmsel_add_landmark(lmsel_state *st, int32_t id, T range, T bearing)
 {
     lmsel_scratch *sc;
@@ -805,6 +833,7 @@ lmsel_status lmsel_add_landmark(lmsel_state *st, int32_t id, T range, T bearing)
 /* ---- decisions --------------------------------------------------------------------- */
 
 /* The normalised features of a first sighting, d_est measured towards `goal`. */
+/* twin: lmsel.exact.firmware.FirmwareModel.features */
 static lmsel_status features_towards(lmsel_state *st, const T goal[2], T range, T bearing,
                                      T u[LMSEL_FEATURE_COUNT])
 {
@@ -847,6 +876,7 @@ static lmsel_status features_towards(lmsel_state *st, const T goal[2], T range, 
     return LMSEL_OK;
 }
 
+/* twin: lmsel.exact.firmware.FirmwareModel.features */
 lmsel_status lmsel_features(lmsel_state *st, T range, T bearing, T u[LMSEL_FEATURE_COUNT])
 {
     if (st == NULL || u == NULL) {
@@ -858,6 +888,7 @@ lmsel_status lmsel_features(lmsel_state *st, T range, T bearing, T u[LMSEL_FEATU
     return features_towards(st, lmsel_subgoal[st->leg], range, bearing, u);
 }
 
+/* twin: lmsel.exact.firmware.FirmwareModel.select */
 lmsel_status lmsel_select(const T u[LMSEL_FEATURE_COUNT], int32_t *accept)
 {
     T hidden[3];
@@ -883,21 +914,25 @@ lmsel_status lmsel_select(const T u[LMSEL_FEATURE_COUNT], int32_t *accept)
 
 /* ---- controller (paper sec. 5.1) --------------------------------------------------- */
 
+/* twin: lmsel.exact.firmware.FirmwareModel.min2 */
 static T min2(T a, T b)
 {
     return b < a ? b : a;
 }
 
+/* twin: lmsel.exact.firmware.FirmwareModel.max2 */
 static T max2(T a, T b)
 {
     return b > a ? b : a;
 }
 
+/* twin: lmsel.exact.firmware.FirmwareModel.clip */
 static T clip(T value, T bound)
 {
     return max2(-bound, min2(bound, value));
 }
 
+/* twin: lmsel.exact.firmware.FirmwareModel.control */
 static void control(const lmsel_state *st, T x, T y, T theta, const T goal[2], T *v_out,
                     T *w_out)
 {
@@ -916,6 +951,7 @@ static void control(const lmsel_state *st, T x, T y, T theta, const T goal[2], T
 
 /* ---- one step ---------------------------------------------------------------------- */
 
+/* twin: lmsel.exact.firmware.FirmwareModel.finish */
 static lmsel_status finish(const lmsel_state *st, lmsel_output *out, lmsel_status status)
 {
     out->v = st->v;
@@ -927,6 +963,7 @@ static lmsel_status finish(const lmsel_state *st, lmsel_output *out, lmsel_statu
 /* Fuse the observations of integrated landmarks, then put the first sightings to the selector
  * (when allowed and a slot is free), d_est measured towards `goal`. The observations are
  * already checked. */
+/* twin: lmsel.exact.firmware.FirmwareModel._observe */
 static lmsel_status observe(lmsel_state *st, int32_t count, const int32_t *ids, const T *ranges,
                             const T *bearings, const T goal[2], int allow_selection,
                             lmsel_decide_fn decide, void *user, lmsel_output *out)
@@ -994,6 +1031,7 @@ static lmsel_status observe(lmsel_state *st, int32_t count, const int32_t *ids, 
     return status;
 }
 
+/* twin: lmsel.exact.firmware.FirmwareModel.observe */
 lmsel_status lmsel_observe(lmsel_state *st, int32_t count, const int32_t *ids, const T *ranges,
                            const T *bearings, const T goal[2], int32_t allow_selection,
                            lmsel_decide_fn decide, void *user, lmsel_output *out)
@@ -1018,6 +1056,7 @@ lmsel_status lmsel_observe(lmsel_state *st, int32_t count, const int32_t *ids, c
     return finish(st, out, status);
 }
 
+/* twin: lmsel.exact.firmware.FirmwareModel.step */
 lmsel_status lmsel_step_external(lmsel_state *st, int32_t count, const int32_t *ids,
                                  const T *ranges, const T *bearings, lmsel_decide_fn decide,
                                  void *user, lmsel_output *out)
@@ -1075,6 +1114,7 @@ lmsel_status lmsel_step_external(lmsel_state *st, int32_t count, const int32_t *
     return finish(st, out, LMSEL_OK);
 }
 
+/* twin: lmsel.exact.firmware.FirmwareModel.step */
 lmsel_status lmsel_step(lmsel_state *st, int32_t count, const int32_t *ids, const T *ranges,
                         const T *bearings, lmsel_output *out)
 {
