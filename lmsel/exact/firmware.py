@@ -1,6 +1,10 @@
 r"""The exact engine: a Python model of the generated firmware, operation for operation.
 
-This is the specification of ``codegen/templates/c/lmsel.c.j2``. It implements the same
+This is the specification of ``codegen/templates/c/lmsel.c.j2``: each C function names its
+twin here on the line above it (``/* twin: lmsel.exact.firmware.FirmwareModel.update */``;
+``tests/test_twins.py`` checks that every one exists), and the names are the C's where the
+split allows (``lmsel_update`` is :meth:`FirmwareModel.update`, ``update_batch_once`` is
+:meth:`FirmwareModel.update_batch_once`). It implements the same
 filter as :mod:`lmsel.slam.ukf_slam` (sub-state sigma points with the dimension-independent
 spread, joint updates of at most ``update_batch`` observations), the controller, the
 features and the d-3-1 selector, but the way the C does: in one scalar type, with the

@@ -4,8 +4,9 @@ libm's transcendentals are not correctly rounded and differ between glibc and ne
 firmware carries its own, and this module is their Python model. Every function runs
 elementwise on numpy arrays of one scalar type (float32 or float64), and every element goes
 through exactly the IEEE operations, in exactly the order, that the generated C performs
-(``codegen/templates/c/math.c.j2``). Nothing here is computed in Python floats; constants are
-rounded once to the scalar type, and those same values are emitted into the C as hex literals.
+(``codegen/templates/c/math.c.j2``, whose functions name their twins here). Nothing here is
+computed in Python floats; constants are rounded once to the scalar type, and those same
+values are emitted into the C as hex literals.
 
 Methods (one per function, both types):
 

@@ -1,10 +1,12 @@
 """Compile a firmware configuration into a cffi extension module (API mode), cached.
 
 The module is built from the very files ``lmsel export`` writes, with the flags the firmware
-must use (:data:`FIRMWARE_FLAGS`). Builds are cached under ``$LMSEL_CACHE`` (default
-``~/.cache/lmsel``), keyed by the generated sources, the flags and the compiler, and written
-atomically so that parallel test workers can share them. Before a module is used, its
-``lmsel_get_build_info`` must report the layout this lmsel expects (:func:`check_abi`).
+must use (:data:`FIRMWARE_FLAGS`), and cffi's declarations are derived from those files' own
+headers (:func:`cdef_from_headers`), so the two cannot disagree. Builds are cached under
+``$LMSEL_CACHE`` (default ``~/.cache/lmsel``), keyed by the generated sources, the
+declarations, the flags and the compiler, and written atomically so that parallel test
+workers can share them. Before a module is used, its ``lmsel_get_build_info`` must report
+the layout this lmsel expects (:func:`check_abi`).
 """
 
 from __future__ import annotations
