@@ -4,8 +4,9 @@ libm's transcendentals are not correctly rounded and differ between glibc and ne
 firmware carries its own, and this module is their Python model. Every function runs
 elementwise on numpy arrays of one scalar type (float32 or float64), and every element goes
 through exactly the IEEE operations, in exactly the order, that the generated C performs
-(``codegen/templates/c/math.c.j2``). Nothing here is computed in Python floats; constants are
-rounded once to the scalar type, and those same values are emitted into the C as hex literals.
+(``codegen/templates/c/math.c.j2``, whose functions name their twins here). Nothing here is
+computed in Python floats; constants are rounded once to the scalar type, and those same
+values are emitted into the C as hex literals.
 
 Methods (one per function, both types):
 
@@ -157,6 +158,16 @@ class Numerics:
     def select(self, condition, a, b):
         return np.where(condition, a, b).astype(self.dtype, copy=False)
 
+    def bits_to_real(self, bits):
+        """The values whose bit patterns are ``bits`` (the C's memcpy from the integer)."""
+        bits = np.asarray(bits, dtype=self.uint_type)
+        return np.atleast_1d(bits).view(self.dtype).reshape(bits.shape)
+
+    def real_to_bits(self, x):
+        """The bit patterns of ``x`` as unsigned integers of its width (the C's memcpy)."""
+        x = self.array(x)
+        return np.atleast_1d(x).view(self.uint_type).reshape(x.shape)
+
     def rint(self, x):
         return (x + self.magic) - self.magic
 
@@ -227,7 +238,7 @@ class Numerics:
     def _power_of_two(self, k):
         """2^k from its exponent bits, for integer-valued k in the normal range."""
         bits = (k.astype(self.int_type) + self.exponent_bias).astype(self.uint_type)
-        return np.asarray(bits << self.uint_type(self.exponent_shift)).view(self.dtype)
+        return self.bits_to_real(bits << self.uint_type(self.exponent_shift))
 
     def exp(self, x):
         x = self.array(x)
@@ -246,13 +257,13 @@ class Numerics:
 
     def log(self, x):
         x = self.array(x)
-        bits = np.atleast_1d(x).view(self.uint_type).reshape(x.shape)
+        bits = self.real_to_bits(x)
         biased = (bits >> self.uint_type(self.exponent_shift)) & self.uint_type(self.exponent_mask)
         valid = (x > self.zero) & (biased != 0) & (biased != self.exponent_mask)
         mantissa_bits = (bits & self.uint_type((1 << self.exponent_shift) - 1)) | (
             self.uint_type(self.exponent_bias) << self.uint_type(self.exponent_shift)
         )
-        m = np.atleast_1d(mantissa_bits).view(self.dtype).reshape(x.shape)  # [1, 2)
+        m = self.bits_to_real(mantissa_bits)  # [1, 2)
         e = biased.astype(self.int_type) - self.exponent_bias
         high = m > self.sqrt2
         m = self.select(high, m * self.half, m)
