@@ -1,0 +1,183 @@
+"""What the commands share: the parser class, argument groups, value parsers and configs.
+
+Help texts name engines, scalar types and tasks from their registries (``lmsel.engines``,
+``lmsel.config``), so a new name shows up in every command's help by itself.
+"""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Iterable
+
+from lmsel.config import TASKS, Config, load
+from lmsel.engines import ENGINES, SCALARS
+from lmsel.errors import UserError
+
+# The engines that run the firmware (its Python model or its C): all but the research one.
+FIRMWARE_ENGINES = tuple(engine for engine in ENGINES if engine != "numpy")
+
+# What each engine is, for --engine's help; an engine not described here is listed by name.
+_ENGINE_NOTES = {
+    "numpy": "research",
+    "exact": "the firmware's Python model",
+    "c": "the generated C, whole episodes compiled",
+}
+
+
+class Parser(argparse.ArgumentParser):
+    """argparse, but a usage mistake is one line (and exit 2) like every other user error."""
+
+    def error(self, message: str):
+        """Print ``PROG: error: MESSAGE (see PROG --help)`` on one line and exit 2."""
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def names(values: Iterable, last: str = ", ") -> str:
+    """Registry entries for a help text: ``a, b, c``, or ``a, b or c`` with ``last=" or "``."""
+    words = [str(value) for value in values]
+    if len(words) < 2:
+        return "".join(words)
+    return ", ".join(words[:-1]) + last + words[-1]
+
+
+def int_at_least(minimum: int, kind: str):
+    """An argparse type: an integer >= minimum, else a one-line message naming the kind."""
+
+    def parse(text: str) -> int:
+        """``text`` as an integer of at least ``minimum``."""
+        try:
+            value = int(text)
+        except ValueError:
+            value = minimum - 1
+        if value < minimum:
+            raise argparse.ArgumentTypeError(f"must be a {kind} integer, got {text!r}")
+        return value
+
+    return parse
+
+
+seed = int_at_least(0, "non-negative")
+positive_int = int_at_least(1, "positive")
+
+
+def add_scenario(parser: argparse.ArgumentParser) -> None:
+    """--task, --landmarks, --capacity, --config and --seed: which world and filter to run."""
+    parser.add_argument("--task", choices=TASKS, help="navigation task (default: from config)")
+    parser.add_argument("--landmarks", type=int, metavar="N", help="landmarks in the world")
+    parser.add_argument("--capacity", type=int, metavar="M", help="filter landmark capacity")
+    parser.add_argument("--config", metavar="FILE", help="TOML file overriding the defaults")
+    parser.add_argument("--seed", type=seed, default=0, help="root seed (default 0)")
+
+
+def engine_help() -> str:
+    """--engine's help: every engine with what it is, and which ones run learned policies."""
+    listed = [f"{e} ({_ENGINE_NOTES[e]})" if e in _ENGINE_NOTES else e for e in ENGINES]
+    return (
+        f"{names(listed, ' or ')}; {names(FIRMWARE_ENGINES, ' and ')} run compressed and "
+        "k-NN policies"
+    )
+
+
+def firmware_engines_flag() -> str:
+    """``--engine exact|c``: the engines a firmware scalar type applies to."""
+    return "--engine " + "|".join(FIRMWARE_ENGINES)
+
+
+def add_engine(
+    parser: argparse.ArgumentParser,
+    *,
+    engine: str = "numpy",
+    scalar: str = "float",
+    engine_help_text: str | None = None,
+    scalar_help_text: str | None = None,
+) -> None:
+    """--engine and --scalar, with their defaults and (optionally) the command's own help."""
+    parser.add_argument(
+        "--engine", choices=ENGINES, default=engine, help=engine_help_text or engine_help()
+    )
+    parser.add_argument(
+        "--scalar",
+        choices=SCALARS,
+        default=scalar,
+        help=scalar_help_text or f"firmware scalar type for {firmware_engines_flag()}",
+    )
+
+
+def add_jobs(
+    parser: argparse.ArgumentParser,
+    default: int = 1,
+    help_text: str = "worker processes; results do not depend on it",
+) -> None:
+    """--jobs J: a positive number of worker processes."""
+    parser.add_argument("--jobs", type=positive_int, default=default, metavar="J", help=help_text)
+
+
+def add_firmware(parser: argparse.ArgumentParser) -> None:
+    """The scenario, --policy (a compressed policy file) and --scalar of the firmware."""
+    add_scenario(parser)
+    parser.add_argument(
+        "--policy",
+        metavar="FILE.json",
+        help="compressed policy (default: the reference policy shipped with lmsel)",
+    )
+    parser.add_argument("--scalar", choices=SCALARS, default="float", help="C scalar type")
+
+
+def make_config(
+    config_file: str | None,
+    task: str | None = None,
+    landmarks: int | None = None,
+    capacity: int | None = None,
+) -> Config:
+    """The config of a TOML file (or the defaults) with the given values; None keeps one."""
+    config = load(config_file) if config_file else Config()
+    overrides = {
+        "task.name": task,
+        "world.n_landmarks": landmarks,
+        "filter.capacity": capacity,
+    }
+    return config.with_overrides(**overrides)
+
+
+def scenario_config(args: argparse.Namespace) -> Config:
+    """The config that add_scenario's options ask for."""
+    return make_config(args.config, args.task, args.landmarks, args.capacity)
+
+
+def split_policies(values: list[str]) -> list[str]:
+    """Policy names from repeated and comma-separated --policy values, blanks dropped."""
+    policies = [name.strip() for value in values for name in value.split(",") if name.strip()]
+    if not policies:
+        raise UserError("--policy: no policy given")
+    return policies
+
+
+def shipped(name: str) -> str:
+    """The path of a file shipped in lmsel.data (configs, reference policies)."""
+    from importlib import resources
+
+    return str(resources.files("lmsel.data") / name)
+
+
+def firmware_spec(args: argparse.Namespace, real_data: bool = False):
+    """The firmware spec that add_firmware's options ask for.
+
+    With ``real_data`` the config, policy and task left out default to the MRCLAM-matched
+    simulation's: the shipped ``mrclam.toml``, ``mrclam_policy.json`` and round-trip.
+    """
+    from lmsel.native.request import spec_from_request
+
+    config_file, policy, task = args.config, args.policy, args.task
+    if real_data:
+        config_file = config_file or shipped("mrclam.toml")
+        policy = policy or shipped("mrclam_policy.json")
+        task = task or "round-trip"
+    config = make_config(config_file, task, args.landmarks, args.capacity)
+    return spec_from_request(config, policy, args.scalar)
+
+
+def heuristics() -> tuple[str, ...]:
+    """The heuristic policy names (lmsel.selectors.registry.HEURISTICS), for help texts."""
+    from lmsel.selectors.registry import HEURISTICS
+
+    return HEURISTICS

@@ -1,0 +1,103 @@
+"""``lmsel evaluate``: run policies over many episodes, summarise, compare them paired."""
+
+from __future__ import annotations
+
+import argparse
+
+from lmsel import __version__
+from lmsel.cli.common import (
+    add_engine,
+    add_jobs,
+    add_scenario,
+    positive_int,
+    scenario_config,
+    split_policies,
+)
+from lmsel.cli.output import Column, header, interval, print_json, print_tests, row, save_json
+
+NAME = "evaluate"
+
+COLUMNS = (
+    Column("policy", "<20"),
+    Column("M", ">4"),
+    Column("mean error [m]", ">16", ".3f"),
+    Column("std", ">8", ".3f"),
+    Column("95% CI", ">20"),
+    Column("failures", ">10"),
+)
+
+
+def add_parser(subparsers) -> argparse.ArgumentParser:
+    """The evaluate command's options."""
+    parser = subparsers.add_parser(NAME, help="run a policy over many episodes and summarise")
+    add_scenario(parser)
+    parser.add_argument(
+        "--policy",
+        action="append",
+        required=True,
+        help="policy name: none, all, m-first, equidistant, random; "
+        "repeat or comma-separate for a paired comparison",
+    )
+    parser.add_argument("--episodes", type=positive_int, default=100, metavar="E")
+    add_engine(parser)
+    add_jobs(parser)
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    parser.add_argument("--out", metavar="FILE.json", help="also write the JSON to this file")
+    return parser
+
+
+def run(args: argparse.Namespace) -> int:
+    """Evaluate every --policy on the same episodes; print a table or JSON, write --out."""
+    from lmsel.evaluation.evaluate import compare, evaluate
+
+    config = scenario_config(args)
+    task = config.task.name
+    groups = [
+        evaluate(config, task, name, args.episodes, args.seed, args.jobs, args.engine, args.scalar)
+        for name in split_policies(args.policy)
+    ]
+    tests = compare(groups) if len(groups) > 1 else []
+    payload = _payload(args, task, groups, tests)
+    save_json(args.out, payload)
+    if args.json:
+        print_json(payload)
+        return 0
+    print(f"task {task}, N={config.world.n_landmarks}, {args.episodes} episodes, seed {args.seed}")
+    _print_table(groups)
+    if tests:
+        print_tests("tests (first - second):", tests, first_width=18, named=True)
+    return 0
+
+
+def _payload(args: argparse.Namespace, task: str, groups: list, tests: list[dict]) -> dict:
+    """The JSON result: one policy's own record, or all of them with their tests."""
+    if len(groups) == 1:
+        payload = groups[0].to_dict()
+    else:
+        payload = {
+            "task": task,
+            "episodes": args.episodes,
+            "seed": args.seed,
+            "version": __version__,
+            "results": [g.to_dict() for g in groups],
+            "tests": tests,
+        }
+    payload["engine"] = args.engine if args.engine == "numpy" else f"{args.engine}-{args.scalar}"
+    return payload
+
+
+def _print_table(groups: list) -> None:
+    """One line per policy: capacity, mean error, std, CI and failures (CI across runs)."""
+    print(header(COLUMNS))
+    for g in groups:
+        s = g.summary
+        values = (
+            g.label,
+            g.members[0].config.filter.capacity,
+            s.mean,
+            s.std,
+            interval(s.ci95),
+            sum(m.failures for m in g.members),
+        )
+        runs = f"  ({len(g.members)} runs; CI across runs)" if g.learned else ""
+        print(row(COLUMNS, values) + runs)

@@ -1,0 +1,89 @@
+"""``lmsel verify``: check the compiled C against the exact engine, bit for bit."""
+
+from __future__ import annotations
+
+import argparse
+
+from lmsel.cli.common import add_firmware, firmware_spec, positive_int
+
+NAME = "verify"
+
+
+def add_parser(subparsers) -> argparse.ArgumentParser:
+    """The verify command's options."""
+    parser = subparsers.add_parser(
+        NAME, help="check the compiled C against the exact engine, bit for bit"
+    )
+    add_firmware(parser)
+    parser.add_argument("--episodes", type=positive_int, default=10, metavar="E")
+    parser.add_argument(
+        "--golden", metavar="FILE.c", help="also write golden vectors for the harness"
+    )
+    parser.add_argument(
+        "--data",
+        metavar="PATH",
+        help="replay the segments of an MRCLAM run instead of simulated episodes "
+        "(default config and policy: the shipped MRCLAM-matched ones)",
+    )
+    parser.add_argument("--segment-seconds", type=float, default=60.0, metavar="S")
+    return parser
+
+
+def run(args: argparse.Namespace) -> int:
+    """Lock-step the C and the exact engine; exit 1 on the first difference."""
+    from lmsel.native.golden import GoldenRecorder
+    from lmsel.native.verify import DivergenceError
+
+    spec = firmware_spec(args, real_data=bool(args.data))
+    recorder = GoldenRecorder(spec.scalar) if args.golden else None
+    try:
+        report = _replay(args, spec, recorder) if args.data else _episodes(args, spec, recorder)
+    except DivergenceError as exc:
+        print(f"DIVERGED: {exc}")
+        return 1
+    if recorder is not None:
+        recorder.write(args.golden)
+    _print_report(args, spec, report)
+    if recorder is not None:
+        print(f"wrote golden vectors to {args.golden}")
+    return 0
+
+
+def _episodes(args: argparse.Namespace, spec, recorder):
+    """Verify --episodes simulated closed-loop episodes of --seed."""
+    from lmsel.native.verify import verify
+
+    return verify(spec, args.episodes, args.seed, recorder=recorder)
+
+
+def _replay(args: argparse.Namespace, spec, recorder):
+    """Verify the replayed segments of the MRCLAM run in --data."""
+    from lmsel.native.verify import verify_replay
+    from lmsel.tasks.replay import segments
+    from lmsel.world.mrclam import load_run
+
+    cut = [
+        s
+        for log in load_run(args.data)
+        for s in segments(log, spec.config, args.segment_seconds, 1.0 / 3.0)
+    ]
+    return verify_replay(spec, cut, recorder=recorder)
+
+
+def _print_report(args: argparse.Namespace, spec, report) -> None:
+    """What was compared, and that it was bit-identical."""
+    if args.data:
+        print(
+            f"bit-identical on real data: {report.episodes} replayed segments of "
+            f"{args.segment_seconds:g} s, {report.steps} firmware calls, {report.gated} "
+            f"observations gated, no fault; {spec.scalar}, M={spec.capacity}, the C (cffi) vs "
+            "the exact engine"
+        )
+    else:
+        print(
+            f"bit-identical: {report.episodes} episodes, {report.steps} steps, "
+            f"{report.decisions} decisions ({report.accepted} accepted, {report.full_episodes} "
+            f"episodes filled all {spec.capacity} slots; {report.gated} observations gated); "
+            f"{spec.scalar}, task {spec.task.name}, "
+            f"the C stepped through cffi and its compiled episode loop vs the exact engine"
+        )
