@@ -9,6 +9,8 @@ from lmsel.cli.common import (
     add_engine,
     add_jobs,
     add_scenario,
+    heuristics,
+    names,
     positive_int,
     scenario_config,
     split_policies,
@@ -35,7 +37,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         "--policy",
         action="append",
         required=True,
-        help="policy name: none, all, m-first, equidistant, random; "
+        help=f"policy name: {names(heuristics())}; "
         "repeat or comma-separate for a paired comparison",
     )
     parser.add_argument("--episodes", type=positive_int, default=100, metavar="E")

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 
 from lmsel import __version__
-from lmsel.cli.common import heuristics, positive_int, seed, shipped, split_policies
+from lmsel.cli.common import heuristics, names, positive_int, seed, shipped, split_policies
 from lmsel.cli.output import Column, header, interval, print_json, print_tests, row, save_json
 
 NAME = "realdata"
@@ -28,7 +28,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     parser.add_argument(
         "--policy",
         action="append",
-        help="policies (default: the heuristics and the shipped reference policy)",
+        help=f"policies (default: the heuristics {names(heuristics())} and the shipped "
+        "reference policy)",
     )
     parser.add_argument("--config", metavar="FILE", help="matched simulation (default: shipped)")
     parser.add_argument("--seed", type=seed, default=0)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 
 from lmsel import __version__
-from lmsel.cli.common import add_scenario, scenario_config, split_policies
+from lmsel.cli.common import add_scenario, heuristics, names, scenario_config, split_policies
 from lmsel.cli.output import print_json
 
 NAME = "simulate"
@@ -16,7 +16,11 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     """The simulate command's options."""
     parser = subparsers.add_parser(NAME, help="run one episode, optionally plot it")
     add_scenario(parser)
-    parser.add_argument("--policy", default=DEFAULT_POLICY)
+    parser.add_argument(
+        "--policy",
+        default=DEFAULT_POLICY,
+        help=f"policy name: {names(heuristics())} (default {DEFAULT_POLICY})",
+    )
     parser.add_argument("--plot", metavar="OUT.png", help="save a picture of the episode")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     return parser
