@@ -1,10 +1,14 @@
 import json
+import re
 import subprocess
 import sys
 
 import pytest
 
 from lmsel.cli import main
+from lmsel.config import FEATURE_SETS, TASKS
+from lmsel.engines import ENGINES, SCALARS
+from lmsel.selectors.registry import HEURISTICS
 
 
 def run_cli(*args):
@@ -111,3 +115,41 @@ def test_atomic_write_keeps_the_old_file_when_writing_fails(tmp_path):
     with pytest.raises(RuntimeError):
         atomic_write(target, explode)
     assert target.read_text() == "old" and list(tmp_path.iterdir()) == [target]
+
+
+def _help(capsys, command: str) -> str:
+    """``lmsel COMMAND --help`` as one line: wrapped lines joined, hyphen breaks mended."""
+    with pytest.raises(SystemExit) as exit_info:
+        main([command, "--help"])
+    assert exit_info.value.code == 0
+    text = capsys.readouterr().out
+    return re.sub(r"\s+", " ", re.sub(r"-\n\s+", "-", text))
+
+
+def _option_help(text: str, option: str) -> str:
+    """The help paragraph of one option (its choices and text), from a _help() text."""
+    options = text.split(" options: ", 1)[1]
+    return options.split(f" {option} ", 1)[1].split(" --", 1)[0]
+
+
+# Which registries each command's help names; a name added to one must show up by itself.
+REGISTRIES = {
+    "evaluate": {"--policy": HEURISTICS, "--engine": ENGINES, "--scalar": SCALARS, "--task": TASKS},
+    "train": {
+        "--features": FEATURE_SETS,
+        "--engine": ENGINES,
+        "--scalar": SCALARS,
+        "--task": TASKS,
+    },
+    "simulate": {"--policy": HEURISTICS, "--task": TASKS},
+    "realdata": {"--policy": HEURISTICS},
+}
+
+
+@pytest.mark.parametrize("command", sorted(REGISTRIES))
+def test_help_lists_every_registered_name(capsys, command):
+    text = _help(capsys, command)
+    for option, registry in REGISTRIES[command].items():
+        listed = set(re.findall(r"[\w-]+", _option_help(text, option)))
+        missing = [name for name in registry if str(name) not in listed]
+        assert not missing, f"lmsel {command} --help: {option} does not list {missing}"
