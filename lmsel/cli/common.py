@@ -24,8 +24,33 @@ _ENGINE_NOTES = {
 }
 
 
+# Stands for the heuristic policy names in a help text; HelpFormatter fills them in.
+HEURISTIC_NAMES = "{heuristics}"
+
+
+class HelpFormatter(argparse.HelpFormatter):
+    """argparse's formatter, filling in HEURISTIC_NAMES only when a help is shown.
+
+    The names are lmsel.selectors.registry.HEURISTICS, whose import pulls in scipy (~0.5 s);
+    reading them lazily keeps parsing, ``lmsel config`` and one-line errors as fast as before.
+    """
+
+    def _get_help_string(self, action: argparse.Action) -> str | None:
+        """The action's help with HEURISTIC_NAMES replaced by the registry's names."""
+        text = super()._get_help_string(action)
+        if text and HEURISTIC_NAMES in text:
+            from lmsel.selectors.registry import HEURISTICS
+
+            text = text.replace(HEURISTIC_NAMES, names(HEURISTICS))
+        return text
+
+
 class Parser(argparse.ArgumentParser):
     """argparse, but a usage mistake is one line (and exit 2) like every other user error."""
+
+    def __init__(self, *args, formatter_class=HelpFormatter, **kwargs):
+        """An ArgumentParser whose help fills in HEURISTIC_NAMES (see HelpFormatter)."""
+        super().__init__(*args, formatter_class=formatter_class, **kwargs)
 
     def error(self, message: str):
         """Print ``PROG: error: MESSAGE (see PROG --help)`` on one line and exit 2."""
@@ -174,10 +199,3 @@ def firmware_spec(args: argparse.Namespace, real_data: bool = False):
         task = task or "round-trip"
     config = make_config(config_file, task, args.landmarks, args.capacity)
     return spec_from_request(config, policy, args.scalar)
-
-
-def heuristics() -> tuple[str, ...]:
-    """The heuristic policy names (lmsel.selectors.registry.HEURISTICS), for help texts."""
-    from lmsel.selectors.registry import HEURISTICS
-
-    return HEURISTICS

@@ -6,11 +6,10 @@ import argparse
 
 from lmsel import __version__
 from lmsel.cli.common import (
+    HEURISTIC_NAMES,
     add_engine,
     add_jobs,
     add_scenario,
-    heuristics,
-    names,
     positive_int,
     scenario_config,
     split_policies,
@@ -37,8 +36,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         "--policy",
         action="append",
         required=True,
-        help=f"policy name: {names(heuristics())}; "
-        "repeat or comma-separate for a paired comparison",
+        help=f"policy name: {HEURISTIC_NAMES}; repeat or comma-separate for a paired comparison",
     )
     parser.add_argument("--episodes", type=positive_int, default=100, metavar="E")
     add_engine(parser)

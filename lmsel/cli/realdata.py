@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 
 from lmsel import __version__
-from lmsel.cli.common import heuristics, names, positive_int, seed, shipped, split_policies
+from lmsel.cli.common import HEURISTIC_NAMES, positive_int, seed, shipped, split_policies
 from lmsel.cli.output import Column, header, interval, print_json, print_tests, row, save_json
 
 NAME = "realdata"
@@ -28,7 +28,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     parser.add_argument(
         "--policy",
         action="append",
-        help=f"policies (default: the heuristics {names(heuristics())} and the shipped "
+        help=f"policies (default: the heuristics {HEURISTIC_NAMES} and the shipped "
         "reference policy)",
     )
     parser.add_argument("--config", metavar="FILE", help="matched simulation (default: shipped)")
@@ -44,12 +44,13 @@ def run(args: argparse.Namespace) -> int:
     """Replay --data's segments with every policy; print a table or JSON, write --out."""
     from lmsel.config import load
     from lmsel.evaluation.realdata import evaluate_realdata
+    from lmsel.selectors.registry import HEURISTICS
     from lmsel.world.mrclam import load_run
 
     config = load(args.config or shipped("mrclam.toml"))
     config = config.with_overrides(**{"filter.capacity": args.capacity})
     policies = (
-        split_policies(args.policy) if args.policy else [*heuristics(), shipped(REFERENCE_POLICY)]
+        split_policies(args.policy) if args.policy else [*HEURISTICS, shipped(REFERENCE_POLICY)]
     )
     logs = load_run(args.data)
     report = evaluate_realdata(config, logs, policies, seed=args.seed, length=args.segment_seconds)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 
 from lmsel import __version__
-from lmsel.cli.common import add_scenario, heuristics, names, scenario_config, split_policies
+from lmsel.cli.common import HEURISTIC_NAMES, add_scenario, scenario_config, split_policies
 from lmsel.cli.output import print_json
 
 NAME = "simulate"
@@ -19,7 +19,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     parser.add_argument(
         "--policy",
         default=DEFAULT_POLICY,
-        help=f"policy name: {names(heuristics())} (default {DEFAULT_POLICY})",
+        help=f"policy name: {HEURISTIC_NAMES} (default {DEFAULT_POLICY})",
     )
     parser.add_argument("--plot", metavar="OUT.png", help="save a picture of the episode")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
