@@ -1,7 +1,8 @@
 """What the commands share: the parser class, argument groups, value parsers and configs.
 
-Help texts name engines, scalar types and tasks from their registries (``lmsel.engines``,
-``lmsel.config``), so a new name shows up in every command's help by itself.
+Help texts name engines, scalar types, tasks and heuristics from their registries
+(``lmsel.engines``, ``lmsel.config``, ``lmsel.selectors.registry``), so a new name shows up
+in every command's help by itself.
 """
 
 from __future__ import annotations
