@@ -29,17 +29,35 @@ import json
 from dataclasses import asdict, dataclass, field
 from importlib import resources
 
-from lmsel.config import Config, from_mapping, load, tomllib
+from lmsel.config import FEATURE_SETS, Config, from_mapping, load, tomllib
 from lmsel.engines import ENGINES, SCALARS
 from lmsel.errors import ConfigError
 from lmsel.reproduce.store import piece_key
 
 GRID_LANDMARKS = (50, 100)
 GRID_CAPACITIES = (5, 10, 15)
-FIG3_FEATURES = (2, 4, 5)
+GRID_CELLS = tuple((n, m) for n in GRID_LANDMARKS for m in GRID_CAPACITIES)  # Fig. 4's (N, M)
+FIG3_SCENARIO = (50, 10)  # Fig. 3 compares every feature set (FEATURE_SETS) here
 FIG3_HEURISTICS = ("equidistant", "m-first", "random", "information-gain")
+POLICY_FEATURES = 4  # the feature set of Fig. 4, Fig. 6-8 and the lab: the paper's 4-D policy
 COMPRESSED_SCENARIO = (50, 5)  # Fig. 7, and the policy taken to the lab
 TASKS = ("single-goal", "round-trip")
+FIG4_LETTERS = {"single-goal": "a", "round-trip": "b"}  # Fig. 4a, Fig. 4b
+
+
+def knn_label(features: int) -> str:
+    """Fig. 3's name of the k-NN policy with ``features`` features (plan.fig3's key)."""
+    return f"k-NN {features}-D"
+
+
+def cell_label(cell) -> str:
+    """A scenario (N, M) as the results name it."""
+    return f"N={cell[0]},M={cell[1]}"
+
+
+def grid_label(trained, tested) -> str:
+    """Fig. 4's name of a policy trained in one cell and tested in another (results' key)."""
+    return f"{cell_label(trained)} -> {cell_label(tested)}"
 
 
 @dataclass(frozen=True)
@@ -140,12 +158,33 @@ def build_plan(
     base: Config | None = None,
     lab: Config | None = None,
 ) -> Plan:
+    """Every piece of the reproduction, named in the order the experiments need them."""
+    _check_arguments(seed, engine, scalar)
+    base, lab = _scenario_bases(sizes, base, lab)
+    plan = Plan(base, lab, sizes, seed, engine, scalar)
+    _plan_fig3(plan)
+    _plan_grid(plan)
+    _plan_compression(plan)
+    _plan_lab(plan)
+    return plan
+
+
+def _check_arguments(seed: int, engine: str, scalar: str) -> None:
+    """Refuse an unknown engine or scalar, or a seed that is not a non-negative integer."""
     if engine not in ENGINES:
         raise ConfigError(f"engine: must be one of {', '.join(ENGINES)}, got {engine!r}")
     if scalar not in SCALARS:
         raise ConfigError(f"scalar: must be one of {', '.join(SCALARS)}, got {scalar!r}")
     if not isinstance(seed, int) or seed < 0:
         raise ConfigError(f"seed: must be a non-negative integer, got {seed!r}")
+
+
+def _scenario_bases(sizes: Sizes, base: Config | None, lab: Config | None) -> tuple[Config, Config]:
+    """The base and lab configs with the sizes' training and calibration episodes set.
+
+    A lab config not given is the lab scenario over the sized base; either way the lab gets
+    the sizes' calibration episodes (the lab scenario only tests, so its training episodes
+    are left as they are)."""
     base = base or Config()
     if sizes.calibration_episodes is not None:
         base = base.with_overrides(**{"learning.calibration_episodes": sizes.calibration_episodes})
@@ -153,101 +192,123 @@ def build_plan(
     lab = lab or lab_config(base)
     if sizes.calibration_episodes is not None:
         lab = lab.with_overrides(**{"learning.calibration_episodes": sizes.calibration_episodes})
-    plan = Plan(base, lab, sizes, seed, engine, scalar)
-    firmware = {"engine": engine, "scalar": scalar}
+    return base, lab
 
-    def calibration(config: Config, task: str, prior: bool) -> Piece:
-        params = {"config": config.to_dict(), "task": task, "seed": seed, "prior": prior}
-        return plan.add(Piece.make("calibrate", params))
 
-    def training(task: str, features: int, landmarks: int, capacity: int) -> list[Piece]:
-        name = (task, features, landmarks, capacity)
-        if name not in plan.trainings:
-            config = scenario(base, task, landmarks, capacity).with_overrides(
-                **{"learning.features": features}
-            )
-            calibrated = calibration(config, task, prior=True)
-            plan.trainings[name] = [
-                plan.add(
-                    Piece.make(
-                        "train",
-                        {"config": config.to_dict(), "task": task, "seed": seed, "run": run}
-                        | firmware,
-                        calibration=calibrated,
-                    )
+def _firmware(plan: Plan) -> dict:
+    """The parameters of every piece that runs the firmware's engines."""
+    return {"engine": plan.engine, "scalar": plan.scalar}
+
+
+def _calibration(plan: Plan, config: Config, task: str, prior: bool) -> Piece:
+    """The calibration piece of a scenario (``prior``: with R_prior, as training needs)."""
+    params = {"config": config.to_dict(), "task": task, "seed": plan.seed, "prior": prior}
+    return plan.add(Piece.make("calibrate", params))
+
+
+def _training(plan: Plan, task: str, features: int, landmarks: int, capacity: int) -> list[Piece]:
+    """The ``sizes.runs`` training runs of one policy (named once, then reused)."""
+    name = (task, features, landmarks, capacity)
+    if name not in plan.trainings:
+        config = scenario(plan.base, task, landmarks, capacity).with_overrides(
+            **{"learning.features": features}
+        )
+        calibrated = _calibration(plan, config, task, prior=True)
+        plan.trainings[name] = [
+            plan.add(
+                Piece.make(
+                    "train",
+                    {"config": config.to_dict(), "task": task, "seed": plan.seed, "run": run}
+                    | _firmware(plan),
+                    calibration=calibrated,
                 )
-                for run in range(sizes.runs)
-            ]
-        return plan.trainings[name]
+            )
+            for run in range(plan.sizes.runs)
+        ]
+    return plan.trainings[name]
 
-    def evaluation(
-        config: Config,
-        task: str,
-        episodes: int,
-        policy: Piece | None = None,
-        kind: str = "knn",
-        heuristic: str = "",
-    ) -> list[Piece]:
-        """The blocks of test episodes 0..episodes-1 of one policy in one scenario."""
-        common = {"config": config.to_dict(), "task": task, "seed": seed}
-        if policy is None:
-            common["policy"] = {"kind": "heuristic", "name": heuristic}
-            inputs = {}
-        else:
-            common["policy"] = {"kind": kind}
-            common |= firmware
-            inputs = {"policy": policy}
-            if kind == "knn":
-                inputs["calibration"] = calibration(config, task, prior=False)
-        blocks = []
-        for start in range(0, episodes, sizes.block):
-            params = common | {"start": start, "count": min(sizes.block, episodes - start)}
-            blocks.append(plan.add(Piece.make("evaluate", params, **inputs)))
-        return blocks
 
-    # Fig. 3
-    fig3_config = scenario(base, "single-goal", 50, 10)
-    for features in FIG3_FEATURES:
-        plan.fig3[f"k-NN {features}-D"] = [
-            evaluation(fig3_config, "single-goal", sizes.test_episodes, run)
-            for run in training("single-goal", features, 50, 10)
+def _evaluation(
+    plan: Plan,
+    config: Config,
+    task: str,
+    episodes: int,
+    policy: Piece | None = None,
+    kind: str = "knn",
+    heuristic: str = "",
+) -> list[Piece]:
+    """The blocks of test episodes 0..episodes-1 of one policy in one scenario."""
+    common = {"config": config.to_dict(), "task": task, "seed": plan.seed}
+    if policy is None:
+        common["policy"] = {"kind": "heuristic", "name": heuristic}
+        inputs = {}
+    else:
+        common["policy"] = {"kind": kind}
+        common |= _firmware(plan)
+        inputs = {"policy": policy}
+        if kind == "knn":
+            inputs["calibration"] = _calibration(plan, config, task, prior=False)
+    block = plan.sizes.block
+    blocks = []
+    for start in range(0, episodes, block):
+        params = common | {"start": start, "count": min(block, episodes - start)}
+        blocks.append(plan.add(Piece.make("evaluate", params, **inputs)))
+    return blocks
+
+
+def _plan_fig3(plan: Plan) -> None:
+    """Fig. 3: single-goal, N = 50, M = 10: the k-NN policy of every feature set (its runs)
+    and the heuristics, on the same ``test_episodes`` test episodes."""
+    config = scenario(plan.base, "single-goal", *FIG3_SCENARIO)
+    episodes = plan.sizes.test_episodes
+    for features in FEATURE_SETS:
+        plan.fig3[knn_label(features)] = [
+            _evaluation(plan, config, "single-goal", episodes, run)
+            for run in _training(plan, "single-goal", features, *FIG3_SCENARIO)
         ]
     for name in FIG3_HEURISTICS:
-        plan.fig3[name] = [
-            evaluation(fig3_config, "single-goal", sizes.test_episodes, heuristic=name)
-        ]
+        plan.fig3[name] = [_evaluation(plan, config, "single-goal", episodes, heuristic=name)]
 
-    # Fig. 4a, 4b
-    cells = [(n, m) for n in GRID_LANDMARKS for m in GRID_CAPACITIES]
+
+def _plan_grid(plan: Plan) -> None:
+    """Fig. 4a/4b: for each task and test cell, equidistant, then the 4-D policy trained in
+    every cell, each on ``grid_test_episodes`` test episodes."""
+    episodes = plan.sizes.grid_test_episodes
     for task in TASKS:
         plan.grid[task], plan.grid_equidistant[task] = {}, {}
-        for test in cells:
-            config = scenario(base, task, *test)
-            plan.grid_equidistant[task][test] = evaluation(
-                config, task, sizes.grid_test_episodes, heuristic="equidistant"
+        for test in GRID_CELLS:
+            config = scenario(plan.base, task, *test)
+            plan.grid_equidistant[task][test] = _evaluation(
+                plan, config, task, episodes, heuristic="equidistant"
             )
-            for trained in cells:
+            for trained in GRID_CELLS:
                 plan.grid[task][(trained, test)] = [
-                    evaluation(config, task, sizes.grid_test_episodes, run)
-                    for run in training(task, 4, *trained)
+                    _evaluation(plan, config, task, episodes, run)
+                    for run in _training(plan, task, POLICY_FEATURES, *trained)
                 ]
 
-    # Fig. 7, Fig. 6/8
+
+def _plan_compression(plan: Plan) -> None:
+    """Fig. 7 and Fig. 6/8, per task: the N = 50, M = 5 runs compressed, the networks and
+    the k-NN policies tested on ``test_episodes``, and run 0's network's logged decisions
+    (the k-NN policy's are the compression's own)."""
+    sizes, firmware = plan.sizes, _firmware(plan)
     for task in TASKS:
-        config = scenario(base, task, *COMPRESSED_SCENARIO)
-        runs = training(task, 4, *COMPRESSED_SCENARIO)
+        config = scenario(plan.base, task, *COMPRESSED_SCENARIO)
+        runs = _training(plan, task, POLICY_FEATURES, *COMPRESSED_SCENARIO)
         compressed = [
             plan.add(Piece.make("compress", {"rollouts": sizes.rollouts} | firmware, policy=run))
             for run in runs
         ]
         plan.compressions[task] = compressed
         plan.fig7[task] = {
-            "knn": [evaluation(config, task, sizes.test_episodes, run) for run in runs],
+            "knn": [_evaluation(plan, config, task, sizes.test_episodes, run) for run in runs],
             "network": [
-                evaluation(config, task, sizes.test_episodes, c, kind="network") for c in compressed
+                _evaluation(plan, config, task, sizes.test_episodes, c, kind="network")
+                for c in compressed
             ],
         }
-        decisions = {"config": config.to_dict(), "task": task, "seed": seed, "run": 0}
+        decisions = {"config": config.to_dict(), "task": task, "seed": plan.seed, "run": 0}
         plan.projections[task] = {
             "knn": compressed[0],
             "network": plan.add(
@@ -259,19 +320,27 @@ def build_plan(
             ),
         }
 
-    # Sec. 6.2: trained in the standard simulation, tested in the lab
-    lab_runs = training("single-goal", 4, *COMPRESSED_SCENARIO)
+
+def _plan_lab(plan: Plan) -> None:
+    """Sec. 6.2: the single-goal N = 50, M = 5 policy, trained in the standard simulation,
+    tested in the lab against equidistant: run 0 on ``lab_trials`` episodes (the paper's
+    protocol), every run on ``lab_check_episodes``."""
+    lab, sizes = plan.lab, plan.sizes
+    runs = _training(plan, "single-goal", POLICY_FEATURES, *COMPRESSED_SCENARIO)
     plan.lab_trials = {
-        "learned": evaluation(lab, "single-goal", sizes.lab_trials, lab_runs[0]),
-        "equidistant": evaluation(lab, "single-goal", sizes.lab_trials, heuristic="equidistant"),
-    }
-    plan.lab_check = {
-        "learned": [evaluation(lab, "single-goal", sizes.lab_check_episodes, r) for r in lab_runs],
-        "equidistant": evaluation(
-            lab, "single-goal", sizes.lab_check_episodes, heuristic="equidistant"
+        "learned": _evaluation(plan, lab, "single-goal", sizes.lab_trials, runs[0]),
+        "equidistant": _evaluation(
+            plan, lab, "single-goal", sizes.lab_trials, heuristic="equidistant"
         ),
     }
-    return plan
+    plan.lab_check = {
+        "learned": [
+            _evaluation(plan, lab, "single-goal", sizes.lab_check_episodes, r) for r in runs
+        ],
+        "equidistant": _evaluation(
+            plan, lab, "single-goal", sizes.lab_check_episodes, heuristic="equidistant"
+        ),
+    }
 
 
 def load_base(path: str | None) -> Config:
