@@ -20,9 +20,18 @@ import json
 
 import numpy as np
 
+from lmsel.config import FEATURE_SETS
 from lmsel.evaluation.stats import one_sample_test, paired_test, summarize, two_sample_test
 from lmsel.reproduce.pieces import decisions_of, load_episodes
-from lmsel.reproduce.plan import GRID_CAPACITIES, GRID_LANDMARKS, Plan
+from lmsel.reproduce.plan import (
+    FIG4_LETTERS,
+    GRID_CELLS,
+    POLICY_FEATURES,
+    TASKS,
+    Plan,
+    grid_label,
+    knn_label,
+)
 from lmsel.reproduce.store import Store
 
 ALPHA = 0.05
@@ -75,14 +84,35 @@ def _better(test) -> bool:
 
 
 def analyse(plan: Plan, store: Store) -> dict:
-    results: dict = {"claims": []}
-    claims = results["claims"]
+    """Every number of the reproduction and the claims' verdicts, from the stored pieces.
 
-    # Fig. 3
+    The result's sections in order: ``claims`` (in the order of the figures below), ``fig3``,
+    ``grid``, ``fig7``, ``projections``, ``lab``."""
+    claims: list[dict] = []
+    results: dict = {"claims": claims}
+    results["fig3"], fig3_claims = _fig3(plan, store)
+    claims += fig3_claims
+    results["grid"] = {}
+    for task in TASKS:
+        results["grid"][task] = _grid_rows(plan, store, task)
+        claims += _grid_claims(task, results["grid"][task])
+    results["fig7"], fig7_claims = _fig7(plan, store)
+    claims += fig7_claims
+    results["projections"] = _projections(plan, store)
+    results["lab"], lab_claims = _lab(plan, store)
+    claims += lab_claims
+    return results
+
+
+def _fig3(plan: Plan, store: Store) -> tuple[dict, list[dict]]:
+    """Fig. 3: every policy's errors, and the claims: each k-NN policy against equidistant
+    (the paper's 4-D policy first), 4-D against 2-D, 5-D against 4-D, 4-D against the
+    information-gain baseline."""
     fig3 = {label: _group(store, runs) for label, runs in plan.fig3.items()}
     equidistant = fig3["equidistant"]["mean_error"]
-    knn = {f: fig3[f"k-NN {f}-D"] for f in (2, 4, 5)}
-    for f in (4, 2, 5):
+    knn = {f: fig3[knn_label(f)] for f in FEATURE_SETS}
+    claims = []
+    for f in (POLICY_FEATURES, *(f for f in FEATURE_SETS if f != POLICY_FEATURES)):
         test = one_sample_test(knn[f]["run_means"], equidistant)
         claims.append(
             _row(
@@ -124,71 +154,81 @@ def analyse(plan: Plan, store: Store) -> dict:
             _better(gain),
         )
     )
-    results["fig3"] = {label: _public(g) for label, g in fig3.items()}
+    return {label: _public(g) for label, g in fig3.items()}, claims
 
-    # Fig. 4a, 4b
-    results["grid"] = {}
-    cells = [(n, m) for n in GRID_LANDMARKS for m in GRID_CAPACITIES]
-    for task, letter in (("single-goal", "a"), ("round-trip", "b")):
-        rows = {}
-        equidistant_of = {c: _group(store, [plan.grid_equidistant[task][c]]) for c in cells}
-        for trained in cells:
-            for test_cell in cells:
-                group = _group(store, plan.grid[task][(trained, test_cell)])
-                heuristic = equidistant_of[test_cell]
-                test = one_sample_test(group["run_means"], heuristic["mean_error"])
-                rows[f"{_cell(trained)} -> {_cell(test_cell)}"] = {
-                    "trained": list(trained),
-                    "tested": list(test_cell),
-                    **_public(group),
-                    "equidistant": heuristic["mean_error"],
-                    "equidistant_ci95": heuristic["ci95"],
-                    "test": test.to_dict(),
-                    "significantly_better": _better(test),
-                }
-        results["grid"][task] = rows
-        figure = f"Fig. 4{letter}"
-        own = [rows[f"{_cell(c)} -> {_cell(c)}"] for c in cells]
+
+def _grid_rows(plan: Plan, store: Store, task: str) -> dict:
+    """Fig. 4a/4b, one task: every (trained, tested) pair of cells against equidistant in
+    the tested cell (one-sample t-test of the run means), by grid_label."""
+    equidistant_of = {c: _group(store, [plan.grid_equidistant[task][c]]) for c in GRID_CELLS}
+    rows = {}
+    for trained in GRID_CELLS:
+        for tested in GRID_CELLS:
+            group = _group(store, plan.grid[task][(trained, tested)])
+            heuristic = equidistant_of[tested]
+            test = one_sample_test(group["run_means"], heuristic["mean_error"])
+            rows[grid_label(trained, tested)] = {
+                "trained": list(trained),
+                "tested": list(tested),
+                **_public(group),
+                "equidistant": heuristic["mean_error"],
+                "equidistant_ci95": heuristic["ci95"],
+                "test": test.to_dict(),
+                "significantly_better": _better(test),
+            }
+    return rows
+
+
+def _grid_claims(task: str, rows: dict) -> list[dict]:
+    """Fig. 4a/4b's claims over the cells of one task: in its own scenario, (single-goal)
+    the N = 50, M = 5 policy everywhere, and every pair."""
+    letter = FIG4_LETTERS[task]
+    figure = f"Fig. 4{letter}"
+    own = [rows[grid_label(c, c)] for c in GRID_CELLS]
+    claims = [
+        _count_row(
+            f"fig4{letter}-own-scenario",
+            figure,
+            f"{task}: every policy is significantly better than equidistant in the scenario "
+            "it was trained in",
+            own,
+        )
+    ]
+    if task == "single-goal":
+        transfer = [rows[grid_label((50, 5), c)] for c in GRID_CELLS]
         claims.append(
             _count_row(
-                f"fig4{letter}-own-scenario",
+                "fig4a-n50-m5-everywhere",
                 figure,
-                f"{task}: every policy is significantly better than equidistant in the scenario "
-                "it was trained in",
-                own,
+                "the policy trained at N = 50, M = 5 is significantly better than "
+                "equidistant in all six test scenarios",
+                transfer,
             )
         )
-        if task == "single-goal":
-            transfer = [rows[f"{_cell((50, 5))} -> {_cell(c)}"] for c in cells]
-            claims.append(
-                _count_row(
-                    "fig4a-n50-m5-everywhere",
-                    figure,
-                    "the policy trained at N = 50, M = 5 is significantly better than "
-                    "equidistant in all six test scenarios",
-                    transfer,
-                )
-            )
-        everywhere = list(rows.values())
-        claims.append(
-            _count_row(
-                f"fig4{letter}-generalisation",
-                figure,
-                f"{task}: policies generalise over N and M: significantly better than "
-                "equidistant in every (training, test) pair (lmsel's strict reading of the "
-                "paper's 'high degree of generalization')",
-                everywhere,
-            )
+    everywhere = list(rows.values())
+    claims.append(
+        _count_row(
+            f"fig4{letter}-generalisation",
+            figure,
+            f"{task}: policies generalise over N and M: significantly better than "
+            "equidistant in every (training, test) pair (lmsel's strict reading of the "
+            "paper's 'high degree of generalization')",
+            everywhere,
         )
+    )
+    return claims
 
-    # Fig. 7
-    results["fig7"] = {}
+
+def _fig7(plan: Plan, store: Store) -> tuple[dict, list[dict]]:
+    """Fig. 7, per task: the networks against their k-NN runs (paired over runs), the fits,
+    and the claims: no loss, and (single-goal) the network better."""
+    section, claims = {}, []
     for task in plan.fig7:
         knn_group = _group(store, plan.fig7[task]["knn"])
         network = _group(store, plan.fig7[task]["network"])
         test = paired_test(network["run_means"], knn_group["run_means"])
         worse = test.p_value < ALPHA and test.mean_difference > 0
-        results["fig7"][task] = {
+        section[task] = {
             "knn": _public(knn_group),
             "network": _public(network),
             "paired_over_runs": {**test.to_dict(), "order": "network - k-NN"},
@@ -214,71 +254,81 @@ def analyse(plan: Plan, store: Store) -> dict:
                     _better(test),
                 )
             )
+    return section, claims
 
-    # Fig. 6, 8: the logged decisions behind the projections
-    results["projections"] = {}
+
+def _projections(plan: Plan, store: Store) -> dict:
+    """Fig. 6, 8: how many decisions were logged behind each projection, and how many
+    accepted."""
+    section = {}
     for task, pieces in plan.projections.items():
         _, knn_actions = decisions_of(store.read("compress", pieces["knn"].key)["decisions.npz"])
         _, net_actions = decisions_of(
             store.read("decisions", pieces["network"].key)["decisions.npz"]
         )
-        results["projections"][task] = {
+        section[task] = {
             "knn": {"decisions": int(knn_actions.size), "accept_share": _share(knn_actions)},
             "network": {"decisions": int(net_actions.size), "accept_share": _share(net_actions)},
         }
+    return section
 
-    # Sec. 6.2
+
+def _lab(plan: Plan, store: Store) -> tuple[dict, list[dict]]:
+    """Sec. 6.2: the paper's trials, then lmsel's check on more episodes."""
+    trials, trials_claim = _lab_trials(plan, store)
+    check, check_claim = _lab_check(plan, store)
+    return {"trials": trials, "check": check}, [trials_claim, check_claim]
+
+
+def _lab_trials(plan: Plan, store: Store) -> tuple[dict, dict]:
+    """The lab's trials of run 0 and of equidistant: Welch's test over trials (the paper's
+    t-test), the paired one beside it, and the paper's numbers."""
     learned = _group(store, [plan.lab_trials["learned"]])
     heuristic = _group(store, [plan.lab_trials["equidistant"]])
     trial_errors = learned["_errors"][0], heuristic["_errors"][0]
     welch = two_sample_test(*trial_errors)
-    results["lab"] = {
-        "trials": {
-            "learned": _public(learned),
-            "equidistant": _public(heuristic),
-            "welch": welch.to_dict(),
-            "paired": paired_test(*trial_errors).to_dict(),
-            "paper": {k: {"mean": m, "std": s} for k, (m, s) in PAPER_LAB.items()},
-        },
+    section = {
+        "learned": _public(learned),
+        "equidistant": _public(heuristic),
+        "welch": welch.to_dict(),
+        "paired": paired_test(*trial_errors).to_dict(),
+        "paper": {k: {"mean": m, "std": s} for k, (m, s) in PAPER_LAB.items()},
     }
-    claims.append(
-        _row(
-            "lab-trials",
-            "Sec. 6.2",
-            f"lab scenario, {learned['episodes']} trials each: the learned policy is "
-            "significantly better than equidistant (paper: 0.50 +- 0.08 m against "
-            "0.66 +- 0.07 m)",
-            welch,
-            _better(welch),
-            learned_mean=learned["mean_error"],
-            learned_std=learned["std"],
-            equidistant_mean=heuristic["mean_error"],
-            equidistant_std=heuristic["std"],
-        )
+    claim = _row(
+        "lab-trials",
+        "Sec. 6.2",
+        f"lab scenario, {learned['episodes']} trials each: the learned policy is "
+        "significantly better than equidistant (paper: 0.50 +- 0.08 m against "
+        "0.66 +- 0.07 m)",
+        welch,
+        _better(welch),
+        learned_mean=learned["mean_error"],
+        learned_std=learned["std"],
+        equidistant_mean=heuristic["mean_error"],
+        equidistant_std=heuristic["std"],
     )
+    return section, claim
+
+
+def _lab_check(plan: Plan, store: Store) -> tuple[dict, dict]:
+    """Every run in the lab on more episodes against equidistant (one-sample t-test)."""
     check = _group(store, plan.lab_check["learned"])
     check_heuristic = _group(store, [plan.lab_check["equidistant"]])
     check_test = one_sample_test(check["run_means"], check_heuristic["mean_error"])
-    results["lab"]["check"] = {
+    section = {
         "learned": _public(check),
         "equidistant": _public(check_heuristic),
         "test": check_test.to_dict(),
     }
-    claims.append(
-        _row(
-            "lab-check",
-            "Sec. 6.2 (lmsel's check)",
-            f"lab scenario, every run on {check['episodes']} episodes: the learned policy is "
-            "significantly better than equidistant",
-            check_test,
-            _better(check_test),
-        )
+    claim = _row(
+        "lab-check",
+        "Sec. 6.2 (lmsel's check)",
+        f"lab scenario, every run on {check['episodes']} episodes: the learned policy is "
+        "significantly better than equidistant",
+        check_test,
+        _better(check_test),
     )
-    return results
-
-
-def _cell(cell) -> str:
-    return f"N={cell[0]},M={cell[1]}"
+    return section, claim
 
 
 def _share(actions: np.ndarray) -> float:
@@ -310,13 +360,11 @@ def _count_row(claim_id, figure, statement, rows) -> dict:
         "statistic": test["statistic"],
         "p_value": test["p_value"],
         "mean_difference": test["mean_difference"],
-        "weakest_cell": f"{_cell(weakest['trained'])} -> {_cell(weakest['tested'])}",
+        "weakest_cell": grid_label(weakest["trained"], weakest["tested"]),
         "cells_significant": significant,
         "cells": total,
         "cells_not_significant": [
-            f"{_cell(r['trained'])} -> {_cell(r['tested'])}"
-            for r in rows
-            if not r["significantly_better"]
+            grid_label(r["trained"], r["tested"]) for r in rows if not r["significantly_better"]
         ],
         "verdict": "reproduced" if significant == total else "not reproduced",
     }
