@@ -4,7 +4,7 @@ result was made (config, seeds, version, sizes, wall times)."""
 from __future__ import annotations
 
 from lmsel.config import to_toml
-from lmsel.reproduce.plan import GRID_CAPACITIES, GRID_LANDMARKS
+from lmsel.reproduce.plan import FIG4_LETTERS, GRID_CELLS, TASKS, grid_label
 
 SEEDS = (
     "One root seed S. Training run r, episode i: SeedSequence(S, spawn_key=(TRAINING=1, r, i)); "
@@ -106,10 +106,10 @@ def _fig3(results: dict) -> list[str]:
 
 
 def _grid(results: dict, sizes: dict) -> list[str]:
-    cells = [(n, m) for n in GRID_LANDMARKS for m in GRID_CAPACITIES]
+    cells = GRID_CELLS
     lines = []
-    for task, letter in (("single-goal", "a"), ("round-trip", "b")):
-        rows = results["grid"][task]
+    for task in TASKS:
+        letter, rows = FIG4_LETTERS[task], results["grid"][task]
         lines += [
             "",
             f"## Fig. 4{letter}: generalisation, {task}, 4-D k-NN",
@@ -125,11 +125,12 @@ def _grid(results: dict, sizes: dict) -> list[str]:
         for trained in cells:
             entries = []
             for tested in cells:
-                r = rows[f"N={trained[0]},M={trained[1]} -> N={tested[0]},M={tested[1]}"]
+                r = rows[grid_label(trained, tested)]
                 star = "*" if r["significantly_better"] else ""
                 entries.append(f"{r['mean_error']:.3f} +- {r['std']:.3f}{star}")
             lines.append(f"| N={trained[0]}, M={trained[1]} | " + " | ".join(entries) + " |")
-        equidistant = [rows[f"N=50,M=5 -> N={n},M={m}"]["equidistant"] for n, m in cells]
+        # every row tested in a cell holds that cell's equidistant error: the first one's
+        equidistant = [rows[grid_label(cells[0], tested)]["equidistant"] for tested in cells]
         lines.append("| equidistant | " + " | ".join(f"{e:.3f}" for e in equidistant) + " |")
     return lines
 
