@@ -96,41 +96,76 @@ def run_episode(
     seed: np.random.SeedSequence,
     record: bool = False,
 ) -> EpisodeResult:
-    cap = task.step_cap(config)
-    world = EpisodeWorld(config, seed, cap)
-    estimator = UkfSlam.from_config(config)
-    robot, gains, dt = config.robot, config.controller, config.robot.dt
-    tolerance = gains.goal_tolerance
-    n_ids = config.world.n_landmarks
-    status = np.full(n_ids, LANDMARK_UNSEEN, dtype=np.int64)  # marker or filter slot
-    subgoals = task.subgoals
-    selector.reset(
-        EpisodeInfo(
-            capacity=estimator.capacity,
-            n_landmarks=n_ids,
-            selection_length=task.first_leg_length,
-            task=task.name,
-        )
-    )
-    true_xy = np.empty((cap, 2))
-    est_xy = np.empty((cap, 2))
-    if record:
-        true_pose, est_pose, pose_cov = (
-            np.empty((cap, 3)),
-            np.empty((cap, 3)),
-            np.empty((cap, 3, 3)),
-        )
-    decision_steps: list[int] = []
-    decision_ids: list[int] = []
-    accepted: list[bool] = []
-    v = w = travelled = 0.0
-    leg = 0
+    """One episode of ``task`` with ``selector`` on the numpy engine (the steps are the
+    module's); ``record`` keeps the per-step poses and covariance as the result's trace."""
+    episode = _Episode(config, task, selector, seed, record)
     success = False
     step = 0
-    for step in range(cap):
-        obs = world.sense(step)
+    for step in range(episode.cap):
+        episode.sense_fuse_select(step)
+        pose = episode.record(step)
+        if episode.advance_subgoal(pose):
+            success = True
+            break
+        episode.drive(step, pose)
+    return episode.result(step + 1, success)
 
-        def context_of(landmark, rng, bearing, step=step, leg=leg, travelled=travelled):
+
+class _Episode:
+    """The state of one episode between its steps: the world, the filter, the landmarks'
+    status, the command, the distance travelled, the leg, and the record so far."""
+
+    def __init__(self, config: Config, task: Task, selector: Selector, seed, record: bool):
+        self.cap = cap = task.step_cap(config)
+        self.world = EpisodeWorld(config, seed, cap)
+        self.estimator = UkfSlam.from_config(config)
+        self.task, self.selector = task, selector
+        self.robot, self.gains, self.dt = config.robot, config.controller, config.robot.dt
+        self.tolerance = self.gains.goal_tolerance
+        n_ids = config.world.n_landmarks
+        self.status = np.full(n_ids, LANDMARK_UNSEEN, dtype=np.int64)  # marker or filter slot
+        self.subgoals = task.subgoals
+        selector.reset(
+            EpisodeInfo(
+                capacity=self.estimator.capacity,
+                n_landmarks=n_ids,
+                selection_length=task.first_leg_length,
+                task=task.name,
+            )
+        )
+        self.true_xy = np.empty((cap, 2))
+        self.est_xy = np.empty((cap, 2))
+        self.recording = record
+        if record:
+            self.true_pose = np.empty((cap, 3))
+            self.est_pose = np.empty((cap, 3))
+            self.pose_cov = np.empty((cap, 3, 3))
+        self.decision_steps: list[int] = []
+        self.decision_ids: list[int] = []
+        self.accepted: list[bool] = []
+        self.v = self.w = self.travelled = 0.0
+        self.leg = 0
+
+    def sense_fuse_select(self, step: int) -> None:
+        """Steps 1-3: sense from the true pose, fuse, offer first sightings to the selector
+        (while the leg allows selection), and note each decision."""
+        obs = self.world.sense(step)
+        context_of = self._context_maker(step)
+        for landmark, accept in fuse_and_select(
+            self.estimator, self.status, obs.ids, obs.ranges, obs.bearings, self.selector,
+            self.leg < self.task.selection_legs, context_of,
+        ):  # fmt: skip
+            self.decision_steps.append(step)
+            self.decision_ids.append(landmark)
+            self.accepted.append(accept)
+
+    def _context_maker(self, step: int):
+        """``context_of(landmark, range, bearing)`` for this step's decisions: the step, leg
+        and distance travelled as they are now."""
+        estimator, world, subgoals = self.estimator, self.world, self.subgoals
+        leg, travelled = self.leg, self.travelled
+
+        def context_of(landmark, rng, bearing):
             return DecisionContext(
                 step=step,
                 landmark_id=landmark,
@@ -143,56 +178,66 @@ def run_episode(
                 uniforms=world.decision_uniforms[landmark],
             )
 
-        for landmark, accept in fuse_and_select(
-            estimator, status, obs.ids, obs.ranges, obs.bearings, selector,
-            leg < task.selection_legs, context_of,
-        ):  # fmt: skip
-            decision_steps.append(step)
-            decision_ids.append(landmark)
-            accepted.append(accept)
-        mean = estimator.mean
+        return context_of
+
+    def record(self, step: int) -> tuple[float, float, float]:
+        """Step 4a: the true and estimated positions (and, when recording, the poses and the
+        pose covariance); returns the estimated pose."""
+        mean = self.estimator.mean
         x, y, theta = float(mean[0]), float(mean[1]), float(mean[2])
-        true_xy[step] = world.x, world.y
-        est_xy[step] = x, y
-        if record:
-            true_pose[step] = world.pose
-            est_pose[step] = mean[:3]
-            pose_cov[step] = estimator.cov[:3, :3]
-        goal = subgoals[leg]
-        if math.hypot(goal[0] - x, goal[1] - y) < tolerance:
-            leg += 1
-            if leg == len(subgoals):
-                success = True
-                break
-            goal = subgoals[leg]
-        v, w = control(robot, gains, (x, y, theta), v, w, goal)
-        world.move(step, v, w)
-        estimator.predict(v, w, dt)
-        travelled += v * dt
-    steps = step + 1
-    true_xy, est_xy = true_xy[:steps], est_xy[:steps]
-    decision_steps_arr = np.asarray(decision_steps, dtype=int)
-    trace = None
-    if record:
-        trace = Trace(
-            landmarks=world.landmarks,
-            true_pose=true_pose[:steps],
-            est_pose=est_pose[:steps],
-            pose_cov=pose_cov[:steps],
-            integrated_ids=list(estimator.slot_ids),
+        self.true_xy[step] = self.world.x, self.world.y
+        self.est_xy[step] = x, y
+        if self.recording:
+            self.true_pose[step] = self.world.pose
+            self.est_pose[step] = mean[:3]
+            self.pose_cov[step] = self.estimator.cov[:3, :3]
+        return x, y, theta
+
+    def advance_subgoal(self, pose: tuple[float, float, float]) -> bool:
+        """Step 4b: the next leg when the *estimate* is within the tolerance of the subgoal;
+        returns whether that was the last subgoal."""
+        goal = self.subgoals[self.leg]
+        if math.hypot(goal[0] - pose[0], goal[1] - pose[1]) < self.tolerance:
+            self.leg += 1
+            return self.leg == len(self.subgoals)
+        return False
+
+    def drive(self, step: int, pose: tuple[float, float, float]) -> None:
+        """Step 5: the controller commands (v, w) towards the subgoal, the world moves, the
+        filter predicts."""
+        self.v, self.w = control(
+            self.robot, self.gains, pose, self.v, self.w, self.subgoals[self.leg]
         )
-    return EpisodeResult(
-        task=task.name,
-        error=task.error(subgoals[-1], true_xy, est_xy),
-        success=success,
-        steps=steps,
-        decision_steps=decision_steps_arr,
-        decision_ids=np.asarray(decision_ids, dtype=int),
-        accepted=np.asarray(accepted, dtype=bool),
-        returns=task.decision_returns(decision_steps_arr, true_xy, est_xy),
-        n_integrated=estimator.n_landmarks,
-        trace=trace,
-    )
+        self.world.move(step, self.v, self.w)
+        self.estimator.predict(self.v, self.w, self.dt)
+        self.travelled += self.v * self.dt
+
+    def result(self, steps: int, success: bool) -> EpisodeResult:
+        """The episode's error and decisions' returns (from the task) over its ``steps``."""
+        task, estimator = self.task, self.estimator
+        true_xy, est_xy = self.true_xy[:steps], self.est_xy[:steps]
+        decision_steps = np.asarray(self.decision_steps, dtype=int)
+        trace = None
+        if self.recording:
+            trace = Trace(
+                landmarks=self.world.landmarks,
+                true_pose=self.true_pose[:steps],
+                est_pose=self.est_pose[:steps],
+                pose_cov=self.pose_cov[:steps],
+                integrated_ids=list(estimator.slot_ids),
+            )
+        return EpisodeResult(
+            task=task.name,
+            error=task.error(self.subgoals[-1], true_xy, est_xy),
+            success=success,
+            steps=steps,
+            decision_steps=decision_steps,
+            decision_ids=np.asarray(self.decision_ids, dtype=int),
+            accepted=np.asarray(self.accepted, dtype=bool),
+            returns=task.decision_returns(decision_steps, true_xy, est_xy),
+            n_integrated=estimator.n_landmarks,
+            trace=trace,
+        )
 
 
 def episode_function(config: Config, task: Task, selector, runner=None):
