@@ -63,6 +63,14 @@ class CFirmware:
     def init(self) -> None:
         self.lib.lmsel_init(self.state)
 
+    def callback(self) -> tuple:
+        """``(decide, user)``, the last arguments of every C entry point that takes an
+        external selector: the cffi callback and this instance's handle (``decide`` is
+        called back with it), or two NULLs when the built-in network decides."""
+        if self.decide is None:
+            return self.ffi.NULL, self.ffi.NULL
+        return self.lib.lmsel_python_decide, self._handle
+
     def init_at(self, x, y, theta) -> Status:
         return Status(self.lib.lmsel_init_at(self.state, self.T(x), self.T(y), self.T(theta)))
 
@@ -75,8 +83,7 @@ class CFirmware:
         self._ranges[:count] = ranges
         self._bearings[:count] = bearings
         goal_c = self.ffi.new("lmsel_scalar[2]", [float(goal[0]), float(goal[1])])
-        decide = self.lib.lmsel_python_decide if self.decide is not None else self.ffi.NULL
-        user = self._handle if self.decide is not None else self.ffi.NULL
+        decide, user = self.callback()
         status = self.lib.lmsel_observe(
             self.state, count, self._ids_p, self._ranges_p, self._bearings_p, goal_c,
             int(bool(allow_selection)), decide, user, self.out,
