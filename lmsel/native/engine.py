@@ -74,8 +74,7 @@ class FusedEngine:
         sim = self.sim
         sim.x, sim.y, sim.theta = world.x, world.y, world.theta
         sim.step, sim.cap, sim.status, sim.done, sim.n_decisions = 0, self.cap, 0, 0, 0
-        decide = self.lib.lmsel_python_decide if self.decide is not None else self.ffi.NULL
-        user = self.firmware._handle if self.decide is not None else self.ffi.NULL
+        decide, user = self.firmware.callback()
         landmarks = np.ascontiguousarray(world.landmarks)
         motion = np.ascontiguousarray(world.motion_noise)
         outputs = (
@@ -144,46 +143,68 @@ class FirmwareRunner:
         return f"{self.engine}-{self.scalar}"
 
     def __call__(self, config: Config, task, selector):
+        spec, decide = self._firmware(config, task, selector)
+        info = _episode_info(config, task)
+        if self.engine == "c":
+            return _FusedEpisodes(FusedEngine(spec, decide=decide), selector, info)
+        return _ModelEpisodes(config, task, spec, decide, selector, info)
+
+    def _firmware(self, config: Config, task, selector):
+        """The firmware spec of ``selector`` and its ``decide(landmark, features, uniforms)``
+        (None: the built-in network decides)."""
         from lmsel.compression.mlp_policy import MlpPolicy
 
         if isinstance(selector, MlpPolicy):
             spec = firmware_spec(
                 config, task, selector.features, selector.theta, self.scalar, selector.name
             )
-            decide = None
-        elif hasattr(selector, "decide_state"):
+            return spec, None
+        if hasattr(selector, "decide_state"):
             spec = firmware_spec(config, task, selector.features, None, self.scalar, selector.name)
 
             def decide(landmark, features, uniforms):
                 return selector.decide_state(features, uniforms)
-        else:
-            raise UserError(
-                f"--engine {self.engine} runs the firmware, which takes a compressed or a k-NN "
-                f"policy; {getattr(selector, 'name', selector)!r} is a heuristic "
-                "(use --engine numpy)"
-            )
-        info = _episode_info(config, task)
-        if self.engine == "c":
-            engine = FusedEngine(spec, decide=decide)
 
-            def run(seed):
-                selector.reset(info)
-                return engine.run(seed)
-
-            return run
-        holder = {}
-        model = FirmwareModel(
-            spec,
-            decide=None
-            if decide is None
-            else (lambda landmark, u: decide(landmark, u, holder["u"][landmark])),
+            return spec, decide
+        raise UserError(
+            f"--engine {self.engine} runs the firmware, which takes a compressed or a k-NN "
+            f"policy; {getattr(selector, 'name', selector)!r} is a heuristic "
+            "(use --engine numpy)"
         )
 
-        def on_world(world):
-            holder["u"] = world.decision_uniforms
 
-        def run(seed):
-            selector.reset(info)
-            return run_firmware_episode(config, task, model, seed, on_world=on_world)
+class _FusedEpisodes:
+    """``seed -> EpisodeResult`` on the c engine: the selector reset, then the episode in C."""
 
-        return run
+    def __init__(self, engine: FusedEngine, selector, info: EpisodeInfo):
+        self.engine, self.selector, self.info = engine, selector, info
+
+    def __call__(self, seed: np.random.SeedSequence):
+        self.selector.reset(self.info)
+        return self.engine.run(seed)
+
+
+class _ModelEpisodes:
+    """``seed -> EpisodeResult`` on the exact engine (the firmware's Python model).
+
+    The model calls ``decide(landmark, features)``; the selector also needs the landmark's
+    decision uniforms, which belong to the episode's world: ``uniforms`` holds the current
+    episode's, set when its world is made."""
+
+    def __init__(self, config: Config, task, spec: FirmwareSpec, decide, selector, info):
+        self.config, self.task, self.selector, self.info = config, task, selector, info
+        self.decide = decide  # decide(landmark, features, uniforms), or None for the network
+        self.uniforms: np.ndarray | None = None
+        self.model = FirmwareModel(spec, decide=None if decide is None else self._decide)
+
+    def _decide(self, landmark, features):
+        return self.decide(landmark, features, self.uniforms[landmark])
+
+    def _on_world(self, world) -> None:
+        self.uniforms = world.decision_uniforms
+
+    def __call__(self, seed: np.random.SeedSequence):
+        self.selector.reset(self.info)
+        return run_firmware_episode(
+            self.config, self.task, self.model, seed, on_world=self._on_world
+        )
