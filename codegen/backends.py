@@ -96,6 +96,7 @@ C_BACKEND = Backend(
 )
 
 BACKENDS: Mapping[str, Backend] = _frozen({"c": C_BACKEND})
+DEFAULT_BACKEND = "c"  # what `lmsel export` writes without --target
 
 
 def get_backend(name: str) -> Backend:

@@ -71,6 +71,11 @@ def test_simulate_writes_a_png_that_records_config_seed_and_version(tmp_path):
         (["evaluate", "--policy", "none", "--config", "/nonexistent.toml"], "no such config file"),
         (["evaluate", "--policy", "none", "--episodes", "0"], "must be a positive integer"),
         (["simulate", "--seed", "-3"], "must be a non-negative integer"),
+        (
+            ["export", "--target", "rust", "--out", "/tmp/lmsel-no"],
+            "unknown target 'rust' (known: c)",
+        ),
+        (["train", "--features", "3", "--out", "/tmp/lmsel-no"], "--features"),
     ],
 )
 def test_user_mistakes_give_one_line_and_exit_2(args, message):

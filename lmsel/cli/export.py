@@ -8,26 +8,17 @@ from lmsel.cli.common import add_firmware, firmware_spec
 
 NAME = "export"
 
-# The code generation backends --target accepts, and the one it defaults to. This is the
-# one place that knows them: add_target parses the name, generator() maps it to code.
-TARGETS = ("c",)
-DEFAULT_TARGET = "c"
-
-
 def add_target(parser: argparse.ArgumentParser) -> None:
-    """--target: the code generation backend, one of TARGETS."""
+    """--target: a code generation backend of lmsel.codegen.backends (checked in run, so that
+    an unknown one is the backend registry's one-line error listing the known ones)."""
+    from lmsel.codegen.backends import BACKENDS, DEFAULT_BACKEND
+
     parser.add_argument(
-        "--target", choices=TARGETS, default=DEFAULT_TARGET, help="code generation backend"
+        "--target",
+        default=DEFAULT_BACKEND,
+        metavar="NAME",
+        help=f"code generation backend: {', '.join(BACKENDS)} (default {DEFAULT_BACKEND})",
     )
-
-
-def generator(target: str):
-    """The function that writes a --target's files: ``write(spec, out) -> list of paths``."""
-    if target == "c":
-        from lmsel.codegen.generate import write_c
-
-        return write_c
-    raise ValueError(f"no generator for target {target!r}")  # add_target refuses the rest
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
@@ -41,8 +32,12 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
 def run(args: argparse.Namespace) -> int:
     """Write the firmware of the requested policy and scenario into --out."""
+    from lmsel.codegen.backends import get_backend
+    from lmsel.codegen.generate import write
+
+    backend = get_backend(args.target)  # before any work: an unknown target is a user error
     spec = firmware_spec(args)
-    paths = generator(args.target)(spec, args.out)
+    paths = write(spec, args.out, backend)
     info = spec.describe()
     print(
         f"wrote {len(paths)} files to {args.out}: {info['scalar']}, M={info['capacity']}, "
