@@ -157,9 +157,15 @@ FEATURE_SETS: dict[int, tuple[str, ...]] = {
 }
 
 
+# The sets the paper compares in Fig. 3 (a set added later does not join that figure).
+PAPER_SETS = (2, 4, 5)
+
+
 def set_label(key) -> str:
-    """How reports name a feature set: '4-D'."""
-    return f"{len(FEATURE_SETS[key])}-D"
+    """How reports name a feature set: '4-D' for the set 4; a set named by a string keeps it."""
+    if key not in FEATURE_SETS:
+        raise ConfigError(f"features: no feature set {key!r}")
+    return f"{key}-D" if isinstance(key, int) else str(key)
 
 
 def _names_of(which) -> tuple[str, ...]:

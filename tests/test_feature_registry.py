@@ -30,7 +30,8 @@ def test_every_feature_has_its_three_implementations(name):
 def test_sets_are_names_of_registered_features():
     for key, names in FEATURE_SETS.items():
         assert len(set(names)) == len(names) and set(names) <= set(FEATURES)
-        assert registry.set_label(key) == f"{len(names)}-D"
+        assert registry.set_label(key) == f"{key}-D"
+    assert set(registry.PAPER_SETS) <= set(FEATURE_SETS)
 
 
 def test_a_spec_is_built_from_a_key_or_from_names_alike():

@@ -8,6 +8,7 @@ from lmsel.cli.common import add_firmware, firmware_spec
 
 NAME = "export"
 
+
 def add_target(parser: argparse.ArgumentParser) -> None:
     """--target: a code generation backend of lmsel.codegen.backends (checked in run, so that
     an unknown one is the backend registry's one-line error listing the known ones)."""

@@ -20,8 +20,8 @@ import json
 
 import numpy as np
 
-from lmsel.config import FEATURE_SETS
 from lmsel.evaluation.stats import one_sample_test, paired_test, summarize, two_sample_test
+from lmsel.features import PAPER_SETS
 from lmsel.reproduce.pieces import decisions_of, load_episodes
 from lmsel.reproduce.plan import (
     FIG4_LETTERS,
@@ -110,9 +110,9 @@ def _fig3(plan: Plan, store: Store) -> tuple[dict, list[dict]]:
     information-gain baseline."""
     fig3 = {label: _group(store, runs) for label, runs in plan.fig3.items()}
     equidistant = fig3["equidistant"]["mean_error"]
-    knn = {f: fig3[knn_label(f)] for f in FEATURE_SETS}
+    knn = {f: fig3[knn_label(f)] for f in PAPER_SETS}
     claims = []
-    for f in (POLICY_FEATURES, *(f for f in FEATURE_SETS if f != POLICY_FEATURES)):
+    for f in (POLICY_FEATURES, *(f for f in PAPER_SETS if f != POLICY_FEATURES)):
         test = one_sample_test(knn[f]["run_means"], equidistant)
         claims.append(
             _row(

@@ -29,15 +29,16 @@ import json
 from dataclasses import asdict, dataclass, field
 from importlib import resources
 
-from lmsel.config import FEATURE_SETS, Config, from_mapping, load, tomllib
+from lmsel.config import Config, from_mapping, load, tomllib
 from lmsel.engines import ENGINES, SCALARS
 from lmsel.errors import ConfigError
+from lmsel.features import PAPER_SETS, set_label
 from lmsel.reproduce.store import piece_key
 
 GRID_LANDMARKS = (50, 100)
 GRID_CAPACITIES = (5, 10, 15)
 GRID_CELLS = tuple((n, m) for n in GRID_LANDMARKS for m in GRID_CAPACITIES)  # Fig. 4's (N, M)
-FIG3_SCENARIO = (50, 10)  # Fig. 3 compares every feature set (FEATURE_SETS) here
+FIG3_SCENARIO = (50, 10)  # Fig. 3 compares the paper's feature sets (PAPER_SETS) here
 FIG3_HEURISTICS = ("equidistant", "m-first", "random", "information-gain")
 POLICY_FEATURES = 4  # the feature set of Fig. 4, Fig. 6-8 and the lab: the paper's 4-D policy
 COMPRESSED_SCENARIO = (50, 5)  # Fig. 7, and the policy taken to the lab
@@ -47,7 +48,7 @@ FIG4_LETTERS = {"single-goal": "a", "round-trip": "b"}  # Fig. 4a, Fig. 4b
 
 def knn_label(features: int) -> str:
     """Fig. 3's name of the k-NN policy with ``features`` features (plan.fig3's key)."""
-    return f"k-NN {features}-D"
+    return f"k-NN {set_label(features)}"
 
 
 def cell_label(cell) -> str:
@@ -261,7 +262,7 @@ def _plan_fig3(plan: Plan) -> None:
     and the heuristics, on the same ``test_episodes`` test episodes."""
     config = scenario(plan.base, "single-goal", *FIG3_SCENARIO)
     episodes = plan.sizes.test_episodes
-    for features in FEATURE_SETS:
+    for features in PAPER_SETS:
         plan.fig3[knn_label(features)] = [
             _evaluation(plan, config, "single-goal", episodes, run)
             for run in _training(plan, "single-goal", features, *FIG3_SCENARIO)
