@@ -32,7 +32,7 @@ from joblib import Parallel, delayed
 from lmsel import __version__
 from lmsel.config import Config
 from lmsel.errors import UserError
-from lmsel.features import FeatureSpec
+from lmsel.features import FEATURE_SETS, FeatureSpec
 from lmsel.io import atomic_write, write_json
 from lmsel.learning.knn_policy import KnnPolicy
 from lmsel.learning.policy_file import save_policy
@@ -101,7 +101,7 @@ def calibrate(spec: TrainingSpec) -> tuple[float, float]:
 def new_q(spec: TrainingSpec, r_prior: float) -> KnnQ:
     lc = spec.config.learning
     return KnnQ(
-        lc.features,
+        len(FEATURE_SETS[lc.features]),  # the set's key is its name, not its size
         k=lc.k,
         k_min=lc.k_min,
         radius=lc.radius,
@@ -135,7 +135,7 @@ def _load_checkpoint(path: Path, spec: TrainingSpec, run: int):
     lc = spec.config.learning
     q = KnnQ.from_arrays(
         arrays,
-        dim=lc.features,
+        dim=len(FEATURE_SETS[lc.features]),
         k=lc.k,
         k_min=lc.k_min,
         radius=lc.radius,

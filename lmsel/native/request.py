@@ -8,6 +8,7 @@ from pathlib import Path
 from lmsel.compression.mlp_policy import load_compressed
 from lmsel.config import Config
 from lmsel.exact.spec import ExportError, FirmwareSpec, firmware_spec
+from lmsel.features import FEATURE_SETS
 from lmsel.tasks import make_task
 
 REFERENCE_POLICY = "reference_policy.json"
@@ -23,7 +24,7 @@ def spec_from_request(config: Config, policy: str | None, scalar: str) -> Firmwa
     path = Path(policy) if policy else reference_policy_path()
     compressed = load_compressed(path)
     count = compressed.features.count
-    if count != config.learning.features:
+    if compressed.features.names != FEATURE_SETS[config.learning.features]:
         raise ExportError(
             f"{path}: policy uses {count} features ({', '.join(compressed.features.names)}) "
             f"but the configuration provides learning.features = {config.learning.features}"
