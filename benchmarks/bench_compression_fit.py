@@ -21,7 +21,11 @@ def fit_once(decisions: int, in_place: bool) -> dict:
 
     import numpy as np
 
-    from lmsel.compression.network import CrossEntropy, parameter_count, sigmoid, unpack
+    from lmsel.compression.network import (
+        CrossEntropy,
+        parameter_count,
+        reference_loss_and_gradient,
+    )
     from lmsel.compression.rprop import irprop_plus
 
     rng = np.random.default_rng(np.random.SeedSequence(0))
@@ -29,15 +33,7 @@ def fit_once(decisions: int, in_place: bool) -> dict:
     t = ((x[:, 0] + 0.3 * rng.standard_normal(decisions)) < 0.5).astype(float)
 
     def plain(theta):
-        n, d = x.shape
-        p = unpack(theta, d)
-        hidden = sigmoid(x @ p.w1.T + p.b1)
-        z = hidden @ p.w2 + p.b2
-        loss = float(np.mean(np.logaddexp(0.0, z) - t * z))
-        dz = (sigmoid(z) - t) / n
-        dh = np.outer(dz, p.w2) * hidden * (1.0 - hidden)
-        parts = ((dh.T @ x).ravel(), dh.sum(axis=0), hidden.T @ dz, [dz.sum()])
-        return loss, np.concatenate(parts)
+        return reference_loss_and_gradient(theta, x, t)
 
     objective = CrossEntropy(x, t) if in_place else plain
     theta = rng.uniform(-0.5, 0.5, parameter_count(4))

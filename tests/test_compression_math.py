@@ -85,18 +85,8 @@ def test_rprop_separates_a_separable_set():
 def test_the_in_place_loss_gives_the_bits_of_the_plain_expressions():
     """CrossEntropy writes its intermediates in place; the bits must be the textbook
     expressions' (a fit's result, and so every compressed policy, depends on them)."""
-    from lmsel.compression.network import CrossEntropy, sigmoid
-
-    def plain(theta, x, t):
-        n, d = x.shape
-        p = unpack(theta, d)
-        hidden = sigmoid(x @ p.w1.T + p.b1)
-        z = hidden @ p.w2 + p.b2
-        loss = float(np.mean(np.logaddexp(0.0, z) - t * z))
-        dz = (sigmoid(z) - t) / n
-        dh = np.outer(dz, p.w2) * hidden * (1.0 - hidden)
-        parts = ((dh.T @ x).ravel(), dh.sum(axis=0), hidden.T @ dz, [dz.sum()])
-        return loss, np.concatenate(parts)
+    from lmsel.compression.network import CrossEntropy
+    from lmsel.compression.network import reference_loss_and_gradient as plain
 
     rng = np.random.default_rng(np.random.SeedSequence(3))
     for n, d in [(1, 4), (7, 2), (1000, 4), (30001, 5)]:

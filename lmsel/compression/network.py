@@ -67,6 +67,21 @@ def loss_and_gradient(theta: np.ndarray, x: np.ndarray, t: np.ndarray) -> tuple[
     return CrossEntropy(x, t)(theta)
 
 
+def reference_loss_and_gradient(theta, x, t) -> tuple[float, np.ndarray]:
+    """The loss as the textbook expressions, each temporary allocated afresh: what
+    :class:`CrossEntropy` must equal bit for bit (tests), and is measured against
+    (``benchmarks/bench_compression_fit.py``)."""
+    n, d = x.shape
+    p = unpack(theta, d)
+    hidden = sigmoid(x @ p.w1.T + p.b1)
+    z = hidden @ p.w2 + p.b2
+    loss = float(np.mean(np.logaddexp(0.0, z) - t * z))
+    dz = (sigmoid(z) - t) / n
+    dh = np.outer(dz, p.w2) * hidden * (1.0 - hidden)
+    parts = ((dh.T @ x).ravel(), dh.sum(axis=0), hidden.T @ dz, [dz.sum()])
+    return loss, np.concatenate(parts)
+
+
 class CrossEntropy:
     """The loss of :func:`loss_and_gradient` over fixed data, for many parameter vectors.
 
