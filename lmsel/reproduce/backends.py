@@ -26,10 +26,13 @@ class LokyBackend:
     name = "loky"
 
     def __init__(self, jobs: int):
-        from joblib.externals.loky import get_reusable_executor
+        # joblib's own reusable executor, not loky's bare one: the two share one global pool,
+        # and a joblib Parallel (training, evaluation) in this process after a bare loky
+        # executor fails on its missing temporary-folder manager.
+        from joblib.executor import get_memmapping_executor
 
         self.workers = jobs
-        self._executor = get_reusable_executor(max_workers=jobs, timeout=60)
+        self._executor = get_memmapping_executor(jobs, timeout=60)
 
     def describe(self) -> str:
         return f"loky, {self.workers} local worker processes"
