@@ -2,6 +2,7 @@ import math
 
 import numpy as np
 import pytest
+from knn_reference import bits, canonical_pair
 
 from lmsel.learning.qfunction import (
     ACCEPT,
@@ -9,30 +10,23 @@ from lmsel.learning.qfunction import (
     REJECT,
     KnnQ,
     _largest_square_within,
+    squared_distances,
 )
 
 
-def brute_force(q: KnnQ, action: int, state: np.ndarray) -> float:
-    points, returns = q.points(action), q.returns(action)
-    if not len(points):
-        return q.r_prior
-    distances = np.sqrt(((points - state) ** 2).sum(axis=1))
-    inside = np.sort(distances[distances <= q.radius])
-    if inside.size > q.k:  # the k nearest, and every point tied with the k-th
-        chosen = distances <= inside[q.k - 1]
-    else:
-        chosen = distances <= q.radius
-    return float(returns[chosen].mean()) if chosen.sum() >= q.k_min else q.r_prior
+def params_of(q: KnnQ) -> dict:
+    return dict(k=q.k, k_min=q.k_min, radius=q.radius, r_prior=q.r_prior)
 
 
 def check_against_brute_force(q: KnnQ, rng, queries: int = 40) -> None:
+    """query and query_one give the canonical value's bits for every state and action."""
     states = rng.random((queries, q.dim))
     batched = q.query(states)
+    arrays = q.to_arrays()
     for i, state in enumerate(states):
-        for action in (REJECT, ACCEPT):
-            expected = brute_force(q, action, state)
-            assert batched[i, action] == pytest.approx(expected, rel=1e-12, abs=1e-12)
-        assert q.query_one(state) == pytest.approx(tuple(batched[i]), rel=1e-12)
+        expected = canonical_pair(arrays, state, **params_of(q))
+        assert bits(batched[i]) == bits(expected)
+        assert bits(q.query_one(state)) == bits(expected)
 
 
 @pytest.mark.parametrize("sizes", [[300], [5000, 400], [6000, 500, 60]])
@@ -101,11 +95,10 @@ def test_ties_are_averaged_whatever_the_insertion_order():
         for chunk in np.array_split(permutation, 7):  # tree plus buffer
             q.insert(grid[chunk], actions[chunk], returns[chunk])
         answers.append(q.query(states))
+        arrays = q.to_arrays()
         for state in states[:10]:
-            for action in (REJECT, ACCEPT):
-                assert q.query_one(state)[action] == pytest.approx(
-                    brute_force(q, action, state), rel=1e-9, abs=1e-12
-                )
+            assert bits(q.query_one(state)) == bits(canonical_pair(arrays, state, **params_of(q)))
+    # the same members, summed in another insertion order: equal to rounding
     np.testing.assert_allclose(answers[0], answers[1], rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(answers[0], answers[2], rtol=1e-12, atol=1e-12)
 
@@ -199,7 +192,7 @@ STRUCTURES = [
 @pytest.mark.parametrize("name", STRUCTURES)
 def test_query_one_is_bit_identical_to_query(name, kind, monkeypatch):
     """query_one returns the float64 bits of query(states)[i] for every state, whatever the
-    structure: same candidates, same tie handling, same summation layout."""
+    structure, and both are the canonical value's bits."""
     rng = np.random.default_rng([STRUCTURES.index(name), len(kind)])
     q = _structure(rng, name, kind)
     buffered = q.total - q.static_count
@@ -218,21 +211,44 @@ def test_query_one_is_bit_identical_to_query(name, kind, monkeypatch):
     assert expected_layout.get(name, q.static_count > q.k and buffered)
     states = _states(rng, q, kind, 40 if q.k > 1000 else 300)
     ties = []
-    within = KnnQ._within
+    settle = KnnQ._settle
     with monkeypatch.context() as patch:
-        patch.setattr(KnnQ, "_within", lambda self, *a: ties.append(1) or within(self, *a))
+        patch.setattr(KnnQ, "_settle", lambda self, *a: ties.append(1) or settle(self, *a))
         answers = [q.query_one(state) for state in states]  # first: it builds the buffer tree
     expected = q.query(states)
-    for state, got, row in zip(states, answers, expected, strict=True):
+    arrays = q.to_arrays()
+    for i, (state, got, row) in enumerate(zip(states, answers, expected, strict=True)):
         assert type(got[0]) is float and type(got[1]) is float
         assert _bits(got) == _bits(row), (state, got, tuple(row))
         assert got == tuple(row) or np.isnan(row).any()  # the same, as floats too
+        if i % 3 == 0:  # and the canonical value (by brute force: a third of the states)
+            assert bits(got) == bits(canonical_pair(arrays, state, **params_of(q)))
     values = expected[np.isfinite(expected)]
     assert (values != q.r_prior).any() or name == "empty"
     if kind == "grid" and min(q.size(REJECT), q.size(ACCEPT)) > 10 * q.k:
-        assert ties  # query_one met ties at the k-th distance, and averaged them
+        assert ties  # query_one met ties at the k-th distance, settled canonically
     if name.startswith("k_min = 0") and q.total:
         assert np.isnan(expected).any()  # 0 / 0 where no point is inside the radius
+
+
+def test_squared_distances_are_sequential_sums_in_index_order():
+    """The canonical squared distance: ((s0 - p0)^2 + (s1 - p1)^2) + ..., in this order (a
+    pairwise or reordered sum differs in the last bits for some of these)."""
+    rng = np.random.default_rng(8)
+    for dim in (1, 2, 4, 5, 8, 9):
+        points = rng.random((500, dim)) * 10.0 ** rng.integers(-6, 3, dim)
+        states = rng.random((3, dim))
+        got = squared_distances(points.T.copy(), states, np.arange(500)[None].repeat(3, 0))
+        for row, state in zip(got, states, strict=True):
+            expected = []
+            for p in points:
+                total = 0.0
+                for d in range(dim):
+                    diff = float(state[d]) - float(p[d])
+                    total += diff * diff
+                expected.append(total)
+            assert bits(row) == bits(expected)
+        assert np.array_equal(got, squared_distances(points.T.copy(), states, None))
 
 
 def test_the_bit_comparison_detects_one_ulp():
@@ -243,20 +259,22 @@ def test_the_bit_comparison_detects_one_ulp():
     assert _bits([float("nan")]) == _bits([float("nan")])
 
 
-@pytest.mark.parametrize("name", ["tree", "tree and scanned buffer", "scanned buffer, no tree"])
-def test_query_one_refuses_or_answers_non_finite_states_like_query(name):
+@pytest.mark.parametrize(
+    "name", ["tree", "tree and scanned buffer", "tree and buffer tree", "scanned buffer, no tree"]
+)
+def test_a_non_finite_state_has_no_neighbour(name):
+    """Its squared distances are NaN or inf, so no point is within the radius: r_prior, from
+    query_one and query alike (scipy's trees, which refuse such a state, are not asked)."""
     rng = np.random.default_rng(11)
     q = _structure(rng, name, "uniform")
+    good = np.full(q.dim, 0.5)
     for bad in (np.nan, np.inf, -np.inf):
-        state = np.full(q.dim, 0.5)
+        state = good.copy()
         state[1] = bad
-        try:
-            expected = q.query(state[None])[0]
-        except ValueError:
-            with pytest.raises(ValueError):
-                q.query_one(state)
-        else:
-            assert _bits(q.query_one(state)) == _bits(expected)
+        assert q.query_one(state) == (q.r_prior, q.r_prior)
+        batch = q.query(np.array([good, state, good]))
+        assert bits(batch[1]) == bits([q.r_prior] * 2)
+        assert bits(batch[0]) == bits(batch[2]) == bits(q.query_one(good))
 
 
 def test_the_scan_compares_squares_as_query_compares_roots():
@@ -288,3 +306,111 @@ def test_a_scanned_point_whose_root_rounds_onto_the_radius_counts():
     origin = np.zeros(2)
     assert q.query(origin[None])[0, ACCEPT] == 0.5  # both buffered points are inside
     assert _bits(q.query_one(origin)) == _bits(q.query(origin[None])[0])
+
+
+# -- the canonical definition ------------------------------------------------------------------
+
+
+def _classify(q: KnnQ) -> str:
+    buffered = q.total - q.static_count
+    if not buffered:
+        return "no buffer (right after a rebuild)"
+    return "buffer tree" if buffered >= BUFFER_TREE_MIN else "scanned buffer"
+
+
+@pytest.mark.parametrize("kind", ["uniform", "grid"])
+def test_a_stream_of_inserts_stays_canonical_in_every_buffer_state(kind):
+    """Inserts of random sizes, each followed by queries compared bit for bit with the brute
+    force: empty, right after each rebuild, with a scanned buffer and with a buffer tree."""
+    rng = np.random.default_rng(21 + len(kind))
+    dim = 2 if kind == "grid" else 4
+    q = KnnQ(dim, k=30, k_min=5, radius=0.3 if kind == "grid" else 0.25, r_prior=-2.0,
+             rebuild_fraction=0.35)  # fmt: skip
+    checked: dict[str, int] = {}
+    for state in rng.random((3, dim)):  # empty
+        assert q.query_one(state) == (-2.0, -2.0)
+    while q.total < 14_000:  # the buffer passes BUFFER_TREE_MIN from 5851 static points on
+        n = int(rng.choice([1, 7, 60, 400, 400]))
+        points = _data(rng, kind, n, dim)
+        q.insert(points, rng.random(n) < 0.4, rng.normal(size=n))
+        arrays = q.to_arrays()
+        states = np.concatenate([rng.uniform(-0.1, 1.1, (2, dim)), points[:1]])
+        expected = [canonical_pair(arrays, s, **params_of(q)) for s in states]
+        got_one = [q.query_one(s) for s in states]
+        got_batch = q.query(states)
+        for e, one, batch in zip(expected, got_one, got_batch, strict=True):
+            assert bits(one) == bits(e) and bits(batch) == bits(e)
+        checked[_classify(q)] = checked.get(_classify(q), 0) + 1
+    assert set(checked) == {"no buffer (right after a rebuild)", "scanned buffer", "buffer tree"}
+    assert min(checked.values()) >= 2, checked
+
+
+def test_a_tie_at_the_kth_takes_every_tied_point():
+    """k = 3: two points nearer, then three at one distance (exact squares): all five count.
+    Without the tie, only the k nearest count."""
+    state = np.array([0.5, 0.5])
+    near = [(0.625, 0.5), (0.5, 0.75)]  # squared distances 1/64, 1/16
+    tied = [(0.875, 0.5), (0.5, 0.125), (0.125, 0.5)]  # 9/64 each
+    far = [(0.5, 0.9375)]  # 49/256
+    returns = [1.0, 2.0, 4.0, 8.0, 16.0, 32.0]
+    for static in (True, False):
+        q = KnnQ(2, k=3, k_min=1, radius=0.45, r_prior=0.0, rebuild_fraction=0.0 if static else 99)
+        if not static:
+            q.insert(np.array([(0.0, 0.0)]), [True], [0.0])  # the tree: far away
+            returns_ = [0.0, *returns]
+        else:
+            returns_ = returns
+        q.insert(np.array(near + tied + far), np.ones(6, bool), np.array(returns))
+        assert q.query_one(state)[ACCEPT] == (1.0 + 2.0 + 4.0 + 8.0 + 16.0) / 5
+        arrays = q.to_arrays()
+        assert list(arrays["returns"]) == returns_
+        assert bits(q.query_one(state)) == bits(canonical_pair(arrays, state, **params_of(q)))
+    q = KnnQ(2, k=3, k_min=1, radius=0.45, r_prior=0.0)
+    q.insert(np.array(near + tied[:1] + far), np.ones(4, bool), np.array([1.0, 2.0, 4.0, 32.0]))
+    assert q.query_one(state)[ACCEPT] == (1.0 + 2.0 + 4.0) / 3
+
+
+def test_k_min_counts_the_members_ties_included():
+    """found >= k_min gives the mean, found = k_min - 1 the prior; with ties found can pass k,
+    so a k_min above k is met only by a tie; k_min <= 0 with no member is 0 / 0."""
+    state = np.array([0.5, 0.5])
+    points = np.array([(0.625, 0.5), (0.875, 0.5), (0.5, 0.125), (0.125, 0.5)])  # 1 + 3 tied
+    returns = np.array([1.0, 2.0, 3.0, 4.0])
+
+    def value(k, k_min, n=4):
+        q = KnnQ(2, k=k, k_min=k_min, radius=0.45, r_prior=-5.0)
+        q.insert(points[:n], np.zeros(n, bool), returns[:n])
+        got = q.query_one(state)
+        assert bits(got) == bits(canonical_pair(q.to_arrays(), state, **params_of(q)))
+        return got[REJECT], got[ACCEPT]
+
+    assert value(2, 4) == (2.5, -5.0)  # k = 2 ties with three more: 4 members
+    assert value(2, 5) == (-5.0, -5.0)
+    assert value(4, 4) == (2.5, -5.0)
+    assert value(3, 4, n=3) == (-5.0, -5.0)  # 3 points, 3 < k_min
+    assert value(3, 3, n=3) == (2.0, -5.0)
+    reject, accept = value(2, 0)
+    assert reject == 2.5 and math.isnan(accept)  # no accept point: 0 / 0
+    with np.errstate(invalid="ignore"):
+        assert bits([accept]) == bits([np.float64(0.0) / np.float64(0.0)])
+
+
+def test_a_tree_point_whose_root_rounds_onto_the_radius_counts():
+    """radius**2 < d2 <= _largest_square_within(radius): sqrt(d2) == radius, inside. In the
+    static tree too, whose (scipy's) distance bound is strict: it is asked a little further."""
+    radius = 0.35
+    rng = np.random.default_rng(4)
+    edge = None
+    while edge is None:
+        a = rng.uniform(0.05, 0.3)
+        b = math.sqrt(radius * radius - a * a)
+        for step in range(-4, 5):
+            c = b + step * math.ulp(b)
+            if radius * radius < a * a + c * c <= _largest_square_within(radius):
+                edge = (a, c)
+    q = KnnQ(2, k=5, k_min=1, radius=radius, r_prior=-1.0)
+    q.insert(np.array([edge, (0.1, 0.1)]), np.ones(2, bool), np.array([1.0, 0.0]))
+    assert q.static_count == 2  # both in the tree
+    origin = np.zeros(2)
+    assert q.query_one(origin)[ACCEPT] == 0.5
+    assert bits(q.query(origin[None])[0]) == bits(q.query_one(origin))

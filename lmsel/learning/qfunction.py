@@ -2,15 +2,32 @@
 
 Normalised states labelled with an action (reject = 0, accept = 1) and a Monte-Carlo return.
 ``Q(s, a)`` is the unweighted mean return of the k nearest points of action a within
-``radius`` of s; with fewer than ``k_min`` inside the radius it is ``r_prior``. Where several
-points tie with the k-th nearest (exact duplicates are common: every first sighting of one
-step shares its 2-D state), all of them are averaged, so the value never depends on the order
-in which a kd-tree happens to return equidistant points.
+``radius`` of s; with fewer than ``k_min`` inside the radius it is ``r_prior``.
+
+The value is defined without reference to any search structure (the C twin,
+``lmsel.native.knn.CKnnQ``, computes the same bits with a kd-tree of its own):
+
+* the squared distance of a point p to a state s is the sequential double sum over the state
+  dimensions, in index order, of (s_d - p_d)^2 (:func:`squared_distances`);
+* p is within the radius if that is at most ``_largest_square_within(radius)``, the largest
+  double whose square root is at most the radius;
+* the k nearest are the in-radius points of the action ordered by (squared distance,
+  insertion index); if the (k + 1)-th has the squared distance of the k-th, all points at
+  most that far are taken. Together: the members are the in-radius points whose squared
+  distance is at most D, the k-th smallest in-radius squared distance (every in-radius point
+  when fewer than k are), a set that depends neither on ties nor on any order (exact
+  duplicates are common: every first sighting of one step shares its 2-D state);
+* Q is the sum of the members' returns in ascending insertion index, a plain sequential
+  double sum from 0.0, divided by their number ``found``, if ``found >= k_min``; else
+  ``r_prior`` (with ``k_min <= 0`` and no member: the machine's 0.0 / 0, a NaN).
 
 Layout. The paper keeps one kd-tree per action. Here both actions share one
 ``scipy.spatial.cKDTree`` over (state, ACTION_GAP * action): the gap of 10 is far beyond any
 radius on the unit cube, so no neighbour ever crosses actions and the tree is exactly one tree
-per action, but a decision asks for Q(s, reject) and Q(s, accept) in one call.
+per action, but a decision asks for Q(s, reject) and Q(s, accept) in one call. The trees only
+propose candidates: their distances are scipy's, so every candidate's squared distance is
+computed again the canonical way, and a tree's proposal is widened to a ball whenever its
+(k + 1) nearest cannot prove that no member was left out (:meth:`KnnQ._tree_candidates`).
 
 Insertion is cheap: the tree is static and new points go to a buffer, searched by a scan (or,
 above BUFFER_TREE_MIN points, through a kd-tree of its own, built once per insert). The tree is
@@ -20,15 +37,13 @@ order with the tree/buffer split, which is what a policy file or a checkpoint st
 resumed run searches exactly the same structures as an uninterrupted one.
 
 A decision asks for one state (``query_one``, called back from C thousands of times a second
-in training and evaluation), and for one state the batch machinery of ``query`` (small-array
-numpy calls) cost more than the k-query itself; so it has a path of its own, which returns
-the same float64 bits as ``query``: same candidates, same order, same summation layout.
+in training and evaluation), and for one state the batch machinery of ``query`` costs more
+than the k-query itself; so it has a path of its own. Both return the canonical bits.
 """
 
 from __future__ import annotations
 
 import math
-from bisect import bisect_right
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -38,7 +53,9 @@ ACTIONS = (REJECT, ACCEPT)
 ACTION_GAP = 10.0  # distance between the two actions' copies of the state space
 BUFFER_TREE_MIN = 2048  # a buffer this large is searched through a kd-tree of its own
 LEAF_SIZE = 32  # measured: 5-10% faster k=50 queries than the default 16
-_ACCEPT_ROW = np.array([[False], [True]])  # query_one's query points: reject, then accept
+# A tree's distances are scipy's, not the canonical ones: they are trusted only to within this
+# relative margin (the rounding of either is below 1e-14 relative) and absolute one (underflow).
+REACH_RELATIVE, REACH_ABSOLUTE = 1e-9, 1e-12
 
 
 class KnnQ:
@@ -66,12 +83,12 @@ class KnnQ:
         # k as the list 1..k + 1 of neighbours to return: scipy then neither builds it per
         # call nor squeezes a k = 1 answer.
         self._nearest = np.arange(1, k + 2)
-        # query_one's two query points, (state, 0) and (state, ACTION_GAP), state left zero.
-        self._query_pair = np.zeros((2, dim + 1))
-        self._query_pair[1, dim] = ACTION_GAP
-        # The largest squared distance whose square root is within the radius: sqrt is
-        # monotonic, so a scan compares squares and takes the root of the near ones only.
+        # The largest squared distance whose square root is within the radius: the canonical
+        # test of "within the radius" compares squares.
         self._squared_radius = _largest_square_within(radius)
+        # A tree is asked for neighbours within this (scipy's) distance: beyond every point
+        # that is canonically within the radius.
+        self._reach = _reach(self._squared_radius)
 
     # -- data ------------------------------------------------------------------------------
 
@@ -120,198 +137,198 @@ class KnnQ:
     # -- queries ---------------------------------------------------------------------------
 
     def query_one(self, state: np.ndarray) -> tuple[float, float]:
-        """(Q(s, reject), Q(s, accept)) for one state: what a decision costs.
-
-        Bit-identical to ``query(state[None])[0]``, without the batch machinery (for one
-        state it cost more than the k-query itself). The same candidates are taken in the
-        same order and the same k values are summed in the same layout, because the float
-        sum depends on both: the tree's k + 1 nearest come sorted, so without a buffer
-        nothing is merged; a buffer's candidates are merged by the same stable sort, those
-        of a scanned buffer only inside the radius (the others are misses, which sort last).
-        """
-        k, static = self.k, self._static
-        size = self._count - static
-        buffered = min(k + 1, size) if size >= BUFFER_TREE_MIN else size
-        if min(k + 1, static) + buffered <= k:
-            # At most k candidates: ``query`` sums them unsorted, tree then buffer. Only a
-            # Q-function of about k points gets here, so it asks ``query`` itself.
-            if not self._count:
-                return self.r_prior, self.r_prior
-            row = self.query(np.asarray(state, dtype=float)[None, :])[0]
-            return float(row[0]), float(row[1])
-        queries = self._query_pair.copy()
-        queries[:, : self.dim] = np.asarray(state, dtype=float).reshape(self.dim)
-        if static:
-            distances, index = self._tree.query(
-                queries, self._nearest[: min(k + 1, static)], distance_upper_bound=self.radius
-            )
-        else:
-            distances, index = np.empty((2, 0)), np.empty((2, 0), np.intp)
-        if size >= BUFFER_TREE_MIN:
-            if self._buffer_tree is None:
-                self._buffer_tree = _tree(self._columns[:, static : self._count])
-            more, more_index = self._buffer_tree.query(
-                queries, self._nearest[:buffered], distance_upper_bound=self.radius
-            )
-            more_index += static
-        elif size:
-            more, more_index = self._scan_one(queries)
-        else:
-            more = None
-        if more is not None:  # merged as ``query`` merges: stable, the tree's first
-            distances = np.concatenate((distances, more), axis=1)
-            index = np.concatenate((index, more_index), axis=1)
-            order = np.argsort(distances, axis=1, kind="stable")[:, : k + 1]
-            order[1] += distances.shape[1]  # into the flattened (2, width) arrays
-            distances, index = distances.take(order), index.take(order)
-        # Each query point's first k + 1 candidates, sorted; a scanned buffer's points
-        # beyond the radius are left out, so pad with the misses ``query`` lists last.
-        listed = distances.tolist()
-        if len(listed[0]) <= k:
-            for row in listed:
-                row += [np.inf] * (k + 1 - len(row))
-        return (
-            self._value(queries[0], listed[0], index[0]),
-            self._value(queries[1], listed[1], index[1]),
-        )
+        """(Q(s, reject), Q(s, accept)) for one state: what a decision costs; the same bits
+        as ``query(state[None])[0]``."""
+        reject, accept = self._values(np.asarray(state, dtype=float).reshape(1, self.dim)).tolist()
+        return reject, accept
 
     def query(self, states: np.ndarray) -> np.ndarray:
-        """Q-values, shape (q, 2): column 0 reject, column 1 accept, for q states.
-
-        Every state is asked of both actions at once: 2q query points (state, 0) and
-        (state, ACTION_GAP) go to one k-query of the tree and one of the buffer; the two
-        sorted candidate lists are merged (ties: tree first, then insertion order)."""
+        """Q-values, shape (q, 2): column 0 reject, column 1 accept, for q states."""
         states = np.asarray(states, dtype=float).reshape(-1, self.dim)
+        if not states.shape[0]:
+            return np.empty((0, 2))
+        return np.ascontiguousarray(self._values(states).reshape(2, -1).T)
+
+    def _values(self, states: np.ndarray) -> np.ndarray:
+        """(2q,): Q(s_i, reject) for i < q, then Q(s_i, accept), for the (q, dim) states.
+
+        Every state is asked of both actions at once: the 2q query points (state, 0) and
+        (state, ACTION_GAP) go to one k-query of each tree (the static one, and the buffer's
+        own above BUFFER_TREE_MIN points), and a smaller buffer is scanned (see
+        :meth:`_sources`). Most query points are settled by the proposals' distances alone:
+        when the k-th smallest is within the radius and below the (k + 1)-th by far more than
+        any rounding of scipy's or of the canonical squared distance, the k proposed nearest
+        are exactly the members (no tie, no point left out). Only the others are computed
+        from canonical squared distances (:meth:`_settle`)."""
+        q = states.shape[0]
+        try:
+            sources = self._sources(states)
+        except ValueError:  # scipy refuses non-finite states: no point is within reach of them
+            finite = np.isfinite(states).all(axis=1)
+            if finite.all():
+                raise
+            values = np.full((2, q), self._no_member())
+            if finite.any():
+                values[:, finite] = self._values(states[finite]).reshape(2, -1)
+            return values.reshape(-1)
+        if not sources:
+            return np.full(2 * q, self._no_member())
+        k = self.k
+        if len(sources) == 1:
+            distances, index, _, ascending = sources[0]
+            ordered = distances if ascending else None
+        else:
+            distances = np.concatenate([source[0] for source in sources], axis=1)
+            index = np.concatenate([source[1] for source in sources], axis=1)
+            ordered = None
+        values = np.empty(2 * q)
+        width = distances.shape[1]
+        if width < k:  # fewer proposals than k: every query point is settled canonically
+            for row in range(2 * q):
+                values[row] = self._settle(sources, states[row % q], row)
+            return values
+        if ordered is None:
+            ordered = np.partition(distances, [k - 1, k] if width > k else k - 1, axis=1)
+        kth = ordered[:, k - 1]
+        beyond = ordered[:, k].tolist() if width > k else [math.inf] * (2 * q)
+        rows, others, radius = [], [], self.radius
+        for row, (d, after) in enumerate(zip(kth.tolist(), beyond, strict=True)):
+            near = d * (1.0 + REACH_RELATIVE) + REACH_ABSOLUTE
+            (rows if near <= radius and near < after else others).append(row)
+        if not others:
+            rows = slice(None)
+        if ordered is distances:
+            members = index[rows, :k]
+        else:
+            members = index[rows][distances[rows] <= kth[rows, None]].reshape(-1, k)
+        if k < self.k_min:
+            values[rows] = self.r_prior
+        elif members.size:
+            members.sort(axis=1)  # a copy, or (all settled) a view of indices no longer read
+            totals = self._returns.take(members).cumsum(axis=1)[:, -1]
+            values[rows] = (totals + 0.0) / k  # sequential sums from 0.0, in insertion order
+        for row in others:
+            values[row] = self._settle(sources, states[row % q], row)
+        return values
+
+    def _sources(self, states: np.ndarray) -> list:
+        """The proposals for the 2q query points of ``states``, per source: (distances,
+        point indices, tree, ascending): distances and indices (2q, width), the distances
+        approximate (within 1e-14 relative of the exact ones), inf for no proposal. A tree
+        source proposes its k + 1 nearest within reach, in ascending order; ``tree`` is what
+        :meth:`_settle` needs to widen the proposal, None if the tree has at most k points
+        (then it proposed them all). The scanned buffer proposes its points within the radius
+        (``tree`` None: every point that may be a member)."""
+        queries = self._query_points(states)
+        size = self._count - self._static
+        sources = []
+        if self._static:
+            sources.append(self._tree_source(self._tree, queries, 0))
+        if size >= BUFFER_TREE_MIN:
+            if self._buffer_tree is None:
+                self._buffer_tree = _tree(self._columns[:, self._static : self._count])
+            sources.append(self._tree_source(self._buffer_tree, queries, self._static))
+        elif size:
+            sources.append(self._scan_source(states))
+        return sources
+
+    def _query_points(self, states: np.ndarray) -> np.ndarray:
+        """(2q, dim + 1): the q states with action coordinate 0, then with ACTION_GAP."""
         q = states.shape[0]
         queries = np.empty((2 * q, self.dim + 1))
         queries[:q, : self.dim] = states
         queries[q:, : self.dim] = states
         queries[:q, self.dim] = 0.0
         queries[q:, self.dim] = ACTION_GAP
-        parts = []
-        if self._static:
-            parts.append(self._k_query(self._tree, queries, self._static, 0))
-        if self._count > self._static:
-            parts.append(self._buffer_candidates(queries))
-        if not parts:
-            return np.full((q, 2), self.r_prior)
-        distances = np.concatenate([d for d, _ in parts], axis=1)
-        index = np.concatenate([i for _, i in parts], axis=1)
-        if distances.shape[1] > self.k:
-            order = np.argsort(distances, axis=1, kind="stable")[:, : self.k + 1]
-            rows = np.arange(2 * q)[:, None]
-            distances, index = distances[rows, order], index[rows, order]
-        tied = np.zeros(2 * q, dtype=bool)
-        if distances.shape[1] > self.k:
-            kth = distances[:, self.k - 1]
-            tied = (distances[:, self.k] == kth) & (kth <= self.radius)
-            distances, index = distances[:, : self.k], index[:, : self.k]
-        inside = distances <= self.radius
-        found = inside.sum(axis=1)
-        sums = np.where(inside, self._returns[index], 0.0).sum(axis=1)
-        for row in np.flatnonzero(tied):
-            # More points lie at the k-th distance than fit: average them all, so that the
-            # answer does not depend on which of the tied points a kd-tree returns first.
-            members = self._within(queries[row], int(index[row, self.k - 1]))
-            found[row], sums[row] = members.size, self._returns[members].sum()
-        with np.errstate(invalid="ignore", divide="ignore"):
-            values = np.where(found >= self.k_min, sums / found, self.r_prior)
-        return values.reshape(2, q).T
+        return queries
 
-    def _within(self, query: np.ndarray, kth: int) -> np.ndarray:
-        """Indices of all points of the query's action at most as far as point ``kth``.
+    def _tree_source(self, tree: cKDTree, queries: np.ndarray, offset: int):
+        """A tree's k + 1 nearest within reach (a slightly larger ball than the radius, so
+        that no rounding of scipy's can lose an in-radius point)."""
+        size = tree.n
+        count = min(self.k + 1, size)
+        distances, index = tree.query(
+            queries, self._nearest[:count], distance_upper_bound=self._reach
+        )
+        if offset:  # a miss (distance inf) has index size + offset: never read
+            index += offset
+        return distances, index, (tree, queries, offset) if count > self.k else None, True
 
-        Membership compares squared distances computed one way for every point (the ball
-        query only proposes candidates, from a slightly larger ball), so exact duplicates of
-        the k-th point are always in."""
-        limit = float(np.square(self._columns[:, kth] - query).sum())
-        reach = np.sqrt(limit) * (1.0 + 1e-9) + 1e-12
-        candidates = []
-        if self._static:
-            candidates.append(np.asarray(self._tree.query_ball_point(query, reach), np.intp))
-        if self._count > self._static:
-            candidates.append(np.arange(self._static, self._count))
-        candidates = np.concatenate(candidates)
-        squared = np.square(self._columns[:, candidates] - query[:, None]).sum(axis=0)
-        return candidates[squared <= limit]
-
-    def _scan_one(self, queries: np.ndarray):
-        """The scanned buffer's in-radius candidates for one state's two query points, as
-        (distances, indices), each (2, n), or (None, None) if there is none: what
-        ``_buffer_candidates`` finds for them, less the points it sets beyond the radius.
-
-        Only the state's coordinates are summed, in the same order: the action coordinate
-        adds exactly 0 for a point of the query point's action, and takes the other
-        action's points beyond the radius. A squared distance within ``_squared_radius`` is
-        one whose root is within the radius, so only the near ones are rooted."""
+    def _scan_source(self, states: np.ndarray):
+        """The scanned buffer's in-radius points of each query point's action, padded with
+        inf; the distances are the roots of the canonical squared distances."""
         static, count, dim = self._static, self._count, self.dim
         columns = self._columns[:, static:count]
-        squared = columns[:dim] - queries[0, :dim, None]
-        np.square(squared, out=squared)
-        squared = np.add.reduce(squared, axis=0)  # row by row: ((d0 + d1) + d2) + ...
-        near = (squared <= self._squared_radius).nonzero()[0]
-        if not near.size:
-            return None, None
-        own = (columns[dim, near] > 0) == _ACCEPT_ROW  # (2, n): the query point's action
-        index = np.empty(own.shape, np.intp)
-        index[:] = near + static
-        return np.where(own, np.sqrt(squared[near]), np.inf), index
+        q = states.shape[0]
+        picks = []
+        for i in range(q):
+            squared = squared_distances(columns, states[i : i + 1], None)[0]
+            near = (squared <= self._squared_radius).nonzero()[0]
+            picks.append((near, np.sqrt(squared[near]), columns[dim, near] > 0))
+        width = max(1, max(near.size for near, _, _ in picks))
+        distances = np.full((2 * q, width), np.inf)
+        index = np.zeros((2 * q, width), dtype=np.intp)
+        for i, (near, roots, accept) in enumerate(picks):
+            n = near.size
+            index[i, :n] = index[q + i, :n] = near + static
+            distances[i, :n] = np.where(accept, np.inf, roots)
+            distances[q + i, :n] = np.where(accept, roots, np.inf)
+        return distances, index, None, False
 
-    def _value(self, query: np.ndarray, distances: list[float], index: np.ndarray) -> float:
-        """Q of one query point from its k + 1 first candidates, sorted by distance (misses
-        are inf), as ``query`` computes it: the sum runs over k values, those beyond the
-        radius as zeros, so that numpy's pairwise summation groups the terms identically."""
-        k, radius = self.k, self.radius
-        kth = distances[k - 1]
-        if kth <= radius and distances[k] == kth:
-            members = self._within(query, int(index[k - 1]))
-            found, total = members.size, self._returns[members].sum()
+    def _settle(self, sources: list, state: np.ndarray, row: int) -> float:
+        """The value of one query point from canonical squared distances of its proposals.
+
+        A tree that proposed k + 1 points (the others are at least as far as its (k + 1)-th,
+        by its distances) holds no member beyond c, the k-th smallest canonical squared
+        distance among them (or the squared radius, if fewer than k are inside). If its
+        (k + 1)-th distance exceeds sqrt(c) by more than any rounding, none of the points it
+        left out is a member; otherwise (ties and near-ties at the k-th distance) a ball
+        query of that reach proposes instead: every point that may be a member."""
+        state = state[None, :]
+        squared, index = [], []
+        for distances, proposed, tree, _ in sources:
+            keep = np.isfinite(distances[row])
+            points = proposed[row][keep]
+            near = squared_distances(self._columns, state, points[None])[0]
+            if tree is not None and keep.all():
+                c = min(np.partition(near, self.k - 1)[self.k - 1], self._squared_radius)
+                reach = _reach(c)
+                if not reach < distances[row, self.k]:
+                    tree, queries, offset = tree
+                    ball = tree.query_ball_point(queries[row], reach)
+                    points = np.asarray(ball, dtype=np.intp) + offset
+                    near = squared_distances(self._columns, state, points[None])[0]
+            squared.append(near)
+            index.append(points)
+        if len(squared) == 1:
+            return self._value(squared[0], index[0])
+        return self._value(np.concatenate(squared), np.concatenate(index))
+
+    def _value(self, squared: np.ndarray, index: np.ndarray) -> float:
+        """Q of one query point from candidates (canonical squared distances, point indices)
+        that hold all its members; candidates beyond the members change nothing."""
+        inside = squared <= self._squared_radius
+        k = self.k
+        if np.count_nonzero(inside) > k:
+            kth = np.partition(squared[inside], k - 1)[k - 1]
+            members = index[squared <= kth]
         else:
-            found = bisect_right(distances, radius, 0, k)  # sorted: the inside ones lead
-            if found < self.k_min:
-                return self.r_prior
-            if found == k:
-                total = self._returns[index[:k]].sum()
-            else:
-                terms = np.zeros(k)
-                terms[:found] = self._returns[index[:found]]
-                total = terms.sum()
+            members = index[inside]
+        found = members.size
         if found < self.k_min:
             return self.r_prior
-        if not found:  # k_min <= 0: 0 / 0 by numpy, as in ``query`` (not math.nan's bits)
-            with np.errstate(invalid="ignore"):
-                return float(np.float64(total) / np.float64(found))
+        if not found:
+            return self._no_member()
+        members.sort()
+        total = np.cumsum(self._returns[members])[-1] + 0.0  # sequential, from 0.0
         return float(total) / found
 
-    def _k_query(self, tree: cKDTree, queries: np.ndarray, size: int, offset: int):
-        """(distances, point indices), each (2q, <= k + 1), ascending; misses carry d = inf.
-        The extra neighbour reveals a tie at the k-th distance."""
-        distances, index = tree.query(
-            queries, k=min(self.k + 1, size), distance_upper_bound=self.radius
-        )
-        distances = distances.reshape(queries.shape[0], -1)
-        index = np.minimum(index.reshape(queries.shape[0], -1), size - 1) + offset
-        return distances, index
-
-    def _buffer_candidates(self, queries: np.ndarray):
-        """The buffer's in-radius candidates for every query point, as (distances, indices).
-
-        Above BUFFER_TREE_MIN points through a kd-tree over the buffer (built once per
-        insert); below, by a scan."""
-        static, count, dim = self._static, self._count, self.dim
-        size = count - static
-        if size >= BUFFER_TREE_MIN:
-            if self._buffer_tree is None:
-                self._buffer_tree = _tree(self._columns[:, static:count])
-            return self._k_query(self._buffer_tree, queries, size, static)
-        columns = self._columns[:, static:count]
-        squared = np.square(columns[0][None, :] - queries[:, 0, None])
-        for d in range(1, dim + 1):
-            squared += np.square(columns[d][None, :] - queries[:, d, None])
-        distances = np.sqrt(squared)
-        distances[distances > self.radius] = np.inf
-        index = np.broadcast_to(np.arange(static, count), distances.shape)
-        return distances, index
+    def _no_member(self) -> float:
+        """Q where no point is a member: r_prior, or 0.0 / 0 (a NaN, by numpy) if k_min <= 0."""
+        if self.k_min > 0:
+            return self.r_prior
+        with np.errstate(invalid="ignore"):
+            return float(np.float64(0.0) / np.float64(0))
 
     # -- state -----------------------------------------------------------------------------
 
@@ -338,6 +355,28 @@ class KnnQ:
         if q._static:
             q._tree = _tree(q._columns[:, : q._static])
         return q
+
+
+def squared_distances(columns: np.ndarray, states: np.ndarray, index) -> np.ndarray:
+    """Canonical squared distances, (r, m): row i, column j is the sequential double sum over
+    d = 0, 1, ... of (states[i, d] - p_d)^2 for the point p = columns[:, index[i, j]] (or
+    columns[:, j] if ``index`` is None). ``columns`` holds points as columns, (>= dim, n)."""
+    dim = states.shape[1]
+    if index is None:
+        terms = columns[:dim, None, :] - states.T[:, :, None]
+    else:
+        terms = columns[:dim].take(index, axis=1)
+        terms -= states.T[:, :, None]
+    terms *= terms  # (p - s)^2 is (s - p)^2, bit for bit
+    total = terms[0]
+    for d in range(1, dim):
+        total += terms[d]
+    return total
+
+
+def _reach(squared: float) -> float:
+    """A distance beyond sqrt(squared) by more than scipy's rounding and ours together."""
+    return math.sqrt(max(squared, 0.0)) * (1.0 + REACH_RELATIVE) + REACH_ABSOLUTE
 
 
 def _largest_square_within(radius: float) -> float:
