@@ -1,0 +1,341 @@
+"""The k-NN Q-function in C (``codegen/templates/c/knn.c.j2``), bound with cffi: :class:`CKnnQ`.
+
+Host code, not firmware: the C twin of :class:`lmsel.learning.qfunction.KnnQ`, returning the
+same bits (the canonical definition in qfunction.py), with the same insertion buffer and
+rebuild rule, so that its static/buffer split, and so its ``to_arrays``, equal KnnQ's after
+the same inserts. Its search structure is its own: per action a kd-tree over the static
+points whose leaves also take the buffered points (see the template's header). It also
+makes eq. 14's decision (``decide``, the twin of ``KnnPolicy.decide_state``).
+
+The C is rendered for one state dimension and compiled with :data:`KNN_FLAGS` into the
+compile cache (``lmsel.native.build.cache_dir()``), keyed by the sources, the flags, the
+compiler and Python; a build is written to a temporary folder and renamed into place, so
+parallel workers can share it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import importlib.util
+import os
+import shutil
+import sys
+import sysconfig
+import tempfile
+from functools import cache
+from pathlib import Path
+
+import numpy as np
+
+from lmsel import __version__
+from lmsel.codegen.generate import environment
+from lmsel.learning.qfunction import ACTION_GAP
+from lmsel.native.build import SANITIZER_FLAGS, BuildError, cache_dir
+
+KNN_FLAGS = (
+    "-std=c99",
+    "-O3",
+    "-ffp-contract=off",
+    "-fno-fast-math",
+    "-Wall",
+    "-Wextra",
+    "-Werror",
+)
+LEAF_SIZE = 64  # most static points per kd-tree leaf: measured, see benchmarks/bench_qfunction.py
+FILES = {"lmsel_knn.h": "knn.h.j2", "lmsel_knn.c": "knn.c.j2"}
+OK, ERR_MEMORY, ERR_ARGUMENT = 0, -1, -2
+
+CDEF = """
+typedef struct lmsel_knn lmsel_knn;
+lmsel_knn *lmsel_knn_new(int32_t k, int32_t k_min, double radius, double r_prior,
+                         double rebuild_fraction);
+void lmsel_knn_free(lmsel_knn *q);
+int32_t lmsel_knn_insert(lmsel_knn *q, int64_t n, const double *states, const uint8_t *actions,
+                         const double *returns);
+int32_t lmsel_knn_load(lmsel_knn *q, int64_t n, const double *points, const uint8_t *actions,
+                       const double *returns, int64_t static_count);
+int64_t lmsel_knn_total(const lmsel_knn *q);
+int64_t lmsel_knn_static_count(const lmsel_knn *q);
+void lmsel_knn_export(const lmsel_knn *q, double *points, uint8_t *actions, double *returns);
+int32_t lmsel_knn_query_one(lmsel_knn *q, const double *state, double *values);
+int32_t lmsel_knn_query(lmsel_knn *q, int64_t n, const double *states, double *values);
+int32_t lmsel_knn_decide(lmsel_knn *q, const double *state, double chi_1, double chi_2,
+                         double epsilon, double accept_probability, double *values);
+double lmsel_knn_largest_square_within(double radius);
+"""
+
+
+def render(dim: int, leaf: int = LEAF_SIZE) -> dict[str, str]:
+    """File name -> contents of the C for states of ``dim`` dimensions."""
+    if not (isinstance(dim, int) and dim >= 1) or not (isinstance(leaf, int) and leaf >= 1):
+        raise ValueError(f"dim and leaf must be positive integers, not {dim!r}, {leaf!r}")
+    env = environment()
+    return {
+        name: env.get_template(template).render(
+            file=name, template=template, version=__version__, dim=dim, leaf=leaf
+        )
+        for name, template in FILES.items()
+    }
+
+
+def _key(files: dict[str, str], flags: tuple[str, ...]) -> str:
+    digest = hashlib.sha256(b"lmsel-knn\0")
+    for name in sorted(files):
+        digest.update(name.encode() + b"\0" + files[name].encode() + b"\0")
+    digest.update(CDEF.encode())
+    digest.update(" ".join(flags).encode())
+    digest.update((sysconfig.get_config_var("CC") or "").encode())
+    digest.update(sys.version.encode())
+    return digest.hexdigest()[:20]
+
+
+@cache
+def library(dim: int, leaf: int = LEAF_SIZE, sanitize: bool = False):
+    """(ffi, lib) of the C for ``dim`` dimensions: compiled, or reused from the cache."""
+    import cffi
+
+    files = render(dim, leaf)
+    flags = KNN_FLAGS + (SANITIZER_FLAGS if sanitize else ())
+    key = _key(files, flags)
+    name = f"_lmsel_knn_{key}"
+    root = cache_dir() / "ffi"
+    target = root / key
+    path = target / f"{name}{sysconfig.get_config_var('EXT_SUFFIX')}"
+    if not path.exists():
+        root.mkdir(parents=True, exist_ok=True)
+        work = Path(tempfile.mkdtemp(prefix=f"{key}-", dir=root))
+        try:
+            for file_name, text in files.items():
+                (work / file_name).write_text(text)
+            ffi = cffi.FFI()
+            ffi.cdef(CDEF)
+            ffi.set_source(
+                name,
+                '#include "lmsel_knn.h"\n',
+                sources=[str(work / "lmsel_knn.c")],
+                include_dirs=[str(work)],
+                extra_compile_args=list(flags),
+                extra_link_args=list(SANITIZER_FLAGS[:1]) if sanitize else [],
+            )
+            try:
+                ffi.compile(tmpdir=str(work), verbose=False)
+            except Exception as exc:  # no compiler, or one that refuses the flags
+                detail = str(exc).strip().splitlines()[-1] if str(exc).strip() else type(exc)
+                raise BuildError(f"cannot compile the k-NN C with cffi: {detail}") from None
+            try:
+                os.rename(work, target)  # atomic: another worker may have won the race
+            except OSError:
+                pass
+            else:
+                work = None
+        finally:
+            if work is not None:
+                shutil.rmtree(work, ignore_errors=True)
+    module = sys.modules.get(name)
+    if module is None:
+        spec = importlib.util.spec_from_file_location(name, path)
+        module = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(module)
+        sys.modules[name] = module
+    return module.ffi, module.lib
+
+
+def _check(status: int) -> None:
+    if status == ERR_MEMORY:
+        raise MemoryError("the k-NN C ran out of memory (the Q-function is unusable now)")
+    if status == ERR_ARGUMENT:
+        raise ValueError("points must be finite, and 0 <= static_count <= the number of points")
+    if status != OK:
+        raise RuntimeError(f"the k-NN C returned status {status}")
+
+
+class CKnnQ:
+    """The C twin of :class:`~lmsel.learning.qfunction.KnnQ`: the same parameters, inserts,
+    values (bit for bit) and arrays. It refuses non-finite points when they are inserted
+    (KnnQ's scipy trees refuse them when they are built)."""
+
+    def __init__(
+        self,
+        dim: int,
+        k: int = 50,
+        k_min: int = 10,
+        radius: float = 0.15,
+        r_prior: float = 0.0,
+        rebuild_fraction: float = 0.1,
+        *,
+        sanitize: bool = False,
+    ):
+        if radius >= ACTION_GAP / 2:  # KnnQ's limit, kept so that both accept the same
+            raise ValueError(f"radius must be below {ACTION_GAP / 2}")
+        if k < 1:
+            raise ValueError("k must be at least 1")
+        self.dim, self.k, self.k_min = dim, k, k_min
+        self.radius, self.r_prior, self.rebuild_fraction = radius, float(r_prior), rebuild_fraction
+        self._ffi, self._lib = library(dim, sanitize=sanitize)
+        handle = self._lib.lmsel_knn_new(k, k_min, radius, self.r_prior, rebuild_fraction)
+        if handle == self._ffi.NULL:
+            raise MemoryError("the k-NN C could not allocate its Q-function")
+        self._handle = self._ffi.gc(handle, self._lib.lmsel_knn_free)
+        self._out = self._ffi.new("double[2]")
+
+    @property
+    def total(self) -> int:
+        return int(self._lib.lmsel_knn_total(self._handle))
+
+    @property
+    def static_count(self) -> int:
+        return int(self._lib.lmsel_knn_static_count(self._handle))
+
+    def _doubles(self, array: np.ndarray):
+        return self._ffi.from_buffer("double[]", array)
+
+    def insert(self, states: np.ndarray, actions: np.ndarray, returns: np.ndarray) -> None:
+        """Add labelled points, then rebuild the trees if the buffer is full (KnnQ's rule)."""
+        states = np.ascontiguousarray(np.asarray(states, dtype=float).reshape(-1, self.dim))
+        new = states.shape[0]
+        if not new:
+            return
+        actions = np.ascontiguousarray(np.broadcast_to(np.asarray(actions, dtype=bool), (new,)))
+        returns = np.ascontiguousarray(np.broadcast_to(np.asarray(returns, dtype=float), (new,)))
+        _check(
+            self._lib.lmsel_knn_insert(
+                self._handle,
+                new,
+                self._doubles(states),
+                self._ffi.from_buffer("uint8_t[]", actions.view(np.uint8)),
+                self._doubles(returns),
+            )
+        )
+
+    def query_one(self, state: np.ndarray) -> tuple[float, float]:
+        """(Q(s, reject), Q(s, accept)), the bits of KnnQ.query_one."""
+        state = np.ascontiguousarray(state, dtype=float)
+        if state.size != self.dim:
+            raise ValueError(f"a state has {self.dim} values, not {state.size}")
+        out = self._out
+        _check(self._lib.lmsel_knn_query_one(self._handle, self._doubles(state), out))
+        return out[0], out[1]
+
+    def query(self, states: np.ndarray) -> np.ndarray:
+        """Q-values, shape (q, 2): column 0 reject, column 1 accept."""
+        states = np.ascontiguousarray(np.asarray(states, dtype=float).reshape(-1, self.dim))
+        values = np.empty((states.shape[0], 2))
+        if states.shape[0]:
+            _check(
+                self._lib.lmsel_knn_query(
+                    self._handle, states.shape[0], self._doubles(states), self._doubles(values)
+                )
+            )
+        return values
+
+    def decide(
+        self, state: np.ndarray, uniforms, epsilon: float, accept_probability: float
+    ) -> tuple[bool, float, float]:
+        """Eq. 14 as KnnPolicy.decide_state makes it, with chi_1 = uniforms[1], chi_2 =
+        uniforms[2] and the accept probability min(1, M / N_visible): (accept, Q(s, reject),
+        Q(s, accept))."""
+        state = np.ascontiguousarray(state, dtype=float)
+        if state.size != self.dim:
+            raise ValueError(f"a state has {self.dim} values, not {state.size}")
+        out = self._out
+        accept = self._lib.lmsel_knn_decide(
+            self._handle,
+            self._doubles(state),
+            float(uniforms[1]),
+            float(uniforms[2]),
+            float(epsilon),
+            float(accept_probability),
+            out,
+        )
+        _check(min(accept, 0))
+        return bool(accept), out[0], out[1]
+
+    def to_arrays(self) -> dict[str, np.ndarray]:
+        """KnnQ.to_arrays: points, actions, returns in insertion order, and static_count."""
+        n = self.total
+        points = np.empty((n, self.dim))
+        actions = np.empty(n, dtype=np.uint8)
+        returns = np.empty(n)
+        if n:
+            self._lib.lmsel_knn_export(
+                self._handle,
+                self._doubles(points),
+                self._ffi.from_buffer("uint8_t[]", actions),
+                self._doubles(returns),
+            )
+        return {
+            "points": points,
+            "actions": actions.astype(np.int8),
+            "returns": returns,
+            "static_count": np.array(self.static_count, dtype=np.int64),
+        }
+
+    @classmethod
+    def from_arrays(cls, arrays: dict[str, np.ndarray], **params) -> CKnnQ:
+        """KnnQ.from_arrays: the same points with the same static/buffer split."""
+        q = cls(**params)
+        points = np.ascontiguousarray(np.asarray(arrays["points"], dtype=float).reshape(-1, q.dim))
+        n = points.shape[0]
+        actions = np.ascontiguousarray(np.asarray(arrays["actions"], dtype=bool).reshape(n))
+        returns = np.ascontiguousarray(np.asarray(arrays["returns"], dtype=float).reshape(n))
+        _check(
+            q._lib.lmsel_knn_load(
+                q._handle,
+                n,
+                q._doubles(points),
+                q._ffi.from_buffer("uint8_t[]", actions.view(np.uint8)),
+                q._doubles(returns),
+                int(arrays["static_count"]),
+            )
+        )
+        return q
+
+
+def largest_square_within(radius: float, dim: int = 1) -> float:
+    """The C's lmsel_knn_largest_square_within (the twin of qfunction's)."""
+    _, lib = library(dim)
+    return float(lib.lmsel_knn_largest_square_within(float(radius)))
+
+
+def selfcheck(points: int, seed: int, sanitize: bool) -> int:
+    """A stream of inserts and queries through CKnnQ and KnnQ, compared bit for bit; the
+    number of differing values (run under the sanitizers by the test-suite)."""
+    from lmsel.learning.qfunction import KnnQ
+
+    rng = np.random.default_rng(seed)
+    differing = 0
+    for dim, grid in ((4, False), (2, True)):
+        params = dict(dim=dim, k=20, k_min=5, radius=0.3, r_prior=-1.5, rebuild_fraction=0.1)
+        python, native = KnnQ(**params), CKnnQ(**params, sanitize=sanitize)
+        inserted = 0
+        while inserted < points:
+            n = int(rng.integers(1, 60))
+            states = rng.integers(0, 5, (n, dim)) / 4 if grid else rng.random((n, dim))
+            actions, returns = rng.random(n) < 0.5, rng.normal(size=n)
+            python.insert(states, actions, returns)
+            native.insert(states, actions, returns)
+            inserted += n
+            for state in rng.uniform(-0.1, 1.1, (5, dim)):
+                a, b = python.query_one(state), native.query_one(state)
+                differing += sum(x.hex() != y.hex() for x, y in zip(a, b, strict=True))
+        restored = CKnnQ.from_arrays(native.to_arrays(), **params, sanitize=sanitize)
+        states = rng.random((50, dim))
+        a, b = restored.query(states), python.query(states)
+        differing += int((a.view(np.uint64) != b.view(np.uint64)).sum())
+    return differing
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=selfcheck.__doc__)
+    parser.add_argument("--points", type=int, default=3000)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--sanitize", action="store_true")
+    args = parser.parse_args(argv)
+    differing = selfcheck(args.points, args.seed, args.sanitize)
+    print(f"knn selfcheck: {differing} differing values")
+    return 0 if differing == 0 else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
