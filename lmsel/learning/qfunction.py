@@ -44,6 +44,7 @@ than the k-query itself; so it has a path of its own. Both return the canonical 
 from __future__ import annotations
 
 import math
+from bisect import bisect_left, bisect_right
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -56,6 +57,7 @@ LEAF_SIZE = 32  # measured: 5-10% faster k=50 queries than the default 16
 # A tree's distances are scipy's, not the canonical ones: they are trusted only to within this
 # relative margin (the rounding of either is below 1e-14 relative) and absolute one (underflow).
 REACH_RELATIVE, REACH_ABSOLUTE = 1e-9, 1e-12
+_ACCEPT_ROW = np.array([[False], [True]])  # query points of one state: reject, then accept
 
 
 class KnnQ:
@@ -83,6 +85,9 @@ class KnnQ:
         # k as the list 1..k + 1 of neighbours to return: scipy then neither builds it per
         # call nor squeezes a k = 1 answer.
         self._nearest = np.arange(1, k + 2)
+        # One state's two query points, (state, 0) and (state, ACTION_GAP), state left zero.
+        self._query_pair = np.zeros((2, dim + 1))
+        self._query_pair[1, dim] = ACTION_GAP
         # The largest squared distance whose square root is within the radius: the canonical
         # test of "within the radius" compares squares.
         self._squared_radius = _largest_square_within(radius)
@@ -155,11 +160,11 @@ class KnnQ:
         Every state is asked of both actions at once: the 2q query points (state, 0) and
         (state, ACTION_GAP) go to one k-query of each tree (the static one, and the buffer's
         own above BUFFER_TREE_MIN points), and a smaller buffer is scanned (see
-        :meth:`_sources`). Most query points are settled by the proposals' distances alone:
-        when the k-th smallest is within the radius and below the (k + 1)-th by far more than
-        any rounding of scipy's or of the canonical squared distance, the k proposed nearest
-        are exactly the members (no tie, no point left out). Only the others are computed
-        from canonical squared distances (:meth:`_settle`)."""
+        :meth:`_sources`). The proposals' distances are scipy's (or roots of canonical squared
+        distances), within 1e-14 relative of the exact ones, so they decide most query points
+        without a canonical distance: with fewer than k proposals within `far` of the state,
+        every in-radius point was proposed and only those at the radius, up to rounding, need
+        their canonical squared distance; else see :meth:`_nearest_values`."""
         q = states.shape[0]
         try:
             sources = self._sources(states)
@@ -173,43 +178,83 @@ class KnnQ:
             return values.reshape(-1)
         if not sources:
             return np.full(2 * q, self._no_member())
-        k = self.k
-        if len(sources) == 1:
-            distances, index, _, ascending = sources[0]
-            ordered = distances if ascending else None
-        else:
-            distances = np.concatenate([source[0] for source in sources], axis=1)
-            index = np.concatenate([source[1] for source in sources], axis=1)
-            ordered = None
+        k, radius = self.k, self.radius
+        far = radius * (1.0 + REACH_RELATIVE) + REACH_ABSOLUTE  # beyond: canonically outside
+        sure = radius * (1.0 - REACH_RELATIVE) - REACH_ABSOLUTE  # nearer: canonically inside
         values = np.empty(2 * q)
-        width = distances.shape[1]
-        if width < k:  # fewer proposals than k: every query point is settled canonically
-            for row in range(2 * q):
-                values[row] = self._settle(sources, states[row % q], row)
-            return values
-        if ordered is None:
-            ordered = np.partition(distances, [k - 1, k] if width > k else k - 1, axis=1)
-        kth = ordered[:, k - 1]
-        beyond = ordered[:, k].tolist() if width > k else [math.inf] * (2 * q)
-        rows, others, radius = [], [], self.radius
-        for row, (d, after) in enumerate(zip(kth.tolist(), beyond, strict=True)):
-            near = d * (1.0 + REACH_RELATIVE) + REACH_ABSOLUTE
-            (rows if near <= radius and near < after else others).append(row)
-        if not others:
-            rows = slice(None)
-        if ordered is distances:
-            members = index[rows, :k]
-        else:
-            members = index[rows][distances[rows] <= kth[rows, None]].reshape(-1, k)
-        if k < self.k_min:
-            values[rows] = self.r_prior
-        elif members.size:
-            members.sort(axis=1)  # a copy, or (all settled) a view of indices no longer read
-            totals = self._returns.take(members).cumsum(axis=1)[:, -1]
-            values[rows] = (totals + 0.0) / k  # sequential sums from 0.0, in insertion order
-        for row in others:
-            values[row] = self._settle(sources, states[row % q], row)
+        listed = [source[0].tolist() for source in sources]
+        fewer, more = [], []
+        for row in range(2 * q):
+            within = 0  # proposals within `far`: every point that may be inside the radius
+            for (_, _, _, ascending), rows in zip(sources, listed, strict=True):
+                if ascending:
+                    within += bisect_right(rows[row], far)
+                else:  # the scan's proposals are inside, the rest inf
+                    within += len(rows[row]) - rows[row].count(math.inf)
+            (fewer if within < k else more).append(row)
+        for row in fewer:  # all in-radius points proposed: those nearer than `sure` are in
+            members, band = [], []
+            for (distances, index, _, ascending), rows in zip(sources, listed, strict=True):
+                if ascending:
+                    inside = bisect_left(rows[row], sure)
+                    members.append(index[row, :inside])
+                    band.append(index[row, inside : bisect_right(rows[row], far)])
+                else:
+                    members.append(index[row][distances[row] <= far])
+            band = np.concatenate(band) if len(band) > 1 else band[0] if band else ()
+            if len(band):  # at the radius, up to rounding: decided canonically
+                squared = squared_distances(self._columns, states[row % q][None], band[None])
+                members.append(band[squared[0] <= self._squared_radius])
+            values[row] = self._mean(np.concatenate(members) if len(members) > 1 else members[0])
+        if more:
+            self._nearest_values(sources, listed, states, more, values)
         return values
+
+    def _nearest_values(self, sources, listed, states, rows, values) -> None:
+        """Values of the query points with at least k proposals within reach of the radius.
+
+        When the k-th smallest proposed distance is within the radius and below the (k + 1)-th
+        by far more than any rounding, the k nearest proposed are exactly the members (no
+        tie, and every other point is farther); the others are settled canonically."""
+        k, q = self.k, states.shape[0]
+        if len(sources) == 1 and sources[0][3]:  # one tree: its proposals ascend
+            distances, index = sources[0][0], sources[0][1]
+            kth = [listed[0][row][k - 1] for row in rows]
+            beyond = [listed[0][row][k] if len(listed[0][row]) > k else math.inf for row in rows]
+            merged = None
+        else:
+            every = len(rows) == 2 * q  # then no row needs picking
+            distances = np.concatenate([s[0] if every else s[0][rows] for s in sources], axis=1)
+            index = np.concatenate([s[1] if every else s[1][rows] for s in sources], axis=1)
+            merged = np.partition(distances, [k - 1, k] if distances.shape[1] > k else k - 1, 1)
+            kth = merged[:, k - 1].tolist()
+            beyond = merged[:, k].tolist() if merged.shape[1] > k else [math.inf] * len(rows)
+        radius, chosen, others = self.radius, [], []
+        for i, (d, after) in enumerate(zip(kth, beyond, strict=True)):
+            near = d * (1.0 + REACH_RELATIVE) + REACH_ABSOLUTE
+            (chosen if near <= radius and near < after else others).append(i)
+        if chosen:
+            if merged is None:
+                picked = rows if len(chosen) == len(rows) else [rows[i] for i in chosen]
+                if len(picked) == 2 * q:
+                    members = index[:, :k]  # a view of indices that are not read again
+                else:
+                    members = index[picked, :k]
+            else:
+                picked = [rows[i] for i in chosen]
+                if len(chosen) == len(rows):
+                    members = index[distances <= merged[:, k - 1 : k]]
+                else:
+                    members = index[chosen][distances[chosen] <= merged[chosen, k - 1][:, None]]
+                members = members.reshape(-1, k)  # exactly k per row
+            if k < self.k_min:
+                values[picked] = self.r_prior
+            else:
+                members.sort(axis=1)
+                totals = self._returns.take(members).cumsum(axis=1)[:, -1]
+                values[picked] = (totals + 0.0) / k  # sequential sums from 0.0
+        for i in others:
+            values[rows[i]] = self._settle(sources, states[rows[i] % q], rows[i])
 
     def _sources(self, states: np.ndarray) -> list:
         """The proposals for the 2q query points of ``states``, per source: (distances,
@@ -229,12 +274,18 @@ class KnnQ:
                 self._buffer_tree = _tree(self._columns[:, self._static : self._count])
             sources.append(self._tree_source(self._buffer_tree, queries, self._static))
         elif size:
-            sources.append(self._scan_source(states))
+            scanned = self._scan_source(states)
+            if scanned is not None:
+                sources.append(scanned)
         return sources
 
     def _query_points(self, states: np.ndarray) -> np.ndarray:
         """(2q, dim + 1): the q states with action coordinate 0, then with ACTION_GAP."""
         q = states.shape[0]
+        if q == 1:
+            queries = self._query_pair.copy()
+            queries[:, : self.dim] = states
+            return queries
         queries = np.empty((2 * q, self.dim + 1))
         queries[:q, : self.dim] = states
         queries[q:, : self.dim] = states
@@ -256,20 +307,34 @@ class KnnQ:
 
     def _scan_source(self, states: np.ndarray):
         """The scanned buffer's in-radius points of each query point's action, padded with
-        inf; the distances are the roots of the canonical squared distances."""
+        inf; the distances are the roots of the canonical squared distances. None if no
+        buffered point is within the radius of any state: then the buffer holds no member."""
         static, count, dim = self._static, self._count, self.dim
         columns = self._columns[:, static:count]
         q = states.shape[0]
+        if q == 1:  # query_one's case, in fewer calls
+            squared = squared_distances(columns, states, None)[0]
+            near = (squared <= self._squared_radius).nonzero()[0]
+            if not near.size:
+                return None
+            own = (columns[dim, near] > 0) == _ACCEPT_ROW  # (2, n): each row's action
+            index = np.empty(own.shape, np.intp)
+            index[:] = near + static
+            return np.where(own, np.sqrt(squared[near]), np.inf), index, None, False
         picks = []
         for i in range(q):
             squared = squared_distances(columns, states[i : i + 1], None)[0]
             near = (squared <= self._squared_radius).nonzero()[0]
-            picks.append((near, np.sqrt(squared[near]), columns[dim, near] > 0))
-        width = max(1, max(near.size for near, _, _ in picks))
+            picks.append((near, squared[near]))
+        width = max(near.size for near, _ in picks)
+        if not width:
+            return None
         distances = np.full((2 * q, width), np.inf)
         index = np.zeros((2 * q, width), dtype=np.intp)
-        for i, (near, roots, accept) in enumerate(picks):
+        for i, (near, squared) in enumerate(picks):
             n = near.size
+            roots = np.sqrt(squared)
+            accept = columns[dim, near] > 0
             index[i, :n] = index[q + i, :n] = near + static
             distances[i, :n] = np.where(accept, np.inf, roots)
             distances[q + i, :n] = np.where(accept, roots, np.inf)
@@ -314,14 +379,18 @@ class KnnQ:
             members = index[squared <= kth]
         else:
             members = index[inside]
+        return self._mean(members)
+
+    def _mean(self, members: np.ndarray) -> float:
+        """Q from the members' indices (any order, not modified): their returns summed in
+        insertion order."""
         found = members.size
         if found < self.k_min:
             return self.r_prior
         if not found:
             return self._no_member()
-        members.sort()
-        total = np.cumsum(self._returns[members])[-1] + 0.0  # sequential, from 0.0
-        return float(total) / found
+        total = float(self._returns.take(np.sort(members)).cumsum()[-1])  # sequential
+        return (total + 0.0) / found  # + 0.0: the sum from 0.0 (-0.0 + 0.0 is 0.0)
 
     def _no_member(self) -> float:
         """Q where no point is a member: r_prior, or 0.0 / 0 (a NaN, by numpy) if k_min <= 0."""
@@ -368,10 +437,9 @@ def squared_distances(columns: np.ndarray, states: np.ndarray, index) -> np.ndar
         terms = columns[:dim].take(index, axis=1)
         terms -= states.T[:, :, None]
     terms *= terms  # (p - s)^2 is (s - p)^2, bit for bit
-    total = terms[0]
-    for d in range(1, dim):
-        total += terms[d]
-    return total
+    # Reduced over the outer axis, numpy adds the rows one after the other (its pairwise sum
+    # applies along the innermost axis only): ((t0 + t1) + t2) + ... (a test checks it).
+    return np.add.reduce(terms, axis=0)
 
 
 def _reach(squared: float) -> float:

@@ -164,6 +164,7 @@ class CKnnQ:
         r_prior: float = 0.0,
         rebuild_fraction: float = 0.1,
         *,
+        leaf: int = LEAF_SIZE,
         sanitize: bool = False,
     ):
         if radius >= ACTION_GAP / 2:  # KnnQ's limit, kept so that both accept the same
@@ -172,7 +173,7 @@ class CKnnQ:
             raise ValueError("k must be at least 1")
         self.dim, self.k, self.k_min = dim, k, k_min
         self.radius, self.r_prior, self.rebuild_fraction = radius, float(r_prior), rebuild_fraction
-        self._ffi, self._lib = library(dim, sanitize=sanitize)
+        self._ffi, self._lib = library(dim, leaf, sanitize)
         handle = self._lib.lmsel_knn_new(k, k_min, radius, self.r_prior, rebuild_fraction)
         if handle == self._ffi.NULL:
             raise MemoryError("the k-NN C could not allocate its Q-function")
