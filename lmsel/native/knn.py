@@ -153,7 +153,8 @@ def _check(status: int) -> None:
 class CKnnQ:
     """The C twin of :class:`~lmsel.learning.qfunction.KnnQ`: the same parameters, inserts,
     values (bit for bit) and arrays. It refuses non-finite points when they are inserted
-    (KnnQ's scipy trees refuse them when they are built)."""
+    (KnnQ's scipy trees refuse them when they are built). A query uses scratch memory of the
+    object, and cffi releases the GIL during the call: one object per thread."""
 
     def __init__(
         self,
