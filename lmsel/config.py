@@ -34,6 +34,35 @@ from lmsel.features import FEATURE_SETS
 
 TASKS = ("single-goal", "round-trip")
 
+# Explicit limits on sizes, in one place (the README's "Limits" table is this table). A value
+# above its limit is refused in one line naming the field or the flag, before anything is
+# allocated or run: lmsel pre-draws an episode's noise, (steps, N, 2) floats, and a filter of
+# capacity M holds a (3 + 2M)^2 covariance.
+LIMITS = {
+    "world.n_landmarks": 1_000,  # N; also the capacity of `all` (M = N): a 16 MB covariance
+    "filter.capacity": 1_000,  # M (and never more than N)
+    "filter.update_batch": 64,  # observations per joint update
+    "episode steps": 100_000,  # an episode's step cap (task.step_cap_factor x route / (v dt))
+    "steps x landmarks": 20_000_000,  # the pre-drawn sensor noise of one episode: 320 MB
+    "episodes": 1_000_000,  # --episodes (evaluate, train, verify), learning.episodes
+    "runs": 1_000,  # train --runs
+    "rollouts": 1_000_000,  # compress --rollouts
+    "jobs": 256,  # --jobs
+    "learning.calibration_episodes": 100_000,
+    "learning.k": 100_000,  # neighbours per query
+    "magnitude": 1e6,  # |any other number| in a config (lengths in m, rates, noise scales)
+    "robot.drift": 1.0,  # rad per metre travelled (the lab scenario's is 0.1)
+}
+
+
+def check_limit(name: str, value: int, limit_name: str | None = None) -> int:
+    """``value`` if it is within LIMITS[limit_name or name], else a ConfigError naming ``name``
+    (a field such as ``world.n_landmarks`` or a flag such as ``--episodes``)."""
+    limit = LIMITS[limit_name or name]
+    if value > limit:
+        raise ConfigError(f"{name}: must be <= {limit:,} (lmsel's limit), got {value!r}")
+    return value
+
 
 @dataclass(frozen=True)
 class WorldConfig:
@@ -188,6 +217,8 @@ def _finite(name: str, value: Any) -> None:
         "must be a finite number",
         value,
     )
+    bound = LIMITS["magnitude"]
+    _check(abs(value) <= bound, name, f"must be within +-{bound:g} (lmsel's limit)", value)
 
 
 def _positive(name: str, value: Any) -> None:
@@ -205,6 +236,8 @@ def _whole(name: str, value: Any, minimum: int) -> None:
         isinstance(value, int) and not isinstance(value, bool), name, "must be an integer", value
     )
     _check(value >= minimum, name, f"must be >= {minimum}", value)
+    if name in LIMITS:
+        check_limit(name, value)
 
 
 def validate(config: Config) -> None:
@@ -242,6 +275,12 @@ def validate(config: Config) -> None:
     _non_negative("robot.turn_noise_per_metre", r.turn_noise_per_metre)
     _non_negative("robot.turn_noise", r.turn_noise)
     _finite("robot.drift", r.drift)
+    _check(
+        abs(r.drift) <= LIMITS["robot.drift"],
+        "robot.drift",
+        f"must be within +-{LIMITS['robot.drift']:g} rad/m (lmsel's limit)",
+        r.drift,
+    )
 
     _positive("sensor.max_range", s.max_range)
     _non_negative("sensor.min_range", s.min_range)
@@ -286,6 +325,7 @@ def validate(config: Config) -> None:
         lc.features,
     )
     _whole("learning.episodes", lc.episodes, 1)
+    check_limit("learning.episodes", lc.episodes, "episodes")
     _whole("learning.k", lc.k, 1)
     _whole("learning.k_min", lc.k_min, 1)
     _check(lc.k_min <= lc.k, "learning.k_min", f"must be <= learning.k ({lc.k})", lc.k_min)
@@ -295,6 +335,29 @@ def validate(config: Config) -> None:
     _positive("learning.rebuild_fraction", lc.rebuild_fraction)
     _whole("learning.checkpoint_every", lc.checkpoint_every, 1)
     _whole("learning.calibration_episodes", lc.calibration_episodes, 1)
+    _check_episode_size(config)
+
+
+def _check_episode_size(config: Config) -> None:
+    """The step cap of the configured task (as lmsel.tasks computes it) and the noise it
+    pre-draws, against LIMITS; the message names the fields that set them."""
+    legs = 4 if config.task.name == "round-trip" else 1
+    route = legs * math.dist(config.world.start, config.world.goal)
+    nominal = route / (config.robot.max_speed * config.robot.dt)
+    steps = math.ceil(config.task.step_cap_factor * nominal) + 40
+    fields_ = "task.step_cap_factor x route / (robot.max_speed x robot.dt)"
+    if steps > LIMITS["episode steps"]:
+        raise ConfigError(
+            f"{fields_}: an episode of {steps:,} steps is above lmsel's limit of "
+            f"{LIMITS['episode steps']:,}"
+        )
+    cells = steps * config.world.n_landmarks
+    if cells > LIMITS["steps x landmarks"]:
+        raise ConfigError(
+            f"world.n_landmarks: {config.world.n_landmarks} landmarks over {steps:,} steps "
+            f"pre-draw {cells:,} noise pairs, above lmsel's limit of "
+            f"{LIMITS['steps x landmarks']:,}"
+        )
 
 
 # ---------------------------------------------------------------------------------------------
@@ -370,6 +433,10 @@ def load(path: str | Path) -> Config:
         raise ConfigError(f"{path}: cannot read: {exc.strerror}") from None
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{path}: not valid TOML: {exc}") from None
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"{path}: not valid TOML: not UTF-8 text (byte {exc.start})") from None
+    except (ValueError, RecursionError) as exc:  # e.g. a NUL byte, absurd nesting
+        raise ConfigError(f"{path}: not valid TOML: {str(exc)[:80]}") from None
     try:
         return from_mapping(data)
     except ConfigError as exc:

@@ -1,9 +1,19 @@
-"""File output that never leaves a half-written file behind."""
+"""File input and output for what users hand in and keep.
+
+Output never leaves a half-written file behind (temp file + rename), and never goes over
+something that is not a regular file (a directory, a device such as /dev/full, a FIFO).
+Paths are checked before any work is done: :func:`output_file` and :func:`output_dir` turn
+every kind of wrong path into one-line :class:`~lmsel.errors.UserError` naming the flag.
+Input: :func:`read_json` reads a JSON file whatever is wrong with it (missing, a directory,
+not UTF-8, not JSON, the wrong type) into a value or one such error naming the file.
+"""
 
 from __future__ import annotations
 
 import json
+import math
 import os
+import stat
 import tempfile
 from collections.abc import Callable
 from pathlib import Path
@@ -21,24 +31,110 @@ def _current_umask() -> int:
 _UMASK = _current_umask()
 
 
+def _describe(mode: int) -> str:
+    if stat.S_ISDIR(mode):
+        return "is a directory"
+    if stat.S_ISCHR(mode) or stat.S_ISBLK(mode):
+        return "is a device"
+    if stat.S_ISFIFO(mode):
+        return "is a FIFO"
+    if stat.S_ISSOCK(mode):
+        return "is a socket"
+    return "is not a regular file"
+
+
+def output_file(path: str | os.PathLike | None, flag: str) -> Path | None:
+    """Check that ``path`` can become a file: not empty, not an existing directory or other
+    non-regular file, its folder an existing directory. None (no such option) passes."""
+    if path is None:
+        return None
+    if str(path).strip() == "":
+        raise UserError(f"{flag}: the path is empty")
+    path = Path(path)
+    try:
+        mode = os.stat(path).st_mode
+    except FileNotFoundError:
+        mode = None
+    except OSError as exc:
+        raise UserError(f"{flag} {path}: cannot use it ({exc.strerror})") from None
+    if mode is not None and not stat.S_ISREG(mode):
+        raise UserError(f"{flag} {path}: {_describe(mode)}, expected a file")
+    directory = path.parent if str(path.parent) else Path(".")
+    if not directory.is_dir():
+        raise UserError(f"{flag} {path}: directory {directory} does not exist")
+    if not os.access(directory, os.W_OK):
+        raise UserError(f"{flag} {path}: directory {directory} is not writable")
+    return path
+
+
+def output_dir(path: str | os.PathLike | None, flag: str) -> Path | None:
+    """Check that ``path`` is or can become a directory: not empty, not an existing file,
+    its nearest existing ancestor a writable directory. None passes."""
+    if path is None:
+        return None
+    if str(path).strip() == "":
+        raise UserError(f"{flag}: the path is empty")
+    path = Path(path)
+    if path.exists() or path.is_symlink():
+        if not path.is_dir():
+            kind = "is a broken link" if not path.exists() else "exists and is not a directory"
+            raise UserError(f"{flag} {path}: {kind}")
+        if not os.access(path, os.W_OK | os.X_OK):
+            raise UserError(f"{flag} {path}: directory is not writable")
+        return path
+    ancestor = path.absolute().parent
+    while not ancestor.exists():
+        ancestor = ancestor.parent
+    if not ancestor.is_dir():
+        raise UserError(f"{flag} {path}: {ancestor} is not a directory")
+    if not os.access(ancestor, os.W_OK | os.X_OK):
+        raise UserError(f"{flag} {path}: cannot create it in {ancestor} (not writable)")
+    return path
+
+
+def make_dir(path: Path, flag: str = "--out") -> Path:
+    """``mkdir -p`` whose failure (a file in the way, no permission) is one line."""
+    output_dir(path, flag)
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise UserError(f"{flag} {path}: cannot create it ({exc.strerror})") from None
+    return path
+
+
 def atomic_write(path: str | Path, write: Callable[[Path], None]) -> Path:
     """Call ``write(tmp)`` on a temporary file beside ``path``, then rename it into place.
 
-    A crash or an error leaves the previous file (if any) untouched.
+    A crash or an error leaves the previous file (if any) untouched. A path that exists and
+    is not a regular file (a directory, /dev/full) is refused: the rename would replace it.
     """
     path = Path(path)
+    if str(path).strip() == "":
+        raise UserError("output path is empty")
+    try:
+        mode = os.stat(path).st_mode
+    except OSError:
+        mode = None
+    if mode is not None and not stat.S_ISREG(mode):
+        raise UserError(f"{path}: {_describe(mode)}, expected a file")
     directory = path.parent if str(path.parent) else Path(".")
     if not directory.is_dir():
         raise UserError(f"{path}: directory {directory} does not exist")
-    handle, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=directory)
+    try:
+        handle, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=directory)
+    except OSError as exc:
+        raise UserError(f"{path}: cannot write in {directory} ({exc.strerror})") from None
     os.close(handle)
     tmp = Path(tmp_name)
     os.chmod(tmp, 0o666 & ~_UMASK)  # mkstemp makes 0600; a result file is an ordinary file
     try:
-        write(tmp)
-        with open(tmp, "rb") as flushed:
-            os.fsync(flushed.fileno())
-        os.replace(tmp, path)
+        try:
+            write(tmp)
+            with open(tmp, "rb") as flushed:
+                os.fsync(flushed.fileno())
+            os.replace(tmp, path)
+        except OSError as exc:
+            raise UserError(f"{path}: cannot write it ({exc.strerror or exc})") from None
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
@@ -51,3 +147,41 @@ def write_text(path: str | Path, text: str) -> Path:
 
 def write_json(path: str | Path, data: Any) -> Path:
     return write_text(path, json.dumps(data, indent=2, sort_keys=False) + "\n")
+
+
+def read_json(path: str | Path, what: str = "JSON file", error=UserError) -> Any:
+    """The parsed content of a JSON file; any problem is ``error("PATH: ...")`` on one line.
+
+    Python's json reads NaN, Infinity and 1e999 as floats: callers validate their numbers
+    (:func:`finite_json`).
+    """
+    path = Path(path)
+    try:
+        raw = path.read_bytes()
+    except FileNotFoundError:
+        raise error(f"{path}: no such file") from None
+    except IsADirectoryError:
+        raise error(f"{path}: is a directory, expected a {what}") from None
+    except OSError as exc:
+        raise error(f"{path}: cannot read ({exc.strerror})") from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise error(f"{path}: not valid JSON (not UTF-8 text at byte {exc.start})") from None
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise error(f"{path}: not valid JSON ({exc.msg} at line {exc.lineno})") from None
+    except (ValueError, RecursionError) as exc:
+        raise error(f"{path}: not valid JSON ({str(exc)[:80]})") from None
+
+
+def finite_json(value: Any) -> bool:
+    """Whether every number in a parsed JSON value is finite (json reads 1e999 as inf)."""
+    if isinstance(value, float):
+        return math.isfinite(value)
+    if isinstance(value, dict):
+        return all(finite_json(v) for v in value.values())
+    if isinstance(value, list):
+        return all(finite_json(v) for v in value)
+    return True

@@ -11,7 +11,9 @@ A user's mistake (a bad value, a missing or malformed file) is reported on one l
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
+import warnings
 
 from lmsel import __version__
 from lmsel.cli import (
@@ -45,19 +47,60 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Run one command; its exit status, 2 for a user error, 130 when interrupted.
+    """Run one command; its exit status: 2 for a user error, 130 when interrupted (Ctrl-C),
+    143 when terminated (SIGTERM, handled like Ctrl-C: outputs stay whole, pieces are kept).
 
     The parsed namespace also carries ``argv``, the command's words (``sys.argv[1:]`` when
     None), which ``lmsel reproduce`` records; it is set before parsing, never after.
+
+    A user error is exactly one line on stderr: warnings raised while the command ran are
+    held back, dropped if it fails with a UserError (the error is what the user must read),
+    and shown at the end if it succeeds.
     """
     words = list(sys.argv[1:] if argv is None else argv)
     args = build_parser().parse_args(words, namespace=argparse.Namespace(argv=words))
     handlers = {command.NAME: command.run for command in COMMANDS}
+    previous = _handle_sigterm()
     try:
-        return handlers[args.command](args)
-    except UserError as exc:
-        print(f"lmsel: error: {exc}", file=sys.stderr)
-        return 2
+        with warnings.catch_warnings(record=True) as held:
+            try:
+                code = handlers[args.command](args)
+            except UserError as exc:
+                message = " ".join(str(exc).split()) or type(exc).__name__
+                print(f"lmsel: error: {message}", file=sys.stderr)
+                return 2
+        for warning in held:
+            warnings.showwarning(
+                warning.message, warning.category, warning.filename, warning.lineno
+            )
+        return code
+    except Terminated:
+        print("lmsel: terminated (SIGTERM)", file=sys.stderr)
+        return 143
     except KeyboardInterrupt:
         print("lmsel: interrupted", file=sys.stderr)
         return 130
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised where Ctrl-C's KeyboardInterrupt would be, so that the same cleanup
+    runs (temporary files removed, finished pieces kept, workers cancelled)."""
+
+
+def _raise_terminated(signum, frame):
+    raise Terminated()
+
+
+def _handle_sigterm():
+    """Install the SIGTERM handler (main thread only); the previous handler, or None."""
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        return None
+    try:
+        return signal.signal(signal.SIGTERM, _raise_terminated)
+    except (ValueError, OSError):  # pragma: no cover - not the main interpreter
+        return None

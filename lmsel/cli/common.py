@@ -10,7 +10,7 @@ from __future__ import annotations
 import argparse
 from collections.abc import Iterable
 
-from lmsel.config import TASKS, Config, load
+from lmsel.config import LIMITS, TASKS, Config, load
 from lmsel.engines import ENGINES, SCALARS
 from lmsel.errors import UserError
 
@@ -54,8 +54,10 @@ class Parser(argparse.ArgumentParser):
         super().__init__(*args, formatter_class=formatter_class, **kwargs)
 
     def error(self, message: str):
-        """Print ``PROG: error: MESSAGE (see PROG --help)`` on one line and exit 2."""
-        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+        """Print ``lmsel: error: MESSAGE (see PROG --help)`` on one line and exit 2: the
+        documented prefix of every user error, whichever (sub)command's parser found it."""
+        message = " ".join(message.split())
+        self.exit(2, f"lmsel: error: {message} (see {self.prog} --help)\n")
 
 
 def names(values: Iterable, last: str = ", ") -> str:
@@ -66,8 +68,9 @@ def names(values: Iterable, last: str = ", ") -> str:
     return ", ".join(words[:-1]) + last + words[-1]
 
 
-def int_at_least(minimum: int, kind: str):
-    """An argparse type: an integer >= minimum, else a one-line message naming the kind."""
+def int_at_least(minimum: int, kind: str, limit: int | None = None):
+    """An argparse type: an integer >= minimum (and <= limit, one of config.LIMITS), else a
+    one-line message naming the kind."""
 
     def parse(text: str) -> int:
         """``text`` as an integer of at least ``minimum``."""
@@ -77,20 +80,52 @@ def int_at_least(minimum: int, kind: str):
             value = minimum - 1
         if value < minimum:
             raise argparse.ArgumentTypeError(f"must be a {kind} integer, got {text!r}")
+        if limit is not None and value > limit:
+            raise argparse.ArgumentTypeError(f"must be <= {limit:,} (lmsel's limit), got {text!r}")
         return value
 
     return parse
 
 
-seed = int_at_least(0, "non-negative")
+def landmark_count(text: str) -> int:
+    """--landmarks / --capacity: an integer (its range is the config's to check)."""
+    try:
+        return int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be an integer, got {text!r}") from None
+
+
+seed = int_at_least(0, "non-negative", 2**63 - 1)
 positive_int = int_at_least(1, "positive")
+episodes = int_at_least(1, "positive", LIMITS["episodes"])
+runs = int_at_least(1, "positive", LIMITS["runs"])
+rollouts = int_at_least(1, "positive", LIMITS["rollouts"])
+jobs = int_at_least(1, "positive", LIMITS["jobs"])
+
+
+def seconds(text: str) -> float:
+    """--segment-seconds: a finite number of seconds > 0 (whether a segment of that length
+    fits a log, and holds enough control periods, is the replay's to check)."""
+    import math
+
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"must be a finite number of seconds > 0, got {text!r}")
+    return value
 
 
 def add_scenario(parser: argparse.ArgumentParser) -> None:
     """--task, --landmarks, --capacity, --config and --seed: which world and filter to run."""
     parser.add_argument("--task", choices=TASKS, help="navigation task (default: from config)")
-    parser.add_argument("--landmarks", type=int, metavar="N", help="landmarks in the world")
-    parser.add_argument("--capacity", type=int, metavar="M", help="filter landmark capacity")
+    parser.add_argument(
+        "--landmarks", type=landmark_count, metavar="N", help="landmarks in the world"
+    )
+    parser.add_argument(
+        "--capacity", type=landmark_count, metavar="M", help="filter landmark capacity"
+    )
     parser.add_argument("--config", metavar="FILE", help="TOML file overriding the defaults")
     parser.add_argument("--seed", type=seed, default=0, help="root seed (default 0)")
 
@@ -135,7 +170,7 @@ def add_jobs(
     help_text: str = "worker processes; results do not depend on it",
 ) -> None:
     """--jobs J: a positive number of worker processes."""
-    parser.add_argument("--jobs", type=positive_int, default=default, metavar="J", help=help_text)
+    parser.add_argument("--jobs", type=jobs, default=default, metavar="J", help=help_text)
 
 
 def add_firmware(parser: argparse.ArgumentParser) -> None:
@@ -149,6 +184,30 @@ def add_firmware(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--scalar", choices=SCALARS, default="float", help="C scalar type")
 
 
+def input_file(path: str | None, flag: str) -> str | None:
+    """A file the command will read: refused in one line if the path is empty or names
+    something that is not a file (a directory, a device, a FIFO), before any work. A missing
+    file is left to the reader (whose message says what kind of file was expected). None
+    (not given) passes."""
+    import os
+    import stat
+
+    if path is None:
+        return None
+    if path.strip() == "":
+        raise UserError(f"{flag}: the path is empty")
+    try:
+        mode = os.stat(path).st_mode
+    except FileNotFoundError:
+        return path
+    except OSError as exc:
+        raise UserError(f"{flag} {path}: cannot read it ({exc.strerror})") from None
+    if not stat.S_ISREG(mode):
+        what = "a directory" if stat.S_ISDIR(mode) else "not a regular file"
+        raise UserError(f"{flag} {path}: is {what}, expected a file")
+    return path
+
+
 def make_config(
     config_file: str | None,
     task: str | None = None,
@@ -156,7 +215,7 @@ def make_config(
     capacity: int | None = None,
 ) -> Config:
     """The config of a TOML file (or the defaults) with the given values; None keeps one."""
-    config = load(config_file) if config_file else Config()
+    config = load(input_file(config_file, "--config")) if config_file is not None else Config()
     overrides = {
         "task.name": task,
         "world.n_landmarks": landmarks,
@@ -193,7 +252,9 @@ def firmware_spec(args: argparse.Namespace, real_data: bool = False):
     """
     from lmsel.native.request import spec_from_request
 
-    config_file, policy, task = args.config, args.policy, args.task
+    config_file = input_file(args.config, "--config")
+    policy = input_file(args.policy, "--policy")
+    task = args.task
     if real_data:
         config_file = config_file or shipped("mrclam.toml")
         policy = policy or shipped("mrclam_policy.json")

@@ -5,7 +5,8 @@ from __future__ import annotations
 import argparse
 import json
 
-from lmsel.cli.common import add_jobs, positive_int
+from lmsel.cli.common import add_jobs, rollouts
+from lmsel.errors import UserError
 
 NAME = "compress"
 
@@ -17,7 +18,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     parser.add_argument("--out", required=True, metavar="OUT", help="directory for run-XX.json")
     parser.add_argument(
         "--rollouts",
-        type=positive_int,
+        type=rollouts,
         default=1000,
         help="greedy rollouts whose decisions are logged (default 1000)",
     )
@@ -30,7 +31,10 @@ def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from lmsel.compression.compress import compress
+    from lmsel.io import output_dir
 
+    output_dir(args.out, "--out")
+    _refuse_overwrite(Path(args.policy_dir), Path(args.out))
     paths = compress(Path(args.policy_dir), Path(args.out), rollouts=args.rollouts, jobs=args.jobs)
     for path in paths:
         training = json.loads(path.read_text())["training"]
@@ -40,3 +44,22 @@ def run(args: argparse.Namespace) -> int:
             f"{training['epochs']} epochs"
         )
     return 0
+
+
+def _refuse_overwrite(policy_dir, out) -> None:
+    """Like train, compress never writes over an earlier result: an --out that already holds
+    one of the files it would write (run-XX.json) is refused before any work."""
+    from lmsel.learning.policy_file import run_dirs
+
+    if str(policy_dir).strip() == "":
+        raise UserError("POLICY_DIR: the path is empty")
+    if not policy_dir.is_dir():
+        what = "no such directory" if not policy_dir.exists() else "not a directory"
+        raise UserError(f"POLICY_DIR {policy_dir}: {what} (a training directory or one run)")
+    runs = [policy_dir] if (policy_dir / "policy.json").exists() else run_dirs(policy_dir)
+    for run in runs:
+        target = out / f"{run.name}.json"
+        if target.exists() or target.is_symlink():
+            raise UserError(
+                f"--out {out}: already holds {target.name}; choose another --out or remove it"
+            )

@@ -18,12 +18,14 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
 def run(args: argparse.Namespace) -> int:
     """The defaults with --config applied, as TOML on stdout or in --out."""
+    from lmsel.cli.common import input_file
     from lmsel.config import Config, load, to_toml
+    from lmsel.io import output_file, write_text
 
-    text = to_toml(load(args.config) if args.config else Config())
-    if args.out:
-        from lmsel.io import write_text
-
+    output_file(args.out, "--out")
+    config_file = input_file(args.config, "--config")
+    text = to_toml(load(config_file) if config_file is not None else Config())
+    if args.out is not None:
         write_text(args.out, text)
     else:
         sys.stdout.write(text)

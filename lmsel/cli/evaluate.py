@@ -10,11 +10,12 @@ from lmsel.cli.common import (
     add_engine,
     add_jobs,
     add_scenario,
-    positive_int,
+    episodes,
     scenario_config,
     split_policies,
 )
 from lmsel.cli.output import Column, header, interval, print_json, print_tests, row, save_json
+from lmsel.errors import UserError
 
 NAME = "evaluate"
 
@@ -38,7 +39,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         required=True,
         help=f"policy name: {HEURISTIC_NAMES}; repeat or comma-separate for a paired comparison",
     )
-    parser.add_argument("--episodes", type=positive_int, default=100, metavar="E")
+    parser.add_argument("--episodes", type=episodes, default=100, metavar="E")
     add_engine(parser)
     add_jobs(parser)
     parser.add_argument("--json", action="store_true", help="print one JSON object")
@@ -49,12 +50,20 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 def run(args: argparse.Namespace) -> int:
     """Evaluate every --policy on the same episodes; print a table or JSON, write --out."""
     from lmsel.evaluation.evaluate import compare, evaluate
+    from lmsel.io import output_file
 
+    output_file(args.out, "--out")  # before any work: a bad path is refused at once
     config = scenario_config(args)
     task = config.task.name
+    policies = split_policies(args.policy)
+    if len(policies) > 1 and args.episodes < 2:
+        raise UserError(
+            f"--episodes: comparing {len(policies)} policies needs at least 2 episodes "
+            f"(a paired test of one has no variance), got {args.episodes}"
+        )
     groups = [
         evaluate(config, task, name, args.episodes, args.seed, args.jobs, args.engine, args.scalar)
-        for name in split_policies(args.policy)
+        for name in policies
     ]
     tests = compare(groups) if len(groups) > 1 else []
     payload = _payload(args, task, groups, tests)

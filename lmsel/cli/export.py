@@ -35,8 +35,10 @@ def run(args: argparse.Namespace) -> int:
     """Write the firmware of the requested policy and scenario into --out."""
     from lmsel.codegen.backends import get_backend
     from lmsel.codegen.generate import write
+    from lmsel.io import output_dir
 
     backend = get_backend(args.target)  # before any work: an unknown target is a user error
+    output_dir(args.out, "--out")
     spec = firmware_spec(args)
     paths = write(spec, args.out, backend)
     info = spec.describe()

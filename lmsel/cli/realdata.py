@@ -5,7 +5,15 @@ from __future__ import annotations
 import argparse
 
 from lmsel import __version__
-from lmsel.cli.common import HEURISTIC_NAMES, positive_int, seed, shipped, split_policies
+from lmsel.cli.common import (
+    HEURISTIC_NAMES,
+    input_file,
+    positive_int,
+    seconds,
+    seed,
+    shipped,
+    split_policies,
+)
 from lmsel.cli.output import Column, header, interval, print_json, print_tests, row, save_json
 
 NAME = "realdata"
@@ -33,7 +41,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     )
     parser.add_argument("--config", metavar="FILE", help="matched simulation (default: shipped)")
     parser.add_argument("--seed", type=seed, default=0)
-    parser.add_argument("--segment-seconds", type=float, default=60.0, metavar="S")
+    parser.add_argument("--segment-seconds", type=seconds, default=60.0, metavar="S")
     parser.add_argument("--json", action="store_true")
     parser.add_argument("--out", metavar="FILE.json")
     parser.add_argument("--plot", metavar="DIR", help="plot a segment's trajectories into DIR")
@@ -43,11 +51,18 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 def run(args: argparse.Namespace) -> int:
     """Replay --data's segments with every policy; print a table or JSON, write --out."""
     from lmsel.config import load
+    from lmsel.errors import UserError
     from lmsel.evaluation.realdata import evaluate_realdata
+    from lmsel.io import output_dir, output_file
     from lmsel.selectors.registry import HEURISTICS
     from lmsel.world.mrclam import load_run
 
-    config = load(args.config or shipped("mrclam.toml"))
+    output_file(args.out, "--out")
+    output_dir(args.plot, "--plot")
+    if args.data.strip() == "":
+        raise UserError("--data: the path is empty")
+    config_file = input_file(args.config, "--config")
+    config = load(config_file if config_file is not None else shipped("mrclam.toml"))
     config = config.with_overrides(**{"filter.capacity": args.capacity})
     policies = (
         split_policies(args.policy) if args.policy else [*HEURISTICS, shipped(REFERENCE_POLICY)]

@@ -7,6 +7,7 @@ import argparse
 from lmsel import __version__
 from lmsel.cli.common import HEURISTIC_NAMES, add_scenario, scenario_config, split_policies
 from lmsel.cli.output import print_json
+from lmsel.errors import UserError
 
 NAME = "simulate"
 DEFAULT_POLICY = "equidistant"
@@ -29,7 +30,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 def run(args: argparse.Namespace) -> int:
     """Run evaluation episode 0 of --seed with --policy; print it, plot it to --plot."""
     from lmsel.evaluation.plots import plot_episode
+    from lmsel.io import output_file
 
+    output_file(args.plot, "--plot")
     config, policy, result = _episode(args)
     summary = {
         "task": config.task.name,
@@ -66,7 +69,13 @@ def _episode(args: argparse.Namespace):
     from lmsel.tasks import make_task, run_episode
 
     config = scenario_config(args)
-    (policy,) = split_policies([args.policy])
+    policies = split_policies([args.policy])
+    if len(policies) != 1:
+        raise UserError(
+            f"--policy: simulate runs one policy, got {len(policies)} ({', '.join(policies)}); "
+            "use lmsel evaluate to compare several"
+        )
+    (policy,) = policies
     group = resolve(policy, config, config.task.name, args.seed)
     policy, selector = group.members[0] if group.learned else (policy, group.members[0][1])
     config = effective_config(selector, config)

@@ -4,7 +4,15 @@ from __future__ import annotations
 
 import argparse
 
-from lmsel.cli.common import add_engine, add_jobs, add_scenario, positive_int, scenario_config
+from lmsel.cli.common import (
+    add_engine,
+    add_jobs,
+    add_scenario,
+    episodes,
+    positive_int,
+    runs,
+    scenario_config,
+)
 from lmsel.config import FEATURE_SETS, Config
 
 NAME = "train"
@@ -22,11 +30,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         help=f"state features (default {learning.features})",
     )
     parser.add_argument(
-        "--episodes", type=positive_int, help=f"episodes per run (default {learning.episodes})"
+        "--episodes", type=episodes, help=f"episodes per run (default {learning.episodes})"
     )
-    parser.add_argument(
-        "--runs", type=positive_int, default=10, help="independent runs (default 10)"
-    )
+    parser.add_argument("--runs", type=runs, default=10, help="independent runs (default 10)")
     parser.add_argument("--out", required=True, metavar="DIR", help="training directory")
     add_engine(parser)
     add_jobs(parser)
@@ -45,8 +51,10 @@ def run(args: argparse.Namespace) -> int:
     """Train --runs independent runs into --out (resumable from their checkpoints)."""
     from pathlib import Path
 
+    from lmsel.io import output_dir
     from lmsel.learning.training import TrainingSpec, train
 
+    output_dir(args.out, "--out")
     config = scenario_config(args).with_overrides(
         **{
             "learning.features": args.features,

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from lmsel.cli.common import add_firmware, firmware_spec, positive_int
+from lmsel.cli.common import add_firmware, episodes, firmware_spec, seconds
 
 NAME = "verify"
 
@@ -15,7 +15,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         NAME, help="check the compiled C against the exact engine, bit for bit"
     )
     add_firmware(parser)
-    parser.add_argument("--episodes", type=positive_int, default=10, metavar="E")
+    parser.add_argument("--episodes", type=episodes, default=10, metavar="E")
     parser.add_argument(
         "--golden", metavar="FILE.c", help="also write golden vectors for the harness"
     )
@@ -25,15 +25,26 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         help="replay the segments of an MRCLAM run instead of simulated episodes "
         "(default config and policy: the shipped MRCLAM-matched ones)",
     )
-    parser.add_argument("--segment-seconds", type=float, default=60.0, metavar="S")
+    parser.add_argument(
+        "--segment-seconds", type=seconds, metavar="S", help="with --data (default 60)"
+    )
     return parser
 
 
 def run(args: argparse.Namespace) -> int:
     """Lock-step the C and the exact engine; exit 1 on the first difference."""
+    from lmsel.errors import UserError
+    from lmsel.io import output_file
     from lmsel.native.golden import GoldenRecorder
     from lmsel.native.verify import DivergenceError
 
+    output_file(args.golden, "--golden")
+    if args.data is None and args.segment_seconds is not None:
+        raise UserError("--segment-seconds: only applies with --data (real segments)")
+    if args.data is not None and args.data.strip() == "":
+        raise UserError("--data: the path is empty")
+    if args.segment_seconds is None:
+        args.segment_seconds = 60.0
     spec = firmware_spec(args, real_data=bool(args.data))
     recorder = GoldenRecorder(spec.scalar) if args.golden else None
     try:
@@ -59,14 +70,10 @@ def _episodes(args: argparse.Namespace, spec, recorder):
 def _replay(args: argparse.Namespace, spec, recorder):
     """Verify the replayed segments of the MRCLAM run in --data."""
     from lmsel.native.verify import verify_replay
-    from lmsel.tasks.replay import segments
+    from lmsel.tasks.replay import cut_run
     from lmsel.world.mrclam import load_run
 
-    cut = [
-        s
-        for log in load_run(args.data)
-        for s in segments(log, spec.config, args.segment_seconds, 1.0 / 3.0)
-    ]
+    cut = cut_run(load_run(args.data), spec.config, args.segment_seconds, 1.0 / 3.0, args.data)
     return verify_replay(spec, cut, recorder=recorder)
 
 
