@@ -22,7 +22,7 @@ from lmsel.features import FeatureSpec
 from lmsel.seeding import Purpose, Stream, stream
 from lmsel.selectors.registry import HEURISTICS, effective_config
 from lmsel.tasks import Task
-from lmsel.tasks.replay import Segment, run_replay, segments
+from lmsel.tasks.replay import Segment, cut_run, run_replay
 from lmsel.world.mrclam import RobotLog
 
 SEGMENT_SECONDS = 60.0
@@ -107,7 +107,7 @@ def evaluate_realdata(
 ) -> dict:
     """Every policy on every segment; the table rows, and paired tests of each learned policy
     against each heuristic (and of the heuristics against equidistant)."""
-    cut = [s for log in logs for s in segments(log, config, length, selection_fraction)]
+    cut = cut_run(logs, config, length, selection_fraction)
     results: list[PolicyOnRealData] = []
     for policy in policies:
         results += evaluate_policy_on(config, cut, policy, seed)
@@ -146,13 +146,14 @@ def plot_segment(
     segment_index: int = 0,
 ) -> list:
     """True, estimated (each policy) and odometry-only trajectories of one segment of the
-    first robot in the run."""
+    first robot in the run that has one."""
     from pathlib import Path
 
     from lmsel.evaluation.plots import plot_replay
 
-    log = logs[0]
-    segment = segments(log, config, length, SELECTION_FRACTION)[segment_index]
+    cut = cut_run(logs, config, length, SELECTION_FRACTION)
+    segment = [s for s in cut if s.robot == cut[0].robot][segment_index]
+    log = next(log for log in logs if log.robot == segment.robot)
     runs = {}
     for policy in [*policies, "none"]:
         group = resolve(policy, config, TRAINING_TASK, seed)

@@ -28,6 +28,7 @@ import numpy as np
 
 from lmsel.config import Config
 from lmsel.engines import LANDMARK_UNSEEN
+from lmsel.errors import InputError
 from lmsel.slam import UkfSlam
 from lmsel.tasks.episode import fuse_and_select
 from lmsel.tasks.selection import DecisionContext, EpisodeInfo, Selector
@@ -65,6 +66,7 @@ class Segment:
     selection_periods: int  # periods 0 .. selection_periods - 1 allow selection
     subgoal: tuple[float, float]
     selection_length: float  # m, odometry distance of the selection part
+    source: str = ""  # the run folder of the log, for messages
 
     @property
     def periods(self) -> int:
@@ -89,13 +91,58 @@ def mean_controls(odometry: np.ndarray, edges: np.ndarray) -> np.ndarray:
     return np.diff(values, axis=0) / np.diff(edges)[:, None]
 
 
+MIN_PERIODS = 3  # a segment: at least one period of selection and one after it
+
+
+def segment_periods(length: float, dt: float) -> int:
+    """Control periods in a segment of ``length`` seconds; an InputError naming
+    --segment-seconds if that is not a finite number of at least MIN_PERIODS periods."""
+    if not (isinstance(length, (int, float)) and math.isfinite(length) and length > 0):
+        raise InputError(f"--segment-seconds: must be a finite number > 0, got {length!r}")
+    periods = round(length / dt)
+    if periods < MIN_PERIODS:
+        raise InputError(
+            f"--segment-seconds: {length:g} s is {periods} control periods of robot.dt = "
+            f"{dt:g} s; a segment needs at least {MIN_PERIODS} ({MIN_PERIODS * dt:g} s)"
+        )
+    return periods
+
+
+def cut_run(
+    logs: list[RobotLog], config: Config, length: float, selection_fraction: float, data=None
+) -> list[Segment]:
+    """Every robot's segments, in robot order; an InputError naming the data if none fits
+    (a log shorter than one segment): a replay of nothing is no result."""
+    for log in logs:
+        if log.landmark_ids.size and int(log.landmark_ids.max()) >= config.world.n_landmarks:
+            raise InputError(
+                f"world.n_landmarks: {config.world.n_landmarks} is fewer than the "
+                f"{int(log.landmark_ids.max()) + 1} landmark identities of "
+                f"{log.source or 'the run'}"
+            )
+    cut = [s for log in logs for s in segments(log, config, length, selection_fraction)]
+    if not cut:
+        spans = [
+            min(log.odometry[-1, 0], log.groundtruth[-1, 0])
+            - max(log.odometry[0, 0], log.groundtruth[0, 0], log.times[0])
+            for log in logs
+        ]
+        where = data if data is not None else (logs[0].source if logs else "the run")
+        raise InputError(
+            f"--segment-seconds: no segment of {length:g} s fits in {where} (the longest "
+            f"robot log covered by odometry, measurements and ground truth is "
+            f"{max(spans, default=0.0):.1f} s)"
+        )
+    return cut
+
+
 def segments(log: RobotLog, config: Config, length: float, selection_fraction: float):
     """Cut a robot's log into consecutive segments of ``length`` seconds, from the first
     moment that odometry, measurements and ground truth all cover."""
     dt = config.robot.dt
     start = max(log.odometry[0, 0], log.groundtruth[0, 0], log.times[0] if log.times.size else 0)
     stop = min(log.odometry[-1, 0], log.groundtruth[-1, 0])
-    periods = round(length / dt)
+    periods = segment_periods(length, dt)
     out = []
     index = 0
     while start + periods * dt <= stop:
@@ -149,6 +196,7 @@ def segments(log: RobotLog, config: Config, length: float, selection_fraction: f
                 selection_periods=selection,
                 subgoal=(float(truth[selection, 0]), float(truth[selection, 1])),
                 selection_length=float(max(travelled, 1e-6)),
+                source=log.source,
             )
         )
         start += periods * dt
@@ -185,6 +233,30 @@ def run_replay(
         )
     )
     est_xy = np.empty((segment.periods, 2))
+    try:
+        decisions = _replay_periods(estimator, status, segment, selector, uniforms, est_xy)
+    except InputError as exc:  # a log the filter cannot take: say where it is
+        source = f"{segment.source}: " if segment.source else ""
+        raise type(exc)(
+            f"{source}robot {segment.robot}, segment {segment.index} (from log time "
+            f"{segment.start:.3f} s): {exc}"
+        ) from None
+    after = slice(segment.selection_periods, None)
+    error = float(np.mean(np.hypot(*(segment.true_xy[after] - est_xy[after]).T)))
+    return ReplayResult(
+        robot=segment.robot,
+        segment=segment.index,
+        error=error if math.isfinite(error) else math.inf,
+        decisions=decisions,
+        integrated=estimator.n_landmarks,
+        gated=estimator.n_gated,
+        est_xy=est_xy,
+        true_xy=segment.true_xy,
+    )
+
+
+def _replay_periods(estimator, status, segment, selector, uniforms, est_xy) -> int:
+    """The per-period loop of run_replay (fills ``est_xy``); returns the decisions made."""
     travelled = 0.0
     decisions = 0
     for k in range(segment.periods):
@@ -216,15 +288,4 @@ def run_replay(
             )  # fmt: skip
             decisions += len(made)
         est_xy[k] = estimator.mean[:2]
-    after = slice(segment.selection_periods, None)
-    error = float(np.mean(np.hypot(*(segment.true_xy[after] - est_xy[after]).T)))
-    return ReplayResult(
-        robot=segment.robot,
-        segment=segment.index,
-        error=error if math.isfinite(error) else math.inf,
-        decisions=decisions,
-        integrated=estimator.n_landmarks,
-        gated=estimator.n_gated,
-        est_xy=est_xy,
-        true_xy=segment.true_xy,
-    )
+    return decisions

@@ -17,8 +17,12 @@ does, and why:
 * Ground truth is interpolated linearly in x and y and along the unwrapped heading, so that
   a pose can be read at any measurement or odometry time.
 
-A missing, unreadable or malformed file raises :class:`DataError` naming the file (one line,
-exit 2 in the CLI).
+A missing, unreadable or malformed file raises :class:`DataError` naming the file and, where
+one is to blame, the data row (one line, exit 2 in the CLI). Beyond the format, values are
+held to what a log of this kind can hold (:data:`BOUNDS`): identities and barcodes are whole
+numbers; ranges are > 0; bearings lie in [-pi, pi]; odometry speeds and ground-truth
+coordinates are within physical bounds; a file with no data row (header only, or empty) is
+refused, since a run without odometry, landmarks or measurements has nothing to replay.
 """
 
 from __future__ import annotations
@@ -35,6 +39,17 @@ from lmsel.errors import UserError
 
 ROBOTS = range(1, 6)
 FIRST_LANDMARK_SUBJECT = 6
+
+# What a value of an MRCLAM-like log may be (the UTIAS robots move at < 0.1 m/s and turn at
+# < 0.6 rad/s; their camera sees 1-9 m; the arena is ~ 10 m across).
+BOUNDS = {
+    "speed": 5.0,  # |v| m/s
+    "turn_rate": 10.0,  # |omega| rad/s
+    "range": 100.0,  # m, 0 < range <= this
+    "bearing": math.pi,  # |bearing| rad
+    "position": 1e4,  # |x|, |y| m, ground truth and landmarks
+    "heading": 4.0 * math.pi,  # |theta| rad
+}
 
 
 class DataError(UserError):
@@ -57,6 +72,8 @@ def read_table(path: Path, columns: int) -> np.ndarray:
         text = raw.decode("ascii")
     except (OSError, EOFError, gzip.BadGzipFile, UnicodeDecodeError) as exc:
         raise DataError(f"{path}: cannot read ({exc})") from None
+    if not any(line.split("#", 1)[0].strip() for line in text.splitlines()):
+        return np.empty((0, columns))  # header only (np.loadtxt would warn)
     try:
         table = np.loadtxt(io.StringIO(text), comments="#", ndmin=2)
     except ValueError as exc:
@@ -69,6 +86,36 @@ def read_table(path: Path, columns: int) -> np.ndarray:
         row = int(np.flatnonzero(~np.isfinite(table).all(axis=1))[0])
         raise DataError(f"{path}: non-finite value in data row {row + 1}")
     return table
+
+
+def _need_rows(path: Path, table: np.ndarray, what: str, minimum: int = 1) -> None:
+    if table.shape[0] < minimum:
+        found = "no data row" if table.shape[0] == 0 else f"only {table.shape[0]} data row"
+        raise DataError(f"{path}: {found} (a run needs at least {minimum} {what})")
+
+
+def _check_whole(path: Path, values: np.ndarray, what: str) -> None:
+    """Identities and barcodes are whole numbers: 61.7 is a typo, not subject 61."""
+    bad = np.flatnonzero(values != np.round(values))
+    if bad.size:
+        raise DataError(
+            f"{path}: data row {int(bad[0]) + 1}: {what} must be a whole number, "
+            f"got {values[bad[0]]!r}"
+        )
+
+
+def _check_bound(path: Path, values: np.ndarray, what: str, bound: float, low=None) -> None:
+    """Every |value| <= bound (and > low, if given); else the first offending data row."""
+    bad = np.abs(values) > bound
+    if low is not None:
+        bad |= values <= low
+    if bad.ndim == 2:
+        bad = bad.any(axis=1)
+    rows = np.flatnonzero(bad)
+    if rows.size:
+        domain = f"in ({low:g}, {bound:g}]" if low is not None else f"within +-{bound:g}"
+        got = np.asarray(values[rows[0]]).tolist()
+        raise DataError(f"{path}: data row {int(rows[0]) + 1}: {what} must be {domain}, got {got}")
 
 
 def _check_time_order(path: Path, times: np.ndarray) -> None:
@@ -91,6 +138,7 @@ class RobotLog:
     landmarks: np.ndarray  # (15, 2) true positions, by identity
     subjects: np.ndarray  # (15,) subject number of each identity
     dropped: dict[str, int] = field(default_factory=dict)
+    source: str = ""  # the run folder it was read from, for messages
 
     def pose_at(self, t) -> np.ndarray:
         """Interpolated true pose(s) at time(s) t: (..., 3), heading wrapped to [-pi, pi)."""
@@ -112,11 +160,18 @@ def load_landmarks(folder: Path) -> tuple[dict[int, int], np.ndarray, np.ndarray
     folder = Path(folder)
     barcodes_path = _find(folder, "Barcodes.dat")
     barcodes = read_table(barcodes_path, 2)
+    _need_rows(barcodes_path, barcodes, "barcode")
+    _check_whole(barcodes_path, barcodes[:, 0], "the subject")
+    _check_whole(barcodes_path, barcodes[:, 1], "the barcode")
+    _check_bound(barcodes_path, barcodes[:, 0], "the subject", math.inf, low=0.0)
     to_subject = {int(b): int(s) for s, b in barcodes}
     if len(to_subject) != len(barcodes):
         raise DataError(f"{barcodes_path}: a barcode is listed twice")
     truth_path = _find(folder, "Landmark_Groundtruth.dat")
     truth = read_table(truth_path, 5)
+    _need_rows(truth_path, truth, "landmark")
+    _check_whole(truth_path, truth[:, 0], "the subject")
+    _check_bound(truth_path, truth[:, 1:3], "a landmark position [m]", BOUNDS["position"])
     order = np.argsort(truth[:, 0], kind="stable")
     truth = truth[order]
     subjects = truth[:, 0].astype(int)
@@ -140,14 +195,21 @@ def load_robot(folder: str | Path, robot: int) -> RobotLog:
 
     odometry_path = _find(folder, f"Robot{robot}_Odometry.dat")
     odometry = read_table(odometry_path, 3)
+    _need_rows(odometry_path, odometry, "odometry readings", 2)
     _check_time_order(odometry_path, odometry[:, 0])
+    _check_bound(odometry_path, odometry[:, 1], "the speed [m/s]", BOUNDS["speed"])
+    _check_bound(odometry_path, odometry[:, 2], "the turn rate [rad/s]", BOUNDS["turn_rate"])
     keep = np.concatenate(([True], np.diff(odometry[:, 0]) > 0))
     dropped["duplicate_odometry_times"] = int(np.count_nonzero(~keep))
     odometry = odometry[keep]
 
     measurement_path = _find(folder, f"Robot{robot}_Measurement.dat")
     measurements = read_table(measurement_path, 4)
+    _need_rows(measurement_path, measurements, "measurement")
     _check_time_order(measurement_path, measurements[:, 0])
+    _check_whole(measurement_path, measurements[:, 1], "the barcode")
+    _check_bound(measurement_path, measurements[:, 2], "the range [m]", BOUNDS["range"], low=0.0)
+    _check_bound(measurement_path, measurements[:, 3], "the bearing [rad]", BOUNDS["bearing"])
     subject = np.array([to_subject.get(int(b), -1) for b in measurements[:, 1]], dtype=int)
     unknown = subject < 0
     robot_sighting = (subject >= 1) & (subject < FIRST_LANDMARK_SUBJECT)
@@ -155,6 +217,11 @@ def load_robot(folder: str | Path, robot: int) -> RobotLog:
     dropped["robot_sightings"] = int(np.count_nonzero(robot_sighting))
     landmark_rows = ~(unknown | robot_sighting)
     measurements, subject = measurements[landmark_rows], subject[landmark_rows]
+    if measurements.shape[0] == 0:
+        raise DataError(
+            f"{measurement_path}: no sighting of a landmark ({dropped['unknown_barcodes']} "
+            f"unknown barcodes, {dropped['robot_sightings']} robot sightings dropped)"
+        )
     not_listed = subject > subjects[-1]
     if not_listed.any():
         raise DataError(
@@ -164,9 +231,11 @@ def load_robot(folder: str | Path, robot: int) -> RobotLog:
 
     truth_path = _find(folder, f"Robot{robot}_Groundtruth.dat")
     groundtruth = read_table(truth_path, 4)
-    _check_time_order(truth_path, groundtruth[:, 0])
     if groundtruth.shape[0] < 2:
         raise DataError(f"{truth_path}: fewer than two ground-truth samples")
+    _check_time_order(truth_path, groundtruth[:, 0])
+    _check_bound(truth_path, groundtruth[:, 1:3], "a position [m]", BOUNDS["position"])
+    _check_bound(truth_path, groundtruth[:, 3], "the heading [rad]", BOUNDS["heading"])
     return RobotLog(
         robot=robot,
         odometry=odometry,
@@ -178,6 +247,7 @@ def load_robot(folder: str | Path, robot: int) -> RobotLog:
         landmarks=positions,
         subjects=subjects,
         dropped=dropped,
+        source=str(folder),
     )
 
 
