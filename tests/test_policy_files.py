@@ -25,9 +25,13 @@ def run_dir(tmp_path) -> Path:
 
 
 def rewrite_manifest(run_dir: Path, **changes) -> None:
+    """Change manifest fields and fix its digest, so that only the content is wrong."""
+    from lmsel.learning.policy_file import INTEGRITY, manifest_digest
+
     path = run_dir / "policy.json"
     manifest = json.loads(path.read_text())
     manifest.update(changes)
+    manifest[INTEGRITY] = manifest_digest(manifest)
     path.write_text(json.dumps(manifest))
 
 
@@ -49,7 +53,7 @@ def test_round_trip(run_dir):
     states = np.random.default_rng(1).random((20, 4))
     assert np.array_equal(loaded.q.query(states), again.q.query(states))
     assert loaded.features.count == 4 and loaded.q.r_prior == -1.5
-    assert loaded.manifest["format_version"] == 1
+    assert loaded.manifest["format_version"] == 2
 
 
 def poisoned(d: Path, name: str) -> np.ndarray:
@@ -83,7 +87,7 @@ def corrupt_flipped_byte(d):
         (corrupt_truncated, "does not match the SHA-256"),
         (corrupt_truncated_with_matching_checksum, "not a readable .npz"),
         (corrupt_flipped_byte, "does not match the SHA-256"),
-        (lambda d: rewrite_manifest(d, format_version=2), "format version 2 is not supported"),
+        (lambda d: rewrite_manifest(d, format_version=3), "format version 3 is not supported"),
         (lambda d: rewrite_manifest(d, format="something-else"), "not an lmsel k-NN policy"),
         (lambda d: rewrite_manifest(d, radius=float("nan")), "'radius' must be a finite number"),
         (

@@ -3,7 +3,11 @@
 The file is the interface the code generator reads. It holds the format version, the 3d + 7
 parameters as exact round-trip text (``float.hex``), the feature set with its normalisation
 bounds, the decision threshold, how the network was trained, and the source k-NN run's
-manifest. Loading checks every part; a defect is one line naming the file (exit 2 in the CLI).
+manifest. Loading checks every part; a defect is one line naming the file (exit 2 in the CLI):
+unknown top-level fields, an architecture that contradicts the parameter vector, inverted
+feature bounds, and parameters that are not exactly ``float.hex`` text (``"0.5"`` would be
+read by ``float.fromhex`` as 0.3125, so a parameter must be the canonical hex form of its
+value, as ``float.hex`` writes it).
 """
 
 from __future__ import annotations
@@ -25,6 +29,22 @@ from lmsel.tasks import DecisionContext, EpisodeInfo
 FORMAT = "lmsel-mlp-policy"
 FORMAT_VERSION = 1
 THRESHOLD = 0.5
+FIELDS = (
+    "format", "format_version", "lmsel_version", "architecture", "threshold", "features",
+    "parameters", "training", "source",
+)  # fmt: skip
+
+
+def architecture(inputs: int) -> dict:
+    """The ``architecture`` record of a d-3-1 network with ``inputs`` features."""
+    return {
+        "inputs": inputs,
+        "hidden": HIDDEN,
+        "outputs": 1,
+        "activation": "logistic",
+        "parameters": parameter_count(inputs),
+        "layout": "w1 (hidden x inputs, row-major), b1, w2, b2",
+    }
 
 
 class CompressedPolicyError(UserError):
@@ -84,14 +104,7 @@ def save_compressed(
         "format": FORMAT,
         "format_version": FORMAT_VERSION,
         "lmsel_version": __version__,
-        "architecture": {
-            "inputs": features.count,
-            "hidden": HIDDEN,
-            "outputs": 1,
-            "activation": "logistic",
-            "parameters": parameter_count(features.count),
-            "layout": "w1 (hidden x inputs, row-major), b1, w2, b2",
-        },
+        "architecture": architecture(features.count),
         "threshold": THRESHOLD,
         "features": features.to_dict(),
         "parameters": parameters_to_json(theta, features.count),
@@ -112,27 +125,28 @@ def _hex_values(path: Path, values, where: str) -> list[float]:
             _fail(path, f"{where}: parameters must be float.hex strings, got {value!r}")
         try:
             number = float.fromhex(value)
-        except ValueError:
-            _fail(path, f"{where}: {value!r} is not a float.hex number")
+        except (ValueError, OverflowError):
+            _fail(path, f"{where}: {value[:40]!r} is not a float.hex number")
         if not math.isfinite(number):
-            _fail(path, f"{where}: parameter is {value} (NaN or Inf)")
+            _fail(path, f"{where}: parameter is {value[:40]} (NaN or Inf)")
+        if number.hex() != value:
+            _fail(
+                path,
+                f"{where}: {value[:40]!r} is not float.hex text (as written: {number.hex()!r})",
+            )
         out.append(number)
     return out
 
 
 def load_compressed(path: str | Path) -> CompressedPolicy:
+    from lmsel.io import read_json
+
     path = Path(path)
-    try:
-        record = json.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        _fail(path, "no such file")
-    except (OSError, UnicodeDecodeError) as exc:
-        _fail(path, f"cannot read: {exc}")
-    except json.JSONDecodeError as exc:
-        _fail(path, f"not valid JSON ({exc.msg} at line {exc.lineno})")
+    record = read_json(path, "compressed policy (JSON)", CompressedPolicyError)
     if not isinstance(record, dict) or record.get("format") != FORMAT:
         _fail(path, "not an lmsel compressed policy")
-    if record.get("format_version") != FORMAT_VERSION:
+    version = record.get("format_version")
+    if isinstance(version, bool) or version != FORMAT_VERSION:
         _fail(
             path,
             f"format version {record.get('format_version')!r} is not supported "
@@ -143,11 +157,30 @@ def load_compressed(path: str | Path) -> CompressedPolicy:
     except ValueError as exc:
         _fail(path, str(exc))
     count = spec.count
-    if record.get("threshold") != THRESHOLD:
+    unknown = [key for key in record if key not in FIELDS]
+    if unknown:
+        _fail(path, f"unknown field {unknown[0]!r} (edited, or not written by lmsel)")
+    for low, high, name in zip(spec.low, spec.high, spec.names, strict=True):
+        if not low < high:
+            _fail(path, f"feature {name!r}: bounds must have low < high, got [{low}, {high}]")
+    if record.get("architecture") != architecture(count):
+        _fail(
+            path,
+            f"'architecture' must be {json.dumps(architecture(count))} for {count} features, "
+            f"got {json.dumps(record.get('architecture'))[:120]}",
+        )
+    if record.get("threshold") != THRESHOLD or isinstance(record.get("threshold"), bool):
         _fail(path, f"threshold must be {THRESHOLD}")
+    if not isinstance(record.get("lmsel_version"), str):
+        _fail(path, "'lmsel_version' must be a string")
+    for key in ("training", "source"):
+        if key in record and not isinstance(record[key], dict):
+            _fail(path, f"'{key}' must be a table")
     p = record.get("parameters")
     if not isinstance(p, dict):
         _fail(path, "'parameters' is missing")
+    if set(p) != {"w1", "b1", "w2", "b2"}:
+        _fail(path, "'parameters' must hold exactly w1, b1, w2 and b2")
     w1 = p.get("w1")
     if (
         not isinstance(w1, list)

@@ -5,6 +5,13 @@ with ``policy.npz`` and ``policy.json``. The manifest records the format version
 set with its normalisation bounds, k, k_min, the radius, R_prior, N_visible, the training
 config, the seed, the run, the lmsel version, and the SHA-256 of ``policy.npz``: a truncated or
 modified array file is refused, not half-read.
+
+Format version 2 (written since lmsel's hardening) adds ``manifest_sha256``: the SHA-256 of
+the manifest's own canonical JSON without that field, so that an edited number (``k`` 50 -> 7,
+a bound, the task) is refused like an edited array. Version 1 files are still read; their
+fields are validated one by one (types, domains, agreement with each other, with the
+training config and with the arrays) and unknown fields are refused, but an edit that keeps
+them consistent cannot be detected in a version 1 file.
 """
 
 from __future__ import annotations
@@ -25,8 +32,17 @@ from lmsel.io import atomic_write, write_json
 from lmsel.learning.qfunction import KnnQ
 
 FORMAT = "lmsel-knn-policy"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+READS = (1, 2)  # the format versions this lmsel reads
 ARRAYS = ("points", "actions", "returns", "static_count")
+INTEGRITY = "manifest_sha256"
+# Every field a manifest may hold: what save_policy writes and what training adds to it.
+FIELDS = {
+    "format", "format_version", "lmsel_version", "features", "k", "k_min", "radius",
+    "r_prior", "rebuild_fraction", "points", "arrays_layout", "arrays", INTEGRITY,
+    "task", "seed", "run", "episodes", "epsilon", "n_visible", "training_error_last_100",
+    "engine", "training_config",
+}  # fmt: skip
 
 
 class PolicyFileError(UserError):
@@ -71,7 +87,16 @@ def save_policy(run_dir: Path, q: KnnQ, features: FeatureSpec, manifest: dict) -
         **manifest,
         "arrays": {"file": npz.name, "sha256": sha256_of(npz)},
     }
+    full[INTEGRITY] = manifest_digest(full)
     return write_json(run_dir / "policy.json", full)
+
+
+def manifest_digest(manifest: dict) -> str:
+    """SHA-256 of the manifest's canonical JSON (sorted keys, no spaces), its own
+    ``manifest_sha256`` left out: what a version 2 manifest records to detect edits."""
+    body = {key: value for key, value in manifest.items() if key != INTEGRITY}
+    text = json.dumps(body, sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(text.encode()).hexdigest()
 
 
 def _savez(path: Path, arrays: dict) -> None:
@@ -92,20 +117,90 @@ def _number(path: Path, manifest: dict, key: str, positive: bool = False) -> flo
     return value
 
 
+def _integer(path: Path, manifest: dict, key: str, minimum: int) -> int:
+    value = manifest.get(key)
+    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
+        _fail(path, f"manifest field '{key}' must be an integer >= {minimum}, got {value!r}")
+    return value
+
+
 def read_manifest(path: Path) -> dict:
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        _fail(path, "no such file")
-    except (OSError, UnicodeDecodeError) as exc:
-        _fail(path, f"cannot read: {exc}")
-    try:
-        manifest = json.loads(text)
-    except json.JSONDecodeError as exc:
-        _fail(path, f"not valid JSON ({exc.msg} at line {exc.lineno})")
+    from lmsel.io import read_json
+
+    manifest = read_json(path, "policy manifest (JSON)", PolicyFileError)
     if not isinstance(manifest, dict):
         _fail(path, "not a policy manifest (expected a JSON object)")
     return manifest
+
+
+def check_manifest(path: Path, manifest: dict, spec: FeatureSpec) -> None:
+    """Every field of a manifest in its domain and consistent with the others; a version 2
+    manifest also matches its own digest."""
+    from lmsel.config import LIMITS, TASKS, from_mapping
+    from lmsel.engines import ENGINES, SCALARS
+    from lmsel.errors import ConfigError
+    from lmsel.features import FEATURE_SETS
+
+    unknown = sorted(set(manifest) - FIELDS)
+    if unknown:
+        _fail(path, f"unknown manifest field {unknown[0]!r} (edited, or not written by lmsel)")
+    if manifest["format_version"] >= 2:
+        if manifest.get(INTEGRITY) != manifest_digest(manifest):
+            _fail(path, f"does not match its {INTEGRITY} (the manifest was edited)")
+    elif INTEGRITY in manifest:
+        _fail(path, f"a version 1 manifest holds no {INTEGRITY}")
+    if not isinstance(manifest.get("lmsel_version", ""), str):
+        _fail(path, "manifest field 'lmsel_version' must be a string")
+    for low, high, name in zip(spec.low, spec.high, spec.names, strict=True):
+        if not low < high:
+            _fail(path, f"feature {name!r}: bounds must have low < high, got [{low}, {high}]")
+    k = _integer(path, manifest, "k", 1)
+    if k > LIMITS["learning.k"]:
+        _fail(path, f"manifest field 'k' must be <= {LIMITS['learning.k']:,}, got {k}")
+    k_min = _integer(path, manifest, "k_min", 1)
+    if k_min > k:
+        _fail(path, f"manifest field 'k_min' must be <= k ({k}), got {k_min}")
+    if "task" in manifest and manifest["task"] not in TASKS:
+        _fail(path, f"manifest field 'task' must be one of {', '.join(TASKS)}, got "
+              f"{manifest['task']!r}")  # fmt: skip
+    for key, minimum in (("seed", 0), ("run", 0), ("episodes", 1)):
+        if key in manifest:
+            _integer(path, manifest, key, minimum)
+    for key in ("epsilon", "n_visible", "training_error_last_100"):
+        if key in manifest:
+            _number(path, manifest, key, positive=key == "n_visible")
+    if "epsilon" in manifest and not 0 <= manifest["epsilon"] <= 1:
+        _fail(path, f"manifest field 'epsilon' must be in [0, 1], got {manifest['epsilon']!r}")
+    engines = ["numpy"] + [f"{e}-{s}" for e in ENGINES if e != "numpy" for s in SCALARS]
+    if "engine" in manifest and manifest["engine"] not in engines:
+        _fail(path, f"manifest field 'engine' must be one of {', '.join(engines)}")
+    if not isinstance(manifest.get("arrays_layout", ""), str):
+        _fail(path, "manifest field 'arrays_layout' must be a string")
+    if "training_config" in manifest:
+        if not isinstance(manifest["training_config"], dict):
+            _fail(path, "manifest field 'training_config' must be a table")
+        try:
+            config = from_mapping(manifest["training_config"])
+        except ConfigError as exc:
+            _fail(path, f"manifest field 'training_config': {exc}")
+        lc = config.learning
+        expected = {
+            "k": lc.k,
+            "k_min": lc.k_min,
+            "radius": lc.radius,
+            "rebuild_fraction": lc.rebuild_fraction,
+            "epsilon": lc.epsilon,
+            "episodes": lc.episodes,
+        }
+        for key, value in expected.items():
+            if key in manifest and manifest[key] != value:
+                _fail(
+                    path,
+                    f"manifest field '{key}' is {manifest[key]!r} but its training_config "
+                    f"says {value!r} (edited)",
+                )
+        if tuple(FEATURE_SETS[lc.features]) != tuple(spec.names):
+            _fail(path, "manifest field 'features' does not match its training_config")
 
 
 def load_policy(path: str | Path) -> LoadedPolicy:
@@ -117,14 +212,17 @@ def load_policy(path: str | Path) -> LoadedPolicy:
     if manifest.get("format") != FORMAT:
         _fail(path, f"not an lmsel k-NN policy (format {manifest.get('format')!r})")
     version = manifest.get("format_version")
-    if version != FORMAT_VERSION:
+    if isinstance(version, bool) or version not in READS:
         _fail(
-            path, f"format version {version!r} is not supported (this lmsel reads {FORMAT_VERSION})"
+            path,
+            f"format version {version!r} is not supported (this lmsel reads "
+            f"{' and '.join(map(str, READS))})",
         )
     try:
         spec = FeatureSpec.from_dict(manifest.get("features"))
     except ValueError as exc:
         _fail(path, str(exc))
+    check_manifest(path, manifest, spec)
     count = spec.count
     k = _number(path, manifest, "k", positive=True)
     k_min = _number(path, manifest, "k_min", positive=True)
@@ -134,6 +232,8 @@ def load_policy(path: str | Path) -> LoadedPolicy:
     arrays_info = manifest.get("arrays")
     if not isinstance(arrays_info, dict) or not isinstance(arrays_info.get("file"), str):
         _fail(path, "manifest field 'arrays' must name the array file")
+    if arrays_info["file"] != "policy.npz" or set(arrays_info) != {"file", "sha256"}:
+        _fail(path, "manifest field 'arrays' must be {file: policy.npz, sha256: ...}")
     npz = path.parent / Path(arrays_info["file"]).name
     if not npz.is_file():
         _fail(npz, "array file named by the manifest is missing")
@@ -158,6 +258,12 @@ def load_policy(path: str | Path) -> LoadedPolicy:
         _fail(npz, "actions must be 0 (reject) or 1 (accept)")
     if arrays["static_count"].shape != () or not 0 <= int(arrays["static_count"]) <= n:
         _fail(npz, "static_count is inconsistent with the arrays")
+    counts = {
+        "reject": int(np.count_nonzero(actions == 0)),
+        "accept": int(np.count_nonzero(actions)),
+    }
+    if "points" in manifest and manifest["points"] != counts:
+        _fail(path, f"manifest field 'points' is {manifest['points']!r}, the arrays hold {counts}")
     q = KnnQ.from_arrays(
         arrays,
         dim=count,

@@ -33,7 +33,7 @@ from lmsel import __version__
 from lmsel.config import Config
 from lmsel.errors import UserError
 from lmsel.features import FEATURE_SETS, FeatureSpec
-from lmsel.io import atomic_write, write_json
+from lmsel.io import atomic_write, make_dir, write_json
 from lmsel.learning.knn_policy import KnnPolicy
 from lmsel.learning.policy_file import save_policy
 from lmsel.learning.qfunction import KnnQ
@@ -123,26 +123,57 @@ def _save_checkpoint(path: Path, q: KnnQ, errors: list[float], meta: dict) -> No
 
 
 def _load_checkpoint(path: Path, spec: TrainingSpec, run: int):
+    """(Q-function, errors so far, meta) of a run's checkpoint; every defect (unreadable,
+    another training's, arrays that do not fit together) is one UserError naming the file."""
+    import math
+
     try:
         with np.load(path, allow_pickle=False) as data:
             arrays = {name: np.array(data[name]) for name in data.files}
         meta = json.loads(bytes(arrays.pop("meta")).decode())
     except Exception as exc:  # any unreadable checkpoint is the same problem to the user
-        raise UserError(f"{path}: unreadable checkpoint ({exc})") from None
+        raise UserError(f"{path}: unreadable checkpoint ({str(exc)[:80]})") from None
+    if not isinstance(meta, dict):
+        raise UserError(f"{path}: unreadable checkpoint (its meta is not a JSON object)")
     if meta.get("identity") != spec.identity() or meta.get("run") != run:
         raise UserError(f"{path}: checkpoint of a different training (config, task or seed)")
-    errors = list(arrays.pop("errors"))
+    for key in ("n_visible", "r_prior"):
+        value = meta.get(key)
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise UserError(f"{path}: checkpoint field {key!r} must be a number, got {value!r}")
+        if not math.isfinite(value):
+            raise UserError(f"{path}: checkpoint field {key!r} must be finite, got {value!r}")
     lc = spec.config.learning
-    q = KnnQ.from_arrays(
-        arrays,
-        dim=len(FEATURE_SETS[lc.features]),
-        k=lc.k,
-        k_min=lc.k_min,
-        radius=lc.radius,
-        r_prior=meta["r_prior"],
-        rebuild_fraction=lc.rebuild_fraction,
-    )
-    return q, errors, meta
+    dim = len(FEATURE_SETS[lc.features])
+    try:
+        errors = arrays.pop("errors")
+        points, actions, returns = arrays["points"], arrays["actions"], arrays["returns"]
+        n = points.shape[0]
+        if (
+            errors.ndim != 1
+            or errors.dtype.kind != "f"
+            or not 0 < errors.size < spec.episodes
+            or points.shape != (n, dim)
+            or actions.shape != (n,)
+            or returns.shape != (n,)
+            or not np.isin(actions, (0, 1)).all()
+            or not (np.isfinite(points).all() and np.isfinite(returns).all())
+            or arrays["static_count"].shape != ()
+            or not 0 <= int(arrays["static_count"]) <= n
+        ):
+            raise ValueError("arrays do not fit together")
+        q = KnnQ.from_arrays(
+            arrays,
+            dim=dim,
+            k=lc.k,
+            k_min=lc.k_min,
+            radius=lc.radius,
+            r_prior=meta["r_prior"],
+            rebuild_fraction=lc.rebuild_fraction,
+        )
+    except (KeyError, ValueError, TypeError, IndexError, AttributeError) as exc:
+        raise UserError(f"{path}: damaged checkpoint ({str(exc)[:80]})") from None
+    return q, list(errors), meta
 
 
 def train_run(
@@ -157,7 +188,7 @@ def train_run(
     config, lc = spec.config, spec.config.learning
     task = make_task(config, spec.task)
     directory = run_dir(spec, run)
-    directory.mkdir(parents=True, exist_ok=True)
+    make_dir(directory, "--out")
     checkpoint = directory / CHECKPOINT
     if resume and checkpoint.exists():
         q, errors, meta = _load_checkpoint(checkpoint, spec, run)
@@ -217,7 +248,7 @@ def train(
     """Train ``spec.runs`` independent runs; returns their policy.json paths in run order."""
     from tqdm import tqdm
 
-    spec.out.mkdir(parents=True, exist_ok=True)
+    make_dir(spec.out)
     invocation = spec.out / "training.json"
     record = {
         "format": "lmsel-training",
@@ -226,21 +257,29 @@ def train(
         "episodes": spec.episodes,
         **spec.identity(),
     }
-    if invocation.exists():
-        previous = json.loads(invocation.read_text())
-        same = isinstance(previous, dict) and spec.matches(previous)
+    if invocation.exists() or invocation.is_symlink():
+        from lmsel.io import read_json
+
         if not resume:
             raise UserError(
                 f"{spec.out}: already holds a training; pass --resume to continue it "
                 "or choose another --out"
             )
-        if not same:
+        previous = read_json(invocation, "training record (JSON)")
+        if not isinstance(previous, dict) or previous.get("format") != "lmsel-training":
+            raise UserError(f"{invocation}: not an lmsel training record")
+        if not spec.matches(previous):
             raise UserError(
                 f"{spec.out}: holds a training with another config, task, seed or engine"
             )
+    todo = [r for r in range(spec.runs) if not (resume and _finished(spec, r))]
+    if resume:  # every checkpoint is read before anything is written
+        for r in todo:
+            checkpoint = run_dir(spec, r) / CHECKPOINT
+            if checkpoint.exists() or checkpoint.is_symlink():
+                _load_checkpoint(checkpoint, spec, r)
     write_json(invocation, record)
     n_visible, r_prior = calibrate(spec)
-    todo = [r for r in range(spec.runs) if not (resume and _finished(spec, r))]
     bar = tqdm(
         total=len(todo) * spec.episodes,
         unit="ep",
@@ -267,11 +306,18 @@ def train(
 
 
 def _finished(spec: TrainingSpec, run: int) -> bool:
+    """Whether run ``run`` is done: a policy of this training that loads whole. A damaged
+    one (unreadable, edited, truncated arrays) is a one-line error, never retrained over."""
+    from lmsel.learning.policy_file import load_policy, read_manifest
+
     path = run_dir(spec, run) / "policy.json"
-    if not path.exists():
+    if not (path.exists() or path.is_symlink()):
         return False
-    manifest = json.loads(path.read_text())
-    return manifest.get("episodes") == spec.episodes and spec.matches(manifest, "training_config")
+    manifest = read_manifest(path)
+    done = manifest.get("episodes") == spec.episodes and spec.matches(manifest, "training_config")
+    if done:
+        load_policy(path)  # the whole check: digest, arrays and their SHA-256
+    return done
 
 
 def _train_parallel(spec, todo, jobs, n_visible, r_prior, resume, bar, advance) -> None:

@@ -90,10 +90,18 @@ class Store:
             recorded = json.loads((folder / "piece.json").read_text())["files"]
         except (OSError, ValueError, KeyError, TypeError):
             return False
-        present = {p.name for p in folder.iterdir() if p.name != "piece.json"}
-        if set(recorded) != present:
+        try:
+            if not isinstance(recorded, dict):
+                return False
+            present = {p.name for p in folder.iterdir() if p.name != "piece.json"}
+            if set(recorded) != present:
+                return False
+            return all(
+                (folder / name).is_file() and _sha256((folder / name).read_bytes()) == h
+                for name, h in recorded.items()
+            )
+        except OSError:  # a file replaced by a directory, unreadable: not stored whole
             return False
-        return all(_sha256((folder / name).read_bytes()) == h for name, h in recorded.items())
 
     def read(self, kind: str, key: str) -> dict[str, bytes]:
         folder = self.folder(kind, key)
@@ -115,7 +123,9 @@ class Store:
             (tmp / name).write_bytes(data)
         (tmp / "piece.json").write_text(json.dumps(meta, indent=2, sort_keys=True) + "\n")
         final.parent.mkdir(parents=True, exist_ok=True)
-        if final.exists():  # a damaged piece: replace it whole
+        if final.is_symlink() or (final.exists() and not final.is_dir()):
+            final.unlink()  # not a piece at all: replace it
+        elif final.exists():  # a damaged piece: replace it whole
             shutil.rmtree(final)
         os.replace(tmp, final)
 
