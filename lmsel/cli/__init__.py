@@ -27,7 +27,7 @@ from lmsel.cli import (
     train,
     verify,
 )
-from lmsel.cli.common import Parser
+from lmsel.cli.common import Parser, Terminated
 from lmsel.errors import UserError
 
 # The commands in the order `lmsel --help` lists them.
@@ -83,11 +83,6 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
-
-
-class Terminated(KeyboardInterrupt):
-    """SIGTERM, raised where Ctrl-C's KeyboardInterrupt would be, so that the same cleanup
-    runs (temporary files removed, finished pieces kept, workers cancelled)."""
 
 
 def _raise_terminated(signum, frame):

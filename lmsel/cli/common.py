@@ -46,6 +46,12 @@ class HelpFormatter(argparse.HelpFormatter):
         return text
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised by lmsel.cli.main's handler where Ctrl-C's KeyboardInterrupt would be,
+    so that the same cleanup runs (temporary files removed, finished pieces kept, workers
+    stopped); main exits 143 (128 + SIGTERM), Ctrl-C 130."""
+
+
 class Parser(argparse.ArgumentParser):
     """argparse, but a usage mistake is one line (and exit 2) like every other user error."""
 

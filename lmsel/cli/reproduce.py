@@ -76,13 +76,18 @@ def run(args: argparse.Namespace) -> int:
         )
     except BuildError as exc:
         raise BuildError(f"{exc}; --engine numpy needs no compiler") from None
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as exc:  # Ctrl-C, or SIGTERM (lmsel.cli.main's Terminated)
+        from lmsel.cli.common import Terminated
+
+        what, code = (
+            ("terminated (SIGTERM)", 143) if isinstance(exc, Terminated) else ("interrupted", 130)
+        )
         print(
-            f"lmsel reproduce: interrupted; {len(stored)} pieces computed now are kept in "
+            f"lmsel reproduce: {what}; {len(stored)} pieces computed now are kept in "
             f"{Path(args.out) / 'cache'}: run the same command to resume",
             file=sys.stderr,
         )
-        return 130
+        return code
     _print_claims(record, Path(args.out))
     return 0
 

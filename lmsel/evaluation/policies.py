@@ -53,10 +53,10 @@ def resolve(spec: str, config: Config, task_name: str, seed: int) -> PolicyGroup
             )
     else:
         runs = [path]
+    loaded_runs = [load_policy(run) for run in runs]  # every file checked before any work
     n_visible = expected_visible(config, task_name, seed)
     members = []
-    for run in runs:
-        loaded = load_policy(run)
+    for loaded in loaded_runs:
         features = FeatureSpec.for_scenario(loaded.features.names, config, task)
         name = Path(loaded.name).name
         members.append((name, KnnPolicy(name, loaded.q, features, n_visible, epsilon=0.0)))

@@ -10,16 +10,42 @@ machine; with ``--scheduler tcp://host:8786`` the cluster behind that scheduler.
 need the same lmsel (and, for the c engine, a C compiler); they need no shared filesystem:
 inputs travel with the task (a policy sent to many evaluations is scattered once) and
 results come back to this process, which alone writes the store.
+
+Local workers (loky's, and a LocalCluster's) never outlive this process: each runs a
+watchdog thread that ends it when its parent is gone (killed with SIGKILL, say), and an
+interrupted run (Ctrl-C, SIGTERM) kills them rather than letting them finish pieces nobody
+will store.
 """
 
 from __future__ import annotations
 
 import concurrent.futures
+import os
+import threading
+import time
 
 from lmsel.errors import UserError
 from lmsel.reproduce.pieces import run_piece
 
 BACKENDS = ("loky", "dask")
+WATCH_SECONDS = 0.5  # how often a worker checks that its parent is alive
+
+
+def watch_parent(parent: int) -> None:
+    """In a worker process: a daemon thread that exits the process (status 1) as soon as
+    its parent ``parent`` is no longer its parent (it died; the worker was reparented).
+    Polling getppid works everywhere and, unlike prctl(PR_SET_PDEATHSIG), is not fooled by
+    the parent's spawning thread ending. Idempotent within a process."""
+    if getattr(watch_parent, "started", None) == (os.getpid(), parent):
+        return
+    watch_parent.started = (os.getpid(), parent)
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(WATCH_SECONDS)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="lmsel-parent-watchdog", daemon=True).start()
 
 
 class LokyBackend:
@@ -29,7 +55,9 @@ class LokyBackend:
         from joblib.externals.loky import get_reusable_executor
 
         self.workers = jobs
-        self._executor = get_reusable_executor(max_workers=jobs, timeout=60)
+        self._executor = get_reusable_executor(
+            max_workers=jobs, timeout=60, initializer=watch_parent, initargs=(os.getpid(),)
+        )
 
     def describe(self) -> str:
         return f"loky, {self.workers} local worker processes"
@@ -50,6 +78,10 @@ class LokyBackend:
 
     def close(self) -> None:
         pass  # the reusable executor outlives us and times its workers out
+
+    def abort(self) -> None:
+        """After an interruption: kill the workers (their pieces would never be stored)."""
+        self._executor.shutdown(wait=False, kill_workers=True)
 
 
 class DaskBackend:
@@ -72,6 +104,8 @@ class DaskBackend:
                 silence_logs=40,
             )
             self._client = Client(self._cluster)
+            # the worker processes are this process's children: end them with it
+            self._client.run(watch_parent, os.getpid())
         else:
             try:
                 self._client = Client(scheduler, timeout=15)
@@ -107,6 +141,9 @@ class DaskBackend:
         self._client.close()
         if self._cluster is not None:
             self._cluster.close()
+
+    def abort(self) -> None:
+        """After an interruption: close() stops a LocalCluster's workers."""
 
 
 def make_backend(name: str, jobs: int, scheduler: str | None = None):

@@ -22,7 +22,6 @@ from pathlib import Path
 
 from lmsel import __version__
 from lmsel.config import Config
-from lmsel.errors import UserError
 from lmsel.io import write_json, write_text
 from lmsel.reproduce.analysis import analyse
 from lmsel.reproduce.backends import make_backend
@@ -48,13 +47,9 @@ def reproduce(
     command: str | None = None,
 ) -> dict:
     """Run (or resume) the whole reproduction into ``out``; returns the results.json record."""
-    out = Path(out)
-    if out.exists() and not out.is_dir():
-        raise UserError(f"--out {out}: exists and is not a directory")
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise UserError(f"--out {out}: cannot create it ({exc.strerror})") from None
+    from lmsel.io import make_dir
+
+    out = make_dir(Path(out), "--out")
     plan = build_plan(sizes, seed, engine, scalar, base)
     store = Store(out)
     runner = make_backend(backend, jobs, scheduler)
@@ -64,6 +59,9 @@ def reproduce(
                 f"lmsel reproduce: {len(plan.pieces)} pieces, {runner.describe()}", file=sys.stderr
             )
         log = execute(plan, store, runner, on_stored=on_stored, quiet=quiet)
+    except BaseException:  # Ctrl-C, SIGTERM, a failed piece: no worker keeps computing
+        runner.abort()
+        raise
     finally:
         runner.close()
     history = _record_invocation(out / "runs.jsonl", log.to_dict(), command)
