@@ -34,7 +34,7 @@ def run(args: argparse.Namespace) -> int:
     from lmsel.io import output_dir
 
     output_dir(args.out, "--out")
-    _refuse_overwrite(Path(args.policy_dir), Path(args.out))
+    _refuse_overwrite(args.policy_dir, Path(args.out))
     paths = compress(Path(args.policy_dir), Path(args.out), rollouts=args.rollouts, jobs=args.jobs)
     for path in paths:
         training = json.loads(path.read_text())["training"]
@@ -49,10 +49,13 @@ def run(args: argparse.Namespace) -> int:
 def _refuse_overwrite(policy_dir, out) -> None:
     """Like train, compress never writes over an earlier result: an --out that already holds
     one of the files it would write (run-XX.json) is refused before any work."""
+    from pathlib import Path
+
     from lmsel.learning.policy_file import run_dirs
 
-    if str(policy_dir).strip() == "":
+    if policy_dir.strip() == "":
         raise UserError("POLICY_DIR: the path is empty")
+    policy_dir = Path(policy_dir)
     if not policy_dir.is_dir():
         what = "no such directory" if not policy_dir.exists() else "not a directory"
         raise UserError(f"POLICY_DIR {policy_dir}: {what} (a training directory or one run)")

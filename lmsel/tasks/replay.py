@@ -123,15 +123,18 @@ def cut_run(
     cut = [s for log in logs for s in segments(log, config, length, selection_fraction)]
     if not cut:
         spans = [
-            min(log.odometry[-1, 0], log.groundtruth[-1, 0])
-            - max(log.odometry[0, 0], log.groundtruth[0, 0], log.times[0])
-            for log in logs
+            0.0,
+            *(
+                min(log.odometry[-1, 0], log.groundtruth[-1, 0])
+                - max(log.odometry[0, 0], log.groundtruth[0, 0], log.times[0])
+                for log in logs
+            ),
         ]
         where = data if data is not None else (logs[0].source if logs else "the run")
         raise InputError(
             f"--segment-seconds: no segment of {length:g} s fits in {where} (the longest "
             f"robot log covered by odometry, measurements and ground truth is "
-            f"{max(spans, default=0.0):.1f} s)"
+            f"{max(spans):.1f} s)"
         )
     return cut
 

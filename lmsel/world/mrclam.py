@@ -100,7 +100,7 @@ def _check_whole(path: Path, values: np.ndarray, what: str) -> None:
     if bad.size:
         raise DataError(
             f"{path}: data row {int(bad[0]) + 1}: {what} must be a whole number, "
-            f"got {values[bad[0]]!r}"
+            f"got {float(values[bad[0]])!r}"
         )
 
 

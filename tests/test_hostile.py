@@ -1,0 +1,1240 @@
+"""Hostile inputs: every bad value, file or path a user may hand lmsel, one line each.
+
+Each case of CASES builds its inputs under its own tmp_path and runs the CLI in-process
+(``lmsel.cli.main``). Every case must exit 2 with exactly one stderr line, starting
+``lmsel: error:`` and naming the offending flag, field, file or row (the case's ``expect``),
+with no traceback and no warning line; every file that existed before must be byte-identical
+afterwards, and no temporary file may be left behind. The README's reliability section
+counts this table by category (``python -m pytest tests/test_hostile.py -q`` prints them
+with ``-s`` via test_the_suite_is_large_enough).
+"""
+
+from __future__ import annotations
+
+import gzip
+import json
+import os
+import shutil
+import stat
+from collections import Counter
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from lmsel.cli import main
+
+ROOT = Path(__file__).parent
+EXCERPT = ROOT / "data" / "mrclam-excerpt"
+REFERENCE = ROOT.parent / "lmsel" / "data" / "reference_policy.json"
+TINY_TOML = """
+[learning]
+episodes = 3
+calibration_episodes = 2
+checkpoint_every = 1
+"""
+TRAIN_ARGS = ["--landmarks", "12", "--capacity", "3", "--runs", "1", "--seed", "0", "--quiet"]
+
+
+@dataclass
+class Case:
+    category: str
+    name: str
+    build: object  # (Ctx) -> argv
+    expect: str  # a substring the error line must hold (the flag, field, file or row)
+
+
+CASES: list[Case] = []
+
+
+def case(category: str, name: str, expect: str):
+    def register(build):
+        CASES.append(Case(category, name, build, expect))
+        return build
+
+    return register
+
+
+def add(category: str, name: str, argv, expect: str) -> None:
+    """A case whose argv needs no files (a list, or a callable of the Ctx)."""
+    CASES.append(Case(category, name, argv if callable(argv) else (lambda ctx: argv), expect))
+
+
+class Ctx:
+    """A case's folder, with helpers that build fixtures inside it."""
+
+    def __init__(self, tmp: Path, trained: Path):
+        self.tmp = tmp
+        self._trained = trained
+
+    def path(self, name: str) -> str:
+        return str(self.tmp / name)
+
+    def write(self, name: str, content: str | bytes) -> str:
+        path = self.tmp / name
+        path.parent.mkdir(parents=True, exist_ok=True)
+        (path.write_bytes if isinstance(content, bytes) else path.write_text)(content)
+        return str(path)
+
+    def toml(self, text: str, name: str = "c.toml") -> str:
+        return self.write(name, text)
+
+    def dir(self, name: str) -> str:
+        (self.tmp / name).mkdir(parents=True, exist_ok=True)
+        return str(self.tmp / name)
+
+    # --- policies -------------------------------------------------------------------------
+    def training(self) -> Path:
+        """A copy of the tiny finished training (1 run of 3 episodes, N=12, M=3)."""
+        target = self.tmp / "training"
+        shutil.copytree(self._trained, target)
+        return target
+
+    def manifest(self, edit, version: int = 2) -> str:
+        """The tiny run with its policy.json edited by ``edit(manifest)`` (a version 1 file
+        without the digest if ``version == 1``); the run's path."""
+        run = self.training() / "run-00"
+        path = run / "policy.json"
+        manifest = json.loads(path.read_text())
+        if version == 1:
+            manifest.pop("manifest_sha256")
+            manifest["format_version"] = 1
+        edit(manifest)
+        path.write_text(json.dumps(manifest, indent=2))
+        return str(run)
+
+    def arrays(self, **changes) -> str:
+        """The tiny run with arrays replaced and both checksums fixed: only content is wrong."""
+        from lmsel.learning.policy_file import INTEGRITY, manifest_digest, sha256_of
+
+        run = self.training() / "run-00"
+        npz = run / "policy.npz"
+        with np.load(npz, allow_pickle=False) as data:
+            arrays = {name: np.array(data[name]) for name in data.files}
+        arrays.update(changes)
+        with open(npz, "wb") as handle:
+            np.savez(handle, **arrays)
+        manifest = json.loads((run / "policy.json").read_text())
+        manifest["arrays"]["sha256"] = sha256_of(npz)
+        manifest[INTEGRITY] = manifest_digest(manifest)
+        (run / "policy.json").write_text(json.dumps(manifest))
+        return str(run)
+
+    def compressed(self, edit=None, text: str | bytes | None = None) -> str:
+        record = json.loads(REFERENCE.read_text())
+        if edit is not None:
+            edit(record)
+        content = text if text is not None else json.dumps(record, indent=2)
+        return self.write("run-00.json", content)
+
+    # --- MRCLAM ---------------------------------------------------------------------------
+    def mrclam(self, **files) -> str:
+        """The excerpt as plain files; ``name=text`` replaces a file, ``name=None`` deletes it,
+        ``name=callable`` edits its lines (data rows only, headers kept)."""
+        folder = self.tmp / "run"
+        folder.mkdir()
+        for source in EXCERPT.iterdir():
+            raw = source.read_bytes()
+            name = source.name
+            if name.endswith(".gz"):
+                raw, name = gzip.decompress(raw), name[:-3]
+            (folder / name).write_bytes(raw)
+        for key, change in files.items():
+            name = key.replace("__", "_") + ".dat"
+            target = folder / name
+            if change is None:
+                target.unlink()
+            elif callable(change):
+                lines = target.read_text().splitlines()
+                header = [line for line in lines if line.startswith("#")]
+                data = [line.split() for line in lines if line and not line.startswith("#")]
+                target.write_text("\n".join(header + [" ".join(r) for r in change(data)]) + "\n")
+            else:
+                target.write_bytes(change if isinstance(change, bytes) else change.encode())
+        return str(folder)
+
+
+def realdata(data: str, *extra: str) -> list[str]:
+    return [
+        "realdata",
+        "--data",
+        data,
+        "--capacity",
+        "3",
+        "--policy",
+        "m-first",
+        "--segment-seconds",
+        "10",
+        *extra,
+    ]
+
+
+def set_row(index: int, column: int, value: str):
+    def change(rows):
+        rows[index][column] = value
+        return rows
+
+    return change
+
+
+# ============================================================================================
+# CLI values
+CLI = "CLI values"
+for value in ("0", "-1", "abc", "", "1.5", "1e12", "1000001"):
+    add(
+        CLI,
+        f"evaluate --episodes {value!r}",
+        ["evaluate", "--policy", "none", "--episodes", value],
+        "--episodes",
+    )
+for value in ("100000000000", "-1", "abc", "1.5", "1001"):
+    add(
+        CLI,
+        f"evaluate --landmarks {value!r}",
+        ["evaluate", "--policy", "none", "--landmarks", value],
+        "landmarks",
+    )
+for value in ("0", "100000", "nan", "51"):
+    add(
+        CLI,
+        f"evaluate --capacity {value!r}",
+        ["evaluate", "--policy", "none", "--capacity", value],
+        "capacity",
+    )
+for value in ("-1", "abc", str(2**64)):
+    add(
+        CLI,
+        f"evaluate --seed {value!r}",
+        ["evaluate", "--policy", "none", "--seed", value],
+        "--seed",
+    )
+for value in ("0", "1000", "x"):
+    add(
+        CLI,
+        f"evaluate --jobs {value!r}",
+        ["evaluate", "--policy", "none", "--jobs", value],
+        "--jobs",
+    )
+add(CLI, "evaluate --policy ''", ["evaluate", "--policy", ""], "--policy")
+add(CLI, "evaluate --policy ','", ["evaluate", "--policy", ","], "--policy")
+add(CLI, "evaluate --policy telepathy", ["evaluate", "--policy", "telepathy"], "telepathy")
+add(
+    CLI,
+    "evaluate two policies, one episode",
+    ["evaluate", "--policy", "none,m-first", "--episodes", "1"],
+    "--episodes",
+)
+add(CLI, "evaluate --engine gpu", ["evaluate", "--policy", "none", "--engine", "gpu"], "--engine")
+add(CLI, "evaluate --scalar half", ["evaluate", "--policy", "none", "--scalar", "half"], "--scalar")
+add(
+    CLI,
+    "evaluate --task moonwalk",
+    ["evaluate", "--policy", "none", "--task", "moonwalk"],
+    "--task",
+)
+add(
+    CLI,
+    "evaluate heuristic on the c engine",
+    ["evaluate", "--policy", "m-first", "--engine", "c"],
+    "m-first",
+)
+add(CLI, "evaluate without --policy", ["evaluate"], "--policy")
+add(
+    CLI,
+    "evaluate --policy missing path",
+    ["evaluate", "--policy", "/nonexistent/run"],
+    "/nonexistent/run",
+)
+add(CLI, "evaluate --policy empty dir", lambda c: ["evaluate", "--policy", c.dir("empty")], "empty")
+add(CLI, "evaluate unknown flag", ["evaluate", "--policy", "none", "--frobnicate"], "--frobnicate")
+add(CLI, "no command", [], "command")
+add(CLI, "unknown command", ["dance"], "dance")
+add(
+    CLI,
+    "train --features 3",
+    lambda c: ["train", "--features", "3", "--out", c.path("o")],
+    "--features",
+)
+for flag, value in (
+    ("--runs", "0"),
+    ("--runs", "1001"),
+    ("--episodes", "0"),
+    ("--episodes", "2000000"),
+    ("--checkpoint-every", "0"),
+    ("--jobs", "0"),
+):
+    add(
+        CLI,
+        f"train {flag} {value}",
+        lambda c, f=flag, v=value: ["train", f, v, "--out", c.path("o")],
+        flag,
+    )
+add(CLI, "train without --out", ["train"], "--out")
+add(
+    CLI,
+    "train capacity > landmarks",
+    lambda c: ["train", "--landmarks", "5", "--capacity", "10", "--out", c.path("o")],
+    "filter.capacity",
+)
+add(CLI, "compress without POLICY_DIR", ["compress", "--out", "/tmp/x"], "POLICY_DIR")
+add(
+    CLI,
+    "compress missing POLICY_DIR",
+    lambda c: ["compress", c.path("nope"), "--out", c.path("o")],
+    "nope",
+)
+add(
+    CLI, "compress empty POLICY_DIR", lambda c: ["compress", "", "--out", c.path("o")], "POLICY_DIR"
+)
+add(
+    CLI,
+    "compress POLICY_DIR is a file",
+    lambda c: ["compress", c.write("f", "x"), "--out", c.path("o")],
+    "POLICY_DIR",
+)
+add(
+    CLI,
+    "compress POLICY_DIR without runs",
+    lambda c: ["compress", c.dir("e"), "--out", c.path("o")],
+    "no trained runs",
+)
+for value in ("0", "1e12", "2000000"):
+    add(
+        CLI,
+        f"compress --rollouts {value}",
+        lambda c, v=value: ["compress", c.dir("e"), "--rollouts", v, "--out", c.path("o")],
+        "--rollouts",
+    )
+add(CLI, "simulate two policies", ["simulate", "--policy", "m-first,random"], "--policy")
+add(CLI, "simulate --policy ''", ["simulate", "--policy", ""], "--policy")
+add(CLI, "simulate --seed -3", ["simulate", "--seed", "-3"], "--seed")
+add(CLI, "simulate --landmarks 0", ["simulate", "--landmarks", "0"], "filter.capacity")
+add(CLI, "simulate --task x", ["simulate", "--task", "x"], "--task")
+add(
+    CLI,
+    "export --target rust",
+    lambda c: ["export", "--target", "rust", "--out", c.path("o")],
+    "rust",
+)
+add(
+    CLI,
+    "export --scalar long",
+    lambda c: ["export", "--scalar", "long", "--out", c.path("o")],
+    "--scalar",
+)
+add(
+    CLI,
+    "export --capacity 0",
+    lambda c: ["export", "--capacity", "0", "--out", c.path("o")],
+    "filter.capacity",
+)
+add(
+    CLI,
+    "export --policy missing",
+    lambda c: ["export", "--policy", c.path("no.json"), "--out", c.path("o")],
+    "no.json",
+)
+add(
+    CLI,
+    "export --policy ''",
+    lambda c: ["export", "--policy", "", "--out", c.path("o")],
+    "--policy",
+)
+add(
+    CLI,
+    "export --policy dir",
+    lambda c: ["export", "--policy", c.dir("d"), "--out", c.path("o")],
+    "--policy",
+)
+add(
+    CLI,
+    "export --config ''",
+    lambda c: ["export", "--config", "", "--out", c.path("o")],
+    "--config",
+)
+add(CLI, "verify --episodes 0", ["verify", "--episodes", "0"], "--episodes")
+add(
+    CLI,
+    "verify --segment-seconds without --data",
+    ["verify", "--segment-seconds", "10"],
+    "--segment-seconds",
+)
+add(CLI, "verify --data ''", ["verify", "--data", ""], "--data")
+add(CLI, "verify --data missing", lambda c: ["verify", "--data", c.path("none")], "none")
+for value in ("0", "-1", "nan", "inf", "0.001", "x"):
+    add(
+        CLI,
+        f"verify --segment-seconds {value}",
+        lambda c, v=value: ["verify", "--data", str(EXCERPT), "--segment-seconds", v],
+        "--segment-seconds",
+    )
+    add(
+        CLI,
+        f"realdata --segment-seconds {value}",
+        lambda c, v=value: [
+            "realdata",
+            "--data",
+            str(EXCERPT),
+            "--capacity",
+            "3",
+            "--segment-seconds",
+            v,
+        ],
+        "--segment-seconds",
+    )
+add(
+    CLI,
+    "realdata --segment-seconds 1e9",
+    [*realdata(str(EXCERPT))[:-1], "1e9"],
+    "--segment-seconds",
+)
+add(
+    CLI,
+    "verify --segment-seconds 1e9",
+    ["verify", "--data", str(EXCERPT), "--segment-seconds", "1e9"],
+    "--segment-seconds",
+)
+add(
+    CLI,
+    "realdata --capacity 0",
+    ["realdata", "--data", str(EXCERPT), "--capacity", "0"],
+    "--capacity",
+)
+add(
+    CLI,
+    "realdata --capacity 16",
+    ["realdata", "--data", str(EXCERPT), "--capacity", "16"],
+    "filter.capacity",
+)
+add(CLI, "realdata without --data", ["realdata", "--capacity", "3"], "--data")
+add(CLI, "realdata --data ''", ["realdata", "--data", "", "--capacity", "3"], "--data")
+add(CLI, "realdata --seed -1", realdata(str(EXCERPT), "--seed", "-1"), "--seed")
+add(
+    CLI,
+    "realdata --policy telepathy",
+    [
+        "realdata",
+        "--data",
+        str(EXCERPT),
+        "--capacity",
+        "3",
+        "--policy",
+        "telepathy",
+        "--segment-seconds",
+        "10",
+    ],
+    "telepathy",
+)
+for flag, value in (("--jobs", "0"), ("--jobs", "1000"), ("--backend", "mpi"), ("--seed", "-1")):
+    add(
+        CLI,
+        f"reproduce {flag} {value}",
+        lambda c, f=flag, v=value: ["reproduce", "--out", c.path("r"), f, v],
+        flag,
+    )
+add(
+    CLI,
+    "reproduce --scheduler without dask",
+    lambda c: [
+        "reproduce",
+        "--out",
+        c.path("r"),
+        "--scheduler",
+        "tcp://127.0.0.1:1",
+        "--engine",
+        "numpy",
+    ],
+    "--scheduler",
+)
+add(CLI, "reproduce without --out", ["reproduce"], "--out")
+
+# ============================================================================================
+# Output paths: a file where a directory goes, a directory where a file goes, devices, ''
+OUT = "output paths"
+FILE_OUTPUTS = {
+    "evaluate --out": lambda p: ["evaluate", "--policy", "none", "--episodes", "2", "--out", p],
+    "config --out": lambda p: ["config", "--out", p],
+    "simulate --plot": lambda p: ["simulate", "--plot", p],
+    "verify --golden": lambda p: ["verify", "--episodes", "1", "--golden", p],
+    "realdata --out": lambda p: realdata(str(EXCERPT), "--out", p),
+}
+DIR_OUTPUTS = {
+    "train --out": lambda p: ["train", "--out", p],
+    "compress --out": lambda p: ["compress", str(EXCERPT), "--out", p],
+    "export --out": lambda p: ["export", "--out", p],
+    "realdata --plot": lambda p: realdata(str(EXCERPT), "--plot", p),
+    "reproduce --out": lambda p: ["reproduce", "--out", p],
+}
+for label, argv in FILE_OUTPUTS.items():
+    flag = label.split()[1]
+    add(OUT, f"{label} is a directory", lambda c, a=argv: a(c.dir("existing")), flag)
+    add(OUT, f"{label} is /dev/full", lambda c, a=argv: a("/dev/full"), "/dev/full")
+    add(OUT, f"{label} is ''", lambda c, a=argv: a(""), flag)
+    add(OUT, f"{label} in a missing folder", lambda c, a=argv: a(c.path("no/such/x")), flag)
+    add(OUT, f"{label} under a file", lambda c, a=argv: a(c.write("f", "keep") + "/x"), flag)
+for label, argv in DIR_OUTPUTS.items():
+    flag = label.split()[1]
+    add(OUT, f"{label} is a file", lambda c, a=argv: a(c.write("existing", "keep")), flag)
+    add(OUT, f"{label} is /dev/full", lambda c, a=argv: a("/dev/full"), "/dev/full")
+    add(OUT, f"{label} is ''", lambda c, a=argv: a(""), flag)
+    add(OUT, f"{label} under a file", lambda c, a=argv: a(c.write("f", "keep") + "/sub"), flag)
+add(
+    OUT,
+    "compress --out already holds run-00.json",
+    lambda c: [
+        "compress",
+        str(c.training()),
+        "--out",
+        c.dir("o") and str(Path(c.write("o/run-00.json", "{}")).parent),
+    ],
+    "run-00.json",
+)
+add(
+    OUT,
+    "train --out already holds a training",
+    lambda c: ["train", "--config", c.toml(TINY_TOML), *TRAIN_ARGS, "--out", str(c.training())],
+    "already holds",
+)
+
+# ============================================================================================
+# TOML configs (through lmsel config, and a few other commands)
+TOML = "TOML configs"
+BAD_FIELDS = [
+    ("world", "width", '"wide"', "world.width"),
+    ("world", "width", "0", "world.width"),
+    ("world", "width", "1e7", "world.width"),
+    ("world", "height", "-1", "world.height"),
+    ("world", "height", "nan", "world.height"),
+    ("world", "n_landmarks", "1.5", "world.n_landmarks"),
+    ("world", "n_landmarks", "true", "world.n_landmarks"),
+    ("world", "n_landmarks", "100000", "world.n_landmarks"),
+    ("world", "n_landmarks", "-1", "world.n_landmarks"),
+    ("world", "start", "[1.0]", "world.start"),
+    ("world", "start", '[1.0, "a"]', "world.start"),
+    ("world", "start", "[-5.0, 1.0]", "world.start"),
+    ("world", "goal", "[8.0, 15.0]", "world.goal"),
+    ("world", "goal", "[inf, 1.0]", "world.goal"),
+    ("robot", "dt", "0", "robot.dt"),
+    ("robot", "dt", "-0.5", "robot.dt"),
+    ("robot", "dt", "inf", "robot.dt"),
+    ("robot", "dt", "1e-6", "task.step_cap_factor"),
+    ("robot", "max_speed", "1e308", "robot.max_speed"),
+    ("robot", "drift", "1e308", "robot.drift"),
+    ("robot", "drift", "5.0", "robot.drift"),
+    ("robot", "speed_noise", "-1", "robot.speed_noise"),
+    ("sensor", "min_range", "20.0", "sensor.min_range"),
+    ("sensor", "fov", "7.0", "sensor.fov"),
+    ("sensor", "range_noise", "0", "sensor.range_noise"),
+    ("sensor", "bearing_noise", "nan", "sensor.bearing_noise"),
+    ("filter", "capacity", "0", "filter.capacity"),
+    ("filter", "capacity", "60", "filter.capacity"),
+    ("filter", "update_batch", "0", "filter.update_batch"),
+    ("filter", "update_batch", "100", "filter.update_batch"),
+    ("filter", "gate_probability", "1.0", "filter.gate_probability"),
+    ("filter", "gate_probability", "-0.1", "filter.gate_probability"),
+    ("controller", "goal_tolerance", "0", "controller.goal_tolerance"),
+    ("task", "name", '"moonwalk"', "task.name"),
+    ("task", "name", "3", "task.name"),
+    ("task", "step_cap_factor", "0.5", "task.step_cap_factor"),
+    ("learning", "features", "3", "learning.features"),
+    ("learning", "k", "0", "learning.k"),
+    ("learning", "k_min", "60", "learning.k_min"),
+    ("learning", "epsilon", "2.0", "learning.epsilon"),
+    ("learning", "episodes", "0", "learning.episodes"),
+    ("learning", "episodes", "10000000", "learning.episodes"),
+    ("learning", "checkpoint_every", "0", "learning.checkpoint_every"),
+    ("learning", "calibration_episodes", "0", "learning.calibration_episodes"),
+    ("learning", "radius", "-1.0", "learning.radius"),
+    ("world", "colour", '"red"', "world.colour"),
+]
+for section, key, value, expect in BAD_FIELDS:
+    add(
+        TOML,
+        f"[{section}] {key} = {value}",
+        lambda c, s=section, k=key, v=value: ["config", "--config", c.toml(f"[{s}]\n{k} = {v}\n")],
+        expect,
+    )
+add(
+    TOML,
+    "noise pre-draw above the limit",
+    lambda c: [
+        "config",
+        "--config",
+        c.toml("[world]\nn_landmarks = 1000\n[task]\nstep_cap_factor = 300.0\n"),
+    ],
+    "world.n_landmarks",
+)
+add(TOML, "unknown section", lambda c: ["config", "--config", c.toml("[gui]\nx = 1\n")], "gui")
+add(
+    TOML,
+    "section that is a value",
+    lambda c: ["config", "--config", c.toml("world = 3\n")],
+    "world",
+)
+add(TOML, "not TOML", lambda c: ["config", "--config", c.toml("[world\n")], "c.toml")
+add(
+    TOML,
+    "not UTF-8",
+    lambda c: ["config", "--config", c.write("c.toml", b"\xff\xfe[world]\n")],
+    "c.toml",
+)
+add(
+    TOML,
+    "a NUL byte",
+    lambda c: ["config", "--config", c.write("c.toml", b"[world]\x00\n")],
+    "c.toml",
+)
+add(TOML, "a directory", lambda c: ["config", "--config", c.dir("c.toml")], "c.toml")
+add(TOML, "missing", lambda c: ["config", "--config", c.path("none.toml")], "none.toml")
+add(TOML, "empty path", ["config", "--config", ""], "--config")
+add(
+    TOML,
+    "evaluate --config bad",
+    lambda c: ["evaluate", "--policy", "none", "--config", c.toml("[robot]\ndt = 0\n")],
+    "robot.dt",
+)
+add(
+    TOML,
+    "train --config bad",
+    lambda c: ["train", "--config", c.toml("[learning]\nk = 0\n"), "--out", c.path("o")],
+    "learning.k",
+)
+add(
+    TOML,
+    "realdata --config bad",
+    lambda c: [
+        "realdata",
+        "--data",
+        str(EXCERPT),
+        "--capacity",
+        "3",
+        "--config",
+        c.toml("[sensor]\nfov = 9.0\n"),
+    ],
+    "sensor.fov",
+)
+add(
+    TOML,
+    "realdata --config fewer landmarks than the data",
+    lambda c: realdata(str(EXCERPT), "--config", c.toml("[world]\nn_landmarks = 10\n")),
+    "world.n_landmarks",
+)
+add(
+    TOML,
+    "reproduce --config bad",
+    lambda c: ["reproduce", "--out", c.path("r"), "--config", c.toml("[robot]\ndrift = 1e308\n")],
+    "robot.drift",
+)
+add(
+    TOML,
+    "reproduce --config a directory",
+    lambda c: ["reproduce", "--out", c.path("r"), "--config", c.dir("cfg")],
+    "--config",
+)
+add(
+    TOML,
+    "export --config bad",
+    lambda c: ["export", "--config", c.toml("[filter]\nut_beta = -1.0\n"), "--out", c.path("o")],
+    "filter.ut_beta",
+)
+
+# ============================================================================================
+# k-NN policy files (policy.json + policy.npz)
+KNN = "k-NN policy files"
+
+
+def evaluate_run(build):
+    return lambda c: ["evaluate", "--policy", build(c), "--episodes", "2"]
+
+
+def set_key(key, value):
+    def edit(m):
+        m[key] = value
+
+    return edit
+
+
+def drop_key(key):
+    return lambda m: m.pop(key)
+
+
+for label, edit in [
+    ("k 50 -> 7", set_key("k", 7)),
+    ("k_min > k", set_key("k_min", 99)),
+    ("task moonwalk", set_key("task", "moonwalk")),
+    ("bounds edited", lambda m: m["features"]["high"].__setitem__(0, 99.0)),
+    ("extra key", set_key("comment", "hi")),
+    ("radius -1", set_key("radius", -1)),
+    ("r_prior edited", set_key("r_prior", 0.0)),
+    ("digest removed", drop_key("manifest_sha256")),
+    ("digest garbage", set_key("manifest_sha256", "00")),
+]:
+    add(KNN, f"v2 manifest: {label}", evaluate_run(lambda c, e=edit: c.manifest(e)), "policy.json")
+for label, edit, expect in [
+    ("k 50 -> 20", set_key("k", 20), "'k' is 20 but its training_config says 50"),
+    ("k_min > k", set_key("k_min", 99), "'k_min'"),
+    ("k 1.5", set_key("k", 1.5), "'k'"),
+    ("k true", set_key("k", True), "'k'"),
+    ("task moonwalk", set_key("task", "moonwalk"), "'task'"),
+    (
+        "inverted bounds",
+        lambda m: m["features"].update(low=m["features"]["high"], high=m["features"]["low"]),
+        "bounds",
+    ),
+    ("extra key", set_key("comment", "hi"), "comment"),
+    ("engine gpu", set_key("engine", "gpu"), "'engine'"),
+    ("epsilon 2", set_key("epsilon", 2.0), "'epsilon'"),
+    ("seed -1", set_key("seed", -1), "'seed'"),
+    ("episodes 0", set_key("episodes", 0), "'episodes'"),
+    ("n_visible -3", set_key("n_visible", -3.0), "'n_visible'"),
+    ("points count wrong", set_key("points", {"reject": 1, "accept": 1}), "'points'"),
+    (
+        "training_config invalid",
+        lambda m: m["training_config"]["filter"].update(capacity=0),
+        "filter.capacity",
+    ),
+    (
+        "training_config features differ",
+        lambda m: m["training_config"]["learning"].update(features=2),
+        "'features'",
+    ),
+    ("training_config not a table", set_key("training_config", [1]), "training_config"),
+    ("lmsel_version a number", set_key("lmsel_version", 5), "lmsel_version"),
+    ("arrays names another file", lambda m: m["arrays"].update(file="../x.npz"), "'arrays'"),
+    ("a v1 file with a digest", set_key("manifest_sha256", "ab"), "manifest_sha256"),
+    ("format_version 3", set_key("format_version", 3), "format version 3"),
+    ("format_version '1'", set_key("format_version", "1"), "format version"),
+    ("format_version true", set_key("format_version", True), "format version"),
+    ("format other", set_key("format", "pickle"), "not an lmsel k-NN policy"),
+    ("features count wrong", lambda m: m["features"].update(count=3), "features.count"),
+    ("radius NaN", set_key("radius", float("nan")), "'radius'"),
+]:
+    add(
+        KNN,
+        f"v1 manifest: {label}",
+        evaluate_run(lambda c, e=edit: c.manifest(e, version=1)),
+        expect,
+    )
+
+
+def _poisoned(c, name):
+    run = Path(c.training()) / "run-00"
+    with np.load(run / "policy.npz") as data:
+        array = np.array(data[name], dtype=float)
+    shutil.rmtree(c.tmp / "training")
+    array.flat[0] = np.nan
+    return array
+
+
+for label, build, expect in [
+    ("npz truncated", lambda c: _truncate(c.training() / "run-00" / "policy.npz"), "policy.npz"),
+    (
+        "npz garbage",
+        lambda c: _replace(c.training() / "run-00" / "policy.npz", b"PK\x03\x04junk"),
+        "policy.npz",
+    ),
+    ("npz deleted", lambda c: _delete(c.training() / "run-00" / "policy.npz"), "policy.npz"),
+    (
+        "npz is a directory",
+        lambda c: _to_dir(c.training() / "run-00" / "policy.npz"),
+        "policy.npz",
+    ),
+    (
+        "manifest garbage",
+        lambda c: _replace(c.training() / "run-00" / "policy.json", b"{ no"),
+        "policy.json",
+    ),
+    (
+        "manifest not UTF-8",
+        lambda c: _replace(c.training() / "run-00" / "policy.json", b"\xff\xfe{}"),
+        "policy.json",
+    ),
+    (
+        "manifest a JSON list",
+        lambda c: _replace(c.training() / "run-00" / "policy.json", b"[]"),
+        "policy.json",
+    ),
+    (
+        "manifest empty",
+        lambda c: _replace(c.training() / "run-00" / "policy.json", b""),
+        "policy.json",
+    ),
+    (
+        "manifest is a directory",
+        lambda c: _to_dir(c.training() / "run-00" / "policy.json"),
+        "policy.json",
+    ),
+    ("points NaN", lambda c: c.arrays(points=_poisoned(c, "points")), "NaN"),
+    ("returns wrong shape", lambda c: c.arrays(returns=np.zeros(3)), "returns"),
+    ("actions of another length", lambda c: c.arrays(actions=np.full(1, 7)), "actions"),
+    (
+        "pickled object array",
+        lambda c: c.arrays(points=np.array([{"x": 1}], dtype=object)),
+        "policy.npz",
+    ),
+]:
+    add(KNN, label, evaluate_run(build), expect)
+
+
+def _truncate(path: Path) -> str:
+    path.write_bytes(path.read_bytes()[:100])
+    return str(path.parent)
+
+
+def _replace(path: Path, data: bytes) -> str:
+    path.write_bytes(data)
+    return str(path.parent)
+
+
+def _delete(path: Path) -> str:
+    path.unlink()
+    return str(path.parent)
+
+
+def _to_dir(path: Path) -> str:
+    path.unlink()
+    path.mkdir()
+    return str(path.parent)
+
+
+# ============================================================================================
+# Compressed policy files (run-XX.json)
+MLP = "compressed policy files"
+
+
+def w1(value):
+    return lambda r: r["parameters"]["w1"][0].__setitem__(0, value)
+
+
+for label, edit, expect in [
+    ("weight '0.5'", w1("0.5"), "w1"),
+    ("weight '0x1p+99999'", w1("0x1p+99999"), "w1"),
+    ("weight 'nan'", w1("nan"), "w1"),
+    ("weight 'inf'", w1("inf"), "w1"),
+    ("weight a number", w1(0.5), "w1"),
+    ("weight ' 0x1p-1'", w1(" 0x1p-1"), "w1"),
+    ("weight uppercase hex", w1("0X1.0000000000000P-1"), "w1"),
+    ("weight '+0x1.0000000000000p-1'", w1("+0x1.0000000000000p-1"), "w1"),
+    ("w1 two rows", lambda r: r["parameters"]["w1"].pop(), "w1"),
+    ("b1 two values", lambda r: r["parameters"]["b1"].pop(), "b1"),
+    ("b2 missing", lambda r: r["parameters"].pop("b2"), "parameters"),
+    ("extra parameter", lambda r: r["parameters"].update(w3=["0x0.0p+0"]), "parameters"),
+    ("parameters a list", lambda r: r.update(parameters=[]), "parameters"),
+    ("architecture inputs 5", lambda r: r["architecture"].update(inputs=5), "architecture"),
+    ("architecture hidden 4", lambda r: r["architecture"].update(hidden=4), "architecture"),
+    ("architecture relu", lambda r: r["architecture"].update(activation="relu"), "architecture"),
+    (
+        "architecture parameters 20",
+        lambda r: r["architecture"].update(parameters=20),
+        "architecture",
+    ),
+    ("architecture missing", lambda r: r.pop("architecture"), "architecture"),
+    ("threshold 0.6", lambda r: r.update(threshold=0.6), "threshold"),
+    ("threshold true", lambda r: r.update(threshold=True), "threshold"),
+    ("format_version 2", lambda r: r.update(format_version=2), "format version"),
+    ("format_version '1'", lambda r: r.update(format_version="1"), "format version"),
+    ("format_version true", lambda r: r.update(format_version=True), "format version"),
+    ("format other", lambda r: r.update(format="onnx"), "not an lmsel compressed policy"),
+    ("extra key", lambda r: r.update(comment="hi"), "comment"),
+    (
+        "inverted bounds",
+        lambda r: r["features"].update(low=r["features"]["high"], high=r["features"]["low"]),
+        "bounds",
+    ),
+    (
+        "unknown feature name",
+        lambda r: r["features"]["names"].__setitem__(0, "mood"),
+        "features.names",
+    ),
+    ("features count 3", lambda r: r["features"].update(count=3), "features.count"),
+    ("lmsel_version 1", lambda r: r.update(lmsel_version=1), "lmsel_version"),
+    ("training a list", lambda r: r.update(training=[]), "training"),
+]:
+    add(
+        MLP,
+        label,
+        lambda c, e=edit: ["evaluate", "--policy", c.compressed(e), "--episodes", "2"],
+        f"{expect}",
+    )
+for label, text in [
+    ("not JSON", "{ nope"),
+    ("not UTF-8", b"\xff\xfe{}"),
+    ("empty", ""),
+    ("a JSON array", "[1, 2]"),
+    ("deeply nested", "[" * 100000 + "]" * 100000),
+]:
+    add(
+        MLP,
+        label,
+        lambda c, t=text: ["evaluate", "--policy", c.compressed(text=t), "--episodes", "2"],
+        "run-00.json",
+    )
+add(
+    MLP,
+    "export of weight '0.5'",
+    lambda c: ["export", "--policy", c.compressed(w1("0.5")), "--out", c.path("fw")],
+    "w1",
+)
+add(
+    MLP,
+    "export of architecture hidden 4",
+    lambda c: [
+        "export",
+        "--policy",
+        c.compressed(lambda r: r["architecture"].update(hidden=4)),
+        "--out",
+        c.path("fw"),
+    ],
+    "architecture",
+)
+add(
+    MLP,
+    "verify of a NaN weight",
+    lambda c: ["verify", "--episodes", "1", "--policy", c.compressed(w1("nan"))],
+    "w1",
+)
+add(
+    MLP,
+    "realdata of an extra key",
+    lambda c: (
+        [
+            *realdata(str(EXCERPT))[:5],
+            "--policy",
+            c.compressed(lambda r: r.update(x=1)),
+            "--segment-seconds",
+            "10",
+        ]
+    ),
+    "run-00.json",
+)
+
+# ============================================================================================
+# Training directories, checkpoints and --resume
+TRAIN = "training dirs and checkpoints"
+
+
+def resume(c, prepare):
+    out = c.training()
+    prepare(out)
+    return ["train", "--config", c.toml(TINY_TOML), *TRAIN_ARGS, "--out", str(out), "--resume"]
+
+
+def _checkpoint(out: Path, data: bytes):
+    (out / "run-00" / "policy.json").unlink()
+    (out / "run-00" / "checkpoint.npz").write_bytes(data)
+
+
+def _checkpoint_of(out: Path, meta: dict | str, **arrays):
+    (out / "run-00" / "policy.json").unlink()
+    buffer = {
+        "points": np.zeros((2, 4)),
+        "actions": np.array([0, 1]),
+        "returns": np.zeros(2),
+        "static_count": np.array(2),
+        "errors": np.array([1.0]),
+    }
+    buffer.update(arrays)
+    text = meta if isinstance(meta, str) else json.dumps(meta)
+    buffer["meta"] = np.frombuffer(text.encode(), dtype=np.uint8)
+    with open(out / "run-00" / "checkpoint.npz", "wb") as handle:
+        np.savez(handle, **buffer)
+
+
+def _identity(out: Path) -> dict:
+    record = json.loads((out / "training.json").read_text())
+    return {k: record[k] for k in ("task", "seed", "config")}
+
+
+for label, prepare, expect in [
+    (
+        "training.json garbage",
+        lambda o: (o / "training.json").write_text("{ nope"),
+        "training.json",
+    ),
+    (
+        "training.json not UTF-8",
+        lambda o: (o / "training.json").write_bytes(b"\xff"),
+        "training.json",
+    ),
+    ("training.json a list", lambda o: (o / "training.json").write_text("[]"), "training.json"),
+    (
+        "training.json other format",
+        lambda o: (o / "training.json").write_text('{"format": 1}'),
+        "training.json",
+    ),
+    ("training.json a directory", lambda o: _to_dir(o / "training.json"), "training.json"),
+    (
+        "training of another seed",
+        lambda o: (o / "training.json").write_text(
+            json.dumps({**json.loads((o / "training.json").read_text()), "seed": 9})
+        ),
+        "another config",
+    ),
+    (
+        "policy.json garbage",
+        lambda o: (o / "run-00" / "policy.json").write_text("{"),
+        "policy.json",
+    ),
+    (
+        "policy.json edited k",
+        lambda o: _edit_json(o / "run-00" / "policy.json", k=7),
+        "policy.json",
+    ),
+    ("policy.npz truncated", lambda o: _truncate(o / "run-00" / "policy.npz"), "policy.npz"),
+    ("checkpoint garbage", lambda o: _checkpoint(o, b"garbage"), "checkpoint.npz"),
+    ("checkpoint empty", lambda o: _checkpoint(o, b""), "checkpoint.npz"),
+    (
+        "checkpoint of another training",
+        lambda o: _checkpoint_of(o, {"identity": {}, "run": 0}),
+        "checkpoint.npz",
+    ),
+    ("checkpoint meta a list", lambda o: _checkpoint_of(o, "[]"), "checkpoint.npz"),
+    ("checkpoint meta not JSON", lambda o: _checkpoint_of(o, "{"), "checkpoint.npz"),
+    (
+        "checkpoint with NaN r_prior",
+        lambda o: _checkpoint_of(
+            o, {"identity": _identity(o), "run": 0, "n_visible": 1.0, "r_prior": float("nan")}
+        ),
+        "r_prior",
+    ),
+    (
+        "checkpoint arrays misfit",
+        lambda o: _checkpoint_of(
+            o,
+            {"identity": _identity(o), "run": 0, "n_visible": 1.0, "r_prior": 0.0},
+            points=np.zeros((3, 2)),
+        ),
+        "checkpoint.npz",
+    ),
+    (
+        "checkpoint is a directory",
+        lambda o: (
+            _delete(o / "run-00" / "policy.json"),
+            (o / "run-00" / "checkpoint.npz").mkdir(),
+        ),
+        "checkpoint.npz",
+    ),
+]:
+    add(TRAIN, f"--resume with {label}", lambda c, p=prepare: resume(c, p), expect)
+add(
+    TRAIN,
+    "evaluate a training with a damaged run",
+    lambda c: [
+        "evaluate",
+        "--policy",
+        str(Path(_replace(c.training() / "run-00" / "policy.json", b"{")).parent),
+        "--episodes",
+        "2",
+    ],
+    "policy.json",
+)
+add(
+    TRAIN,
+    "compress a damaged run",
+    lambda c: [
+        "compress",
+        str(Path(_replace(c.training() / "run-00" / "policy.npz", b"x")).parent),
+        "--out",
+        c.path("o"),
+    ],
+    "policy.npz",
+)
+
+
+def _edit_json(path: Path, **changes) -> None:
+    record = json.loads(path.read_text())
+    record.update(changes)
+    path.write_text(json.dumps(record))
+
+
+# ============================================================================================
+# MRCLAM run folders
+DATA = "MRCLAM folders"
+HEADER = "# header\n# header\n# header\n# header\n"
+for label, files, expect in [
+    ("no Barcodes.dat", {"Barcodes": None}, "Barcodes.dat"),
+    ("no Landmark_Groundtruth.dat", {"Landmark__Groundtruth": None}, "Landmark_Groundtruth"),
+    ("no measurement file", {"Robot3__Measurement": None}, "Robot3_Measurement"),
+    ("no ground truth file", {"Robot3__Groundtruth": None}, "Robot3_Groundtruth"),
+    ("no odometry at all", {"Robot3__Odometry": None}, "RobotN_Odometry"),
+    ("empty odometry", {"Robot3__Odometry": ""}, "Robot3_Odometry.dat"),
+    ("header-only odometry", {"Robot3__Odometry": HEADER}, "Robot3_Odometry.dat"),
+    ("one odometry row", {"Robot3__Odometry": lambda r: r[:1]}, "Robot3_Odometry.dat"),
+    (
+        "odometry of 2 columns",
+        {"Robot3__Odometry": lambda r: [x[:2] for x in r]},
+        "Robot3_Odometry.dat",
+    ),
+    ("odometry not numeric", {"Robot3__Odometry": set_row(3, 1, "fast")}, "Robot3_Odometry"),
+    ("odometry NaN", {"Robot3__Odometry": set_row(3, 1, "nan")}, "data row 4"),
+    ("odometry speed 1e300", {"Robot3__Odometry": set_row(5, 1, "1e300")}, "data row 6"),
+    ("odometry turn rate 1e3", {"Robot3__Odometry": set_row(5, 2, "1e3")}, "data row 6"),
+    ("odometry time backwards", {"Robot3__Odometry": set_row(5, 0, "0")}, "Robot3_Odometry"),
+    ("odometry not ASCII", {"Robot3__Odometry": HEADER.encode() + b"\xe9\n"}, "Robot3_Odometry"),
+    ("empty Barcodes.dat", {"Barcodes": ""}, "Barcodes.dat"),
+    ("header-only Barcodes.dat", {"Barcodes": HEADER}, "Barcodes.dat"),
+    ("barcode subject 61.7", {"Barcodes": set_row(7, 0, "61.7")}, "data row 8"),
+    ("barcode 5.5", {"Barcodes": set_row(2, 1, "5.5")}, "data row 3"),
+    ("barcode listed twice", {"Barcodes": lambda r: [*r, r[-1]]}, "Barcodes.dat"),
+    ("barcode subject 0", {"Barcodes": set_row(0, 0, "0")}, "Barcodes.dat"),
+    ("Barcodes.dat of 3 columns", {"Barcodes": lambda r: [[*x, "1"] for x in r]}, "Barcodes"),
+    ("empty Landmark_Groundtruth", {"Landmark__Groundtruth": ""}, "Landmark_Groundtruth"),
+    (
+        "landmark subjects not consecutive",
+        {"Landmark__Groundtruth": set_row(3, 0, "40")},
+        "Landmark_Groundtruth",
+    ),
+    ("landmark subject 5", {"Landmark__Groundtruth": set_row(0, 0, "5")}, "Landmark_Groundtruth"),
+    ("landmark subject 6.5", {"Landmark__Groundtruth": set_row(0, 0, "6.5")}, "data row 1"),
+    ("landmark x 1e300", {"Landmark__Groundtruth": set_row(2, 1, "1e300")}, "data row 3"),
+    ("empty measurements", {"Robot3__Measurement": ""}, "Robot3_Measurement.dat"),
+    ("header-only measurements", {"Robot3__Measurement": HEADER}, "Robot3_Measurement.dat"),
+    (
+        "only unknown barcodes",
+        {"Robot3__Measurement": lambda r: [[x[0], "999", *x[2:]] for x in r]},
+        "Robot3_Measurement.dat",
+    ),
+    ("range 0", {"Robot3__Measurement": set_row(4, 2, "0")}, "data row 5"),
+    ("range -1.682", {"Robot3__Measurement": set_row(4, 2, "-1.682")}, "data row 5"),
+    ("range 1e10", {"Robot3__Measurement": set_row(4, 2, "1e10")}, "data row 5"),
+    ("bearing 1e10", {"Robot3__Measurement": set_row(4, 3, "1e10")}, "data row 5"),
+    ("bearing inf", {"Robot3__Measurement": set_row(4, 3, "inf")}, "data row 5"),
+    ("measured barcode 14.5", {"Robot3__Measurement": set_row(4, 1, "14.5")}, "data row 5"),
+    (
+        "measurement time backwards",
+        {"Robot3__Measurement": set_row(9, 0, "1")},
+        "Robot3_Measurement",
+    ),
+    ("empty ground truth", {"Robot3__Groundtruth": ""}, "Robot3_Groundtruth.dat"),
+    ("one ground-truth row", {"Robot3__Groundtruth": lambda r: r[:1]}, "Robot3_Groundtruth"),
+    ("ground-truth heading 1e10", {"Robot3__Groundtruth": set_row(2, 3, "1e10")}, "data row 3"),
+    ("ground-truth x 1e300", {"Robot3__Groundtruth": set_row(2, 1, "1e300")}, "data row 3"),
+    (
+        "ground-truth time backwards",
+        {"Robot3__Groundtruth": set_row(5, 0, "0")},
+        "Robot3_Groundtruth",
+    ),
+    (
+        "a log shorter than one segment",
+        {"Robot3__Odometry": lambda r: r[:300]},
+        "--segment-seconds",
+    ),
+]:
+    add(DATA, label, lambda c, f=files: realdata(c.mrclam(**f)), expect)
+add(DATA, "garbage .gz", lambda c: realdata(_gz_garbage(c)), "Robot3_Odometry.dat.gz")
+add(DATA, "data folder is a file", lambda c: realdata(c.write("run", "x")), "run")
+add(DATA, "empty data folder", lambda c: realdata(c.dir("run")), "run")
+add(
+    DATA,
+    "verify --data with empty measurements",
+    lambda c: ["verify", "--data", c.mrclam(Robot3__Measurement="")],
+    "Robot3_Measurement.dat",
+)
+add(
+    DATA,
+    "verify --data of a 20 s log",
+    lambda c: [
+        "verify",
+        "--data",
+        c.mrclam(Robot3__Odometry=lambda r: r[:300]),
+        "--segment-seconds",
+        "60",
+    ],
+    "--segment-seconds",
+)
+
+
+def _gz_garbage(c) -> str:
+    folder = c.mrclam(Robot3__Odometry=None)
+    (Path(folder) / "Robot3_Odometry.dat.gz").write_bytes(b"\x1f\x8b garbage")
+    return folder
+
+
+# ============================================================================================
+# The runner
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory) -> Path:
+    """A tiny finished training (1 run, 3 episodes) that cases copy and damage."""
+    root = tmp_path_factory.mktemp("hostile-training")
+    config = root / "tiny.toml"
+    config.write_text(TINY_TOML)
+    out = root / "training"
+    assert main(["train", "--config", str(config), *TRAIN_ARGS, "--out", str(out)]) == 0
+    return out
+
+
+def snapshot(folder: Path) -> dict[str, bytes]:
+    files = {}
+    for path in folder.rglob("*"):
+        if path.is_file() and not path.is_symlink():
+            files[str(path)] = path.read_bytes()
+    return files
+
+
+def run_main(argv: list[str]) -> int:
+    try:
+        return main(argv)
+    except SystemExit as exc:  # argparse
+        return exc.code
+
+
+@pytest.mark.parametrize("case", CASES, ids=[f"{c.category}: {c.name}" for c in CASES])
+def test_a_hostile_input_is_one_line_and_harms_nothing(case, tmp_path, trained, capfd):
+    argv = case.build(Ctx(tmp_path, trained))
+    capfd.readouterr()
+    before = snapshot(tmp_path)
+    device = os.stat("/dev/full").st_mode
+    code = run_main(argv)
+    _out, err = capfd.readouterr()
+    lines = err.splitlines()
+    assert code == 2, (argv, err)
+    assert len(lines) == 1, err
+    assert lines[0].startswith("lmsel: error: "), err
+    assert case.expect in lines[0], lines[0]
+    assert "Traceback" not in err and "Warning" not in err
+    after = snapshot(tmp_path)
+    for path, data in before.items():
+        assert after.get(path) == data, f"{path} changed or vanished"
+    assert not [p for p in after if p.endswith(".tmp")], "temporary file left behind"
+    assert stat.S_ISCHR(os.stat("/dev/full").st_mode) and os.stat("/dev/full").st_mode == device
+
+
+def test_the_suite_is_large_enough():
+    """At least 250 cases, over every category; the README's table is these counts."""
+    counts = Counter(c.category for c in CASES)
+    print("\n" + "\n".join(f"{category}: {n}" for category, n in counts.items()))
+    assert len(CASES) >= 250
+    assert len({(c.category, c.name) for c in CASES}) == len(CASES)  # ids are unique
+    assert set(counts) == {CLI, OUT, TOML, KNN, MLP, TRAIN, DATA}
+
+
+# ============================================================================================
+# Cache pieces of lmsel reproduce: a damaged piece is not an error but is never taken for
+# finished; the next run computes it again (and replaces whatever is in its place).
+PIECE_DAMAGE = {
+    "file replaced by a directory": lambda f: (_delete(f / "a.json"), (f / "a.json").mkdir()),
+    "file truncated": lambda f: (f / "a.json").write_bytes(b"{"),
+    "file deleted": lambda f: (f / "a.json").unlink(),
+    "extra file": lambda f: (f / "b.json").write_text("{}"),
+    "piece.json garbage": lambda f: (f / "piece.json").write_text("{"),
+    "piece.json a list": lambda f: (f / "piece.json").write_text("[]"),
+    "piece.json files a list": lambda f: (f / "piece.json").write_text('{"files": []}'),
+    "piece.json is a directory": lambda f: (_delete(f / "piece.json"), (f / "piece.json").mkdir()),
+    "piece folder is a file": lambda f: (shutil.rmtree(f), f.write_text("x")),
+}
+
+
+@pytest.mark.parametrize("damage", PIECE_DAMAGE, ids=list(PIECE_DAMAGE))
+def test_a_damaged_cache_piece_is_computed_again(damage, tmp_path):
+    from lmsel.reproduce.store import Store
+
+    store = Store(tmp_path)
+    store.write("eval", "k1", {"a.json": b'{"x": 1}'}, {"seconds": 1.0})
+    assert store.has("eval", "k1")
+    PIECE_DAMAGE[damage](store.folder("eval", "k1"))
+    assert not store.has("eval", "k1")
+    store.write("eval", "k1", {"a.json": b'{"x": 1}'}, {"seconds": 1.0})
+    assert store.has("eval", "k1") and store.read("eval", "k1") == {"a.json": b'{"x": 1}'}
