@@ -39,7 +39,7 @@ TASKS = ("single-goal", "round-trip")
 # allocated or run: lmsel pre-draws an episode's noise, (steps, N, 2) floats, and a filter of
 # capacity M holds a (3 + 2M)^2 covariance.
 LIMITS = {
-    "world.n_landmarks": 1_000,  # N; also the capacity of `all` (M = N): a 16 MB covariance
+    "world.n_landmarks": 1_000,  # N; also the capacity of `all` (M = N): a 32 MB covariance
     "filter.capacity": 1_000,  # M (and never more than N)
     "filter.update_batch": 64,  # observations per joint update
     "episode steps": 100_000,  # an episode's step cap (task.step_cap_factor x route / (v dt))
