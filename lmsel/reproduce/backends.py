@@ -52,11 +52,14 @@ class LokyBackend:
     name = "loky"
 
     def __init__(self, jobs: int):
-        from joblib.externals.loky import get_reusable_executor
+        from joblib.externals.loky import ProcessPoolExecutor
 
         self.workers = jobs
-        self._executor = get_reusable_executor(
-            max_workers=jobs, timeout=60, initializer=watch_parent, initargs=(os.getpid(),)
+        # A private executor, not loky's reusable singleton: joblib (training, evaluation in
+        # the same process) shares that singleton and breaks on one it did not create
+        # ("no attribute '_temp_folder_manager'").
+        self._executor = ProcessPoolExecutor(
+            max_workers=jobs, initializer=watch_parent, initargs=(os.getpid(),)
         )
 
     def describe(self) -> str:
@@ -77,7 +80,7 @@ class LokyBackend:
             future.cancel()
 
     def close(self) -> None:
-        pass  # the reusable executor outlives us and times its workers out
+        self._executor.shutdown(wait=True)
 
     def abort(self) -> None:
         """After an interruption: kill the workers (their pieces would never be stored)."""
