@@ -2,6 +2,7 @@
 
 import dataclasses
 import os
+import platform
 import re
 import shutil
 import subprocess
@@ -103,14 +104,73 @@ def test_compiles_warning_free_with_gcc_and_clang_and_allocates_nothing(scalar, 
             assert "sqrt" not in undefined
 
 
-def test_fast_math_is_refused(tmp_path):
+@pytest.fixture(scope="module")
+def golden_build(tmp_path_factory):
+    """A small export with one episode of golden vectors, for builds under other flags."""
+    from lmsel.native.golden import GoldenRecorder
+    from lmsel.native.verify import verify
+
+    directory = tmp_path_factory.mktemp("flags")
+    spec = reference_spec(**{"filter.capacity": 3})
+    write_c(spec, directory)
+    recorder = GoldenRecorder("float")
+    verify(spec, episodes=1, seed=4, recorder=recorder)
+    recorder.write(directory / "golden_vectors.c")
+    return directory
+
+
+FMA = ["-mfma"] if platform.machine() in ("x86_64", "AMD64") else []
+# (compiler, flags, expected): "exact" = builds and replays bit-identical, or the #error's word.
+FLAG_CASES = [
+    ("gcc", ["-std=gnu11", *FMA], "exact"),  # GCC's GNU-mode default is -ffp-contract=fast
+    ("gcc", ["-std=gnu11", "-ffp-contract=fast", *FMA], "exact"),
+    ("gcc", ["-fno-trapping-math", "-frounding-math", *FMA], "exact"),
+    ("gcc", ["-ffast-math"], "-ffast-math"),
+    ("gcc", ["-Ofast"], "-ffast-math"),
+    ("gcc", ["-fassociative-math", "-fno-signed-zeros", "-fno-trapping-math"], "associative"),
+    ("gcc", ["-funsafe-math-optimizations"], "associative"),
+    ("gcc", ["-ffinite-math-only"], "finite-math"),
+    ("gcc", ["-freciprocal-math"], "reciprocal"),
+    ("gcc", ["-fno-signed-zeros"], "signed-zeros"),
+    ("clang", [*FMA], "exact"),  # clang's default is -ffp-contract=on
+    ("clang", ["-funsafe-math-optimizations", *FMA], "exact"),
+    ("clang", ["-ffinite-math-only"], "finite-math"),
+    ("clang", ["-ffast-math"], "-ffast-math"),
+]
+
+
+@pytest.mark.parametrize(
+    ("cc", "flags", "expected"), FLAG_CASES, ids=lambda v: " ".join(v) if isinstance(v, list) else v
+)
+def test_lmsel_c_refuses_or_stays_bit_exact_under_every_math_flag(
+    golden_build, tmp_path, cc, flags, expected
+):
+    """lmsel.c carries its own contraction pragmas and #errors: whatever the flags, the build
+    either refuses with a line naming the flag, or replays the golden vectors bit for bit."""
+    if not shutil.which(cc):
+        pytest.skip(f"no {cc}")
+    d = golden_build
+    binary = tmp_path / "replay"
+    build = subprocess.run(
+        [cc, "-O2", *flags, f"-I{d}", f"-I{ROOT / 'firmware'}", str(ROOT / "firmware" / "replay.c"),
+         str(d / "lmsel.c"), str(d / "golden_vectors.c"), "-lm", "-o", str(binary)],
+        capture_output=True, text=True,
+    )  # fmt: skip
+    if expected != "exact":
+        assert build.returncode != 0 and expected in build.stderr, build.stderr
+        return
+    assert build.returncode == 0, build.stderr
+    result = subprocess.run([str(binary)], capture_output=True, text=True)
+    assert result.returncode == 0 and "bit-identical" in result.stdout, result.stdout
+
+
+def test_a_user_file_with_fast_math_may_include_the_header(tmp_path):
+    """Only lmsel.c needs strict flags: the public header refuses nothing."""
     write_c(reference_spec(), tmp_path)
-    result = subprocess.run(
-        ["gcc", "-std=c99", "-ffast-math", "-c", str(tmp_path / "lmsel.c"), "-o", "/dev/null"],
-        capture_output=True,
-        text=True,
-    )
-    assert result.returncode != 0 and "fast-math" in result.stderr
+    user = tmp_path / "user.c"
+    user.write_text('#include "lmsel.h"\nint size(void) { return (int)sizeof(lmsel_state); }\n')
+    subprocess.run(["gcc", "-std=c99", "-ffast-math", f"-I{tmp_path}", "-c", str(user), "-o",
+                    str(tmp_path / "user.o")], check=True)  # fmt: skip
 
 
 def test_resources_are_reported_and_bounded():

@@ -71,11 +71,12 @@ def test_a_corrupted_golden_vector_fails_under_qemu(scalar, tmp_path):
     assert "FAIL episode 0 step 30: x expected" in result.stdout + result.stderr
 
 
-def test_a_contracted_build_differs(tmp_path):
-    """The M4F has VFMA: with -ffp-contract=fast some a*b+c round once, and the bits change."""
-    result = run(exported(tmp_path, "float"), "float", "-ffp-contract=fast")
-    assert result.returncode == 1
-    assert "FAIL" in result.stdout + result.stderr
+def test_a_contracted_build_stays_bit_identical(tmp_path):
+    """The M4F has VFMA, and -ffp-contract=fast is GCC's default in GNU C modes (what
+    STM32CubeIDE, Arduino and PlatformIO use): lmsel.c switches contraction off itself."""
+    result = run(exported(tmp_path, "float"), "float", "-std=gnu11", "-ffp-contract=fast")
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert "bit-identical" in result.stdout + result.stderr
 
 
 def _bare_program(tmp_path: Path, body: str) -> Path:

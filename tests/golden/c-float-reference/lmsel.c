@@ -7,14 +7,49 @@
  * Build with -std=c99 -ffp-contract=off -fno-fast-math (see README.md): the bits of every
  * result are specified, and verified against lmsel's Python model, only under these flags.
  */
+/* The bits of this file are specified (by lmsel's Python model) for IEEE arithmetic in the
+ * source's order. It protects itself against the compiler options that would change them:
+ * contraction into fused multiply-adds is switched off here, whatever -ffp-contract says
+ * (GCC's default in GNU C modes is fast; clang's -ffp-contract=fast alone disregards pragmas
+ * by design, and is no C default), and the options that reassociate, drop NaN checks or
+ * replace divisions are refused. A translation unit of yours that includes lmsel.h may
+ * use any options it likes: only this file needs them. */
+#if defined(__clang__)
+#if __clang_major__ >= 11
+#pragma float_control(precise, on) /* first: precise implies contraction "on" */
+#endif
+#pragma STDC FP_CONTRACT OFF
+#pragma clang fp contract(off)
+#elif defined(__GNUC__)
+#pragma GCC optimize("fp-contract=off")
+#endif
+
+#if defined(__FAST_MATH__)
+#error "lmsel.c needs IEEE arithmetic: compile it without -ffast-math / -Ofast"
+#endif
+#if defined(__FINITE_MATH_ONLY__) && __FINITE_MATH_ONLY__
+#error "lmsel.c checks for NaN and Inf: compile it without -ffinite-math-only"
+#endif
+#if defined(__ASSOCIATIVE_MATH__)
+#error "lmsel.c needs the source's order of operations: compile it without -fassociative-math"
+#endif
+#if defined(__RECIPROCAL_MATH__)
+#error "lmsel.c needs true divisions: compile it without -freciprocal-math"
+#endif
+#if defined(__NO_SIGNED_ZEROS__)
+#error "lmsel.c needs signed zeros: compile it without -fno-signed-zeros"
+#endif
+
 #include "lmsel.h"
 
 #include <float.h>
 #include <math.h>
 #include <string.h>
 
-#if !defined(FLT_EVAL_METHOD) || FLT_EVAL_METHOD != 0
-#error "lmsel needs FLT_EVAL_METHOD == 0 (no excess precision): use SSE2 or a hardware FPU"
+/* 0: no excess precision (SSE2, a hardware FPU); 16 (AVX512-FP16 hosts) is the same for
+ * float and double. 1 or 2 (x87) would round differently. */
+#if !defined(FLT_EVAL_METHOD) || (FLT_EVAL_METHOD != 0 && FLT_EVAL_METHOD != 16)
+#error "lmsel.c needs FLT_EVAL_METHOD == 0 (no excess precision): use SSE2 or a hardware FPU"
 #endif
 
 typedef lmsel_scalar T;

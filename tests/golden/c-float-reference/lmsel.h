@@ -14,10 +14,6 @@
 
 #include "lmsel_config.h"
 
-#if defined(__FAST_MATH__)
-#error "lmsel needs IEEE arithmetic: compile without -ffast-math (use -fno-fast-math)"
-#endif
-
 #ifdef __cplusplus
 extern "C" {
 #endif
