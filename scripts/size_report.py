@@ -33,7 +33,10 @@ def measure(capacity: int, work: Path) -> dict:
     lmsel = [sys.executable, "-m", "lmsel"]
     common = ["--scalar", "float", "--capacity", str(capacity)]
     subprocess.run(
-        [*lmsel, "export", *common, "--out", str(directory)], check=True, capture_output=True
+        # the reference policy stands in for one trained at this M: the sizes are the same
+        [*lmsel, "export", *common, "--allow-mismatch", "--out", str(directory)],
+        check=True,
+        capture_output=True,
     )
     subprocess.run(
         [

@@ -28,6 +28,18 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     add_target(parser)
     add_firmware(parser)
     parser.add_argument("--out", default="lmsel-firmware", metavar="DIR", help="output directory")
+    parser.add_argument(
+        "--allow-mismatch",
+        action="store_true",
+        help="export a policy trained for another target (capacity, landmarks, dt, sensor "
+        "range or field of view, task, features) without refusing it",
+    )
+    parser.add_argument(
+        "--id-map",
+        metavar="FILE",
+        help="sensor ids of the landmarks (entry i: the marker id of landmark i, separated by "
+        "commas or white space); lmsel_landmark_index maps them to 0..N-1",
+    )
     return parser
 
 
@@ -38,6 +50,13 @@ def run(args: argparse.Namespace) -> int:
 
     backend = get_backend(args.target)  # before any work: an unknown target is a user error
     spec = firmware_spec(args)
+    from lmsel.native.request import with_id_map
+
+    spec = with_id_map(spec, args.id_map)
+    if not args.allow_mismatch:
+        from lmsel.native.request import check_policy_target
+
+        check_policy_target(spec.config, args.policy, args.config)
     paths = write(spec, args.out, backend)
     info = spec.describe()
     print(

@@ -81,6 +81,7 @@ class FirmwareModel:
         self._low = np.array(spec.feature_low(), dtype=self.T)
         self._span = np.array(spec.feature_span(), dtype=self.T)
         self._high = spec.feature_high()
+        self._index_of = {sensor: index for sensor, index in spec.id_table()}
         self._feature_functions = [getattr(exact_features, f.exact) for f in spec.features.features]
         net = spec.network()
         if net is not None:
@@ -119,6 +120,13 @@ class FirmwareModel:
             return Status.ERR_OBSERVATION
         self.mean[:3] = (x, y, theta)
         return Status.OK
+
+    def landmark_index(self, sensor_id) -> int:
+        """lmsel_landmark_index: the landmark index of a sensor identity (the export's
+        --id-map; without one, 0..N-1 are their own indices), or -1 for an unknown one."""
+        if self.spec.id_map is None:
+            return int(sensor_id) if 0 <= sensor_id < self.spec.n_ids else -1
+        return self._index_of.get(int(sensor_id), -1)
 
     def mean_xy(self):
         return self.mean[0], self.mean[1]

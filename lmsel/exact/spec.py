@@ -30,6 +30,12 @@ from lmsel.tasks import Task
 FORMAT_VERSION = 1
 
 
+# The largest sizes the generated C's types hold (identities as int16_t; the packed index
+# i (i + 1) / 2 + j of a 3 + 2M state in int32_t).
+MAX_IDS = 32767
+MAX_CAPACITY = 16383
+
+
 class ExportError(UserError):
     """A firmware request that cannot be honoured (inconsistent policy and configuration)."""
 
@@ -42,6 +48,9 @@ class FirmwareSpec:
     features: FeatureSpec
     theta: tuple[float, ...] | None  # the d-3-1 network, or None for an external selector
     policy_name: str
+    # Sensor identity of each landmark index (entry i is the marker id of landmark i), or None
+    # when the sensor reports the indices 0..N-1 themselves; lmsel_landmark_index inverts it.
+    id_map: tuple[int, ...] | None = None
 
     # -- sizes -----------------------------------------------------------------------------
 
@@ -184,7 +193,13 @@ class FirmwareSpec:
             "task": self.task.name,
             "features": self.features.to_dict(),
             "selector": self.policy_name if self.has_network else "external",
+            **({"id_map": list(self.id_map)} if self.id_map is not None else {}),
         }
+
+    def id_table(self) -> list[tuple[int, int]]:
+        """(sensor id, landmark index), sorted by sensor id: the C's binary-search table."""
+        ids = self.id_map if self.id_map is not None else range(self.n_ids)
+        return sorted((int(sensor), index) for index, sensor in enumerate(ids))
 
     def fingerprint(self) -> str:
         """A short hash of everything that changes the generated code."""
@@ -204,10 +219,23 @@ def firmware_spec(
     theta=None,
     scalar: str = "float",
     policy_name: str = "external",
+    id_map=None,
 ) -> FirmwareSpec:
     """Check that the request is consistent and build the spec; ExportError names the problem."""
     if scalar not in SCALARS:
         raise ExportError(f"scalar must be one of {SCALARS}, got {scalar!r}")
+    # What the generated types hold: identities are reported as int16_t, slots as int16_t at
+    # most, and the packed covariance is indexed in 32 bits (i (i + 1) for i < 3 + 2M).
+    if config.world.n_landmarks > MAX_IDS:
+        raise ExportError(
+            f"world.n_landmarks (--landmarks) = {config.world.n_landmarks}: the firmware's "
+            f"identity type (int16_t) holds at most {MAX_IDS}"
+        )
+    if config.filter.capacity > MAX_CAPACITY:
+        raise ExportError(
+            f"filter.capacity (--capacity) = {config.filter.capacity}: the firmware's "
+            f"32-bit covariance index holds at most M = {MAX_CAPACITY}"
+        )
     if theta is not None:
         theta = tuple(float(v) for v in theta)
         if len(theta) != parameter_count(features.count):
@@ -225,4 +253,13 @@ def firmware_spec(
                 f"policy normalises {feature.name} to [{ours[0]}, {ours[1]}] but the "
                 f"configuration gives [{theirs[0]}, {theirs[1]}]"
             )
-    return FirmwareSpec(scalar, config, task, features, theta, policy_name)
+    if id_map is not None:
+        id_map = tuple(int(v) for v in id_map)
+        n = config.world.n_landmarks
+        if len(id_map) != n:
+            raise ExportError(
+                f"--id-map: {len(id_map)} sensor ids for world.n_landmarks = {n} landmarks"
+            )
+        if len(set(id_map)) != n or not all(0 <= v <= 2**31 - 1 for v in id_map):
+            raise ExportError("--id-map: sensor ids must be distinct integers in [0, 2^31)")
+    return FirmwareSpec(scalar, config, task, features, theta, policy_name, id_map)

@@ -8,7 +8,7 @@ from pathlib import Path
 from lmsel.compression.mlp_policy import load_compressed
 from lmsel.config import Config
 from lmsel.exact.spec import ExportError, FirmwareSpec, firmware_spec
-from lmsel.features import FEATURE_SETS
+from lmsel.features import FEATURE_SETS, FeatureSpec
 from lmsel.tasks import make_task
 
 REFERENCE_POLICY = "reference_policy.json"
@@ -36,3 +36,91 @@ def spec_from_request(config: Config, policy: str | None, scalar: str) -> Firmwa
         )
     except ExportError as exc:
         raise ExportError(f"{path}: {exc}") from None
+
+
+# What a firmware target fixes and a policy is trained for: (dotted config field, the option
+# of `lmsel train` that sets it, or None when only --config does).
+TARGET_FIELDS = (
+    ("filter.capacity", "--capacity"),
+    ("world.n_landmarks", "--landmarks"),
+    ("robot.dt", None),
+    ("sensor.max_range", None),
+    ("sensor.fov", None),
+    ("task.name", "--task"),
+    ("learning.features", "--features"),
+)
+
+
+def _field(record: dict, dotted: str):
+    section, name = dotted.split(".")
+    return record.get(section, {}).get(name)
+
+
+def matching_policy_commands(config: Config, config_file: str | None = None) -> str:
+    """The `lmsel train` + `lmsel compress` commands that make a policy for ``config``."""
+    options = [
+        f"--task {config.task.name}",
+        f"--landmarks {config.world.n_landmarks}",
+        f"--capacity {config.filter.capacity}",
+        f"--features {config.learning.features}",
+    ]
+    if config_file:
+        options.append(f"--config {config_file}")
+    return (
+        f"lmsel train {' '.join(options)} --out runs/knn && "
+        "lmsel compress runs/knn --out runs/mlp (then --policy runs/mlp/run-00.json)"
+    )
+
+
+def check_policy_target(config: Config, policy: str | None, config_file: str | None = None) -> None:
+    """Refuse a policy trained for another target than ``config`` (capacity, landmark count,
+    dt, sensor range and field of view, task, feature set and bounds) in one line that names
+    the field and prints the commands that would make a matching policy."""
+    path = Path(policy) if policy else reference_policy_path()
+    compressed = load_compressed(path)
+    fix = matching_policy_commands(config, config_file)
+    source = compressed.manifest.get("source")
+    trained = (
+        source.get("manifest", {}).get("training_config") if isinstance(source, dict) else None
+    )
+    if not isinstance(trained, dict):
+        raise ExportError(
+            f"--policy {path}: the policy records no training configuration to check against "
+            f"the target (pass --allow-mismatch to export it anyway, or make one: {fix})"
+        )
+    ours = config.to_dict()
+    for dotted, _option in TARGET_FIELDS:
+        theirs, wanted = _field(trained, dotted), _field(ours, dotted)
+        if theirs != wanted:
+            raise ExportError(
+                f"--policy {path}: trained with {dotted} = {theirs!r}, the target has "
+                f"{wanted!r} (--allow-mismatch exports it anyway); a matching policy: {fix}"
+            )
+    expected = FeatureSpec.for_scenario(compressed.features.names, config, make_task(config))
+    for i, name in enumerate(compressed.features.names):
+        got = (compressed.features.low[i], compressed.features.high[i])
+        want = (expected.low[i], expected.high[i])
+        if got != want:
+            raise ExportError(
+                f"--policy {path}: normalises feature {name} to [{got[0]}, {got[1]}], the "
+                f"target gives [{want[0]}, {want[1]}] (--allow-mismatch exports it anyway); "
+                f"a matching policy: {fix}"
+            )
+
+
+def with_id_map(spec: FirmwareSpec, path: str | None) -> FirmwareSpec:
+    """The spec with the sensor-id map of a text file (entry i, separated by commas or white
+    space, is the sensor id of landmark i); None keeps 0..N-1."""
+    if path is None:
+        return spec
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ExportError(f"--id-map {path}: cannot read ({exc.__class__.__name__})") from None
+    try:
+        ids = [int(v) for v in text.replace(",", " ").split()]
+    except ValueError:
+        raise ExportError(f"--id-map {path}: not a list of integers") from None
+    return firmware_spec(
+        spec.config, spec.task, spec.features, spec.theta, spec.scalar, spec.policy_name, ids
+    )

@@ -254,6 +254,15 @@ void lmsel_get_build_info(lmsel_build_info *info)
     info->fingerprint = lmsel_fingerprint;
 }
 
+/* ---- identities ------------------------------------------------------------------- */
+
+/* The landmark index (0..N-1, what every other call takes) of a sensor identity, or -1. */
+/* twin: lmsel.exact.firmware.FirmwareModel.landmark_index */
+int32_t lmsel_landmark_index(int32_t sensor_id)
+{
+    return (sensor_id >= 0 && sensor_id < LMSEL_N_IDS) ? sensor_id : -1;
+}
+
 /* ---- linear algebra (fixed sizes, every loop bounded by LMSEL_MAX_SUB or the state) -- */
 
 /* In-place lower Cholesky factor of the d x d matrix at a (row stride `stride`): the lower

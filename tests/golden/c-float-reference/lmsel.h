@@ -99,6 +99,11 @@ typedef int (*lmsel_decide_fn)(void *user, int32_t landmark,
 
 void lmsel_get_build_info(lmsel_build_info *info);
 
+/* The landmark index (0..LMSEL_N_IDS-1, what every call below takes as an identity) of the
+ * identity your sensor reports: the export's --id-map (LMSEL_HAS_ID_MAP), or 0..N-1 as they are
+ * without one. -1: not a landmark of this map (drop the observation). */
+int32_t lmsel_landmark_index(int32_t sensor_id);
+
 /* Reset to the start pose of the configured task. */
 lmsel_status lmsel_init(lmsel_state *state);
 /* Reset to a given start pose (theta in [-pi, pi]), with the configured initial uncertainty. */

@@ -25,6 +25,7 @@
 #define LMSEL_N_SUBGOALS 1
 #define LMSEL_SELECTION_LEGS 1
 #define LMSEL_HAS_NETWORK 1
+#define LMSEL_HAS_ID_MAP 0  /* sensor ids other than 0..N-1 */
 #define LMSEL_GATE 0  /* chi-square innovation gate */
 
 /* ---- real constants, exact (float hex literals) ------------------------- */

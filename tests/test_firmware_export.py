@@ -1,0 +1,93 @@
+"""lmsel export against its target: the policy's training config, the generated types' sizes,
+the sensor-id map."""
+
+import pytest
+
+from lmsel.cli import main
+from lmsel.config import Config
+from lmsel.native.request import spec_from_request, with_id_map
+
+
+def _export(tmp_path, capsys, *options):
+    out = tmp_path / "fw"
+    status = main(["export", "--out", str(out), *options])
+    return status, capsys.readouterr().err.strip(), out
+
+
+@pytest.mark.parametrize(
+    ("toml", "options", "field"),
+    [
+        ("", ["--capacity", "8"], "filter.capacity = 10"),
+        ("", ["--landmarks", "40"], "world.n_landmarks = 50"),
+        ("", ["--task", "round-trip"], "task.name = 'single-goal'"),
+        ("[robot]\ndt = 0.05\n", [], "robot.dt = 0.5"),
+        ("[sensor]\nfov = 1.5707963267948966\n", [], "sensor.fov = 6.28"),
+    ],
+)
+def test_a_policy_trained_for_another_target_is_refused_naming_the_field(
+    tmp_path, capsys, toml, options, field
+):
+    if toml:
+        config = tmp_path / "target.toml"
+        config.write_text(toml)
+        options = [*options, "--config", str(config)]
+    status, err, out = _export(tmp_path, capsys, *options)
+    assert status == 2 and err.count("\n") == 0, err
+    assert err.startswith("lmsel: error: --policy ") and field in err
+    assert "lmsel train " in err and "lmsel compress " in err and "--allow-mismatch" in err
+    assert not out.exists()
+    status, err, out = _export(tmp_path, capsys, *options, "--allow-mismatch")
+    assert status == 0 and (out / "lmsel.c").exists()
+
+
+def test_a_policy_for_another_sensor_range_is_refused_even_with_allow_mismatch(tmp_path, capsys):
+    """d_l is normalised by the sensor's reach: the firmware cannot compute the policy's d_l."""
+    config = tmp_path / "target.toml"
+    config.write_text("[sensor]\nmax_range = 6.0\n")
+    for extra in ([], ["--allow-mismatch"]):
+        status, err, _ = _export(tmp_path, capsys, "--config", str(config), *extra)
+        assert status == 2 and err.count("\n") == 0 and "d_l" in err, err
+
+
+def test_the_shipped_policies_match_their_targets(tmp_path, capsys):
+    assert _export(tmp_path, capsys)[0] == 0
+    real = ["--config", "lmsel/data/mrclam.toml", "--policy", "lmsel/data/mrclam_policy.json"]
+    status, err, _ = _export(tmp_path, capsys, *real, "--task", "round-trip", "--capacity", "5")
+    assert status == 0, err
+
+
+@pytest.mark.parametrize(
+    ("options", "words"),
+    [
+        (["--landmarks", "40000"], "int16_t"),
+        (["--landmarks", "40000", "--capacity", "20000"], "int16_t"),
+        (["--landmarks", "30000", "--capacity", "20000"], "at most M = 16383"),
+    ],
+)
+def test_sizes_the_generated_types_cannot_hold_are_refused(tmp_path, capsys, options, words):
+    status, err, out = _export(tmp_path, capsys, *options, "--allow-mismatch")
+    assert status == 2 and err.count("\n") == 0 and words in err, err
+    assert not out.exists()
+
+
+def test_the_id_map_maps_sensor_ids_to_landmark_indices_in_c_and_model(tmp_path, capsys):
+    from lmsel.exact.firmware import FirmwareModel
+    from lmsel.native.firmware import CFirmware
+
+    ids = [1000 - 7 * i for i in range(50)]  # descending, far from 0..N-1
+    path = tmp_path / "ids.txt"
+    path.write_text("\n".join(map(str, ids)))
+    spec = with_id_map(spec_from_request(Config(), None, "float"), str(path))
+    model, c = FirmwareModel(spec), CFirmware(spec)
+    probes = [*ids, -1, 0, 49, 999, 1001, 2**31 - 1, -(2**31)]
+    for sensor_id in probes:
+        expected = ids.index(sensor_id) if sensor_id in ids else -1
+        assert model.landmark_index(sensor_id) == expected
+        assert c.lib.lmsel_landmark_index(sensor_id) == expected
+    plain = spec_from_request(Config(), None, "float")
+    assert CFirmware(plain).lib.lmsel_landmark_index(49) == 49
+    assert CFirmware(plain).lib.lmsel_landmark_index(50) == -1
+    for bad, words in [("1 2 3", "3 sensor ids"), ("1 x", "not a list"), ("1 " * 50, "distinct")]:
+        path.write_text(bad)
+        status, err, _ = _export(tmp_path, capsys, "--id-map", str(path))
+        assert status == 2 and err.count("\n") == 0 and words in err, err
