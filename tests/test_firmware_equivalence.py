@@ -91,30 +91,40 @@ def test_adversarial_geometry(scalar):
     assert min(headings) < -3.0 and max(headings) > 3.0  # the heading crossed +-pi
 
 
-def test_bad_observations_give_the_same_status_in_c_and_model():
+def test_a_bad_observation_is_refused_alone_and_the_rest_of_the_frame_is_used():
+    """Each bad observation is reported in obs_status with its reason, in C and model alike,
+    and the frame is processed as if it had not been there: the same state, byte for byte,
+    as the frame without it."""
     spec = spec_from_request(Config(), None, "float")
-    model, compiled = FirmwareModel(spec), CFirmware(spec)
-    cases = {
-        Status.ERR_OBSERVATION: ([1], [np.nan], [0.0]),
-        Status.ERR_ID: ([spec.n_ids], [1.0], [0.0]),
-        Status.ERR_ORDER: ([3, 2], [1.0, 1.0], [0.0, 0.0]),
-    }
-    extra = {
-        Status.ERR_OBSERVATION: [
-            ([1], [1.0], [np.inf]),
-            ([1], [1e3], [0.0]),
-            ([1], [-1.0], [0.0]),
-            ([1], [1.0], [3.2]),
-        ],
-        Status.ERR_ORDER: [([2, 2], [1.0, 1.0], [0.0, 0.0])],
-    }
-    for status, case in [(s, c) for s, c in cases.items()] + [
-        (s, c) for s, cs in extra.items() for c in cs
-    ]:
-        before_m, before_c = model.snapshot(), compiled.snapshot()
-        assert model.step(*case).status == status
-        assert compiled.step(*case).status == status
-        assert model.snapshot() == before_m and compiled.snapshot() == before_c
+    good = ([4, 9, 20], [3.0, 5.0, 7.0], [0.1, -0.4, 1.0])
+    bad = {
+        Status.ERR_OBSERVATION: [(12, np.nan, 0.0), (12, 1.0, np.inf), (12, 1e3, 0.0),
+                                 (12, -1.0, 0.0), (12, 1.0, 3.2)],
+        Status.ERR_ID: [(spec.n_ids, 1.0, 0.0), (-1, 1.0, 0.0)],
+        Status.ERR_ORDER: [(9, 2.0, 0.0), (2, 2.0, 0.0)],  # a duplicate, one out of order
+    }  # fmt: skip
+    for status, cases in bad.items():
+        for landmark, rng, bearing in cases:
+            at = 2  # after 9: 2 is out of order there, 9 a duplicate
+            frame = [list(v) for v in good]
+            for values, extra in zip(frame, (landmark, rng, bearing), strict=True):
+                values.insert(at, extra)
+            clean = FirmwareModel(spec)
+            expected = clean.step(*good)
+            for engine in (FirmwareModel(spec), CFirmware(spec)):
+                out = engine.step(*frame)
+                assert out.status == Status.OK
+                assert out.obs_status == [0, 0, int(status), 0], (engine, landmark, rng)
+                assert out.n_refused == 1
+                assert out.decision_ids == expected.decision_ids
+                assert engine.snapshot() == clean.snapshot()
+    for engine in (FirmwareModel(spec), CFirmware(spec)):  # only the count fails a call
+        before = engine.snapshot()
+        too_many = list(range(spec.n_ids + 1))
+        assert engine.step(too_many, [1.0] * len(too_many), [0.0] * len(too_many)).status == (
+            Status.ERR_COUNT
+        )
+        assert engine.snapshot() == before
 
 
 def test_evaluate_engines_exact_and_c_give_identical_errors():

@@ -62,6 +62,12 @@ class StepOutput:
     done: bool
     decision_ids: list[int] = field(default_factory=list)
     accepted: list[bool] = field(default_factory=list)
+    # per screened observation: 0 (used), or the status it was refused alone with
+    obs_status: list[int] = field(default_factory=list)
+
+    @property
+    def n_refused(self) -> int:
+        return sum(1 for s in self.obs_status if s != Status.OK)
 
 
 class FirmwareModel:
@@ -528,6 +534,31 @@ class FirmwareModel:
                 return Status.ERR_OBSERVATION
         return Status.OK
 
+    def screen_observations(self, ids, ranges, bearings, out: StepOutput) -> Status:
+        """Each observation checked alone (C: screen_observations): a bad identity, one not
+        above the last accepted identity, or a bad range or bearing is refused in
+        ``out.obs_status``; only too many observations fail the call."""
+        if len(ids) > self.spec.n_ids:
+            return Status.ERR_COUNT
+        previous = -1
+        for landmark, rng, bearing in zip(ids, ranges, bearings, strict=True):
+            if not 0 <= landmark < self.spec.n_ids:
+                status = Status.ERR_ID
+            elif landmark <= previous:
+                status = Status.ERR_ORDER
+            elif not self.observation_ok(rng, bearing):
+                status = Status.ERR_OBSERVATION
+            else:
+                status = Status.OK
+                previous = landmark
+            out.obs_status.append(int(status))
+        return Status.OK
+
+    def _screened(self, ids, ranges, bearings, out: StepOutput) -> tuple[list, list, list]:
+        """The observations screening kept, in their order (the C skips the others)."""
+        keep = [i for i, s in enumerate(out.obs_status) if s == Status.OK]
+        return [ids[i] for i in keep], [ranges[i] for i in keep], [bearings[i] for i in keep]
+
     def update(self, ids, ranges, bearings) -> Status:
         """lmsel_update: fuse observations of integrated landmarks, ``update_batch`` at a time
         in the order given, with no selection. Identities without a slot are an error, found
@@ -602,9 +633,10 @@ class FirmwareModel:
         bearings = [T(b) for b in bearings]
         goal = (T(goal[0]), T(goal[1]))
         out = StepOutput(Status.OK, self.v, self.w, *self.mean[:3], done=self.done)
-        status = self.check_observations(ids, ranges, bearings)
+        status = self.screen_observations(ids, ranges, bearings, out)
         if status == Status.OK:
-            status = self._observe(ids, ranges, bearings, goal, bool(allow_selection), out)
+            kept = self._screened(ids, ranges, bearings, out)
+            status = self._observe(*kept, goal, bool(allow_selection), out)
         out.x, out.y, out.theta = self.mean[0], self.mean[1], self.mean[2]
         return self.finish(out, status)
 
@@ -618,12 +650,11 @@ class FirmwareModel:
         out = StepOutput(Status.OK, self.v, self.w, *self.mean[:3], done=self.done)
         if self.done:
             return self.finish(out, Status.ERR_FINISHED)
-        status = self.check_observations(ids, ranges, bearings)
+        status = self.screen_observations(ids, ranges, bearings, out)
         if status != Status.OK:
             return self.finish(out, status)
-        status = self._observe(
-            ids, ranges, bearings, None, self.leg < self.spec.task.selection_legs, out
-        )
+        kept = self._screened(ids, ranges, bearings, out)
+        status = self._observe(*kept, None, self.leg < self.spec.task.selection_legs, out)
         if status != Status.OK:
             return self.finish(out, status)
         x, y, theta = self.mean[0], self.mean[1], self.mean[2]

@@ -34,6 +34,12 @@ class Status(DescribedIntEnum):
     update batches already fused stay fused (each batch is all-or-nothing) and the step
     returns at the failing phase; the state is then a valid filter state, never a torn one.
     ``init_at`` reports a start pose that is NaN, Inf or has |theta| > pi as ERR_OBSERVATION.
+
+    ``step``, ``step_external`` and ``observe`` screen each observation alone: one with a bad
+    identity (ERR_ID), one not above the last accepted identity (a duplicate or out of order,
+    ERR_ORDER) or a bad range or bearing (ERR_OBSERVATION) is refused in the output's
+    ``obs_status`` and the rest of the frame is used; the call then returns OK. Only a bad
+    count or NULL arrays fail the whole call. ``update`` stays all-or-nothing.
     """
 
     OK = 0, "success"

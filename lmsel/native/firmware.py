@@ -152,6 +152,7 @@ class CFirmware:
             bool(out.done),
             [int(out.decision_id[i]) for i in range(decisions)],
             [bool(out.accepted[i]) for i in range(decisions)],
+            [int(out.obs_status[i]) for i in range(out.n_observations)],
         )
 
     def snapshot(self) -> dict[str, bytes]:

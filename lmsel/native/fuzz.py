@@ -96,6 +96,9 @@ def fuzz(calls: int, seed: int, scalar: str = "float", capacity: int = 3, saniti
             status = lib.lmsel_step(state, count, ids_p, ranges_p, bearings_p, out)
             if status == 12:  # finished: start again
                 lib.lmsel_init(state)
+            for i in range(out.n_observations):  # refused alone: tallied by their reason
+                if out.obs_status[i]:
+                    counts[int(out.obs_status[i])] = counts.get(int(out.obs_status[i]), 0) + 1
         elif kind == 4:
             v, w, dt = _garbage(rng, 3, 3.0) if garbage else (*rng.uniform(-1, 1, 2), 0.5)
             status = lib.lmsel_predict(state, v, w, dt)

@@ -31,7 +31,9 @@ from lmsel.native.firmware import CFirmware
 from lmsel.native.golden import INIT_AT, OBSERVE, PREDICT, fnv1a64
 from lmsel.seeding import Purpose, episode_seed
 
-OUTPUT_FIELDS = ("status", "v", "w", "x", "y", "theta", "done", "decision_ids", "accepted")
+OUTPUT_FIELDS = (
+    "status", "v", "w", "x", "y", "theta", "done", "decision_ids", "accepted", "obs_status",
+)  # fmt: skip
 
 
 class DivergenceError(AssertionError):
@@ -96,6 +98,7 @@ def _output_bytes(out: StepOutput) -> dict[str, object]:
         "done": bool(out.done),
         "decision_ids": list(out.decision_ids),
         "accepted": list(out.accepted),
+        "obs_status": list(out.obs_status),
     }
 
 

@@ -737,6 +737,40 @@ static lmsel_status check_observations(const lmsel_state *st, int32_t count, con
     return LMSEL_OK;
 }
 
+/* Check each observation on its own: an identity outside [0, N) (LMSEL_ERR_ID), one not above
+ * the last accepted identity (a duplicate or out of order, LMSEL_ERR_ORDER), a range or
+ * bearing NaN, Inf or outside [0, max range] x [-pi, pi] (LMSEL_ERR_OBSERVATION) is refused
+ * alone, in out->obs_status; only a bad count or NULL arrays fail the whole call. */
+/* twin: lmsel.exact.firmware.FirmwareModel.screen_observations */
+static lmsel_status screen_observations(int32_t count, const int32_t *ids, const T *ranges,
+                                        const T *bearings, lmsel_output *out)
+{
+    int32_t i;
+    int32_t previous = -1;
+    if (count < 0 || count > LMSEL_N_IDS) {
+        return LMSEL_ERR_COUNT;
+    }
+    if (count > 0 && (ids == NULL || ranges == NULL || bearings == NULL)) {
+        return LMSEL_ERR_NULL;
+    }
+    for (i = 0; i < count; ++i) {
+        lmsel_status status = LMSEL_OK;
+        if (ids[i] < 0 || ids[i] >= LMSEL_N_IDS) {
+            status = LMSEL_ERR_ID;
+        } else if (ids[i] <= previous) {
+            status = LMSEL_ERR_ORDER;
+        } else if (!observation_ok(ranges[i], bearings[i])) {
+            status = LMSEL_ERR_OBSERVATION;
+        } else {
+            previous = ids[i];
+        }
+        out->obs_status[i] = (uint8_t)status;
+        out->n_refused += status != LMSEL_OK ? 1 : 0;
+    }
+    out->n_observations = count;
+    return LMSEL_OK;
+}
+
 /* Fuse observations of integrated landmarks, LMSEL_UPDATE_BATCH at a time, in the order
  * given; identities without a slot are an error (lmsel_step skips them itself). */
 /* twin: lmsel.exact.firmware.FirmwareModel.update */
@@ -1010,7 +1044,7 @@ static lmsel_status finish(const lmsel_state *st, lmsel_output *out, lmsel_statu
 
 /* Fuse the observations of integrated landmarks, then put the first sightings to the selector
  * (when allowed and a slot is free), d_est measured towards `goal`. The observations are
- * already checked. */
+ * already screened: those refused in out->obs_status are skipped. */
 /* twin: lmsel.exact.firmware.FirmwareModel._observe */
 static lmsel_status observe(lmsel_state *st, int32_t count, const int32_t *ids, const T *ranges,
                             const T *bearings, const T goal[2], int allow_selection,
@@ -1023,7 +1057,7 @@ static lmsel_status observe(lmsel_state *st, int32_t count, const int32_t *ids, 
     int32_t i, k = 0;
     lmsel_status status;
     for (i = 0; i < count; ++i) {
-        if (st->status[ids[i]] >= 0) {
+        if (out->obs_status[i] == LMSEL_OK && st->status[ids[i]] >= 0) {
             slots[k] = st->status[ids[i]];
             batch_ranges[k] = ranges[i];
             batch_bearings[k] = bearings[i];
@@ -1046,14 +1080,14 @@ static lmsel_status observe(lmsel_state *st, int32_t count, const int32_t *ids, 
     /* first sightings: every one is marked rejected, and offered in order while a slot is
      * free. A pending mark, which never outlives this call, stands in for a list of them. */
     for (i = 0; i < count; ++i) {
-        if (st->status[ids[i]] == LMSEL_LANDMARK_UNSEEN) {
+        if (out->obs_status[i] == LMSEL_OK && st->status[ids[i]] == LMSEL_LANDMARK_UNSEEN) {
             st->status[ids[i]] = LANDMARK_PENDING;
         }
     }
     status = LMSEL_OK;
     for (i = 0; i < count; ++i) {
         int32_t accept = 0;
-        if (st->status[ids[i]] != LANDMARK_PENDING) {
+        if (out->obs_status[i] != LMSEL_OK || st->status[ids[i]] != LANDMARK_PENDING) {
             continue;
         }
         st->status[ids[i]] = LMSEL_LANDMARK_REJECTED;
@@ -1089,10 +1123,12 @@ lmsel_status lmsel_observe(lmsel_state *st, int32_t count, const int32_t *ids, c
         return LMSEL_ERR_NULL;
     }
     out->n_decisions = 0;
+    out->n_observations = 0;
+    out->n_refused = 0;
     if (decide == NULL && !LMSEL_HAS_NETWORK) {
         status = LMSEL_ERR_NULL;
     } else {
-        status = check_observations(st, count, ids, ranges, bearings);
+        status = screen_observations(count, ids, ranges, bearings, out);
         if (status == LMSEL_OK) {
             status = observe(st, count, ids, ranges, bearings, goal, allow_selection != 0, decide,
                              user, out);
@@ -1116,6 +1152,8 @@ lmsel_status lmsel_step_external(lmsel_state *st, int32_t count, const int32_t *
         return LMSEL_ERR_NULL;
     }
     out->n_decisions = 0;
+    out->n_observations = 0;
+    out->n_refused = 0;
     out->x = st->mean[0];
     out->y = st->mean[1];
     out->theta = st->mean[2];
@@ -1125,7 +1163,7 @@ lmsel_status lmsel_step_external(lmsel_state *st, int32_t count, const int32_t *
     if (st->done) {
         return finish(st, out, LMSEL_ERR_FINISHED);
     }
-    status = check_observations(st, count, ids, ranges, bearings);
+    status = screen_observations(count, ids, ranges, bearings, out);
     if (status != LMSEL_OK) {
         return finish(st, out, status);
     }

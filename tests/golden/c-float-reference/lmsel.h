@@ -78,6 +78,9 @@ typedef struct {
     int32_t n_decisions;        /* first sightings put to the selector in this step */
     int16_t decision_id[LMSEL_N_IDS];
     uint8_t accepted[LMSEL_N_IDS];
+    int32_t n_observations;     /* observations screened in this call (obs_status entries) */
+    int32_t n_refused;          /* of them refused alone; the rest of the frame was used */
+    uint8_t obs_status[LMSEL_N_IDS]; /* per observation: LMSEL_OK, or LMSEL_ERR_ID, _ORDER, _OBSERVATION */
 } lmsel_output;
 
 /* How this library was built, for an ABI check before trusting it. */
