@@ -179,6 +179,7 @@ def render_c(spec: FirmwareSpec) -> dict[str, str]:
 
 def world_constants(spec: FirmwareSpec, backend: Backend = C_BACKEND) -> dict:
     """The simulated world's parameters (true noise, not the filter's belief), as doubles."""
+    from lmsel.config import noise_factor
     from lmsel.exact.world import TURN_EPSILON
 
     c = spec.config
@@ -198,6 +199,7 @@ def world_constants(spec: FirmwareSpec, backend: Backend = C_BACKEND) -> dict:
         "turn_noise_per_metre": lit(robot.turn_noise_per_metre),
         "turn_noise": lit(robot.turn_noise),
         "drift": lit(robot.drift),
+        "noise_factor": lit(noise_factor(robot.dt)),
         "dt": lit(robot.dt),
         "turn_epsilon": lit(TURN_EPSILON),
     }

@@ -46,13 +46,27 @@ class WorldConfig:
     goal: tuple[float, float] = (52.0, 15.0)  # B, m; |B - A| = 44 m as in the paper
 
 
+# The period (s) over which the motion noise below is stated. The velocity errors are white
+# noise, a continuous-time density: a step of dt has standard deviation
+# std * sqrt(NOISE_PERIOD / dt), so the uncertainty gathered per second does not depend on
+# the rate. NOISE_PERIOD is the default dt, where the factor is exactly 1 (the reference
+# results were computed there).
+NOISE_PERIOD = 0.5
+
+
+def noise_factor(dt: float) -> float:
+    """sqrt(NOISE_PERIOD / dt): the motion noise's factor for a step of dt seconds."""
+    return math.sqrt(NOISE_PERIOD / dt)
+
+
 @dataclass(frozen=True)
 class RobotConfig:
     """A unicycle commanded in translational and rotational acceleration.
 
-    True motion over one step (constant velocities, exact arc):
-        v_true = v + speed_noise * |v| * n1
-        w_true = w + (turn_noise_per_metre * |v| + turn_noise * |w|) * n2 + drift * v_true
+    True motion over one step of dt (constant velocities, exact arc), with
+    k = sqrt(NOISE_PERIOD / dt) (white velocity noise stated over NOISE_PERIOD = 0.5 s):
+        v_true = v + speed_noise * |v| * n1 * k
+        w_true = w + (turn_noise_per_metre * |v| + turn_noise * |w|) * n2 * k + drift * v_true
     ``drift`` is the unmodelled rotational bias in rad per metre travelled: the filter does not
     know it, which is what makes landmarks necessary.
     """
@@ -62,6 +76,7 @@ class RobotConfig:
     max_turn_rate: float = 1.0  # rad/s
     max_accel: float = 0.5  # m/s^2
     max_turn_accel: float = 1.5  # rad/s^2
+    # the motion noise, over NOISE_PERIOD (0.5 s; a step of dt scales it by sqrt(0.5 / dt))
     speed_noise: float = 0.05  # std of the speed error as a fraction of the speed
     turn_noise_per_metre: float = 0.01  # rad/m: std of the turn-rate error per m/s of speed
     turn_noise: float = 0.05  # std of the turn-rate error as a fraction of the turn rate

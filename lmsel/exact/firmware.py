@@ -260,8 +260,9 @@ class FirmwareModel:
         if not (v - v == num.zero and w - w == num.zero):
             return Status.ERR_CONTROL
         n = self.dim
-        std_v = k["SPEED_NOISE"] * num.abs(v)
-        std_w = k["TURN_NOISE_PER_METRE"] * num.abs(v) + k["TURN_NOISE"] * num.abs(w)
+        scale = np.sqrt(k["NOISE_PERIOD"] / dt)  # a density: exactly 1 at dt = NOISE_PERIOD
+        std_v = (k["SPEED_NOISE"] * num.abs(v)) * scale
+        std_w = (k["TURN_NOISE_PER_METRE"] * num.abs(v) + k["TURN_NOISE"] * num.abs(w)) * scale
         lower = self.pose_lower(std_v, std_w)
         if lower is None:
             return Status.ERR_DIVERGED

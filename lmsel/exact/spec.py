@@ -18,7 +18,7 @@ import numpy as np
 
 from lmsel import __version__
 from lmsel.compression.network import parameter_count
-from lmsel.config import Config
+from lmsel.config import NOISE_PERIOD, Config
 from lmsel.engines import SCALARS
 from lmsel.errors import UserError
 from lmsel.exact.numerics import Numerics, numerics
@@ -115,6 +115,7 @@ class FirmwareSpec:
         scale_q, scale_r = f.process_noise_scale, f.observation_noise_scale
         out = {
             "DT": r(robot.dt),
+            "NOISE_PERIOD": r(NOISE_PERIOD),
             "ROOT_C": r(math.sqrt(spread)),
             "INV_TWO_ROOT_C": r(1.0 / (2.0 * math.sqrt(spread))),
             "W_I": r(1.0 / (2.0 * spread)),

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from lmsel.config import noise_factor
 from lmsel.exact.numerics import numerics
 from lmsel.world.episode_world import EpisodeWorld, Observations
 
@@ -48,9 +49,11 @@ class ModelWorld(EpisodeWorld):
         robot = self.config.robot
         v, w = np.float64(v), np.float64(w)
         n_speed, n_turn = self.motion_noise[step]
-        v_true = v + robot.speed_noise * num.abs(v) * n_speed
+        k = np.float64(noise_factor(robot.dt))  # exactly 1 at the default dt
+        v_true = v + robot.speed_noise * num.abs(v) * n_speed * k
         w_true = (
-            w + (robot.turn_noise_per_metre * num.abs(v) + robot.turn_noise * num.abs(w)) * n_turn
+            w
+            + (robot.turn_noise_per_metre * num.abs(v) + robot.turn_noise * num.abs(w)) * n_turn * k
         ) + robot.drift * v_true
         dt = robot.dt
         dtheta = w_true * dt

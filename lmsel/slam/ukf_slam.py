@@ -31,7 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from lmsel.angles import wrap_near, wrap_scalar
-from lmsel.config import Config
+from lmsel.config import NOISE_PERIOD, Config, noise_factor
 from lmsel.errors import CapacityFullError, InputError
 from lmsel.slam import models
 from lmsel.slam.linalg import (
@@ -66,10 +66,13 @@ class NoiseModel:
             bearing_noise=s.bearing_noise * f.observation_noise_scale,
         )
 
-    def control_std(self, v: float, w: float) -> tuple[float, float]:
+    def control_std(self, v: float, w: float, dt: float = NOISE_PERIOD) -> tuple[float, float]:
+        """The control noises' standard deviations for a step of dt: the stated ones times
+        sqrt(NOISE_PERIOD / dt) (a density; exactly 1 at NOISE_PERIOD, the default dt)."""
+        k = noise_factor(dt)
         return (
-            self.speed_noise * abs(v),
-            self.turn_noise_per_metre * abs(v) + self.turn_noise * abs(w),
+            self.speed_noise * abs(v) * k,
+            (self.turn_noise_per_metre * abs(v) + self.turn_noise * abs(w)) * k,
         )
 
 
@@ -195,7 +198,7 @@ class UkfSlam:
         n = self.dim
         cov = self.cov
         lower = cholesky_lower(cov[:3, :3], "pose covariance")
-        std_v, std_w = self.noise.control_std(v, w)
+        std_v, std_w = self.noise.control_std(v, w, dt)
         offsets = self._predict_offsets  # (11, 5), zero except where written below
         scaled = lower.T * self._root_c
         offsets[1:4, :3] = scaled

@@ -5,23 +5,25 @@ from __future__ import annotations
 import math
 
 from lmsel.angles import wrap_scalar
-from lmsel.config import RobotConfig
+from lmsel.config import RobotConfig, noise_factor
 
 
 def true_velocities(
     robot: RobotConfig, v: float, w: float, n_speed: float, n_turn: float
 ) -> tuple[float, float]:
-    """What the robot really does when commanded (v, w), given two standard normal draws.
+    """What the robot really does when commanded (v, w) for one step of robot.dt, given two
+    standard normal draws; k = sqrt(NOISE_PERIOD / dt) (exactly 1 at the default dt):
 
-        v_true = v + speed_noise |v| n_speed
-        w_true = w + (turn_noise_per_metre |v| + turn_noise |w|) n_turn + drift v_true
+        v_true = v + speed_noise |v| n_speed k
+        w_true = w + (turn_noise_per_metre |v| + turn_noise |w|) n_turn k + drift v_true
 
     The drift term is a rotational bias per metre travelled; the filter's model omits it.
     """
-    v_true = v + robot.speed_noise * abs(v) * n_speed
+    k = noise_factor(robot.dt)
+    v_true = v + robot.speed_noise * abs(v) * n_speed * k
     w_true = (
         w
-        + (robot.turn_noise_per_metre * abs(v) + robot.turn_noise * abs(w)) * n_turn
+        + (robot.turn_noise_per_metre * abs(v) + robot.turn_noise * abs(w)) * n_turn * k
         + robot.drift * v_true
     )
     return v_true, w_true

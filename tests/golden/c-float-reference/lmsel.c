@@ -432,7 +432,7 @@ lmsel_status lmsel_predict(lmsel_state *st, T v, T w, T dt)
     T moved[11][3];
     T new_pose[3];
     T paired[3][3];
-    T std_v, std_w;
+    T std_v, std_w, scale;
     int32_t n, p, i, r, c, j;
     if (st == NULL) {
         return LMSEL_ERR_NULL;
@@ -445,8 +445,11 @@ lmsel_status lmsel_predict(lmsel_state *st, T v, T w, T dt)
     }
     sc = &st->scratch;
     n = 3 + 2 * st->n_landmarks;
-    std_v = LMSEL_SPEED_NOISE * lmsel_abs(v);
-    std_w = LMSEL_TURN_NOISE_PER_METRE * lmsel_abs(v) + LMSEL_TURN_NOISE * lmsel_abs(w);
+    /* the noise is a density stated over LMSEL_NOISE_PERIOD s: scaled by sqrt(period / dt),
+     * exactly 1 at dt = LMSEL_NOISE_PERIOD */
+    scale = SQRT(LMSEL_NOISE_PERIOD / dt);
+    std_v = (LMSEL_SPEED_NOISE * lmsel_abs(v)) * scale;
+    std_w = (LMSEL_TURN_NOISE_PER_METRE * lmsel_abs(v) + LMSEL_TURN_NOISE * lmsel_abs(w)) * scale;
     if (!pose_lower(st, std_v, std_w, sc->lower)) {
         return LMSEL_ERR_DIVERGED;
     }

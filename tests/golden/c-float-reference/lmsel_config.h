@@ -30,6 +30,7 @@
 
 /* ---- real constants, exact (float hex literals) ------------------------- */
 #define LMSEL_DT 0x1p-1f
+#define LMSEL_NOISE_PERIOD 0x1p-1f
 #define LMSEL_ROOT_C 0x1.a8872ap+1f
 #define LMSEL_INV_TWO_ROOT_C 0x1.34bf64p-3f
 #define LMSEL_W_I 0x1.745d18p-5f
