@@ -56,6 +56,9 @@ class Backend:
     template_dir: str  # folder under codegen/templates
     firmware_files: Mapping[str, str] = field(hash=False)  # output file -> template
     sim_files: Mapping[str, str] = field(hash=False)  # the c engine's episode loop
+    # what `lmsel export` adds around the firmware: example, build packages (not compiled
+    # by lmsel itself, so not part of the cffi build's key)
+    package_files: Mapping[str, str] = field(hash=False)
     literal: Callable[[object, str], str]
     scalar_types: Mapping[str, str] = field(hash=False)
     int_types: Mapping[str, str] = field(hash=False)
@@ -82,10 +85,10 @@ C_BACKEND = Backend(
             "lmsel_config.h": "lmsel_config.h.j2",
             "lmsel.h": "lmsel.h.j2",
             "lmsel.c": "lmsel.c.j2",
-            "README.md": "README.md.j2",
         }
     ),
     sim_files=_frozen({"lmsel_sim.h": "lmsel_sim.h.j2", "sim.c": "sim.c.j2"}),
+    package_files=_frozen({"README.md": "README.md.j2", "examples/robot.c": "robot.c.j2"}),
     literal=c_literal,
     scalar_types=_frozen({"float": "float", "double": "double"}),
     int_types=_frozen(

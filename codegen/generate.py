@@ -20,9 +20,11 @@ from importlib import resources
 from pathlib import Path
 
 import jinja2
+import numpy as np
 from lmsel.codegen.backends import C_BACKEND, Backend, c_literal, get_backend
 from lmsel.codegen.sim_codes import SimCode
 
+from lmsel.config import NOISE_PERIOD
 from lmsel.engines import LANDMARK_REJECTED, LANDMARK_UNSEEN
 from lmsel.exact.spec import FirmwareSpec
 from lmsel.exact.status import Status
@@ -42,6 +44,7 @@ __all__ = [
     "get_backend",
     "render",
     "render_c",
+    "render_package",
     "render_sim",
     "write",
     "write_c",
@@ -116,6 +119,11 @@ def math_constants(
     }
 
 
+def _decimal(value) -> str:
+    """A constant in decimal for a reader (the hex literal beside it is the exact value)."""
+    return str(np.float32(value)) if np.dtype(type(value)) == np.float32 else repr(float(value))
+
+
 def _status_rows() -> list[dict]:
     """The status enum for lmsel.h, each member with its description (lmsel.exact.status)."""
     return [{"name": s.name, "value": s.value, "comment": s.description} for s in Status]
@@ -141,6 +149,7 @@ def context(spec: FirmwareSpec, backend: Backend = C_BACKEND) -> dict:
         "info": spec.describe(),
         "fingerprint": spec.fingerprint(),
         "constants": {name: lit(v) for name, v in spec.constants().items()},
+        "decimals": {name: _decimal(v) for name, v in spec.constants().items()},
         "m": math_constants(spec, backend=backend),
         "statuses": _status_rows(),
         "unseen": LANDMARK_UNSEEN,
@@ -170,6 +179,50 @@ def render(spec: FirmwareSpec, backend: Backend | str = C_BACKEND) -> dict[str, 
     """The firmware's files of one configuration in one backend: file name -> contents."""
     backend = _backend(backend)
     return _render(backend, backend.firmware_files, context(spec, backend))
+
+
+def package_context(spec: FirmwareSpec, check_steps: int = 0) -> dict:
+    """What the example and the build packages render from, beside :func:`context`."""
+    c = spec.config
+    (ax, ay), (bx, by) = c.world.start, c.world.goal
+    theta = math.atan2(by - ay, bx - ax)
+    v, w = 0.4, 0.15  # the example robot's slow left curve (robot.c.j2)
+    radius = v / w
+    cx, cy = ax - radius * math.sin(theta), ay + radius * math.cos(theta)
+    count = min(spec.n_ids, 12)
+    sensor_ids = spec.id_map if spec.id_map is not None else range(spec.n_ids)
+    ring = min(radius + 0.5 * c.sensor.max_range, radius + 4.0)
+    markers = [
+        {
+            "x": cx + ring * math.cos(2 * math.pi * k / count),
+            "y": cy + ring * math.sin(2 * math.pi * k / count),
+            "id": int(sensor_ids[k]),
+        }
+        for k in range(count)
+    ]
+    return {
+        "markers": markers,
+        "rate_hz": 20.0,
+        "periods": 1200,
+        "start": (ax, ay, theta),
+        "max_range": c.sensor.max_range,
+        "half_fov": min(0.5 * c.sensor.fov, math.pi),
+        "prefix": "lmsel",
+        "noise_period": NOISE_PERIOD,
+        "d_est_high": dict(zip(spec.features.names, spec.features.high, strict=True)).get("d_est"),
+        "with_check": check_steps > 0,
+        "check_steps": check_steps,
+    }
+
+
+def render_package(spec: FirmwareSpec, backend: Backend | str = C_BACKEND) -> dict[str, str]:
+    """Everything `lmsel export` writes: the firmware, its example and build packages."""
+    backend = _backend(backend)
+    ctx = {**context(spec, backend), **package_context(spec)}
+    return {
+        **_render(backend, backend.firmware_files, ctx),
+        **_render(backend, backend.package_files, ctx),
+    }
 
 
 def render_c(spec: FirmwareSpec) -> dict[str, str]:
@@ -216,12 +269,17 @@ def render_sim(spec: FirmwareSpec, backend: Backend | str = C_BACKEND) -> dict[s
     return _render(backend, backend.sim_files, ctx)
 
 
-def write(spec: FirmwareSpec, out: Path, backend: Backend | str = C_BACKEND) -> list[Path]:
-    """Write the firmware files of ``backend`` into ``out`` (created if needed); the paths."""
+def write(
+    spec: FirmwareSpec, out: Path, backend: Backend | str = C_BACKEND, package: bool = False
+) -> list[Path]:
+    """Write the firmware files of ``backend`` into ``out`` (created if needed), with the
+    example and build packages when ``package``; the paths."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     written = []
-    for name, text in render(spec, backend).items():
+    files = render_package(spec, backend) if package else render(spec, backend)
+    for name, text in files.items():
+        (out / name).parent.mkdir(parents=True, exist_ok=True)
         written.append(write_text(out / name, text))
     return written
 

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from lmsel.codegen.generate import c_literal, render_c, write_c
+from lmsel.codegen.generate import c_literal, render_c, render_package, write_c
 
 from lmsel.config import Config
 from lmsel.native.request import spec_from_request
@@ -41,10 +41,10 @@ def reference_spec(scalar="float", **overrides):
 
 def test_generated_code_matches_the_golden_copy(request):
     """Every change to the generated C shows up in review: `pytest --update-golden`."""
-    files = render_c(reference_spec())
+    files = render_package(reference_spec())
     if request.config.getoption("--update-golden"):
-        GOLDEN.mkdir(parents=True, exist_ok=True)
         for name, text in files.items():
+            (GOLDEN / name).parent.mkdir(parents=True, exist_ok=True)
             (GOLDEN / name).write_text(text)
     for name, text in files.items():
         golden = (GOLDEN / name).read_text()
@@ -67,10 +67,14 @@ def test_constants_are_exact_round_trip_literals(scalar):
     header = render_c(spec)["lmsel_config.h"]
     dtype = spec.numerics.dtype
     for name, value in spec.constants().items():
-        match = re.search(rf"#define LMSEL_{name} \(?(-?0x[0-9a-f.]+p[+-]\d+)f?\)?$", header, re.M)
+        match = re.search(
+            rf"#define LMSEL_{name} \(?(-?0x[0-9a-f.]+p[+-]\d+)f?\)?  /\* (\S+) \*/$", header, re.M
+        )
         assert match, name
         assert dtype.type(float.fromhex(match.group(1))).tobytes() == value.tobytes(), name
-    assert not re.search(r"\d\.\d{6}f?\b", header.replace("0x", "")), "a %f-style literal"
+        assert dtype.type(match.group(2)) == value, f"{name}: the decimal comment is the value"
+    code = re.sub(r"/\*.*?\*/", "", header, flags=re.S)  # decimals live in comments only
+    assert not re.search(r"\d\.\d{6}f?\b", code.replace("0x", "")), "a %f-style literal"
     assert c_literal(np.float32(0.1), "float") == "0x1.99999ap-4f"
     assert c_literal(-0.1, "double") == "(-0x1.999999999999ap-4)"
 

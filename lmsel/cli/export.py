@@ -57,7 +57,7 @@ def run(args: argparse.Namespace) -> int:
         from lmsel.native.request import check_policy_target
 
         check_policy_target(spec.config, args.policy, args.config)
-    paths = write(spec, args.out, backend)
+    paths = write(spec, args.out, backend, package=True)
     info = spec.describe()
     print(
         f"wrote {len(paths)} files to {args.out}: {info['scalar']}, M={info['capacity']}, "

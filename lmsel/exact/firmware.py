@@ -134,6 +134,19 @@ class FirmwareModel:
             return int(sensor_id) if 0 <= sensor_id < self.spec.n_ids else -1
         return self._index_of.get(int(sensor_id), -1)
 
+    def pose(self) -> np.ndarray:
+        """lmsel_pose: (x, y, theta) of the estimate."""
+        return self.mean[:3].copy()
+
+    def pose_covariance(self) -> np.ndarray:
+        """lmsel_pose_covariance: the 3 x 3 pose block of the covariance, both triangles."""
+        return self.full([0, 1, 2], [0, 1, 2])
+
+    def landmarks(self) -> tuple[list[int], np.ndarray]:
+        """lmsel_landmarks: the integrated landmarks' identities and (x, y), by slot."""
+        m = self.n_landmarks
+        return [int(i) for i in self.slot_id[:m]], self.mean[3 : 3 + 2 * m].reshape(m, 2).copy()
+
     def mean_xy(self):
         return self.mean[0], self.mean[1]
 

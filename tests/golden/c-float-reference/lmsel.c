@@ -422,6 +422,55 @@ lmsel_status lmsel_init_at(lmsel_state *st, T x, T y, T theta)
     return LMSEL_OK;
 }
 
+/* ---- reading the estimate -------------------------------------------------------- */
+
+/* twin: lmsel.exact.firmware.FirmwareModel.pose */
+lmsel_status lmsel_pose(const lmsel_state *st, T pose[3])
+{
+    if (st == NULL || pose == NULL) {
+        return LMSEL_ERR_NULL;
+    }
+    pose[0] = st->mean[0];
+    pose[1] = st->mean[1];
+    pose[2] = st->mean[2];
+    return LMSEL_OK;
+}
+
+/* twin: lmsel.exact.firmware.FirmwareModel.pose_covariance */
+lmsel_status lmsel_pose_covariance(const lmsel_state *st, T cov[3][3])
+{
+    int32_t r, c;
+    if (st == NULL || cov == NULL) {
+        return LMSEL_ERR_NULL;
+    }
+    for (r = 0; r < 3; ++r) {
+        for (c = 0; c < 3; ++c) {
+            cov[r][c] = cov_get(st, r, c);
+        }
+    }
+    return LMSEL_OK;
+}
+
+/* twin: lmsel.exact.firmware.FirmwareModel.landmarks */
+int32_t lmsel_landmarks(const lmsel_state *st, int32_t ids[LMSEL_CAPACITY],
+                        T positions[LMSEL_CAPACITY][2])
+{
+    int32_t slot;
+    if (st == NULL) {
+        return 0;
+    }
+    for (slot = 0; slot < st->n_landmarks; ++slot) {
+        if (ids != NULL) {
+            ids[slot] = st->slot_id[slot];
+        }
+        if (positions != NULL) {
+            positions[slot][0] = st->mean[3 + 2 * slot];
+            positions[slot][1] = st->mean[4 + 2 * slot];
+        }
+    }
+    return st->n_landmarks;
+}
+
 /* ---- predict: sigma points over [pose, n_v, n_w], O(n) --------------------------------- */
 
 /* twin: lmsel.exact.firmware.FirmwareModel.predict */

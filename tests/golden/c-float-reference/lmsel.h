@@ -100,23 +100,83 @@ typedef struct {
 typedef int (*lmsel_decide_fn)(void *user, int32_t landmark,
                                const lmsel_scalar features[LMSEL_FEATURE_COUNT]);
 
-void lmsel_get_build_info(lmsel_build_info *info);
+/* ==== The robot-driven API (the primary one) ===========================================
+ *
+ * Units: metres, radians, seconds. The pose is (x, y, theta) in the world frame; theta is
+ * counter-clockwise from +x, in [-pi, pi]. An observation is (landmark index, range,
+ * bearing): range in [0, LMSEL_MAX_RANGE] m from the robot, bearing in [-pi, pi] rad,
+ * positive to the left (counter-clockwise from the heading). Landmark indices are
+ * 0..LMSEL_N_IDS-1 (lmsel_landmark_index maps your sensor's ids), strictly ascending in one
+ * call.
+ *
+ * Per control period, in this order:
+ *   lmsel_predict(&st, v, w, dt)   with the measured speed v (m/s), turn rate w (rad/s,
+ *                                  counter-clockwise positive) and the time since the last
+ *                                  predict dt (s); the motion noise is a density, so any dt
+ *   lmsel_observe(&st, ...)        with the observations of the camera frame taken at the
+ *                                  end of that interval; it fuses the integrated landmarks
+ *                                  and puts first sightings to the selector
+ *   lmsel_pose / lmsel_pose_covariance / lmsel_landmarks   read the estimate
+ * Start with lmsel_init_at(&st, x, y, theta) (or lmsel_init: the configured start pose).
+ *
+ * goal (lmsel_observe): the point the robot is heading for. The selector's feature d_est is
+ * the distance from the estimated position to goal, normalised as in training (the task's
+ * leg length); allow_selection = 0 stops integrating new landmarks (the policy was trained to
+ * select on the way out, LMSEL_SELECTION_LEGS legs).
+ *
+ * When full (LMSEL_CAPACITY landmarks integrated), first sightings are marked rejected and
+ * not offered; the integrated ones keep being fused. A bad observation is refused alone:
+ * its reason is in out->obs_status[i], out->n_refused counts them, the rest is fused.
+ *
+ * Thread safety: no globals; separate lmsel_state objects are independent and may be used
+ * from different threads; one state must not be used by two calls at once. The decide
+ * callback is called from inside lmsel_observe / lmsel_step_external with the state in the
+ * middle of the call: it must not call lmsel functions on that same state (others are fine).
+ *
+ * Every function that can fail returns an lmsel_status (the enum above); on an error the
+ * state stays a valid filter state. */
 
-/* The landmark index (0..LMSEL_N_IDS-1, what every call below takes as an identity) of the
- * identity your sensor reports: the export's --id-map (LMSEL_HAS_ID_MAP), or 0..N-1 as they are
- * without one. -1: not a landmark of this map (drop the observation). */
-int32_t lmsel_landmark_index(int32_t sensor_id);
-
-/* Reset to the start pose of the configured task. */
-lmsel_status lmsel_init(lmsel_state *state);
 /* Reset to a given start pose (theta in [-pi, pi]), with the configured initial uncertainty. */
 lmsel_status lmsel_init_at(lmsel_state *state, lmsel_scalar x, lmsel_scalar y, lmsel_scalar theta);
+/* Reset to the start pose of the configured task. */
+lmsel_status lmsel_init(lmsel_state *state);
 
-/* One control period: fuse the observations of integrated landmarks (ascending identity,
- * joint updates of LMSEL_UPDATE_BATCH), put first sightings to the selector while selection
- * is allowed and a slot is free, advance the subgoal, compute the next command and predict
- * with it. Observations: strictly ascending identities in [0, N), ranges in [0, max range],
- * bearings in [-pi, pi]. lmsel_step uses the built-in network (LMSEL_HAS_NETWORK). */
+/* Propagate the estimate by one interval of measured motion: v (m/s), w (rad/s), dt > 0 (s). */
+lmsel_status lmsel_predict(lmsel_state *state, lmsel_scalar v, lmsel_scalar w, lmsel_scalar dt);
+
+/* Fuse one frame of observations (count <= LMSEL_N_IDS; arrays of count entries) and put
+ * first sightings to the selector while allow_selection is non-zero and a slot is free, d_est
+ * measured towards goal[2] (x, y). decide NULL: the built-in network (LMSEL_HAS_NETWORK);
+ * otherwise decide(user, landmark, features) returns 1 to integrate. out (required) reports
+ * the estimate after the frame, the decisions and each observation's status. */
+lmsel_status lmsel_observe(lmsel_state *state, int32_t count, const int32_t *ids,
+                           const lmsel_scalar *ranges, const lmsel_scalar *bearings,
+                           const lmsel_scalar goal[2], int32_t allow_selection,
+                           lmsel_decide_fn decide, void *user, lmsel_output *out);
+
+/* The estimate: pose[3] = (x, y, theta); cov[3][3] its covariance (m^2, m rad, rad^2). */
+lmsel_status lmsel_pose(const lmsel_state *state, lmsel_scalar pose[3]);
+lmsel_status lmsel_pose_covariance(const lmsel_state *state, lmsel_scalar cov[3][3]);
+/* The integrated landmarks, by slot: their indices and estimated (x, y); either array may be
+ * NULL. Returns how many (0..LMSEL_CAPACITY). The full covariance is state.cov, packed:
+ * P[i][j] (j <= i) at i (i + 1) / 2 + j, rows 3 + 2 slot and 4 + 2 slot for a landmark. */
+int32_t lmsel_landmarks(const lmsel_state *state, int32_t ids[LMSEL_CAPACITY],
+                        lmsel_scalar positions[LMSEL_CAPACITY][2]);
+
+/* The landmark index (0..LMSEL_N_IDS-1, what every call takes as an identity) of the
+ * identity your sensor reports: the export's --id-map (LMSEL_HAS_ID_MAP), or 0..N-1 as they
+ * are without one. -1: not a landmark of this map (drop the observation). */
+int32_t lmsel_landmark_index(int32_t sensor_id);
+
+/* How this library was built (scalar size, M, state size, format version): an ABI check. */
+void lmsel_get_build_info(lmsel_build_info *info);
+
+/* ==== The built-in controller ===========================================================
+ *
+ * lmsel_step drives the configured task itself: per control period of LMSEL_DT s it fuses
+ * the frame, decides, advances the subgoal and returns the command (out->v, out->w) to apply
+ * for the next period, having predicted with it. For a robot with its own controller use
+ * the API above instead. */
 lmsel_status lmsel_step(lmsel_state *state, int32_t count, const int32_t *ids,
                         const lmsel_scalar *ranges, const lmsel_scalar *bearings,
                         lmsel_output *out);
@@ -124,20 +184,14 @@ lmsel_status lmsel_step_external(lmsel_state *state, int32_t count, const int32_
                                  const lmsel_scalar *ranges, const lmsel_scalar *bearings,
                                  lmsel_decide_fn decide, void *user, lmsel_output *out);
 
-/* The first half of a step without the controller, for a robot that is driven otherwise (or
- * a replayed log): fuse the observations and put first sightings to the selector while
- * allow_selection is non-zero, d_est measured towards goal. Predict with lmsel_predict. */
-lmsel_status lmsel_observe(lmsel_state *state, int32_t count, const int32_t *ids,
-                           const lmsel_scalar *ranges, const lmsel_scalar *bearings,
-                           const lmsel_scalar goal[2], int32_t allow_selection,
-                           lmsel_decide_fn decide, void *user, lmsel_output *out);
-
-/* The pieces of a step, for firmware that schedules them itself. */
-lmsel_status lmsel_predict(lmsel_state *state, lmsel_scalar v, lmsel_scalar w, lmsel_scalar dt);
+/* ==== The pieces, for firmware that schedules them itself ============================= */
+/* Fuse observations of integrated landmarks only (all-or-nothing: one bad observation fails
+ * the call); no selection. */
 lmsel_status lmsel_update(lmsel_state *state, int32_t count, const int32_t *ids,
                           const lmsel_scalar *ranges, const lmsel_scalar *bearings);
 lmsel_status lmsel_add_landmark(lmsel_state *state, int32_t id, lmsel_scalar range,
                                 lmsel_scalar bearing);
+/* The normalised features of a first sighting (d_est towards the task's current subgoal). */
 lmsel_status lmsel_features(lmsel_state *state, lmsel_scalar range, lmsel_scalar bearing,
                             lmsel_scalar features[LMSEL_FEATURE_COUNT]);
 lmsel_status lmsel_select(const lmsel_scalar features[LMSEL_FEATURE_COUNT], int32_t *accept);

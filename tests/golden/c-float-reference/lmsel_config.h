@@ -29,40 +29,40 @@
 #define LMSEL_GATE 0  /* chi-square innovation gate */
 
 /* ---- real constants, exact (float hex literals) ------------------------- */
-#define LMSEL_DT 0x1p-1f
-#define LMSEL_NOISE_PERIOD 0x1p-1f
-#define LMSEL_ROOT_C 0x1.a8872ap+1f
-#define LMSEL_INV_TWO_ROOT_C 0x1.34bf64p-3f
-#define LMSEL_W_I 0x1.745d18p-5f
-#define LMSEL_SPEED_NOISE 0x1.99999ap-4f
-#define LMSEL_TURN_NOISE_PER_METRE 0x1.47ae14p-6f
-#define LMSEL_TURN_NOISE 0x1.99999ap-4f
-#define LMSEL_RANGE_STD 0x1.99999ap-4f
-#define LMSEL_BEARING_STD 0x1.47ae14p-6f
-#define LMSEL_RANGE_VAR 0x1.47ae14p-7f
-#define LMSEL_BEARING_VAR 0x1.a36e2ep-12f
-#define LMSEL_MAX_RANGE 0x1.8p+3f
-#define LMSEL_INITIAL_X 0x1p+3f
-#define LMSEL_INITIAL_Y 0x1.ep+3f
-#define LMSEL_INITIAL_THETA 0x0p+0f
-#define LMSEL_INITIAL_POSITION_VAR 0x1.a36e2ep-14f
-#define LMSEL_INITIAL_HEADING_VAR 0x1.a36e2ep-16f
-#define LMSEL_MAX_SPEED 0x1p+0f
-#define LMSEL_MAX_TURN_RATE 0x1p+0f
-#define LMSEL_MAX_ACCEL 0x1p-1f
-#define LMSEL_TWO_MAX_ACCEL 0x1p+0f
-#define LMSEL_MAX_TURN_ACCEL 0x1.8p+0f
-#define LMSEL_HEADING_GAIN 0x1.8p+0f
-#define LMSEL_GOAL_TOLERANCE 0x1.333334p-2f
-#define LMSEL_HALF_GOAL_TOLERANCE 0x1.333334p-3f
-#define LMSEL_HALF_LOG_2PI_E_CUBED 0x1.106faap+2f
-#define LMSEL_WM0_5 0x1.1745d2p-1f
-#define LMSEL_WC0_5 0x1.45d174p+1f
-#define LMSEL_WM0_7 0x1.745d18p-2f
-#define LMSEL_WC0_7 0x1.2e8ba2p+1f
-#define LMSEL_WM0_9 0x1.745d18p-3f
-#define LMSEL_WC0_9 0x1.1745d2p+1f
-#define LMSEL_WM0_11 0x0p+0f
-#define LMSEL_WC0_11 0x1p+1f
+#define LMSEL_DT 0x1p-1f  /* 0.5 */
+#define LMSEL_NOISE_PERIOD 0x1p-1f  /* 0.5 */
+#define LMSEL_ROOT_C 0x1.a8872ap+1f  /* 3.3166249 */
+#define LMSEL_INV_TWO_ROOT_C 0x1.34bf64p-3f  /* 0.15075567 */
+#define LMSEL_W_I 0x1.745d18p-5f  /* 0.045454547 */
+#define LMSEL_SPEED_NOISE 0x1.99999ap-4f  /* 0.1 */
+#define LMSEL_TURN_NOISE_PER_METRE 0x1.47ae14p-6f  /* 0.02 */
+#define LMSEL_TURN_NOISE 0x1.99999ap-4f  /* 0.1 */
+#define LMSEL_RANGE_STD 0x1.99999ap-4f  /* 0.1 */
+#define LMSEL_BEARING_STD 0x1.47ae14p-6f  /* 0.02 */
+#define LMSEL_RANGE_VAR 0x1.47ae14p-7f  /* 0.01 */
+#define LMSEL_BEARING_VAR 0x1.a36e2ep-12f  /* 0.0004 */
+#define LMSEL_MAX_RANGE 0x1.8p+3f  /* 12.0 */
+#define LMSEL_INITIAL_X 0x1p+3f  /* 8.0 */
+#define LMSEL_INITIAL_Y 0x1.ep+3f  /* 15.0 */
+#define LMSEL_INITIAL_THETA 0x0p+0f  /* 0.0 */
+#define LMSEL_INITIAL_POSITION_VAR 0x1.a36e2ep-14f  /* 1e-04 */
+#define LMSEL_INITIAL_HEADING_VAR 0x1.a36e2ep-16f  /* 2.5e-05 */
+#define LMSEL_MAX_SPEED 0x1p+0f  /* 1.0 */
+#define LMSEL_MAX_TURN_RATE 0x1p+0f  /* 1.0 */
+#define LMSEL_MAX_ACCEL 0x1p-1f  /* 0.5 */
+#define LMSEL_TWO_MAX_ACCEL 0x1p+0f  /* 1.0 */
+#define LMSEL_MAX_TURN_ACCEL 0x1.8p+0f  /* 1.5 */
+#define LMSEL_HEADING_GAIN 0x1.8p+0f  /* 1.5 */
+#define LMSEL_GOAL_TOLERANCE 0x1.333334p-2f  /* 0.3 */
+#define LMSEL_HALF_GOAL_TOLERANCE 0x1.333334p-3f  /* 0.15 */
+#define LMSEL_HALF_LOG_2PI_E_CUBED 0x1.106faap+2f  /* 4.2568154 */
+#define LMSEL_WM0_5 0x1.1745d2p-1f  /* 0.54545456 */
+#define LMSEL_WC0_5 0x1.45d174p+1f  /* 2.5454545 */
+#define LMSEL_WM0_7 0x1.745d18p-2f  /* 0.36363637 */
+#define LMSEL_WC0_7 0x1.2e8ba2p+1f  /* 2.3636363 */
+#define LMSEL_WM0_9 0x1.745d18p-3f  /* 0.18181819 */
+#define LMSEL_WC0_9 0x1.1745d2p+1f  /* 2.1818182 */
+#define LMSEL_WM0_11 0x0p+0f  /* 0.0 */
+#define LMSEL_WC0_11 0x1p+1f  /* 2.0 */
 
 #endif /* LMSEL_CONFIG_H */

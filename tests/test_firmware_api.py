@@ -1,0 +1,69 @@
+"""The robot-driven API: accessors equal to the model, and the exported example, built as C and
+as C++, warning-free, running to exit status 0."""
+
+import shutil
+import subprocess
+
+import numpy as np
+import pytest
+from lmsel.codegen.generate import write
+
+from lmsel.config import Config
+from lmsel.exact.firmware import FirmwareModel
+from lmsel.native.firmware import CFirmware
+from lmsel.native.request import spec_from_request
+
+STRICT = ["-Wall", "-Wextra", "-Wpedantic", "-Wdouble-promotion", "-Wfloat-conversion",
+          "-Wshadow", "-Werror", "-O1"]  # fmt: skip
+
+
+@pytest.mark.parametrize("scalar", ["float", "double"])
+def test_the_accessors_read_what_the_model_reads(scalar):
+    spec = spec_from_request(Config(), None, scalar)
+    model, c = FirmwareModel(spec), CFirmware(spec)
+    ffi, lib = c.ffi, c.lib
+    for engine in (model, c):
+        assert engine.init_at(3.0, 4.0, 0.5) == 0
+    rng = np.random.default_rng(3)
+    for call in range(12):
+        for engine in (model, c):
+            assert engine.predict(0.5, 0.1, 0.05 + 0.01 * call) == 0
+        ids = sorted(rng.choice(spec.n_ids, size=4, replace=False).tolist())
+        ranges, bearings = rng.uniform(1, 10, 4), rng.uniform(-3, 3, 4)
+        for engine in (model, c):
+            assert engine.observe(ids, ranges, bearings, (20.0, 4.0), True).status == 0
+    pose, cov = ffi.new("lmsel_scalar[3]"), ffi.new("lmsel_scalar[3][3]")
+    assert lib.lmsel_pose(c.state, pose) == 0 and lib.lmsel_pose_covariance(c.state, cov) == 0
+    dtype = spec.numerics.dtype
+    assert np.array(list(pose), dtype=dtype).tobytes() == model.pose().tobytes()
+    got = np.array([list(row) for row in cov], dtype=dtype)
+    assert got.tobytes() == model.pose_covariance().tobytes() and (got == got.T).all()
+    ids, xy = ffi.new("int32_t[]", spec.capacity), ffi.new("lmsel_scalar[][2]", spec.capacity)
+    count = lib.lmsel_landmarks(c.state, ids, xy)
+    want_ids, want_xy = model.landmarks()
+    assert count == len(want_ids) > 0 and list(ids)[:count] == want_ids
+    assert np.array([list(xy[i]) for i in range(count)], dtype=dtype).tobytes() == (
+        want_xy.tobytes()
+    )
+    assert lib.lmsel_landmarks(c.state, ffi.NULL, ffi.NULL) == count
+    assert lib.lmsel_pose(ffi.NULL, pose) == 1
+
+
+def test_the_exported_example_builds_as_c_and_cxx_and_runs(tmp_path):
+    if not shutil.which("g++"):
+        pytest.skip("no g++")
+    spec = spec_from_request(Config(), None, "float")
+    write(spec, tmp_path, package=True)
+    robot, library = tmp_path / "examples" / "robot.c", tmp_path / "lmsel.c"
+    objects = tmp_path / "lmsel.o"
+    subprocess.run(["gcc", "-std=c99", *STRICT, "-c", str(library), "-o", str(objects)], check=True)
+    for compiler, language in (("gcc", ["-std=c99"]), ("g++", ["-std=c++11", "-x", "c++"])):
+        binary = tmp_path / f"robot-{compiler}"
+        subprocess.run(
+            [compiler, *language, *STRICT, f"-I{tmp_path}", str(robot), "-x", "none",
+             str(objects), "-lm", "-o", str(binary)],
+            check=True,
+        )  # fmt: skip
+        result = subprocess.run([str(binary)], capture_output=True, text=True)
+        assert result.returncode == 0, result.stdout
+        assert "0 failed calls" in result.stdout and "landmarks of 10" in result.stdout
