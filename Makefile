@@ -79,24 +79,24 @@ CC ?= cc
 export:  ## generate the reference firmware (float, defaults) into build/firmware-float
 	$(LMSEL) export --target c --scalar float --out build/firmware-float
 
-test-firmware:  ## the exported C and firmware/replay.c on golden episodes, float and double
+test-firmware:  ## the export's check/replay.c on golden episodes, float and double
 	@for scalar in float double; do \
-		dir=build/firmware-$$scalar; \
-		$(LMSEL) export --target c --scalar $$scalar --out $$dir || exit 1; \
+		dir=build/firmware-$$scalar; rm -rf $$dir; \
+		$(LMSEL) export --target c --scalar $$scalar --with-check --out $$dir || exit 1; \
 		$(LMSEL) verify --scalar $$scalar --episodes $(FIRMWARE_EPISODES) --seed 0 \
-			--golden $$dir/golden_vectors.c || exit 1; \
-		$(CC) $(FIRMWARE_FLAGS) -I$$dir -Ifirmware firmware/replay.c $$dir/lmsel.c \
-			$$dir/golden_vectors.c -lm -o $$dir/replay || exit 1; \
+			--golden $$dir/check/golden_vectors.c || exit 1; \
+		$(CC) $(FIRMWARE_FLAGS) -I$$dir -I$$dir/check $$dir/check/replay.c $$dir/lmsel.c \
+			$$dir/check/golden_vectors.c -lm -o $$dir/replay || exit 1; \
 		$$dir/replay || exit 1; \
 	done
 	@dir=build/firmware-mrclam; \
 	real="--config lmsel/data/mrclam.toml --policy lmsel/data/mrclam_policy.json \
 		--task round-trip --capacity 5"; \
-	$(LMSEL) export --target c $$real --out $$dir || exit 1; \
+	rm -rf $$dir; $(LMSEL) export --target c $$real --out $$dir || exit 1; \
 	$(LMSEL) verify --data tests/data/mrclam-excerpt $$real --segment-seconds 10 \
-		--golden $$dir/golden_vectors.c || exit 1; \
-	$(CC) $(FIRMWARE_FLAGS) -I$$dir -Ifirmware firmware/replay.c $$dir/lmsel.c \
-		$$dir/golden_vectors.c -lm -o $$dir/replay || exit 1; \
+		--golden $$dir/check/golden_vectors.c || exit 1; \
+	$(CC) $(FIRMWARE_FLAGS) -I$$dir -I$$dir/check $$dir/check/replay.c $$dir/lmsel.c \
+		$$dir/check/golden_vectors.c -lm -o $$dir/replay || exit 1; \
 	$$dir/replay
 
 bench-engines:  ## episodes/s of the numpy, exact and c engines, side by side

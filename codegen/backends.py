@@ -59,6 +59,8 @@ class Backend:
     # what `lmsel export` adds around the firmware: example, build packages (not compiled
     # by lmsel itself, so not part of the cffi build's key)
     package_files: Mapping[str, str] = field(hash=False)
+    # the replay harness written beside golden vectors (static: no configuration in them)
+    check_files: Mapping[str, str] = field(hash=False)
     literal: Callable[[object, str], str]
     scalar_types: Mapping[str, str] = field(hash=False)
     int_types: Mapping[str, str] = field(hash=False)
@@ -89,6 +91,7 @@ C_BACKEND = Backend(
     ),
     sim_files=_frozen({"lmsel_sim.h": "lmsel_sim.h.j2", "sim.c": "sim.c.j2"}),
     package_files=_frozen({"README.md": "README.md.j2", "examples/robot.c": "robot.c.j2"}),
+    check_files=_frozen({"replay.c": "replay.c.j2", "golden_vectors.h": "golden_vectors.h.j2"}),
     literal=c_literal,
     scalar_types=_frozen({"float": "float", "double": "double"}),
     int_types=_frozen(

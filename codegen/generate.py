@@ -44,6 +44,7 @@ __all__ = [
     "get_backend",
     "render",
     "render_c",
+    "render_check",
     "render_package",
     "render_sim",
     "write",
@@ -215,14 +216,24 @@ def package_context(spec: FirmwareSpec, check_steps: int = 0) -> dict:
     }
 
 
-def render_package(spec: FirmwareSpec, backend: Backend | str = C_BACKEND) -> dict[str, str]:
-    """Everything `lmsel export` writes: the firmware, its example and build packages."""
+def render_package(
+    spec: FirmwareSpec, backend: Backend | str = C_BACKEND, check_steps: int = 0
+) -> dict[str, str]:
+    """Everything `lmsel export` writes: the firmware, its example and build packages
+    (``check_steps``: the golden calls of --with-check, which the README names)."""
     backend = _backend(backend)
-    ctx = {**context(spec, backend), **package_context(spec)}
+    ctx = {**context(spec, backend), **package_context(spec, check_steps)}
     return {
         **_render(backend, backend.firmware_files, ctx),
         **_render(backend, backend.package_files, ctx),
     }
+
+
+def render_check(backend: Backend | str = C_BACKEND) -> dict[str, str]:
+    """The replay harness and the golden vectors' header, written beside golden vectors."""
+    backend = _backend(backend)
+    env = environment(backend.template_dir)
+    return {name: env.get_template(t).render() for name, t in backend.check_files.items()}
 
 
 def render_c(spec: FirmwareSpec) -> dict[str, str]:
@@ -270,14 +281,18 @@ def render_sim(spec: FirmwareSpec, backend: Backend | str = C_BACKEND) -> dict[s
 
 
 def write(
-    spec: FirmwareSpec, out: Path, backend: Backend | str = C_BACKEND, package: bool = False
+    spec: FirmwareSpec,
+    out: Path,
+    backend: Backend | str = C_BACKEND,
+    package: bool = False,
+    check_steps: int = 0,
 ) -> list[Path]:
     """Write the firmware files of ``backend`` into ``out`` (created if needed), with the
     example and build packages when ``package``; the paths."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     written = []
-    files = render_package(spec, backend) if package else render(spec, backend)
+    files = render_package(spec, backend, check_steps) if package else render(spec, backend)
     for name, text in files.items():
         (out / name).parent.mkdir(parents=True, exist_ok=True)
         written.append(write_text(out / name, text))

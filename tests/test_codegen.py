@@ -129,6 +129,7 @@ FLAG_CASES = [
     ("gcc", ["-std=gnu11", *FMA], "exact"),  # GCC's GNU-mode default is -ffp-contract=fast
     ("gcc", ["-std=gnu11", "-ffp-contract=fast", *FMA], "exact"),
     ("gcc", ["-fno-trapping-math", "-frounding-math", *FMA], "exact"),
+    ("gcc", ["-fno-math-errno", *FMA], "exact"),  # sqrt inlined: correctly rounded either way
     ("gcc", ["-ffast-math"], "-ffast-math"),
     ("gcc", ["-Ofast"], "-ffast-math"),
     ("gcc", ["-fassociative-math", "-fno-signed-zeros", "-fno-trapping-math"], "associative"),
@@ -156,7 +157,7 @@ def test_lmsel_c_refuses_or_stays_bit_exact_under_every_math_flag(
     d = golden_build
     binary = tmp_path / "replay"
     build = subprocess.run(
-        [cc, "-O2", *flags, f"-I{d}", f"-I{ROOT / 'firmware'}", str(ROOT / "firmware" / "replay.c"),
+        [cc, "-O2", *flags, f"-I{d}", str(d / "replay.c"),
          str(d / "lmsel.c"), str(d / "golden_vectors.c"), "-lm", "-o", str(binary)],
         capture_output=True, text=True,
     )  # fmt: skip
@@ -204,8 +205,7 @@ def test_harness_fails_on_a_corrupted_golden_vector(tmp_path):
             "gcc",
             *WARNINGS,
             f"-I{tmp_path}",
-            f"-I{ROOT / 'firmware'}",
-            str(ROOT / "firmware" / "replay.c"),
+            str(tmp_path / "replay.c"),
             str(tmp_path / "lmsel.c"),
             str(tmp_path / "golden_vectors.c"),
             "-lm",

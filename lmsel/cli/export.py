@@ -3,10 +3,13 @@
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 from lmsel.cli.common import add_firmware, firmware_spec
 
 NAME = "export"
+CHECK_EPISODES = 2  # golden episodes in --with-check's check/golden_vectors.c
+CHECK_FILES = ("replay.c", "golden_vectors.h", "golden_vectors.c")
 
 
 def add_target(parser: argparse.ArgumentParser) -> None:
@@ -35,6 +38,12 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         "range or field of view, task, features) without refusing it",
     )
     parser.add_argument(
+        "--with-check",
+        action="store_true",
+        help="add check/: replay.c and golden vectors, to see on your own board that the "
+        "build is bit-identical to lmsel's model",
+    )
+    parser.add_argument(
         "--id-map",
         metavar="FILE",
         help="sensor ids of the landmarks (entry i: the marker id of landmark i, separated by "
@@ -57,7 +66,18 @@ def run(args: argparse.Namespace) -> int:
         from lmsel.native.request import check_policy_target
 
         check_policy_target(spec.config, args.policy, args.config)
-    paths = write(spec, args.out, backend, package=True)
+    recorder = None
+    if args.with_check:
+        from lmsel.native.golden import GoldenRecorder
+        from lmsel.native.verify import verify
+
+        recorder = GoldenRecorder(spec.scalar)
+        verify(spec, episodes=CHECK_EPISODES, seed=0, recorder=recorder)
+    steps = len(recorder.steps) if recorder else 0
+    paths = write(spec, args.out, backend, package=True, check_steps=steps)
+    if recorder:
+        recorder.write(Path(args.out) / "check" / "golden_vectors.c")
+        paths += [Path(args.out) / "check" / name for name in CHECK_FILES]
     info = spec.describe()
     print(
         f"wrote {len(paths)} files to {args.out}: {info['scalar']}, M={info['capacity']}, "

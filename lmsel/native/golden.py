@@ -18,7 +18,7 @@ from lmsel import __version__
 from lmsel.exact.firmware import StepOutput
 from lmsel.io import write_text
 
-# What a golden record replays (firmware/golden_vectors.h)
+# What a golden record replays (golden_vectors.h, from codegen/templates/c/golden_vectors.h.j2)
 STEP, INIT_AT, PREDICT, OBSERVE = 0, 1, 2, 3
 FNV_OFFSET = 0xCBF29CE484222325
 FNV_PRIME = 0x100000001B3
@@ -126,7 +126,7 @@ class GoldenRecorder:
                 + f"}}, {allow}}}"
             )
         table = ",\n".join(rows)
-        return f"""/* Golden vectors for firmware/replay.c, recorded by lmsel {__version__} during a
+        return f"""/* Golden vectors for replay.c, recorded by lmsel {__version__} during a
  * verified lock-step run ({self.scalar}). DO NOT EDIT: regenerate with `make test-firmware`. */
 #include "golden_vectors.h"
 
@@ -152,4 +152,12 @@ const uint8_t golden_accepted[] = {{
 """
 
     def write(self, path: Path) -> Path:
+        """Write the vectors to ``path`` and the harness that replays them beside it
+        (replay.c, golden_vectors.h): that folder and the firmware's build one binary."""
+        from lmsel.codegen.generate import render_check
+
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        for name, text in render_check().items():
+            write_text(path.parent / name, text)
         return write_text(path, self.c_source())
