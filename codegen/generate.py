@@ -15,6 +15,7 @@ configuration's fingerprint, and carry no timestamp: generating twice gives iden
 from __future__ import annotations
 
 import math
+import re
 from functools import cache
 from importlib import resources
 from pathlib import Path
@@ -26,6 +27,7 @@ from lmsel.codegen.sim_codes import SimCode
 
 from lmsel.config import NOISE_PERIOD
 from lmsel.engines import LANDMARK_REJECTED, LANDMARK_UNSEEN
+from lmsel.errors import UserError
 from lmsel.exact.spec import FirmwareSpec
 from lmsel.exact.status import Status
 from lmsel.io import write_text
@@ -40,6 +42,7 @@ __all__ = [
     "SIM_FILES",
     "Backend",
     "c_literal",
+    "check_prefix",
     "context",
     "get_backend",
     "render",
@@ -47,6 +50,7 @@ __all__ = [
     "render_check",
     "render_package",
     "render_sim",
+    "with_prefix",
     "write",
     "write_c",
 ]
@@ -208,7 +212,6 @@ def package_context(spec: FirmwareSpec, check_steps: int = 0) -> dict:
         "start": (ax, ay, theta),
         "max_range": c.sensor.max_range,
         "half_fov": min(0.5 * c.sensor.fov, math.pi),
-        "prefix": "lmsel",
         "noise_period": NOISE_PERIOD,
         "d_est_high": dict(zip(spec.features.names, spec.features.high, strict=True)).get("d_est"),
         "with_check": check_steps > 0,
@@ -217,15 +220,51 @@ def package_context(spec: FirmwareSpec, check_steps: int = 0) -> dict:
 
 
 def render_package(
-    spec: FirmwareSpec, backend: Backend | str = C_BACKEND, check_steps: int = 0
+    spec: FirmwareSpec,
+    backend: Backend | str = C_BACKEND,
+    check_steps: int = 0,
+    prefix: str = "lmsel",
 ) -> dict[str, str]:
     """Everything `lmsel export` writes: the firmware, its example and build packages
     (``check_steps``: the golden calls of --with-check, which the README names)."""
     backend = _backend(backend)
-    ctx = {**context(spec, backend), **package_context(spec, check_steps)}
+    ctx = {**context(spec, backend), **package_context(spec, check_steps), "prefix": prefix}
     return {
         **_render(backend, backend.firmware_files, ctx),
         **_render(backend, backend.package_files, ctx),
+    }
+
+
+PREFIX = re.compile(r"[a-z][a-z0-9]*(_[a-z0-9]+)*")
+
+
+def check_prefix(prefix: str) -> str:
+    """A symbol prefix for --prefix: a lower-case C identifier; UserError otherwise."""
+    if not (isinstance(prefix, str) and PREFIX.fullmatch(prefix) and len(prefix) <= 24):
+        raise UserError(
+            f"--prefix: {prefix!r} is not a lower-case C identifier of at most 24 characters "
+            "(letters, digits, single underscores; e.g. left_wheel)"
+        )
+    return prefix
+
+
+def with_prefix(files: dict[str, str], prefix: str = "lmsel") -> dict[str, str]:
+    """The files with every public name's ``lmsel_`` / ``LMSEL_`` and the file names
+    ``lmsel.h``, ``lmsel.c``, ``lmsel_config.h`` under ``prefix``, so that two exports link
+    into one image (the harness's bare-metal support, ``lmsel_arm_``, keeps its name)."""
+    prefix = check_prefix(prefix)
+    if prefix == "lmsel":
+        return dict(files)
+    upper = prefix.upper()
+
+    def rename(text: str) -> str:
+        text = re.sub(r"\blmsel_(?!arm_)", f"{prefix}_", text)
+        text = re.sub(r"\bLMSEL_(?!ARM\b)", f"{upper}_", text)
+        return re.sub(r"\blmsel\.([ch])\b", rf"{prefix}.\1", text)
+
+    return {
+        re.sub(r"(^|/)lmsel(\.h|\.c|_config\.h)$", rf"\g<1>{prefix}\2", name): rename(text)
+        for name, text in files.items()
     }
 
 
@@ -286,13 +325,18 @@ def write(
     backend: Backend | str = C_BACKEND,
     package: bool = False,
     check_steps: int = 0,
+    prefix: str = "lmsel",
 ) -> list[Path]:
     """Write the firmware files of ``backend`` into ``out`` (created if needed), with the
     example and build packages when ``package``; the paths."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     written = []
-    files = render_package(spec, backend, check_steps) if package else render(spec, backend)
+    if package:
+        files = render_package(spec, backend, check_steps, prefix)
+    else:
+        files = render(spec, backend)
+    files = with_prefix(files, prefix)
     for name, text in files.items():
         (out / name).parent.mkdir(parents=True, exist_ok=True)
         written.append(write_text(out / name, text))

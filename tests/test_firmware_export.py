@@ -112,3 +112,42 @@ def test_with_check_adds_a_replay_that_runs_bit_identical_on_the_host(tmp_path, 
     status, _, plain = _export(tmp_path / "plain", capsys)
     assert not (plain / "check").exists()
     assert "Check the bits" not in (plain / "README.md").read_text()
+
+
+def test_two_prefixed_exports_link_into_one_image_and_a_unity_build_sees_no_private_macro(
+    tmp_path, capsys
+):
+    import subprocess
+
+    for prefix, extra in (("left", ["--with-check"]), ("right", ["--capacity", "5"])):
+        status, err, _ = _export(tmp_path / prefix, capsys, "--prefix", prefix,
+                                 "--allow-mismatch", *extra)  # fmt: skip
+        assert status == 0, err
+    left, right = tmp_path / "left" / "fw", tmp_path / "right" / "fw"
+    assert (left / "left.h").exists() and not (left / "lmsel.h").exists()
+    main_c = tmp_path / "main.c"
+    main_c.write_text(
+        '#include "left.h"\n#include "right.h"\n'
+        "static left_state a;\nstatic right_state b;\n"
+        "int main(void)\n{\n"
+        "    return (left_init(&a) == LEFT_OK && right_init(&b) == RIGHT_OK\n"
+        "            && LEFT_CAPACITY == 10 && RIGHT_CAPACITY == 5) ? 0 : 1;\n}\n"
+    )
+    unity = tmp_path / "unity.c"  # lmsel.c included with code that has its own T, ZERO, PIDX
+    unity.write_text(
+        '#include "left.c"\ntypedef int T;\nstatic const T ZERO = 0;\n'
+        "static int PIDX(int i) { return i + ZERO; }\nint unity_probe(void) { return PIDX(1); }\n"
+    )
+    strict = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-O1", f"-I{left}", f"-I{right}"]
+    binary = tmp_path / "both"
+    subprocess.run(["gcc", *strict, str(main_c), str(unity), str(right / "right.c"), "-lm",
+                    "-o", str(binary)], check=True)  # fmt: skip
+    assert subprocess.run([str(binary)]).returncode == 0
+    check = left / "check"  # the prefixed export's own check still replays
+    replay = tmp_path / "replay"
+    subprocess.run(["gcc", *strict, f"-I{check}", str(check / "replay.c"),
+                    str(check / "golden_vectors.c"), str(left / "left.c"), "-lm", "-o",
+                    str(replay)], check=True)  # fmt: skip
+    assert "bit-identical" in subprocess.run([str(replay)], capture_output=True, text=True).stdout
+    status, err, _ = _export(tmp_path / "bad", capsys, "--prefix", "Bad-Name")
+    assert status == 2 and err.startswith("lmsel: error: --prefix") and err.count("\n") == 0

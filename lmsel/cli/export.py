@@ -44,6 +44,13 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         "build is bit-identical to lmsel's model",
     )
     parser.add_argument(
+        "--prefix",
+        default="lmsel",
+        metavar="NAME",
+        help="symbol and file prefix instead of lmsel (NAME_step, NAME.h, NAME_CAPACITY), so "
+        "that two exports link into one image",
+    )
+    parser.add_argument(
         "--id-map",
         metavar="FILE",
         help="sensor ids of the landmarks (entry i: the marker id of landmark i, separated by "
@@ -55,9 +62,10 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 def run(args: argparse.Namespace) -> int:
     """Write the firmware of the requested policy and scenario into --out."""
     from lmsel.codegen.backends import get_backend
-    from lmsel.codegen.generate import write
+    from lmsel.codegen.generate import check_prefix, write
 
     backend = get_backend(args.target)  # before any work: an unknown target is a user error
+    check_prefix(args.prefix)
     spec = firmware_spec(args)
     from lmsel.native.request import with_id_map
 
@@ -74,9 +82,9 @@ def run(args: argparse.Namespace) -> int:
         recorder = GoldenRecorder(spec.scalar)
         verify(spec, episodes=CHECK_EPISODES, seed=0, recorder=recorder)
     steps = len(recorder.steps) if recorder else 0
-    paths = write(spec, args.out, backend, package=True, check_steps=steps)
+    paths = write(spec, args.out, backend, package=True, check_steps=steps, prefix=args.prefix)
     if recorder:
-        recorder.write(Path(args.out) / "check" / "golden_vectors.c")
+        recorder.write(Path(args.out) / "check" / "golden_vectors.c", prefix=args.prefix)
         paths += [Path(args.out) / "check" / name for name in CHECK_FILES]
     info = spec.describe()
     print(

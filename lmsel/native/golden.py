@@ -151,13 +151,14 @@ const uint8_t golden_accepted[] = {{
 }};
 """
 
-    def write(self, path: Path) -> Path:
+    def write(self, path: Path, prefix: str = "lmsel") -> Path:
         """Write the vectors to ``path`` and the harness that replays them beside it
-        (replay.c, golden_vectors.h): that folder and the firmware's build one binary."""
-        from lmsel.codegen.generate import render_check
+        (replay.c, golden_vectors.h; for an export of that symbol ``prefix``): that folder and
+        the firmware's build one binary."""
+        from lmsel.codegen.generate import render_check, with_prefix
 
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
-        for name, text in render_check().items():
+        for name, text in with_prefix(render_check(), prefix).items():
             write_text(path.parent / name, text)
         return write_text(path, self.c_source())

@@ -16,11 +16,12 @@
  * use any options it likes: only this file needs them. */
 #if defined(__clang__)
 #if __clang_major__ >= 11
-#pragma float_control(precise, on) /* first: precise implies contraction "on" */
+#pragma float_control(precise, on, push) /* first: precise implies contraction "on" */
 #endif
 #pragma STDC FP_CONTRACT OFF
 #pragma clang fp contract(off)
 #elif defined(__GNUC__)
+#pragma GCC push_options
 #pragma GCC optimize("fp-contract=off")
 #endif
 
@@ -52,7 +53,8 @@
 #error "lmsel.c needs FLT_EVAL_METHOD == 0 (no excess precision): use SSE2 or a hardware FPU"
 #endif
 
-typedef lmsel_scalar T;
+/* Private to this file, #undef'd at its end (unity builds may include it with other code). */
+#define T lmsel_scalar
 
 #define ZERO 0x0p+0f
 #define ONE 0x1p+0f
@@ -1258,3 +1260,21 @@ lmsel_status lmsel_step(lmsel_state *st, int32_t count, const int32_t *ids, cons
 {
     return lmsel_step_external(st, count, ids, ranges, bearings, NULL, NULL, out);
 }
+
+/* Nothing private leaks into a unity build's following code. */
+#undef T
+#undef ZERO
+#undef ONE
+#undef HALF
+#undef SQRT
+#undef LANDMARK_PENDING
+#undef PIDX
+#undef FINITE
+#undef LMSEL_B2
+#if defined(__clang__)
+#if __clang_major__ >= 11
+#pragma float_control(pop)
+#endif
+#elif defined(__GNUC__)
+#pragma GCC pop_options
+#endif
