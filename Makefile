@@ -8,7 +8,7 @@ JOBS ?= 2
 .PHONY: install test lint format run baselines bench bench-episode bench-update \
 	bench-qfunction bench-training bench-selector bench-compression-fit clean \
 	reference-policy export test-firmware bench-engines arm-toolchain test-firmware-arm \
-	size-report instruction-counts mrclam-policy realdata reproduce
+	size-report instruction-counts mrclam-policy realdata reproduce test-firmware-package
 
 install:  ## create the virtual environment and install lmsel with its dev tools
 	$(PYTHON) -m venv $(VENV)
@@ -118,6 +118,31 @@ test-firmware-arm: arm-toolchain test-firmware  ## the golden vectors on Cortex-
 	firmware/arm/run.sh build/firmware-float mps2-an386 -mcpu=cortex-m4 -mfpu=fpv4-sp-d16
 	firmware/arm/run.sh build/firmware-double mps2-an500 -mcpu=cortex-m7 -mfpu=fpv5-d16
 	firmware/arm/run.sh build/firmware-mrclam mps2-an386 -mcpu=cortex-m4 -mfpu=fpv4-sp-d16
+
+PACKAGE_DIR := build/firmware-package
+PACKAGE_WARNINGS := -Wall -Wextra -Wpedantic -Wdouble-promotion -Wfloat-conversion -Wshadow -Werror
+
+test-firmware-package: arm-toolchain  ## the export's CMake package: host build + ctest (C and C++), install + find_package, Cortex-M4F cross build replayed under QEMU
+	@dir=$(PACKAGE_DIR); rm -rf $$dir; here=$$(pwd); \
+	$(LMSEL) export --with-check --out $$dir || exit 1; \
+	echo "== CMake package, host"; \
+	cmake -S $$dir -B $$dir/build-host -DCMAKE_C_FLAGS="$(PACKAGE_WARNINGS)" \
+		-DCMAKE_CXX_FLAGS="-Wall -Wextra -Wpedantic -Werror" >/dev/null || exit 1; \
+	cmake --build $$dir/build-host -j $(JOBS) || exit 1; \
+	ctest --test-dir $$dir/build-host --output-on-failure || exit 1; \
+	echo "== installed, found by a project of its own (find_package)"; \
+	cmake --install $$dir/build-host --prefix $$dir/install >/dev/null || exit 1; \
+	cmake -S firmware/cmake-consumer -B $$dir/build-consumer -DCMAKE_PREFIX_PATH=$$here/$$dir/install \
+		-DLMSEL_EXAMPLE=$$here/$$dir/examples/robot.c >/dev/null || exit 1; \
+	cmake --build $$dir/build-consumer || exit 1; \
+	$$dir/build-consumer/consumer || exit 1; \
+	echo "== CMake package, Cortex-M4F (arm-none-eabi toolchain file), replayed under QEMU"; \
+	CFLAGS="$(PACKAGE_WARNINGS)" cmake -S $$dir -B $$dir/build-m4 \
+		-DCMAKE_TOOLCHAIN_FILE=$$here/$$dir/cmake/arm-none-eabi.cmake \
+		-DCMAKE_BUILD_TYPE=MinSizeRel >/dev/null || exit 1; \
+	cmake --build $$dir/build-m4 || exit 1; \
+	LMSEL_LIB=$$dir/build-m4/liblmsel.a firmware/arm/run.sh $$dir mps2-an386 \
+		-mcpu=cortex-m4 -mfpu=fpv4-sp-d16
 
 size-report: arm-toolchain  ## flash, RAM and QEMU stack high-water on the M4, float, -Os, M = 5, 10, 15
 	$(PY) scripts/size_report.py --json results/size-report.json

@@ -90,7 +90,25 @@ C_BACKEND = Backend(
         }
     ),
     sim_files=_frozen({"lmsel_sim.h": "lmsel_sim.h.j2", "sim.c": "sim.c.j2"}),
-    package_files=_frozen({"README.md": "README.md.j2", "examples/robot.c": "robot.c.j2"}),
+    package_files=_frozen(
+        {
+            "README.md": "README.md.j2",
+            "examples/robot.c": "robot.c.j2",
+            "examples/robot.cpp": "robot.cpp.j2",
+            "CMakeLists.txt": "CMakeLists.txt.j2",
+            "cmake/config.cmake.in": "config.cmake.in.j2",
+            "cmake/arm-none-eabi.cmake": "arm-none-eabi.cmake.j2",
+            "library.json": "library.json.j2",
+            "arduino/lmsel/library.properties": "library.properties.j2",
+            "arduino/lmsel/src/lmsel.h": "lmsel.h.j2",
+            "arduino/lmsel/src/lmsel_config.h": "lmsel_config.h.j2",
+            "arduino/lmsel/src/lmsel.c": "lmsel.c.j2",
+            "arduino/lmsel/examples/robot/robot.ino": "robot.ino.j2",
+            "zephyr/module.yml": "module.yml.j2",
+            "zephyr/CMakeLists.txt": "zephyr_CMakeLists.txt.j2",
+            "zephyr/Kconfig": "Kconfig.j2",
+        }
+    ),
     check_files=_frozen({"replay.c": "replay.c.j2", "golden_vectors.h": "golden_vectors.h.j2"}),
     literal=c_literal,
     scalar_types=_frozen({"float": "float", "double": "double"}),

@@ -236,6 +236,7 @@ def render_package(
 
 
 PREFIX = re.compile(r"[a-z][a-z0-9]*(_[a-z0-9]+)*")
+FILE_NAME = re.compile(r"^lmsel(\.[ch]|_config\.h)$")  # the firmware's files, under --prefix
 
 
 def check_prefix(prefix: str) -> str:
@@ -258,14 +259,19 @@ def with_prefix(files: dict[str, str], prefix: str = "lmsel") -> dict[str, str]:
     upper = prefix.upper()
 
     def rename(text: str) -> str:
+        text = re.sub(r"\blmsel(?=[._][\w.]*\.j2\b)", "\0", text)  # template names keep theirs
+        text = text.replace("arduino/lmsel/", f"arduino/{prefix}/")
         text = re.sub(r"\blmsel_(?!arm_)", f"{prefix}_", text)
         text = re.sub(r"\bLMSEL_(?!ARM\b)", f"{upper}_", text)
-        return re.sub(r"\blmsel\.([ch])\b", rf"{prefix}.\1", text)
+        text = re.sub(r"\blmsel\.([ch])\b", rf"{prefix}.\1", text)
+        return text.replace("\0", "lmsel")
 
-    return {
-        re.sub(r"(^|/)lmsel(\.h|\.c|_config\.h)$", rf"\g<1>{prefix}\2", name): rename(text)
-        for name, text in files.items()
-    }
+    def rename_path(name: str) -> str:  # lmsel/ and lmsel.h, lmsel.c, lmsel_config.h
+        parts = name.split("/")
+        parts = [prefix if p == "lmsel" else re.sub(FILE_NAME, rf"{prefix}\1", p) for p in parts]
+        return "/".join(parts)
+
+    return {rename_path(name): rename(text) for name, text in files.items()}
 
 
 def render_check(backend: Backend | str = C_BACKEND) -> dict[str, str]:

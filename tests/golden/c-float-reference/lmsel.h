@@ -4,8 +4,8 @@
  *
  * Configuration 9a56c1de71f85fe1: float, M = 10, N = 50,
  * task single-goal, 4 features, selector reference_policy.json.
- * Build with -std=c99 -ffp-contract=off -fno-fast-math (see README.md): the bits of every
- * result are specified, and verified against lmsel's Python model, only under these flags.
+ * The bits of every result are specified, and verified against lmsel's Python model, for IEEE
+ * arithmetic without contraction: lmsel.c enforces that itself (see README.md).
  */
 #ifndef LMSEL_H
 #define LMSEL_H

@@ -33,69 +33,81 @@ static const int32_t marker_id[N_MARKERS] = { 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 
 
 static lmsel_state state; /* caller-owned, fixed size: put it where your RAM is */
 static lmsel_output out;
+static double truth[3] = { 8.000, 15.000, 0.000000 };
+
+/* Start the filter at the robot's (known) start pose. */
+static int robot_start(void)
+{
+    return lmsel_init_at(&state, (lmsel_scalar)truth[0], (lmsel_scalar)truth[1],
+                         (lmsel_scalar)truth[2]) == LMSEL_OK;
+}
+
+/* One control period: move, predict with the odometry, observe the camera frame. Returns
+ * the number of failed calls (0 or more); *error is the position error afterwards (m). */
+static int robot_period(double *error)
+{
+    const double dt = 0.050000;       /* s, the control period */
+    /* the robot's own controller: a slow left curve; its wheel odometry reads 3 % fast
+     * and 0.02 rad/s to the left, an error only the landmarks can correct */
+    const double v = 0.4, w = 0.15;
+    const double v_odometry = 1.03 * v, w_odometry = w + 0.02;
+    int32_t ids[N_MARKERS];
+    lmsel_scalar ranges[N_MARKERS], bearings[N_MARKERS], goal[2], pose[3];
+    int32_t k, count = 0;
+    int failures = 0;
+    truth[0] += v * dt * cos(truth[2] + 0.5 * w * dt);
+    truth[1] += v * dt * sin(truth[2] + 0.5 * w * dt);
+    truth[2] = atan2(sin(truth[2] + w * dt), cos(truth[2] + w * dt));
+    if (lmsel_predict(&state, (lmsel_scalar)v_odometry, (lmsel_scalar)w_odometry,
+                      (lmsel_scalar)dt) != LMSEL_OK) {
+        ++failures;
+    }
+    /* the camera frame at the end of the period: markers in range and field of view */
+    for (k = 0; k < N_MARKERS; ++k) {
+        double dx = marker_xy[k][0] - truth[0], dy = marker_xy[k][1] - truth[1];
+        double range = sqrt(dx * dx + dy * dy);
+        double bearing = atan2(dy, dx) - truth[2];
+        int32_t index = lmsel_landmark_index(marker_id[k]);
+        int32_t j;
+        bearing = atan2(sin(bearing), cos(bearing)); /* [-pi, pi], positive to the left */
+        if (index < 0 || range > 12.000 || fabs(bearing) > 3.141593) {
+            continue;
+        }
+        /* insert sorted by landmark index: lmsel_observe takes them ascending */
+        for (j = count; j > 0 && ids[j - 1] > index; --j) {
+            ids[j] = ids[j - 1];
+            ranges[j] = ranges[j - 1];
+            bearings[j] = bearings[j - 1];
+        }
+        ids[j] = index;
+        ranges[j] = (lmsel_scalar)range;
+        bearings[j] = (lmsel_scalar)bearing;
+        ++count;
+    }
+    /* the selector measures d_est towards where the robot is heading */
+    goal[0] = (lmsel_scalar)(truth[0] + 5.0 * cos(truth[2]));
+    goal[1] = (lmsel_scalar)(truth[1] + 5.0 * sin(truth[2]));
+    if (lmsel_observe(&state, count, ids, ranges, bearings, goal, 1, NULL, NULL, &out)
+        != LMSEL_OK) {
+        ++failures;
+    }
+    lmsel_pose(&state, pose);
+    *error = sqrt(((double)pose[0] - truth[0]) * ((double)pose[0] - truth[0])
+                  + ((double)pose[1] - truth[1]) * ((double)pose[1] - truth[1]));
+    return failures;
+}
 
 int main(void)
 {
-    const double dt = 0.050000;       /* s, the control period */
-    const double start[3] = { 8.000, 15.000, 0.000000 };
-    double truth[3];
-    int32_t ids[N_MARKERS];
-    lmsel_scalar ranges[N_MARKERS], bearings[N_MARKERS], goal[2], pose[3], cov[3][3];
-    int32_t period, k, count, failures = 0, decisions = 0;
-    double worst = 0.0;
-    truth[0] = start[0];
-    truth[1] = start[1];
-    truth[2] = start[2];
-    if (lmsel_init_at(&state, (lmsel_scalar)start[0], (lmsel_scalar)start[1],
-                      (lmsel_scalar)start[2]) != LMSEL_OK) {
+    lmsel_scalar pose[3], cov[3][3];
+    int32_t period, failures = 0, decisions = 0;
+    double worst = 0.0, error = 0.0;
+    if (!robot_start()) {
         return 1;
     }
     for (period = 0; period < PERIODS; ++period) {
-        /* the robot's own controller: a slow left curve; its wheel odometry reads 3 % fast
-         * and 0.02 rad/s to the left, an error only the landmarks can correct */
-        double v = 0.4, w = 0.15, error;
-        double v_odometry = 1.03 * v, w_odometry = w + 0.02;
-        truth[0] += v * dt * cos(truth[2] + 0.5 * w * dt);
-        truth[1] += v * dt * sin(truth[2] + 0.5 * w * dt);
-        truth[2] = atan2(sin(truth[2] + w * dt), cos(truth[2] + w * dt));
-        if (lmsel_predict(&state, (lmsel_scalar)v_odometry, (lmsel_scalar)w_odometry,
-                          (lmsel_scalar)dt) != LMSEL_OK) {
-            ++failures;
-        }
-        /* the camera frame at the end of the period: markers in range and field of view */
-        count = 0;
-        for (k = 0; k < N_MARKERS; ++k) {
-            double dx = marker_xy[k][0] - truth[0], dy = marker_xy[k][1] - truth[1];
-            double range = sqrt(dx * dx + dy * dy);
-            double bearing = atan2(dy, dx) - truth[2];
-            int32_t index = lmsel_landmark_index(marker_id[k]);
-            int32_t j;
-            bearing = atan2(sin(bearing), cos(bearing)); /* [-pi, pi], positive to the left */
-            if (index < 0 || range > 12.000 || fabs(bearing) > 3.141593) {
-                continue;
-            }
-            /* insert sorted by landmark index: lmsel_observe takes them ascending */
-            for (j = count; j > 0 && ids[j - 1] > index; --j) {
-                ids[j] = ids[j - 1];
-                ranges[j] = ranges[j - 1];
-                bearings[j] = bearings[j - 1];
-            }
-            ids[j] = index;
-            ranges[j] = (lmsel_scalar)range;
-            bearings[j] = (lmsel_scalar)bearing;
-            ++count;
-        }
-        /* the selector measures d_est towards where the robot is heading */
-        goal[0] = (lmsel_scalar)(truth[0] + 5.0 * cos(truth[2]));
-        goal[1] = (lmsel_scalar)(truth[1] + 5.0 * sin(truth[2]));
-        if (lmsel_observe(&state, count, ids, ranges, bearings, goal, 1, NULL, NULL, &out)
-            != LMSEL_OK) {
-            ++failures;
-        }
+        failures += robot_period(&error);
         decisions += out.n_decisions;
-        lmsel_pose(&state, pose);
-        error = sqrt(((double)pose[0] - truth[0]) * ((double)pose[0] - truth[0])
-                     + ((double)pose[1] - truth[1]) * ((double)pose[1] - truth[1]));
         worst = error > worst ? error : worst;
     }
     lmsel_pose(&state, pose);
