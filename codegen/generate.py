@@ -15,15 +15,19 @@ configuration's fingerprint, and carry no timestamp: generating twice gives iden
 from __future__ import annotations
 
 import math
+import re
 from functools import cache
 from importlib import resources
 from pathlib import Path
 
 import jinja2
+import numpy as np
 from lmsel.codegen.backends import C_BACKEND, Backend, c_literal, get_backend
 from lmsel.codegen.sim_codes import SimCode
 
+from lmsel.config import NOISE_PERIOD
 from lmsel.engines import LANDMARK_REJECTED, LANDMARK_UNSEEN
+from lmsel.errors import UserError
 from lmsel.exact.spec import FirmwareSpec
 from lmsel.exact.status import Status
 from lmsel.io import write_text
@@ -38,11 +42,15 @@ __all__ = [
     "SIM_FILES",
     "Backend",
     "c_literal",
+    "check_prefix",
     "context",
     "get_backend",
     "render",
     "render_c",
+    "render_check",
+    "render_package",
     "render_sim",
+    "with_prefix",
     "write",
     "write_c",
 ]
@@ -116,6 +124,11 @@ def math_constants(
     }
 
 
+def _decimal(value) -> str:
+    """A constant in decimal for a reader (the hex literal beside it is the exact value)."""
+    return str(np.float32(value)) if np.dtype(type(value)) == np.float32 else repr(float(value))
+
+
 def _status_rows() -> list[dict]:
     """The status enum for lmsel.h, each member with its description (lmsel.exact.status)."""
     return [{"name": s.name, "value": s.value, "comment": s.description} for s in Status]
@@ -141,6 +154,7 @@ def context(spec: FirmwareSpec, backend: Backend = C_BACKEND) -> dict:
         "info": spec.describe(),
         "fingerprint": spec.fingerprint(),
         "constants": {name: lit(v) for name, v in spec.constants().items()},
+        "decimals": {name: _decimal(v) for name, v in spec.constants().items()},
         "m": math_constants(spec, backend=backend),
         "statuses": _status_rows(),
         "unseen": LANDMARK_UNSEEN,
@@ -172,6 +186,101 @@ def render(spec: FirmwareSpec, backend: Backend | str = C_BACKEND) -> dict[str, 
     return _render(backend, backend.firmware_files, context(spec, backend))
 
 
+def package_context(spec: FirmwareSpec, check_steps: int = 0) -> dict:
+    """What the example and the build packages render from, beside :func:`context`."""
+    c = spec.config
+    (ax, ay), (bx, by) = c.world.start, c.world.goal
+    theta = math.atan2(by - ay, bx - ax)
+    v, w = 0.4, 0.15  # the example robot's slow left curve (robot.c.j2)
+    radius = v / w
+    cx, cy = ax - radius * math.sin(theta), ay + radius * math.cos(theta)
+    count = min(spec.n_ids, 12)
+    sensor_ids = spec.id_map if spec.id_map is not None else range(spec.n_ids)
+    ring = min(radius + 0.5 * c.sensor.max_range, radius + 4.0)
+    markers = [
+        {
+            "x": cx + ring * math.cos(2 * math.pi * k / count),
+            "y": cy + ring * math.sin(2 * math.pi * k / count),
+            "id": int(sensor_ids[k]),
+        }
+        for k in range(count)
+    ]
+    return {
+        "markers": markers,
+        "rate_hz": 20.0,
+        "periods": 1200,
+        "start": (ax, ay, theta),
+        "max_range": c.sensor.max_range,
+        "half_fov": min(0.5 * c.sensor.fov, math.pi),
+        "noise_period": NOISE_PERIOD,
+        "d_est_high": dict(zip(spec.features.names, spec.features.high, strict=True)).get("d_est"),
+        "with_check": check_steps > 0,
+        "check_steps": check_steps,
+    }
+
+
+def render_package(
+    spec: FirmwareSpec,
+    backend: Backend | str = C_BACKEND,
+    check_steps: int = 0,
+    prefix: str = "lmsel",
+) -> dict[str, str]:
+    """Everything `lmsel export` writes: the firmware, its example and build packages
+    (``check_steps``: the golden calls of --with-check, which the README names)."""
+    backend = _backend(backend)
+    ctx = {**context(spec, backend), **package_context(spec, check_steps), "prefix": prefix}
+    return {
+        **_render(backend, backend.firmware_files, ctx),
+        **_render(backend, backend.package_files, ctx),
+    }
+
+
+PREFIX = re.compile(r"[a-z][a-z0-9]*(_[a-z0-9]+)*")
+FILE_NAME = re.compile(r"^lmsel(\.[ch]|_config\.h)$")  # the firmware's files, under --prefix
+
+
+def check_prefix(prefix: str) -> str:
+    """A symbol prefix for --prefix: a lower-case C identifier; UserError otherwise."""
+    if not (isinstance(prefix, str) and PREFIX.fullmatch(prefix) and len(prefix) <= 24):
+        raise UserError(
+            f"--prefix: {prefix!r} is not a lower-case C identifier of at most 24 characters "
+            "(letters, digits, single underscores; e.g. left_wheel)"
+        )
+    return prefix
+
+
+def with_prefix(files: dict[str, str], prefix: str = "lmsel") -> dict[str, str]:
+    """The files with every public name's ``lmsel_`` / ``LMSEL_`` and the file names
+    ``lmsel.h``, ``lmsel.c``, ``lmsel_config.h`` under ``prefix``, so that two exports link
+    into one image (the harness's bare-metal support, ``lmsel_arm_``, keeps its name)."""
+    prefix = check_prefix(prefix)
+    if prefix == "lmsel":
+        return dict(files)
+    upper = prefix.upper()
+
+    def rename(text: str) -> str:
+        text = re.sub(r"\blmsel(?=[._][\w.]*\.j2\b)", "\0", text)  # template names keep theirs
+        text = text.replace("arduino/lmsel/", f"arduino/{prefix}/")
+        text = re.sub(r"\blmsel_(?!arm_)", f"{prefix}_", text)
+        text = re.sub(r"\bLMSEL_(?!ARM\b)", f"{upper}_", text)
+        text = re.sub(r"\blmsel\.([ch])\b", rf"{prefix}.\1", text)
+        return text.replace("\0", "lmsel")
+
+    def rename_path(name: str) -> str:  # lmsel/ and lmsel.h, lmsel.c, lmsel_config.h
+        parts = name.split("/")
+        parts = [prefix if p == "lmsel" else re.sub(FILE_NAME, rf"{prefix}\1", p) for p in parts]
+        return "/".join(parts)
+
+    return {rename_path(name): rename(text) for name, text in files.items()}
+
+
+def render_check(backend: Backend | str = C_BACKEND) -> dict[str, str]:
+    """The replay harness and the golden vectors' header, written beside golden vectors."""
+    backend = _backend(backend)
+    env = environment(backend.template_dir)
+    return {name: env.get_template(t).render() for name, t in backend.check_files.items()}
+
+
 def render_c(spec: FirmwareSpec) -> dict[str, str]:
     """File name -> contents, for one configuration, in C (:func:`render` with the C backend)."""
     return render(spec, C_BACKEND)
@@ -179,6 +288,7 @@ def render_c(spec: FirmwareSpec) -> dict[str, str]:
 
 def world_constants(spec: FirmwareSpec, backend: Backend = C_BACKEND) -> dict:
     """The simulated world's parameters (true noise, not the filter's belief), as doubles."""
+    from lmsel.config import noise_factor
     from lmsel.exact.world import TURN_EPSILON
 
     c = spec.config
@@ -198,6 +308,7 @@ def world_constants(spec: FirmwareSpec, backend: Backend = C_BACKEND) -> dict:
         "turn_noise_per_metre": lit(robot.turn_noise_per_metre),
         "turn_noise": lit(robot.turn_noise),
         "drift": lit(robot.drift),
+        "noise_factor": lit(noise_factor(robot.dt)),
         "dt": lit(robot.dt),
         "turn_epsilon": lit(TURN_EPSILON),
     }
@@ -214,12 +325,26 @@ def render_sim(spec: FirmwareSpec, backend: Backend | str = C_BACKEND) -> dict[s
     return _render(backend, backend.sim_files, ctx)
 
 
-def write(spec: FirmwareSpec, out: Path, backend: Backend | str = C_BACKEND) -> list[Path]:
-    """Write the firmware files of ``backend`` into ``out`` (created if needed); the paths."""
+def write(
+    spec: FirmwareSpec,
+    out: Path,
+    backend: Backend | str = C_BACKEND,
+    package: bool = False,
+    check_steps: int = 0,
+    prefix: str = "lmsel",
+) -> list[Path]:
+    """Write the firmware files of ``backend`` into ``out`` (created if needed), with the
+    example and build packages when ``package``; the paths."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     written = []
-    for name, text in render(spec, backend).items():
+    if package:
+        files = render_package(spec, backend, check_steps, prefix)
+    else:
+        files = render(spec, backend)
+    files = with_prefix(files, prefix)
+    for name, text in files.items():
+        (out / name).parent.mkdir(parents=True, exist_ok=True)
         written.append(write_text(out / name, text))
     return written
 

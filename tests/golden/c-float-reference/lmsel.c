@@ -4,20 +4,57 @@
  *
  * Configuration 9a56c1de71f85fe1: float, M = 10, N = 50,
  * task single-goal, 4 features, selector reference_policy.json.
- * Build with -std=c99 -ffp-contract=off -fno-fast-math (see README.md): the bits of every
- * result are specified, and verified against lmsel's Python model, only under these flags.
+ * The bits of every result are specified, and verified against lmsel's Python model, for IEEE
+ * arithmetic without contraction: lmsel.c enforces that itself (see README.md).
  */
+/* The bits of this file are specified (by lmsel's Python model) for IEEE arithmetic in the
+ * source's order. It protects itself against the compiler options that would change them:
+ * contraction into fused multiply-adds is switched off here, whatever -ffp-contract says
+ * (GCC's default in GNU C modes is fast; clang's -ffp-contract=fast alone disregards pragmas
+ * by design, and is no C default), and the options that reassociate, drop NaN checks or
+ * replace divisions are refused. A translation unit of yours that includes lmsel.h may
+ * use any options it likes: only this file needs them. */
+#if defined(__clang__)
+#if __clang_major__ >= 11
+#pragma float_control(precise, on, push) /* first: precise implies contraction "on" */
+#endif
+#pragma STDC FP_CONTRACT OFF
+#pragma clang fp contract(off)
+#elif defined(__GNUC__)
+#pragma GCC push_options
+#pragma GCC optimize("fp-contract=off")
+#endif
+
+#if defined(__FAST_MATH__)
+#error "lmsel.c needs IEEE arithmetic: compile it without -ffast-math / -Ofast"
+#endif
+#if defined(__FINITE_MATH_ONLY__) && __FINITE_MATH_ONLY__
+#error "lmsel.c checks for NaN and Inf: compile it without -ffinite-math-only"
+#endif
+#if defined(__ASSOCIATIVE_MATH__)
+#error "lmsel.c needs the source's order of operations: compile it without -fassociative-math"
+#endif
+#if defined(__RECIPROCAL_MATH__)
+#error "lmsel.c needs true divisions: compile it without -freciprocal-math"
+#endif
+#if defined(__NO_SIGNED_ZEROS__)
+#error "lmsel.c needs signed zeros: compile it without -fno-signed-zeros"
+#endif
+
 #include "lmsel.h"
 
 #include <float.h>
 #include <math.h>
 #include <string.h>
 
-#if !defined(FLT_EVAL_METHOD) || FLT_EVAL_METHOD != 0
-#error "lmsel needs FLT_EVAL_METHOD == 0 (no excess precision): use SSE2 or a hardware FPU"
+/* 0: no excess precision (SSE2, a hardware FPU); 16 (AVX512-FP16 hosts) is the same for
+ * float and double. 1 or 2 (x87) would round differently. */
+#if !defined(FLT_EVAL_METHOD) || (FLT_EVAL_METHOD != 0 && FLT_EVAL_METHOD != 16)
+#error "lmsel.c needs FLT_EVAL_METHOD == 0 (no excess precision): use SSE2 or a hardware FPU"
 #endif
 
-typedef lmsel_scalar T;
+/* Private to this file, #undef'd at its end (unity builds may include it with other code). */
+#define T lmsel_scalar
 
 #define ZERO 0x0p+0f
 #define ONE 0x1p+0f
@@ -219,6 +256,15 @@ void lmsel_get_build_info(lmsel_build_info *info)
     info->fingerprint = lmsel_fingerprint;
 }
 
+/* ---- identities ------------------------------------------------------------------- */
+
+/* The landmark index (0..N-1, what every other call takes) of a sensor identity, or -1. */
+/* twin: lmsel.exact.firmware.FirmwareModel.landmark_index */
+int32_t lmsel_landmark_index(int32_t sensor_id)
+{
+    return (sensor_id >= 0 && sensor_id < LMSEL_N_IDS) ? sensor_id : -1;
+}
+
 /* ---- linear algebra (fixed sizes, every loop bounded by LMSEL_MAX_SUB or the state) -- */
 
 /* In-place lower Cholesky factor of the d x d matrix at a (row stride `stride`): the lower
@@ -378,6 +424,55 @@ lmsel_status lmsel_init_at(lmsel_state *st, T x, T y, T theta)
     return LMSEL_OK;
 }
 
+/* ---- reading the estimate -------------------------------------------------------- */
+
+/* twin: lmsel.exact.firmware.FirmwareModel.pose */
+lmsel_status lmsel_pose(const lmsel_state *st, T pose[3])
+{
+    if (st == NULL || pose == NULL) {
+        return LMSEL_ERR_NULL;
+    }
+    pose[0] = st->mean[0];
+    pose[1] = st->mean[1];
+    pose[2] = st->mean[2];
+    return LMSEL_OK;
+}
+
+/* twin: lmsel.exact.firmware.FirmwareModel.pose_covariance */
+lmsel_status lmsel_pose_covariance(const lmsel_state *st, T cov[3][3])
+{
+    int32_t r, c;
+    if (st == NULL || cov == NULL) {
+        return LMSEL_ERR_NULL;
+    }
+    for (r = 0; r < 3; ++r) {
+        for (c = 0; c < 3; ++c) {
+            cov[r][c] = cov_get(st, r, c);
+        }
+    }
+    return LMSEL_OK;
+}
+
+/* twin: lmsel.exact.firmware.FirmwareModel.landmarks */
+int32_t lmsel_landmarks(const lmsel_state *st, int32_t ids[LMSEL_CAPACITY],
+                        T positions[LMSEL_CAPACITY][2])
+{
+    int32_t slot;
+    if (st == NULL) {
+        return 0;
+    }
+    for (slot = 0; slot < st->n_landmarks; ++slot) {
+        if (ids != NULL) {
+            ids[slot] = st->slot_id[slot];
+        }
+        if (positions != NULL) {
+            positions[slot][0] = st->mean[3 + 2 * slot];
+            positions[slot][1] = st->mean[4 + 2 * slot];
+        }
+    }
+    return st->n_landmarks;
+}
+
 /* ---- predict: sigma points over [pose, n_v, n_w], O(n) --------------------------------- */
 
 /* twin: lmsel.exact.firmware.FirmwareModel.predict */
@@ -388,7 +483,7 @@ lmsel_status lmsel_predict(lmsel_state *st, T v, T w, T dt)
     T moved[11][3];
     T new_pose[3];
     T paired[3][3];
-    T std_v, std_w;
+    T std_v, std_w, scale;
     int32_t n, p, i, r, c, j;
     if (st == NULL) {
         return LMSEL_ERR_NULL;
@@ -401,8 +496,11 @@ lmsel_status lmsel_predict(lmsel_state *st, T v, T w, T dt)
     }
     sc = &st->scratch;
     n = 3 + 2 * st->n_landmarks;
-    std_v = LMSEL_SPEED_NOISE * lmsel_abs(v);
-    std_w = LMSEL_TURN_NOISE_PER_METRE * lmsel_abs(v) + LMSEL_TURN_NOISE * lmsel_abs(w);
+    /* the noise is a density stated over LMSEL_NOISE_PERIOD s: scaled by sqrt(period / dt),
+     * exactly 1 at dt = LMSEL_NOISE_PERIOD */
+    scale = SQRT(LMSEL_NOISE_PERIOD / dt);
+    std_v = (LMSEL_SPEED_NOISE * lmsel_abs(v)) * scale;
+    std_w = (LMSEL_TURN_NOISE_PER_METRE * lmsel_abs(v) + LMSEL_TURN_NOISE * lmsel_abs(w)) * scale;
     if (!pose_lower(st, std_v, std_w, sc->lower)) {
         return LMSEL_ERR_DIVERGED;
     }
@@ -693,6 +791,40 @@ static lmsel_status check_observations(const lmsel_state *st, int32_t count, con
     return LMSEL_OK;
 }
 
+/* Check each observation on its own: an identity outside [0, N) (LMSEL_ERR_ID), one not above
+ * the last accepted identity (a duplicate or out of order, LMSEL_ERR_ORDER), a range or
+ * bearing NaN, Inf or outside [0, max range] x [-pi, pi] (LMSEL_ERR_OBSERVATION) is refused
+ * alone, in out->obs_status; only a bad count or NULL arrays fail the whole call. */
+/* twin: lmsel.exact.firmware.FirmwareModel.screen_observations */
+static lmsel_status screen_observations(int32_t count, const int32_t *ids, const T *ranges,
+                                        const T *bearings, lmsel_output *out)
+{
+    int32_t i;
+    int32_t previous = -1;
+    if (count < 0 || count > LMSEL_N_IDS) {
+        return LMSEL_ERR_COUNT;
+    }
+    if (count > 0 && (ids == NULL || ranges == NULL || bearings == NULL)) {
+        return LMSEL_ERR_NULL;
+    }
+    for (i = 0; i < count; ++i) {
+        lmsel_status status = LMSEL_OK;
+        if (ids[i] < 0 || ids[i] >= LMSEL_N_IDS) {
+            status = LMSEL_ERR_ID;
+        } else if (ids[i] <= previous) {
+            status = LMSEL_ERR_ORDER;
+        } else if (!observation_ok(ranges[i], bearings[i])) {
+            status = LMSEL_ERR_OBSERVATION;
+        } else {
+            previous = ids[i];
+        }
+        out->obs_status[i] = (uint8_t)status;
+        out->n_refused += status != LMSEL_OK ? 1 : 0;
+    }
+    out->n_observations = count;
+    return LMSEL_OK;
+}
+
 /* Fuse observations of integrated landmarks, LMSEL_UPDATE_BATCH at a time, in the order
  * given; identities without a slot are an error (lmsel_step skips them itself). */
 /* twin: lmsel.exact.firmware.FirmwareModel.update */
@@ -966,7 +1098,7 @@ static lmsel_status finish(const lmsel_state *st, lmsel_output *out, lmsel_statu
 
 /* Fuse the observations of integrated landmarks, then put the first sightings to the selector
  * (when allowed and a slot is free), d_est measured towards `goal`. The observations are
- * already checked. */
+ * already screened: those refused in out->obs_status are skipped. */
 /* twin: lmsel.exact.firmware.FirmwareModel._observe */
 static lmsel_status observe(lmsel_state *st, int32_t count, const int32_t *ids, const T *ranges,
                             const T *bearings, const T goal[2], int allow_selection,
@@ -979,7 +1111,7 @@ static lmsel_status observe(lmsel_state *st, int32_t count, const int32_t *ids, 
     int32_t i, k = 0;
     lmsel_status status;
     for (i = 0; i < count; ++i) {
-        if (st->status[ids[i]] >= 0) {
+        if (out->obs_status[i] == LMSEL_OK && st->status[ids[i]] >= 0) {
             slots[k] = st->status[ids[i]];
             batch_ranges[k] = ranges[i];
             batch_bearings[k] = bearings[i];
@@ -1002,14 +1134,14 @@ static lmsel_status observe(lmsel_state *st, int32_t count, const int32_t *ids, 
     /* first sightings: every one is marked rejected, and offered in order while a slot is
      * free. A pending mark, which never outlives this call, stands in for a list of them. */
     for (i = 0; i < count; ++i) {
-        if (st->status[ids[i]] == LMSEL_LANDMARK_UNSEEN) {
+        if (out->obs_status[i] == LMSEL_OK && st->status[ids[i]] == LMSEL_LANDMARK_UNSEEN) {
             st->status[ids[i]] = LANDMARK_PENDING;
         }
     }
     status = LMSEL_OK;
     for (i = 0; i < count; ++i) {
         int32_t accept = 0;
-        if (st->status[ids[i]] != LANDMARK_PENDING) {
+        if (out->obs_status[i] != LMSEL_OK || st->status[ids[i]] != LANDMARK_PENDING) {
             continue;
         }
         st->status[ids[i]] = LMSEL_LANDMARK_REJECTED;
@@ -1045,10 +1177,12 @@ lmsel_status lmsel_observe(lmsel_state *st, int32_t count, const int32_t *ids, c
         return LMSEL_ERR_NULL;
     }
     out->n_decisions = 0;
+    out->n_observations = 0;
+    out->n_refused = 0;
     if (decide == NULL && !LMSEL_HAS_NETWORK) {
         status = LMSEL_ERR_NULL;
     } else {
-        status = check_observations(st, count, ids, ranges, bearings);
+        status = screen_observations(count, ids, ranges, bearings, out);
         if (status == LMSEL_OK) {
             status = observe(st, count, ids, ranges, bearings, goal, allow_selection != 0, decide,
                              user, out);
@@ -1072,6 +1206,8 @@ lmsel_status lmsel_step_external(lmsel_state *st, int32_t count, const int32_t *
         return LMSEL_ERR_NULL;
     }
     out->n_decisions = 0;
+    out->n_observations = 0;
+    out->n_refused = 0;
     out->x = st->mean[0];
     out->y = st->mean[1];
     out->theta = st->mean[2];
@@ -1081,7 +1217,7 @@ lmsel_status lmsel_step_external(lmsel_state *st, int32_t count, const int32_t *
     if (st->done) {
         return finish(st, out, LMSEL_ERR_FINISHED);
     }
-    status = check_observations(st, count, ids, ranges, bearings);
+    status = screen_observations(count, ids, ranges, bearings, out);
     if (status != LMSEL_OK) {
         return finish(st, out, status);
     }
@@ -1124,3 +1260,21 @@ lmsel_status lmsel_step(lmsel_state *st, int32_t count, const int32_t *ids, cons
 {
     return lmsel_step_external(st, count, ids, ranges, bearings, NULL, NULL, out);
 }
+
+/* Nothing private leaks into a unity build's following code. */
+#undef T
+#undef ZERO
+#undef ONE
+#undef HALF
+#undef SQRT
+#undef LANDMARK_PENDING
+#undef PIDX
+#undef FINITE
+#undef LMSEL_B2
+#if defined(__clang__)
+#if __clang_major__ >= 11
+#pragma float_control(pop)
+#endif
+#elif defined(__GNUC__)
+#pragma GCC pop_options
+#endif
