@@ -8,7 +8,7 @@ JOBS ?= 2
 .PHONY: install test lint format run baselines bench bench-episode bench-update \
 	bench-qfunction bench-training bench-selector bench-compression-fit clean \
 	reference-policy export test-firmware bench-engines arm-toolchain test-firmware-arm \
-	size-report instruction-counts mrclam-policy realdata reproduce
+	size-report instruction-counts mrclam-policy realdata reproduce test-firmware-package
 
 install:  ## create the virtual environment and install lmsel with its dev tools
 	$(PYTHON) -m venv $(VENV)
@@ -79,24 +79,24 @@ CC ?= cc
 export:  ## generate the reference firmware (float, defaults) into build/firmware-float
 	$(LMSEL) export --target c --scalar float --out build/firmware-float
 
-test-firmware:  ## the exported C and firmware/replay.c on golden episodes, float and double
+test-firmware:  ## the export's check/replay.c on golden episodes, float and double
 	@for scalar in float double; do \
-		dir=build/firmware-$$scalar; \
-		$(LMSEL) export --target c --scalar $$scalar --out $$dir || exit 1; \
+		dir=build/firmware-$$scalar; rm -rf $$dir; \
+		$(LMSEL) export --target c --scalar $$scalar --with-check --out $$dir || exit 1; \
 		$(LMSEL) verify --scalar $$scalar --episodes $(FIRMWARE_EPISODES) --seed 0 \
-			--golden $$dir/golden_vectors.c || exit 1; \
-		$(CC) $(FIRMWARE_FLAGS) -I$$dir -Ifirmware firmware/replay.c $$dir/lmsel.c \
-			$$dir/golden_vectors.c -lm -o $$dir/replay || exit 1; \
+			--golden $$dir/check/golden_vectors.c || exit 1; \
+		$(CC) $(FIRMWARE_FLAGS) -I$$dir -I$$dir/check $$dir/check/replay.c $$dir/lmsel.c \
+			$$dir/check/golden_vectors.c -lm -o $$dir/replay || exit 1; \
 		$$dir/replay || exit 1; \
 	done
 	@dir=build/firmware-mrclam; \
 	real="--config lmsel/data/mrclam.toml --policy lmsel/data/mrclam_policy.json \
 		--task round-trip --capacity 5"; \
-	$(LMSEL) export --target c $$real --out $$dir || exit 1; \
+	rm -rf $$dir; $(LMSEL) export --target c $$real --out $$dir || exit 1; \
 	$(LMSEL) verify --data tests/data/mrclam-excerpt $$real --segment-seconds 10 \
-		--golden $$dir/golden_vectors.c || exit 1; \
-	$(CC) $(FIRMWARE_FLAGS) -I$$dir -Ifirmware firmware/replay.c $$dir/lmsel.c \
-		$$dir/golden_vectors.c -lm -o $$dir/replay || exit 1; \
+		--golden $$dir/check/golden_vectors.c || exit 1; \
+	$(CC) $(FIRMWARE_FLAGS) -I$$dir -I$$dir/check $$dir/check/replay.c $$dir/lmsel.c \
+		$$dir/check/golden_vectors.c -lm -o $$dir/replay || exit 1; \
 	$$dir/replay
 
 bench-engines:  ## episodes/s of the numpy, exact and c engines, side by side
@@ -118,6 +118,31 @@ test-firmware-arm: arm-toolchain test-firmware  ## the golden vectors on Cortex-
 	firmware/arm/run.sh build/firmware-float mps2-an386 -mcpu=cortex-m4 -mfpu=fpv4-sp-d16
 	firmware/arm/run.sh build/firmware-double mps2-an500 -mcpu=cortex-m7 -mfpu=fpv5-d16
 	firmware/arm/run.sh build/firmware-mrclam mps2-an386 -mcpu=cortex-m4 -mfpu=fpv4-sp-d16
+
+PACKAGE_DIR := build/firmware-package
+PACKAGE_WARNINGS := -Wall -Wextra -Wpedantic -Wdouble-promotion -Wfloat-conversion -Wshadow -Werror
+
+test-firmware-package: arm-toolchain  ## the export's CMake package: host build + ctest (C and C++), install + find_package, Cortex-M4F cross build replayed under QEMU
+	@dir=$(PACKAGE_DIR); rm -rf $$dir; here=$$(pwd); \
+	$(LMSEL) export --with-check --out $$dir || exit 1; \
+	echo "== CMake package, host"; \
+	cmake -S $$dir -B $$dir/build-host -DCMAKE_C_FLAGS="$(PACKAGE_WARNINGS)" \
+		-DCMAKE_CXX_FLAGS="-Wall -Wextra -Wpedantic -Werror" >/dev/null || exit 1; \
+	cmake --build $$dir/build-host -j $(JOBS) || exit 1; \
+	ctest --test-dir $$dir/build-host --output-on-failure || exit 1; \
+	echo "== installed, found by a project of its own (find_package)"; \
+	cmake --install $$dir/build-host --prefix $$dir/install >/dev/null || exit 1; \
+	cmake -S firmware/cmake-consumer -B $$dir/build-consumer -DCMAKE_PREFIX_PATH=$$here/$$dir/install \
+		-DLMSEL_EXAMPLE=$$here/$$dir/examples/robot.c >/dev/null || exit 1; \
+	cmake --build $$dir/build-consumer || exit 1; \
+	$$dir/build-consumer/consumer || exit 1; \
+	echo "== CMake package, Cortex-M4F (arm-none-eabi toolchain file), replayed under QEMU"; \
+	CFLAGS="$(PACKAGE_WARNINGS)" cmake -S $$dir -B $$dir/build-m4 \
+		-DCMAKE_TOOLCHAIN_FILE=$$here/$$dir/cmake/arm-none-eabi.cmake \
+		-DCMAKE_BUILD_TYPE=MinSizeRel >/dev/null || exit 1; \
+	cmake --build $$dir/build-m4 || exit 1; \
+	LMSEL_LIB=$$dir/build-m4/liblmsel.a firmware/arm/run.sh $$dir mps2-an386 \
+		-mcpu=cortex-m4 -mfpu=fpv4-sp-d16
 
 size-report: arm-toolchain  ## flash, RAM and QEMU stack high-water on the M4, float, -Os, M = 5, 10, 15
 	$(PY) scripts/size_report.py --json results/size-report.json

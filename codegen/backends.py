@@ -56,6 +56,11 @@ class Backend:
     template_dir: str  # folder under codegen/templates
     firmware_files: Mapping[str, str] = field(hash=False)  # output file -> template
     sim_files: Mapping[str, str] = field(hash=False)  # the c engine's episode loop
+    # what `lmsel export` adds around the firmware: example, build packages (not compiled
+    # by lmsel itself, so not part of the cffi build's key)
+    package_files: Mapping[str, str] = field(hash=False)
+    # the replay harness written beside golden vectors (static: no configuration in them)
+    check_files: Mapping[str, str] = field(hash=False)
     literal: Callable[[object, str], str]
     scalar_types: Mapping[str, str] = field(hash=False)
     int_types: Mapping[str, str] = field(hash=False)
@@ -82,10 +87,29 @@ C_BACKEND = Backend(
             "lmsel_config.h": "lmsel_config.h.j2",
             "lmsel.h": "lmsel.h.j2",
             "lmsel.c": "lmsel.c.j2",
-            "README.md": "README.md.j2",
         }
     ),
     sim_files=_frozen({"lmsel_sim.h": "lmsel_sim.h.j2", "sim.c": "sim.c.j2"}),
+    package_files=_frozen(
+        {
+            "README.md": "README.md.j2",
+            "examples/robot.c": "robot.c.j2",
+            "examples/robot.cpp": "robot.cpp.j2",
+            "CMakeLists.txt": "CMakeLists.txt.j2",
+            "cmake/config.cmake.in": "config.cmake.in.j2",
+            "cmake/arm-none-eabi.cmake": "arm-none-eabi.cmake.j2",
+            "library.json": "library.json.j2",
+            "arduino/lmsel/library.properties": "library.properties.j2",
+            "arduino/lmsel/src/lmsel.h": "lmsel.h.j2",
+            "arduino/lmsel/src/lmsel_config.h": "lmsel_config.h.j2",
+            "arduino/lmsel/src/lmsel.c": "lmsel.c.j2",
+            "arduino/lmsel/examples/robot/robot.ino": "robot.ino.j2",
+            "zephyr/module.yml": "module.yml.j2",
+            "zephyr/CMakeLists.txt": "zephyr_CMakeLists.txt.j2",
+            "zephyr/Kconfig": "Kconfig.j2",
+        }
+    ),
+    check_files=_frozen({"replay.c": "replay.c.j2", "golden_vectors.h": "golden_vectors.h.j2"}),
     literal=c_literal,
     scalar_types=_frozen({"float": "float", "double": "double"}),
     int_types=_frozen(

@@ -2,6 +2,7 @@
 
 import dataclasses
 import os
+import platform
 import re
 import shutil
 import subprocess
@@ -10,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from lmsel.codegen.generate import c_literal, render_c, write_c
+from lmsel.codegen.generate import c_literal, render_c, render_package, write_c
 
 from lmsel.config import Config
 from lmsel.native.request import spec_from_request
@@ -40,10 +41,10 @@ def reference_spec(scalar="float", **overrides):
 
 def test_generated_code_matches_the_golden_copy(request):
     """Every change to the generated C shows up in review: `pytest --update-golden`."""
-    files = render_c(reference_spec())
+    files = render_package(reference_spec())
     if request.config.getoption("--update-golden"):
-        GOLDEN.mkdir(parents=True, exist_ok=True)
         for name, text in files.items():
+            (GOLDEN / name).parent.mkdir(parents=True, exist_ok=True)
             (GOLDEN / name).write_text(text)
     for name, text in files.items():
         golden = (GOLDEN / name).read_text()
@@ -66,10 +67,14 @@ def test_constants_are_exact_round_trip_literals(scalar):
     header = render_c(spec)["lmsel_config.h"]
     dtype = spec.numerics.dtype
     for name, value in spec.constants().items():
-        match = re.search(rf"#define LMSEL_{name} \(?(-?0x[0-9a-f.]+p[+-]\d+)f?\)?$", header, re.M)
+        match = re.search(
+            rf"#define LMSEL_{name} \(?(-?0x[0-9a-f.]+p[+-]\d+)f?\)?  /\* (\S+) \*/$", header, re.M
+        )
         assert match, name
         assert dtype.type(float.fromhex(match.group(1))).tobytes() == value.tobytes(), name
-    assert not re.search(r"\d\.\d{6}f?\b", header.replace("0x", "")), "a %f-style literal"
+        assert dtype.type(match.group(2)) == value, f"{name}: the decimal comment is the value"
+    code = re.sub(r"/\*.*?\*/", "", header, flags=re.S)  # decimals live in comments only
+    assert not re.search(r"\d\.\d{6}f?\b", code.replace("0x", "")), "a %f-style literal"
     assert c_literal(np.float32(0.1), "float") == "0x1.99999ap-4f"
     assert c_literal(-0.1, "double") == "(-0x1.999999999999ap-4)"
 
@@ -103,14 +108,74 @@ def test_compiles_warning_free_with_gcc_and_clang_and_allocates_nothing(scalar, 
             assert "sqrt" not in undefined
 
 
-def test_fast_math_is_refused(tmp_path):
+@pytest.fixture(scope="module")
+def golden_build(tmp_path_factory):
+    """A small export with one episode of golden vectors, for builds under other flags."""
+    from lmsel.native.golden import GoldenRecorder
+    from lmsel.native.verify import verify
+
+    directory = tmp_path_factory.mktemp("flags")
+    spec = reference_spec(**{"filter.capacity": 3})
+    write_c(spec, directory)
+    recorder = GoldenRecorder("float")
+    verify(spec, episodes=1, seed=4, recorder=recorder)
+    recorder.write(directory / "golden_vectors.c")
+    return directory
+
+
+FMA = ["-mfma"] if platform.machine() in ("x86_64", "AMD64") else []
+# (compiler, flags, expected): "exact" = builds and replays bit-identical, or the #error's word.
+FLAG_CASES = [
+    ("gcc", ["-std=gnu11", *FMA], "exact"),  # GCC's GNU-mode default is -ffp-contract=fast
+    ("gcc", ["-std=gnu11", "-ffp-contract=fast", *FMA], "exact"),
+    ("gcc", ["-fno-trapping-math", "-frounding-math", *FMA], "exact"),
+    ("gcc", ["-fno-math-errno", *FMA], "exact"),  # sqrt inlined: correctly rounded either way
+    ("gcc", ["-ffast-math"], "-ffast-math"),
+    ("gcc", ["-Ofast"], "-ffast-math"),
+    ("gcc", ["-fassociative-math", "-fno-signed-zeros", "-fno-trapping-math"], "associative"),
+    ("gcc", ["-funsafe-math-optimizations"], "associative"),
+    ("gcc", ["-ffinite-math-only"], "finite-math"),
+    ("gcc", ["-freciprocal-math"], "reciprocal"),
+    ("gcc", ["-fno-signed-zeros"], "signed-zeros"),
+    ("clang", [*FMA], "exact"),  # clang's default is -ffp-contract=on
+    ("clang", ["-funsafe-math-optimizations", *FMA], "exact"),
+    ("clang", ["-ffinite-math-only"], "finite-math"),
+    ("clang", ["-ffast-math"], "-ffast-math"),
+]
+
+
+@pytest.mark.parametrize(
+    ("cc", "flags", "expected"), FLAG_CASES, ids=lambda v: " ".join(v) if isinstance(v, list) else v
+)
+def test_lmsel_c_refuses_or_stays_bit_exact_under_every_math_flag(
+    golden_build, tmp_path, cc, flags, expected
+):
+    """lmsel.c carries its own contraction pragmas and #errors: whatever the flags, the build
+    either refuses with a line naming the flag, or replays the golden vectors bit for bit."""
+    if not shutil.which(cc):
+        pytest.skip(f"no {cc}")
+    d = golden_build
+    binary = tmp_path / "replay"
+    build = subprocess.run(
+        [cc, "-O2", *flags, f"-I{d}", str(d / "replay.c"),
+         str(d / "lmsel.c"), str(d / "golden_vectors.c"), "-lm", "-o", str(binary)],
+        capture_output=True, text=True,
+    )  # fmt: skip
+    if expected != "exact":
+        assert build.returncode != 0 and expected in build.stderr, build.stderr
+        return
+    assert build.returncode == 0, build.stderr
+    result = subprocess.run([str(binary)], capture_output=True, text=True)
+    assert result.returncode == 0 and "bit-identical" in result.stdout, result.stdout
+
+
+def test_a_user_file_with_fast_math_may_include_the_header(tmp_path):
+    """Only lmsel.c needs strict flags: the public header refuses nothing."""
     write_c(reference_spec(), tmp_path)
-    result = subprocess.run(
-        ["gcc", "-std=c99", "-ffast-math", "-c", str(tmp_path / "lmsel.c"), "-o", "/dev/null"],
-        capture_output=True,
-        text=True,
-    )
-    assert result.returncode != 0 and "fast-math" in result.stderr
+    user = tmp_path / "user.c"
+    user.write_text('#include "lmsel.h"\nint size(void) { return (int)sizeof(lmsel_state); }\n')
+    subprocess.run(["gcc", "-std=c99", "-ffast-math", f"-I{tmp_path}", "-c", str(user), "-o",
+                    str(tmp_path / "user.o")], check=True)  # fmt: skip
 
 
 def test_resources_are_reported_and_bounded():
@@ -140,8 +205,7 @@ def test_harness_fails_on_a_corrupted_golden_vector(tmp_path):
             "gcc",
             *WARNINGS,
             f"-I{tmp_path}",
-            f"-I{ROOT / 'firmware'}",
-            str(ROOT / "firmware" / "replay.c"),
+            str(tmp_path / "replay.c"),
             str(tmp_path / "lmsel.c"),
             str(tmp_path / "golden_vectors.c"),
             "-lm",

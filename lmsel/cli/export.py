@@ -3,10 +3,13 @@
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 from lmsel.cli.common import add_firmware, firmware_spec
 
 NAME = "export"
+CHECK_EPISODES = 2  # golden episodes in --with-check's check/golden_vectors.c
+CHECK_FILES = ("replay.c", "golden_vectors.h", "golden_vectors.c")
 
 
 def add_target(parser: argparse.ArgumentParser) -> None:
@@ -28,17 +31,63 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     add_target(parser)
     add_firmware(parser)
     parser.add_argument("--out", default="lmsel-firmware", metavar="DIR", help="output directory")
+    parser.add_argument(
+        "--allow-mismatch",
+        action="store_true",
+        help="export a policy trained for another target (capacity, landmarks, dt, sensor "
+        "range or field of view, task, features) without refusing it",
+    )
+    parser.add_argument(
+        "--with-check",
+        action="store_true",
+        help="add check/: replay.c and golden vectors, to see on your own board that the "
+        "build is bit-identical to lmsel's model",
+    )
+    parser.add_argument(
+        "--prefix",
+        default="lmsel",
+        metavar="NAME",
+        help="symbol and file prefix instead of lmsel (NAME_step, NAME.h, NAME_CAPACITY), so "
+        "that two exports link into one image",
+    )
+    parser.add_argument(
+        "--id-map",
+        metavar="FILE",
+        help="sensor ids of the landmarks (entry i: the marker id of landmark i, separated by "
+        "commas or white space); lmsel_landmark_index maps them to 0..N-1",
+    )
     return parser
 
 
 def run(args: argparse.Namespace) -> int:
     """Write the firmware of the requested policy and scenario into --out."""
     from lmsel.codegen.backends import get_backend
-    from lmsel.codegen.generate import write
+    from lmsel.codegen.generate import check_prefix, write
+    from lmsel.io import output_dir
 
     backend = get_backend(args.target)  # before any work: an unknown target is a user error
+    check_prefix(args.prefix)
+    output_dir(args.out, "--out")
     spec = firmware_spec(args)
-    paths = write(spec, args.out, backend)
+    from lmsel.native.request import with_id_map
+
+    spec = with_id_map(spec, args.id_map)
+    if not args.allow_mismatch:
+        from lmsel.native.request import check_policy_target
+
+        check_policy_target(spec.config, args.policy, args.config)
+    recorder = None
+    if args.with_check:
+        from lmsel.native.golden import GoldenRecorder
+        from lmsel.native.verify import verify
+
+        recorder = GoldenRecorder(spec.scalar)
+        verify(spec, episodes=CHECK_EPISODES, seed=0, recorder=recorder)
+    steps = len(recorder.steps) if recorder else 0
+    paths = write(spec, args.out, backend, package=True, check_steps=steps, prefix=args.prefix)
+    if recorder:
+        recorder.write(Path(args.out) / "check" / "golden_vectors.c", prefix=args.prefix)
+        paths += [Path(args.out) / "check" / name for name in CHECK_FILES]
     info = spec.describe()
     print(
         f"wrote {len(paths)} files to {args.out}: {info['scalar']}, M={info['capacity']}, "

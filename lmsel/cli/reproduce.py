@@ -50,10 +50,14 @@ def run(args: argparse.Namespace) -> int:
 
     ``args.argv``, the command's words as main() received them, goes into the record.
     """
+    from lmsel.cli.common import input_file
+    from lmsel.io import output_dir
     from lmsel.native.build import BuildError
     from lmsel.reproduce.plan import FULL, QUICK, load_base
     from lmsel.reproduce.run import command_line, reproduce
 
+    output_dir(args.out, "--out")
+    input_file(args.config, "--config")
     stored = []
     try:
         record = reproduce(
@@ -72,13 +76,18 @@ def run(args: argparse.Namespace) -> int:
         )
     except BuildError as exc:
         raise BuildError(f"{exc}; --engine numpy needs no compiler") from None
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as exc:  # Ctrl-C, or SIGTERM (lmsel.cli.main's Terminated)
+        from lmsel.cli.common import Terminated
+
+        what, code = (
+            ("terminated (SIGTERM)", 143) if isinstance(exc, Terminated) else ("interrupted", 130)
+        )
         print(
-            f"lmsel reproduce: interrupted; {len(stored)} pieces computed now are kept in "
+            f"lmsel reproduce: {what}; {len(stored)} pieces computed now are kept in "
             f"{Path(args.out) / 'cache'}: run the same command to resume",
             file=sys.stderr,
         )
-        return 130
+        return code
     _print_claims(record, Path(args.out))
     return 0
 

@@ -62,6 +62,12 @@ class StepOutput:
     done: bool
     decision_ids: list[int] = field(default_factory=list)
     accepted: list[bool] = field(default_factory=list)
+    # per screened observation: 0 (used), or the status it was refused alone with
+    obs_status: list[int] = field(default_factory=list)
+
+    @property
+    def n_refused(self) -> int:
+        return sum(1 for s in self.obs_status if s != Status.OK)
 
 
 class FirmwareModel:
@@ -81,6 +87,7 @@ class FirmwareModel:
         self._low = np.array(spec.feature_low(), dtype=self.T)
         self._span = np.array(spec.feature_span(), dtype=self.T)
         self._high = spec.feature_high()
+        self._index_of = {sensor: index for sensor, index in spec.id_table()}
         self._feature_functions = [getattr(exact_features, f.exact) for f in spec.features.features]
         net = spec.network()
         if net is not None:
@@ -119,6 +126,26 @@ class FirmwareModel:
             return Status.ERR_OBSERVATION
         self.mean[:3] = (x, y, theta)
         return Status.OK
+
+    def landmark_index(self, sensor_id) -> int:
+        """lmsel_landmark_index: the landmark index of a sensor identity (the export's
+        --id-map; without one, 0..N-1 are their own indices), or -1 for an unknown one."""
+        if self.spec.id_map is None:
+            return int(sensor_id) if 0 <= sensor_id < self.spec.n_ids else -1
+        return self._index_of.get(int(sensor_id), -1)
+
+    def pose(self) -> np.ndarray:
+        """lmsel_pose: (x, y, theta) of the estimate."""
+        return self.mean[:3].copy()
+
+    def pose_covariance(self) -> np.ndarray:
+        """lmsel_pose_covariance: the 3 x 3 pose block of the covariance, both triangles."""
+        return self.full([0, 1, 2], [0, 1, 2])
+
+    def landmarks(self) -> tuple[list[int], np.ndarray]:
+        """lmsel_landmarks: the integrated landmarks' identities and (x, y), by slot."""
+        m = self.n_landmarks
+        return [int(i) for i in self.slot_id[:m]], self.mean[3 : 3 + 2 * m].reshape(m, 2).copy()
 
     def mean_xy(self):
         return self.mean[0], self.mean[1]
@@ -246,8 +273,9 @@ class FirmwareModel:
         if not (v - v == num.zero and w - w == num.zero):
             return Status.ERR_CONTROL
         n = self.dim
-        std_v = k["SPEED_NOISE"] * num.abs(v)
-        std_w = k["TURN_NOISE_PER_METRE"] * num.abs(v) + k["TURN_NOISE"] * num.abs(w)
+        scale = np.sqrt(k["NOISE_PERIOD"] / dt)  # a density: exactly 1 at dt = NOISE_PERIOD
+        std_v = (k["SPEED_NOISE"] * num.abs(v)) * scale
+        std_w = (k["TURN_NOISE_PER_METRE"] * num.abs(v) + k["TURN_NOISE"] * num.abs(w)) * scale
         lower = self.pose_lower(std_v, std_w)
         if lower is None:
             return Status.ERR_DIVERGED
@@ -520,6 +548,31 @@ class FirmwareModel:
                 return Status.ERR_OBSERVATION
         return Status.OK
 
+    def screen_observations(self, ids, ranges, bearings, out: StepOutput) -> Status:
+        """Each observation checked alone (C: screen_observations): a bad identity, one not
+        above the last accepted identity, or a bad range or bearing is refused in
+        ``out.obs_status``; only too many observations fail the call."""
+        if len(ids) > self.spec.n_ids:
+            return Status.ERR_COUNT
+        previous = -1
+        for landmark, rng, bearing in zip(ids, ranges, bearings, strict=True):
+            if not 0 <= landmark < self.spec.n_ids:
+                status = Status.ERR_ID
+            elif landmark <= previous:
+                status = Status.ERR_ORDER
+            elif not self.observation_ok(rng, bearing):
+                status = Status.ERR_OBSERVATION
+            else:
+                status = Status.OK
+                previous = landmark
+            out.obs_status.append(int(status))
+        return Status.OK
+
+    def _screened(self, ids, ranges, bearings, out: StepOutput) -> tuple[list, list, list]:
+        """The observations screening kept, in their order (the C skips the others)."""
+        keep = [i for i, s in enumerate(out.obs_status) if s == Status.OK]
+        return [ids[i] for i in keep], [ranges[i] for i in keep], [bearings[i] for i in keep]
+
     def update(self, ids, ranges, bearings) -> Status:
         """lmsel_update: fuse observations of integrated landmarks, ``update_batch`` at a time
         in the order given, with no selection. Identities without a slot are an error, found
@@ -594,9 +647,10 @@ class FirmwareModel:
         bearings = [T(b) for b in bearings]
         goal = (T(goal[0]), T(goal[1]))
         out = StepOutput(Status.OK, self.v, self.w, *self.mean[:3], done=self.done)
-        status = self.check_observations(ids, ranges, bearings)
+        status = self.screen_observations(ids, ranges, bearings, out)
         if status == Status.OK:
-            status = self._observe(ids, ranges, bearings, goal, bool(allow_selection), out)
+            kept = self._screened(ids, ranges, bearings, out)
+            status = self._observe(*kept, goal, bool(allow_selection), out)
         out.x, out.y, out.theta = self.mean[0], self.mean[1], self.mean[2]
         return self.finish(out, status)
 
@@ -610,12 +664,11 @@ class FirmwareModel:
         out = StepOutput(Status.OK, self.v, self.w, *self.mean[:3], done=self.done)
         if self.done:
             return self.finish(out, Status.ERR_FINISHED)
-        status = self.check_observations(ids, ranges, bearings)
+        status = self.screen_observations(ids, ranges, bearings, out)
         if status != Status.OK:
             return self.finish(out, status)
-        status = self._observe(
-            ids, ranges, bearings, None, self.leg < self.spec.task.selection_legs, out
-        )
+        kept = self._screened(ids, ranges, bearings, out)
+        status = self._observe(*kept, None, self.leg < self.spec.task.selection_legs, out)
         if status != Status.OK:
             return self.finish(out, status)
         x, y, theta = self.mean[0], self.mean[1], self.mean[2]
