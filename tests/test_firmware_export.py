@@ -56,18 +56,38 @@ def test_the_shipped_policies_match_their_targets(tmp_path, capsys):
     assert status == 0, err
 
 
+def test_sizes_beyond_the_limits_are_refused_in_one_line(tmp_path, capsys):
+    """From the command line the configuration's limits (N, M <= 1,000) refuse first."""
+    for options in (["--landmarks", "40000"], ["--landmarks", "30000", "--capacity", "20000"]):
+        status, err, out = _export(tmp_path, capsys, *options, "--allow-mismatch")
+        assert status == 2 and err.count("\n") == 0 and "world.n_landmarks" in err, err
+        assert not out.exists()
+
+
 @pytest.mark.parametrize(
-    ("options", "words"),
+    ("sizes", "words"),
     [
-        (["--landmarks", "40000"], "int16_t"),
-        (["--landmarks", "40000", "--capacity", "20000"], "int16_t"),
-        (["--landmarks", "30000", "--capacity", "20000"], "at most M = 16383"),
+        ({"n_landmarks": 40000}, "int16_t"),
+        ({"n_landmarks": 40000, "capacity": 20000}, "int16_t"),
+        ({"n_landmarks": 30000, "capacity": 20000}, "at most M = 16383"),
     ],
 )
-def test_sizes_the_generated_types_cannot_hold_are_refused(tmp_path, capsys, options, words):
-    status, err, out = _export(tmp_path, capsys, *options, "--allow-mismatch")
-    assert status == 2 and err.count("\n") == 0 and words in err, err
-    assert not out.exists()
+def test_sizes_the_generated_types_cannot_hold_are_refused(sizes, words):
+    """Behind the limits, the spec refuses what the C's types cannot hold (were the limits
+    raised): a configuration built past validation, as only code can."""
+    from dataclasses import replace
+
+    from lmsel.exact.spec import ExportError, firmware_spec
+    from lmsel.features import FeatureSpec
+    from lmsel.tasks import make_task
+
+    config = Config()
+    world = replace(config.world, n_landmarks=sizes["n_landmarks"])
+    filt = replace(config.filter, capacity=sizes.get("capacity", config.filter.capacity))
+    config = replace(config, world=world, filter=filt)
+    task = make_task(config)
+    with pytest.raises(ExportError, match=words):
+        firmware_spec(config, task, FeatureSpec.for_scenario(4, config, task))
 
 
 def test_the_id_map_maps_sensor_ids_to_landmark_indices_in_c_and_model(tmp_path, capsys):
