@@ -166,17 +166,33 @@ def _key(files: dict[str, str], declarations: str, flags: tuple[str, ...]) -> st
 
 def build(spec: FirmwareSpec, sanitize: bool = False) -> NativeModule:
     """Generate, compile (or reuse from the cache) and load the extension for ``spec``."""
+    files = {**render_c(spec), **render_sim(spec)}
+    flags = FIRMWARE_FLAGS + SHARED_OBJECT_FLAGS + (SANITIZER_FLAGS if sanitize else ())
+    module, target = compile_cached(
+        "_lmsel_fw_", files, cdef_from_headers(files), "lmsel_sim.h", ("lmsel.c", "sim.c"),
+        flags, sanitize, "the firmware",
+    )  # fmt: skip
+    native = NativeModule(spec, module.ffi, module.lib, target)
+    check_abi(native)
+    return native
+
+
+def compile_cached(prefix: str, files: dict[str, str], declarations: str, header: str,
+                   sources: tuple[str, ...], flags: tuple[str, ...], sanitize: bool,
+                   what: str):  # fmt: skip
+    """Compile ``files`` into a cffi extension in the cache, or reuse it; (module, folder).
+
+    The folder is named by a hash of the files, declarations, flags, compiler and Python, so
+    a changed input never meets a stale build; it is built in a temporary folder and renamed
+    into place (atomic: a worker that loses the race uses the winner's). BuildError names
+    ``what`` could not be compiled."""
     import cffi
 
-    files = {**render_c(spec), **render_sim(spec)}
-    declarations = cdef_from_headers(files)
-    flags = FIRMWARE_FLAGS + SHARED_OBJECT_FLAGS + (SANITIZER_FLAGS if sanitize else ())
     key = _key(files, declarations, flags)
-    name = f"_lmsel_fw_{key}"
+    name = f"{prefix}{key}"
     root = cache_dir() / "ffi"
     target = root / key
-    suffix = sysconfig.get_config_var("EXT_SUFFIX")
-    library = target / f"{name}{suffix}"
+    library = target / f"{name}{sysconfig.get_config_var('EXT_SUFFIX')}"
     if not library.exists():
         root.mkdir(parents=True, exist_ok=True)
         work = Path(tempfile.mkdtemp(prefix=f"{key}-", dir=root))
@@ -187,8 +203,8 @@ def build(spec: FirmwareSpec, sanitize: bool = False) -> NativeModule:
             ffi.cdef(declarations)
             ffi.set_source(
                 name,
-                '#include "lmsel_sim.h"\n',
-                sources=[str(work / "lmsel.c"), str(work / "sim.c")],
+                f'#include "{header}"\n',
+                sources=[str(work / source) for source in sources],
                 include_dirs=[str(work)],
                 extra_compile_args=list(flags),
                 extra_link_args=list(SANITIZER_FLAGS[:1]) if sanitize else [],
@@ -197,9 +213,9 @@ def build(spec: FirmwareSpec, sanitize: bool = False) -> NativeModule:
                 ffi.compile(tmpdir=str(work), verbose=False)
             except Exception as exc:  # no compiler, or one that refuses the flags
                 detail = str(exc).strip().splitlines()[-1] if str(exc).strip() else type(exc)
-                raise BuildError(f"cannot compile the firmware with cffi: {detail}") from None
+                raise BuildError(f"cannot compile {what} with cffi: {detail}") from None
             try:
-                os.rename(work, target)  # atomic: another worker may have won the race
+                os.rename(work, target)
             except OSError:
                 pass
             else:
@@ -207,10 +223,7 @@ def build(spec: FirmwareSpec, sanitize: bool = False) -> NativeModule:
         finally:
             if work is not None:
                 shutil.rmtree(work, ignore_errors=True)
-    module = _load(name, library)
-    native = NativeModule(spec, module.ffi, module.lib, target)
-    check_abi(native)
-    return native
+    return _load(name, library), target
 
 
 def _load(name: str, path: Path):

@@ -16,22 +16,15 @@ parallel workers can share it.
 from __future__ import annotations
 
 import argparse
-import hashlib
-import importlib.util
-import os
-import shutil
 import sys
-import sysconfig
-import tempfile
 from functools import cache
-from pathlib import Path
 
 import numpy as np
 
 from lmsel import __version__
 from lmsel.codegen.generate import environment
 from lmsel.learning.qfunction import ACTION_GAP
-from lmsel.native.build import SANITIZER_FLAGS, BuildError, cache_dir
+from lmsel.native.build import SANITIZER_FLAGS, compile_cached
 
 KNN_FLAGS = (
     "-std=c99",
@@ -79,65 +72,14 @@ def render(dim: int, leaf: int = LEAF_SIZE) -> dict[str, str]:
     }
 
 
-def _key(files: dict[str, str], flags: tuple[str, ...]) -> str:
-    digest = hashlib.sha256(b"lmsel-knn\0")
-    for name in sorted(files):
-        digest.update(name.encode() + b"\0" + files[name].encode() + b"\0")
-    digest.update(CDEF.encode())
-    digest.update(" ".join(flags).encode())
-    digest.update((sysconfig.get_config_var("CC") or "").encode())
-    digest.update(sys.version.encode())
-    return digest.hexdigest()[:20]
-
-
 @cache
 def library(dim: int, leaf: int = LEAF_SIZE, sanitize: bool = False):
     """(ffi, lib) of the C for ``dim`` dimensions: compiled, or reused from the cache."""
-    import cffi
-
-    files = render(dim, leaf)
     flags = KNN_FLAGS + (SANITIZER_FLAGS if sanitize else ())
-    key = _key(files, flags)
-    name = f"_lmsel_knn_{key}"
-    root = cache_dir() / "ffi"
-    target = root / key
-    path = target / f"{name}{sysconfig.get_config_var('EXT_SUFFIX')}"
-    if not path.exists():
-        root.mkdir(parents=True, exist_ok=True)
-        work = Path(tempfile.mkdtemp(prefix=f"{key}-", dir=root))
-        try:
-            for file_name, text in files.items():
-                (work / file_name).write_text(text)
-            ffi = cffi.FFI()
-            ffi.cdef(CDEF)
-            ffi.set_source(
-                name,
-                '#include "lmsel_knn.h"\n',
-                sources=[str(work / "lmsel_knn.c")],
-                include_dirs=[str(work)],
-                extra_compile_args=list(flags),
-                extra_link_args=list(SANITIZER_FLAGS[:1]) if sanitize else [],
-            )
-            try:
-                ffi.compile(tmpdir=str(work), verbose=False)
-            except Exception as exc:  # no compiler, or one that refuses the flags
-                detail = str(exc).strip().splitlines()[-1] if str(exc).strip() else type(exc)
-                raise BuildError(f"cannot compile the k-NN C with cffi: {detail}") from None
-            try:
-                os.rename(work, target)  # atomic: another worker may have won the race
-            except OSError:
-                pass
-            else:
-                work = None
-        finally:
-            if work is not None:
-                shutil.rmtree(work, ignore_errors=True)
-    module = sys.modules.get(name)
-    if module is None:
-        spec = importlib.util.spec_from_file_location(name, path)
-        module = importlib.util.module_from_spec(spec)
-        spec.loader.exec_module(module)
-        sys.modules[name] = module
+    module, _ = compile_cached(
+        "_lmsel_knn_", render(dim, leaf), CDEF, "lmsel_knn.h", ("lmsel_knn.c",), flags,
+        sanitize, "the k-NN C",
+    )  # fmt: skip
     return module.ffi, module.lib
 
 
