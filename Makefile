@@ -92,7 +92,7 @@ test-firmware:  ## the export's check/replay.c on golden episodes, float and dou
 	@dir=build/firmware-mrclam; \
 	real="--config lmsel/data/mrclam.toml --policy lmsel/data/mrclam_policy.json \
 		--task round-trip --capacity 5"; \
-	rm -rf $$dir; $(LMSEL) export --target c $$real --out $$dir || exit 1; \
+	rm -rf $$dir; $(LMSEL) export --target c $$real --with-check --out $$dir || exit 1; \
 	$(LMSEL) verify --data tests/data/mrclam-excerpt $$real --segment-seconds 10 \
 		--golden $$dir/check/golden_vectors.c || exit 1; \
 	$(CC) $(FIRMWARE_FLAGS) -I$$dir -I$$dir/check $$dir/check/replay.c $$dir/lmsel.c \
