@@ -106,19 +106,10 @@ class Ctx:
 
     def arrays(self, **changes) -> str:
         """The tiny run with arrays replaced and both checksums fixed: only content is wrong."""
-        from lmsel.learning.policy_file import INTEGRITY, manifest_digest, sha256_of
+        from test_policy_files import resave_arrays
 
         run = self.training() / "run-00"
-        npz = run / "policy.npz"
-        with np.load(npz, allow_pickle=False) as data:
-            arrays = {name: np.array(data[name]) for name in data.files}
-        arrays.update(changes)
-        with open(npz, "wb") as handle:
-            np.savez(handle, **arrays)
-        manifest = json.loads((run / "policy.json").read_text())
-        manifest["arrays"]["sha256"] = sha256_of(npz)
-        manifest[INTEGRITY] = manifest_digest(manifest)
-        (run / "policy.json").write_text(json.dumps(manifest))
+        resave_arrays(run, **changes)
         return str(run)
 
     def compressed(self, edit=None, text: str | bytes | None = None) -> str:
