@@ -168,22 +168,67 @@ def test_compiled_loop_draws_sensor_noise_in_chunks_without_changing_it(scalar):
 
 
 def test_training_on_the_exact_and_c_engines_is_bit_identical(tmp_path):
-    """k-NN training with decisions called back from the firmware: same Q arrays."""
+    """k-NN training: on the exact engine the Python KnnQ decides (called back from the
+    firmware's model), on the c engine the k-NN C decides inside the compiled loop. Enough
+    episodes that the trees are rebuilt several times: the same Q arrays, the same errors."""
     from lmsel.learning.policy_file import load_policy
     from lmsel.learning.training import TrainingSpec, train
     from lmsel.native.engine import FirmwareRunner
 
     config = Config().with_overrides(
-        **{"filter.capacity": 4, "learning.episodes": 8, "learning.calibration_episodes": 5}
+        **{
+            "filter.capacity": 4,
+            "learning.episodes": 40,
+            "learning.calibration_episodes": 5,
+            "learning.k": 8,
+            "learning.k_min": 3,
+        }
     )
-    arrays = {}
+    arrays, errors = {}, {}
     for engine in ("exact", "c"):
         spec = TrainingSpec(config, "single-goal", 2, 1, tmp_path / engine, FirmwareRunner(engine))
         (path,) = train(spec, jobs=1, quiet=True)
         q = load_policy(path.parent).q.to_arrays()
         arrays[engine] = {k: np.asarray(v).tobytes() for k, v in q.items()}
+        errors[engine] = np.load(path.parent / "training_errors.npy").tobytes()
     assert arrays["exact"] == arrays["c"]
-    assert len(arrays["c"]["returns"]) > 0
+    assert errors["exact"] == errors["c"]
+    assert len(arrays["c"]["returns"]) > 100
+
+
+def test_a_k_nn_policy_evaluates_alike_with_c_and_python_decisions(tmp_path):
+    """Greedy evaluation of a trained k-NN policy on the c engine (decisions in the k-NN C,
+    from a copy of the policy's KnnQ) against the exact engine (the KnnQ itself)."""
+    from lmsel.evaluation.evaluate import evaluate_policy
+    from lmsel.learning.training import TrainingSpec, train
+
+    config = Config().with_overrides(
+        **{"filter.capacity": 4, "learning.episodes": 30, "learning.calibration_episodes": 5}
+    )
+    (path,) = train(TrainingSpec(config, "single-goal", 4, 1, tmp_path), jobs=1, quiet=True)
+    exact = evaluate_policy(config, "single-goal", str(path.parent), 5, 6, engine="exact")
+    c = evaluate_policy(config, "single-goal", str(path.parent), 5, 6, engine="c")
+    assert exact.errors.tobytes() == c.errors.tobytes()
+
+
+def test_a_k_nn_copied_into_c_refuses_to_go_stale():
+    """A KnnQ that learns after the c engine copied it would be decided on with old points."""
+    from lmsel.features import FeatureSpec
+    from lmsel.learning.knn_policy import KnnPolicy
+    from lmsel.learning.qfunction import KnnQ
+    from lmsel.native.engine import FirmwareRunner
+    from lmsel.seeding import Purpose, episode_seed
+    from lmsel.tasks import make_task
+
+    config = Config().with_overrides(**{"filter.capacity": 3})
+    task = make_task(config, "single-goal")
+    q = KnnQ(4, k=5, k_min=2, radius=0.1)
+    policy = KnnPolicy("p", q, FeatureSpec.for_scenario(4, config, task), 30.0, record=True)
+    episode = FirmwareRunner("c")(config, task, policy)
+    episode(episode_seed(0, Purpose.TRAINING, 0))
+    q.insert(np.array(policy.states), np.array(policy.actions), np.zeros(len(policy.actions)))
+    with pytest.raises(RuntimeError, match="copied into C"):
+        episode(episode_seed(0, Purpose.TRAINING, 1))
 
 
 def test_heuristics_are_refused_by_the_firmware_engines():

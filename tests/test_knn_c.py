@@ -321,3 +321,32 @@ def test_radius_and_k_are_refused_like_knnq():
             CKnnQ(2, **params)
     with pytest.raises(ValueError):
         CKnnQ(2, k=0)
+
+
+def test_episode_decisions_refuse_a_landmark_outside_the_episode():
+    """The C selector of the c engine: a landmark id out of range, or more decisions than
+    recording room, is a status after the episode (every later decision rejects), not a
+    write out of bounds."""
+    from lmsel.native.knn import EpisodeDecisions
+
+    q = CKnnQ(2, k=3, k_min=1, radius=0.1)
+    decisions = EpisodeDecisions(q, 2, "double", record=True)
+    ffi = q._ffi
+    decide = ffi.cast("int(*)(void *, int32_t, const double *)", decisions.decide_address)
+    user = ffi.cast("void *", decisions.user_address)
+    features = ffi.new("double[2]", [0.5, 0.5])
+    decisions.start(np.array([[0.0, 0.0, 0.0], [0.0, 0.0, 0.99]]), 0.0, 0.5)
+    assert decide(user, 0, features) == 1  # tied values: the coin 0 < 0.5 accepts
+    assert decide(user, 1, features) == 0  # the coin 0.99 rejects
+    states, actions = decisions.finish()
+    assert actions == [True, False] and [s.tolist() for s in states] == [[0.5, 0.5]] * 2
+    for bad in (2, -1):
+        decisions.start(np.zeros((2, 3)), 0.0, 0.5)
+        assert decide(user, bad, features) == 0
+        assert decide(user, 0, features) == 0  # after an error every decision rejects
+        with pytest.raises(ValueError):
+            decisions.finish()
+    decisions.start(np.zeros((2, 3)), 0.0, 0.5)
+    assert [decide(user, 0, features) for _ in range(3)] == [1, 1, 0]  # room for 2 only
+    with pytest.raises(ValueError):
+        decisions.finish()

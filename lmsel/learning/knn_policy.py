@@ -48,7 +48,8 @@ class KnnPolicy:
         self.actions: list[bool] = []
 
     def reset(self, info: EpisodeInfo) -> None:
-        self._accept_probability = min(1.0, info.capacity / self.expected_visible)
+        # eq. 14's coin threshold min(1, M / N_visible), for this episode's capacity M
+        self.accept_probability = min(1.0, info.capacity / self.expected_visible)
         self.states, self.actions = [], []
 
     def decide(self, context: DecisionContext) -> bool:
@@ -63,7 +64,7 @@ class KnnPolicy:
         if q_reject != q_accept and chi_1 < 1.0 - self.epsilon:
             accept = q_accept > q_reject
         else:
-            accept = chi_2 < self._accept_probability
+            accept = chi_2 < self.accept_probability
         if self.record:
             self.states.append(state)
             self.actions.append(accept)

@@ -65,8 +65,9 @@ def sha256_of(path: Path) -> str:
     return digest.hexdigest()
 
 
-def save_policy(run_dir: Path, q: KnnQ, features: FeatureSpec, manifest: dict) -> Path:
-    """Write policy.npz then policy.json (atomically each); returns the manifest's path."""
+def save_policy(run_dir: Path, q, features: FeatureSpec, manifest: dict) -> Path:
+    """Write policy.npz then policy.json (atomically each); returns the manifest's path.
+    ``q`` is a KnnQ or its C twin (both have the parameters and ``to_arrays``)."""
     run_dir.mkdir(parents=True, exist_ok=True)
     arrays = q.to_arrays()
     npz = run_dir / "policy.npz"
@@ -81,7 +82,10 @@ def save_policy(run_dir: Path, q: KnnQ, features: FeatureSpec, manifest: dict) -
         "radius": q.radius,
         "r_prior": q.r_prior,
         "rebuild_fraction": q.rebuild_fraction,
-        "points": {"reject": q.size(0), "accept": q.size(1)},
+        "points": {
+            action: int(np.count_nonzero(arrays["actions"] == code))
+            for code, action in enumerate(("reject", "accept"))
+        },
         "arrays_layout": "points (n, d), actions (n,) 0/1, returns (n,), static_count: "
         "insertion order; the first static_count points form the kd-tree",
         **manifest,

@@ -98,9 +98,15 @@ def calibrate(spec: TrainingSpec) -> tuple[float, float]:
     return n_visible, prior_return(spec.config, spec.task, spec.seed, n_visible, episodes)
 
 
+def qfunction_class(spec: TrainingSpec):
+    """The Q-function class of the spec's engine: KnnQ, or the runner's twin of it (the k-NN
+    C on the c engine; the same bits)."""
+    return getattr(spec.runner, "qfunction", KnnQ)
+
+
 def new_q(spec: TrainingSpec, r_prior: float) -> KnnQ:
     lc = spec.config.learning
-    return KnnQ(
+    return qfunction_class(spec)(
         len(FEATURE_SETS[lc.features]),  # the set's key is its name, not its size
         k=lc.k,
         k_min=lc.k_min,
@@ -162,7 +168,7 @@ def _load_checkpoint(path: Path, spec: TrainingSpec, run: int):
             or not 0 <= int(arrays["static_count"]) <= n
         ):
             raise ValueError("arrays do not fit together")
-        q = KnnQ.from_arrays(
+        q = qfunction_class(spec).from_arrays(
             arrays,
             dim=dim,
             k=lc.k,

@@ -77,6 +77,7 @@ PYTHON_CALLBACK = (
 _PREPROCESSOR_TRUTH = {
     "#ifndef LMSEL_H": True,
     "#ifndef LMSEL_SIM_H": True,
+    "#ifndef LMSEL_KNN_H": True,
     "#ifdef __cplusplus": False,
     "#if defined(__FAST_MATH__)": False,
 }
@@ -111,6 +112,19 @@ def _preprocess(text: str, name: str) -> str:
     return "\n".join(kept)
 
 
+def integer_defines(header: str) -> dict[str, str]:
+    """``LMSEL_*`` name -> digits, of the header's integer ``#define`` lines."""
+    return dict(re.findall(r"^#define (LMSEL_\w+) (\d+)(?=\s|$)", header, re.M))
+
+
+def header_declarations(header: str, name: str, sizes: dict[str, str]) -> str:
+    """A generated header's declarations as cffi reads them: comments and preprocessor lines
+    gone, the ``LMSEL_*`` integer sizes in ``sizes`` spelled out in the array bounds."""
+    text = _preprocess(_strip_comments(header), name)
+    text = re.sub(r"\bLMSEL_\w+\b", lambda m: sizes.get(m[0], m[0]), text)
+    return "\n".join(line.rstrip() for line in text.splitlines() if line.strip())
+
+
 def _make_opaque(text: str, struct: str) -> str:
     """``typedef struct { ... } struct;`` with its body replaced by cffi's ``...;``."""
     end = re.search(rf"\}}\s*{struct}\s*;", text)
@@ -134,12 +148,8 @@ def cdef_from_headers(files: dict[str, str]) -> str:
     :data:`OPAQUE_STRUCTS` become ``{ ...; }``, and the Python callback is appended. Every
     type and function cffi sees is thus the header's own, and cannot drift from it.
     """
-    sizes = dict(re.findall(r"^#define (LMSEL_\w+) (\d+)(?=\s|$)", files[SIZES_HEADER], re.M))
-    parts = []
-    for name in CDEF_HEADERS:
-        text = _preprocess(_strip_comments(files[name]), name)
-        parts.append(re.sub(r"\bLMSEL_\w+\b", lambda m: sizes.get(m[0], m[0]), text))
-    text = "\n".join(parts)
+    sizes = integer_defines(files[SIZES_HEADER])
+    text = "\n".join(header_declarations(files[name], name, sizes) for name in CDEF_HEADERS)
     for struct in OPAQUE_STRUCTS:
         text = _make_opaque(text, struct)
     text = "\n".join(line.rstrip() for line in text.splitlines() if line.strip())

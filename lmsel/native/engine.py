@@ -7,9 +7,10 @@ needs it; the values are those of one full draw. The world is the one of
 :mod:`lmsel.exact.world`, so an episode here is bit-identical to the exact engine's
 (``lmsel verify`` checks it, per-step state hashes included).
 
-Selectors: the firmware's built-in network (compressed policies), or any Python callable
-``decide(landmark, features, uniforms) -> bool`` called back from C at each first sighting
-(the k-NN policy during training).
+Selectors: the firmware's built-in network (compressed policies); a k-NN policy, whose
+decisions (eq. 14) the k-NN C makes in place (:class:`lmsel.native.knn.EpisodeDecisions`), so
+that a training episode never leaves C; or any Python callable ``decide(landmark, features,
+uniforms) -> bool`` called back from C at each first sighting.
 """
 
 from __future__ import annotations
@@ -26,8 +27,11 @@ from lmsel.exact.episode import episode_result, run_firmware_episode
 from lmsel.exact.firmware import FirmwareFault, FirmwareModel
 from lmsel.exact.spec import FirmwareSpec, firmware_spec
 from lmsel.exact.status import Status
+from lmsel.learning.knn_policy import KnnPolicy
+from lmsel.learning.qfunction import KnnQ
 from lmsel.native.build import NativeModule, build
 from lmsel.native.firmware import CFirmware
+from lmsel.native.knn import CKnnQ, EpisodeDecisions
 from lmsel.tasks import EpisodeInfo
 from lmsel.world import EpisodeWorld
 
@@ -35,9 +39,20 @@ from lmsel.world import EpisodeWorld
 class FusedEngine:
     """Runs episodes of one firmware configuration entirely in C."""
 
-    def __init__(self, spec: FirmwareSpec, native: NativeModule | None = None, decide=None):
+    def __init__(
+        self,
+        spec: FirmwareSpec,
+        native: NativeModule | None = None,
+        decide=None,
+        knn: EpisodeDecisions | None = None,
+    ):
+        """``decide(landmark, features, uniforms)``, a Python selector called back from C, or
+        ``knn``, decisions made in C; with neither, the firmware's built-in network decides."""
+        if decide is not None and knn is not None:
+            raise ValueError("a Python decide or the C k-NN decisions, not both")
         self.spec = spec
-        self.decide = decide  # decide(landmark, features, uniforms) or None for the network
+        self.decide = decide
+        self.knn = knn
         self._world = None
         external = None
         if decide is not None:
@@ -47,6 +62,13 @@ class FusedEngine:
 
         self.firmware = CFirmware(native or build(spec), decide=external)
         self.ffi, self.lib = self.firmware.ffi, self.firmware.lib
+        if knn is not None:  # the k-NN C's function and struct, cast into this module's types
+            self.selector = (
+                self.ffi.cast("lmsel_decide_fn", knn.decide_address),
+                self.ffi.cast("void *", knn.user_address),
+            )
+        else:
+            self.selector = self.firmware.callback()
         self.sim = self.ffi.new("lmsel_sim *")
         self.config: Config = spec.config
         self.task = spec.task
@@ -65,15 +87,18 @@ class FusedEngine:
     def _ptr(self, ctype: str, array: np.ndarray):
         return self.ffi.cast(ctype, self.ffi.from_buffer(array))
 
-    def run(self, seed: np.random.SeedSequence, hashes: bool = False):
-        """One episode; returns its EpisodeResult (and the per-step state hashes if asked)."""
+    def run(self, seed: np.random.SeedSequence, hashes: bool = False, on_world=None):
+        """One episode; returns its EpisodeResult (and the per-step state hashes if asked).
+        ``on_world(world)`` is called once the episode's world is drawn, before it runs."""
         world = EpisodeWorld(self.config, seed, self.cap, sensor_rows=self.first_rows)
         self._world = world
+        if on_world is not None:
+            on_world(world)
         self.firmware.init()
         sim = self.sim
         sim.x, sim.y, sim.theta = world.x, world.y, world.theta
         sim.step, sim.cap, sim.status, sim.done, sim.n_decisions = 0, self.cap, 0, 0, 0
-        decide, user = self.firmware.callback()
+        decide, user = self.selector
         landmarks = np.ascontiguousarray(world.landmarks)
         motion = np.ascontiguousarray(world.motion_noise)
         outputs = (
@@ -141,9 +166,21 @@ class FirmwareRunner:
     def name(self) -> str:
         return f"{self.engine}-{self.scalar}"
 
+    @property
+    def qfunction(self):
+        """The Q-function class a training on this engine learns in: the k-NN C on the c
+        engine (its decisions are made in C), the Python KnnQ on the exact engine. The two
+        give the same bits."""
+        return CKnnQ if self.engine == "c" else KnnQ
+
     def __call__(self, config: Config, task, selector):
         spec, decide = self._firmware(config, task, selector)
         info = _episode_info(config, task)
+        if self.engine == "c" and isinstance(selector, KnnPolicy):
+            decisions = EpisodeDecisions(
+                CKnnQ.twin_of(selector.q), spec.n_ids, self.scalar, selector.record
+            )
+            return _FusedKnnEpisodes(FusedEngine(spec, knn=decisions), selector, info)
         if self.engine == "c":
             return _FusedEpisodes(FusedEngine(spec, decide=decide), selector, info)
         return _ModelEpisodes(config, task, spec, decide, selector, info)
@@ -181,6 +218,37 @@ class _FusedEpisodes:
     def __call__(self, seed: np.random.SeedSequence):
         self.selector.reset(self.info)
         return self.engine.run(seed)
+
+
+class _FusedKnnEpisodes:
+    """``seed -> EpisodeResult`` of a k-NN policy on the c engine, its decisions made in C: the
+    policy supplies epsilon and the accept probability, and receives what it would have
+    recorded."""
+
+    def __init__(self, engine: FusedEngine, policy: KnnPolicy, info: EpisodeInfo):
+        self.engine, self.policy, self.info = engine, policy, info
+        self._copied_total = policy.q.total  # of a KnnQ copied into C: it must not learn on
+
+    def _check_not_stale(self) -> None:
+        q = self.policy.q
+        if q is not self.engine.knn.q and q.total != self._copied_total:
+            raise RuntimeError(
+                "the policy's KnnQ learned after it was copied into C: on the c engine, learn "
+                "in a CKnnQ (FirmwareRunner.qfunction)"
+            )
+
+    def _on_world(self, world) -> None:
+        policy = self.policy
+        self.engine.knn.start(world.decision_uniforms, policy.epsilon, policy.accept_probability)
+
+    def __call__(self, seed: np.random.SeedSequence):
+        self._check_not_stale()
+        self.policy.reset(self.info)
+        result = self.engine.run(seed, on_world=self._on_world)
+        states, actions = self.engine.knn.finish()
+        if self.policy.record:
+            self.policy.states, self.policy.actions = states, actions
+        return result
 
 
 class _ModelEpisodes:

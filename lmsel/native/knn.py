@@ -24,7 +24,12 @@ import numpy as np
 from lmsel import __version__
 from lmsel.codegen.generate import environment
 from lmsel.learning.qfunction import ACTION_GAP
-from lmsel.native.build import SANITIZER_FLAGS, compile_cached
+from lmsel.native.build import (
+    SANITIZER_FLAGS,
+    compile_cached,
+    header_declarations,
+    integer_defines,
+)
 
 KNN_FLAGS = (
     "-std=c99",
@@ -38,25 +43,6 @@ KNN_FLAGS = (
 LEAF_SIZE = 64  # most static points per kd-tree leaf: measured, see benchmarks/bench_qfunction.py
 FILES = {"lmsel_knn.h": "knn.h.j2", "lmsel_knn.c": "knn.c.j2"}
 OK, ERR_MEMORY, ERR_ARGUMENT = 0, -1, -2
-
-CDEF = """
-typedef struct lmsel_knn lmsel_knn;
-lmsel_knn *lmsel_knn_new(int32_t k, int32_t k_min, double radius, double r_prior,
-                         double rebuild_fraction);
-void lmsel_knn_free(lmsel_knn *q);
-int32_t lmsel_knn_insert(lmsel_knn *q, int64_t n, const double *states, const uint8_t *actions,
-                         const double *returns);
-int32_t lmsel_knn_load(lmsel_knn *q, int64_t n, const double *points, const uint8_t *actions,
-                       const double *returns, int64_t static_count);
-int64_t lmsel_knn_total(const lmsel_knn *q);
-int64_t lmsel_knn_static_count(const lmsel_knn *q);
-void lmsel_knn_export(const lmsel_knn *q, double *points, uint8_t *actions, double *returns);
-int32_t lmsel_knn_query_one(lmsel_knn *q, const double *state, double *values);
-int32_t lmsel_knn_query(lmsel_knn *q, int64_t n, const double *states, double *values);
-int32_t lmsel_knn_decide(lmsel_knn *q, const double *state, double chi_1, double chi_2,
-                         double epsilon, double accept_probability, double *values);
-double lmsel_knn_largest_square_within(double radius);
-"""
 
 
 def render(dim: int, leaf: int = LEAF_SIZE) -> dict[str, str]:
@@ -76,9 +62,12 @@ def render(dim: int, leaf: int = LEAF_SIZE) -> dict[str, str]:
 def library(dim: int, leaf: int = LEAF_SIZE, sanitize: bool = False):
     """(ffi, lib) of the C for ``dim`` dimensions: compiled, or reused from the cache."""
     flags = KNN_FLAGS + (SANITIZER_FLAGS if sanitize else ())
+    files = render(dim, leaf)
+    header = files["lmsel_knn.h"]
+    declarations = header_declarations(header, "lmsel_knn.h", integer_defines(header))
     module, _ = compile_cached(
-        "_lmsel_knn_", render(dim, leaf), CDEF, "lmsel_knn.h", ("lmsel_knn.c",), flags,
-        sanitize, "the k-NN C",
+        "_lmsel_knn_", files, declarations, "lmsel_knn.h", ("lmsel_knn.c",), flags, sanitize,
+        "the k-NN C",
     )  # fmt: skip
     return module.ffi, module.lib
 
@@ -216,6 +205,14 @@ class CKnnQ:
         }
 
     @classmethod
+    def twin_of(cls, q) -> CKnnQ:
+        """``q`` itself if it is a CKnnQ, else the CKnnQ of a KnnQ's parameters and points."""
+        if isinstance(q, cls):
+            return q
+        params = dict(dim=q.dim, k=q.k, k_min=q.k_min, radius=q.radius, r_prior=q.r_prior)
+        return cls.from_arrays(q.to_arrays(), **params, rebuild_fraction=q.rebuild_fraction)
+
+    @classmethod
     def from_arrays(cls, arrays: dict[str, np.ndarray], **params) -> CKnnQ:
         """KnnQ.from_arrays: the same points with the same static/buffer split."""
         q = cls(**params)
@@ -234,6 +231,54 @@ class CKnnQ:
             )
         )
         return q
+
+
+class EpisodeDecisions:
+    """Eq. 14 decided in C for the episodes of the c engine: the ``lmsel_knn_episode`` of a
+    :class:`CKnnQ` with its record buffers, handed to the firmware as its external selector.
+
+    The firmware's cffi module is not this one, so ``decide_address`` and ``user_address``
+    are plain addresses for the firmware's ffi to cast (one process, one address space).
+    Before each episode :meth:`start` points the struct at the episode's uniforms; after it
+    :meth:`finish` gives the decisions' states and actions, as KnnPolicy records them."""
+
+    def __init__(self, q: CKnnQ, n_ids: int, scalar: str, record: bool):
+        if scalar not in ("float", "double"):
+            raise ValueError(f"scalar must be 'float' or 'double', not {scalar!r}")
+        ffi, lib = q._ffi, q._lib
+        self.q, self.n_ids = q, n_ids
+        self.states = np.zeros((max(n_ids, 1), q.dim))
+        self.actions = np.zeros(max(n_ids, 1), dtype=np.uint8)
+        self._uniforms = np.zeros((max(n_ids, 1), 3))
+        episode = self.episode = ffi.new("lmsel_knn_episode *")
+        episode.q = q._handle
+        episode.n_ids = n_ids
+        episode.capacity = n_ids if record else 0
+        episode.states = ffi.cast("double *", ffi.from_buffer(self.states))
+        episode.actions = ffi.cast("uint8_t *", ffi.from_buffer(self.actions))
+        function = ffi.addressof(lib, f"lmsel_knn_episode_decide_{scalar}")
+        self.decide_address = int(ffi.cast("uintptr_t", function))
+        self.user_address = int(ffi.cast("uintptr_t", episode))
+
+    def start(self, uniforms: np.ndarray, epsilon: float, accept_probability: float) -> None:
+        """Ready for an episode with these reserved uniforms (n_ids x 3)."""
+        self._uniforms = np.ascontiguousarray(uniforms, dtype=float)
+        if self._uniforms.shape != (self.n_ids, 3):
+            raise ValueError(f"uniforms must be ({self.n_ids}, 3), not {self._uniforms.shape}")
+        episode, ffi = self.episode, self.q._ffi
+        episode.uniforms = ffi.cast("double *", ffi.from_buffer(self._uniforms))
+        episode.epsilon = float(epsilon)
+        episode.accept_probability = float(accept_probability)
+        episode.count = 0
+        episode.status = OK
+
+    def finish(self) -> tuple[list[np.ndarray], list[bool]]:
+        """The episode's recorded (states, actions); raises if a decision failed."""
+        _check(self.episode.status)
+        if not self.episode.capacity:
+            return [], []
+        count = self.episode.count
+        return list(self.states[:count].copy()), [bool(a) for a in self.actions[:count]]
 
 
 def largest_square_within(radius: float, dim: int = 1) -> float:
