@@ -50,8 +50,8 @@ bench-update:  ## observation-update cost against capacity, and filterpy's full-
 bench-qfunction:  ## Q-function query time at 100k points per action
 	$(PY) benchmarks/bench_qfunction.py --points 100000 13000 | tee results/bench_qfunction.jsonl
 
-bench-training:  ## training episodes/s per core and the learning overhead
-	$(PY) benchmarks/bench_training.py --episodes 1000
+bench-training:  ## training episodes/s per core, numpy and c side by side, and a command's fixed cost
+	$(PY) benchmarks/bench_training.py
 
 bench-compression-fit:  ## page faults and CPU of one network fit, plain vs in place, process vs Dask worker
 	$(PY) benchmarks/bench_compression_fit.py | tee results/bench_compression_fit.jsonl
