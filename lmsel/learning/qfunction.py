@@ -45,9 +45,12 @@ from __future__ import annotations
 
 import math
 from bisect import bisect_left, bisect_right
+from typing import TYPE_CHECKING
 
 import numpy as np
-from scipy.spatial import cKDTree
+
+if TYPE_CHECKING:
+    from scipy.spatial import cKDTree
 
 REJECT, ACCEPT = 0, 1
 ACTIONS = (REJECT, ACCEPT)
@@ -80,8 +83,8 @@ class KnnQ:
         self._returns = np.empty(256)
         self._count = 0
         self._static = 0
-        self._tree: cKDTree | None = None
-        self._buffer_tree: cKDTree | None = None
+        self._tree = None  # scipy.spatial.cKDTree, or None
+        self._buffer_tree = None
         # k as the list 1..k + 1 of neighbours to return: scipy then neither builds it per
         # call nor squeezes a k = 1 answer.
         self._nearest = np.arange(1, k + 2)
@@ -461,6 +464,8 @@ def _largest_square_within(radius: float) -> float:
 
 def _tree(columns: np.ndarray) -> cKDTree:
     """A kd-tree over the points stored as columns (dim + 1, n)."""
+    from scipy.spatial import cKDTree  # here: a c-engine training never needs scipy
+
     return cKDTree(columns.T.copy(), balanced_tree=False, leafsize=LEAF_SIZE)
 
 

@@ -27,7 +27,6 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from joblib import Parallel, delayed
 
 from lmsel import __version__
 from lmsel.config import Config
@@ -327,6 +326,8 @@ def _finished(spec: TrainingSpec, run: int) -> bool:
 
 
 def _train_parallel(spec, todo, jobs, n_visible, r_prior, resume, bar, advance) -> None:
+    from joblib import Parallel, delayed  # here: a one-process training does not import it
+
     if bar.disable:
         Parallel(n_jobs=jobs, backend="loky")(
             delayed(train_run)(spec, r, n_visible, r_prior, resume) for r in todo
