@@ -28,6 +28,7 @@ from lmsel.codegen.sim_codes import SimCode
 from lmsel.config import NOISE_PERIOD
 from lmsel.engines import LANDMARK_REJECTED, LANDMARK_UNSEEN
 from lmsel.errors import UserError
+from lmsel.exact.selectors import SelectorKind
 from lmsel.exact.spec import FirmwareSpec
 from lmsel.exact.status import Status
 from lmsel.io import write_text
@@ -164,6 +165,8 @@ def context(spec: FirmwareSpec, backend: Backend = C_BACKEND) -> dict:
         "feature_span": [lit(v) for v in spec.feature_span()],
         "feature_high": [lit(v) for v in spec.feature_high()],
         "network": network,
+        "selector_kinds": list(SelectorKind),
+        "uniform_scale": lit(2.0 ** -spec.numerics.precision),
         "sub_dims": [5, *(3 + 2 * k for k in range(1, spec.update_batch + 1) if 3 + 2 * k != 5)],
         "max_sub": max(5, spec.max_sub_dim),
         "with_log": spec.uses_log,

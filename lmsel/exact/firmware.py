@@ -37,6 +37,7 @@ import numpy as np
 from lmsel.engines import LANDMARK_REJECTED, LANDMARK_UNSEEN
 from lmsel.exact import features as exact_features
 from lmsel.exact.features import ExactSighting
+from lmsel.exact.selectors import SelectorKind, heuristic_accept
 from lmsel.exact.spec import FirmwareSpec
 from lmsel.exact.status import Status
 
@@ -78,7 +79,7 @@ class FirmwareModel:
         self.num = spec.numerics
         self.T = self.num.T
         self.k = spec.constants()
-        self.decide = decide  # None: the built-in network; else f(landmark, features) -> bool
+        self.decide = decide  # None: the built-in selector; else f(landmark, features) -> bool
         self._subgoals = spec.subgoals()
         size = spec.state_dim
         rows, cols = np.indices((size, size))
@@ -115,6 +116,8 @@ class FirmwareModel:
         self.leg = 0
         self.done = False
         self.n_gated = 0
+        if s.has_builtin_rng:
+            self.rng = s.heuristic.seed
 
     def init_at(self, x, y, theta) -> Status:
         """lmsel_init_at: the start pose given, the configured initial uncertainty."""
@@ -171,7 +174,13 @@ class FirmwareModel:
             "travelled": self.travelled.tobytes(),
             "leg": np.int32(self.leg).tobytes(),
             "n_gated": np.uint32(self.n_gated).tobytes(),
+            **({"rng": np.uint64(self.rng).tobytes()} if self.spec.has_builtin_rng else {}),
         }
+
+    def seed(self, seed: int) -> Status:
+        """lmsel_seed: restart the built-in random selector's generator from ``seed``."""
+        self.rng = int(seed) & ((1 << 64) - 1)
+        return Status.OK
 
     # -- linear algebra (C: cholesky; the C writes the two triangular solves inline) ------
 
@@ -495,6 +504,17 @@ class FirmwareModel:
             acc = acc + self._w2[j] * hidden[j]
         return bool(num.sigmoid(acc + self._b2) >= num.half)
 
+    def builtin_decide(self, landmark: int, u: np.ndarray) -> bool:
+        """What decides without a decide function (C: builtin_decide): the network, or the
+        export's heuristic (LMSEL_SELECTOR) on the state's own generator."""
+        kind = self.spec.selector_kind
+        if kind == SelectorKind.NETWORK:
+            return self.select(u)
+        k = self.k
+        return heuristic_accept(
+            kind, k["SELECTOR_SPACING"], k["SELECTOR_PROBABILITY"], self, None, self, landmark
+        )
+
     # -- controller ------------------------------------------------------------------------
 
     @staticmethod
@@ -630,7 +650,7 @@ class FirmwareModel:
                 u = self.features(ranges[i], bearings[i], goal)
                 if u is None:
                     return Status.ERR_FEATURES
-                accept = self.decide(ids[i], u) if self.decide else self.select(u)
+                accept = self.decide(ids[i], u) if self.decide else self.builtin_decide(ids[i], u)
                 out.decision_ids.append(ids[i])
                 out.accepted.append(bool(accept))
                 if accept:

@@ -22,6 +22,7 @@ from lmsel.config import NOISE_PERIOD, Config
 from lmsel.engines import SCALARS
 from lmsel.errors import UserError
 from lmsel.exact.numerics import Numerics, numerics
+from lmsel.exact.selectors import BuiltinHeuristic, SelectorKind
 from lmsel.features import HALF_LOG_2PI_E_CUBED, FeatureSpec
 from lmsel.tasks import Task
 
@@ -51,6 +52,8 @@ class FirmwareSpec:
     # Sensor identity of each landmark index (entry i is the marker id of landmark i), or None
     # when the sensor reports the indices 0..N-1 themselves; lmsel_landmark_index inverts it.
     id_map: tuple[int, ...] | None = None
+    # A heuristic built in instead of the network (export --selector), or None.
+    heuristic: BuiltinHeuristic | None = None
 
     # -- sizes -----------------------------------------------------------------------------
 
@@ -94,6 +97,23 @@ class FirmwareSpec:
     @property
     def has_network(self) -> bool:
         return self.theta is not None
+
+    @property
+    def selector_kind(self) -> SelectorKind:
+        """What lmsel_step decides with (LMSEL_SELECTOR)."""
+        if self.heuristic is not None:
+            return self.heuristic.kind
+        return SelectorKind.NETWORK if self.has_network else SelectorKind.EXTERNAL
+
+    @property
+    def has_builtin(self) -> bool:
+        """Whether lmsel_step / lmsel_observe decide without a decide function."""
+        return self.selector_kind != SelectorKind.EXTERNAL
+
+    @property
+    def has_builtin_rng(self) -> bool:
+        """Whether the state holds the built-in random selector's generator."""
+        return self.selector_kind == SelectorKind.RANDOM
 
     @property
     def has_gate(self) -> bool:
@@ -144,6 +164,9 @@ class FirmwareSpec:
         }
         if self.has_gate:
             out["GATE_THRESHOLD"] = r(f.gate_threshold)
+        if self.heuristic is not None:
+            out["SELECTOR_SPACING"] = r(self.heuristic.spacing)
+            out["SELECTOR_PROBABILITY"] = r(self.heuristic.probability)
         for d in [5, *(3 + 2 * k for k in range(1, self.update_batch + 1))]:
             out[f"WM0_{d}"] = r(1.0 - d / spread)
             out[f"WC0_{d}"] = r(1.0 - d / spread + f.ut_beta)
@@ -193,9 +216,14 @@ class FirmwareSpec:
             "update_batch": self.update_batch,
             "task": self.task.name,
             "features": self.features.to_dict(),
-            "selector": self.policy_name if self.has_network else "external",
+            "selector": self._selector_name(),
             **({"id_map": list(self.id_map)} if self.id_map is not None else {}),
         }
+
+    def _selector_name(self) -> str:
+        if self.heuristic is not None:
+            return self.heuristic.name
+        return self.policy_name if self.has_network else "external"
 
     def id_table(self) -> list[tuple[int, int]]:
         """(sensor id, landmark index), sorted by sensor id: the C's binary-search table."""
@@ -209,6 +237,9 @@ class FirmwareSpec:
             "config": self.config.to_dict(),
             "theta": [float(v).hex() for v in self.theta] if self.theta is not None else None,
         }
+        if self.heuristic is not None:
+            h = self.heuristic
+            record["heuristic"] = [h.name, h.spacing.hex(), h.probability.hex(), h.seed]
         text = json.dumps(record, sort_keys=True)
         return hashlib.sha256(text.encode()).hexdigest()[:16]
 
@@ -221,6 +252,7 @@ def firmware_spec(
     scalar: str = "float",
     policy_name: str = "external",
     id_map=None,
+    heuristic: BuiltinHeuristic | None = None,
 ) -> FirmwareSpec:
     """Check that the request is consistent and build the spec; ExportError names the problem."""
     if scalar not in SCALARS:
@@ -263,4 +295,6 @@ def firmware_spec(
             )
         if len(set(id_map)) != n or not all(0 <= v <= 2**31 - 1 for v in id_map):
             raise ExportError("--id-map: sensor ids must be distinct integers in [0, 2^31)")
-    return FirmwareSpec(scalar, config, task, features, theta, policy_name, id_map)
+    if heuristic is not None and theta is not None:
+        raise ExportError("a firmware has one built-in selector: a network or a heuristic")
+    return FirmwareSpec(scalar, config, task, features, theta, policy_name, id_map, heuristic)

@@ -168,4 +168,9 @@ class CFirmware:
             "travelled": T(st.travelled).tobytes(),
             "leg": np.int32(st.leg).tobytes(),
             "n_gated": np.uint32(st.n_gated).tobytes(),
+            **({"rng": np.uint64(st.rng).tobytes()} if self.spec.has_builtin_rng else {}),
         }
+
+    def seed(self, seed: int) -> Status:
+        """lmsel_seed: restart the built-in random selector's generator."""
+        return Status(self.lib.lmsel_seed(self.state, int(seed)))

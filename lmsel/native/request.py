@@ -122,5 +122,6 @@ def with_id_map(spec: FirmwareSpec, path: str | None) -> FirmwareSpec:
     except ValueError:
         raise ExportError(f"--id-map {path}: not a list of integers") from None
     return firmware_spec(
-        spec.config, spec.task, spec.features, spec.theta, spec.scalar, spec.policy_name, ids
-    )
+        spec.config, spec.task, spec.features, spec.theta, spec.scalar, spec.policy_name, ids,
+        spec.heuristic,
+    )  # fmt: skip

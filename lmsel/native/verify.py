@@ -61,6 +61,7 @@ STATE_DTYPES = {
     "status": "slot",
     "leg": np.int32,
     "n_gated": np.uint32,
+    "rng": np.uint64,  # the built-in random selector's generator (export --selector random)
 }
 
 
