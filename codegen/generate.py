@@ -166,7 +166,7 @@ def context(spec: FirmwareSpec, backend: Backend = C_BACKEND) -> dict:
         "feature_high": [lit(v) for v in spec.feature_high()],
         "network": network,
         "selector_kinds": list(SelectorKind),
-        "uniform_scale": lit(2.0 ** -spec.numerics.precision),
+        "uniform_scale": lit(2.0**-spec.numerics.precision),
         "sub_dims": [5, *(3 + 2 * k for k in range(1, spec.update_batch + 1) if 3 + 2 * k != 5)],
         "max_sub": max(5, spec.max_sub_dim),
         "with_log": spec.uses_log,

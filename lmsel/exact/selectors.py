@@ -74,13 +74,14 @@ def route_spacing(selection_length: float, capacity: int) -> float:
 
 
 @dataclass(frozen=True)
-class BuiltinHeuristic:
-    """The export's compile-time choice: a heuristic in place of the network."""
+class FirmwareHeuristic:
+    """A firmware heuristic and its parameters: the export's compile-time choice in place of
+    the network (FirmwareSpec.heuristic), or the ready-made selector an engine passes."""
 
     name: str  # its --policy name: none, all, m-first, equidistant, random
     spacing: float  # equidistant: route metres per slot (double; rounded once by the spec)
     probability: float  # random: min(1, M / N_visible)
-    seed: int  # random: LMSEL_RANDOM_SEED, the generator's state after lmsel_init
+    seed: int = 0  # random: the generator's start (built in: LMSEL_RANDOM_SEED)
 
     @property
     def kind(self) -> SelectorKind:

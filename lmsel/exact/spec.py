@@ -22,7 +22,7 @@ from lmsel.config import NOISE_PERIOD, Config
 from lmsel.engines import SCALARS
 from lmsel.errors import UserError
 from lmsel.exact.numerics import Numerics, numerics
-from lmsel.exact.selectors import BuiltinHeuristic, SelectorKind
+from lmsel.exact.selectors import FirmwareHeuristic, SelectorKind
 from lmsel.features import HALF_LOG_2PI_E_CUBED, FeatureSpec
 from lmsel.tasks import Task
 
@@ -53,7 +53,7 @@ class FirmwareSpec:
     # when the sensor reports the indices 0..N-1 themselves; lmsel_landmark_index inverts it.
     id_map: tuple[int, ...] | None = None
     # A heuristic built in instead of the network (export --selector), or None.
-    heuristic: BuiltinHeuristic | None = None
+    heuristic: FirmwareHeuristic | None = None
 
     # -- sizes -----------------------------------------------------------------------------
 
@@ -252,7 +252,7 @@ def firmware_spec(
     scalar: str = "float",
     policy_name: str = "external",
     id_map=None,
-    heuristic: BuiltinHeuristic | None = None,
+    heuristic: FirmwareHeuristic | None = None,
 ) -> FirmwareSpec:
     """Check that the request is consistent and build the spec; ExportError names the problem."""
     if scalar not in SCALARS:

@@ -7,9 +7,11 @@ needs it; the values are those of one full draw. The world is the one of
 :mod:`lmsel.exact.world`, so an episode here is bit-identical to the exact engine's
 (``lmsel verify`` checks it, per-step state hashes included).
 
-Selectors: the firmware's built-in network (compressed policies), or any Python callable
-``decide(landmark, features, uniforms) -> bool`` called back from C at each first sighting
-(the k-NN policy during training).
+Selectors: the firmware's built-in selector (the network of a compressed policy, or an
+exported heuristic), a firmware heuristic (``heuristic``: the C's ready-made
+``lmsel_decide_heuristic``, its random coin the world's reserved uniform of the landmark, so no
+call leaves C), or any Python callable ``decide(landmark, features, uniforms) -> bool`` called
+back from C at each first sighting (the k-NN policy during training).
 """
 
 from __future__ import annotations
@@ -24,6 +26,13 @@ from lmsel.config import Config
 from lmsel.errors import UserError
 from lmsel.exact.episode import episode_result, run_firmware_episode
 from lmsel.exact.firmware import FirmwareFault, FirmwareModel
+from lmsel.exact.selectors import (
+    FIRMWARE_HEURISTICS,
+    FirmwareHeuristic,
+    HeuristicSelector,
+    random_probability,
+    route_spacing,
+)
 from lmsel.exact.spec import FirmwareSpec, firmware_spec
 from lmsel.exact.status import Status
 from lmsel.native.build import NativeModule, build
@@ -35,7 +44,13 @@ from lmsel.world import EpisodeWorld
 class FusedEngine:
     """Runs episodes of one firmware configuration entirely in C."""
 
-    def __init__(self, spec: FirmwareSpec, native: NativeModule | None = None, decide=None):
+    def __init__(
+        self,
+        spec: FirmwareSpec,
+        native: NativeModule | None = None,
+        decide=None,
+        heuristic: FirmwareHeuristic | None = None,
+    ):
         self.spec = spec
         self.decide = decide  # decide(landmark, features, uniforms) or None for the network
         self._world = None
@@ -61,6 +76,22 @@ class FusedEngine:
         self.decision_id = np.zeros(n, dtype=np.int16)
         self.accepted = np.zeros(n, dtype=np.uint8)
         self.hashes = np.zeros(self.cap, dtype=np.uint64)
+        self._heuristic = None if heuristic is None else self._selector(heuristic)
+
+    def _selector(self, heuristic: FirmwareHeuristic):
+        """An lmsel_selector reading this firmware's state, its coins the episode's
+        (``self.coins``, refilled by ``run``): (decide, user) for lmsel_sim_run."""
+        ffi, lib, num = self.ffi, self.lib, self.spec.numerics
+        selector = ffi.new("lmsel_selector *")
+        status = lib.lmsel_selector_init(
+            selector, int(heuristic.kind), self.firmware.state, float(num.round(heuristic.spacing)),
+            float(num.round(heuristic.probability)), heuristic.seed,
+        )  # fmt: skip
+        if status != Status.OK:
+            raise FirmwareFault(Status(status), "lmsel_selector_init")
+        self.coins = np.zeros(self.spec.n_ids)
+        selector.coins = self._ptr("double *", self.coins)
+        return ffi.addressof(lib, "lmsel_decide_heuristic"), selector
 
     def _ptr(self, ctype: str, array: np.ndarray):
         return self.ffi.cast(ctype, self.ffi.from_buffer(array))
@@ -73,7 +104,11 @@ class FusedEngine:
         sim = self.sim
         sim.x, sim.y, sim.theta = world.x, world.y, world.theta
         sim.step, sim.cap, sim.status, sim.done, sim.n_decisions = 0, self.cap, 0, 0, 0
-        decide, user = self.firmware.callback()
+        if self._heuristic is not None:
+            self.coins[:] = world.decision_uniforms[:, 0]
+            decide, user = self._heuristic
+        else:
+            decide, user = self.firmware.callback()
         landmarks = np.ascontiguousarray(world.landmarks)
         motion = np.ascontiguousarray(world.motion_noise)
         outputs = (
@@ -131,7 +166,10 @@ class FirmwareRunner:
     ``runner(config, task, selector)`` returns ``seed -> EpisodeResult``. A compressed policy
     runs as the firmware's built-in network; a selector with ``decide_state(features,
     uniforms)`` (the k-NN policy) is called back at each first sighting with the features the
-    firmware computed. Heuristics need the research engine's context and are refused.
+    firmware computed; the heuristics none, all, m-first, equidistant and random run as the
+    firmware's own (``lmsel_decide_heuristic``, twin :class:`HeuristicSelector`), the random
+    coin the landmark's reserved uniform as on the numpy engine. Information gain needs the
+    research engine's filter and is refused.
     """
 
     engine: str  # "exact" or "c"
@@ -142,11 +180,45 @@ class FirmwareRunner:
         return f"{self.engine}-{self.scalar}"
 
     def __call__(self, config: Config, task, selector):
-        spec, decide = self._firmware(config, task, selector)
+        heuristic = self._heuristic(config, task, selector)
+        if heuristic is not None:
+            spec = self._heuristic_spec(config, task, heuristic)
+        else:
+            spec, decide = self._firmware(config, task, selector)
         info = _episode_info(config, task)
         if self.engine == "c":
+            if heuristic is not None:
+                return _FusedEpisodes(FusedEngine(spec, heuristic=heuristic), selector, info)
             return _FusedEpisodes(FusedEngine(spec, decide=decide), selector, info)
+        if heuristic is not None:
+            return _HeuristicModelEpisodes(config, task, spec, heuristic, selector, info)
         return _ModelEpisodes(config, task, spec, decide, selector, info)
+
+    @staticmethod
+    def _heuristic(config: Config, task, selector) -> FirmwareHeuristic | None:
+        """The firmware heuristic ``selector`` is (None for any other selector)."""
+        from lmsel.selectors import heuristics
+
+        classes = (
+            heuristics.NoneSelector, heuristics.MFirstSelector, heuristics.EquidistantSelector,
+            heuristics.RandomSelector,
+        )  # fmt: skip
+        if not isinstance(selector, classes) or selector.name not in FIRMWARE_HEURISTICS:
+            return None
+        capacity = config.filter.capacity
+        probability = 1.0
+        if isinstance(selector, heuristics.RandomSelector):
+            probability = random_probability(capacity, selector.expected_visible)
+        spacing = route_spacing(task.first_leg_length, capacity)
+        return FirmwareHeuristic(selector.name, spacing, probability)
+
+    def _heuristic_spec(self, config: Config, task, heuristic: FirmwareHeuristic):
+        """The firmware a heuristic runs on: the configuration's feature set (computed but
+        not read), no network."""
+        from lmsel.features import FEATURE_SETS, FeatureSpec
+
+        features = FeatureSpec.for_scenario(FEATURE_SETS[config.learning.features], config, task)
+        return firmware_spec(config, task, features, None, self.scalar, heuristic.name)
 
     def _firmware(self, config: Config, task, selector):
         """The firmware spec of ``selector`` and its ``decide(landmark, features, uniforms)``
@@ -167,8 +239,8 @@ class FirmwareRunner:
             return spec, decide
         raise UserError(
             f"--engine {self.engine} runs the firmware, which takes a compressed or a k-NN "
-            f"policy; {getattr(selector, 'name', selector)!r} is a heuristic "
-            "(use --engine numpy)"
+            f"policy or the heuristics {', '.join(FIRMWARE_HEURISTICS)}; "
+            f"{getattr(selector, 'name', selector)!r} is not among them (use --engine numpy)"
         )
 
 
@@ -207,3 +279,20 @@ class _ModelEpisodes:
         return run_firmware_episode(
             self.config, self.task, self.model, seed, on_world=self._on_world
         )
+
+
+class _HeuristicModelEpisodes(_ModelEpisodes):
+    """``seed -> EpisodeResult`` of a firmware heuristic on the exact engine: the model with
+    :class:`HeuristicSelector` (``lmsel_decide_heuristic``'s twin) as its external selector,
+    its coins the episode world's reserved uniforms, as the c engine passes them."""
+
+    def __init__(self, config: Config, task, spec: FirmwareSpec, heuristic, selector, info):
+        super().__init__(config, task, spec, None, selector, info)
+        self.heuristic = HeuristicSelector(
+            heuristic.kind, self.model, heuristic.spacing, heuristic.probability, heuristic.seed
+        )
+        self.model.decide = self.heuristic.decide
+
+    def _on_world(self, world) -> None:
+        super()._on_world(world)
+        self.heuristic.coins = world.decision_uniforms[:, 0]
