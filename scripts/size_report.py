@@ -7,7 +7,10 @@ For each capacity: export the firmware, record golden vectors (2 verified episod
   * the stack high-water mark of the replay under QEMU (mps2-an386), measured by painting
     the stack before main and scanning it after: an upper bound for lmsel_step, as it
     includes the harness's own small frames.
-Usage: python scripts/size_report.py [--capacities 5 10 15] [--json results/size-report.json]
+With --selector NAME the firmware builds in that heuristic instead of the reference network
+(export --selector), for the size of a heuristic-only build.
+Usage: python scripts/size_report.py [--capacities 5 10 15] [--selector NAME]
+                                     [--json results/size-report.json]
 """
 
 from __future__ import annotations
@@ -21,20 +24,21 @@ from pathlib import Path
 
 from lmsel.config import Config
 from lmsel.native import resources
-from lmsel.native.request import spec_from_request
+from lmsel.native.request import spec_from_request, spec_from_selector
 
 ROOT = Path(__file__).resolve().parent.parent
 M4 = ["-mcpu=cortex-m4", "-mthumb", "-mfloat-abi=hard", "-mfpu=fpv4-sp-d16"]
 BUDGET_FLASH, BUDGET_RAM = 16 * 1024, 4 * 1024
 
 
-def measure(capacity: int, work: Path) -> dict:
-    directory = work / f"m4-float-M{capacity}"
+def measure(capacity: int, work: Path, selector: str | None = None) -> dict:
+    directory = work / f"m4-float-M{capacity}{'-' + selector if selector else ''}"
     lmsel = [sys.executable, "-m", "lmsel"]
     common = ["--scalar", "float", "--capacity", str(capacity)]
+    # the reference policy stands in for one trained at this M: the sizes are the same
+    choice = ["--selector", selector] if selector else ["--allow-mismatch"]
     subprocess.run(
-        # the reference policy stands in for one trained at this M: the sizes are the same
-        [*lmsel, "export", *common, "--allow-mismatch", "--out", str(directory)],
+        [*lmsel, "export", *common, *choice, "--out", str(directory)],
         check=True,
         capture_output=True,
     )
@@ -43,6 +47,7 @@ def measure(capacity: int, work: Path) -> dict:
             *lmsel,
             "verify",
             *common,
+            *choice[: 2 if selector else 0],
             "--episodes",
             "2",
             "--golden",
@@ -65,9 +70,11 @@ def measure(capacity: int, work: Path) -> dict:
     if run.returncode != 0:
         raise SystemExit(f"M={capacity}: the replay failed under QEMU:\n{run.stdout}{run.stderr}")
     stack = int(re.search(r"stack high-water: (\d+) bytes", run.stdout + run.stderr).group(1))
-    spec = spec_from_request(
-        Config().with_overrides(**{"filter.capacity": capacity}), None, "float"
-    )
+    config = Config().with_overrides(**{"filter.capacity": capacity})
+    if selector:
+        spec = spec_from_selector(config, selector, "float", seed=0)
+    else:
+        spec = spec_from_request(config, None, "float")
     r = resources.measure(
         spec, cc="arm-none-eabi-gcc", opt="-Os", extra=M4, size_tool="arm-none-eabi-size"
     )
@@ -86,11 +93,12 @@ def measure(capacity: int, work: Path) -> dict:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--capacities", type=int, nargs="+", default=[5, 10, 15])
+    parser.add_argument("--selector", default=None, help="a built-in heuristic, not the network")
     parser.add_argument("--work", default=str(ROOT / "build" / "size-report"))
     parser.add_argument("--json", default=None)
     args = parser.parse_args()
-    rows = [measure(m, Path(args.work)) for m in args.capacities]
-    print("Cortex-M4F, float, -Os (bytes)")
+    rows = [measure(m, Path(args.work), args.selector) for m in args.capacities]
+    print(f"Cortex-M4F, float, -Os (bytes), selector {args.selector or 'the reference network'}")
     print(
         "| M | flash (.text+.rodata+.data) | library .data+.bss | sizeof(lmsel_state) "
         "| stack high-water (QEMU) | RAM + stack |"

@@ -137,11 +137,13 @@ def add_scenario(parser: argparse.ArgumentParser) -> None:
 
 
 def engine_help() -> str:
-    """--engine's help: every engine with what it is, and which ones run learned policies."""
+    """--engine's help: every engine with what it is, and which policies the firmware runs."""
+    from lmsel.exact.selectors import FIRMWARE_HEURISTICS
+
     listed = [f"{e} ({_ENGINE_NOTES[e]})" if e in _ENGINE_NOTES else e for e in ENGINES]
     return (
         f"{names(listed, ' or ')}; {names(FIRMWARE_ENGINES, ' and ')} run compressed and "
-        "k-NN policies"
+        f"k-NN policies and the heuristics {', '.join(FIRMWARE_HEURISTICS)}"
     )
 
 
@@ -180,12 +182,28 @@ def add_jobs(
 
 
 def add_firmware(parser: argparse.ArgumentParser) -> None:
-    """The scenario, --policy (a compressed policy file) and --scalar of the firmware."""
+    """The scenario, the built-in selector (--policy, a compressed policy file, or --selector,
+    a heuristic) and --scalar of the firmware."""
+    from lmsel.exact.selectors import FIRMWARE_HEURISTICS
+
     add_scenario(parser)
     parser.add_argument(
         "--policy",
         metavar="FILE.json",
         help="compressed policy (default: the reference policy shipped with lmsel)",
+    )
+    parser.add_argument(
+        "--selector",
+        metavar="NAME",
+        help=f"build in a heuristic instead of a network: {', '.join(FIRMWARE_HEURISTICS)} "
+        "(all: m-first with the capacity raised to N; random: p = min(1, M / N_visible), "
+        "N_visible calibrated from --seed)",
+    )
+    parser.add_argument(
+        "--random-seed",
+        type=seed,
+        metavar="S",
+        help="with --selector random: the seed of its coin generator after lmsel_init (default 0)",
     )
     parser.add_argument("--scalar", choices=SCALARS, default="float", help="C scalar type")
 
@@ -261,9 +279,23 @@ def firmware_spec(args: argparse.Namespace, real_data: bool = False):
     config_file = input_file(args.config, "--config")
     policy = input_file(args.policy, "--policy")
     task = args.task
+    if args.selector is not None and policy is not None:
+        raise UserError(
+            f"--selector {args.selector}: a firmware builds in one selector; drop --policy "
+            "(a network) or --selector (a heuristic)"
+        )
+    if args.random_seed is not None and args.selector != "random":
+        raise UserError("--random-seed: only applies with --selector random")
     if real_data:
         config_file = config_file or shipped("mrclam.toml")
-        policy = policy or shipped("mrclam_policy.json")
+        if args.selector is None:
+            policy = policy or shipped("mrclam_policy.json")
         task = task or "round-trip"
     config = make_config(config_file, task, args.landmarks, args.capacity)
+    if args.selector is not None:
+        from lmsel.native.request import spec_from_selector
+
+        return spec_from_selector(
+            config, args.selector, args.scalar, args.seed, args.random_seed or 0
+        )
     return spec_from_request(config, policy, args.scalar)

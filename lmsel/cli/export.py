@@ -72,7 +72,7 @@ def run(args: argparse.Namespace) -> int:
     from lmsel.native.request import with_id_map
 
     spec = with_id_map(spec, args.id_map)
-    if not args.allow_mismatch:
+    if not args.allow_mismatch and args.selector is None:  # a heuristic is made for the target
         from lmsel.native.request import check_policy_target
 
         check_policy_target(spec.config, args.policy, args.config)

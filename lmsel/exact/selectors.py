@@ -88,6 +88,26 @@ class FirmwareHeuristic:
         return FIRMWARE_HEURISTICS[self.name]
 
 
+def heuristic_of(config, task, selector, seed: int = 0) -> FirmwareHeuristic | None:
+    """The firmware heuristic a research selector (lmsel.selectors.heuristics) is, with its
+    parameters for ``config`` and ``task`` (which is M = N already for "all"); None for any
+    other selector."""
+    from lmsel.selectors import heuristics
+
+    classes = (
+        heuristics.NoneSelector, heuristics.MFirstSelector, heuristics.EquidistantSelector,
+        heuristics.RandomSelector,
+    )  # fmt: skip
+    if not isinstance(selector, classes) or selector.name not in FIRMWARE_HEURISTICS:
+        return None
+    capacity = config.filter.capacity
+    probability = 1.0
+    if isinstance(selector, heuristics.RandomSelector):
+        probability = random_probability(capacity, selector.expected_visible)
+    spacing = route_spacing(task.first_leg_length, capacity)
+    return FirmwareHeuristic(selector.name, spacing, probability, int(seed))
+
+
 def splitmix64(state: int) -> tuple[int, int]:
     """One step of splitmix64: (the new state, the output)."""
     state = (state + 0x9E3779B97F4A7C15) & MASK64

@@ -298,3 +298,18 @@ def firmware_spec(
     if heuristic is not None and theta is not None:
         raise ExportError("a firmware has one built-in selector: a network or a heuristic")
     return FirmwareSpec(scalar, config, task, features, theta, policy_name, id_map, heuristic)
+
+
+def heuristic_spec(
+    config: Config, task: Task, heuristic: FirmwareHeuristic, scalar: str, built_in: bool
+) -> FirmwareSpec:
+    """The firmware of a heuristic: the configuration's feature set (computed, not read by the
+    heuristic) and no network; with ``built_in`` the heuristic is LMSEL_SELECTOR (an export's
+    --selector), else it is passed at run time (the engines' lmsel_decide_heuristic)."""
+    from lmsel.features import FEATURE_SETS
+
+    features = FeatureSpec.for_scenario(FEATURE_SETS[config.learning.features], config, task)
+    return firmware_spec(
+        config, task, features, None, scalar, heuristic.name,
+        heuristic=heuristic if built_in else None,
+    )  # fmt: skip

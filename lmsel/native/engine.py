@@ -30,10 +30,9 @@ from lmsel.exact.selectors import (
     FIRMWARE_HEURISTICS,
     FirmwareHeuristic,
     HeuristicSelector,
-    random_probability,
-    route_spacing,
+    heuristic_of,
 )
-from lmsel.exact.spec import FirmwareSpec, firmware_spec
+from lmsel.exact.spec import FirmwareSpec, firmware_spec, heuristic_spec
 from lmsel.exact.status import Status
 from lmsel.native.build import NativeModule, build
 from lmsel.native.firmware import CFirmware
@@ -180,9 +179,9 @@ class FirmwareRunner:
         return f"{self.engine}-{self.scalar}"
 
     def __call__(self, config: Config, task, selector):
-        heuristic = self._heuristic(config, task, selector)
+        heuristic = heuristic_of(config, task, selector)
         if heuristic is not None:
-            spec = self._heuristic_spec(config, task, heuristic)
+            spec = heuristic_spec(config, task, heuristic, self.scalar, built_in=False)
         else:
             spec, decide = self._firmware(config, task, selector)
         info = _episode_info(config, task)
@@ -193,32 +192,6 @@ class FirmwareRunner:
         if heuristic is not None:
             return _HeuristicModelEpisodes(config, task, spec, heuristic, selector, info)
         return _ModelEpisodes(config, task, spec, decide, selector, info)
-
-    @staticmethod
-    def _heuristic(config: Config, task, selector) -> FirmwareHeuristic | None:
-        """The firmware heuristic ``selector`` is (None for any other selector)."""
-        from lmsel.selectors import heuristics
-
-        classes = (
-            heuristics.NoneSelector, heuristics.MFirstSelector, heuristics.EquidistantSelector,
-            heuristics.RandomSelector,
-        )  # fmt: skip
-        if not isinstance(selector, classes) or selector.name not in FIRMWARE_HEURISTICS:
-            return None
-        capacity = config.filter.capacity
-        probability = 1.0
-        if isinstance(selector, heuristics.RandomSelector):
-            probability = random_probability(capacity, selector.expected_visible)
-        spacing = route_spacing(task.first_leg_length, capacity)
-        return FirmwareHeuristic(selector.name, spacing, probability)
-
-    def _heuristic_spec(self, config: Config, task, heuristic: FirmwareHeuristic):
-        """The firmware a heuristic runs on: the configuration's feature set (computed but
-        not read), no network."""
-        from lmsel.features import FEATURE_SETS, FeatureSpec
-
-        features = FeatureSpec.for_scenario(FEATURE_SETS[config.learning.features], config, task)
-        return firmware_spec(config, task, features, None, self.scalar, heuristic.name)
 
     def _firmware(self, config: Config, task, selector):
         """The firmware spec of ``selector`` and its ``decide(landmark, features, uniforms)``

@@ -38,6 +38,27 @@ def spec_from_request(config: Config, policy: str | None, scalar: str) -> Firmwa
         raise ExportError(f"{path}: {exc}") from None
 
 
+def spec_from_selector(
+    config: Config, name: str, scalar: str, seed: int, random_seed: int = 0
+) -> FirmwareSpec:
+    """The firmware with the heuristic ``name`` built in (export --selector): "all" raises the
+    capacity to N, random calibrates N_visible on ``seed``'s calibration episodes."""
+    from lmsel.exact.selectors import FIRMWARE_HEURISTICS, heuristic_of
+    from lmsel.exact.spec import heuristic_spec
+    from lmsel.selectors.registry import build_selector, effective_config
+
+    if name not in FIRMWARE_HEURISTICS:
+        raise ExportError(
+            f"--selector {name!r}: the firmware ships the heuristics "
+            f"{', '.join(FIRMWARE_HEURISTICS)} (a learned policy goes in with --policy FILE.json)"
+        )
+    selector = build_selector(name, config, config.task.name, seed)
+    config = effective_config(selector, config)
+    task = make_task(config)
+    heuristic = heuristic_of(config, task, selector, random_seed)
+    return heuristic_spec(config, task, heuristic, scalar, built_in=True)
+
+
 # What a firmware target fixes and a policy is trained for: (dotted config field, the option
 # of `lmsel train` that sets it, or None when only --config does).
 TARGET_FIELDS = (
