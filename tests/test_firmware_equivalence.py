@@ -186,12 +186,15 @@ def test_training_on_the_exact_and_c_engines_is_bit_identical(tmp_path):
     assert len(arrays["c"]["returns"]) > 0
 
 
-def test_heuristics_are_refused_by_the_firmware_engines():
+def test_information_gain_is_refused_by_the_firmware_engines(monkeypatch):
     from lmsel.errors import UserError
     from lmsel.evaluation.evaluate import evaluate
+    from lmsel.selectors import calibration
 
-    with pytest.raises(UserError, match="heuristic"):
-        evaluate(Config(), "single-goal", "m-first", 2, 0, engine="c")
+    monkeypatch.setattr(calibration, "information_gain_threshold", lambda *a, **k: 0.5)
+    for engine in ("exact", "c"):
+        with pytest.raises(UserError, match="'information-gain' is not among them"):
+            evaluate(Config(), "single-goal", "information-gain", 2, 0, engine=engine)
 
 
 def _gated_config(**extra):

@@ -226,9 +226,33 @@ add(
 )
 add(
     CLI,
-    "evaluate heuristic on the c engine",
-    ["evaluate", "--policy", "m-first", "--engine", "c"],
-    "m-first",
+    "evaluate information gain on the c engine",
+    ["evaluate", "--policy", "information-gain", "--engine", "c"],
+    "information-gain",
+)
+add(
+    CLI,
+    "export --selector information-gain",
+    lambda c: ["export", "--selector", "information-gain", "--out", c.path("fw")],
+    "--selector",
+)
+add(
+    CLI,
+    "export --selector and --policy",
+    lambda c: ["export", "--selector", "m-first", "--policy", c.path("p.json"), "--out", c.path("fw")],
+    "--selector",
+)
+add(
+    CLI,
+    "export --random-seed without random",
+    lambda c: ["export", "--selector", "m-first", "--random-seed", "3", "--out", c.path("fw")],
+    "--random-seed",
+)
+add(
+    CLI,
+    "verify --selector unknown",
+    ["verify", "--selector", "telepathy", "--episodes", "1"],
+    "--selector",
 )
 add(CLI, "evaluate without --policy", ["evaluate"], "--policy")
 add(

@@ -10,14 +10,19 @@ Kinds (``params`` are JSON; every config is a full :meth:`Config.to_dict`):
 
 * ``calibrate``: N_visible (and R_prior for a training) from calibration rollouts of one
   scenario; files ``calibration.json``;
+* ``gain-threshold``: the information-gain threshold of one scenario and task (bisection over
+  calibration rollouts), computed once for all of that policy's evaluation blocks; files
+  ``threshold.json`` (the threshold as float.hex);
 * ``train``: one Monte-Carlo training run; inputs ``calibration``; files ``policy.json``,
   ``policy.npz``, ``training_errors.npy`` (the k-NN policy format of lmsel.learning);
 * ``compress``: one run compressed into the 19-parameter network; inputs ``policy``; files
   ``compressed.json`` and ``decisions.npz`` (the logged greedy decisions: Fig. 6);
 * ``decisions``: a compressed policy's decisions over rollouts (Fig. 8); inputs ``policy``;
 * ``evaluate``: a block of test episodes of one policy in one scenario; inputs ``policy``
-  and ``calibration`` for a learned one; files ``episodes.npz`` (error, success, steps,
-  integrated landmarks per episode).
+  and ``calibration`` for a learned one, ``calibration`` for random (its N_visible),
+  ``threshold`` for information gain; files ``episodes.npz`` (error, success, steps,
+  integrated landmarks per episode). Every policy runs on the piece's engine except
+  information gain, which needs the research filter and runs on numpy.
 """
 
 from __future__ import annotations
@@ -39,12 +44,18 @@ from lmsel.learning.knn_policy import KnnPolicy
 from lmsel.learning.policy_file import load_policy
 from lmsel.learning.training import TrainingSpec, train_run
 from lmsel.native.engine import FirmwareRunner
-from lmsel.selectors.calibration import expected_visible, prior_return
+from lmsel.selectors.calibration import (
+    expected_visible,
+    information_gain_threshold,
+    prior_return,
+)
+from lmsel.selectors.heuristics import RandomSelector
+from lmsel.selectors.information_gain import InformationGainSelector
 from lmsel.selectors.registry import build_selector, effective_config
 from lmsel.tasks import make_task
 
 Files = dict[str, bytes]
-KINDS = ("calibrate", "train", "compress", "decisions", "evaluate")
+KINDS = ("calibrate", "gain-threshold", "train", "compress", "decisions", "evaluate")
 
 
 def run_piece(kind: str, params: dict, inputs: dict[str, Files]) -> tuple[Files, float]:
@@ -97,6 +108,24 @@ def _calibrate(params: dict, folder: Path) -> Files:
     return {"calibration.json": _json_bytes(record)}
 
 
+def _gain_threshold(params: dict, folder: Path) -> Files:
+    threshold = information_gain_threshold(_config(params), params["task"], params["seed"])
+    return {"threshold.json": _json_bytes({"threshold": threshold.hex()})}
+
+
+def _heuristic(params: dict, folder: Path, config: Config, task_name: str):
+    """The heuristic selector of an evaluation piece, its calibrated quantity read from the
+    piece's input (random: ``calibration``'s N_visible; information gain: ``threshold``)."""
+    name = params["policy"]["name"]
+    if name == "random":
+        return RandomSelector(_calibration(folder)["n_visible"])
+    if name == "information-gain":
+        record = json.loads((folder / "threshold" / "threshold.json").read_text())
+        threshold = float.fromhex(record["threshold"])
+        return InformationGainSelector(threshold, config.robot.max_speed, config.robot.dt)
+    return build_selector(name, config, task_name, params["seed"])
+
+
 def _calibration(folder: Path) -> dict:
     return json.loads((folder / "calibration" / "calibration.json").read_text())
 
@@ -146,9 +175,8 @@ def _evaluate(params: dict, folder: Path) -> Files:
     policy = params["policy"]
     engine, scalar = params.get("engine", "numpy"), params.get("scalar", "float")
     if policy["kind"] == "heuristic":
-        selector = build_selector(policy["name"], config, task_name, params["seed"])
+        selector = _heuristic(params, folder, config, task_name)
         config = effective_config(selector, config)
-        engine = "numpy"  # heuristics need the research engine's context
     else:
         task = make_task(config, task_name)
         if policy["kind"] == "knn":
@@ -187,6 +215,7 @@ def decisions_of(data: bytes) -> tuple[np.ndarray, np.ndarray]:
 
 _KIND_FUNCTIONS = {
     "calibrate": _calibrate,
+    "gain-threshold": _gain_threshold,
     "train": _train,
     "compress": _compress,
     "decisions": _decisions,

@@ -17,6 +17,11 @@ A piece appears once however many experiments read it (Fig. 3's 4-D runs are Fig
 N = 50, M = 10 runs; Fig. 7's k-NN test episodes are the first ones of Fig. 4's), because its
 key is all it is.
 
+Engines: training, learned policies and the heuristics run on the plan's engine (c by
+default); information gain needs the research filter and runs on numpy, its threshold a
+``gain-threshold`` piece per scenario and task (random's N_visible is the scenario's
+``calibrate`` piece), so neither is recomputed in every evaluation block.
+
 Seeds: one root seed. Training run r uses ``episode_seed(seed, TRAINING, i, run=r)``, test
 episode i ``episode_seed(seed, EVALUATION, i)`` in every scenario (common random numbers:
 every policy of a scenario meets the same worlds), calibrations ``CALIBRATION``, compression
@@ -207,6 +212,12 @@ def _calibration(plan: Plan, config: Config, task: str, prior: bool) -> Piece:
     return plan.add(Piece.make("calibrate", params))
 
 
+def _gain_threshold(plan: Plan, config: Config, task: str) -> Piece:
+    """The information-gain threshold of a scenario and task, shared by its evaluation blocks."""
+    params = {"config": config.to_dict(), "task": task, "seed": plan.seed}
+    return plan.add(Piece.make("gain-threshold", params))
+
+
 def _training(plan: Plan, task: str, features: int, landmarks: int, capacity: int) -> list[Piece]:
     """The ``sizes.runs`` training runs of one policy (named once, then reused)."""
     name = (task, features, landmarks, capacity)
@@ -243,6 +254,12 @@ def _evaluation(
     if policy is None:
         common["policy"] = {"kind": "heuristic", "name": heuristic}
         inputs = {}
+        if heuristic == "information-gain":  # needs the research filter: numpy
+            inputs["threshold"] = _gain_threshold(plan, config, task)
+        else:
+            common |= _firmware(plan)
+        if heuristic == "random":
+            inputs["calibration"] = _calibration(plan, config, task, prior=False)
     else:
         common["policy"] = {"kind": kind}
         common |= _firmware(plan)

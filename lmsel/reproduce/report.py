@@ -33,8 +33,8 @@ def render(record: dict, base, lab) -> str:
         f"# lmsel reproduce: the paper's experiments ({record['mode']})",
         "",
         f"lmsel {record['lmsel_version']} (code {record['code_fingerprint'][:12]}), seed "
-        f"{record['seed']}, engine `{record['engine']}` ({record['scalar']}) for training and "
-        "learned policies (heuristics run on the numpy engine), backend: "
+        f"{record['seed']}, engine `{record['engine']}` ({record['scalar']}) for training, "
+        "learned policies and heuristics (information gain runs on the numpy engine), backend: "
         f"{record['timing']['backend']}.",
         "",
         f"Written by: `{record['command']}` (the invocations that computed the pieces are "

@@ -21,6 +21,7 @@ from lmsel.reproduce.store import Store, code_fingerprint
 
 PHASES = {
     "calibrate": "calibration",
+    "gain-threshold": "calibration",
     "train": "training",
     "compress": "compression",
     "decisions": "compression",
@@ -31,7 +32,9 @@ PHASES = {
 def _priority(piece) -> int:
     if piece.kind == "evaluate":
         return 4 if piece.params["policy"]["kind"] == "heuristic" else 3
-    return {"calibrate": 0, "train": 1, "compress": 2, "decisions": 3}[piece.kind]
+    return {"calibrate": 0, "gain-threshold": 0, "train": 1, "compress": 2, "decisions": 3}[
+        piece.kind
+    ]
 
 
 @dataclass
