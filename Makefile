@@ -79,7 +79,7 @@ CC ?= cc
 export:  ## generate the reference firmware (float, defaults) into build/firmware-float
 	$(LMSEL) export --target c --scalar float --out build/firmware-float
 
-test-firmware:  ## the export's check/replay.c on golden episodes, float and double
+test-firmware:  ## the export's check/replay.c on golden episodes, float and double, the real-data and a heuristic (random) build
 	@for scalar in float double; do \
 		dir=build/firmware-$$scalar; rm -rf $$dir; \
 		$(LMSEL) export --target c --scalar $$scalar --with-check --out $$dir || exit 1; \
@@ -89,6 +89,13 @@ test-firmware:  ## the export's check/replay.c on golden episodes, float and dou
 			$$dir/check/golden_vectors.c -lm -o $$dir/replay || exit 1; \
 		$$dir/replay || exit 1; \
 	done
+	@dir=build/firmware-random; rm -rf $$dir; \
+	$(LMSEL) export --target c --selector random --random-seed 1 --with-check --out $$dir || exit 1; \
+	$(LMSEL) verify --selector random --random-seed 1 --episodes $(FIRMWARE_EPISODES) --seed 0 \
+		--golden $$dir/check/golden_vectors.c || exit 1; \
+	$(CC) $(FIRMWARE_FLAGS) -I$$dir -I$$dir/check $$dir/check/replay.c $$dir/lmsel.c \
+		$$dir/check/golden_vectors.c -lm -o $$dir/replay || exit 1; \
+	$$dir/replay || exit 1
 	@dir=build/firmware-mrclam; \
 	real="--config lmsel/data/mrclam.toml --policy lmsel/data/mrclam_policy.json \
 		--task round-trip --capacity 5"; \
@@ -118,6 +125,7 @@ test-firmware-arm: arm-toolchain test-firmware  ## the golden vectors on Cortex-
 	firmware/arm/run.sh build/firmware-float mps2-an386 -mcpu=cortex-m4 -mfpu=fpv4-sp-d16
 	firmware/arm/run.sh build/firmware-double mps2-an500 -mcpu=cortex-m7 -mfpu=fpv5-d16
 	firmware/arm/run.sh build/firmware-mrclam mps2-an386 -mcpu=cortex-m4 -mfpu=fpv4-sp-d16
+	firmware/arm/run.sh build/firmware-random mps2-an386 -mcpu=cortex-m4 -mfpu=fpv4-sp-d16
 
 PACKAGE_DIR := build/firmware-package
 PACKAGE_WARNINGS := -Wall -Wextra -Wpedantic -Wdouble-promotion -Wfloat-conversion -Wshadow -Werror

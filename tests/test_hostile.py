@@ -239,7 +239,15 @@ add(
 add(
     CLI,
     "export --selector and --policy",
-    lambda c: ["export", "--selector", "m-first", "--policy", c.path("p.json"), "--out", c.path("fw")],
+    lambda c: [
+        "export",
+        "--selector",
+        "m-first",
+        "--policy",
+        c.path("p.json"),
+        "--out",
+        c.path("fw"),
+    ],
     "--selector",
 )
 add(

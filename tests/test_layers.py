@@ -21,6 +21,7 @@ LAYERS = {
     "lmsel.compression": 5,
     "lmsel.data": 0,
     "lmsel.exact": 6,
+    "lmsel.exact.selectors": 6,
     "lmsel.codegen": 6,
     "lmsel.native": 6,
     "lmsel.evaluation": 7,

@@ -166,6 +166,30 @@ def test_dask_local_cluster_is_bit_identical_to_local_processes(local_run, tmp_p
     assert on_dask["results"] == record["results"]
 
 
+def test_heuristics_run_on_the_plans_engine_and_information_gain_reads_one_threshold():
+    plan = build_plan(TINY, engine="c", scalar="double")
+    blocks = [
+        p for p in plan.pieces.values()
+        if p.kind == "evaluate" and p.params["policy"]["kind"] == "heuristic"
+    ]  # fmt: skip
+    names = {p.params["policy"]["name"] for p in blocks}
+    assert names >= {"equidistant", "m-first", "random", "information-gain"}
+    thresholds = {}
+    for piece in blocks:
+        name = piece.params["policy"]["name"]
+        if name == "information-gain":
+            assert "engine" not in piece.params and set(piece.inputs) == {"threshold"}
+            scenario = (json.dumps(piece.params["config"], sort_keys=True), piece.params["task"])
+            thresholds.setdefault(scenario, set()).add(piece.inputs["threshold"].key)
+        else:
+            assert (piece.params["engine"], piece.params["scalar"]) == ("c", "double")
+            assert set(piece.inputs) == ({"calibration"} if name == "random" else set())
+    # one threshold per scenario and task, shared by every block (Fig. 3 has several)
+    assert thresholds and all(len(keys) == 1 for keys in thresholds.values())
+    assert len([p for p in plan.pieces.values() if p.kind == "gain-threshold"]) == len(thresholds)
+    assert len(plan.fig3["information-gain"][0]) > 1  # blocks of Fig. 3
+
+
 def test_keys_follow_parameters_and_inputs():
     a = piece_key("train", {"seed": 0, "run": 1}, {"calibration": "x"})
     assert a == piece_key("train", {"run": 1, "seed": 0}, {"calibration": "x"})

@@ -4,8 +4,8 @@ The exact engine is the specification of the generated C, function by function. 
 directly above each C function definition is ``/* twin: <module>.<attribute path> */``,
 naming the Python it must equal bit for bit (``lmsel.exact.firmware.FirmwareModel.update``
 for ``lmsel_update``). The templates are rendered in configurations that switch on every
-conditional function (float and double, with and without a network, 2, 4 and 5 features,
-gate on and off), and both sides are parsed: a C function without a twin line, a twin that
+conditional function (float and double, with and without a network or a built-in heuristic,
+2, 4 and 5 features, gate on and off), and both sides are parsed: a C function without a twin line, a twin that
 does not import, and a function of the public headers without a twinned definition all fail.
 """
 
@@ -18,6 +18,7 @@ from lmsel.codegen.generate import render_c, render_sim
 
 from lmsel.compression.network import parameter_count
 from lmsel.config import Config
+from lmsel.exact.selectors import FirmwareHeuristic
 from lmsel.exact.spec import firmware_spec
 from lmsel.features import FeatureSpec
 from lmsel.tasks import make_task
@@ -32,13 +33,15 @@ HEADERS = ("lmsel.h", "lmsel_sim.h")
 
 
 def _spec(scalar, features, network, gate):
+    """``network``: True (a network), False (external only) or a built-in heuristic's name."""
     config = Config().with_overrides(
         **{"learning.features": features, "filter.gate_probability": gate}
     )
     task = make_task(config)
     spec = FeatureSpec.for_scenario(features, config, task)
-    theta = np.linspace(-1.0, 1.0, parameter_count(features)) if network else None
-    return firmware_spec(config, task, spec, theta, scalar)
+    theta = np.linspace(-1.0, 1.0, parameter_count(features)) if network is True else None
+    heuristic = FirmwareHeuristic(network, 4.0, 0.5, 3) if isinstance(network, str) else None
+    return firmware_spec(config, task, spec, theta, scalar, heuristic=heuristic)
 
 
 CONFIGURATIONS = [
@@ -49,6 +52,8 @@ CONFIGURATIONS = [
         (4, True, 0.99),
         (5, True, 0.0),
         (5, False, 0.99),
+        (4, "random", 0.0),
+        (2, "equidistant", 0.0),
     )
 ]
 
@@ -106,7 +111,8 @@ def test_every_c_function_names_a_python_twin_that_exists(rendered):
     assert not missing, f"C functions without a twin comment: {sorted(missing)}"
     assert not unresolved, f"twins that do not exist: {sorted(unresolved)}"
     # the conditional functions were rendered at least once
-    for function in ("lmsel_log", "lmsel_real_to_bits", "pose_entropy", "sim_sincos"):
+    conditional = ("lmsel_log", "lmsel_real_to_bits", "pose_entropy", "sim_sincos", "lmsel_seed")
+    for function in conditional:
         assert any(key.endswith(f": {function}") for key in twins), function
     assert twins["lmsel.c: lmsel_update"] == "lmsel.exact.firmware.FirmwareModel.update"
 

@@ -100,6 +100,28 @@ typedef struct {
 typedef int (*lmsel_decide_fn)(void *user, int32_t landmark,
                                const lmsel_scalar features[LMSEL_FEATURE_COUNT]);
 
+/* A ready-made heuristic selector, in every build (a fallback to the network, chosen at run
+ * time): fill it with lmsel_selector_init, then pass lmsel_decide_heuristic as decide and
+ * &selector as user to lmsel_step_external or lmsel_observe. kind is one of
+ *   LMSEL_SELECTOR_NONE         never integrate (dead reckoning)
+ *   LMSEL_SELECTOR_M_FIRST      the first sightings while a slot is free ("all": M = N)
+ *   LMSEL_SELECTOR_EQUIDISTANT  once state->travelled >= state->n_landmarks * spacing
+ *                               (spacing: the selection route's length / LMSEL_CAPACITY, m)
+ *   LMSEL_SELECTOR_RANDOM       with probability `probability` (lmsel uses
+ *                               min(1, M / N_visible), N_visible the expected first sightings)
+ * The random coin of landmark j is coins[j] when coins is set (one double in [0, 1) per
+ * landmark index: how lmsel's simulator shares its coins with the research engines), else the
+ * next U[0,1) of the selector's own splitmix64 generator, started from `seed`: the same seed
+ * gives the same decisions. Fields may be changed between calls (e.g. kind). */
+typedef struct {
+    int32_t kind;               /* LMSEL_SELECTOR_NONE, _M_FIRST, _EQUIDISTANT or _RANDOM */
+    lmsel_scalar spacing;       /* equidistant: metres of route per slot */
+    lmsel_scalar probability;   /* random: the acceptance probability */
+    uint64_t rng;               /* random: the generator's state */
+    const double *coins;        /* random: per-landmark coins, or NULL for the generator */
+    const lmsel_state *state;   /* the state whose travelled and n_landmarks are read */
+} lmsel_selector;
+
 /* ==== The robot-driven API (the primary one) ===========================================
  *
  * Units: metres, radians, seconds. The pose is (x, y, theta) in the world frame; theta is
@@ -146,7 +168,8 @@ lmsel_status lmsel_predict(lmsel_state *state, lmsel_scalar v, lmsel_scalar w, l
 
 /* Fuse one frame of observations (count <= LMSEL_N_IDS; arrays of count entries) and put
  * first sightings to the selector while allow_selection is non-zero and a slot is free, d_est
- * measured towards goal[2] (x, y). decide NULL: the built-in network (LMSEL_HAS_NETWORK);
+ * measured towards goal[2] (x, y). decide NULL: the built-in selector (LMSEL_SELECTOR: the
+ * network, or the heuristic the export chose; LMSEL_ERR_NULL if none is built in);
  * otherwise decide(user, landmark, features) returns 1 to integrate. out (required) reports
  * the estimate after the frame, the decisions and each observation's status. */
 lmsel_status lmsel_observe(lmsel_state *state, int32_t count, const int32_t *ids,
@@ -170,6 +193,14 @@ int32_t lmsel_landmark_index(int32_t sensor_id);
 
 /* How this library was built (scalar size, M, state size, format version): an ABI check. */
 void lmsel_get_build_info(lmsel_build_info *info);
+
+/* Fill a heuristic selector (coins NULL). LMSEL_ERR_NULL: selector or state NULL;
+ * LMSEL_ERR_ID: kind is not one of the four heuristics. */
+lmsel_status lmsel_selector_init(lmsel_selector *selector, int32_t kind, const lmsel_state *state,
+                                 lmsel_scalar spacing, lmsel_scalar probability, uint64_t seed);
+/* An lmsel_decide_fn: user is an lmsel_selector *; the features are not read. */
+int lmsel_decide_heuristic(void *user, int32_t landmark,
+                           const lmsel_scalar features[LMSEL_FEATURE_COUNT]);
 
 /* ==== The built-in controller ===========================================================
  *

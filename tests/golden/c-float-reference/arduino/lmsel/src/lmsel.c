@@ -1048,6 +1048,80 @@ lmsel_status lmsel_select(const T u[LMSEL_FEATURE_COUNT], int32_t *accept)
     return LMSEL_OK;
 }
 
+/* ---- the heuristic selectors (lmsel_selector) -------------------------------------- */
+
+/* The next U[0,1) of a splitmix64 generator: the output's top 24 (float) or 53 (double)
+ * bits times 2^-bits, exact in the scalar type. */
+/* twin: lmsel.exact.selectors.next_uniform */
+static T next_uniform(uint64_t *rng)
+{
+    uint64_t z;
+    *rng += 0x9e3779b97f4a7c15ull;
+    z = *rng;
+    z = (z ^ (z >> 30)) * 0xbf58476d1ce4e5b9ull;
+    z = (z ^ (z >> 27)) * 0x94d049bb133111ebull;
+    z = z ^ (z >> 31);
+    return (T)(z >> (64 - 24)) * 0x1p-24f;
+}
+
+/* twin: lmsel.exact.selectors.heuristic_accept */
+static int heuristic_accept(int32_t kind, T spacing, T probability, uint64_t *rng,
+                            const double *coins, const lmsel_state *st, int32_t landmark)
+{
+    T u;
+    switch (kind) {
+    case LMSEL_SELECTOR_M_FIRST:
+        return 1;
+    case LMSEL_SELECTOR_EQUIDISTANT:
+        return st->travelled >= (T)st->n_landmarks * spacing;
+    case LMSEL_SELECTOR_RANDOM:
+        u = coins != NULL ? (T)coins[landmark] : next_uniform(rng);
+        return probability >= ONE || u < probability;
+    default: /* LMSEL_SELECTOR_NONE */
+        return 0;
+    }
+}
+
+/* twin: lmsel.exact.selectors.HeuristicSelector.__init__ */
+lmsel_status lmsel_selector_init(lmsel_selector *selector, int32_t kind, const lmsel_state *state,
+                                 T spacing, T probability, uint64_t seed)
+{
+    if (selector == NULL || state == NULL) {
+        return LMSEL_ERR_NULL;
+    }
+    if (kind != LMSEL_SELECTOR_NONE && kind != LMSEL_SELECTOR_M_FIRST &&
+        kind != LMSEL_SELECTOR_EQUIDISTANT && kind != LMSEL_SELECTOR_RANDOM) {
+        return LMSEL_ERR_ID;
+    }
+    selector->kind = kind;
+    selector->spacing = spacing;
+    selector->probability = probability;
+    selector->rng = seed;
+    selector->coins = NULL;
+    selector->state = state;
+    return LMSEL_OK;
+}
+
+/* twin: lmsel.exact.selectors.HeuristicSelector.decide */
+int lmsel_decide_heuristic(void *user, int32_t landmark, const T features[LMSEL_FEATURE_COUNT])
+{
+    lmsel_selector *selector = (lmsel_selector *)user;
+    (void)features;
+    return heuristic_accept(selector->kind, selector->spacing, selector->probability,
+                            &selector->rng, selector->coins, selector->state, landmark);
+}
+
+/* What decides when no decide function is given: LMSEL_SELECTOR. */
+/* twin: lmsel.exact.firmware.FirmwareModel.builtin_decide */
+static int builtin_decide(lmsel_state *st, int32_t landmark, const T u[LMSEL_FEATURE_COUNT])
+{
+    int32_t accept = 0;
+    (void)st;
+    (void)landmark;
+    (void)lmsel_select(u, &accept);
+    return accept;
+}
+
 /* ---- controller (paper sec. 5.1) --------------------------------------------------- */
 
 /* twin: lmsel.exact.firmware.FirmwareModel.min2 */
@@ -1155,7 +1229,7 @@ static lmsel_status observe(lmsel_state *st, int32_t count, const int32_t *ids, 
         if (decide != NULL) {
             accept = decide(user, ids[i], u) ? 1 : 0;
         } else {
-            (void)lmsel_select(u, &accept);
+            accept = builtin_decide(st, ids[i], u);
         }
         out->decision_id[out->n_decisions] = (int16_t)ids[i];
         out->accepted[out->n_decisions] = (uint8_t)accept;
@@ -1179,7 +1253,7 @@ lmsel_status lmsel_observe(lmsel_state *st, int32_t count, const int32_t *ids, c
     out->n_decisions = 0;
     out->n_observations = 0;
     out->n_refused = 0;
-    if (decide == NULL && !LMSEL_HAS_NETWORK) {
+    if (decide == NULL && LMSEL_SELECTOR == LMSEL_SELECTOR_EXTERNAL) {
         status = LMSEL_ERR_NULL;
     } else {
         status = screen_observations(count, ids, ranges, bearings, out);
@@ -1211,7 +1285,7 @@ lmsel_status lmsel_step_external(lmsel_state *st, int32_t count, const int32_t *
     out->x = st->mean[0];
     out->y = st->mean[1];
     out->theta = st->mean[2];
-    if (decide == NULL && !LMSEL_HAS_NETWORK) {
+    if (decide == NULL && LMSEL_SELECTOR == LMSEL_SELECTOR_EXTERNAL) {
         return finish(st, out, LMSEL_ERR_NULL);
     }
     if (st->done) {

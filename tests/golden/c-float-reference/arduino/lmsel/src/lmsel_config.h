@@ -28,6 +28,17 @@
 #define LMSEL_HAS_ID_MAP 0  /* sensor ids other than 0..N-1 */
 #define LMSEL_GATE 0  /* chi-square innovation gate */
 
+/* ---- the selector ------------------------------------------------------------------- */
+/* What decides a first sighting when lmsel_step / lmsel_observe get decide = NULL; the
+ * heuristics are also ready-made for any build (lmsel_selector, lmsel_decide_heuristic). */
+#define LMSEL_SELECTOR_EXTERNAL 0
+#define LMSEL_SELECTOR_NETWORK 1
+#define LMSEL_SELECTOR_NONE 2
+#define LMSEL_SELECTOR_M_FIRST 3
+#define LMSEL_SELECTOR_EQUIDISTANT 4
+#define LMSEL_SELECTOR_RANDOM 5
+#define LMSEL_SELECTOR LMSEL_SELECTOR_NETWORK
+
 /* ---- real constants, exact (float hex literals) ------------------------- */
 #define LMSEL_DT 0x1p-1f  /* 0.5 */
 #define LMSEL_NOISE_PERIOD 0x1p-1f  /* 0.5 */
