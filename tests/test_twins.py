@@ -5,8 +5,9 @@ directly above each C function definition is ``/* twin: <module>.<attribute path
 naming the Python it must equal bit for bit (``lmsel.exact.firmware.FirmwareModel.update``
 for ``lmsel_update``). The templates are rendered in configurations that switch on every
 conditional function (float and double, with and without a network or a built-in heuristic,
-2, 4 and 5 features, gate on and off), and both sides are parsed: a C function without a twin line, a twin that
-does not import, and a function of the public headers without a twinned definition all fail.
+2, 4 and 5 features, gate on and off), and both sides are parsed: a C function without a twin
+line, a twin that does not import, and a function of the public headers without a twinned
+definition all fail.
 """
 
 import importlib
