@@ -231,12 +231,15 @@ def test_a_k_nn_copied_into_c_refuses_to_go_stale():
         episode(episode_seed(0, Purpose.TRAINING, 1))
 
 
-def test_heuristics_are_refused_by_the_firmware_engines():
+def test_information_gain_is_refused_by_the_firmware_engines(monkeypatch):
     from lmsel.errors import UserError
     from lmsel.evaluation.evaluate import evaluate
+    from lmsel.selectors import calibration
 
-    with pytest.raises(UserError, match="heuristic"):
-        evaluate(Config(), "single-goal", "m-first", 2, 0, engine="c")
+    monkeypatch.setattr(calibration, "information_gain_threshold", lambda *a, **k: 0.5)
+    for engine in ("exact", "c"):
+        with pytest.raises(UserError, match="'information-gain' is not among them"):
+            evaluate(Config(), "single-goal", "information-gain", 2, 0, engine=engine)
 
 
 def _gated_config(**extra):

@@ -7,10 +7,13 @@ needs it; the values are those of one full draw. The world is the one of
 :mod:`lmsel.exact.world`, so an episode here is bit-identical to the exact engine's
 (``lmsel verify`` checks it, per-step state hashes included).
 
-Selectors: the firmware's built-in network (compressed policies); a k-NN policy, whose
-decisions (eq. 14) the k-NN C makes in place (:class:`lmsel.native.knn.EpisodeDecisions`), so
-that a training episode never leaves C; or any Python callable ``decide(landmark, features,
-uniforms) -> bool`` called back from C at each first sighting.
+Selectors: the firmware's built-in selector (the network of a compressed policy, or an
+exported heuristic); a firmware heuristic (``heuristic``: the C's ready-made
+``lmsel_decide_heuristic``, its random coin the world's reserved uniform of the landmark); a
+k-NN policy, whose decisions (eq. 14) the k-NN C makes in place
+(:class:`lmsel.native.knn.EpisodeDecisions`), so that a training episode never leaves C; or
+any Python callable ``decide(landmark, features, uniforms) -> bool`` called back from C at
+each first sighting.
 """
 
 from __future__ import annotations
@@ -25,7 +28,13 @@ from lmsel.config import Config
 from lmsel.errors import UserError
 from lmsel.exact.episode import episode_result, run_firmware_episode
 from lmsel.exact.firmware import FirmwareFault, FirmwareModel
-from lmsel.exact.spec import FirmwareSpec, firmware_spec
+from lmsel.exact.selectors import (
+    FIRMWARE_HEURISTICS,
+    FirmwareHeuristic,
+    HeuristicSelector,
+    heuristic_of,
+)
+from lmsel.exact.spec import FirmwareSpec, firmware_spec, heuristic_spec
 from lmsel.exact.status import Status
 from lmsel.learning.knn_policy import KnnPolicy
 from lmsel.learning.qfunction import KnnQ
@@ -44,12 +53,14 @@ class FusedEngine:
         spec: FirmwareSpec,
         native: NativeModule | None = None,
         decide=None,
+        heuristic: FirmwareHeuristic | None = None,
         knn: EpisodeDecisions | None = None,
     ):
-        """``decide(landmark, features, uniforms)``, a Python selector called back from C, or
-        ``knn``, decisions made in C; with neither, the firmware's built-in network decides."""
-        if decide is not None and knn is not None:
-            raise ValueError("a Python decide or the C k-NN decisions, not both")
+        """At most one of: ``decide(landmark, features, uniforms)``, a Python selector called
+        back from C; ``heuristic``, a firmware heuristic; ``knn``, k-NN decisions made in C.
+        With none, the firmware's built-in selector decides."""
+        if sum(x is not None for x in (decide, heuristic, knn)) > 1:
+            raise ValueError("one of a Python decide, a heuristic or the C k-NN decisions")
         self.spec = spec
         self.decide = decide
         self.knn = knn
@@ -62,13 +73,7 @@ class FusedEngine:
 
         self.firmware = CFirmware(native or build(spec), decide=external)
         self.ffi, self.lib = self.firmware.ffi, self.firmware.lib
-        if knn is not None:  # the k-NN C's function and struct, cast into this module's types
-            self.selector = (
-                self.ffi.cast("lmsel_decide_fn", knn.decide_address),
-                self.ffi.cast("void *", knn.user_address),
-            )
-        else:
-            self.selector = self.firmware.callback()
+        self.heuristic = heuristic
         self.sim = self.ffi.new("lmsel_sim *")
         self.config: Config = spec.config
         self.task = spec.task
@@ -83,6 +88,31 @@ class FusedEngine:
         self.decision_id = np.zeros(n, dtype=np.int16)
         self.accepted = np.zeros(n, dtype=np.uint8)
         self.hashes = np.zeros(self.cap, dtype=np.uint64)
+        # (decide, user) for lmsel_sim_run
+        if knn is not None:  # the k-NN C's function and struct, cast into this module's types
+            self.selector = (
+                self.ffi.cast("lmsel_decide_fn", knn.decide_address),
+                self.ffi.cast("void *", knn.user_address),
+            )
+        elif heuristic is not None:
+            self.selector = self._selector(heuristic)
+        else:
+            self.selector = self.firmware.callback()
+
+    def _selector(self, heuristic: FirmwareHeuristic):
+        """An lmsel_selector reading this firmware's state, its coins the episode's
+        (``self.coins``, refilled by ``run``): (decide, user) for lmsel_sim_run."""
+        ffi, lib, num = self.ffi, self.lib, self.spec.numerics
+        selector = ffi.new("lmsel_selector *")
+        status = lib.lmsel_selector_init(
+            selector, int(heuristic.kind), self.firmware.state, float(num.round(heuristic.spacing)),
+            float(num.round(heuristic.probability)), heuristic.seed,
+        )  # fmt: skip
+        if status != Status.OK:
+            raise FirmwareFault(Status(status), "lmsel_selector_init")
+        self.coins = np.zeros(self.spec.n_ids)
+        selector.coins = self._ptr("double *", self.coins)
+        return ffi.addressof(lib, "lmsel_decide_heuristic"), selector
 
     def _ptr(self, ctype: str, array: np.ndarray):
         return self.ffi.cast(ctype, self.ffi.from_buffer(array))
@@ -98,6 +128,8 @@ class FusedEngine:
         sim = self.sim
         sim.x, sim.y, sim.theta = world.x, world.y, world.theta
         sim.step, sim.cap, sim.status, sim.done, sim.n_decisions = 0, self.cap, 0, 0, 0
+        if self.heuristic is not None:
+            self.coins[:] = world.decision_uniforms[:, 0]
         decide, user = self.selector
         landmarks = np.ascontiguousarray(world.landmarks)
         motion = np.ascontiguousarray(world.motion_noise)
@@ -156,7 +188,10 @@ class FirmwareRunner:
     ``runner(config, task, selector)`` returns ``seed -> EpisodeResult``. A compressed policy
     runs as the firmware's built-in network; a selector with ``decide_state(features,
     uniforms)`` (the k-NN policy) is called back at each first sighting with the features the
-    firmware computed. Heuristics need the research engine's context and are refused.
+    firmware computed; the heuristics none, all, m-first, equidistant and random run as the
+    firmware's own (``lmsel_decide_heuristic``, twin :class:`HeuristicSelector`), the random
+    coin the landmark's reserved uniform as on the numpy engine. Information gain needs the
+    research engine's filter and is refused.
     """
 
     engine: str  # "exact" or "c"
@@ -174,7 +209,11 @@ class FirmwareRunner:
         return CKnnQ if self.engine == "c" else KnnQ
 
     def __call__(self, config: Config, task, selector):
-        spec, decide = self._firmware(config, task, selector)
+        heuristic = heuristic_of(config, task, selector)
+        if heuristic is not None:
+            spec = heuristic_spec(config, task, heuristic, self.scalar, built_in=False)
+        else:
+            spec, decide = self._firmware(config, task, selector)
         info = _episode_info(config, task)
         if self.engine == "c" and isinstance(selector, KnnPolicy):
             decisions = EpisodeDecisions(
@@ -182,7 +221,11 @@ class FirmwareRunner:
             )
             return _FusedKnnEpisodes(FusedEngine(spec, knn=decisions), selector, info)
         if self.engine == "c":
+            if heuristic is not None:
+                return _FusedEpisodes(FusedEngine(spec, heuristic=heuristic), selector, info)
             return _FusedEpisodes(FusedEngine(spec, decide=decide), selector, info)
+        if heuristic is not None:
+            return _HeuristicModelEpisodes(config, task, spec, heuristic, selector, info)
         return _ModelEpisodes(config, task, spec, decide, selector, info)
 
     def _firmware(self, config: Config, task, selector):
@@ -204,8 +247,8 @@ class FirmwareRunner:
             return spec, decide
         raise UserError(
             f"--engine {self.engine} runs the firmware, which takes a compressed or a k-NN "
-            f"policy; {getattr(selector, 'name', selector)!r} is a heuristic "
-            "(use --engine numpy)"
+            f"policy or the heuristics {', '.join(FIRMWARE_HEURISTICS)}; "
+            f"{getattr(selector, 'name', selector)!r} is not among them (use --engine numpy)"
         )
 
 
@@ -275,3 +318,20 @@ class _ModelEpisodes:
         return run_firmware_episode(
             self.config, self.task, self.model, seed, on_world=self._on_world
         )
+
+
+class _HeuristicModelEpisodes(_ModelEpisodes):
+    """``seed -> EpisodeResult`` of a firmware heuristic on the exact engine: the model with
+    :class:`HeuristicSelector` (``lmsel_decide_heuristic``'s twin) as its external selector,
+    its coins the episode world's reserved uniforms, as the c engine passes them."""
+
+    def __init__(self, config: Config, task, spec: FirmwareSpec, heuristic, selector, info):
+        super().__init__(config, task, spec, None, selector, info)
+        self.heuristic = HeuristicSelector(
+            heuristic.kind, self.model, heuristic.spacing, heuristic.probability, heuristic.seed
+        )
+        self.model.decide = self.heuristic.decide
+
+    def _on_world(self, world) -> None:
+        super()._on_world(world)
+        self.heuristic.coins = world.decision_uniforms[:, 0]
