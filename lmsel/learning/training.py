@@ -91,10 +91,12 @@ def run_dir(spec: TrainingSpec, run: int) -> Path:
 
 
 def calibrate(spec: TrainingSpec) -> tuple[float, float]:
-    """(N_visible, R_prior) from calibration rollouts, shared by all runs."""
-    episodes = spec.config.learning.calibration_episodes
-    n_visible = expected_visible(spec.config, spec.task, spec.seed, episodes)
-    return n_visible, prior_return(spec.config, spec.task, spec.seed, n_visible, episodes)
+    """(N_visible, R_prior) from calibration rollouts on the training's engine, shared by all
+    runs."""
+    config, task, seed = spec.config, spec.task, spec.seed
+    episodes = config.learning.calibration_episodes
+    n_visible = expected_visible(config, task, seed, episodes, spec.runner)
+    return n_visible, prior_return(config, task, seed, n_visible, episodes, spec.runner)
 
 
 def qfunction_class(spec: TrainingSpec):

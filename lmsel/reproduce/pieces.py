@@ -97,14 +97,12 @@ def _json_bytes(data) -> bytes:
 
 
 def _calibrate(params: dict, folder: Path) -> Files:
-    config = _config(params)
+    config, task, seed, runner = _config(params), params["task"], params["seed"], _runner(params)
     episodes = config.learning.calibration_episodes
-    n_visible = expected_visible(config, params["task"], params["seed"], episodes)
+    n_visible = expected_visible(config, task, seed, episodes, runner)
     record = {"n_visible": n_visible}
     if params["prior"]:
-        record["r_prior"] = prior_return(
-            config, params["task"], params["seed"], n_visible, episodes
-        )
+        record["r_prior"] = prior_return(config, task, seed, n_visible, episodes, runner)
     return {"calibration.json": _json_bytes(record)}
 
 

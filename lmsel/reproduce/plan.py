@@ -207,8 +207,10 @@ def _firmware(plan: Plan) -> dict:
 
 
 def _calibration(plan: Plan, config: Config, task: str, prior: bool) -> Piece:
-    """The calibration piece of a scenario (``prior``: with R_prior, as training needs)."""
+    """The calibration piece of a scenario (``prior``: with R_prior, as training needs), on
+    the plan's engine, as the training it calibrates."""
     params = {"config": config.to_dict(), "task": task, "seed": plan.seed, "prior": prior}
+    params.update(_firmware(plan))
     return plan.add(Piece.make("calibrate", params))
 
 

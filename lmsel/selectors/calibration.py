@@ -12,21 +12,25 @@ from lmsel.config import Config
 from lmsel.seeding import Purpose, episode_seed
 from lmsel.selectors.heuristics import NoneSelector, RandomSelector
 from lmsel.selectors.information_gain import InformationGainSelector
-from lmsel.tasks import make_task, run_episode
+from lmsel.tasks import episode_function, make_task
 
 CALIBRATION_EPISODES = 50
 
 
-def _rollouts(config: Config, task_name: str, selector, seed: int, episodes: int):
+def _rollouts(config: Config, task_name: str, selector, seed: int, episodes: int, runner=None):
+    """``episodes`` calibration episodes of ``selector``: on the numpy engine, or on
+    ``runner``'s (a firmware engine, injected from above; it runs these heuristics in C)."""
     task = make_task(config, task_name)
-    return [
-        run_episode(config, task, selector, episode_seed(seed, Purpose.CALIBRATION, i))
-        for i in range(episodes)
-    ]
+    episode = episode_function(config, task, selector, runner)
+    return [episode(episode_seed(seed, Purpose.CALIBRATION, i)) for i in range(episodes)]
 
 
 def expected_visible(
-    config: Config, task_name: str, seed: int, episodes: int = CALIBRATION_EPISODES
+    config: Config,
+    task_name: str,
+    seed: int,
+    episodes: int = CALIBRATION_EPISODES,
+    runner=None,
 ) -> float:
     """N_visible: the mean number of first sightings while selection is allowed.
 
@@ -35,7 +39,8 @@ def expected_visible(
     drift, which changes the count by a few per cent at most.
     """
     counts = [
-        r.decision_ids.size for r in _rollouts(config, task_name, NoneSelector(), seed, episodes)
+        r.decision_ids.size
+        for r in _rollouts(config, task_name, NoneSelector(), seed, episodes, runner)
     ]
     return max(float(np.mean(counts)), 1.0)
 
@@ -46,6 +51,7 @@ def prior_return(
     seed: int,
     n_visible: float,
     episodes: int = CALIBRATION_EPISODES,
+    runner=None,
 ) -> float:
     """R_prior: the mean Monte-Carlo return of a decision under the random policy.
 
@@ -53,7 +59,7 @@ def prior_return(
     Q-values tie, which at the start of training is everywhere; so R_prior is the value of
     the behaviour that an unexplored state falls back to. Neither optimistic nor pessimistic.
     """
-    results = _rollouts(config, task_name, RandomSelector(n_visible), seed, episodes)
+    results = _rollouts(config, task_name, RandomSelector(n_visible), seed, episodes, runner)
     returns = np.concatenate([r.returns for r in results if r.returns.size])
     return float(returns.mean())
 
