@@ -24,6 +24,7 @@ LAYERS = {
     "lmsel.codegen": 6,
     "lmsel.native": 6,
     "lmsel.evaluation": 7,
+    "lmsel.gym": 7,
     "lmsel.reproduce": 7,
     "lmsel.cli": 8,
     "lmsel.__main__": 8,
