@@ -104,7 +104,7 @@ def test_a_seed_is_the_episode_lmsel_evaluate_runs(engine, task):
         else:
             result = runner(config, env.task, policy)(episode_seed(7, Purpose.EVALUATION, i))
         seen, info = play(env, seed=i)
-        assert info["episode"] == i and info["error"] == evaluation.errors[i]
+        assert info["episode_index"] == i and info["error"] == evaluation.errors[i]
         assert_same_episode(info, result)
         np.testing.assert_array_equal(np.array(seen), np.array(policy.seen))
         decided += int(result.accepted.sum()) * int((~result.accepted).sum())
@@ -140,7 +140,7 @@ def test_training_episodes_and_unseeded_resets():
     env = LandmarkSelectionEnv(purpose="training", run=2, seed=3)
     first, _ = env.reset(seed=5)
     _, info = env.reset()
-    assert info["episode"] == 6
+    assert info["episode_index"] == 6
     config = Config()
     features = FeatureSpec.for_scenario(4, config, env.task)
     policy = RulePolicy(features)
@@ -165,7 +165,7 @@ def test_an_episode_without_decisions_ends_at_its_first_step():
     obs, info = env.reset(seed=0)
     assert info["decision"] == -1 and not obs.any()
     obs, reward, terminated, _, info = env.step(1)
-    assert terminated and reward == -info["error"] and info["accepted"].size == 0
+    assert terminated and reward == -info["error"] and len(info["accepted"]) == 0
     assert math.isfinite(reward)
 
 
@@ -216,7 +216,7 @@ def test_a_vector_environment_plays_consecutive_episodes(asynchronous):
     for _ in range(200):
         _, reward, terminated, _, infos = vector.step(np.ones(2, dtype=np.int64))
         for k in np.flatnonzero(terminated):
-            finished[int(infos["episode"][k])] = float(infos["error"][k])
+            finished[int(infos["episode_index"][k])] = float(infos["error"][k])
             assert reward[k] == -infos["error"][k]
         if len(finished) >= 4:
             break

@@ -10,7 +10,8 @@ minus the task's error, eq. 6 (single-goal: the final distance to the goal) or e
 (round-trip: the mean position error over the whole trajectory, the return of its step 0).
 The last step's ``info`` holds each decision's Monte-Carlo return (``returns``: eq. 6 or 7
 from the decision's own step, what the paper's learner is trained on), the error, success,
-steps, decision steps and answers.
+steps, decision steps and answers (the per-decision values as tuples, which a vector
+environment can gather although episodes differ in length).
 
 Episodes and seeds: ``reset(seed=i)`` plays episode ``episode_seed(seed, purpose, i, run)``
 of :mod:`lmsel.seeding`; with the defaults (root seed 0, purpose evaluation) that is episode
@@ -188,7 +189,7 @@ class LandmarkSelectionEnv(gym.Env):
     def _info(self, decision: Decision | None) -> dict:
         info = {
             "feature_names": self.feature_names,
-            "episode": self._index,
+            "episode_index": self._index,  # not "episode": RecordEpisodeStatistics and SB3 own it
             "decision": self._decisions,
         }
         if decision is not None:
@@ -201,9 +202,10 @@ class LandmarkSelectionEnv(gym.Env):
             "error": result.error,
             "success": result.success,
             "steps": result.steps,
-            "returns": result.returns,
-            "decision_steps": result.decision_steps,
-            "accepted": result.accepted,
+            # per decision, as tuples: a vector environment stacks arrays of one shape only
+            "returns": tuple(result.returns.tolist()),
+            "decision_steps": tuple(result.decision_steps.tolist()),
+            "accepted": tuple(result.accepted.tolist()),
             "n_integrated": result.n_integrated,
         }
 
