@@ -24,10 +24,11 @@ Equal footing:
   same test episodes, the evaluation episodes 0 .. T-1 of seed 0 (``lmsel evaluate --seed 0``).
 * Reward: eq. 6 at the end, 0 before (``lmsel.gym``); all learners run on the same engine.
 
-Output in --out: ``results.json`` (every seed's test error, wall times, the config),
-``errors.npz`` (every test episode's error), ``report.md`` (the table and which learner wins
-at which budget, with Welch's t-test across seeds), ``figure.png`` (test error against
-training episodes, mean and 95% CI across seeds).
+Output in --out: ``runs.jsonl`` (each finished training and test as it arrives; the same
+command run again continues from it, and more --seeds add seeds), ``results.json`` (every
+seed's test error, wall times, the config), ``errors.npz`` (every test episode's error),
+``report.md`` (the table and which learner wins at which budget, with Welch's t-test across
+seeds), ``figure.png`` (test error against training episodes, mean and 95% CI across seeds).
 """
 
 from __future__ import annotations
@@ -230,7 +231,9 @@ def verdicts(table: dict, alpha: float = 0.05) -> list[str]:
             text += f"; significantly below {', '.join(LABELS[b] for b in beaten)}"
         if tied:
             text += f"; not significantly different from {', '.join(LABELS[t] for t in tied)}"
-        lines.append(text + f" (Welch's t-test across seeds, alpha {alpha}).")
+        if cell["tests_best_vs_other"]:
+            text += f" (Welch's t-test across seeds, alpha {alpha})"
+        lines.append(text + ".")
     return lines
 
 
@@ -309,6 +312,12 @@ def report(table, heuristics, args, wall, command) -> str:
     return "\n".join(lines) + "\n"
 
 
+def read_log(path: Path) -> list[dict]:
+    if not path.exists():
+        return []
+    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--budgets", type=int, nargs="+", default=[1000, 3000, 10000])
@@ -335,30 +344,42 @@ def main() -> None:
     command = "python benchmarks/bench_rl.py " + " ".join(sys.argv[1:])
     start = time.perf_counter()
     steps_per_episode = decisions_per_episode(args)
+    log = out / "runs.jsonl"  # one line per finished piece: a rerun continues from it
+    identity = {k: v for k, v in vars(args).items() if k not in ("budgets", "seeds", "jobs")}
+    identity["seeds_list"] = None
+    rows = [row for row in read_log(log) if row.get("identity") == json.loads(json.dumps(identity))]
+    done = {(r["learner"], r["seed"], r["budget"]) for r in rows}
     work = [
         (learner, seed, budget)
-        for budget in sorted(args.budgets, reverse=True)  # the longest first: better packing
-        for seed in args.seeds_list
+        for seed in args.seeds_list  # seed by seed: an interrupted run has whole seeds
+        for budget in sorted(args.budgets, reverse=True)
         for learner in args.learners
+        if (learner, seed, budget) not in done
     ]
-    with tempfile.TemporaryDirectory(prefix="bench-rl-") as workdir:
-        if args.jobs > 1:
-            from joblib import Parallel, delayed
+    rows = [r for r in rows if r["seed"] in args.seeds_list and r["budget"] in args.budgets]
+    with tempfile.TemporaryDirectory(prefix="bench-rl-") as workdir, open(log, "a") as sink:
+        from joblib import Parallel, delayed
 
-            rows = Parallel(n_jobs=args.jobs, backend="loky", verbose=5)(
-                delayed(run_one)(*piece, args, steps_per_episode, workdir) for piece in work
-            )
-        else:
-            rows = []
-            for piece in work:
-                rows.append(run_one(*piece, args, steps_per_episode, workdir))
-                print(piece, f"{rows[-1]['test_error']:.3f} m", flush=True)
+        pieces = Parallel(n_jobs=args.jobs, backend="loky", return_as="generator_unordered")(
+            delayed(run_one)(*piece, args, steps_per_episode, workdir) for piece in work
+        )
+        for row in pieces:
+            row["errors"] = [float(e) for e in row["errors"]]
+            sink.write(json.dumps({**row, "identity": identity}) + "\n")
+            sink.flush()
+            rows.append(row)
+            print(row["learner"], row["seed"], row["budget"], f"{row['test_error']:.3f} m",
+                  f"{row['total_seconds']:.0f} s", flush=True)  # fmt: skip
+    rows.sort(key=lambda r: (r["budget"], r["learner"], r["seed"]))
     heuristics = baselines(args) if args.baselines else {}
     wall = time.perf_counter() - start
     table = summarise(rows, args)
     np.savez(
         out / "errors.npz",
-        **{f"{r['learner']}-seed{r['seed']}-budget{r['budget']}": r["errors"] for r in rows},
+        **{
+            f"{r['learner']}-seed{r['seed']}-budget{r['budget']}": np.asarray(r["errors"])
+            for r in rows
+        },
     )
     record = {
         "command": command,
@@ -380,7 +401,7 @@ def main() -> None:
         "table": table,
         "heuristics": heuristics,
         "verdicts": verdicts(table),
-        "runs": [{k: v for k, v in r.items() if k != "errors"} for r in rows],
+        "runs": [{k: v for k, v in r.items() if k not in ("errors", "identity")} for r in rows],
     }
     (out / "results.json").write_text(json.dumps(record, indent=1) + "\n")
     (out / "report.md").write_text(report(table, heuristics, args, wall, command))
