@@ -8,7 +8,8 @@ JOBS ?= 2
 .PHONY: install test lint format run baselines bench bench-episode bench-update \
 	bench-qfunction bench-training bench-selector bench-compression-fit clean \
 	reference-policy export test-firmware bench-engines arm-toolchain test-firmware-arm \
-	size-report instruction-counts mrclam-policy realdata reproduce test-firmware-package
+	size-report instruction-counts mrclam-policy realdata reproduce test-firmware-package \
+	bench-gym bench-rl
 
 install:  ## create the virtual environment and install lmsel with its dev tools
 	$(PYTHON) -m venv $(VENV)
@@ -98,6 +99,13 @@ test-firmware:  ## the export's check/replay.c on golden episodes, float and dou
 	$(CC) $(FIRMWARE_FLAGS) -I$$dir -I$$dir/check $$dir/check/replay.c $$dir/lmsel.c \
 		$$dir/check/golden_vectors.c -lm -o $$dir/replay || exit 1; \
 	$$dir/replay
+
+bench-gym:  ## the cost of one lmsel.gym step (one decision) on numpy and c, greenlet vs thread
+	$(PY) benchmarks/bench_gym.py --episodes 300 --numpy-episodes 30
+
+bench-rl:  ## PPO and DQN vs the MC k-NN learner, reduced (needs lmsel[rl]; the full command is in the README)
+	$(PY) benchmarks/bench_rl.py --budgets 100 300 1000 --seeds 3 --test-episodes 300 \
+		--jobs $(JOBS) --out results/bench-rl
 
 bench-engines:  ## episodes/s of the numpy, exact and c engines, side by side
 	$(PY) benchmarks/bench_engines.py
