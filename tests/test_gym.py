@@ -85,7 +85,9 @@ def test_the_environment_checker_passes(engine):
     assert made.unwrapped.config.filter.capacity == 5
 
 
-@pytest.mark.parametrize(("engine", "task"), [("numpy", "single-goal"), ("c", "round-trip")])
+@pytest.mark.parametrize(
+    ("engine", "task"), [("numpy", "single-goal"), ("exact", "single-goal"), ("c", "round-trip")]
+)
 def test_a_seed_is_the_episode_lmsel_evaluate_runs(engine, task):
     """Episode i of root seed 7 with a policy taking the same decisions from the observation:
     the same errors as evaluate, and the same episode (decisions, returns) as the engine's."""
