@@ -195,7 +195,7 @@ def test_bad_config_values_are_one_line_errors(options, named):
     assert "\n" not in message and message.startswith(named)
 
 
-def test_bad_actions_and_steps_are_one_line_errors():
+def test_bad_actions_steps_and_seeds_are_one_line_errors():
     env = LandmarkSelectionEnv()
     with pytest.raises(InputError, match="call reset"):
         env.step(1)
@@ -204,6 +204,8 @@ def test_bad_actions_and_steps_are_one_line_errors():
         with pytest.raises(InputError, match=r"^action: must be 0 \(reject\) or 1 \(accept\)"):
             env.step(action)
     env.step(np.int64(1))  # numpy integers are actions too
+    with pytest.raises(ConfigError, match=r"^seed: must be an integer >= 0, got -3$"):
+        env.reset(seed=-3)
 
 
 @pytest.mark.parametrize("asynchronous", [False, True])
@@ -240,3 +242,17 @@ def test_the_core_package_needs_no_gymnasium():
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "lmsel.gym needs gymnasium: pip install 'lmsel[gym]'"
+
+
+def test_an_episode_that_raised_is_over_until_the_next_reset():
+    from lmsel.gym.episodes import PausedEpisode
+
+    def diverges(seed):
+        raise FloatingPointError("the filter diverged")
+
+    paused = PausedEpisode(diverges, None)
+    with pytest.raises(FloatingPointError):
+        paused.start()
+    with pytest.raises(InputError, match=r"^step: the episode ended with an error; call reset"):
+        paused.answer(True)
+    paused.abandon()  # nothing left to run

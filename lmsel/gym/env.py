@@ -142,11 +142,13 @@ class LandmarkSelectionEnv(gym.Env):
         return self._index
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
+        if seed is not None:
+            seed = _whole("seed", seed, 0)  # before gymnasium's own check, in lmsel's words
         super().reset(seed=seed)
         if self._episode is not None:
             self._episode.abandon()
         if seed is not None:
-            index = _whole("seed", seed, 0)
+            index = seed
         elif self._index is None:
             index = 0
         else:

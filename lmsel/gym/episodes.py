@@ -23,6 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 from greenlet import getcurrent, greenlet
 
+from lmsel.errors import InputError
 from lmsel.features import FeatureSpec
 from lmsel.native.engine import FirmwareRunner
 from lmsel.tasks import EpisodeInfo, EpisodeResult, episode_function
@@ -101,6 +102,8 @@ class PausedEpisode:
         return self.result is not None
 
     def _resume(self, value) -> Decision | EpisodeResult:
+        if self._child.dead:  # it raised (a firmware fault, a diverged filter): no episode
+            raise InputError("step: the episode ended with an error; call reset()")
         self._child.parent = getcurrent()  # return to whoever resumes it
         out = self._child.switch(value)
         if isinstance(out, EpisodeResult):
