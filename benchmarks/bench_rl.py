@@ -263,16 +263,23 @@ def figure(table: dict, heuristics: dict, path: Path, args) -> None:
         high = [table[str(b)]["learners"][learner]["ci95"][1] for b in budgets]
         x = [b * 10**shift for b in budgets]
         errors = np.nan_to_num([np.subtract(means, low), np.subtract(high, means)], nan=0.0)
-        ax.errorbar(x, means, yerr=errors, marker="o", capsize=3, label=LABELS[learner])
+        line = ax.errorbar(x, means, yerr=errors, marker="o", capsize=3, label=LABELS[learner])
+        for b, xb in zip(budgets, x, strict=True):  # every seed, faint
+            runs = table[str(b)]["learners"][learner]["runs"]
+            ax.plot([xb] * len(runs), runs, ".", color=line[0].get_color(), alpha=0.35)
     for (name, value), style in zip(heuristics.items(), (":", "--"), strict=False):
         ax.axhline(value, color="grey", linestyle=style, label=f"{name} (heuristic)")
+    highest = max(
+        max(cell["learners"][name]["runs"]) for cell in table.values() for name in args.learners
+    )
+    ax.set_ylim(0.0, 1.1 * max(highest, *heuristics.values(), 0.1))  # errors are >= 0
     ax.set_xscale("log")
     ax.set_xticks(budgets, [str(b) for b in budgets])
     ax.set_xlabel("training episodes")
     ax.set_ylabel(f"mean test error [m] ({args.test_episodes} test episodes)")
     ax.set_title(
-        f"{args.task}, N={args.landmarks}, M={args.capacity}: "
-        f"mean and 95% CI over {args.seeds} seeds"
+        f"{args.task}, N={args.landmarks}, M={args.capacity}: mean, "
+        f"95% CI over {args.seeds} seeds (dots: each seed)"
     )
     ax.legend(fontsize=8)
     fig.tight_layout()
@@ -280,7 +287,7 @@ def figure(table: dict, heuristics: dict, path: Path, args) -> None:
     plt.close(fig)
 
 
-def report(table, heuristics, args, wall, command) -> str:
+def report(table, heuristics, args, wall, command, rows) -> str:
     lines = [
         "# Deep RL against the Monte-Carlo k-NN learner",
         "",
@@ -289,7 +296,9 @@ def report(table, heuristics, args, wall, command) -> str:
         f"{args.task}, N = {args.landmarks}, M = {args.capacity}, 4-D features, engine "
         f"{args.engine} ({args.scalar}); {args.seeds} seeds per learner and budget, "
         f"{args.test_episodes} test episodes (evaluation episodes 0..{args.test_episodes - 1} "
-        f"of seed 0); wall time {wall / 60:.1f} min with {args.jobs} worker(s), machine load "
+        f"of seed 0); {sum(r['total_seconds'] for r in rows) / 60:.0f} min of worker time over "
+        f"all pieces, this invocation's wall time {wall / 60:.1f} min with {args.jobs} "
+        "worker(s), machine load "
         f"(1, 5, 15 min) {', '.join(f'{v:.1f}' for v in os.getloadavg())} at the end.",
         "",
         "| training episodes | " + " | ".join(LABELS[name] for name in args.learners) + " |",
@@ -404,7 +413,7 @@ def main() -> None:
         "runs": [{k: v for k, v in r.items() if k not in ("errors", "identity")} for r in rows],
     }
     (out / "results.json").write_text(json.dumps(record, indent=1) + "\n")
-    (out / "report.md").write_text(report(table, heuristics, args, wall, command))
+    (out / "report.md").write_text(report(table, heuristics, args, wall, command, rows))
     figure(table, heuristics, out / "figure.png", args)
     print((out / "report.md").read_text())
 
