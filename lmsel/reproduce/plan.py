@@ -90,14 +90,14 @@ class Sizes:
 FULL = Sizes()
 QUICK = Sizes(
     runs=3,
-    train_episodes=120,
-    test_episodes=100,
-    grid_test_episodes=40,
-    rollouts=60,
+    train_episodes=1000,
+    test_episodes=300,
+    grid_test_episodes=100,
+    rollouts=300,
     lab_trials=10,
-    lab_check_episodes=100,
-    block=50,
-    calibration_episodes=20,
+    lab_check_episodes=300,
+    block=100,
+    calibration_episodes=50,
 )
 
 
