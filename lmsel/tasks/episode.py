@@ -5,7 +5,9 @@ Per step t:
   2. the filter fuses the observations of integrated landmarks, in ascending identity order,
      in joint updates of at most ``filter.update_batch`` observations;
   3. each first sighting (ascending identity) goes to the selector while selection is allowed
-     and a slot is free; accepted landmarks are initialised from that observation;
+     and a slot is free; accepted landmarks are initialised from that observation (a
+     selector with ``track_length`` k > 1 is offered a landmark at its k-th consecutive
+     sighting instead, and the landmark is initialised from that one);
   4. the position error |true - estimate| is recorded, and the subgoal advances when the
      estimate is within ``controller.goal_tolerance`` of it (whatever the true position);
   5. the controller commands (v, w); the world moves (noise row t); the filter predicts.
@@ -24,13 +26,36 @@ from lmsel.config import Config
 from lmsel.engines import LANDMARK_REJECTED, LANDMARK_UNSEEN
 from lmsel.slam import UkfSlam
 from lmsel.tasks.controller import control
-from lmsel.tasks.selection import DecisionContext, EpisodeInfo, Selector
+from lmsel.tasks.selection import DecisionContext, EpisodeInfo, Selector, track_length
 from lmsel.tasks.tasks import Task
 from lmsel.world import EpisodeWorld
 
 
+class SightingStreaks:
+    """Consecutive-sighting counts of the landmarks not yet put to a selector whose
+    ``track_length`` is k > 1 (the track-length admission of VIO front ends).
+
+    A landmark's streak grows by one for each step (control period) that sees it right after
+    a step that saw it, and restarts at 1 after a gap; several frames of one step count once.
+    It is offered at its k-th consecutive step, with that step's observation.
+    """
+
+    def __init__(self, n_ids: int, length: int):
+        self.length = length
+        self.count = np.zeros(n_ids, dtype=np.int64)
+        self.last_step = np.full(n_ids, -2, dtype=np.int64)
+
+    def ready(self, ids: np.ndarray, step: int) -> np.ndarray:
+        """Note that ``ids`` are seen at ``step``; True where a streak has reached k."""
+        last, count = self.last_step[ids], self.count[ids]
+        count = np.where(last == step, count, np.where(last == step - 1, count + 1, 1))
+        self.count[ids], self.last_step[ids] = count, step
+        return self.count[ids] >= self.length
+
+
 def fuse_and_select(estimator: UkfSlam, status: np.ndarray, ids, ranges, bearings, selector,
-                    allow_selection: bool, context_of) -> list[tuple[int, bool]]:  # fmt: skip
+                    allow_selection: bool, context_of, streaks: SightingStreaks | None = None,
+                    step: int = 0) -> list[tuple[int, bool]]:  # fmt: skip
     """What the robot does with one set of observations (a step, or a camera frame):
 
     fuse those of integrated landmarks (in the order given: ascending identity), mark every
@@ -39,6 +64,10 @@ def fuse_and_select(estimator: UkfSlam, status: np.ndarray, ids, ranges, bearing
     LANDMARK_UNSEEN, LANDMARK_REJECTED or the slot per identity;
     ``context_of(landmark, range, bearing)`` makes
     the DecisionContext. Returns the (landmark, accepted) decisions.
+
+    With ``streaks`` (a selector whose track_length is k > 1), a landmark seen while selection
+    is allowed stays unseen (it is not fused) until its streak reaches k at ``step``; only
+    then is it marked and offered. Without, every policy's episode is the one it always was.
     """
     decisions: list[tuple[int, bool]] = []
     if not ids.size:
@@ -48,6 +77,8 @@ def fuse_and_select(estimator: UkfSlam, status: np.ndarray, ids, ranges, bearing
     if integrated.size:
         estimator.update(ids[integrated], ranges[integrated], bearings[integrated])
     fresh = (state == LANDMARK_UNSEEN).nonzero()[0]
+    if streaks is not None and allow_selection and fresh.size and not estimator.is_full:
+        fresh = fresh[streaks.ready(ids[fresh], step)]
     if not fresh.size:
         return decisions
     status[ids[fresh]] = LANDMARK_REJECTED
@@ -124,6 +155,8 @@ class _Episode:
         self.tolerance = self.gains.goal_tolerance
         n_ids = config.world.n_landmarks
         self.status = np.full(n_ids, LANDMARK_UNSEEN, dtype=np.int64)  # marker or filter slot
+        k = track_length(selector)
+        self.streaks = SightingStreaks(n_ids, k) if k > 1 else None
         self.subgoals = task.subgoals
         selector.reset(
             EpisodeInfo(
@@ -153,7 +186,7 @@ class _Episode:
         context_of = self._context_maker(step)
         for landmark, accept in fuse_and_select(
             self.estimator, self.status, obs.ids, obs.ranges, obs.bearings, self.selector,
-            self.leg < self.task.selection_legs, context_of,
+            self.leg < self.task.selection_legs, context_of, self.streaks, step,
         ):  # fmt: skip
             self.decision_steps.append(step)
             self.decision_ids.append(landmark)
@@ -163,7 +196,7 @@ class _Episode:
         """``context_of(landmark, range, bearing)`` for this step's decisions: the step, leg
         and distance travelled as they are now."""
         estimator, world, subgoals = self.estimator, self.world, self.subgoals
-        leg, travelled = self.leg, self.travelled
+        leg, travelled, command = self.leg, self.travelled, (self.v, self.w)
 
         def context_of(landmark, rng, bearing):
             return DecisionContext(
@@ -176,6 +209,7 @@ class _Episode:
                 leg=leg,
                 travelled=travelled,
                 uniforms=world.decision_uniforms[landmark],
+                command=command,
             )
 
         return context_of

@@ -30,8 +30,8 @@ from lmsel.config import Config
 from lmsel.engines import LANDMARK_UNSEEN
 from lmsel.errors import InputError
 from lmsel.slam import UkfSlam
-from lmsel.tasks.episode import fuse_and_select
-from lmsel.tasks.selection import DecisionContext, EpisodeInfo, Selector
+from lmsel.tasks.episode import SightingStreaks, fuse_and_select
+from lmsel.tasks.selection import DecisionContext, EpisodeInfo, Selector, track_length
 from lmsel.world.mrclam import RobotLog
 
 
@@ -262,6 +262,8 @@ def _replay_periods(estimator, status, segment, selector, uniforms, est_xy) -> i
     """The per-period loop of run_replay (fills ``est_xy``); returns the decisions made."""
     travelled = 0.0
     decisions = 0
+    length = track_length(selector)
+    streaks = SightingStreaks(status.size, length) if length > 1 else None
     for k in range(segment.periods):
         for motion in segment.motions[k]:
             if motion.dt > 0:
@@ -271,7 +273,7 @@ def _replay_periods(estimator, status, segment, selector, uniforms, est_xy) -> i
             if frame is None:
                 continue
 
-            def context_of(landmark, rng, bearing, k=k, travelled=travelled):
+            def context_of(landmark, rng, bearing, k=k, travelled=travelled, motion=motion):
                 return DecisionContext(
                     step=k,
                     landmark_id=landmark,
@@ -282,12 +284,13 @@ def _replay_periods(estimator, status, segment, selector, uniforms, est_xy) -> i
                     leg=0,
                     travelled=travelled,
                     uniforms=uniforms[landmark],
+                    command=(motion.v, motion.w),
                 )
 
             allow = k < segment.selection_periods
             made = fuse_and_select(
                 estimator, status, frame.ids, frame.ranges, frame.bearings, selector, allow,
-                context_of,
+                context_of, streaks, k,
             )  # fmt: skip
             decisions += len(made)
         est_xy[k] = estimator.mean[:2]

@@ -1,8 +1,10 @@
 """The selector interface: what a landmark-selection policy sees and must answer.
 
 A selector is asked once per landmark, at its first sighting, while selection is allowed and
-the filter has a free slot. It answers accept (True) or reject (False); a rejected landmark is
-never offered again. Heuristic, learned and compressed policies all implement this protocol.
+the filter has a free slot (a selector with ``track_length = k > 1`` is asked instead at the
+k-th consecutive step that sees the landmark: :class:`lmsel.tasks.episode.SightingStreaks`).
+It answers accept (True) or reject (False); a rejected landmark is never offered again.
+Heuristic, learned and compressed policies all implement this protocol.
 """
 
 from __future__ import annotations
@@ -39,6 +41,7 @@ class DecisionContext:
     leg: int
     travelled: float  # m, odometry distance since the start
     uniforms: np.ndarray  # this landmark's reserved U(0,1) draws (common random numbers)
+    command: tuple[float, float] = (0.0, 0.0)  # (v, w) being driven now (look-ahead selectors)
 
     @property
     def n_integrated(self) -> int:
@@ -47,6 +50,11 @@ class DecisionContext:
     @property
     def capacity(self) -> int:
         return self.estimator.capacity
+
+
+def track_length(selector) -> int:
+    """k: a selector is offered a landmark at its k-th consecutive sighting (1: the first)."""
+    return int(getattr(selector, "track_length", 1))
 
 
 class Selector(Protocol):
