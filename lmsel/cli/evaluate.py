@@ -37,7 +37,10 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         "--policy",
         action="append",
         required=True,
-        help=f"policy name: {HEURISTIC_NAMES}; repeat or comma-separate for a paired comparison",
+        help=f"policy name: {HEURISTIC_NAMES}; repeat or comma-separate for a paired comparison. "
+        "spread, track-length and anticipatory are tuned on calibration episodes; fix a "
+        "parameter with NAME:key=value (spread:delta=3, track-length:k=4, "
+        "anticipatory:horizon=8:threshold=1)",
     )
     parser.add_argument("--episodes", type=episodes, default=100, metavar="E")
     add_engine(parser)
@@ -110,3 +113,6 @@ def _print_table(groups: list) -> None:
         )
         runs = f"  ({len(g.members)} runs; CI across runs)" if g.learned else ""
         print(row(COLUMNS, values) + runs)
+    for g in groups:
+        if g.members[0].tuning is not None:
+            print(f"tuning {g.members[0].tuning.describe()}")

@@ -45,6 +45,7 @@ class PolicyEvaluation:
     success: np.ndarray
     steps: np.ndarray
     n_integrated: np.ndarray
+    tuning: object = None  # a tuned baseline's lmsel.selectors.tuning.Tuning
     summary: Summary = field(init=False)
 
     def __post_init__(self):
@@ -71,6 +72,7 @@ class PolicyEvaluation:
             "seed": self.seed,
             "version": __version__,
             "config": self.config.to_dict(),
+            **({"tuning": self.tuning.to_dict()} if self.tuning is not None else {}),
         }
 
 
@@ -187,6 +189,7 @@ def evaluate_selector(
         success=success.astype(bool),
         steps=steps.astype(int),
         n_integrated=integrated.astype(int),
+        tuning=getattr(selector, "tuning", None),
     )
 
 

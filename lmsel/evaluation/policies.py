@@ -13,7 +13,7 @@ from lmsel.features import FeatureSpec
 from lmsel.learning.knn_policy import KnnPolicy
 from lmsel.learning.policy_file import load_policy, run_dirs
 from lmsel.selectors.calibration import expected_visible
-from lmsel.selectors.registry import HEURISTICS, build_selector
+from lmsel.selectors.registry import HEURISTICS, build_selector, is_heuristic
 from lmsel.tasks import make_task
 
 
@@ -27,7 +27,7 @@ class PolicyGroup:
 
 
 def resolve(spec: str, config: Config, task_name: str, seed: int) -> PolicyGroup:
-    if spec in HEURISTICS:
+    if is_heuristic(spec):
         return PolicyGroup(spec, [(spec, build_selector(spec, config, task_name, seed))], False)
     path = Path(spec)
     if not path.exists():

@@ -20,7 +20,7 @@ from lmsel.evaluation.policies import resolve
 from lmsel.evaluation.stats import paired_test, summarize
 from lmsel.features import FeatureSpec
 from lmsel.seeding import Purpose, Stream, stream
-from lmsel.selectors.registry import HEURISTICS, effective_config
+from lmsel.selectors.registry import effective_config, is_heuristic
 from lmsel.tasks import Task
 from lmsel.tasks.replay import Segment, cut_run, run_replay
 from lmsel.world.mrclam import RobotLog
@@ -117,8 +117,8 @@ def evaluate_realdata(
         for second in results:
             if first is second:
                 continue
-            learned = first.label not in HEURISTICS and second.label in HEURISTICS
-            baseline = first.label in HEURISTICS and second.label == "equidistant"
+            learned = not is_heuristic(first.label) and is_heuristic(second.label)
+            baseline = is_heuristic(first.label) and second.label == "equidistant"
             if learned or baseline:
                 test = paired_test(first.errors, second.errors)
                 tests.append({"first": first.label, "second": second.label, **test.to_dict()})
