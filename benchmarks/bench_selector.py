@@ -1,6 +1,9 @@
-"""Per-decision cost and size: the k-NN policy against its 19-parameter compression.
+"""Per-decision cost and size: the k-NN policy against its 19-parameter compression (and,
+with --policy, any heuristic beside them: issue 15's baselines with their parameters fixed,
+e.g. --policy anticipatory:horizon=16:threshold=1, so that nothing is tuned here).
 
     python benchmarks/bench_selector.py --knn RUN_DIR --network RUN.json [--decisions 2000]
+        [--policy SPEC ...]
 
 Decision contexts are captured from real single-goal episodes (the filter is copied at each
 first sighting), then both selectors decide on the same contexts: features plus k-NN
@@ -21,6 +24,7 @@ from lmsel.features import FeatureSpec
 from lmsel.learning.knn_policy import KnnPolicy
 from lmsel.learning.policy_file import load_policy
 from lmsel.seeding import Purpose, episode_seed
+from lmsel.selectors.registry import build_selector
 from lmsel.tasks import EpisodeInfo, make_task, run_episode
 
 
@@ -43,6 +47,7 @@ def main() -> None:
     parser.add_argument("--knn", required=True, type=Path)
     parser.add_argument("--network", required=True, type=Path)
     parser.add_argument("--decisions", type=int, default=2000)
+    parser.add_argument("--policy", action="append", default=[], help="a heuristic to time too")
     args = parser.parse_args()
     knn = load_policy(args.knn)
     network = load_compressed(args.network)
@@ -66,6 +71,8 @@ def main() -> None:
         "knn": KnnPolicy("knn", knn.q, features, float(knn.manifest["n_visible"])),
         "network": MlpPolicy("network", network.theta, features),
     }
+    for spec in args.policy:
+        selectors[spec] = build_selector(spec, config, "single-goal", 0)
     best = dict.fromkeys(selectors, float("inf"))
     for _ in range(7):
         for name, selector in selectors.items():

@@ -101,3 +101,29 @@ def test_the_firmware_replays_real_segments_bit_for_bit(scalar, capsys):
     printed = capsys.readouterr().out
     assert "bit-identical on real data: 2 replayed segments" in printed
     assert " 0 observations gated" not in printed  # the real data exercises the gate
+
+
+def test_replay_offers_track_length_landmarks_at_their_kth_consecutive_period(log, config):
+    from lmsel.selectors.front_end import TrackLengthSelector
+
+    cut = segments(log, config, length=10.0, selection_fraction=0.6)
+    uniforms = np.zeros((15, 3))
+    offered = []
+
+    class Spy(TrackLengthSelector):
+        def decide(self, context):
+            offered.append((context.step, context.landmark_id))
+            return super().decide(context)
+
+    checked = 0
+    for segment in cut:
+        offered.clear()
+        run_replay(config, segment, Spy(3), uniforms)
+        seen = [{int(i) for frame in frames for i in frame.ids} for frames in segment.frames]
+        for period, landmark in offered:
+            assert all(landmark in seen[p] for p in (period - 2, period - 1, period))
+            checked += 1
+        one = run_replay(config, segment, TrackLengthSelector(1), uniforms)
+        first = run_replay(config, segment, build_selector("m-first", config, "", 0), uniforms)
+        assert one.error == first.error and (one.est_xy == first.est_xy).all()
+    assert checked > 0

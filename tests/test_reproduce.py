@@ -34,6 +34,9 @@ CLAIM_IDS = {
     "fig3-4d-vs-2d",
     "fig3-5d-vs-4d",
     "fig3-4d-vs-information-gain",
+    "fig3-4d-vs-spread",
+    "fig3-4d-vs-track-length",
+    "fig3-4d-vs-anticipatory",
     "fig4a-own-scenario",
     "fig4a-n50-m5-everywhere",
     "fig4a-generalisation",
@@ -92,6 +95,12 @@ def test_report_has_every_figure_and_claim(local_run):
     for what in ("Config and seeds", "lmsel 0.1.0", "## Time", "training", "evaluation"):
         assert what in report
     assert results["sizes"]["runs"] == TINY.runs
+    # the strong baselines' tuning: on calibration episodes, stored and reported
+    for name in ("spread", "track-length", "anticipatory"):
+        tuning = results["results"]["fig3"][name]["tuning"]
+        assert tuning["purpose"] == "calibration"
+        assert tuning["episodes"] == TINY.calibration_episodes
+        assert f"- {name}: " in report.split("Tuned on calibration episodes", 1)[1]
     grid = results["results"]["grid"]["single-goal"]
     assert len(grid) == 36 and all(len(cell["run_means"]) == TINY.runs for cell in grid.values())
 

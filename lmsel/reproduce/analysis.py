@@ -27,6 +27,7 @@ from lmsel.reproduce.plan import (
     FIG4_LETTERS,
     GRID_CELLS,
     POLICY_FEATURES,
+    STRONG_BASELINES,
     TASKS,
     Plan,
     grid_label,
@@ -154,6 +155,19 @@ def _fig3(plan: Plan, store: Store) -> tuple[dict, list[dict]]:
             _better(gain),
         )
     )
+    for name in (n for n in STRONG_BASELINES if n in fig3):
+        first_block = plan.fig3[name][0][0]  # every block tunes alike: the same inputs
+        fig3[name]["tuning"] = json.loads(store.read("evaluate", first_block.key)["tuning.json"])
+        test = one_sample_test(knn[4]["run_means"], fig3[name]["mean_error"])
+        claims.append(
+            _row(
+                f"fig3-4d-vs-{name}",
+                "Fig. 3 (issue 15)",
+                f"4-D k-NN is significantly better than the tuned {name} baseline",
+                test,
+                _better(test),
+            )
+        )
     return {label: _public(g) for label, g in fig3.items()}, claims
 
 

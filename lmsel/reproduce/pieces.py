@@ -148,8 +148,10 @@ def _evaluate(params: dict, folder: Path) -> Files:
     if policy["kind"] == "heuristic":
         selector = build_selector(policy["name"], config, task_name, params["seed"])
         config = effective_config(selector, config)
+        tuning = getattr(selector, "tuning", None)
         engine = "numpy"  # heuristics need the research engine's context
     else:
+        tuning = None
         task = make_task(config, task_name)
         if policy["kind"] == "knn":
             loaded = load_policy(folder / "policy")
@@ -173,7 +175,10 @@ def _evaluate(params: dict, folder: Path) -> Files:
         steps=steps.astype(np.int64),
         integrated=integrated.astype(np.int64),
     )
-    return {"episodes.npz": buffer.getvalue()}
+    files = {"episodes.npz": buffer.getvalue()}
+    if tuning is not None:  # a strong baseline: what its calibration chose, for the report
+        files["tuning.json"] = json.dumps(tuning.to_dict(), sort_keys=True).encode()
+    return files
 
 
 def load_episodes(data: bytes) -> dict[str, np.ndarray]:

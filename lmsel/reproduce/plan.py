@@ -40,6 +40,9 @@ GRID_CAPACITIES = (5, 10, 15)
 GRID_CELLS = tuple((n, m) for n in GRID_LANDMARKS for m in GRID_CAPACITIES)  # Fig. 4's (N, M)
 FIG3_SCENARIO = (50, 10)  # Fig. 3 compares the paper's feature sets (PAPER_SETS) here
 FIG3_HEURISTICS = ("equidistant", "m-first", "random", "information-gain")
+# issue 15's strong baselines, tuned on calibration episodes inside their evaluation pieces
+# (the tuning is a function of the piece's parameters and the code, so the key covers it)
+STRONG_BASELINES = ("spread", "track-length", "anticipatory")
 POLICY_FEATURES = 4  # the feature set of Fig. 4, Fig. 6-8 and the lab: the paper's 4-D policy
 COMPRESSED_SCENARIO = (50, 5)  # Fig. 7, and the policy taken to the lab
 TASKS = ("single-goal", "round-trip")
@@ -267,7 +270,7 @@ def _plan_fig3(plan: Plan) -> None:
             _evaluation(plan, config, "single-goal", episodes, run)
             for run in _training(plan, "single-goal", features, *FIG3_SCENARIO)
         ]
-    for name in FIG3_HEURISTICS:
+    for name in (*FIG3_HEURISTICS, *STRONG_BASELINES):
         plan.fig3[name] = [_evaluation(plan, config, "single-goal", episodes, heuristic=name)]
 
 

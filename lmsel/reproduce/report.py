@@ -102,6 +102,15 @@ def _fig3(results: dict) -> list[str]:
     for label, g in results["fig3"].items():
         across = f"{g['runs']} runs" if g["ci95_across"] == "runs" else f"{g['episodes']} episodes"
         lines.append(f"| {label} | {_ci(g)} | {across} | {g['failures']} |")
+    tuned = [(label, g["tuning"]) for label, g in results["fig3"].items() if "tuning" in g]
+    if tuned:
+        lines += ["", "Tuned on calibration episodes (never test episodes), lowest mean error:", ""]
+        for label, t in tuned:
+            chosen = ", ".join(f"{k} = {v:g}" for k, v in t["chosen"].items())
+            lines.append(
+                f"- {label}: {chosen} (of {len(t['grid'])} grid points, "
+                f"{t['episodes']} calibration episodes each)"
+            )
     return lines
 
 

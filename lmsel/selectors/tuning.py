@@ -3,7 +3,8 @@
 A tuned baseline (``spread``, ``track-length``, ``anticipatory``) declares its parameters as
 :class:`Parameter` rows, each with the grid it is tuned over. :func:`tune` runs every point of
 the grid (the product over the parameters the user did not fix with ``NAME:key=value``) on
-the same ``TUNING_EPISODES`` calibration episodes, ``episode_seed(seed, CALIBRATION, i)``, and
+the same ``TUNING_EPISODES`` calibration episodes (fewer if ``learning.calibration_episodes``
+is smaller), ``episode_seed(seed, CALIBRATION, i)``, and
 keeps the lowest mean error (the first in grid order on a tie). Evaluation episodes are never
 run here: their spawn keys differ by purpose (lmsel.seeding). The chosen values and the whole
 table travel with the selector as its :class:`Tuning`, which the evaluation output and the
@@ -114,9 +115,10 @@ def tune(
     episodes: int | None = None,
 ):
     """``make(**values)`` with the values of lowest mean calibration error over ``episodes``
-    (default TUNING_EPISODES) calibration episodes; the selector carries its
-    :class:`Tuning` as ``.tuning``."""
-    episodes = TUNING_EPISODES if episodes is None else episodes
+    calibration episodes (default: TUNING_EPISODES, or ``learning.calibration_episodes`` if
+    fewer); the selector carries its :class:`Tuning` as ``.tuning``."""
+    if episodes is None:  # a reduced run's fewer calibration episodes (reproduce --quick)
+        episodes = min(TUNING_EPISODES, config.learning.calibration_episodes)
     key = (policy, config, task_name, seed, tuple(sorted(given.items())), episodes)
     if key not in _TUNED:  # a reproduction asks once per evaluation block, in one process
         if len(_TUNED) >= 64:
