@@ -175,7 +175,9 @@ def _evaluate(params: dict, folder: Path) -> Files:
     if policy["kind"] == "heuristic":
         selector = _heuristic(params, folder, config, task_name)
         config = effective_config(selector, config)
+        tuning = getattr(selector, "tuning", None)
     else:
+        tuning = None
         task = make_task(config, task_name)
         if policy["kind"] == "knn":
             loaded = load_policy(folder / "policy")
@@ -199,7 +201,10 @@ def _evaluate(params: dict, folder: Path) -> Files:
         steps=steps.astype(np.int64),
         integrated=integrated.astype(np.int64),
     )
-    return {"episodes.npz": buffer.getvalue()}
+    files = {"episodes.npz": buffer.getvalue()}
+    if tuning is not None:  # a strong baseline: what its calibration chose, for the report
+        files["tuning.json"] = json.dumps(tuning.to_dict(), sort_keys=True).encode()
+    return files
 
 
 def load_episodes(data: bytes) -> dict[str, np.ndarray]:

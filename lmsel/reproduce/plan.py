@@ -37,6 +37,7 @@ from importlib import resources
 from lmsel.config import Config, from_mapping, load, tomllib
 from lmsel.engines import ENGINES, SCALARS
 from lmsel.errors import ConfigError
+from lmsel.exact.selectors import FIRMWARE_HEURISTICS
 from lmsel.features import PAPER_SETS, set_label
 from lmsel.reproduce.store import piece_key
 
@@ -45,6 +46,9 @@ GRID_CAPACITIES = (5, 10, 15)
 GRID_CELLS = tuple((n, m) for n in GRID_LANDMARKS for m in GRID_CAPACITIES)  # Fig. 4's (N, M)
 FIG3_SCENARIO = (50, 10)  # Fig. 3 compares the paper's feature sets (PAPER_SETS) here
 FIG3_HEURISTICS = ("equidistant", "m-first", "random", "information-gain")
+# issue 15's strong baselines, tuned on calibration episodes inside their evaluation pieces
+# (the tuning is a function of the piece's parameters and the code, so the key covers it)
+STRONG_BASELINES = ("spread", "track-length", "anticipatory")
 POLICY_FEATURES = 4  # the feature set of Fig. 4, Fig. 6-8 and the lab: the paper's 4-D policy
 COMPRESSED_SCENARIO = (50, 5)  # Fig. 7, and the policy taken to the lab
 TASKS = ("single-goal", "round-trip")
@@ -77,9 +81,16 @@ class Sizes:
     lab_check_episodes: int = 1000  # per run, the same claim on more episodes
     block: int = 200  # test episodes per evaluation piece
     calibration_episodes: int | None = None  # None: the config's
+    # Fig. 3's strong baselines (STRONG_BASELINES): their tuning on calibration episodes and
+    # the look-ahead's Python decisions take minutes, more than a quick run has
+    strong_baselines: bool = True
 
     def __post_init__(self):
         for name, value in asdict(self).items():
+            if name == "strong_baselines":
+                if not isinstance(value, bool):
+                    raise ConfigError(f"sizes.{name}: must be true or false, got {value!r}")
+                continue
             if value is None:
                 continue
             minimum = 2 if name == "runs" else 1
@@ -98,6 +109,7 @@ QUICK = Sizes(
     lab_check_episodes=300,
     block=100,
     calibration_episodes=50,
+    strong_baselines=False,
 )
 
 
@@ -256,9 +268,9 @@ def _evaluation(
     if policy is None:
         common["policy"] = {"kind": "heuristic", "name": heuristic}
         inputs = {}
-        if heuristic == "information-gain":  # needs the research filter: numpy
+        if heuristic == "information-gain":
             inputs["threshold"] = _gain_threshold(plan, config, task)
-        else:
+        if heuristic in FIRMWARE_HEURISTICS:  # the others need the research filter: numpy
             common |= _firmware(plan)
         if heuristic == "random":
             inputs["calibration"] = _calibration(plan, config, task, prior=False)
@@ -286,7 +298,7 @@ def _plan_fig3(plan: Plan) -> None:
             _evaluation(plan, config, "single-goal", episodes, run)
             for run in _training(plan, "single-goal", features, *FIG3_SCENARIO)
         ]
-    for name in FIG3_HEURISTICS:
+    for name in (*FIG3_HEURISTICS, *(STRONG_BASELINES if plan.sizes.strong_baselines else ())):
         plan.fig3[name] = [_evaluation(plan, config, "single-goal", episodes, heuristic=name)]
 
 

@@ -44,7 +44,13 @@ def render(record: dict, base, lab) -> str:
         f"policy; {sizes['test_episodes']} test episodes (Fig. 3, 7); "
         f"{sizes['grid_test_episodes']} per run and test scenario (Fig. 4); "
         f"{sizes['rollouts']} logged rollouts per compression (Fig. 6-8); lab: "
-        f"{sizes['lab_trials']} trials, then {sizes['lab_check_episodes']} episodes per run.",
+        f"{sizes['lab_trials']} trials, then {sizes['lab_check_episodes']} episodes per run"
+        + (
+            "."
+            if sizes.get("strong_baselines", True)
+            else "; without Fig. 3's strong baselines (spread, track-length, anticipatory: "
+            "their tuning takes minutes; the full run has them)."
+        ),
         "",
         "## Claims",
         "",
@@ -102,6 +108,15 @@ def _fig3(results: dict) -> list[str]:
     for label, g in results["fig3"].items():
         across = f"{g['runs']} runs" if g["ci95_across"] == "runs" else f"{g['episodes']} episodes"
         lines.append(f"| {label} | {_ci(g)} | {across} | {g['failures']} |")
+    tuned = [(label, g["tuning"]) for label, g in results["fig3"].items() if "tuning" in g]
+    if tuned:
+        lines += ["", "Tuned on calibration episodes (never test episodes), lowest mean error:", ""]
+        for label, t in tuned:
+            chosen = ", ".join(f"{k} = {v:g}" for k, v in t["chosen"].items())
+            lines.append(
+                f"- {label}: {chosen} (of {len(t['grid'])} grid points, "
+                f"{t['episodes']} calibration episodes each)"
+            )
     return lines
 
 
