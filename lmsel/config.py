@@ -47,6 +47,7 @@ LIMITS = {
     "episodes": 1_000_000,  # --episodes (evaluate, train, verify), learning.episodes
     "runs": 1_000,  # train --runs
     "rollouts": 1_000_000,  # compress --rollouts
+    "generations": 10_000,  # compress --search-generations
     "jobs": 256,  # --jobs
     "learning.calibration_episodes": 100_000,
     "learning.k": 100_000,  # neighbours per query

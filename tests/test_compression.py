@@ -9,6 +9,8 @@ from lmsel.cli import main
 from lmsel.compression.compress import compress
 from lmsel.compression.mlp_policy import CompressedPolicyError, load_compressed
 from lmsel.compression.network import forward
+from lmsel.compression.search import SearchSettings
+from lmsel.compression.weighting import UNIFORM
 from lmsel.config import Config
 from lmsel.learning.training import TrainingSpec, train
 
@@ -20,8 +22,13 @@ def compressed(tmp_path_factory):
     )
     root = tmp_path_factory.mktemp("c")
     train(TrainingSpec(config, "single-goal", 3, 2, root / "knn"), quiet=True)
-    paths = compress(root / "knn", root / "mlp", rollouts=12, jobs=1)
+    paths = compress(root / "knn", root / "mlp", rollouts=12, jobs=1, **TINY)
     return root, paths
+
+
+# The distillation alone, with the paper's uniform weights: the search and the guard run
+# numpy-engine episodes here, so they are tested on the c engine (test_compression_search).
+TINY = {"search": SearchSettings(generations=0), "guard_episodes": 0, "weighting": UNIFORM}
 
 
 def test_compress_writes_one_exact_file_per_run(compressed):
@@ -43,7 +50,7 @@ def test_compress_writes_one_exact_file_per_run(compressed):
 
 def test_compression_is_deterministic(compressed, tmp_path):
     root, paths = compressed
-    again = compress(root / "knn" / "run-00", tmp_path, rollouts=12)
+    again = compress(root / "knn" / "run-00", tmp_path, rollouts=12, **TINY)
     assert (
         json.loads(again[0].read_text())["parameters"]
         == json.loads(paths[0].read_text())["parameters"]
@@ -126,11 +133,18 @@ def test_the_selector_accepts_exactly_when_the_output_reaches_one_half(compresse
 def test_the_compress_command(compressed, tmp_path, capsys):
     root, _ = compressed
     assert (
-        main(["compress", str(root / "knn"), "--out", str(tmp_path / "out"), "--rollouts", "4"])
+        main(
+            ["compress", str(root / "knn"), "--out", str(tmp_path / "out"), "--rollouts", "4"]
+            + ["--search-generations", "1", "--search-episodes", "2", "--guard-episodes", "3"]
+        )
         == 0
     )
     printed = capsys.readouterr().out
-    assert printed.count("decisions, accuracy") == 2
+    assert printed.count("decisions, value-gap weights, accuracy") == 2
+    assert "guard: 3 decision-log episodes per run" in printed
+    table = printed[printed.index("searched - k-NN") :].splitlines()
+    assert [line.split()[0] for line in table[1:3]] == ["run-00", "run-01"]
+    assert table[3].startswith("the network lost in ") and table[3].endswith("of 2 run(s)")
     assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["run-00.json", "run-01.json"]
     assert main(["compress", str(tmp_path), "--out", str(tmp_path / "x")]) == 2
     assert "no trained runs" in capsys.readouterr().err

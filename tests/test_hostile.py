@@ -297,6 +297,20 @@ for value in ("0", "1e12", "2000000"):
         lambda c, v=value: ["compress", c.dir("e"), "--rollouts", v, "--out", c.path("o")],
         "--rollouts",
     )
+for flag, value in (
+    ("--search-generations", "-1"),
+    ("--search-generations", "20000"),
+    ("--search-episodes", "x"),
+    ("--search-episodes", "0"),  # with a search: it needs episodes
+    ("--guard-episodes", "-3"),
+    ("--weighting", "loudest"),
+):
+    add(
+        CLI,
+        f"compress {flag} {value}",
+        lambda c, f=flag, v=value: ["compress", c.dir("e"), f, v, "--out", c.path("o")],
+        flag,
+    )
 add(CLI, "simulate two policies", ["simulate", "--policy", "m-first,random"], "--policy")
 add(CLI, "simulate --policy ''", ["simulate", "--policy", ""], "--policy")
 add(CLI, "simulate --seed -3", ["simulate", "--seed", "-3"], "--seed")

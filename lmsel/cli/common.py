@@ -107,6 +107,8 @@ episodes = int_at_least(1, "positive", LIMITS["episodes"])
 runs = int_at_least(1, "positive", LIMITS["runs"])
 rollouts = int_at_least(1, "positive", LIMITS["rollouts"])
 jobs = int_at_least(1, "positive", LIMITS["jobs"])
+generations = int_at_least(0, "non-negative", LIMITS["generations"])
+episode_count = int_at_least(0, "non-negative", LIMITS["episodes"])
 
 
 def seconds(text: str) -> float:

@@ -4,15 +4,30 @@ from __future__ import annotations
 
 import argparse
 import json
+import time
 
-from lmsel.cli.common import add_jobs, rollouts
+from lmsel.cli.common import add_engine, add_jobs, episode_count, generations, rollouts
+from lmsel.cli.output import Column, header, interval, row
 from lmsel.errors import UserError
 
 NAME = "compress"
 
+GUARD_COLUMNS = (
+    Column("run", "<8"),
+    Column("k-NN [m]", ">9", ".3f"),
+    Column("distilled", ">10", ".3f"),
+    Column("searched", ">10", ".3f"),
+    Column("searched - k-NN, 95% CI", ">28"),
+    Column("verdict", ">9"),
+)
+
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
     """The compress command's options."""
+    from lmsel.compression.search import GUARD_EPISODES, SearchSettings
+    from lmsel.compression.weighting import DEFAULT_WEIGHTING, WEIGHTINGS
+
+    budget = SearchSettings()
     parser = subparsers.add_parser(NAME, help="compress learned runs into 19-parameter networks")
     parser.add_argument("policy_dir", metavar="POLICY_DIR", help="a training directory or one run")
     parser.add_argument("--out", required=True, metavar="OUT", help="directory for run-XX.json")
@@ -22,28 +37,121 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         default=1000,
         help="greedy rollouts whose decisions are logged (default 1000)",
     )
+    parser.add_argument(
+        "--weighting",
+        choices=tuple(WEIGHTINGS),
+        default=DEFAULT_WEIGHTING,
+        help="how each logged decision counts in the fit: "
+        + "; ".join(f"{name}: {what}" for name, what in WEIGHTINGS.items()),
+    )
+    parser.add_argument(
+        "--search-generations",
+        type=generations,
+        default=budget.generations,
+        metavar="G",
+        help=f"CMA-ES generations of {budget.population} candidates from the distilled "
+        "network (0: no search)",
+    )
+    parser.add_argument(
+        "--search-episodes",
+        type=episode_count,
+        default=budget.episodes,
+        metavar="E",
+        help="decision-log episodes per search evaluation",
+    )
+    parser.add_argument(
+        "--guard-episodes",
+        type=episode_count,
+        default=GUARD_EPISODES,
+        metavar="E",
+        help="decision-log episodes on which network and k-NN are compared (0: no guard)",
+    )
+    add_engine(parser, engine="c", scalar="float")
     add_jobs(parser)
     return parser
 
 
 def run(args: argparse.Namespace) -> int:
-    """Compress every run of POLICY_DIR into --out and print how each network fits."""
+    """Compress every run of POLICY_DIR into --out and print how each network fits, what the
+    search found, and the guard's per-run table."""
     from pathlib import Path
 
     from lmsel.compression.compress import compress
+    from lmsel.compression.search import SearchSettings
     from lmsel.io import output_dir
 
     output_dir(args.out, "--out")
     _refuse_overwrite(args.policy_dir, Path(args.out))
-    paths = compress(Path(args.policy_dir), Path(args.out), rollouts=args.rollouts, jobs=args.jobs)
-    for path in paths:
-        training = json.loads(path.read_text())["training"]
+    if args.search_generations > 0 and args.search_episodes == 0:
+        raise UserError("--search-episodes: the search needs at least 1 episode per evaluation")
+    search = SearchSettings(generations=args.search_generations, episodes=args.search_episodes)
+    runner, search_runner = _runners(args.engine, args.scalar)
+    start = time.perf_counter()
+    paths = compress(
+        Path(args.policy_dir),
+        Path(args.out),
+        rollouts=args.rollouts,
+        jobs=args.jobs,
+        runner=runner,
+        weighting=args.weighting,
+        search=search,
+        guard_episodes=args.guard_episodes,
+        search_runner=search_runner,
+    )
+    seconds = time.perf_counter() - start
+    records = [json.loads(path.read_text())["training"] for path in paths]
+    for path, training in zip(paths, records, strict=True):
+        found = training["search"]
         print(
-            f"{path}: {training['decisions']} decisions, accuracy "
-            f"{training['train_accuracy']:.3f}, loss {training['final_loss']:.4f}, "
-            f"{training['epochs']} epochs"
+            f"{path}: {training['decisions']} decisions, {training['weighting']} weights, "
+            f"accuracy {training['train_accuracy']:.3f}, loss {training['final_loss']:.4f}, "
+            f"{training['epochs']} epochs; search {found['evaluations']} evaluations x "
+            f"{found['settings']['episodes']} episodes: {found['start_error']:.3f} -> "
+            f"{found['final_error']:.3f} m"
         )
+    print(f"{len(paths)} run(s) in {seconds:.0f} s (--jobs {args.jobs})")
+    if args.guard_episodes > 0:
+        _print_guard(paths, records)
     return 0
+
+
+def _runners(engine: str, scalar: str):
+    """The episode function of the logging and the guard (None: numpy), and the search's."""
+    if engine == "numpy":
+        return None, None
+    from lmsel.native.engine import FirmwareRunner
+    from lmsel.native.search_runner import SearchRunner
+
+    return FirmwareRunner(engine, scalar), SearchRunner(engine, scalar)
+
+
+def _print_guard(paths, records) -> None:
+    """The guard's per-run table: decision-log episodes, never test episodes."""
+    first = records[0]["guard"]
+    print(
+        f"guard: {first['episodes']} decision-log episodes per run (never test episodes), "
+        "paired; lost = worse than the k-NN beyond the 95% CI"
+    )
+    print(header(GUARD_COLUMNS))
+    for path, training in zip(paths, records, strict=True):
+        g = training["guard"]
+        searched = g["searched"]
+        difference = searched["minus_knn"]
+        print(
+            row(
+                GUARD_COLUMNS,
+                (
+                    path.stem,
+                    g["knn_mean"],
+                    g["distilled"]["mean"],
+                    searched["mean"],
+                    f"{difference['mean']:+.3f} {interval(difference['ci95'])}",
+                    searched["verdict"],
+                ),
+            )
+        )
+    lost = sum(t["guard"]["searched"]["verdict"] == "lost" for t in records)
+    print(f"the network lost in {lost} of {len(records)} run(s)")
 
 
 def _refuse_overwrite(policy_dir, out) -> None:

@@ -2,14 +2,22 @@
 
 1. Run the greedy k-NN policy for ``rollouts`` episodes (the paper's n = 1000) on
    decision-log seeds, disjoint from training and test seeds, and log every decision as a
-   (state, action) pair.
-2. Fit the network to these labels with full-batch iRprop+ on the mean cross-entropy, from
-   ``restarts`` seeded initialisations; keep the lowest final loss.
+   (state, action) pair, with the k-NN's two action values at that state.
+2. Distil: fit the network to these labels with full-batch iRprop+ on the mean
+   cross-entropy, each decision weighted (``lmsel.compression.weighting``: by default by
+   its value gap |Q(s, accept) - Q(s, reject)|), from ``restarts`` seeded initialisations;
+   keep the lowest final loss.
 3. Cross-check: scikit-learn's MLPClassifier with the same architecture (hidden_layer_sizes
    (3,), logistic, lbfgs, no L2 penalty) on the same data; both agreements are recorded.
+4. Search: CMA-ES from the distilled parameters on the mean episode error of a fixed set of
+   decision-log episodes (``lmsel.compression.search``).
+5. Guard: the k-NN, the distilled and the searched network on further decision-log
+   episodes, paired; whether the network lost is recorded (and printed by the CLI).
 
-The run's training config, task and N_visible come from its manifest, so the logged
-decisions are those of the scenario the policy was trained for.
+Decision-log episodes of run r, by index: ``0 .. rollouts - 1`` are logged for the fit,
+``SEARCH_FIRST + i`` are the search's, ``GUARD_FIRST + i`` the guard's; no test episode is
+ever used. The run's training config, task and N_visible come from its manifest, so the
+logged decisions are those of the scenario the policy was trained for.
 """
 
 from __future__ import annotations
@@ -19,9 +27,11 @@ from pathlib import Path
 import numpy as np
 from joblib import Parallel, delayed
 
-from lmsel.compression.mlp_policy import save_compressed
+from lmsel.compression.mlp_policy import MlpPolicy, parameters_to_json, save_compressed
 from lmsel.compression.network import CrossEntropy, forward, parameter_count
 from lmsel.compression.rprop import RpropSettings, irprop_plus
+from lmsel.compression.search import GUARD_EPISODES, SearchSettings, cma_search
+from lmsel.compression.weighting import DEFAULT_WEIGHTING, UNIFORM, WEIGHTINGS, decision_weights
 from lmsel.config import from_mapping
 from lmsel.errors import UserError
 from lmsel.io import atomic_write
@@ -31,6 +41,11 @@ from lmsel.seeding import Purpose, episode_seed
 from lmsel.tasks import episode_function, make_task
 
 RESTARTS = 5
+# Decision-log episode indices of the search and the guard: above every logged rollout
+# (at most LIMITS' 10^6) and above the fit's restart keys (10^6 + restart).
+SEARCH_FIRST = 2 * 10**6
+GUARD_FIRST = 3 * 10**6
+SEARCH_SEED_KEY = 4 * 10**6  # spawn-key index of the CMA-ES sampling stream
 
 
 def log_decisions(
@@ -51,12 +66,18 @@ def log_decisions(
     return np.array(states).reshape(-1, selector.features.count), np.array(actions, dtype=bool)
 
 
-def save_decisions(path: Path, states: np.ndarray, actions: np.ndarray) -> Path:
-    """Logged decisions as an .npz (never pickle): states (n, d) and actions (n,) bool."""
+def save_decisions(
+    path: Path, states: np.ndarray, actions: np.ndarray, values: np.ndarray | None = None
+) -> Path:
+    """Logged decisions as an .npz (never pickle): states (n, d) and actions (n,) bool, and
+    the k-NN's values (n, 2: Q(s, reject), Q(s, accept)) when given."""
+    arrays = {"states": states, "actions": actions}
+    if values is not None:
+        arrays["values"] = values
 
     def write(tmp: Path) -> None:
         with open(tmp, "wb") as handle:
-            np.savez(handle, states=states, actions=actions)
+            np.savez(handle, **arrays)
 
     return atomic_write(path, write)
 
@@ -74,10 +95,13 @@ def fit_network(
     run: int,
     restarts: int = RESTARTS,
     settings: RpropSettings | None = None,
+    weights: np.ndarray | None = None,
 ):
-    """Best of ``restarts`` iRprop+ fits; returns (theta, details)."""
+    """Best of ``restarts`` iRprop+ fits, each decision weighted by ``weights`` (None: all
+    alike); returns (theta, details)."""
     settings = settings or RpropSettings()
-    objective = CrossEntropy(states, actions.astype(float))  # one workspace for every fit
+    # one workspace for every fit
+    objective = CrossEntropy(states, actions.astype(float), weights)
     count = parameter_count(states.shape[1])
     best = None
     for restart in range(restarts):
@@ -93,7 +117,7 @@ def fit_network(
     accuracy = float(np.mean((forward(best.theta, states) >= 0.5) == actions))
     return best.theta, {
         "algorithm": "iRprop+",
-        "loss": "mean binary cross-entropy",
+        "loss": "mean binary cross-entropy" + ("" if weights is None else ", weighted"),
         "final_loss": best.loss,
         "epochs": best.epochs,
         "restarts": restarts,
@@ -132,6 +156,94 @@ def sklearn_cross_check(states: np.ndarray, actions: np.ndarray, theta: np.ndarr
     }
 
 
+def knn_values(q, states: np.ndarray) -> np.ndarray:
+    """(n, 2): the k-NN's Q(s, reject), Q(s, accept) at each logged state."""
+    values = np.empty((len(states), 2))
+    for i, state in enumerate(states):
+        values[i] = q.query_one(state)
+    return values
+
+
+def episode_errors(config, task, selector, runner, seed: int, run: int, first: int, count: int):
+    """Errors (count,) of decision-log episodes ``first .. first + count - 1`` of run ``run``."""
+    episode = episode_function(config, task, selector, runner)
+    return np.array(
+        [episode(episode_seed(seed, Purpose.DECISION_LOG, first + i, run=run)).error
+         for i in range(count)]
+    )  # fmt: skip
+
+
+def paired_difference(first: np.ndarray, second: np.ndarray) -> dict:
+    """Mean of first - second over paired episodes with its 95% t-interval."""
+    from scipy import stats
+
+    difference = np.asarray(first, float) - np.asarray(second, float)
+    mean = float(difference.mean())
+    sem = float(difference.std(ddof=1) / np.sqrt(difference.size)) if difference.size > 1 else 0.0
+    if sem == 0.0:
+        return {"mean": mean, "ci95": [mean, mean]}
+    low, high = stats.t.interval(0.95, difference.size - 1, loc=mean, scale=sem)
+    return {"mean": mean, "ci95": [float(low), float(high)]}
+
+
+def verdict(difference: dict) -> str:
+    """ "lost" when the network is worse beyond the 95% interval, "better" when better beyond
+    it, else "tie"."""
+    low, high = difference["ci95"]
+    return "lost" if low > 0.0 else "better" if high < 0.0 else "tie"
+
+
+def guard(config, task, knn, networks: dict, runner, seed: int, run: int, episodes: int) -> dict:
+    """The k-NN and each network (``{label: MlpPolicy}``) on the same ``episodes``
+    decision-log episodes, paired: mean errors, network - k-NN with its 95% CI, verdict."""
+    knn_errors = episode_errors(config, task, knn, runner, seed, run, GUARD_FIRST, episodes)
+    record = {"episodes": episodes, "first_index": GUARD_FIRST, "knn_mean": knn_errors.mean()}
+    for label, network in networks.items():
+        errors = episode_errors(config, task, network, runner, seed, run, GUARD_FIRST, episodes)
+        difference = paired_difference(errors, knn_errors)
+        record[label] = {
+            "mean": float(errors.mean()),
+            "minus_knn": difference,
+            "verdict": verdict(difference),
+        }
+    record["knn_mean"] = float(record["knn_mean"])
+    return record
+
+
+def search_network(
+    config, task, features, theta, search_runner, seed: int, run: int, settings: SearchSettings
+):
+    """CMA-ES from ``theta`` on the mean error of the search's decision-log episodes."""
+
+    def objective(candidate: np.ndarray) -> float:
+        network = MlpPolicy("candidate", candidate, features)
+        return float(
+            episode_errors(
+                config, task, network, search_runner, seed, run, SEARCH_FIRST, settings.episodes
+            ).mean()
+        )
+
+    key = np.random.SeedSequence(seed, spawn_key=(int(Purpose.DECISION_LOG), run, SEARCH_SEED_KEY))
+    result = cma_search(objective, theta, settings, key)
+    return result.theta, {
+        "algorithm": "CMA-ES (cma " + _cma_version() + ")",
+        "objective": "mean episode error over the search's decision-log episodes",
+        "settings": settings.to_dict(),
+        "first_index": SEARCH_FIRST,
+        "seed_spawn_key": [int(Purpose.DECISION_LOG), run, SEARCH_SEED_KEY],
+        "evaluations": result.evaluations,
+        "start_error": result.start_value,
+        "final_error": result.value,
+        "best_by_generation": result.history,
+    }
+
+
+def _cma_version() -> str:
+    import cma
+
+    return str(cma.__version__).split()[0]
+
+
 def compress_run(
     run_dir: Path,
     out_path: Path,
@@ -139,10 +251,22 @@ def compress_run(
     runner=None,
     decisions_path: Path | None = None,
     source_name: str | None = None,
+    weighting: str = DEFAULT_WEIGHTING,
+    search: SearchSettings | None = None,
+    guard_episodes: int = GUARD_EPISODES,
+    search_runner=None,
 ) -> Path:
     """Compress one run into ``out_path``; the logged decisions (the network's training data,
-    Fig. 6) also go to ``decisions_path`` as an .npz of states and actions when given.
-    ``source_name`` is what the file records as its source run (default: the path)."""
+    Fig. 6) also go to ``decisions_path`` as an .npz of states, actions and k-NN values when
+    given. ``source_name`` is what the file records as its source run (default: the path).
+
+    ``runner`` runs the logging and the guard (None: the numpy engine), ``search_runner`` the
+    search's candidates (default ``runner``; lmsel.native.search_runner.SearchRunner spares a
+    compile per candidate). ``search`` None is the default budget; 0 generations skip it."""
+    if weighting not in WEIGHTINGS:
+        raise UserError(f"--weighting: must be one of {', '.join(WEIGHTINGS)}, got {weighting!r}")
+    search = SearchSettings() if search is None else search
+    search_runner = runner if search_runner is None else search_runner
     loaded = load_policy(run_dir)
     manifest = loaded.manifest
     try:
@@ -155,19 +279,48 @@ def compress_run(
         Path(loaded.name).name, loaded.q, loaded.features, n_visible, epsilon=0.0, record=True
     )
     states, actions = log_decisions(config, task_name, greedy, seed, run, rollouts, runner)
-    if decisions_path is not None:
-        save_decisions(decisions_path, states, actions)
     if not len(states):
         raise UserError(f"{run_dir}: the policy made no decision in {rollouts} rollouts")
-    theta, training = fit_network(states, actions, seed, run)
+    values = knn_values(loaded.q, states)
+    if decisions_path is not None:
+        save_decisions(decisions_path, states, actions, values)
+    weights = decision_weights(weighting, values)
+    distilled, training = fit_network(
+        states, actions, seed, run, weights=None if weighting == UNIFORM else weights
+    )
     training.update(
         {
             "rollouts": rollouts,
             "decisions": len(states),
             "accept_share": float(actions.mean()),
-            "cross_check": sklearn_cross_check(states, actions, theta, seed),
+            "cross_check": sklearn_cross_check(states, actions, distilled, seed),
+            "weighting": weighting,
+            "weight_summary": {
+                "max": float(weights.max()),
+                "zero_share": float(np.mean(weights == 0.0)),
+            },
         }
     )
+    task = make_task(config, task_name)
+    theta, found = search_network(
+        config, task, loaded.features, distilled, search_runner, seed, run, search
+    )
+    training["distilled_parameters"] = parameters_to_json(distilled, loaded.features.count)
+    training["search"] = found
+    if guard_episodes > 0:
+        training["guard"] = guard(
+            config,
+            task,
+            greedy_selector(loaded, n_visible),
+            {
+                "distilled": MlpPolicy("distilled", distilled, loaded.features),
+                "searched": MlpPolicy("searched", theta, loaded.features),
+            },
+            runner,
+            seed,
+            run,
+            guard_episodes,
+        )
     source = {
         "run": source_name or str(run_dir),
         "manifest_sha256": sha256_of(Path(run_dir) / "policy.json"),
@@ -176,16 +329,39 @@ def compress_run(
     return save_compressed(out_path, theta, loaded.features, training, source)
 
 
-def compress(policy_dir: Path, out_dir: Path, rollouts: int = 1000, jobs: int = 1) -> list[Path]:
-    """Compress every run of a training directory (or one run) into OUT/run-XX.json."""
+def greedy_selector(loaded, n_visible: float) -> KnnPolicy:
+    """The run's greedy (evaluation) k-NN policy, not recording."""
+    return KnnPolicy(Path(loaded.name).name, loaded.q, loaded.features, n_visible, epsilon=0.0)
+
+
+def compress(
+    policy_dir: Path,
+    out_dir: Path,
+    rollouts: int = 1000,
+    jobs: int = 1,
+    runner=None,
+    weighting: str = DEFAULT_WEIGHTING,
+    search: SearchSettings | None = None,
+    guard_episodes: int = GUARD_EPISODES,
+    search_runner=None,
+) -> list[Path]:
+    """Compress every run of a training directory (or one run) into OUT/run-XX.json. Each run
+    is one sequential job, so the files do not depend on ``jobs``."""
     policy_dir, out_dir = Path(policy_dir), Path(out_dir)
     runs = [policy_dir] if (policy_dir / "policy.json").exists() else run_dirs(policy_dir)
     if not runs:
         raise UserError(f"{policy_dir}: no trained runs (run-XX/policy.json) inside")
     out_dir.mkdir(parents=True, exist_ok=True)
     tasks = [(run, out_dir / f"{run.name}.json") for run in runs]
+    options = {
+        "runner": runner,
+        "weighting": weighting,
+        "search": search,
+        "guard_episodes": guard_episodes,
+        "search_runner": search_runner,
+    }
     if jobs <= 1 or len(tasks) == 1:
-        return [compress_run(run, out, rollouts) for run, out in tasks]
+        return [compress_run(run, out, rollouts, **options) for run, out in tasks]
     return Parallel(n_jobs=jobs, backend="loky")(
-        delayed(compress_run)(run, out, rollouts) for run, out in tasks
+        delayed(compress_run)(run, out, rollouts, **options) for run, out in tasks
     )

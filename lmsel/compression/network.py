@@ -8,12 +8,14 @@ Parameters travel as one flat vector, in this order: W1 (3 x d, row-major), b1 (
 b2 (1); 3 d + 7 of them.
 
 Loss: the mean binary cross-entropy of y against the logged action t (1 = accept),
+optionally with a weight w_i per decision (lmsel.compression.weighting; mean 1, so that
+uniform weights are the plain mean),
 
 .. math::
-    E = -\frac{1}{n} \sum_i \left[ t_i \ln y_i + (1 - t_i) \ln (1 - y_i) \right],
+    E = -\frac{1}{n} \sum_i w_i \left[ t_i \ln y_i + (1 - t_i) \ln (1 - y_i) \right],
 
 computed from the pre-activation z of the output as softplus(z) - t z, which stays finite
-when y saturates. Its gradient at the output is simply (y - t) / n.
+when y saturates. Its gradient at the output is simply w (y - t) / n.
 """
 
 from __future__ import annotations
@@ -62,12 +64,14 @@ def forward(theta: np.ndarray, x: np.ndarray) -> np.ndarray:
     return sigmoid(hidden @ p.w2 + p.b2)
 
 
-def loss_and_gradient(theta: np.ndarray, x: np.ndarray, t: np.ndarray) -> tuple[float, np.ndarray]:
-    """Mean cross-entropy and its gradient with respect to the flat parameter vector."""
-    return CrossEntropy(x, t)(theta)
+def loss_and_gradient(
+    theta: np.ndarray, x: np.ndarray, t: np.ndarray, weights: np.ndarray | None = None
+) -> tuple[float, np.ndarray]:
+    """Mean (weighted) cross-entropy and its gradient with respect to the flat parameters."""
+    return CrossEntropy(x, t, weights)(theta)
 
 
-def reference_loss_and_gradient(theta, x, t) -> tuple[float, np.ndarray]:
+def reference_loss_and_gradient(theta, x, t, weights=None) -> tuple[float, np.ndarray]:
     """The loss as the textbook expressions, each temporary allocated afresh: what
     :class:`CrossEntropy` must equal bit for bit (tests), and is measured against
     (``benchmarks/bench_compression_fit.py``)."""
@@ -75,8 +79,12 @@ def reference_loss_and_gradient(theta, x, t) -> tuple[float, np.ndarray]:
     p = unpack(theta, d)
     hidden = sigmoid(x @ p.w1.T + p.b1)
     z = hidden @ p.w2 + p.b2
-    loss = float(np.mean(np.logaddexp(0.0, z) - t * z))
-    dz = (sigmoid(z) - t) / n
+    if weights is None:
+        loss = float(np.mean(np.logaddexp(0.0, z) - t * z))
+        dz = (sigmoid(z) - t) / n
+    else:
+        loss = float(np.mean((np.logaddexp(0.0, z) - t * z) * weights))
+        dz = (sigmoid(z) - t) * weights / n
     dh = np.outer(dz, p.w2) * hidden * (1.0 - hidden)
     parts = ((dh.T @ x).ravel(), dh.sum(axis=0), hidden.T @ dz, [dz.sum()])
     return loss, np.concatenate(parts)
@@ -99,9 +107,11 @@ class CrossEntropy:
     3.6 million, 12-14 s of CPU became 7.5 s (README, "Compression on Dask").
     """
 
-    def __init__(self, x: np.ndarray, t: np.ndarray):
+    def __init__(self, x: np.ndarray, t: np.ndarray, weights: np.ndarray | None = None):
         self.x = np.atleast_2d(np.asarray(x, dtype=float))
         self.t = np.asarray(t, dtype=float)
+        # None keeps the unweighted operations exactly (earlier fits stay bit-identical)
+        self.weights = None if weights is None else np.asarray(weights, dtype=float)
         n = self.x.shape[0]
         self._hidden = np.empty((n, HIDDEN))
         self._dh = np.empty((n, HIDDEN))
@@ -131,9 +141,13 @@ class CrossEntropy:
         np.logaddexp(0.0, z, out=work)
         np.multiply(t, z, out=dz)
         np.subtract(work, dz, out=work)
+        if self.weights is not None:
+            np.multiply(work, self.weights, out=work)
         loss = float(np.mean(work))
         self._sigmoid_into(z, dz)
         np.subtract(dz, t, out=dz)
+        if self.weights is not None:
+            np.multiply(dz, self.weights, out=dz)
         np.divide(dz, n, out=dz)  # dE/dz
         g_w2 = hidden.T @ dz
         g_b2 = dz.sum()
