@@ -6,7 +6,8 @@ weighting (no search), and evaluate each network and the k-NN on the guard's dec
 episodes of that run, paired. Writes one JSON with the per-run means and the paired
 network - k-NN differences; the README's weighting choice quotes it.
 
-    python scripts/choose_weighting.py runs/knn-a runs/knn-b --out results/compression_weighting.json
+    python scripts/choose_weighting.py runs/knn-a runs/knn-b \\
+        --out results/compression_weighting.json
 """
 
 from __future__ import annotations

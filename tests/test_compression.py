@@ -134,8 +134,11 @@ def test_the_compress_command(compressed, tmp_path, capsys):
     root, _ = compressed
     assert (
         main(
-            ["compress", str(root / "knn"), "--out", str(tmp_path / "out"), "--rollouts", "4"]
-            + ["--search-generations", "1", "--search-episodes", "2", "--guard-episodes", "3"]
+            [
+                *("compress", str(root / "knn"), "--out", str(tmp_path / "out")),
+                *("--rollouts", "4", "--search-generations", "1", "--search-episodes", "2"),
+                *("--guard-episodes", "3"),
+            ]
         )
         == 0
     )
