@@ -228,12 +228,39 @@ def _fig7(plan: Plan, store: Store) -> tuple[dict, list[dict]]:
         network = _group(store, plan.fig7[task]["network"])
         test = paired_test(network["run_means"], knn_group["run_means"])
         worse = test.p_value < ALPHA and test.mean_difference > 0
+        per_run = _per_run(network["_errors"], knn_group["_errors"])
         section[task] = {
             "knn": _public(knn_group),
             "network": _public(network),
             "paired_over_runs": {**test.to_dict(), "order": "network - k-NN"},
+            "per_run": per_run,
             "fits": [_fit(store, c) for c in plan.compressions[task]],
         }
+        lost = [r["run"] for r in per_run if r["verdict"] == "lost"]
+        better = sum(r["verdict"] == "better" for r in per_run)
+        worst = max(per_run, key=lambda r: r["minus_knn"])
+        claims.append(
+            _count_claim(
+                f"fig7-{task}-every-run-not-worse",
+                f"{task}: in every run the network is not worse than its k-NN beyond the "
+                "run's 95% CI (issue 18)",
+                f"paired over test episodes, per run ({len(lost)}/{len(per_run)} worse)",
+                not lost,
+                worst,
+                runs_lost=lost,
+            )
+        )
+        claims.append(
+            _count_claim(
+                f"fig7-{task}-most-runs-better",
+                f"{task}: in at least 8 of 10 runs the network is better than its k-NN "
+                "beyond the run's 95% CI (issue 18)",
+                f"paired over test episodes, per run ({better}/{len(per_run)} better)",
+                better >= 0.8 * len(per_run),
+                worst,
+                runs_better=better,
+            )
+        )
         claims.append(
             _row(
                 f"fig7-{task}-no-loss",
@@ -335,14 +362,74 @@ def _share(actions: np.ndarray) -> float:
     return float(actions.mean()) if actions.size else float("nan")
 
 
+def _per_run(network: np.ndarray, knn: np.ndarray) -> list[dict]:
+    """Run r's network against run r's k-NN on the same test episodes: the mean difference
+    with its 95% t-interval over episodes, and "lost" / "better" / "tie" by that interval."""
+    rows = []
+    for run, (ours, theirs) in enumerate(zip(network, knn, strict=True)):
+        difference = summarize(ours - theirs)
+        low, high = difference.ci95
+        test = paired_test(ours, theirs)
+        statistic, p_value = test.statistic, test.p_value
+        if not (np.isfinite(statistic) and np.isfinite(p_value)):
+            # equal differences in every episode (no spread): t is undefined; a zero
+            # difference is no evidence, any other is certain
+            statistic, p_value = 0.0, 1.0 if difference.mean == 0.0 else 0.0
+        rows.append(
+            {
+                "run": run,
+                "knn": float(theirs.mean()),
+                "network": float(ours.mean()),
+                "minus_knn": difference.mean,
+                "ci95": [low, high],
+                "statistic": statistic,
+                "p_value": p_value,
+                "verdict": "lost" if low > 0 else "better" if high < 0 else "tie",
+            }
+        )
+    return rows
+
+
+def _count_claim(claim_id, statement, test, verdict: bool, worst: dict, **detail) -> dict:
+    """A claim counted over runs; its statistic is the worst run's paired t-test."""
+    return {
+        "id": claim_id,
+        "figure": "Fig. 7",
+        "claim": statement,
+        "test": test,
+        "statistic": worst["statistic"],
+        "p_value": worst["p_value"],
+        "mean_difference": worst["minus_knn"],
+        "worst_run": worst["run"],
+        "verdict": "reproduced" if verdict else "not reproduced",
+        **detail,
+    }
+
+
 def _fit(store: Store, piece) -> dict:
     record = json.loads(store.read("compress", piece.key)["compressed.json"])
     training = record["training"]
-    return {
+    fit = {
         "train_accuracy": training["train_accuracy"],
         "decisions": training["decisions"],
         "sklearn_agreement": training["cross_check"].get("agreement_with_ours"),
     }
+    if "search" in training:  # compressions since issue 18
+        search, guard = training["search"], training.get("guard")
+        fit |= {
+            "weighting": training["weighting"],
+            "search_evaluations": search["evaluations"],
+            "search_start_error": search["start_error"],
+            "search_final_error": search["final_error"],
+        }
+        if guard:
+            fit |= {
+                "guard_knn": guard["knn_mean"],
+                "guard_distilled": guard["distilled"]["mean"],
+                "guard_searched": guard["searched"]["mean"],
+                "guard_verdict": guard["searched"]["verdict"],
+            }
+    return fit
 
 
 def _count_row(claim_id, figure, statement, rows) -> dict:

@@ -12,7 +12,8 @@ Kinds (``params`` are JSON; every config is a full :meth:`Config.to_dict`):
   scenario; files ``calibration.json``;
 * ``train``: one Monte-Carlo training run; inputs ``calibration``; files ``policy.json``,
   ``policy.npz``, ``training_errors.npy`` (the k-NN policy format of lmsel.learning);
-* ``compress``: one run compressed into the 19-parameter network; inputs ``policy``; files
+* ``compress``: one run compressed into the 19-parameter network (weighted distillation,
+  CMA-ES search, guard: lmsel.compression.compress); inputs ``policy``; files
   ``compressed.json`` and ``decisions.npz`` (the logged greedy decisions: Fig. 6);
 * ``decisions``: a compressed policy's decisions over rollouts (Fig. 8); inputs ``policy``;
 * ``evaluate``: a block of test episodes of one policy in one scenario; inputs ``policy``
@@ -32,6 +33,7 @@ import numpy as np
 
 from lmsel.compression.compress import compress_run, load_decisions, log_decisions, save_decisions
 from lmsel.compression.mlp_policy import MlpPolicy, load_compressed
+from lmsel.compression.search import SearchSettings
 from lmsel.config import Config, from_mapping
 from lmsel.evaluation.evaluate import run_episodes
 from lmsel.features import FeatureSpec
@@ -39,6 +41,7 @@ from lmsel.learning.knn_policy import KnnPolicy
 from lmsel.learning.policy_file import load_policy
 from lmsel.learning.training import TrainingSpec, train_run
 from lmsel.native.engine import FirmwareRunner
+from lmsel.native.search_runner import SearchRunner
 from lmsel.selectors.calibration import expected_visible, prior_return
 from lmsel.selectors.registry import build_selector, effective_config
 from lmsel.tasks import make_task
@@ -114,14 +117,21 @@ def _train(params: dict, folder: Path) -> Files:
 def _compress(params: dict, folder: Path) -> Files:
     out = folder / "out"
     out.mkdir()
+    runner = _runner(params)
     compress_run(
         folder / "policy",
         out / "compressed.json",
         params["rollouts"],
-        _runner(params),
+        runner,
         decisions_path=out / "decisions.npz",
         # not the temporary folder's name, which differs on every worker
         source_name="the train piece this piece.json names as input 'policy'",
+        weighting=params["weighting"],
+        search=SearchSettings(
+            generations=params["search_generations"], episodes=params["search_episodes"]
+        ),
+        guard_episodes=params["guard_episodes"],
+        search_runner=None if runner is None else SearchRunner(runner.engine, runner.scalar),
     )
     return _read(out, "compressed.json", "decisions.npz")
 

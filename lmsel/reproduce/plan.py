@@ -29,6 +29,7 @@ import json
 from dataclasses import asdict, dataclass, field
 from importlib import resources
 
+from lmsel.compression.weighting import DEFAULT_WEIGHTING
 from lmsel.config import Config, from_mapping, load, tomllib
 from lmsel.engines import ENGINES, SCALARS
 from lmsel.errors import ConfigError
@@ -68,6 +69,11 @@ class Sizes:
     test_episodes: int = 1000  # Fig. 3 and Fig. 7
     grid_test_episodes: int = 200  # Fig. 4: per run and test scenario
     rollouts: int = 1000  # logged episodes per compression, and for Fig. 6/8
+    # per compression: CMA-ES generations (of 12 candidates) x decision-log episodes per
+    # candidate, then the guard's decision-log episodes (lmsel.compression.search)
+    search_generations: int = 15
+    search_episodes: int = 100
+    guard_episodes: int = 200
     lab_trials: int = 10  # the paper's ten test runs
     lab_check_episodes: int = 1000  # per run, the same claim on more episodes
     block: int = 200  # test episodes per evaluation piece
@@ -89,6 +95,9 @@ QUICK = Sizes(
     test_episodes=100,
     grid_test_episodes=40,
     rollouts=60,
+    search_generations=2,
+    search_episodes=10,
+    guard_episodes=20,
     lab_trials=10,
     lab_check_episodes=100,
     block=50,
@@ -297,9 +306,15 @@ def _plan_compression(plan: Plan) -> None:
     for task in TASKS:
         config = scenario(plan.base, task, *COMPRESSED_SCENARIO)
         runs = _training(plan, task, POLICY_FEATURES, *COMPRESSED_SCENARIO)
+        budget = {
+            "rollouts": sizes.rollouts,
+            "weighting": DEFAULT_WEIGHTING,
+            "search_generations": sizes.search_generations,
+            "search_episodes": sizes.search_episodes,
+            "guard_episodes": sizes.guard_episodes,
+        }
         compressed = [
-            plan.add(Piece.make("compress", {"rollouts": sizes.rollouts} | firmware, policy=run))
-            for run in runs
+            plan.add(Piece.make("compress", budget | firmware, policy=run)) for run in runs
         ]
         plan.compressions[task] = compressed
         plan.fig7[task] = {

@@ -43,7 +43,15 @@ def render(record: dict, base, lab) -> str:
         f"Sizes: {sizes['runs']} runs x {sizes['train_episodes']} training episodes per "
         f"policy; {sizes['test_episodes']} test episodes (Fig. 3, 7); "
         f"{sizes['grid_test_episodes']} per run and test scenario (Fig. 4); "
-        f"{sizes['rollouts']} logged rollouts per compression (Fig. 6-8); lab: "
+        f"{sizes['rollouts']} logged rollouts per compression (Fig. 6-8)"
+        + (
+            f", then CMA-ES {sizes['search_generations']} generations x 12 candidates x "
+            f"{sizes['search_episodes']} decision-log episodes and a guard of "
+            f"{sizes['guard_episodes']}"
+            if "search_generations" in sizes
+            else ""
+        )
+        + "; lab: "
         f"{sizes['lab_trials']} trials, then {sizes['lab_check_episodes']} episodes per run.",
         "",
         "## Claims",
@@ -70,6 +78,11 @@ def render(record: dict, base, lab) -> str:
 
 
 def _why(c: dict) -> str:
+    if "worst_run" in c:
+        return (
+            f"{c['test']}; the worst is run {c['worst_run']} (network - k-NN "
+            f"{c['mean_difference']:+.3f} m, p = {_p(c['p_value'])})."
+        )
     if "cells" in c:
         return (
             f"{c['cells_significant']} of {c['cells']} cells are significantly better; not: "
@@ -151,6 +164,29 @@ def _fig7(results: dict) -> list[str]:
             f"| {task} | {_ci(r['knn'])} | {_ci(r['network'])} | {t['mean_difference']:+.3f} | "
             f"{t['statistic']:+.2f} | {_p(t['p_value'])} |"
         )
+    lines += [
+        "",
+        "Per run, on the same test episodes (95% CI of network - k-NN over episodes; lost / "
+        "better: beyond it), with the compression's own decision-log measurements: the "
+        "search's mean error from the distilled start to its end, and the guard's verdict.",
+        "",
+        "| task | run | k-NN [m] | network [m] | network - k-NN, 95% CI | verdict | "
+        "search (decision-log) [m] | guard |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for task, r in results["fig7"].items():
+        for row, fit in zip(r.get("per_run", []), r["fits"], strict=False):
+            low, high = row["ci95"]
+            search = (
+                f"{fit['search_start_error']:.3f} -> {fit['search_final_error']:.3f}"
+                if "search_start_error" in fit
+                else "-"
+            )
+            lines.append(
+                f"| {task} | {row['run']} | {row['knn']:.3f} | {row['network']:.3f} | "
+                f"{row['minus_knn']:+.3f} [{low:.3f}, {high:.3f}] | {row['verdict']} | "
+                f"{search} | {fit.get('guard_verdict', '-')} |"
+            )
     lines += ["", "Network fits to the logged k-NN decisions (per run):", ""]
     for task, r in results["fig7"].items():
         accuracy = ", ".join(f"{f['train_accuracy']:.3f}" for f in r["fits"])
