@@ -7,7 +7,7 @@ episodes of that run, paired. Writes one JSON with the per-run means and the pai
 network - k-NN differences; the README's weighting choice quotes it.
 
     python scripts/choose_weighting.py runs/knn-a runs/knn-b \\
-        --out results/compression_weighting.json
+        --out results/compression-small/weighting.json
 """
 
 from __future__ import annotations

@@ -19,7 +19,10 @@ WEIGHTINGS = {
     UNIFORM: "every logged decision alike (the paper's fit)",
     VALUE_GAP: "each decision by |Q(s, accept) - Q(s, reject)| of the k-NN that made it",
 }
-# Chosen by measurement on decision-log seeds (README, "Compression that never loses").
+# Chosen by measurement on decision-log episodes, never test episodes: over 6 runs the
+# value-gap networks beat their k-NN by 0.253 m on average against 0.238 m for uniform
+# weights, and did better in 5 of the 6 (README, "Compression that never loses";
+# results/compression-small/weighting.json, made by scripts/choose_weighting.py).
 DEFAULT_WEIGHTING = VALUE_GAP
 
 
