@@ -102,12 +102,16 @@ def run(args: argparse.Namespace) -> int:
     records = [json.loads(path.read_text())["training"] for path in paths]
     for path, training in zip(paths, records, strict=True):
         found = training["search"]
+        searched = (
+            f"search {found['evaluations']} evaluations x {found['settings']['episodes']} "
+            f"episodes: {found['start_error']:.3f} -> {found['final_error']:.3f} m"
+            if found["settings"]["generations"] > 0
+            else f"no search (distilled: {found['start_error']:.3f} m on its episodes)"
+        )
         print(
             f"{path}: {training['decisions']} decisions, {training['weighting']} weights, "
             f"accuracy {training['train_accuracy']:.3f}, loss {training['final_loss']:.4f}, "
-            f"{training['epochs']} epochs; search {found['evaluations']} evaluations x "
-            f"{found['settings']['episodes']} episodes: {found['start_error']:.3f} -> "
-            f"{found['final_error']:.3f} m"
+            f"{training['epochs']} epochs; {searched}"
         )
     print(f"{len(paths)} run(s) in {seconds:.0f} s (--jobs {args.jobs})")
     if args.guard_episodes > 0:
