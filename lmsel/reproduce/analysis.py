@@ -17,6 +17,7 @@ The tests are the paper's where it names them, and scipy.stats' throughout
 from __future__ import annotations
 
 import json
+import warnings
 
 import numpy as np
 
@@ -369,7 +370,11 @@ def _per_run(network: np.ndarray, knn: np.ndarray) -> list[dict]:
     for run, (ours, theirs) in enumerate(zip(network, knn, strict=True)):
         difference = summarize(ours - theirs)
         low, high = difference.ci95
-        test = paired_test(ours, theirs)
+        with warnings.catch_warnings():
+            # scipy warns of precision loss when a run's differences are nearly all equal
+            # (tiny test sizes); the verdict comes from the interval, and t stays finite
+            warnings.simplefilter("ignore", RuntimeWarning)
+            test = paired_test(ours, theirs)
         statistic, p_value = test.statistic, test.p_value
         if not (np.isfinite(statistic) and np.isfinite(p_value)):
             # equal differences in every episode (no spread): t is undefined; a zero
