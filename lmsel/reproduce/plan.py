@@ -34,6 +34,7 @@ import json
 from dataclasses import asdict, dataclass, field
 from importlib import resources
 
+from lmsel.compression.weighting import DEFAULT_WEIGHTING
 from lmsel.config import Config, from_mapping, load, tomllib
 from lmsel.engines import ENGINES, SCALARS
 from lmsel.errors import ConfigError
@@ -77,6 +78,11 @@ class Sizes:
     test_episodes: int = 1000  # Fig. 3 and Fig. 7
     grid_test_episodes: int = 200  # Fig. 4: per run and test scenario
     rollouts: int = 1000  # logged episodes per compression, and for Fig. 6/8
+    # per compression: CMA-ES generations (of 12 candidates) x decision-log episodes per
+    # candidate, then the guard's decision-log episodes (lmsel.compression.search)
+    search_generations: int = 15
+    search_episodes: int = 100
+    guard_episodes: int = 200
     lab_trials: int = 10  # the paper's ten test runs
     lab_check_episodes: int = 1000  # per run, the same claim on more episodes
     block: int = 200  # test episodes per evaluation piece
@@ -105,6 +111,9 @@ QUICK = Sizes(
     test_episodes=300,
     grid_test_episodes=100,
     rollouts=300,
+    search_generations=4,
+    search_episodes=20,
+    guard_episodes=50,
     lab_trials=10,
     lab_check_episodes=300,
     block=100,
@@ -328,9 +337,15 @@ def _plan_compression(plan: Plan) -> None:
     for task in TASKS:
         config = scenario(plan.base, task, *COMPRESSED_SCENARIO)
         runs = _training(plan, task, POLICY_FEATURES, *COMPRESSED_SCENARIO)
+        budget = {
+            "rollouts": sizes.rollouts,
+            "weighting": DEFAULT_WEIGHTING,
+            "search_generations": sizes.search_generations,
+            "search_episodes": sizes.search_episodes,
+            "guard_episodes": sizes.guard_episodes,
+        }
         compressed = [
-            plan.add(Piece.make("compress", {"rollouts": sizes.rollouts} | firmware, policy=run))
-            for run in runs
+            plan.add(Piece.make("compress", budget | firmware, policy=run)) for run in runs
         ]
         plan.compressions[task] = compressed
         plan.fig7[task] = {
