@@ -29,7 +29,6 @@ from lmsel.reproduce.plan import (
     GRID_CELLS,
     POLICY_FEATURES,
     STRONG_BASELINES,
-    TASKS,
     Plan,
     grid_label,
     knn_label,
@@ -95,7 +94,7 @@ def analyse(plan: Plan, store: Store) -> dict:
     results["fig3"], fig3_claims = _fig3(plan, store)
     claims += fig3_claims
     results["grid"] = {}
-    for task in TASKS:
+    for task in plan.tasks:
         results["grid"][task] = _grid_rows(plan, store, task)
         claims += _grid_claims(task, results["grid"][task])
     results["fig7"], fig7_claims = _fig7(plan, store)

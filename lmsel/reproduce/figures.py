@@ -15,7 +15,6 @@ from lmsel.reproduce.plan import (
     FIG4_LETTERS,
     GRID_CELLS,
     POLICY_FEATURES,
-    TASKS,
     Plan,
     Sizes,
 )
@@ -35,7 +34,7 @@ def draw(plan: Plan, store: Store, results: dict, folder: Path, metadata: dict) 
     folder.mkdir(parents=True, exist_ok=True)
     sizes = plan.sizes
     paths = [_fig3(results, sizes, folder, metadata)]
-    paths += [_fig4(results, task, sizes, folder, metadata) for task in TASKS]
+    paths += [_fig4(results, task, sizes, folder, metadata) for task in plan.tasks]
     paths.append(_fig7(results, sizes, folder, metadata))
     paths += _projections(plan, store, sizes, folder)
     paths.append(_lab(results, folder, metadata))

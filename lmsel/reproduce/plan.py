@@ -90,10 +90,13 @@ class Sizes:
     # Fig. 3's strong baselines (STRONG_BASELINES): their tuning on calibration episodes and
     # the look-ahead's Python decisions take minutes, more than a quick run has
     strong_baselines: bool = True
+    # Fig. 4b and Fig. 7's round-trip half: round-trip episodes are the dearest (up to 10 ms
+    # on the c engine at M = 15, against 1-3 ms single-goal)
+    round_trip: bool = True
 
     def __post_init__(self):
         for name, value in asdict(self).items():
-            if name == "strong_baselines":
+            if name in ("strong_baselines", "round_trip"):
                 if not isinstance(value, bool):
                     raise ConfigError(f"sizes.{name}: must be true or false, got {value!r}")
                 continue
@@ -119,6 +122,7 @@ QUICK = Sizes(
     block=100,
     calibration_episodes=50,
     strong_baselines=False,
+    round_trip=False,
 )
 
 
@@ -154,6 +158,12 @@ class Plan:
     fig7: dict = field(default_factory=dict)  # task -> {"knn"|"network": [...]}
     compressions: dict = field(default_factory=dict)  # task -> [compress piece per run]
     projections: dict = field(default_factory=dict)  # task -> {"knn"|"network": piece}
+
+    @property
+    def tasks(self) -> tuple[str, ...]:
+        """The tasks of Fig. 4 and Fig. 7 this plan runs (``Sizes.round_trip``)."""
+        return TASKS if self.sizes.round_trip else TASKS[:1]
+
     lab_trials: dict = field(default_factory=dict)  # "learned"|"equidistant" -> [pieces]
     lab_check: dict = field(default_factory=dict)  # "learned" -> [[per run]], "equidistant"
     trainings: dict = field(default_factory=dict)  # (task, features, N, M) -> [train pieces]
@@ -315,7 +325,7 @@ def _plan_grid(plan: Plan) -> None:
     """Fig. 4a/4b: for each task and test cell, equidistant, then the 4-D policy trained in
     every cell, each on ``grid_test_episodes`` test episodes."""
     episodes = plan.sizes.grid_test_episodes
-    for task in TASKS:
+    for task in plan.tasks:
         plan.grid[task], plan.grid_equidistant[task] = {}, {}
         for test in GRID_CELLS:
             config = scenario(plan.base, task, *test)
@@ -334,7 +344,7 @@ def _plan_compression(plan: Plan) -> None:
     the k-NN policies tested on ``test_episodes``, and run 0's network's logged decisions
     (the k-NN policy's are the compression's own)."""
     sizes, firmware = plan.sizes, _firmware(plan)
-    for task in TASKS:
+    for task in plan.tasks:
         config = scenario(plan.base, task, *COMPRESSED_SCENARIO)
         runs = _training(plan, task, POLICY_FEATURES, *COMPRESSED_SCENARIO)
         budget = {

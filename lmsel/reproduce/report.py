@@ -4,7 +4,7 @@ result was made (config, seeds, version, sizes, wall times)."""
 from __future__ import annotations
 
 from lmsel.config import to_toml
-from lmsel.reproduce.plan import FIG4_LETTERS, GRID_CELLS, TASKS, grid_label
+from lmsel.reproduce.plan import FIG4_LETTERS, GRID_CELLS, grid_label
 
 SEEDS = (
     "One root seed S. Training run r, episode i: SeedSequence(S, spawn_key=(TRAINING=1, r, i)); "
@@ -54,10 +54,16 @@ def render(record: dict, base, lab) -> str:
         + "; lab: "
         f"{sizes['lab_trials']} trials, then {sizes['lab_check_episodes']} episodes per run"
         + (
-            "."
+            ""
             if sizes.get("strong_baselines", True)
             else "; without Fig. 3's strong baselines (spread, track-length, anticipatory: "
-            "their tuning takes minutes; the full run has them)."
+            "their tuning takes minutes; the full run has them)"
+        )
+        + (
+            "."
+            if sizes.get("round_trip", True)
+            else "; single-goal only: no Fig. 4b and no round-trip half of Fig. 7 "
+            "(round-trip episodes are the dearest; the full run has them)."
         ),
         "",
         "## Claims",
@@ -136,7 +142,7 @@ def _fig3(results: dict) -> list[str]:
 def _grid(results: dict, sizes: dict) -> list[str]:
     cells = GRID_CELLS
     lines = []
-    for task in TASKS:
+    for task in results["grid"]:
         letter, rows = FIG4_LETTERS[task], results["grid"][task]
         lines += [
             "",
