@@ -32,8 +32,9 @@ from lmsel.learning import training
 from lmsel.native.engine import FirmwareRunner
 
 ENGINES = {"numpy": None, "c": FirmwareRunner("c", "float")}
-EPISODES = {"numpy": 300, "c": 3000}  # about 5 s each
-COMMAND_EPISODES = {"numpy": (1, 101), "c": (1, 2001)}
+# the paper trains 1000 episodes (the Q-function, and so a decision, grows as it learns)
+EPISODES = {"numpy": 200, "c": 1000}
+COMMAND_EPISODES = {"numpy": (1, 101), "c": (1, 1001)}
 
 
 def config(episodes: int) -> Config:

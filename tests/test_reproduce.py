@@ -183,6 +183,8 @@ def test_dask_local_cluster_is_bit_identical_to_local_processes(local_run, tmp_p
 
 
 def test_heuristics_run_on_the_plans_engine_and_information_gain_reads_one_threshold():
+    from lmsel.exact.selectors import FIRMWARE_HEURISTICS
+
     plan = build_plan(TINY, engine="c", scalar="double")
     blocks = [
         p for p in plan.pieces.values()
@@ -197,9 +199,11 @@ def test_heuristics_run_on_the_plans_engine_and_information_gain_reads_one_thres
             assert "engine" not in piece.params and set(piece.inputs) == {"threshold"}
             scenario = (json.dumps(piece.params["config"], sort_keys=True), piece.params["task"])
             thresholds.setdefault(scenario, set()).add(piece.inputs["threshold"].key)
-        else:
+        elif name in FIRMWARE_HEURISTICS:
             assert (piece.params["engine"], piece.params["scalar"]) == ("c", "double")
             assert set(piece.inputs) == ({"calibration"} if name == "random" else set())
+        else:  # the strong baselines need the research filter: the numpy engine
+            assert "engine" not in piece.params
     # one threshold per scenario and task, shared by every block (Fig. 3 has several)
     assert thresholds and all(len(keys) == 1 for keys in thresholds.values())
     assert len([p for p in plan.pieces.values() if p.kind == "gain-threshold"]) == len(thresholds)
