@@ -186,12 +186,13 @@ class FirmwareRunner:
     """A picklable factory of episode functions on the exact or the c engine.
 
     ``runner(config, task, selector)`` returns ``seed -> EpisodeResult``. A compressed policy
-    runs as the firmware's built-in network; a selector with ``decide_state(features,
-    uniforms)`` (the k-NN policy) is called back at each first sighting with the features the
-    firmware computed; the heuristics none, all, m-first, equidistant and random run as the
-    firmware's own (``lmsel_decide_heuristic``, twin :class:`HeuristicSelector`), the random
-    coin the landmark's reserved uniform as on the numpy engine. Information gain needs the
-    research engine's filter and is refused.
+    runs as the firmware's built-in network; a k-NN policy decides in the k-NN C on the c
+    engine (:class:`_FusedKnnEpisodes`) and through ``decide_state(features, uniforms)``,
+    called back at each first sighting with the features the firmware computed, on the exact
+    engine (as any other selector with ``decide_state``); the heuristics none, all, m-first,
+    equidistant and random run as the firmware's own (``lmsel_decide_heuristic``, twin
+    :class:`HeuristicSelector`), the random coin the landmark's reserved uniform as on the
+    numpy engine. Information gain needs the research engine's filter and is refused.
     """
 
     engine: str  # "exact" or "c"
