@@ -27,10 +27,10 @@ format:
 	$(VENV)/bin/ruff check --fix lmsel codegen tests benchmarks scripts
 	$(VENV)/bin/ruff format lmsel codegen tests benchmarks scripts
 
-run:  ## the main job on built-in defaults: every experiment of the paper, quick (~3 min)
+run:  ## the main job on built-in defaults: the paper's single-goal experiments, quick (~75 s)
 	$(LMSEL) reproduce --quick --out reproduce-quick --jobs $(JOBS)
 
-reproduce:  ## the full reproduction, the reference result in results/reproduce (~30 min)
+reproduce:  ## the full reproduction, the reference result in results/reproduce (not retimed since issue 14)
 	$(LMSEL) reproduce --out results/reproduce --jobs $(JOBS)
 
 baselines:  ## the README's baseline tables: 1000 episodes per task, N=50, M=10
