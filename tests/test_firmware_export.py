@@ -2,6 +2,7 @@
 the sensor-id map."""
 
 import pytest
+from replay_check import run_replay
 
 from lmsel.cli import main
 from lmsel.config import Config
@@ -114,20 +115,13 @@ def test_the_id_map_maps_sensor_ids_to_landmark_indices_in_c_and_model(tmp_path,
 
 
 def test_with_check_adds_a_replay_that_runs_bit_identical_on_the_host(tmp_path, capsys):
-    import subprocess
-
     status, err, out = _export(tmp_path, capsys, "--with-check", "--capacity", "10")
     assert status == 0, err
     check = out / "check"
     assert {p.name for p in check.iterdir()} == {"replay.c", "golden_vectors.h", "golden_vectors.c"}
     assert "## Check the bits on your own board" in (out / "README.md").read_text()
     binary = tmp_path / "replay"
-    subprocess.run(
-        ["gcc", "-std=gnu11", "-O2", f"-I{out}", f"-I{check}", str(check / "replay.c"),
-         str(check / "golden_vectors.c"), str(out / "lmsel.c"), "-lm", "-o", str(binary)],
-        check=True,
-    )  # fmt: skip
-    result = subprocess.run([str(binary)], capture_output=True, text=True)
+    result = run_replay(out, binary)
     assert result.returncode == 0 and "bit-identical" in result.stdout, result.stdout
     status, _, plain = _export(tmp_path / "plain", capsys)
     assert not (plain / "check").exists()

@@ -2,10 +2,9 @@
 in (export --selector) and ready-made (lmsel_decide_heuristic), and the heuristics on the
 exact and c engines."""
 
-import subprocess
-
 import numpy as np
 import pytest
+from replay_check import run_replay
 
 from lmsel.cli import main
 from lmsel.config import Config
@@ -125,14 +124,8 @@ def test_a_heuristic_firmware_exports_verifies_and_replays_on_the_host(tmp_path,
     assert "#define LMSEL_SELECTOR LMSEL_SELECTOR_RANDOM" in config_h
     assert "#define LMSEL_RANDOM_SEED 0x000000000000000bull" in config_h
     assert "#define LMSEL_HAS_NETWORK 0" in config_h
-    check = out / "check"
     binary = tmp_path / "replay"
-    subprocess.run(
-        ["gcc", "-std=gnu11", "-O2", f"-I{out}", f"-I{check}", str(check / "replay.c"),
-         str(check / "golden_vectors.c"), str(out / "lmsel.c"), "-lm", "-o", str(binary)],
-        check=True,
-    )  # fmt: skip
-    result = subprocess.run([str(binary)], capture_output=True, text=True)
+    result = run_replay(out, binary)
     assert result.returncode == 0 and "bit-identical" in result.stdout, result.stdout
     golden = tmp_path / "golden.c"
     assert main(["verify", "--selector", "equidistant", "--scalar", "double", "--episodes", "2",
