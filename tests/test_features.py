@@ -10,7 +10,9 @@ from lmsel.slam import UkfSlam
 from lmsel.tasks import DecisionContext, make_task
 
 
-def context(estimator, rng=5.0, bearing=0.5, subgoal=(52.0, 15.0)):
+def context(estimator, rng=5.0, bearing=0.5, subgoal=(52.0, 15.0), command=(0.0, 0.0)):
+    """A first sighting at (range, bearing) from the estimator's pose, towards ``subgoal``,
+    while driving ``command``; also the strong baselines' tests' situations."""
     return DecisionContext(
         step=0,
         landmark_id=7,
@@ -21,6 +23,7 @@ def context(estimator, rng=5.0, bearing=0.5, subgoal=(52.0, 15.0)):
         leg=0,
         travelled=0.0,
         uniforms=np.zeros(3),
+        command=command,
     )
 
 

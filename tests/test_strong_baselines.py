@@ -7,6 +7,7 @@ import typing
 
 import numpy as np
 import pytest
+from test_features import context as feature_context
 
 import lmsel.selectors.tuning as tuning
 import lmsel.tasks.episode as episode_module
@@ -22,24 +23,13 @@ from lmsel.selectors.anticipatory import (
 )
 from lmsel.selectors.front_end import SpreadSelector, TrackLengthSelector
 from lmsel.slam import UkfSlam
-from lmsel.tasks import DecisionContext, make_task, run_episode
+from lmsel.tasks import make_task, run_episode
 from lmsel.tasks.episode import SightingStreaks
 from lmsel.world import EpisodeWorld
 
 
 def context(estimator, rng, bearing, subgoal=(52.0, 15.0), command=(1.0, 0.0)):
-    return DecisionContext(
-        step=0,
-        landmark_id=7,
-        range=rng,
-        bearing=bearing,
-        estimator=estimator,
-        subgoal=subgoal,
-        leg=0,
-        travelled=0.0,
-        uniforms=np.zeros(3),
-        command=command,
-    )
+    return feature_context(estimator, rng, bearing, subgoal, command)
 
 
 # -- spread ------------------------------------------------------------------------------------
