@@ -33,8 +33,9 @@ FIRMWARE_FLAGS = ("-std=c99", "-ffp-contract=off", "-fno-fast-math")
 # library's public functions (lmsel_atan2, lmsel_sincos, ...) inline into their callers as they
 # do in a statically linked firmware. Neither changes a result. -O2, not -O3: a reproduction
 # compiles a module per scenario and policy network (26 in `make run`), and -O3 doubled the
-# compile (2.3 against 1.2 s of CPU per module) for at most 10% faster episodes (measured
-# side by side, 2026-12-16: a single-goal episode 0.70-0.73 ms at -O3, 0.76-0.84 at -O2).
+# compile (2.3 against 1.2 s of CPU per module) and gave no faster training: measured by hand
+# on 2026-12-16, alternating the levels, bench_training's c run gave 808 and 678 episodes/s
+# at -O3, 928 and 919 at -O2.
 SHARED_OBJECT_FLAGS = ("-O2", "-fno-semantic-interposition")
 SANITIZER_FLAGS = (
     "-fsanitize=address,undefined",

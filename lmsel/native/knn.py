@@ -249,7 +249,7 @@ class EpisodeDecisions:
         self.q, self.n_ids = q, n_ids
         self.states = np.zeros((max(n_ids, 1), q.dim))
         self.actions = np.zeros(max(n_ids, 1), dtype=np.uint8)
-        self._uniforms = np.zeros((max(n_ids, 1), 3))
+        self._uniforms = None  # the current episode's, alive while the struct points at them
         episode = self.episode = ffi.new("lmsel_knn_episode *")
         episode.q = q._handle
         episode.n_ids = n_ids
