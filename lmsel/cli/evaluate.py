@@ -40,7 +40,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         help=f"policy name: {HEURISTIC_NAMES}; repeat or comma-separate for a paired comparison. "
         "spread, track-length and anticipatory are tuned on calibration episodes; fix a "
         "parameter with NAME:key=value (spread:delta=3, track-length:k=4, "
-        "anticipatory:horizon=8:threshold=1)",
+        "anticipatory:horizon=8:threshold=1). oracle[:base=POLICY] is the hindsight "
+        "ceiling over a base (default m-first): it reruns each episode on its own seed",
     )
     parser.add_argument("--episodes", type=episodes, default=100, metavar="E")
     add_engine(parser)
@@ -111,7 +112,7 @@ def _print_table(groups: list) -> None:
             interval(s.ci95),
             sum(m.failures for m in g.members),
         )
-        runs = f"  ({len(g.members)} runs; CI across runs)" if g.learned else ""
+        runs = f"  ({len(g.members)} runs; CI across runs)" if g.across_runs else ""
         print(row(COLUMNS, values) + runs)
     for g in groups:
         if g.members[0].tuning is not None:

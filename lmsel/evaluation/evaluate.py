@@ -85,6 +85,12 @@ class GroupEvaluation:
     members: list[PolicyEvaluation]
 
     @property
+    def across_runs(self) -> bool:
+        """Whether statistics are across training runs (a learned policy of two or more
+        runs); a single run is one policy on the episodes, like a heuristic."""
+        return self.learned and len(self.members) > 1
+
+    @property
     def run_means(self) -> np.ndarray:
         return np.array([m.summary.mean for m in self.members])
 
@@ -99,12 +105,12 @@ class GroupEvaluation:
 
     @property
     def summary(self) -> Summary:
-        return summarize(self.run_means) if self.learned else self.members[0].summary
+        return summarize(self.run_means) if self.across_runs else self.members[0].summary
 
     def to_dict(self) -> dict:
         if not self.learned:
             return {**self.members[0].to_dict(), "kind": "heuristic"}
-        across = summarize(self.run_means)
+        across = self.summary
         first = self.members[0].to_dict()
         return {
             **{k: first[k] for k in ("task", "landmarks", "capacity", "seed", "version", "config")},
@@ -113,7 +119,7 @@ class GroupEvaluation:
             "mean_error": across.mean,
             "std": across.std,
             "ci95": list(across.ci95),
-            "ci95_across": "runs",
+            "ci95_across": "runs" if self.across_runs else "episodes",
             "runs": len(self.members),
             "episodes": first["episodes"],
             "failures": sum(m.failures for m in self.members),
@@ -170,7 +176,8 @@ def evaluate_selector(
     config = effective_config(selector, config)
     jobs = max(1, min(jobs, episodes))
     if engine != "numpy":  # fail here, once, on a selector the firmware cannot run
-        FirmwareRunner(engine, scalar)(config, make_task(config, task_name), selector)
+        runner = FirmwareRunner(engine, scalar)
+        episode_function(config, make_task(config, task_name), selector, runner)
     if jobs == 1:
         rows = run_episodes(config, task_name, selector, seed, range(episodes), engine, scalar)
     else:
@@ -245,8 +252,8 @@ def evaluate_policy(
 def compare(groups: list) -> list[dict]:
     """Tests between every pair evaluated on the same episodes.
 
-    heuristic vs heuristic: paired t-test over episodes;
-    learned vs heuristic: one-sample t-test of the runs' means against the heuristic's mean
+    heuristic (or a single run) vs heuristic: paired t-test over episodes;
+    learned (two or more runs) vs heuristic: one-sample t-test of the runs' means against the heuristic's mean
         (the paper's test), plus a paired t-test of the run-averaged per-episode errors;
     learned vs learned: Welch two-sample t-test of the runs' means.
     """
@@ -257,11 +264,11 @@ def compare(groups: list) -> list[dict]:
     out = []
     for a, b in combinations(groups, 2):
         row = {"first": a.label, "second": b.label}
-        if a.learned and b.learned:
+        if a.across_runs and b.across_runs:
             out.append({**row, **two_sample_test(a.run_means, b.run_means).to_dict()})
-        elif a.learned or b.learned:
-            learned, other = (a, b) if a.learned else (b, a)
-            sign = 1.0 if a.learned else -1.0
+        elif a.across_runs or b.across_runs:
+            learned, other = (a, b) if a.across_runs else (b, a)
+            sign = 1.0 if a.across_runs else -1.0
             test = one_sample_test(learned.run_means, other.mean).to_dict()
             test["mean_difference"] *= sign
             test["statistic"] *= sign

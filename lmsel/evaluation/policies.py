@@ -1,5 +1,6 @@
 """What ``--policy`` names: a heuristic; a trained k-NN run (its directory or policy.json) or a
-training directory; a compressed policy (run-XX.json) or a directory of them."""
+training directory; a compressed policy (run-XX.json) or a directory of them; the hindsight
+oracle over any of these (``oracle``, over M-first, or ``oracle:base=POLICY``)."""
 
 from __future__ import annotations
 
@@ -13,6 +14,7 @@ from lmsel.features import FeatureSpec
 from lmsel.learning.knn_policy import KnnPolicy
 from lmsel.learning.policy_file import load_policy, run_dirs
 from lmsel.selectors.calibration import expected_visible
+from lmsel.selectors.oracle import ORACLE, HindsightOracle
 from lmsel.selectors.registry import HEURISTICS, build_selector, is_heuristic
 from lmsel.tasks import make_task
 
@@ -27,6 +29,8 @@ class PolicyGroup:
 
 
 def resolve(spec: str, config: Config, task_name: str, seed: int) -> PolicyGroup:
+    if spec.partition(":")[0] == ORACLE:
+        return _oracle(spec, config, task_name, seed)
     if is_heuristic(spec):
         return PolicyGroup(spec, [(spec, build_selector(spec, config, task_name, seed))], False)
     path = Path(spec)
@@ -61,6 +65,22 @@ def resolve(spec: str, config: Config, task_name: str, seed: int) -> PolicyGroup
         name = Path(loaded.name).name
         members.append((name, KnnPolicy(name, loaded.q, features, n_visible, epsilon=0.0)))
     return PolicyGroup(label, members, True)
+
+
+def _oracle(spec: str, config: Config, task_name: str, seed: int) -> PolicyGroup:
+    """``oracle`` (over M-first) or ``oracle:base=POLICY``: one oracle per member of the base."""
+    _, _, given = spec.partition(":")
+    key, equals, base_spec = given.partition("=")
+    if given and (key != "base" or not equals or not base_spec):
+        raise UserError(f"--policy {spec}: the oracle takes base=POLICY (default m-first)")
+    base = resolve(base_spec or "m-first", config, task_name, seed)
+    if any(isinstance(selector, HindsightOracle) for _, selector in base.members):
+        raise UserError(f"--policy {spec}: the oracle's base cannot be an oracle")
+    members = [(f"oracle({name})", HindsightOracle(selector)) for name, selector in base.members]
+    label = ORACLE if not given else f"oracle({base.label})"
+    if not given:
+        members = [(ORACLE, members[0][1])]
+    return PolicyGroup(label, members, base.learned)
 
 
 def _compressed_members(path: Path) -> list[Path] | None:

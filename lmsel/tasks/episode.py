@@ -277,7 +277,11 @@ class _Episode:
 def episode_function(config: Config, task: Task, selector, runner=None):
     """``seed -> EpisodeResult`` for one selector: this numpy engine, or, when ``runner`` is
     given, ``runner(config, task, selector)`` (the firmware's engines, injected from above by
-    whoever may import them)."""
+    whoever may import them). A selector that owns its episodes (``own_episodes``: the
+    hindsight oracle, which reruns the episode) builds the function itself."""
+    own_episodes = getattr(selector, "own_episodes", None)
+    if own_episodes is not None:
+        return own_episodes(config, task, runner)
     if runner is not None:
         return runner(config, task, selector)
 
