@@ -253,9 +253,10 @@ def compare(groups: list) -> list[dict]:
     """Tests between every pair evaluated on the same episodes.
 
     heuristic (or a single run) vs heuristic: paired t-test over episodes;
-    learned (two or more runs) vs heuristic: one-sample t-test of the runs' means against the heuristic's mean
-        (the paper's test), plus a paired t-test of the run-averaged per-episode errors;
-    learned vs learned: Welch two-sample t-test of the runs' means.
+    learned (two or more runs) vs heuristic: one-sample t-test of the runs' means against
+        the heuristic's mean (the paper's test), plus a paired t-test of the run-averaged
+        per-episode errors;
+    learned vs learned (two or more runs each): Welch two-sample t-test of the runs' means.
     """
     groups = [
         g if isinstance(g, GroupEvaluation) else GroupEvaluation(g.policy, False, [g])
