@@ -54,6 +54,12 @@ CLAIM_IDS = {
     "fig7-round-trip-most-runs-better",
     "lab-trials",
     "lab-check",
+    *(
+        f"baselines-{scenario}-{learned}-{claim}"
+        for scenario in ("single-goal-n50-m10", "single-goal-n50-m5", "round-trip-n50-m5")
+        for learned in ("knn", "network")
+        for claim in ("beats-strong", "gap")
+    ),
 }
 FIGURES = {
     "fig3.png",
@@ -65,6 +71,7 @@ FIGURES = {
     "fig8-round-trip.png",
     "fig7.png",
     "lab.png",
+    "baselines.png",
 }
 
 
@@ -108,6 +115,17 @@ def test_report_has_every_figure_and_claim(local_run):
         assert tuning["purpose"] == "calibration"
         assert tuning["episodes"] == TINY.calibration_episodes
         assert f"- {name}: " in report.split("Tuned on calibration episodes", 1)[1]
+    # issue 15: the oracle over k-NN run 0 is never worse than that run, episode by episode
+    for label, section in results["results"]["baselines"].items():
+        policies = section["policies"]
+        assert policies["oracle"]["mean_error"] <= policies["k-NN 4-D"]["run_means"][0], label
+        if policies["oracle"]["mean_error"] < policies["m-first"]["mean_error"]:
+            assert policies["m-first"]["gap_closed"] == 0.0
+            assert policies["oracle"]["gap_closed"] == 1.0
+        else:  # tiny training: no gap to close
+            assert all(p["gap_closed"] is None for p in policies.values())
+        assert f"### {label}" in report
+    assert "This section's own pieces" in report
     grid = results["results"]["grid"]["single-goal"]
     assert len(grid) == 36 and all(len(cell["run_means"]) == TINY.runs for cell in grid.values())
 

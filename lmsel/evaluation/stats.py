@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -51,15 +52,22 @@ class TestResult:
 
 
 def paired_test(first, second) -> TestResult:
-    """Paired t-test on the same episodes (common random numbers)."""
+    """Paired t-test on the same episodes (common random numbers).
+
+    Two policies that differ by the same amount in every episode (most often: they took the
+    same decisions, difference 0) leave t undefined; then a zero difference is no evidence
+    (t = 0, p = 1) and any other is certain (t = 0, p = 0), rather than NaN."""
     first, second = np.asarray(first, float), np.asarray(second, float)
-    result = stats.ttest_rel(first, second)
-    return TestResult(
-        "paired t-test",
-        float(result.statistic),
-        float(result.pvalue),
-        float(np.mean(first - second)),
-    )
+    difference = first - second
+    mean = float(np.mean(difference))
+    if difference.size >= 2 and np.ptp(difference) == 0.0:
+        return TestResult("paired t-test", 0.0, 1.0 if mean == 0.0 else 0.0, mean)
+    with warnings.catch_warnings():
+        # scipy warns of precision loss when the differences are nearly all equal; t and p
+        # stay finite and are what they are
+        warnings.simplefilter("ignore", RuntimeWarning)
+        result = stats.ttest_rel(first, second)
+    return TestResult("paired t-test", float(result.statistic), float(result.pvalue), mean)
 
 
 def one_sample_test(values, reference: float) -> TestResult:

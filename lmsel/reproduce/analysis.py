@@ -17,7 +17,6 @@ The tests are the paper's where it names them, and scipy.stats' throughout
 from __future__ import annotations
 
 import json
-import warnings
 
 import numpy as np
 
@@ -27,6 +26,8 @@ from lmsel.reproduce.pieces import decisions_of, load_episodes
 from lmsel.reproduce.plan import (
     FIG4_LETTERS,
     GRID_CELLS,
+    NETWORK,
+    ORACLE,
     POLICY_FEATURES,
     STRONG_BASELINES,
     Plan,
@@ -88,7 +89,7 @@ def analyse(plan: Plan, store: Store) -> dict:
     """Every number of the reproduction and the claims' verdicts, from the stored pieces.
 
     The result's sections in order: ``claims`` (in the order of the figures below), ``fig3``,
-    ``grid``, ``fig7``, ``projections``, ``lab``."""
+    ``grid``, ``fig7``, ``projections``, ``baselines`` (issue 15, when planned), ``lab``."""
     claims: list[dict] = []
     results: dict = {"claims": claims}
     results["fig3"], fig3_claims = _fig3(plan, store)
@@ -100,6 +101,9 @@ def analyse(plan: Plan, store: Store) -> dict:
     results["fig7"], fig7_claims = _fig7(plan, store)
     claims += fig7_claims
     results["projections"] = _projections(plan, store)
+    if plan.baselines:
+        results["baselines"], baseline_claims = _baselines(plan, store)
+        claims += baseline_claims
     results["lab"], lab_claims = _lab(plan, store)
     claims += lab_claims
     return results
@@ -314,6 +318,81 @@ def _projections(plan: Plan, store: Store) -> dict:
     return section
 
 
+def baseline_label(scenario) -> str:
+    """A (task, N, M) of the baselines' comparison as the results name it."""
+    task, landmarks, capacity = scenario
+    return f"{task}, N={landmarks}, M={capacity}"
+
+
+def _baselines(plan: Plan, store: Store) -> tuple[dict, list[dict]]:
+    """Issue 15, per scenario: every policy's error, the share of the gap between M-first
+    and the oracle it closes, paired tests (over test episodes; a learned policy's error is
+    its runs' mean per episode) of the k-NN and of the network against every other policy,
+    and the claims: both learned policies significantly better than each strong baseline,
+    and each closing at least 80% of the gap."""
+    section, claims = {}, []
+    learned = (knn_label(POLICY_FEATURES), NETWORK)
+    for scenario, policies in plan.baselines.items():
+        label = baseline_label(scenario)
+        groups = {name: _group(store, runs) for name, runs in policies.items()}
+        m_first, oracle = groups["m-first"]["mean_error"], groups[ORACLE]["mean_error"]
+        for name in STRONG_BASELINES:
+            first_block = policies[name][0][0]
+            record = store.read("evaluate", first_block.key)["tuning.json"]
+            groups[name]["tuning"] = json.loads(record)
+        for group in groups.values():
+            span = m_first - oracle
+            group["gap_closed"] = (m_first - group["mean_error"]) / span if span > 0 else None
+        per_episode = {name: g["_errors"].mean(axis=0) for name, g in groups.items()}
+        tests = {
+            mine: {
+                other: paired_test(per_episode[mine], per_episode[other]).to_dict()
+                for other in groups
+                if other != mine
+            }
+            for mine in learned
+        }
+        section[label] = {
+            "policies": {name: _public(g) for name, g in groups.items()},
+            "paired": tests,
+            "order": "learned - other, paired over test episodes",
+        }
+        slug = label.replace(", ", "-").replace("=", "").lower()
+        for mine in learned:
+            kind = "network" if mine == NETWORK else "knn"
+            rows = [(name, tests[mine][name]) for name in STRONG_BASELINES]
+            better = [n for n, t in rows if t["p_value"] < ALPHA and t["mean_difference"] < 0]
+            weakest_name, weakest = max(rows, key=lambda row: row[1]["p_value"])
+            claims.append(
+                {
+                    "id": f"baselines-{slug}-{kind}-beats-strong",
+                    "figure": "Baselines (issue 15)",
+                    "claim": f"{label}: the {mine} is significantly better (paired) than "
+                    f"{', '.join(STRONG_BASELINES)}",
+                    "test": f"paired t-test per baseline ({len(better)}/{len(rows)} significant; "
+                    f"weakest: {weakest_name})",
+                    "statistic": weakest["statistic"],
+                    "p_value": weakest["p_value"],
+                    "mean_difference": weakest["mean_difference"],
+                    "verdict": "reproduced" if len(better) == len(rows) else "not reproduced",
+                }
+            )
+            gap = groups[mine]["gap_closed"]
+            claims.append(
+                {
+                    "id": f"baselines-{slug}-{kind}-gap",
+                    "figure": "Baselines (issue 15)",
+                    "claim": f"{label}: the {mine} closes at least 80% of the gap between "
+                    "M-first and the hindsight oracle",
+                    **tests[mine][ORACLE],  # its statistic: the paired test against the oracle
+                    "test": "gap closed = (M-first - policy) / (M-first - oracle): "
+                    + ("undefined" if gap is None else f"{gap:.1%}"),
+                    "verdict": "reproduced" if gap is not None and gap >= 0.8 else "not reproduced",
+                }
+            )
+    return section, claims
+
+
 def _lab(plan: Plan, store: Store) -> tuple[dict, list[dict]]:
     """Sec. 6.2: the paper's trials, then lmsel's check on more episodes."""
     trials, trials_claim = _lab_trials(plan, store)
@@ -383,16 +462,8 @@ def _per_run(network: np.ndarray, knn: np.ndarray) -> list[dict]:
     for run, (ours, theirs) in enumerate(zip(network, knn, strict=True)):
         difference = summarize(ours - theirs)
         low, high = difference.ci95
-        with warnings.catch_warnings():
-            # scipy warns of precision loss when a run's differences are nearly all equal
-            # (tiny test sizes); the verdict comes from the interval, and t stays finite
-            warnings.simplefilter("ignore", RuntimeWarning)
-            test = paired_test(ours, theirs)
+        test = paired_test(ours, theirs)  # the verdict comes from the interval
         statistic, p_value = test.statistic, test.p_value
-        if not (np.isfinite(statistic) and np.isfinite(p_value)):
-            # equal differences in every episode (no spread): t is undefined; a zero
-            # difference is no evidence, any other is certain
-            statistic, p_value = 0.0, 1.0 if difference.mean == 0.0 else 0.0
         rows.append(
             {
                 "run": run,

@@ -37,8 +37,25 @@ def draw(plan: Plan, store: Store, results: dict, folder: Path, metadata: dict) 
     paths += [_fig4(results, task, sizes, folder, metadata) for task in plan.tasks]
     paths.append(_fig7(results, sizes, folder, metadata))
     paths += _projections(plan, store, sizes, folder)
+    if "baselines" in results:
+        paths.append(_baselines(results, sizes, folder, metadata))
     paths.append(_lab(results, folder, metadata))
     return [p.name for p in paths]
+
+
+def _baselines(results: dict, sizes: Sizes, folder: Path, metadata: dict) -> Path:
+    """baselines.png: per scenario, every policy of issue 15's comparison with its 95% CI."""
+    panels = {
+        label: _bars(r["policies"], r["policies"]) for label, r in results["baselines"].items()
+    }
+    return plot_comparison(
+        panels,
+        folder / "baselines.png",
+        f"Strong baselines and the hindsight oracle: {sizes.runs} runs, "
+        f"{sizes.test_episodes} test episodes",
+        xlabel="mean error [m]; 95% CI over runs (learned) or episodes",
+        metadata=metadata,
+    )
 
 
 def _fig3(results: dict, sizes: Sizes, folder: Path, metadata: dict) -> Path:

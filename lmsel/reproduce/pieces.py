@@ -20,10 +20,11 @@ Kinds (``params`` are JSON; every config is a full :meth:`Config.to_dict`):
   ``compressed.json`` and ``decisions.npz`` (the logged greedy decisions: Fig. 6);
 * ``decisions``: a compressed policy's decisions over rollouts (Fig. 8); inputs ``policy``;
 * ``evaluate``: a block of test episodes of one policy in one scenario; inputs ``policy``
-  and ``calibration`` for a learned one, ``calibration`` for random (its N_visible),
-  ``threshold`` for information gain; files ``episodes.npz`` (error, success, steps,
-  integrated landmarks per episode). Every policy runs on the piece's engine except
-  information gain, which needs the research filter and runs on numpy.
+  and ``calibration`` for a learned one (k-NN, network, or the hindsight oracle over a
+  k-NN), ``calibration`` for random (its N_visible), ``threshold`` for information gain;
+  files ``episodes.npz`` (error, success, steps, integrated landmarks per episode). Every
+  policy runs on the piece's engine except information gain, which needs the research
+  filter and runs on numpy.
 """
 
 from __future__ import annotations
@@ -54,6 +55,7 @@ from lmsel.selectors.calibration import (
 )
 from lmsel.selectors.heuristics import RandomSelector
 from lmsel.selectors.information_gain import InformationGainSelector
+from lmsel.selectors.oracle import HindsightOracle
 from lmsel.selectors.registry import build_selector, effective_config
 from lmsel.tasks import make_task
 
@@ -189,11 +191,13 @@ def _evaluate(params: dict, folder: Path) -> Files:
     else:
         tuning = None
         task = make_task(config, task_name)
-        if policy["kind"] == "knn":
+        if policy["kind"] in ("knn", "oracle"):
             loaded = load_policy(folder / "policy")
             features = FeatureSpec.for_scenario(loaded.features.names, config, task)
             n_visible = _calibration(folder)["n_visible"]
             selector = KnnPolicy("knn", loaded.q, features, n_visible, epsilon=0.0)
+            if policy["kind"] == "oracle":
+                selector = HindsightOracle(selector)
         else:
             compressed = load_compressed(folder / "policy" / "compressed.json")
             features = FeatureSpec.for_scenario(compressed.features.names, config, task)

@@ -9,6 +9,10 @@ figure and every claim with fewer runs and episodes):
   scenarios with equidistant beside it, single-goal (a) and round-trip (b);
 * Fig. 7: the N = 50, M = 5 runs of both tasks compressed and tested against themselves;
 * Fig. 6/8: the logged decisions of run 0 before and after compression;
+* issue 15's comparison (``Sizes.strong_baselines``): in Fig. 3's scenario and at N = 50,
+  M = 5 of both tasks, the 4-D k-NN and its network against the heuristics, the tuned strong
+  baselines and the hindsight oracle over k-NN run 0 (lmsel.selectors.oracle), which scales
+  every result as the share of the gap between M-first and the oracle it closes;
 * sec. 6.2: the N = 50, M = 5 single-goal policy tested in the lab scenario
   (``lmsel/data/lab.toml``) against equidistant, ``lab_trials`` times as in the paper and on
   ``lab_check_episodes`` more for every run.
@@ -50,6 +54,17 @@ FIG3_HEURISTICS = ("equidistant", "m-first", "random", "information-gain")
 # issue 15's strong baselines, tuned on calibration episodes inside their evaluation pieces
 # (the tuning is a function of the piece's parameters and the code, so the key covers it)
 STRONG_BASELINES = ("spread", "track-length", "anticipatory")
+# issue 15's comparison: (task, N, M), the policies beside the learned ones, and the oracle's
+# label (its base is k-NN run 0: the oracle over M-first is a weak ceiling, worse than
+# the learned policy itself)
+BASELINE_SCENARIOS = (
+    ("single-goal", *FIG3_SCENARIO),
+    ("single-goal", 50, 5),
+    ("round-trip", 50, 5),
+)
+BASELINE_HEURISTICS = ("m-first", "equidistant", "random")
+ORACLE = "oracle"
+NETWORK = "network"
 POLICY_FEATURES = 4  # the feature set of Fig. 4, Fig. 6-8 and the lab: the paper's 4-D policy
 COMPRESSED_SCENARIO = (50, 5)  # Fig. 7, and the policy taken to the lab
 TASKS = ("single-goal", "round-trip")
@@ -158,6 +173,11 @@ class Plan:
     fig7: dict = field(default_factory=dict)  # task -> {"knn"|"network": [...]}
     compressions: dict = field(default_factory=dict)  # task -> [compress piece per run]
     projections: dict = field(default_factory=dict)  # task -> {"knn"|"network": piece}
+    baselines: dict = field(default_factory=dict)  # (task, N, M) -> {label: [pieces per run]}
+    compressed: dict = field(default_factory=dict)  # (task, N, M) -> [compress piece per run]
+    # a section planned after the paper's -> the keys of the pieces only it needs, so that it
+    # reports its own time
+    own_pieces: dict = field(default_factory=dict)
 
     @property
     def tasks(self) -> tuple[str, ...]:
@@ -202,6 +222,10 @@ def build_plan(
     _plan_fig3(plan)
     _plan_grid(plan)
     _plan_compression(plan)
+    before = set(plan.pieces)
+    _plan_baselines(plan)
+    if plan.baselines:
+        plan.own_pieces["baselines"] = [key for key in plan.pieces if key not in before]
     _plan_lab(plan)
     return plan
 
@@ -297,7 +321,7 @@ def _evaluation(
         common["policy"] = {"kind": kind}
         common |= _firmware(plan)
         inputs = {"policy": policy}
-        if kind == "knn":
+        if kind in ("knn", "oracle"):  # a greedy k-NN policy, or the oracle over one
             inputs["calibration"] = _calibration(plan, config, task, prior=False)
     block = plan.sizes.block
     blocks = []
@@ -343,20 +367,11 @@ def _plan_compression(plan: Plan) -> None:
     """Fig. 7 and Fig. 6/8, per task: the N = 50, M = 5 runs compressed, the networks and
     the k-NN policies tested on ``test_episodes``, and run 0's network's logged decisions
     (the k-NN policy's are the compression's own)."""
-    sizes, firmware = plan.sizes, _firmware(plan)
+    sizes = plan.sizes
     for task in plan.tasks:
         config = scenario(plan.base, task, *COMPRESSED_SCENARIO)
         runs = _training(plan, task, POLICY_FEATURES, *COMPRESSED_SCENARIO)
-        budget = {
-            "rollouts": sizes.rollouts,
-            "weighting": DEFAULT_WEIGHTING,
-            "search_generations": sizes.search_generations,
-            "search_episodes": sizes.search_episodes,
-            "guard_episodes": sizes.guard_episodes,
-        }
-        compressed = [
-            plan.add(Piece.make("compress", budget | firmware, policy=run)) for run in runs
-        ]
+        compressed = _compressions(plan, task, *COMPRESSED_SCENARIO)
         plan.compressions[task] = compressed
         plan.fig7[task] = {
             "knn": [_evaluation(plan, config, task, sizes.test_episodes, run) for run in runs],
@@ -376,6 +391,51 @@ def _plan_compression(plan: Plan) -> None:
                 )
             ),
         }
+
+
+def _compressions(plan: Plan, task: str, landmarks: int, capacity: int) -> list[Piece]:
+    """The 4-D policy's runs of one scenario compressed (named once, then reused)."""
+    name = (task, landmarks, capacity)
+    if name not in plan.compressed:
+        sizes = plan.sizes
+        budget = {
+            "rollouts": sizes.rollouts,
+            "weighting": DEFAULT_WEIGHTING,
+            "search_generations": sizes.search_generations,
+            "search_episodes": sizes.search_episodes,
+            "guard_episodes": sizes.guard_episodes,
+        }
+        plan.compressed[name] = [
+            plan.add(Piece.make("compress", budget | _firmware(plan), policy=run))
+            for run in _training(plan, task, POLICY_FEATURES, landmarks, capacity)
+        ]
+    return plan.compressed[name]
+
+
+def _plan_baselines(plan: Plan) -> None:
+    """Issue 15: in each of BASELINE_SCENARIOS (the plan's tasks), on ``test_episodes``, the
+    4-D k-NN runs and their networks, the heuristics, the strong baselines and the oracle."""
+    if not plan.sizes.strong_baselines:
+        return
+    episodes = plan.sizes.test_episodes
+    for task, landmarks, capacity in BASELINE_SCENARIOS:
+        if task not in plan.tasks:
+            continue
+        config = scenario(plan.base, task, landmarks, capacity)
+        runs = _training(plan, task, POLICY_FEATURES, landmarks, capacity)
+        networks = _compressions(plan, task, landmarks, capacity)
+        policies = {
+            knn_label(POLICY_FEATURES): [
+                _evaluation(plan, config, task, episodes, run) for run in runs
+            ],
+            NETWORK: [
+                _evaluation(plan, config, task, episodes, c, kind="network") for c in networks
+            ],
+        }
+        for name in (*BASELINE_HEURISTICS, *STRONG_BASELINES):
+            policies[name] = [_evaluation(plan, config, task, episodes, heuristic=name)]
+        policies[ORACLE] = [_evaluation(plan, config, task, episodes, runs[0], kind="oracle")]
+        plan.baselines[(task, landmarks, capacity)] = policies
 
 
 def _plan_lab(plan: Plan) -> None:

@@ -85,6 +85,7 @@ def render(record: dict, base, lab) -> str:
         for c in failed:
             lines.append(f"- {c['figure']}: {c['claim']}: {_why(c)}")
     lines += _fig3(results) + _grid(results, sizes) + _fig7(results) + _projections(results)
+    lines += _baselines(results, record.get("section_worker_seconds", {}).get("baselines"))
     lines += _lab(results) + _timing(record) + _config(base, lab)
     return "\n".join(lines) + "\n"
 
@@ -213,6 +214,59 @@ def _fig7(results: dict) -> list[str]:
         accuracy = ", ".join(f"{f['train_accuracy']:.3f}" for f in r["fits"])
         lines.append(f"- {task}: accuracy {accuracy}")
     return lines
+
+
+def _baselines(results: dict, own: dict | None) -> list[str]:
+    """Issue 15's comparison, one table per scenario, and what its own pieces cost."""
+    if "baselines" not in results:
+        return []
+    lines = [
+        "",
+        "## Against the strong baselines and the hindsight oracle (issue 15)",
+        "",
+        "![Baselines](figures/baselines.png)",
+        "",
+        "The oracle is the fortified hindsight rollout over k-NN run 0 (it reruns each test "
+        "episode on its own seed: a ceiling, not a competitor). Gap closed: (M-first - "
+        "policy) / (M-first - oracle). Paired t-tests over the test episodes, learned - other "
+        "(a learned policy's error per episode is its runs' mean).",
+    ]
+    if own:
+        lines += [
+            "",
+            f"This section's own pieces (those no other section needs): {own['pieces']}, "
+            f"{own['worker_seconds']:.0f} worker-seconds as stored.",
+        ]
+    for label, r in results["baselines"].items():
+        knn, network = r["paired"]
+        lines += [
+            "",
+            f"### {label}",
+            "",
+            f"| policy | mean error [m], 95% CI | CI across | gap closed | {knn} - policy, p | "
+            f"{network} - policy, p |",
+            "|---|---|---|---|---|---|",
+        ]
+        for name, g in r["policies"].items():
+            across = f"{g['runs']} runs" if g["ci95_across"] == "runs" else f"{g['episodes']} ep."
+            gap = "-" if g["gap_closed"] is None else f"{g['gap_closed']:.1%}"
+            tests = [
+                "-" if name not in r["paired"][mine] else _difference(r["paired"][mine][name])
+                for mine in (knn, network)
+            ]
+            lines.append(f"| {name} | {_ci(g)} | {across} | {gap} | {tests[0]} | {tests[1]} |")
+        tuned = [(n, g["tuning"]) for n, g in r["policies"].items() if "tuning" in g]
+        if tuned:
+            chosen = "; ".join(
+                f"{n}: " + ", ".join(f"{k} = {v:g}" for k, v in t["chosen"].items())
+                for n, t in tuned
+            )
+            lines += ["", f"Tuned on calibration episodes: {chosen}."]
+    return lines
+
+
+def _difference(test: dict) -> str:
+    return f"{test['mean_difference']:+.3f} ({_p(test['p_value'])})"
 
 
 def _projections(results: dict) -> list[str]:

@@ -71,6 +71,13 @@ def reproduce(
     stored = Counter()
     for key, piece in plan.pieces.items():
         stored[PHASES[piece.kind]] += store.meta(piece.kind, key)["seconds"]
+    own_seconds = {
+        section: {
+            "pieces": len(keys),
+            "worker_seconds": sum(store.meta(plan.pieces[k].kind, k)["seconds"] for k in keys),
+        }
+        for section, keys in plan.own_pieces.items()
+    }
     mode = "quick" if sizes == QUICK else ("full" if sizes == FULL else "custom sizes")
     record = {
         "format": "lmsel-reproduce",
@@ -89,6 +96,7 @@ def reproduce(
         "timing": log.to_dict(),
         "invocations": history,
         "stored_worker_seconds": dict(stored),
+        "section_worker_seconds": own_seconds,
     }
     metadata = {"lmsel": __version__, "seed": str(seed), "sizes": asdict(sizes)}
     record["figures"] = draw(plan, store, results, out / "figures", metadata)
