@@ -4,7 +4,9 @@ A selector is asked once per landmark, at its first sighting, while selection is
 the filter has a free slot (a selector with ``track_length = k > 1`` is asked instead at the
 k-th consecutive step that sees the landmark: :class:`lmsel.tasks.episode.SightingStreaks`).
 It answers accept (True) or reject (False); a rejected landmark is never offered again.
-Heuristic, learned and compressed policies all implement this protocol.
+Heuristic, learned and compressed policies all implement this protocol. A selector may
+instead own its episodes (``own_episodes(config, task, runner)``, the hindsight oracle's way:
+it reruns the episode), which :func:`lmsel.tasks.episode_function` then uses.
 """
 
 from __future__ import annotations
