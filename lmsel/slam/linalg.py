@@ -7,11 +7,20 @@ numpy.linalg spends several microseconds per call on checks that matter little f
 from __future__ import annotations
 
 import math
+from functools import cache
 
 import numpy as np
-from scipy.linalg import lapack
 
 from lmsel.errors import InputError
+
+
+@cache
+def _lapack():
+    """scipy's LAPACK wrappers, imported at the first call: whoever imports the filter
+    without running it (a training on the c engine) does not pay scipy.linalg's import."""
+    from scipy.linalg import lapack
+
+    return lapack
 
 
 class FilterDivergedError(InputError):
@@ -20,7 +29,7 @@ class FilterDivergedError(InputError):
 
 def cholesky_lower(matrix: np.ndarray, what: str) -> np.ndarray:
     """L with L L^T = matrix; raises FilterDivergedError naming ``what`` otherwise."""
-    lower, info = lapack.dpotrf(matrix, lower=1, clean=1)
+    lower, info = _lapack().dpotrf(matrix, lower=1, clean=1)
     # A NaN or Inf anywhere in the input reaches the last diagonal entry of the factor.
     if info != 0 or not math.isfinite(lower[-1, -1]):
         raise FilterDivergedError(f"{what} is not positive definite")
@@ -29,9 +38,9 @@ def cholesky_lower(matrix: np.ndarray, what: str) -> np.ndarray:
 
 def solve_lower(lower: np.ndarray, rhs: np.ndarray) -> np.ndarray:
     """x with L x = rhs."""
-    return lapack.dtrtrs(lower, rhs, lower=1)[0]
+    return _lapack().dtrtrs(lower, rhs, lower=1)[0]
 
 
 def solve_lower_transposed(lower: np.ndarray, rhs: np.ndarray) -> np.ndarray:
     """x with L^T x = rhs."""
-    return lapack.dtrtrs(lower, rhs, lower=1, trans=1)[0]
+    return _lapack().dtrtrs(lower, rhs, lower=1, trans=1)[0]
