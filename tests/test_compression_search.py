@@ -149,13 +149,17 @@ def test_the_search_runner_gives_the_compiled_networks_episodes():
     theta = policy.theta + np.random.default_rng(2).normal(scale=0.3, size=19)
     for candidate in (policy.theta, theta):
         compiled = FirmwareRunner("c", "float")(config, task, MlpPolicy("n", candidate, features))
-        searched = SearchRunner("c", "float")(config, task, MlpPolicy("n", candidate, features))
+        recording = MlpPolicy("n", candidate, features, record=True)
+        searched = SearchRunner("c", "float")(config, task, recording)
         for i in range(3):
             seed = episode_seed(0, Purpose.DECISION_LOG, i)
             a, b = compiled(seed), searched(seed)
             assert a.error == b.error and a.steps == b.steps
             assert np.array_equal(a.accepted, b.accepted)
             assert np.array_equal(a.decision_ids, b.decision_ids)
+            # a recording network logs every decision the firmware made, on its features
+            assert recording.actions == list(b.accepted)
+            assert len(recording.states) == b.accepted.size
 
 
 @pytest.fixture(scope="module")

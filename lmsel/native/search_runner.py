@@ -34,7 +34,11 @@ class _FirmwareNetworkSelector:
         self._policy.reset(info)
 
     def decide_state(self, features: np.ndarray, uniforms: np.ndarray) -> bool:
-        return self._model.select(features)
+        accept = self._model.select(features)
+        if self._policy.record:  # a recording network logs what the firmware decided on
+            self._policy.states.append(np.array(features, dtype=float))
+            self._policy.actions.append(bool(accept))
+        return accept
 
 
 @dataclass(frozen=True)

@@ -166,15 +166,18 @@ def _compress(params: dict, folder: Path) -> Files:
 
 
 def _decisions(params: dict, folder: Path) -> Files:
-    """The compressed policy's own decisions. The firmware runs the network inside, with no
-    call back to record, so these rollouts run on the numpy engine."""
+    """The compressed policy's own decisions. On the firmware's engines the network decides
+    in the callback with the firmware's arithmetic (SearchRunner), so it can record."""
     config = _config(params)
     compressed = load_compressed(folder / "policy" / "compressed.json")
     task = make_task(config, params["task"])
     features = FeatureSpec.for_scenario(compressed.features.names, config, task)
     network = MlpPolicy("network", compressed.theta, features, record=True)
+    runner = _runner(params)
+    if runner is not None:
+        runner = SearchRunner(runner.engine, runner.scalar)
     states, actions = log_decisions(
-        config, params["task"], network, params["seed"], params["run"], params["rollouts"]
+        config, params["task"], network, params["seed"], params["run"], params["rollouts"], runner
     )
     save_decisions(folder / "decisions.npz", states, actions)
     return _read(folder, "decisions.npz")

@@ -386,7 +386,7 @@ def _plan_compression(plan: Plan) -> None:
             "network": plan.add(
                 Piece.make(
                     "decisions",
-                    decisions | {"rollouts": sizes.rollouts},
+                    decisions | {"rollouts": sizes.rollouts} | _firmware(plan),
                     policy=compressed[0],
                 )
             ),
