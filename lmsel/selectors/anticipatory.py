@@ -33,10 +33,11 @@ from lmsel.tasks.controller import control
 from lmsel.tasks.selection import DecisionContext, EpisodeInfo
 
 ANTICIPATORY_PARAMETERS = {
-    "horizon": Parameter("horizon", int, 1, 1_000, (4, 8, 16)),
+    # 32: a reduced reproduction's tuning chose the old edge, 16, at N = 50, M = 10
+    "horizon": Parameter("horizon", int, 1, 1_000, (4, 8, 16, 32)),
     # nats; the gains of a 50-landmark world run from ~0.1 to ~2 at H = 4, to ~13 at H = 16,
     # and 0 accepts everything (M-first)
-    "threshold": Parameter("threshold", float, -1e6, 1e6, (0.0, 0.5, 1.0, 2.0, 4.0, 8.0)),
+    "threshold": Parameter("threshold", float, -1e6, 1e6, (0.0, 0.5, 1.0, 2.0, 4.0, 8.0, 16.0)),
 }
 ODOMETRY_FLOOR = 1e-6  # m^2 / rad^2 on the odometry covariance's diagonal
 

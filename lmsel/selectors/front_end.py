@@ -21,8 +21,12 @@ from lmsel.selectors.tuning import Parameter
 from lmsel.tasks.selection import DecisionContext, EpisodeInfo
 
 SPREAD_PARAMETERS = {
-    # 0 is M-first (every distance exceeds 0), so tuning can fall back to it
-    "delta": Parameter("delta", float, 0.0, 1e6, (0.0, 1.0, 2.0, 3.0, 4.0, 6.0, 8.0)),
+    # 0 is M-first (every distance exceeds 0), so tuning can fall back to it; the grid goes
+    # past the sensor's default reach (12 m), because a reduced reproduction's tuning chose
+    # its old edge, 8 m, in every scenario
+    "delta": Parameter(
+        "delta", float, 0.0, 1e6, (0.0, 1.0, 2.0, 3.0, 4.0, 6.0, 8.0, 10.0, 12.0, 16.0)
+    ),
 }
 TRACK_LENGTH_PARAMETERS = {
     # 1 is M-first; at 0.5 s per step 12 is six seconds in view
