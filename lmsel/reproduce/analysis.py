@@ -544,3 +544,8 @@ def _count_row(claim_id, figure, statement, rows) -> dict:
         ],
         "verdict": "reproduced" if significant == total else "not reproduced",
     }
+
+
+# The sections a part of the reproduction can be analysed by alone (scripts/reproduce_section.py):
+# name -> (plan, store) -> (section results, claims)
+SECTIONS = {"fig7": _fig7, "baselines": _baselines}
