@@ -220,8 +220,8 @@ def test_harness_fails_on_a_corrupted_golden_vector(tmp_path):
 
 
 def test_fuzz_under_address_and_undefined_sanitizers():
-    """100k random and garbage calls through cffi into the ASan+UBSan build, then verify
-    episodes on the same build."""
+    """100k random and garbage calls (lmsel_forget among them) through cffi into the
+    ASan+UBSan build, then verify episodes, with and without forget, on the same build."""
     libs = [
         subprocess.run(
             ["gcc", f"-print-file-name={lib}"], capture_output=True, text=True, check=True
@@ -248,7 +248,10 @@ def test_fuzz_under_address_and_undefined_sanitizers():
     )
     assert result.returncode == 0, result.stderr[-3000:]
     assert "fuzz: 100000 calls" in result.stdout
-    assert "verify: 2 episodes" in result.stdout  # the verify episodes run clean too
+    assert "verify: 4 episodes" in result.stdout  # the verify episodes run clean too
+    forgets = result.stdout.split("forget: ")[1].splitlines()[0]
+    for status in (0, 3, 9):  # forgets removed, and met an id out of range and one without slot
+        assert f"{{{status}: " in forgets or f" {status}: " in forgets, forgets
     for status in (2, 3, 4, 6, 8, 9):  # garbage really reached the checks
         assert f" {status}: " in result.stdout or f"{{{status}: " in result.stdout
 

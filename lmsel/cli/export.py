@@ -9,6 +9,7 @@ from lmsel.cli.common import add_firmware, firmware_spec
 
 NAME = "export"
 CHECK_EPISODES = 2  # golden episodes in --with-check's check/golden_vectors.c
+CHECK_FORGET_EPISODES = 1  # and after them, episodes with lmsel_forget calls interleaved
 CHECK_FILES = ("replay.c", "golden_vectors.h", "golden_vectors.c")
 
 
@@ -82,7 +83,10 @@ def run(args: argparse.Namespace) -> int:
         from lmsel.native.verify import verify
 
         recorder = GoldenRecorder(spec.scalar)
-        verify(spec, episodes=CHECK_EPISODES, seed=0, recorder=recorder)
+        verify(
+            spec, episodes=CHECK_EPISODES, seed=0, recorder=recorder,
+            forget_episodes=CHECK_FORGET_EPISODES,
+        )  # fmt: skip
     steps = len(recorder.steps) if recorder else 0
     paths = write(spec, args.out, backend, package=True, check_steps=steps, prefix=args.prefix)
     if recorder:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from lmsel.cli.common import add_firmware, episodes, firmware_spec, seconds
+from lmsel.cli.common import add_firmware, episode_count, episodes, firmware_spec, seconds
 
 NAME = "verify"
 
@@ -16,6 +16,13 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     )
     add_firmware(parser)
     parser.add_argument("--episodes", type=episodes, default=10, metavar="E")
+    parser.add_argument(
+        "--forget-episodes",
+        type=episode_count,
+        default=2,
+        metavar="F",
+        help="then F episodes with an lmsel_forget call after every 9th step (default 2)",
+    )
     parser.add_argument(
         "--golden", metavar="FILE.c", help="also write golden vectors for the harness"
     )
@@ -64,7 +71,9 @@ def _episodes(args: argparse.Namespace, spec, recorder):
     """Verify --episodes simulated closed-loop episodes of --seed."""
     from lmsel.native.verify import verify
 
-    return verify(spec, args.episodes, args.seed, recorder=recorder)
+    return verify(
+        spec, args.episodes, args.seed, recorder=recorder, forget_episodes=args.forget_episodes
+    )
 
 
 def _replay(args: argparse.Namespace, spec, recorder):
@@ -90,7 +99,9 @@ def _print_report(args: argparse.Namespace, spec, report) -> None:
         print(
             f"bit-identical: {report.episodes} episodes, {report.steps} steps, "
             f"{report.decisions} decisions ({report.accepted} accepted, {report.full_episodes} "
-            f"episodes filled all {spec.capacity} slots; {report.gated} observations gated); "
+            f"episodes filled all {spec.capacity} slots; {report.gated} observations gated; "
+            f"{report.forgets} forget calls, {report.forgotten} landmarks forgotten); "
             f"{spec.scalar}, task {spec.task.name}, "
-            f"the C stepped through cffi and its compiled episode loop vs the exact engine"
+            "the C stepped through cffi and its compiled episode loop (the forget episodes: "
+            "call by call) vs the exact engine"
         )

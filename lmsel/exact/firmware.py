@@ -458,6 +458,43 @@ class FirmwareModel:
         self.n_landmarks += 1
         return Status.OK
 
+    # -- landmark removal ------------------------------------------------------------------
+
+    def forget(self, landmark: int) -> Status:
+        """lmsel_forget: marginalise an integrated landmark out (delete its two rows and
+        columns of mean and covariance; the later slots move down one, in integration order),
+        zero the vacated last rows and free the identity: seen again, it is a new first
+        sighting (LANDMARK_UNSEEN). An identity outside [0, N) is ERR_ID, one without a slot
+        ERR_NOT_INTEGRATED, and the state is then unchanged.
+
+        Pure data movement, so the bits are the C's by construction; the C copies the packed
+        triangle forwards in place (every source lies after its destination), which is what
+        the one gather below computes."""
+        if not 0 <= landmark < self.spec.n_ids:
+            return Status.ERR_ID
+        slot = int(self.status[landmark])
+        if slot < 0:
+            return Status.ERR_NOT_INTEGRATED
+        n, m = self.dim, self.n_landmarks
+        first = 3 + 2 * slot
+        self.mean[first : n - 2] = self.mean[first + 2 : n].copy()
+        rows, cols = np.tril_indices(n - 2)
+        moved = rows >= first
+        source_rows = rows[moved] + 2
+        source_cols = np.where(cols[moved] >= first, cols[moved] + 2, cols[moved])
+        self.cov[self._packed[rows[moved], cols[moved]]] = self.cov[
+            self._packed[source_rows, source_cols]
+        ]
+        self.mean[n - 2 : n] = 0
+        self.cov[(n - 2) * (n - 1) // 2 : n * (n + 1) // 2] = 0
+        for later in range(slot, m - 1):
+            self.slot_id[later] = self.slot_id[later + 1]
+            self.status[self.slot_id[later]] = later
+        self.slot_id[m - 1] = -1
+        self.status[landmark] = LANDMARK_UNSEEN
+        self.n_landmarks = m - 1
+        return Status.OK
+
     # -- decisions -------------------------------------------------------------------------
 
     def features(self, rng, bearing, goal=None) -> np.ndarray | None:

@@ -51,7 +51,7 @@ class Status(DescribedIntEnum):
     ERR_DT = 6, "dt <= 0, NaN or Inf"
     ERR_CONTROL = 7, "v or w NaN or Inf"
     ERR_FULL = 8, "no free landmark slot"
-    ERR_NOT_INTEGRATED = 9, "an update names a landmark without a slot"
+    ERR_NOT_INTEGRATED = 9, "an update or forget names a landmark without a slot"
     ERR_ALREADY_INTEGRATED = 10, "a landmark added twice"
     ERR_DIVERGED = 11, "a covariance lost positive definiteness (Cholesky failed)"
     ERR_FINISHED = 12, "called after the task's last subgoal was reached"

@@ -1,8 +1,8 @@
 """The compiled firmware behind the interface of :class:`lmsel.exact.firmware.FirmwareModel`.
 
-``init``, ``step``, ``observe``, ``predict``, ``update``, ``add_landmark`` and ``snapshot``
-mean exactly what they mean for the model, so that the episode driver and the lock-step
-verifier treat the two alike. An external selector (a
+``init``, ``step``, ``observe``, ``predict``, ``update``, ``add_landmark``, ``forget`` and
+``snapshot`` mean exactly what they mean for the model, so that the episode driver and the
+lock-step verifier treat the two alike. An external selector (a
 Python callable ``decide(landmark, features) -> bool``) is called back from C through cffi's
 ``extern "Python"``.
 """
@@ -113,6 +113,10 @@ class CFirmware:
         return Status(
             self.lib.lmsel_add_landmark(self.state, int(landmark), self.T(rng), self.T(bearing))
         )
+
+    def forget(self, landmark) -> Status:
+        """lmsel_forget: marginalise an integrated landmark out, freeing its slot."""
+        return Status(self.lib.lmsel_forget(self.state, int(landmark)))
 
     def step(self, ids, ranges, bearings) -> StepOutput:
         count = len(ids)

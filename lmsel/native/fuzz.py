@@ -3,7 +3,8 @@
 Each call is one of the API functions with arguments drawn to hit both sides of every check:
 valid observations and garbage (NaN, Inf, negative or huge ranges, bearings past pi, ids out
 of range, unsorted or repeated ids, too many observations), good and bad commands and dt,
-adds to a full filter, and the own math functions on arbitrary bit patterns. After every call
+adds to a full filter, forgets of integrated, unknown and out-of-range identities, and the
+own math functions on arbitrary bit patterns. After every call
 the state must be sound: slot counts in range, identity tables consistent, and the mean and
 covariance finite (no NaN spreads silently). Run as
 ``python -m lmsel.native.fuzz --calls 100000`` with the sanitizer runtime preloaded.
@@ -45,6 +46,8 @@ def check_sound(native, state) -> None:
     slots = np.frombuffer(ffi.buffer(state.slot_id), dtype=np.int32)
     for slot in range(m):
         assert status[slots[slot]] == slot, "slot table and identity table disagree"
+    assert (slots[m:] == -1).all(), "a free slot names an identity"
+    assert (status >= 0).sum() == m, "an identity names a free slot"
     assert (status >= -2).all() and (status < m).all(), "identity table out of range"
 
 
@@ -73,8 +76,9 @@ def fuzz(calls: int, seed: int, scalar: str = "float", capacity: int = 3, saniti
     sin_cos = ffi.new("lmsel_scalar[2]")
     lib.lmsel_init(state)
     counts: dict[int, int] = {}
+    forgets: dict[int, int] = {}  # the forget calls' statuses, also in counts
     for _ in range(calls):
-        kind = rng.integers(0, 10)
+        kind = rng.integers(0, 11)
         garbage = rng.random() < 0.3
         if kind <= 3:  # a step, mostly plausible
             count = int(rng.integers(0, n_ids + 1)) if rng.random() > 0.01 else n_ids + 3
@@ -129,11 +133,19 @@ def fuzz(calls: int, seed: int, scalar: str = "float", capacity: int = 3, saniti
             lib.lmsel_exp(x)
             lib.lmsel_wrap(x)
             status = 0
+        elif kind == 9:  # forget: mostly an integrated landmark, else any identity
+            m = state.n_landmarks
+            if m and rng.random() < 0.7:
+                landmark = int(state.slot_id[int(rng.integers(0, m))])
+            else:
+                landmark = int(rng.integers(-2, n_ids + 2))
+            status = lib.lmsel_forget(state, landmark)
+            forgets[int(status)] = forgets.get(int(status), 0) + 1
         else:
             status = lib.lmsel_init(state) if rng.random() < 0.05 else 0
         counts[int(status)] = counts.get(int(status), 0) + 1
         check_sound(native, state)
-    return counts
+    return counts, forgets
 
 
 def main(argv=None) -> int:
@@ -146,16 +158,23 @@ def main(argv=None) -> int:
         "--verify-episodes", type=int, default=0, help="also run lock-step verify episodes"
     )
     args = parser.parse_args(argv)
-    counts = fuzz(args.calls, args.seed, args.scalar, sanitize=not args.no_sanitize)
+    counts, forgets = fuzz(args.calls, args.seed, args.scalar, sanitize=not args.no_sanitize)
     print(f"fuzz: {args.calls} calls, statuses {dict(sorted(counts.items()))}")
+    print(f"forget: {sum(forgets.values())} calls, statuses {dict(sorted(forgets.items()))}")
     if args.verify_episodes:
         from lmsel.native.firmware import CFirmware
         from lmsel.native.verify import verify
 
         spec = spec_from_request(Config(), None, args.scalar)
         compiled = CFirmware(build(spec, sanitize=not args.no_sanitize))
-        report = verify(spec, args.verify_episodes, args.seed, compiled=compiled)
-        print(f"verify: {report.episodes} episodes, {report.steps} steps bit-identical")
+        report = verify(
+            spec, args.verify_episodes, args.seed, compiled=compiled,
+            forget_episodes=args.verify_episodes,
+        )  # fmt: skip
+        print(
+            f"verify: {report.episodes} episodes ({report.forgets} forget calls), "
+            f"{report.steps} steps bit-identical"
+        )
     return 0
 
 

@@ -19,7 +19,7 @@ from lmsel.exact.firmware import StepOutput
 from lmsel.io import write_text
 
 # What a golden record replays (golden_vectors.h, from codegen/templates/c/golden_vectors.h.j2)
-STEP, INIT_AT, PREDICT, OBSERVE = 0, 1, 2, 3
+STEP, INIT_AT, PREDICT, OBSERVE, FORGET = 0, 1, 2, 3, 4
 FNV_OFFSET = 0xCBF29CE484222325
 FNV_PRIME = 0x100000001B3
 
@@ -86,7 +86,8 @@ class GoldenRecorder:
         )
 
     def record_status(self, episode: int, step: int, status, state: dict, kind: int, args) -> None:
-        """A call that returns only a status (init_at, predict)."""
+        """A call that returns only a status (init_at, predict, forget: its landmark index
+        in args[0], exact in the scalar type)."""
         zero = self.dtype.type(0)
         out = StepOutput(status, zero, zero, zero, zero, zero, False)
         self.record(episode, step, ((), (), ()), out, state, kind, args)

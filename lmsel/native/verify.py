@@ -10,8 +10,12 @@ holds over whole closed-loop episodes.
 Each episode is then run once more in the c engine's compiled loop (world and firmware in C)
 and must give the same steps, decisions, error and per-step state hashes.
 
-``LockStep`` also drives the pieces of a step (``predict``, ``update``, ``add_landmark``) on
-both, compared the same way, for the API calls a closed loop does not make on its own.
+``LockStep`` also drives the pieces of a step (``predict``, ``update``, ``add_landmark``,
+``forget``) on both, compared the same way, for the API calls a closed loop does not make on
+its own. ``verify(..., forget_episodes=F)`` adds F closed-loop episodes in which a forget
+call follows every ``FORGET_PERIOD``-th step (:func:`forget_target`: integrated landmarks,
+and now and then an identity out of range or without a slot); the compiled loop knows no
+forget, so those episodes are compared call by call only.
 
 The same run can record golden vectors (:mod:`lmsel.native.golden`) for the standalone C
 replay harness.
@@ -28,7 +32,7 @@ from lmsel.exact.firmware import FirmwareModel, StepOutput
 from lmsel.exact.spec import FirmwareSpec
 from lmsel.native.engine import FusedEngine
 from lmsel.native.firmware import CFirmware
-from lmsel.native.golden import INIT_AT, OBSERVE, PREDICT, fnv1a64
+from lmsel.native.golden import FORGET, INIT_AT, OBSERVE, PREDICT, fnv1a64
 from lmsel.seeding import Purpose, episode_seed
 
 OUTPUT_FIELDS = (
@@ -169,6 +173,10 @@ class LockStep:
     def add_landmark(self, landmark, rng, bearing):
         return self._status_call("add_landmark", landmark, rng, bearing)
 
+    def forget(self, landmark):
+        """lmsel_forget against FirmwareModel.forget."""
+        return self._status_call("forget", landmark)
+
 
 def _compare_fused(episode: int, expected, hashes, got, got_hashes) -> None:
     """The compiled episode loop (world in C) against the lock-step run of the same seed."""
@@ -262,6 +270,22 @@ def verify_replay(spec: FirmwareSpec, cut, recorder=None) -> VerifyReport:
     return report
 
 
+FORGET_PERIOD = 9  # steps between two forget calls in verify's forget episodes
+
+
+def forget_target(model: FirmwareModel, call: int) -> int:
+    """The identity the ``call``-th forget of an episode names: every fourth an unknown one
+    (alternately out of range and one without a slot), else an integrated landmark, the slot
+    walking by 7 so that first, middle and last slots all go."""
+    m, n_ids = model.n_landmarks, model.spec.n_ids
+    if call % 4 == 3 or m == 0:
+        if call % 8 == 7:
+            return n_ids
+        free = [i for i in range(n_ids) if model.status[i] < 0]
+        return free[0] if free else -1
+    return int(model.slot_id[(7 * call) % m])
+
+
 @dataclass
 class VerifyReport:
     episodes: int = 0
@@ -271,6 +295,8 @@ class VerifyReport:
     full_episodes: int = 0  # episodes that filled every slot
     gated: int = 0  # observations refused by the innovation gate
     errors: list[float] = field(default_factory=list)
+    forgets: int = 0  # forget calls compared (forget episodes)
+    forgotten: int = 0  # of them, landmarks actually removed
 
 
 def verify(
@@ -279,8 +305,10 @@ def verify(
     seed: int,
     compiled: CFirmware | None = None,
     recorder=None,
+    forget_episodes: int = 0,
 ) -> VerifyReport:
-    """Run ``episodes`` closed-loop episodes in lock step; raises DivergenceError."""
+    """Run ``episodes`` closed-loop episodes in lock step, then ``forget_episodes`` with
+    forget calls interleaved (episode indices ``episodes ..``); raises DivergenceError."""
     config, task = spec.config, spec.task
     model = FirmwareModel(spec)
     compiled = compiled or CFirmware(spec)
@@ -306,4 +334,35 @@ def verify(
         report.full_episodes += int(model.n_landmarks == spec.capacity)
         report.gated += model.n_gated
         report.errors.append(result.error)
+    for index in range(episodes, episodes + forget_episodes):
+        _verify_forget_episode(config, task, model, compiled, seed, index, recorder, report)
     return report
+
+
+def _verify_forget_episode(config, task, model, compiled, seed, index, recorder, report) -> None:
+    """One closed-loop episode with a forget after every FORGET_PERIOD-th step, on both."""
+    lock = LockStep(model, compiled, episode=index)
+    calls = [0]
+
+    def on_step(step, inputs, out):
+        if recorder is not None:
+            recorder.record(index, step, inputs, out, model.snapshot())
+        if out.done or step % FORGET_PERIOD != FORGET_PERIOD - 1:
+            return
+        landmark = forget_target(model, calls[0])
+        calls[0] += 1
+        status = lock.forget(landmark)
+        report.forgets += 1
+        report.forgotten += int(status == 0)
+        if recorder is not None:
+            recorder.record_status(index, step, status, model.snapshot(), FORGET, (landmark, 0, 0))
+
+    result = run_firmware_episode(
+        config, task, lock, episode_seed(seed, Purpose.EVALUATION, index), on_step
+    )
+    report.episodes += 1
+    report.steps += result.steps
+    report.decisions += len(result.accepted)
+    report.accepted += int(result.accepted.sum())
+    report.gated += model.n_gated
+    report.errors.append(result.error)

@@ -14,7 +14,8 @@ state through the cross-covariances (statistical linearisation). With the fixed 
 * update: sigma points over [pose, the k observed landmarks] (d = 3 + 2k, k <= update_batch);
   the gain touches the whole covariance once, :math:`P \leftarrow P - G G^T`, O(n^2 k);
 * landmark initialisation: sigma points over [pose, n_rho, n_phi] (d = 5), appended in one
-  step from the first observation, O(n).
+  step from the first observation, O(n);
+* landmark removal: the marginal, i.e. the slot's rows and columns deleted, O(n^2) copies.
 
 Angles: sigma-point headings are offsets of one heading and never wrapped, so their weighted
 mean is already circular. Predicted bearings come wrapped out of atan2; their mean is the
@@ -334,6 +335,38 @@ class UkfSlam:
         self.slot_ids.append(landmark)
         self.slot_of[landmark] = slot
         self.n_landmarks += 1
+        return slot
+
+    # -- landmark removal ------------------------------------------------------------------
+
+    def remove_landmark(self, landmark: int) -> int:
+        """Marginalise an integrated landmark out of the Gaussian; returns the slot it held.
+
+        The marginal of a Gaussian in covariance form is its other rows and columns, so the
+        removal deletes the slot's two rows and columns of mean and covariance: the later
+        slots move down by one (slots stay in the order of integration), the vacated last
+        rows are zeroed, and the next integrated landmark takes the freed capacity. O(n^2)
+        data movement, no arithmetic. The identity becomes unknown to the filter: seen again
+        it is a new first sighting (the episode loop marks it unseen).
+        """
+        landmark = int(landmark)
+        slot = self.slot_of.get(landmark)
+        if slot is None:
+            raise InputError(f"landmark {landmark} is not integrated")
+        n = self.dim
+        first = 3 + 2 * slot
+        mean, cov = self.mean, self.cov
+        mean[first : n - 2] = mean[first + 2 : n]  # numpy copies overlapping slices safely
+        cov[first : n - 2, :n] = cov[first + 2 : n, :n]
+        cov[:n, first : n - 2] = cov[:n, first + 2 : n]
+        mean[n - 2 : n] = 0.0
+        cov[n - 2 : n, :n] = 0.0
+        cov[:n, n - 2 : n] = 0.0
+        del self.slot_ids[slot]
+        del self.slot_of[landmark]
+        for later, identity in enumerate(self.slot_ids[slot:], start=slot):
+            self.slot_of[identity] = later
+        self.n_landmarks -= 1
         return slot
 
     # -- helpers ---------------------------------------------------------------------------
