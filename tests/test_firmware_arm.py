@@ -38,7 +38,7 @@ def exported(tmp_path: Path, scalar: str, corrupt: bool = False) -> Path:
     spec = spec_from_request(Config().with_overrides(**{"filter.capacity": 3}), None, scalar)
     write_c(spec, tmp_path)
     recorder = GoldenRecorder(scalar)
-    verify(spec, episodes=1, seed=4, recorder=recorder)
+    verify(spec, episodes=1, seed=4, recorder=recorder, forget_episodes=1)
     if corrupt:
         row = list(recorder.steps[30])
         row[7] ^= 1  # the last bit of x at step 30

@@ -962,6 +962,49 @@ lmsel_status lmsel_add_landmark(lmsel_state *st, int32_t id, T range, T bearing)
     return LMSEL_OK;
 }
 
+/* ---- landmark removal: the marginal, O(n^2) copies ------------------------------------ */
+
+/* Delete the slot's two rows and columns of mean and covariance (the marginal of the rest);
+ * the later slots move down one, so slots stay in the order of integration. The packed
+ * triangle is copied forwards in place: every source lies after its destination. */
+/* twin: lmsel.exact.firmware.FirmwareModel.forget */
+lmsel_status lmsel_forget(lmsel_state *st, int32_t id)
+{
+    int32_t slot, n, m, first, i, j;
+    if (st == NULL) {
+        return LMSEL_ERR_NULL;
+    }
+    if (id < 0 || id >= LMSEL_N_IDS) {
+        return LMSEL_ERR_ID;
+    }
+    slot = st->status[id];
+    if (slot < 0) {
+        return LMSEL_ERR_NOT_INTEGRATED;
+    }
+    m = st->n_landmarks;
+    n = 3 + 2 * m;
+    first = 3 + 2 * slot;
+    for (i = first; i < n - 2; ++i) {
+        st->mean[i] = st->mean[i + 2];
+        for (j = 0; j <= i; ++j) {
+            st->cov[PIDX(i, j)] = st->cov[PIDX(i + 2, j < first ? j : j + 2)];
+        }
+    }
+    st->mean[n - 2] = ZERO;
+    st->mean[n - 1] = ZERO;
+    for (i = (n - 2) * (n - 1) / 2; i < n * (n + 1) / 2; ++i) {
+        st->cov[i] = ZERO;
+    }
+    for (i = slot; i < m - 1; ++i) {
+        st->slot_id[i] = st->slot_id[i + 1];
+        st->status[st->slot_id[i]] = (lmsel_slot)i;
+    }
+    st->slot_id[m - 1] = -1;
+    st->status[id] = LMSEL_LANDMARK_UNSEEN;
+    st->n_landmarks = m - 1;
+    return LMSEL_OK;
+}
+
 /* ---- decisions --------------------------------------------------------------------- */
 
 /* The normalised features of a first sighting, d_est measured towards `goal`. */

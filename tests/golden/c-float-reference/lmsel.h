@@ -32,7 +32,7 @@ typedef enum {
     LMSEL_ERR_DT = 6,  /* dt <= 0, NaN or Inf */
     LMSEL_ERR_CONTROL = 7,  /* v or w NaN or Inf */
     LMSEL_ERR_FULL = 8,  /* no free landmark slot */
-    LMSEL_ERR_NOT_INTEGRATED = 9,  /* an update names a landmark without a slot */
+    LMSEL_ERR_NOT_INTEGRATED = 9,  /* an update or forget names a landmark without a slot */
     LMSEL_ERR_ALREADY_INTEGRATED = 10,  /* a landmark added twice */
     LMSEL_ERR_DIVERGED = 11,  /* a covariance lost positive definiteness (Cholesky failed) */
     LMSEL_ERR_FINISHED = 12,  /* called after the task's last subgoal was reached */
@@ -222,6 +222,15 @@ lmsel_status lmsel_update(lmsel_state *state, int32_t count, const int32_t *ids,
                           const lmsel_scalar *ranges, const lmsel_scalar *bearings);
 lmsel_status lmsel_add_landmark(lmsel_state *state, int32_t id, lmsel_scalar range,
                                 lmsel_scalar bearing);
+/* Forget an integrated landmark: marginalise it out of the estimate (its rows and columns
+ * of mean and covariance deleted, O(n^2) copies, no arithmetic), so its slot is free for the
+ * next landmark integrated. The later slots move down one (lmsel_landmarks keeps the order
+ * of integration). The identity is then unseen: its next observation is a new first
+ * sighting, put to the selector like any other. LMSEL_ERR_ID: id outside
+ * 0..LMSEL_N_IDS-1; LMSEL_ERR_NOT_INTEGRATED: id holds no slot (never integrated, rejected
+ * or already forgotten); on either the state is unchanged. Not from inside a decide
+ * callback on the same state. */
+lmsel_status lmsel_forget(lmsel_state *state, int32_t id);
 /* The normalised features of a first sighting (d_est towards the task's current subgoal). */
 lmsel_status lmsel_features(lmsel_state *state, lmsel_scalar range, lmsel_scalar bearing,
                             lmsel_scalar features[LMSEL_FEATURE_COUNT]);
