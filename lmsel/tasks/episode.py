@@ -7,7 +7,8 @@ Per step t:
   3. each first sighting (ascending identity) goes to the selector while selection is allowed
      and a slot is free; accepted landmarks are initialised from that observation (a
      selector with ``track_length`` k > 1 is offered a landmark at its k-th consecutive
-     sighting instead, and the landmark is initialised from that one);
+     sighting instead, and the landmark is initialised from that one; a replacing selector
+     is asked in a full filter too, and may evict an integrated landmark for it);
   4. the position error |true - estimate| is recorded, and the subgoal advances when the
      estimate is within ``controller.goal_tolerance`` of it (whatever the true position);
   5. the controller commands (v, w); the world moves (noise row t); the filter predicts.
@@ -26,7 +27,14 @@ from lmsel.config import Config
 from lmsel.engines import LANDMARK_REJECTED, LANDMARK_UNSEEN
 from lmsel.slam import UkfSlam
 from lmsel.tasks.controller import control
-from lmsel.tasks.selection import DecisionContext, EpisodeInfo, Selector, track_length
+from lmsel.tasks.selection import (
+    DecisionContext,
+    EpisodeInfo,
+    Evict,
+    Selector,
+    replaces,
+    track_length,
+)
 from lmsel.tasks.tasks import Task
 from lmsel.world import EpisodeWorld
 
@@ -53,9 +61,18 @@ class SightingStreaks:
         return self.count[ids] >= self.length
 
 
+def forget_landmark(estimator: UkfSlam, status: np.ndarray, landmark: int) -> None:
+    """Marginalise an integrated landmark out and keep ``status`` in step with the filter's
+    slots (the later ones moved down one); the identity is unseen again."""
+    slot = estimator.remove_landmark(landmark)
+    status[landmark] = LANDMARK_UNSEEN
+    for later, identity in enumerate(estimator.slot_ids[slot:], start=slot):
+        status[identity] = later
+
+
 def fuse_and_select(estimator: UkfSlam, status: np.ndarray, ids, ranges, bearings, selector,
                     allow_selection: bool, context_of, streaks: SightingStreaks | None = None,
-                    step: int = 0) -> list[tuple[int, bool]]:  # fmt: skip
+                    step: int = 0, evictions: list | None = None) -> list[tuple[int, bool]]:  # fmt: skip
     """What the robot does with one set of observations (a step, or a camera frame):
 
     fuse those of integrated landmarks (in the order given: ascending identity), mark every
@@ -68,8 +85,15 @@ def fuse_and_select(estimator: UkfSlam, status: np.ndarray, ids, ranges, bearing
     With ``streaks`` (a selector whose track_length is k > 1), a landmark seen while selection
     is allowed stays unseen (it is not fused) until its streak reaches k at ``step``; only
     then is it marked and offered. Without, every policy's episode is the one it always was.
+
+    A replacing selector (``replaces``) first sees the observations (``observed``), and is
+    offered first sightings in a full filter too: ``Evict(landmark)`` forgets that landmark
+    and integrates the new one, noted as (new, evicted) in ``evictions`` when given.
     """
     decisions: list[tuple[int, bool]] = []
+    replacing = replaces(selector)
+    if replacing:
+        selector.observed(step, ids, estimator)
     if not ids.size:
         return decisions
     state = status[ids]
@@ -84,11 +108,23 @@ def fuse_and_select(estimator: UkfSlam, status: np.ndarray, ids, ranges, bearing
     status[ids[fresh]] = LANDMARK_REJECTED
     if allow_selection:
         for index in fresh:
-            if estimator.is_full:
+            full = estimator.is_full
+            if full and not replacing:
                 break
             landmark = int(ids[index])
             context = context_of(landmark, float(ranges[index]), float(bearings[index]))
-            accept = bool(selector.decide(context))
+            answer = selector.decide(context)
+            if isinstance(answer, Evict):
+                if not full:
+                    raise ValueError(f"{selector.name} evicted with a free slot")
+                forget_landmark(estimator, status, answer.landmark)
+                if evictions is not None:
+                    evictions.append((landmark, answer.landmark))
+                accept = True
+            elif answer and full:
+                raise ValueError(f"{selector.name} accepted in a full filter without evicting")
+            else:
+                accept = bool(answer)
             decisions.append((landmark, accept))
             if accept:
                 status[landmark] = estimator.add_landmark(landmark, context.range, context.bearing)
@@ -118,6 +154,7 @@ class EpisodeResult:
     returns: np.ndarray  # Monte-Carlo return of each decision (eq. 6 / eq. 7)
     n_integrated: int
     trace: Trace | None = field(default=None, repr=False)
+    n_evicted: int = 0  # accepted decisions that forgot an integrated landmark (replacement)
 
 
 def run_episode(
@@ -176,6 +213,7 @@ class _Episode:
         self.decision_steps: list[int] = []
         self.decision_ids: list[int] = []
         self.accepted: list[bool] = []
+        self.evictions: list[tuple[int, int]] = []  # (new, evicted) of each replacement
         self.v = self.w = self.travelled = 0.0
         self.leg = 0
 
@@ -186,7 +224,7 @@ class _Episode:
         context_of = self._context_maker(step)
         for landmark, accept in fuse_and_select(
             self.estimator, self.status, obs.ids, obs.ranges, obs.bearings, self.selector,
-            self.leg < self.task.selection_legs, context_of, self.streaks, step,
+            self.leg < self.task.selection_legs, context_of, self.streaks, step, self.evictions,
         ):  # fmt: skip
             self.decision_steps.append(step)
             self.decision_ids.append(landmark)
@@ -271,6 +309,7 @@ class _Episode:
             returns=task.decision_returns(decision_steps, true_xy, est_xy),
             n_integrated=estimator.n_landmarks,
             trace=trace,
+            n_evicted=len(self.evictions),
         )
 
 

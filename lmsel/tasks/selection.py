@@ -5,6 +5,15 @@ the filter has a free slot (a selector with ``track_length = k > 1`` is asked in
 k-th consecutive step that sees the landmark: :class:`lmsel.tasks.episode.SightingStreaks`).
 It answers accept (True) or reject (False); a rejected landmark is never offered again.
 Heuristic, learned and compressed policies all implement this protocol.
+
+Replacement (issue 17): a selector with ``replaces = True`` is also asked while the filter is
+full (and selection is allowed), and there answers reject (False) or ``Evict(landmark)``:
+forget that integrated landmark (its slot is marginalised out) and integrate the new one in
+the freed capacity. Such a selector also sees every set of observations before it is fused,
+through ``observed(step, ids, estimator)``, to keep its own per-landmark record (last
+sighting, quality). A forgotten landmark is unseen again: seen later, it is a new first
+sighting. Selectors without the attribute are asked exactly as before, so their episodes are
+unchanged bit for bit.
 """
 
 from __future__ import annotations
@@ -52,6 +61,19 @@ class DecisionContext:
         return self.estimator.capacity
 
 
+@dataclass(frozen=True)
+class Evict:
+    """A replacing selector's answer in a full filter: forget ``landmark`` (an integrated
+    identity), then integrate the new one."""
+
+    landmark: int
+
+
+def replaces(selector) -> bool:
+    """Whether a selector is asked in a full filter too (and may answer :class:`Evict`)."""
+    return bool(getattr(selector, "replaces", False))
+
+
 def track_length(selector) -> int:
     """k: a selector is offered a landmark at its k-th consecutive sighting (1: the first)."""
     return int(getattr(selector, "track_length", 1))
@@ -63,5 +85,6 @@ class Selector(Protocol):
     def reset(self, info: EpisodeInfo) -> None:
         """Called at the start of every episode."""
 
-    def decide(self, context: DecisionContext) -> bool:
-        """True to integrate the landmark."""
+    def decide(self, context: DecisionContext) -> bool | Evict:
+        """True to integrate the landmark (with a free slot); a replacing selector may answer
+        Evict(landmark) in a full filter."""
