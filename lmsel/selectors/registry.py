@@ -54,8 +54,42 @@ def _anticipatory(config: Config, task_name: str, seed: int, given: dict):
     return tune("anticipatory", config, task_name, seed, make, ANTICIPATORY_PARAMETERS, given)
 
 
+def _evict_oldest(config: Config, task_name: str, seed: int, given: dict):
+    from lmsel.selectors.replacement import EVICT_OLDEST_PARAMETERS, EvictOldestSelector
+    from lmsel.selectors.tuning import tune
+
+    return tune(
+        "evict-oldest", config, task_name, seed, EvictOldestSelector, EVICT_OLDEST_PARAMETERS,
+        given,
+    )  # fmt: skip
+
+
+def _evict_behind(config: Config, task_name: str, seed: int, given: dict):
+    from lmsel.selectors.replacement import EVICT_BEHIND_PARAMETERS, EvictBehindSelector
+    from lmsel.selectors.tuning import tune
+
+    return tune(
+        "evict-behind", config, task_name, seed, EvictBehindSelector, EVICT_BEHIND_PARAMETERS,
+        given,
+    )  # fmt: skip
+
+
+def _evict_quality(config: Config, task_name: str, seed: int, given: dict):
+    from lmsel.selectors.replacement import EVICT_QUALITY_PARAMETERS, EvictQualitySelector
+    from lmsel.selectors.tuning import tune
+
+    def make(threshold):
+        return EvictQualitySelector(threshold, config.sensor.max_range, config.sensor.fov)
+
+    return tune("evict-quality", config, task_name, seed, make, EVICT_QUALITY_PARAMETERS, given)
+
+
 def _parameters(name: str) -> dict:
     """The tunable parameters of a tuned baseline (its NAME:key=value keys)."""
+    if name.startswith("evict-"):
+        from lmsel.selectors import replacement
+
+        return getattr(replacement, name.upper().replace("-", "_") + "_PARAMETERS")
     if name == "anticipatory":
         from lmsel.selectors.anticipatory import ANTICIPATORY_PARAMETERS as parameters
     else:
@@ -71,6 +105,10 @@ _TUNED = {
     "spread": _spread,
     "track-length": _track_length,
     "anticipatory": _anticipatory,
+    # with replacement (issue 17): M-first, and in a full filter a rule's eviction candidate
+    "evict-oldest": _evict_oldest,
+    "evict-behind": _evict_behind,
+    "evict-quality": _evict_quality,
 }
 
 # Every heuristic, by its --policy name: a builder (config, task name, seed) -> selector.
