@@ -27,6 +27,7 @@ from lmsel.tasks import make_task, run_episode
 from lmsel.tasks.episode import fuse_and_select
 from lmsel.tasks.selection import EpisodeInfo, Evict
 
+
 def context(estimator, rng, bearing, landmark=7, step=0):
     """A first sighting of ``landmark`` at ``step``, towards B = (52, 15)."""
     return dataclasses.replace(
@@ -106,7 +107,7 @@ def test_a_replacing_selector_must_evict_to_accept_when_full_and_only_then(confi
 
 
 def test_evict_oldest_names_the_least_recently_observed_once_stale(config):
-    f, status = full_filter(config)
+    f, _ = full_filter(config)
     rule = EvictOldestSelector(stale=5)
     rule.reset(INFO)
     rule.observed(0, np.array([1, 4]), f)
@@ -168,7 +169,7 @@ def test_replacement_baselines_tune_on_calibration_episodes_only(
     from lmsel.selectors import replacement
 
     table = name.upper().replace("-", "_") + "_PARAMETERS"
-    (key, parameter), = getattr(replacement, table).items()
+    ((key, parameter),) = getattr(replacement, table).items()
     short = dataclasses.replace(parameter, grid=(parameter.grid[0], parameter.grid[-1]))
     monkeypatch.setattr(replacement, table, {key: short})
     config = config.with_overrides(**{"filter.capacity": 5})

@@ -72,7 +72,8 @@ def forget_landmark(estimator: UkfSlam, status: np.ndarray, landmark: int) -> No
 
 def fuse_and_select(estimator: UkfSlam, status: np.ndarray, ids, ranges, bearings, selector,
                     allow_selection: bool, context_of, streaks: SightingStreaks | None = None,
-                    step: int = 0, evictions: list | None = None) -> list[tuple[int, bool]]:  # fmt: skip
+                    step: int = 0, evictions: list | None = None,
+                    ) -> list[tuple[int, bool]]:  # fmt: skip
     """What the robot does with one set of observations (a step, or a camera frame):
 
     fuse those of integrated landmarks (in the order given: ascending identity), mark every
