@@ -248,7 +248,8 @@ def test_fuzz_under_address_and_undefined_sanitizers():
     )
     assert result.returncode == 0, result.stderr[-3000:]
     assert "fuzz: 100000 calls" in result.stdout
-    assert "verify: 4 episodes" in result.stdout  # the verify episodes run clean too
+    assert "verify: 2 episodes" in result.stdout  # the verify episodes run clean too
+    assert "then 2 with " in result.stdout
     forgets = result.stdout.split("forget: ")[1].splitlines()[0]
     for status in (0, 3, 9):  # forgets removed, and met an id out of range and one without slot
         assert f"{{{status}: " in forgets or f" {status}: " in forgets, forgets

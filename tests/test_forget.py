@@ -181,7 +181,8 @@ def test_closed_loop_episodes_with_forget_are_bit_identical(scalar):
     """The verifier's forget episodes: exact and C compared after every step and forget."""
     spec = spec_from_request(Config(), None, scalar)
     report = verify(spec, 0, 3, forget_episodes=2)
-    assert report.episodes == 2 and report.forgotten > 0 and report.forgets > report.forgotten
+    assert report.episodes == 0 and report.forget_episodes == 2 and report.forget_steps > 0
+    assert 0 < report.forgotten < report.forgets  # some removed, some unknown identities
 
 
 def test_golden_vectors_with_forget_replay_in_the_harness(tmp_path):

@@ -99,8 +99,9 @@ def _print_report(args: argparse.Namespace, spec, report) -> None:
         print(
             f"bit-identical: {report.episodes} episodes, {report.steps} steps, "
             f"{report.decisions} decisions ({report.accepted} accepted, {report.full_episodes} "
-            f"episodes filled all {spec.capacity} slots; {report.gated} observations gated; "
-            f"{report.forgets} forget calls, {report.forgotten} landmarks forgotten); "
+            f"episodes filled all {spec.capacity} slots; {report.gated} observations gated); "
+            f"then {report.forget_episodes} episodes, {report.forget_steps} steps with "
+            f"{report.forgets} forget calls ({report.forgotten} landmarks forgotten); "
             f"{spec.scalar}, task {spec.task.name}, "
             "the C stepped through cffi and its compiled episode loop (the forget episodes: "
             "call by call) vs the exact engine"

@@ -172,8 +172,8 @@ def main(argv=None) -> int:
             forget_episodes=args.verify_episodes,
         )  # fmt: skip
         print(
-            f"verify: {report.episodes} episodes ({report.forgets} forget calls), "
-            f"{report.steps} steps bit-identical"
+            f"verify: {report.episodes} episodes, {report.steps} steps bit-identical, then "
+            f"{report.forget_episodes} with {report.forgets} forget calls"
         )
     return 0
 

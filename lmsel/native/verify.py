@@ -295,7 +295,9 @@ class VerifyReport:
     full_episodes: int = 0  # episodes that filled every slot
     gated: int = 0  # observations refused by the innovation gate
     errors: list[float] = field(default_factory=list)
-    forgets: int = 0  # forget calls compared (forget episodes)
+    forget_episodes: int = 0  # episodes with forget calls, counted apart from the above
+    forget_steps: int = 0
+    forgets: int = 0  # forget calls compared
     forgotten: int = 0  # of them, landmarks actually removed
 
 
@@ -360,9 +362,5 @@ def _verify_forget_episode(config, task, model, compiled, seed, index, recorder,
     result = run_firmware_episode(
         config, task, lock, episode_seed(seed, Purpose.EVALUATION, index), on_step
     )
-    report.episodes += 1
-    report.steps += result.steps
-    report.decisions += len(result.accepted)
-    report.accepted += int(result.accepted.sum())
-    report.gated += model.n_gated
-    report.errors.append(result.error)
+    report.forget_episodes += 1
+    report.forget_steps += result.steps
