@@ -81,6 +81,7 @@ def test_oracle_over_a_base_is_a_policy_name(config):
         ("oracle:base=", "numpy", "the oracle takes base=POLICY"),
         ("oracle:base=oracle", "numpy", "cannot be an oracle"),
         ("oracle:base=equidistant", "c", "base must be m-first or a k-NN policy"),
+        ("oracle:base=evict-oldest:stale=4", "numpy", "a base that evicts landmarks"),
     ],
 )
 def test_bad_oracle_policies_are_one_line_errors(policy, engine, message, capsys):

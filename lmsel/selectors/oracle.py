@@ -91,6 +91,11 @@ class HindsightOracle:
     (``own_episodes``, which :func:`lmsel.tasks.episode_function` uses)."""
 
     def __init__(self, base):
+        if getattr(base, "replaces", False):
+            raise UserError(
+                f"--policy oracle:base={base.name}: the oracle flips accept and reject; a base "
+                "that evicts landmarks has more answers than that"
+            )
         self.base = base
         self.name = ORACLE if type(base) is MFirstSelector else f"oracle({base.name})"
         self.full_capacity = getattr(base, "full_capacity", False)
