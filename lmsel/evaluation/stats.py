@@ -1,7 +1,9 @@
-"""Statistics for comparing policies; every test is scipy.stats'."""
+"""Statistics for comparing policies: scipy.stats' tests, and a block t-test for windows
+that overlap in time."""
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -84,3 +86,86 @@ def two_sample_test(first, second) -> TestResult:
         float(result.pvalue),
         float(first.mean() - second.mean()),
     )
+
+
+# Overlapping windows of one log are not independent: two windows of S seconds that start a
+# stride apart share S - stride seconds of the same path, and so most of their error. The
+# tests below treat each robot's windows as a time series cut into blocks of consecutive
+# windows, and the blocks as the independent units (the method of non-overlapping batch
+# means of simulation output analysis, in its cluster-robust form for blocks of unequal
+# size): the mean over all windows, its variance from the blocks' residual sums, and a t
+# reference with (blocks - 1) degrees of freedom, which keeps the test honest when the
+# blocks are few. It needs no random numbers, so the same windows give the same p-value.
+# A block holds BLOCK_SPAN_FACTOR x the windows whose span meets one window's. Measured on
+# synthetic overlapping windows (60 s windows every 15 s of white noise, 5 robots of 900 s,
+# 400 null data sets; tests/test_stats.py): the rejection rate at alpha = 0.05 is 0.085 with
+# a factor of 2, 0.070 with 3, 0.075 with 4; the naive paired t-test's is 0.30.
+BLOCK_SPAN_FACTOR = 3
+
+
+def windows_per_block(horizon: float, stride: float) -> int:
+    """Consecutive windows per block: ``BLOCK_SPAN_FACTOR`` x ceil(horizon / stride), the
+    windows whose span meets one window's. Windows overlap only across a block's edge, so the
+    covariance between neighbouring blocks, which the test leaves out, is small beside a
+    block's own variance (with blocks of just ceil(horizon / stride) windows it would be
+    ~ 30% of it, and the test would over-reject)."""
+    if not (horizon > 0 and stride > 0):
+        raise ValueError(f"horizon and stride must be > 0, got {horizon!r}, {stride!r}")
+    return BLOCK_SPAN_FACTOR * max(1, math.ceil(horizon / stride - 1e-9))
+
+
+def time_blocks(robots, indices, per_block: int) -> np.ndarray:
+    """Block label of each window: windows of one robot, ``per_block`` consecutive window
+    indices to a block; blocks never span two robots (robots are independent logs)."""
+    robots = np.asarray(robots, dtype=np.int64)
+    indices = np.asarray(indices, dtype=np.int64)
+    keys = np.stack([robots, indices // per_block], axis=1)
+    _, labels = np.unique(keys, axis=0, return_inverse=True)
+    return labels.reshape(-1)
+
+
+def _block_mean_and_sem(values: np.ndarray, blocks: np.ndarray) -> tuple[float, float, int]:
+    """The mean over every value, its cluster-robust standard error with the blocks as
+    clusters (K/(K-1) sum_k (S_k - n_k mean)^2 / N^2), and the number of blocks K."""
+    mean = float(values.mean())
+    labels, inverse = np.unique(blocks, return_inverse=True)
+    count = labels.size
+    if count < 2:
+        return mean, float("nan"), count
+    residual = np.bincount(inverse.reshape(-1), weights=values - mean, minlength=count)
+    variance = count / (count - 1) * float(np.sum(residual**2)) / values.size**2
+    return mean, math.sqrt(variance), count
+
+
+def block_summary(values, blocks) -> Summary:
+    """Mean, sample std and a 95% CI of the mean that respects the blocks (t with K - 1
+    degrees of freedom on the blocks' standard error)."""
+    values = np.asarray(values, dtype=float)
+    blocks = np.asarray(blocks)
+    if values.size == 0:
+        return Summary(float("nan"), float("nan"), (float("nan"), float("nan")), 0)
+    mean, sem, count = _block_mean_and_sem(values, blocks)
+    std = float(values.std(ddof=1)) if values.size > 1 else float("nan")
+    if not math.isfinite(sem):
+        return Summary(mean, std, (float("nan"), float("nan")), values.size)
+    if sem == 0.0:
+        return Summary(mean, std, (mean, mean), values.size)
+    low, high = stats.t.interval(0.95, count - 1, loc=mean, scale=sem)
+    return Summary(mean, std, (float(low), float(high)), values.size)
+
+
+def block_test(first, second, blocks) -> TestResult:
+    """Paired test of first - second over windows grouped in ``blocks`` (see above): t =
+    mean difference / its block standard error, two-sided p from t with K - 1 df."""
+    first, second = np.asarray(first, float), np.asarray(second, float)
+    difference = first - second
+    mean, sem, count = _block_mean_and_sem(difference, np.asarray(blocks))
+    if not math.isfinite(sem):
+        statistic, p_value = float("nan"), float("nan")
+    elif sem == 0.0:
+        statistic = 0.0 if mean == 0.0 else math.copysign(math.inf, mean)
+        p_value = 1.0 if mean == 0.0 else 0.0
+    else:
+        statistic = mean / sem
+        p_value = float(2.0 * stats.t.sf(abs(statistic), count - 1))
+    return TestResult(f"block t-test ({count} blocks)", float(statistic), p_value, mean)
