@@ -49,6 +49,7 @@ LIMITS = {
     "rollouts": 1_000_000,  # compress --rollouts
     "generations": 10_000,  # compress --search-generations
     "jobs": 256,  # --jobs
+    "horizons": 32,  # realdata --horizon's list
     "learning.calibration_episodes": 100_000,
     "learning.k": 100_000,  # neighbours per query
     "magnitude": 1e6,  # |any other number| in a config (lengths in m, rates, noise scales)

@@ -444,6 +444,39 @@ add(
     ["realdata", "--data", str(EXCERPT), "--capacity", "16"],
     "filter.capacity",
 )
+
+
+def windows(data: str, *extra: str) -> list[str]:
+    """realdata's windows protocol on ``data``: --horizon 10 --stride 5 unless ``extra`` says."""
+    argv = ["realdata", "--data", data, "--capacity", "3", "--policy", "m-first"]
+    return argv + (list(extra) if extra else ["--horizon", "10", "--stride", "5"])
+
+
+for value in ("0", "-1", "nan", "inf", "x", "10,", "10,0"):
+    add(CLI, f"realdata --horizon {value}", windows(str(EXCERPT), "--horizon", value), "--horizon")
+    add(
+        CLI,
+        f"realdata --stride {value}",
+        windows(str(EXCERPT), "--horizon", "10", "--stride", value),
+        "--stride",
+    )
+add(CLI, "realdata --horizon longer than the log", windows(str(EXCERPT), "--horizon", "1e9"),
+    "--horizon")  # fmt: skip
+add(CLI, "realdata --horizon of 1 s", windows(str(EXCERPT), "--horizon", "1"), "--horizon")
+add(CLI, "realdata --horizon 33 values", windows(str(EXCERPT), "--horizon", ",".join(["10"] * 33)),
+    "--horizon")  # fmt: skip
+add(CLI, "realdata --stride below a period",
+    windows(str(EXCERPT), "--horizon", "10", "--stride", "0.1"), "--stride")  # fmt: skip
+add(CLI, "realdata --stride without --horizon", windows(str(EXCERPT), "--stride", "5"), "--stride")
+add(CLI, "realdata --stride 3 values for 2 horizons",
+    windows(str(EXCERPT), "--horizon", "10,20", "--stride", "5,5,5"), "--stride")  # fmt: skip
+add(CLI, "realdata --horizon with --segment-seconds",
+    windows(str(EXCERPT), "--horizon", "10", "--segment-seconds", "10"),
+    "--segment-seconds")  # fmt: skip
+for value, why in (("1", "not in the folder"), ("6", "no such robot"), ("x", "not a number"),
+                   ("3,3", "twice"), ("", "empty")):  # fmt: skip
+    add(CLI, f"realdata --robots {why}", windows(str(EXCERPT), "--robots", value, "--horizon",
+        "10"), "--robots")  # fmt: skip
 add(CLI, "realdata without --data", ["realdata", "--capacity", "3"], "--data")
 add(CLI, "realdata --data ''", ["realdata", "--data", "", "--capacity", "3"], "--data")
 add(CLI, "realdata --seed -1", realdata(str(EXCERPT), "--seed", "-1"), "--seed")
@@ -501,6 +534,7 @@ DIR_OUTPUTS = {
     "compress --out": lambda p: ["compress", str(EXCERPT), "--out", p],
     "export --out": lambda p: ["export", "--out", p],
     "realdata --plot": lambda p: realdata(str(EXCERPT), "--plot", p),
+    "realdata --trajectories": lambda p: realdata(str(EXCERPT), "--trajectories", p),
     "reproduce --out": lambda p: ["reproduce", "--out", p],
 }
 for label, argv in FILE_OUTPUTS.items():
@@ -1159,6 +1193,18 @@ for label, files, expect in [
     ),
 ]:
     add(DATA, label, lambda c, f=files: realdata(c.mrclam(**f)), expect)
+add(
+    DATA,
+    "--horizon on a log with no landmark observation",
+    lambda c: windows(c.mrclam(Robot3__Measurement=lambda r: [[x[0], "5", *x[2:]] for x in r])),
+    "Robot3_Measurement.dat",
+)
+add(
+    DATA,
+    "--horizon longer than a shortened log",
+    lambda c: windows(c.mrclam(Robot3__Odometry=lambda r: r[:300])),
+    "--horizon",
+)
 add(DATA, "garbage .gz", lambda c: realdata(_gz_garbage(c)), "Robot3_Odometry.dat.gz")
 add(DATA, "data folder is a file", lambda c: realdata(c.write("run", "x")), "run")
 add(DATA, "empty data folder", lambda c: realdata(c.dir("run")), "run")

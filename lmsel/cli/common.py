@@ -125,6 +125,34 @@ def seconds(text: str) -> float:
     return value
 
 
+def seconds_list(text: str) -> list[float]:
+    """--horizon / --stride: comma-separated seconds, each finite and > 0, at most
+    LIMITS["horizons"] of them."""
+    values = [seconds(part.strip()) for part in text.split(",")]
+    if len(values) > LIMITS["horizons"]:
+        raise argparse.ArgumentTypeError(
+            f"at most {LIMITS['horizons']} values (lmsel's limit), got {len(values)}"
+        )
+    return values
+
+
+def robot_list(text: str) -> list[int]:
+    """--robots: comma-separated robot numbers (whether the run has them is the loader's
+    to check), no repeats."""
+    robots = []
+    for part in text.split(","):
+        try:
+            robot = int(part.strip())
+        except ValueError:
+            raise argparse.ArgumentTypeError(
+                f"must be comma-separated robot numbers, got {text!r}"
+            ) from None
+        if robot in robots:
+            raise argparse.ArgumentTypeError(f"robot {robot} is named twice in {text!r}")
+        robots.append(robot)
+    return robots
+
+
 def add_scenario(parser: argparse.ArgumentParser) -> None:
     """--task, --landmarks, --capacity, --config and --seed: which world and filter to run."""
     parser.add_argument("--task", choices=TASKS, help="navigation task (default: from config)")

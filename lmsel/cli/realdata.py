@@ -9,7 +9,9 @@ from lmsel.cli.common import (
     HEURISTIC_NAMES,
     input_file,
     positive_int,
+    robot_list,
     seconds,
+    seconds_list,
     seed,
     shipped,
     split_policies,
@@ -41,64 +43,178 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     )
     parser.add_argument("--config", metavar="FILE", help="matched simulation (default: shipped)")
     parser.add_argument("--seed", type=seed, default=0)
-    parser.add_argument("--segment-seconds", type=seconds, default=60.0, metavar="S")
+    parser.add_argument(
+        "--segment-seconds",
+        type=seconds,
+        metavar="S",
+        help="consecutive segments of S seconds, paired t-tests (the default protocol, S = 60)",
+    )
+    parser.add_argument(
+        "--horizon",
+        type=seconds_list,
+        metavar="S[,S...]",
+        help="windows of S seconds, one every --stride seconds per robot; windows observing no "
+        "landmark in their selection part are left out; block t-tests and block CIs. Several "
+        "horizons: one table each, and --plot draws the error against the horizon",
+    )
+    parser.add_argument(
+        "--stride",
+        type=seconds_list,
+        metavar="S[,S...]",
+        help="seconds between window starts: one value, or one per --horizon (default: the "
+        "horizon, windows that do not overlap)",
+    )
+    parser.add_argument(
+        "--robots", type=robot_list, metavar="R[,R...]", help="only these robots (default: all)"
+    )
     parser.add_argument("--json", action="store_true")
     parser.add_argument("--out", metavar="FILE.json")
     parser.add_argument("--plot", metavar="DIR", help="plot a segment's trajectories into DIR")
+    parser.add_argument(
+        "--trajectories",
+        metavar="DIR",
+        help="write every window's Vicon truth and each policy's estimate in the TUM format "
+        "into DIR, for evo_ape / evo_rpe / evo_traj",
+    )
     return parser
+
+
+def _protocol(args: argparse.Namespace) -> list[tuple[float, float]] | None:
+    """[(horizon, stride), ...] for --horizon, None for the consecutive segments; a
+    UserError naming the flags when they contradict each other."""
+    from lmsel.errors import UserError
+
+    if args.horizon is None:
+        if args.stride is not None:
+            raise UserError("--stride: needs --horizon (the window length it steps)")
+        return None
+    if args.segment_seconds is not None:
+        raise UserError(
+            "--segment-seconds: give it or --horizon/--stride, not both (--segment-seconds S "
+            "is consecutive segments; --horizon S --stride S the same windows, tested in blocks)"
+        )
+    strides = args.stride if args.stride is not None else list(args.horizon)
+    if len(strides) == 1:
+        strides = strides * len(args.horizon)
+    if len(strides) != len(args.horizon):
+        raise UserError(
+            f"--stride: give one value or one per --horizon ({len(args.horizon)}), "
+            f"got {len(strides)}"
+        )
+    return list(zip(args.horizon, strides, strict=True))
 
 
 def run(args: argparse.Namespace) -> int:
     """Replay --data's segments with every policy; print a table or JSON, write --out."""
     from lmsel.config import load
     from lmsel.errors import UserError
-    from lmsel.evaluation.realdata import evaluate_realdata
     from lmsel.io import output_dir, output_file
     from lmsel.selectors.registry import HEURISTICS
     from lmsel.world.mrclam import load_run
 
     output_file(args.out, "--out")
     output_dir(args.plot, "--plot")
+    output_dir(args.trajectories, "--trajectories")
     if args.data.strip() == "":
         raise UserError("--data: the path is empty")
+    protocol = _protocol(args)
     config_file = input_file(args.config, "--config")
     config = load(config_file if config_file is not None else shipped("mrclam.toml"))
     config = config.with_overrides(**{"filter.capacity": args.capacity})
     policies = (
         split_policies(args.policy) if args.policy else [*HEURISTICS, shipped(REFERENCE_POLICY)]
     )
-    logs = load_run(args.data)
-    report = evaluate_realdata(config, logs, policies, seed=args.seed, length=args.segment_seconds)
+    logs = load_run(args.data, args.robots)
+    if protocol is None:
+        return _run_segments(args, config, logs, policies)
+    return _run_horizons(args, config, logs, policies, protocol)
+
+
+def _run_segments(args: argparse.Namespace, config, logs, policies: list[str]) -> int:
+    """The consecutive segments of --segment-seconds (default 60 s), paired t-tests."""
+    from lmsel.evaluation.realdata import SEGMENT_SECONDS, evaluate_segments
+    from lmsel.tasks.replay import Windows
+
+    length = args.segment_seconds if args.segment_seconds is not None else SEGMENT_SECONDS
+    report, (cut, results) = evaluate_segments(
+        config, logs, policies, seed=args.seed, length=length
+    )
     report.update(version=__version__, data=str(args.data), config=config.to_dict())
     save_json(args.out, report)
+    if args.trajectories:
+        _write_trajectories(args, [(Windows(length, length, cut, {}), results)])
     if args.plot:
-        _plot(args, config, logs, policies)
+        _plot(args, config, logs, policies, length)
     if args.json:
         print_json(report)
         return 0
-    _print_report(args, report)
+    _print_report(args, report, length)
     return 0
 
 
-def _plot(args: argparse.Namespace, config, logs, policies: list[str]) -> None:
+def _run_horizons(args, config, logs, policies: list[str], protocol) -> int:
+    """Windows of each --horizon every --stride seconds, block t-tests; with several
+    horizons, --plot also draws the error against the horizon."""
+    from pathlib import Path
+
+    from lmsel.evaluation.realdata import evaluate_horizon
+
+    reports, replayed = [], []
+    for horizon, stride in protocol:
+        report, windows = evaluate_horizon(
+            config, logs, policies, horizon, stride, seed=args.seed, data=args.data
+        )
+        reports.append(report)
+        replayed.append(windows)
+    payload = {
+        "horizons": reports,
+        "version": __version__,
+        "data": str(args.data),
+        "config": config.to_dict(),
+    }
+    save_json(args.out, payload)
+    if args.trajectories:
+        _write_trajectories(args, replayed)
+    if args.plot:
+        _plot(args, config, logs, policies, protocol[0][0])
+        if len(reports) > 1:
+            from lmsel.evaluation.plots import plot_error_against_horizon
+
+            path = plot_error_against_horizon(
+                reports,
+                Path(args.plot) / f"error-vs-horizon-M{args.capacity}.png",
+                f"MRCLAM {Path(args.data).name}, M={args.capacity}",
+                {"seed": args.seed, "version": __version__, "data": str(args.data)},
+            )
+            print(f"wrote {path}")
+    if args.json:
+        print_json(payload)
+        return 0
+    for report in reports:
+        _print_horizon(args, report)
+    return 0
+
+
+def _write_trajectories(args: argparse.Namespace, replayed) -> None:
+    from lmsel.evaluation.trajectories import write_trajectories
+
+    entries = write_trajectories(args.trajectories, replayed)
+    print(f"wrote {len(entries)} windows' trajectories (TUM) into {args.trajectories}")
+
+
+def _plot(args: argparse.Namespace, config, logs, policies: list[str], length: float) -> None:
     """Plot one segment's trajectories, every policy, into --plot."""
     from pathlib import Path
 
     from lmsel.evaluation.realdata import plot_segment
 
-    paths = plot_segment(
-        config, logs, policies, args.seed, Path(args.plot), length=args.segment_seconds
-    )
+    paths = plot_segment(config, logs, policies, args.seed, Path(args.plot), length=length)
     for path in paths:
         print(f"wrote {path}")
 
 
-def _print_report(args: argparse.Namespace, report: dict) -> None:
-    """The table of policies, the gated observations per robot and the paired tests."""
-    print(
-        f"real data {args.data}: {report['segments']} segments of {args.segment_seconds:g} s "
-        f"(robots {report['robots']}), M={args.capacity}, selection in the first third"
-    )
+def _print_table(report: dict) -> None:
+    """The table of policies and the gated observations per robot."""
     print(header(COLUMNS))
     for result in report["results"]:
         values = (
@@ -115,4 +231,31 @@ def _print_report(args: argparse.Namespace, report: dict) -> None:
             f"{robot}: {n}" for robot, n in sorted(result["gated_per_robot"].items())
         )
         print(f"  {result['policy']:<22} {per_robot}")
+
+
+def _print_report(args: argparse.Namespace, report: dict, length: float) -> None:
+    """The consecutive segments' table and paired t-tests."""
+    print(
+        f"real data {args.data}: {report['segments']} segments of {length:g} s "
+        f"(robots {report['robots']}), M={args.capacity}, selection in the first third"
+    )
+    _print_table(report)
     print_tests("paired t-tests (first - second):", report["tests"], first_width=22, named=False)
+
+
+def _print_horizon(args: argparse.Namespace, report: dict) -> None:
+    """One horizon's windows: the table with block CIs and the block t-tests."""
+    skipped = ", ".join(f"robot {r}: {n}" for r, n in report["skipped_windows"].items() if n)
+    print(
+        f"real data {args.data}: {report['windows']} windows of {report['horizon_seconds']:g} s "
+        f"every {report['stride_seconds']:g} s (robots {report['robots']}), M={args.capacity}, "
+        "selection in the first third"
+    )
+    if skipped:
+        print(f"left out, no landmark observed in the selection part: {skipped}")
+    print(
+        f"95% CIs and tests over {report['blocks']} time blocks of {report['windows_per_block']} "
+        "consecutive windows within robots (block t-test, t with blocks - 1 df)"
+    )
+    _print_table(report)
+    print_tests("block t-tests (first - second):", report["tests"], first_width=22, named=False)

@@ -249,3 +249,29 @@ def plot_grid(
         fontsize=9,
     )
     return _save_png(fig, path, 110, metadata)
+
+
+def plot_error_against_horizon(reports: list[dict], path, title: str, metadata: dict) -> Path:
+    """Real data: each policy's mean error against the window length, with the 95% CIs of
+    the reports (``lmsel realdata --horizon``'s, one per horizon: block CIs)."""
+    fig, ax = plt.subplots(figsize=(7, 4.5), constrained_layout=True)
+    horizons = np.array([r["horizon_seconds"] for r in reports], dtype=float)
+    labels = list(dict.fromkeys(row["policy"] for r in reports for row in r["results"]))
+    spread = 0.012 * (len(labels) - 1)
+    for index, label in enumerate(labels):
+        rows = [next((x for x in r["results"] if x["policy"] == label), None) for r in reports]
+        means = np.array([x["mean"] if x else np.nan for x in rows])
+        low = np.array([x["ci95"][0] if x else np.nan for x in rows])
+        high = np.array([x["ci95"][1] if x else np.nan for x in rows])
+        # side by side on a log axis: a constant factor apart, so no bar hides another
+        offset = np.exp(-spread / 2 + 0.012 * index) if len(labels) > 1 else 1.0
+        ax.errorbar(horizons * offset, means, yerr=[means - low, high - means], marker="o",
+                    ms=4, capsize=3, lw=1.2, label=Path(label).name)  # fmt: skip
+    ax.set_xscale("log")
+    ax.set_xticks(horizons, [f"{h:g}" for h in horizons])
+    ax.minorticks_off()
+    ax.set_xlabel("horizon (window length) [s]")
+    ax.set_ylabel("mean position error after selection [m] (95% block CI)")
+    ax.set_title(title)
+    ax.legend(fontsize=8)
+    return _save_png(fig, path, 110, metadata)

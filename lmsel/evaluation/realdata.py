@@ -1,11 +1,17 @@
 """Landmark selection on real data: every policy on the same MRCLAM segments, paired.
 
-Each robot's log is cut into segments (:func:`lmsel.tasks.replay.segments`); every policy
+Each robot's log is cut into segments (:func:`lmsel.tasks.replay.segments`: consecutive, the
+``--segment-seconds`` protocol, or windows of a horizon every stride seconds, which overlap,
+:func:`lmsel.tasks.replay.cut_windows`); every policy
 replays every segment with the same selector coins (from ``Purpose.REPLAY`` streams, per robot
 and segment), so the comparisons are paired, as in simulation. Heuristics are calibrated in
 the configuration's matched simulation (the robot knows its environment's statistics from
 there, not from the test data). Learned policies keep their weights but normalise d_est by
 each segment's own selection distance, the bound that scales with the scenario.
+
+Consecutive segments are compared with paired t-tests, as before; overlapping windows are
+not independent, so their comparisons and confidence intervals are block t-tests over time
+blocks within robots (:func:`lmsel.evaluation.stats.block_test`).
 """
 
 from __future__ import annotations
@@ -17,12 +23,19 @@ import numpy as np
 
 from lmsel.config import Config
 from lmsel.evaluation.policies import resolve
-from lmsel.evaluation.stats import paired_test, summarize
+from lmsel.evaluation.stats import (
+    block_summary,
+    block_test,
+    paired_test,
+    summarize,
+    time_blocks,
+    windows_per_block,
+)
 from lmsel.features import FeatureSpec
 from lmsel.seeding import Purpose, Stream, stream
 from lmsel.selectors.registry import effective_config, is_heuristic
 from lmsel.tasks import Task
-from lmsel.tasks.replay import Segment, cut_run, run_replay
+from lmsel.tasks.replay import ReplayResult, Segment, Windows, cut_run, cut_windows, run_replay
 from lmsel.world.mrclam import RobotLog
 
 SEGMENT_SECONDS = 60.0
@@ -37,11 +50,15 @@ class PolicyOnRealData:
     integrated: np.ndarray
     gated: np.ndarray
     per_robot_gated: dict[int, int] = field(default_factory=dict)
+    replays: list[ReplayResult] = field(default_factory=list, repr=False)  # per segment
 
-    def to_dict(self) -> dict:
+    def to_dict(self, blocks=None) -> dict:
+        """The row of the table; ``blocks``: the time block of each segment, for a CI that
+        respects overlapping windows (None: the t-interval of independent segments)."""
+        summary = summarize(self.errors) if blocks is None else block_summary(self.errors, blocks)
         return {
             "policy": self.label,
-            **summarize(self.errors).to_dict(),
+            **summary.to_dict(),
             "mean_integrated": float(np.mean(self.integrated)),
             "gated": int(self.gated.sum()),
             "gated_per_robot": self.per_robot_gated,
@@ -74,7 +91,7 @@ def evaluate_policy_on(
     out = []
     for name, selector in group.members:
         run_config = effective_config(selector, config)
-        errors, integrated, gated = [], [], []
+        errors, integrated, gated, replays = [], [], [], []
         per_robot: dict[int, int] = {}
         for segment in cut:
             _segment_features(selector, run_config, segment)
@@ -85,16 +102,41 @@ def evaluate_policy_on(
                 segment_uniforms(seed, segment, config.world.n_landmarks),
             )
             errors.append(result.error)
+            replays.append(result)
             integrated.append(result.integrated)
             gated.append(result.gated)
             per_robot[segment.robot] = per_robot.get(segment.robot, 0) + result.gated
         label = group.label if len(group.members) == 1 else f"{group.label}/{name}"
         out.append(
             PolicyOnRealData(
-                label, np.array(errors), np.array(integrated), np.array(gated), per_robot
+                label, np.array(errors), np.array(integrated), np.array(gated), per_robot, replays
             )
         )
     return out
+
+
+def _compare(config: Config, cut: list[Segment], policies: list[str], seed: int, blocks=None):
+    """Every policy on every segment, and the paired tests of each learned policy against
+    each heuristic (and of the heuristics against equidistant): t-tests, or block t-tests
+    when ``blocks`` labels the segments' time blocks."""
+    results: list[PolicyOnRealData] = []
+    for policy in policies:
+        results += evaluate_policy_on(config, cut, policy, seed)
+    tests = []
+    for first in results:
+        for second in results:
+            if first is second:
+                continue
+            learned = not is_heuristic(first.label) and is_heuristic(second.label)
+            baseline = is_heuristic(first.label) and second.label == "equidistant"
+            if learned or baseline:
+                test = (
+                    paired_test(first.errors, second.errors)
+                    if blocks is None
+                    else block_test(first.errors, second.errors, blocks)
+                )
+                tests.append({"first": first.label, "second": second.label, **test.to_dict()})
+    return results, tests
 
 
 def evaluate_realdata(
@@ -105,24 +147,24 @@ def evaluate_realdata(
     length: float = SEGMENT_SECONDS,
     selection_fraction: float = SELECTION_FRACTION,
 ) -> dict:
-    """Every policy on every segment; the table rows, and paired tests of each learned policy
-    against each heuristic (and of the heuristics against equidistant)."""
+    """Every policy on every consecutive segment (the --segment-seconds protocol); the table
+    rows and the paired t-tests."""
+    report, _ = evaluate_segments(config, logs, policies, seed, length, selection_fraction)
+    return report
+
+
+def evaluate_segments(
+    config: Config,
+    logs: list[RobotLog],
+    policies: list[str],
+    seed: int = 0,
+    length: float = SEGMENT_SECONDS,
+    selection_fraction: float = SELECTION_FRACTION,
+) -> tuple[dict, tuple[list[Segment], list[PolicyOnRealData]]]:
+    """:func:`evaluate_realdata`'s report, and the segments with every policy's replays."""
     cut = cut_run(logs, config, length, selection_fraction)
-    results: list[PolicyOnRealData] = []
-    for policy in policies:
-        results += evaluate_policy_on(config, cut, policy, seed)
-    by_label = {r.label: r for r in results}
-    tests = []
-    for first in results:
-        for second in results:
-            if first is second:
-                continue
-            learned = not is_heuristic(first.label) and is_heuristic(second.label)
-            baseline = is_heuristic(first.label) and second.label == "equidistant"
-            if learned or baseline:
-                test = paired_test(first.errors, second.errors)
-                tests.append({"first": first.label, "second": second.label, **test.to_dict()})
-    return {
+    results, tests = _compare(config, cut, policies, seed)
+    report = {
         "capacity": config.filter.capacity,
         "segments": len(cut),
         "segment_seconds": length,
@@ -131,9 +173,46 @@ def evaluate_realdata(
         "results": [r.to_dict() for r in results],
         "tests": tests,
         "seed": seed,
-        "labels": list(by_label),
+        "labels": list(dict.fromkeys(r.label for r in results)),
         "finite": all(math.isfinite(e) for r in results for e in r.errors),
     }
+    return report, (cut, results)
+
+
+def evaluate_horizon(
+    config: Config,
+    logs: list[RobotLog],
+    policies: list[str],
+    horizon: float,
+    stride: float,
+    seed: int = 0,
+    selection_fraction: float = SELECTION_FRACTION,
+    data=None,
+) -> tuple[dict, tuple[Windows, list[PolicyOnRealData]]]:
+    """Every policy on the windows of ``horizon`` seconds every ``stride`` seconds: the
+    table rows with block CIs and the block t-tests, and the windows with the replays."""
+    windows = cut_windows(logs, config, horizon, stride, selection_fraction, data)
+    cut = windows.windows
+    per_block = windows_per_block(horizon, stride)
+    blocks = time_blocks([s.robot for s in cut], [s.index for s in cut], per_block)
+    results, tests = _compare(config, cut, policies, seed, blocks)
+    report = {
+        "capacity": config.filter.capacity,
+        "horizon_seconds": horizon,
+        "stride_seconds": stride,
+        "windows": len(cut),
+        "skipped_windows": {str(r): n for r, n in windows.skipped.items()},
+        "selection_fraction": selection_fraction,
+        "robots": sorted({s.robot for s in cut}),
+        "windows_per_block": per_block,
+        "blocks": int(np.unique(blocks).size),
+        "results": [r.to_dict(blocks) for r in results],
+        "tests": tests,
+        "seed": seed,
+        "labels": list(dict.fromkeys(r.label for r in results)),
+        "finite": all(math.isfinite(e) for r in results for e in r.errors),
+    }
+    return report, (windows, results)
 
 
 def plot_segment(

@@ -67,10 +67,16 @@ class Segment:
     subgoal: tuple[float, float]
     selection_length: float  # m, odometry distance of the selection part
     source: str = ""  # the run folder of the log, for messages
+    true_heading: np.ndarray | None = None  # (K,) rad, Vicon, at each period's end
 
     @property
     def periods(self) -> int:
         return len(self.controls)
+
+    @property
+    def period_ends(self) -> np.ndarray:
+        """Log time of each period's end, the time of ``true_xy`` and of the estimates."""
+        return self.start + self.dt * np.arange(1, self.periods + 1)
 
 
 def mean_controls(odometry: np.ndarray, edges: np.ndarray) -> np.ndarray:
@@ -94,18 +100,44 @@ def mean_controls(odometry: np.ndarray, edges: np.ndarray) -> np.ndarray:
 MIN_PERIODS = 3  # a segment: at least one period of selection and one after it
 
 
-def segment_periods(length: float, dt: float) -> int:
-    """Control periods in a segment of ``length`` seconds; an InputError naming
-    --segment-seconds if that is not a finite number of at least MIN_PERIODS periods."""
+def segment_periods(length: float, dt: float, flag: str = "--segment-seconds") -> int:
+    """Control periods in a segment of ``length`` seconds; an InputError naming ``flag`` if
+    that is not a finite number of at least MIN_PERIODS periods."""
     if not (isinstance(length, (int, float)) and math.isfinite(length) and length > 0):
-        raise InputError(f"--segment-seconds: must be a finite number > 0, got {length!r}")
+        raise InputError(f"{flag}: must be a finite number > 0, got {length!r}")
     periods = round(length / dt)
     if periods < MIN_PERIODS:
         raise InputError(
-            f"--segment-seconds: {length:g} s is {periods} control periods of robot.dt = "
+            f"{flag}: {length:g} s is {periods} control periods of robot.dt = "
             f"{dt:g} s; a segment needs at least {MIN_PERIODS} ({MIN_PERIODS * dt:g} s)"
         )
     return periods
+
+
+def stride_periods(stride: float, dt: float) -> int:
+    """Control periods between the starts of consecutive windows (windows start on the
+    control grid, so overlapping windows share their periods); an InputError naming
+    --stride if that is not a whole number >= 1 of periods."""
+    if not (isinstance(stride, (int, float)) and math.isfinite(stride) and stride > 0):
+        raise InputError(f"--stride: must be a finite number of seconds > 0, got {stride!r}")
+    periods = round(stride / dt)
+    if periods < 1:
+        raise InputError(
+            f"--stride: {stride:g} s is less than one control period (robot.dt = {dt:g} s)"
+        )
+    return periods
+
+
+def log_span(log: RobotLog) -> tuple[float, float]:
+    """The stretch of a log that odometry, measurements and ground truth all cover."""
+    start = max(log.odometry[0, 0], log.groundtruth[0, 0], log.times[0] if log.times.size else 0)
+    return float(start), float(min(log.odometry[-1, 0], log.groundtruth[-1, 0]))
+
+
+def observes_in_selection(segment: Segment) -> bool:
+    """Whether a landmark is observed while selection is allowed: a window without is one
+    where every policy is odometry alone, so it holds nothing to compare."""
+    return any(len(frames) for frames in segment.frames[: segment.selection_periods])
 
 
 def cut_run(
@@ -113,13 +145,7 @@ def cut_run(
 ) -> list[Segment]:
     """Every robot's segments, in robot order; an InputError naming the data if none fits
     (a log shorter than one segment): a replay of nothing is no result."""
-    for log in logs:
-        if log.landmark_ids.size and int(log.landmark_ids.max()) >= config.world.n_landmarks:
-            raise InputError(
-                f"world.n_landmarks: {config.world.n_landmarks} is fewer than the "
-                f"{int(log.landmark_ids.max()) + 1} landmark identities of "
-                f"{log.source or 'the run'}"
-            )
+    _check_identities(logs, config)
     cut = [s for log in logs for s in segments(log, config, length, selection_fraction)]
     if not cut:
         spans = [
@@ -139,13 +165,76 @@ def cut_run(
     return cut
 
 
-def segments(log: RobotLog, config: Config, length: float, selection_fraction: float):
-    """Cut a robot's log into consecutive segments of ``length`` seconds, from the first
+def _check_identities(logs: list[RobotLog], config: Config) -> None:
+    for log in logs:
+        if log.landmark_ids.size and int(log.landmark_ids.max()) >= config.world.n_landmarks:
+            raise InputError(
+                f"world.n_landmarks: {config.world.n_landmarks} is fewer than the "
+                f"{int(log.landmark_ids.max()) + 1} landmark identities of "
+                f"{log.source or 'the run'}"
+            )
+
+
+@dataclass(frozen=True)
+class Windows:
+    """The windows of one horizon: those replayed, and per robot how many were left out for
+    observing no landmark while selection is allowed."""
+
+    horizon: float
+    stride: float
+    windows: list[Segment]
+    skipped: dict[int, int]
+
+
+def cut_windows(
+    logs: list[RobotLog],
+    config: Config,
+    horizon: float,
+    stride: float,
+    selection_fraction: float,
+    data=None,
+) -> Windows:
+    """Every robot's windows of ``horizon`` seconds, one every ``stride`` seconds, in robot
+    order, without those that observe no landmark while selection is allowed (robot 4 of
+    MRCLAM Dataset 7 sees nothing for 170 s: an error there would rule out every horizon
+    below that). A robot keeps at least its first window, which starts at its first
+    landmark observation (:func:`log_span`). An InputError naming --horizon if a robot's
+    log is shorter than one window: a robot asked for and silently left out is no result."""
+    _check_identities(logs, config)
+    where = data if data is not None else (logs[0].source if logs else "the run")
+    kept: list[Segment] = []
+    skipped: dict[int, int] = {}
+    for log in logs:
+        cut = segments(log, config, horizon, selection_fraction, stride, flag="--horizon")
+        if not cut:
+            start, stop = log_span(log)
+            raise InputError(
+                f"--horizon: {horizon:g} s is longer than robot {log.robot}'s log in {where} "
+                f"({max(stop - start, 0.0):.1f} s covered by odometry, measurements and "
+                "ground truth)"
+            )
+        useful = [s for s in cut if observes_in_selection(s)]  # never empty: see below
+        kept += useful
+        skipped[log.robot] = len(cut) - len(useful)
+    return Windows(float(horizon), float(stride), kept, skipped)
+
+
+def segments(
+    log: RobotLog,
+    config: Config,
+    length: float,
+    selection_fraction: float,
+    stride: float | None = None,
+    flag: str = "--segment-seconds",
+):
+    """Cut a robot's log into windows of ``length`` seconds, one every ``stride`` seconds
+    (rounded to control periods; None: ``length``, consecutive segments), from the first
     moment that odometry, measurements and ground truth all cover."""
     dt = config.robot.dt
     start = max(log.odometry[0, 0], log.groundtruth[0, 0], log.times[0] if log.times.size else 0)
     stop = min(log.odometry[-1, 0], log.groundtruth[-1, 0])
-    periods = segment_periods(length, dt)
+    periods = segment_periods(length, dt, flag)
+    step = periods if stride is None else stride_periods(stride, dt)
     out = []
     index = 0
     while start + periods * dt <= stop:
@@ -195,6 +284,7 @@ def segments(log: RobotLog, config: Config, length: float, selection_fraction: f
                 frames=tuple(tuple(f) for f in frames),
                 motions=tuple(motions),
                 true_xy=truth[1:, :2],
+                true_heading=truth[1:, 2],
                 initial_pose=tuple(float(v) for v in truth[0]),
                 selection_periods=selection,
                 subgoal=(float(truth[selection, 0]), float(truth[selection, 1])),
@@ -202,7 +292,7 @@ def segments(log: RobotLog, config: Config, length: float, selection_fraction: f
                 source=log.source,
             )
         )
-        start += periods * dt
+        start += step * dt
         index += 1
     return out
 
@@ -217,6 +307,7 @@ class ReplayResult:
     gated: int
     est_xy: np.ndarray
     true_xy: np.ndarray
+    est_heading: np.ndarray | None = None  # (K,) rad, at each period's end
 
 
 def run_replay(
@@ -236,8 +327,11 @@ def run_replay(
         )
     )
     est_xy = np.empty((segment.periods, 2))
+    est_heading = np.empty(segment.periods)
     try:
-        decisions = _replay_periods(estimator, status, segment, selector, uniforms, est_xy)
+        decisions = _replay_periods(
+            estimator, status, segment, selector, uniforms, est_xy, est_heading
+        )
     except InputError as exc:  # a log the filter cannot take: say where it is
         source = f"{segment.source}: " if segment.source else ""
         raise type(exc)(
@@ -255,11 +349,13 @@ def run_replay(
         gated=estimator.n_gated,
         est_xy=est_xy,
         true_xy=segment.true_xy,
+        est_heading=est_heading,
     )
 
 
-def _replay_periods(estimator, status, segment, selector, uniforms, est_xy) -> int:
-    """The per-period loop of run_replay (fills ``est_xy``); returns the decisions made."""
+def _replay_periods(estimator, status, segment, selector, uniforms, est_xy, est_heading) -> int:
+    """The per-period loop of run_replay (fills ``est_xy`` and ``est_heading``); returns the
+    decisions made."""
     travelled = 0.0
     decisions = 0
     length = track_length(selector)
@@ -294,4 +390,5 @@ def _replay_periods(estimator, status, segment, selector, uniforms, est_xy) -> i
             )  # fmt: skip
             decisions += len(made)
         est_xy[k] = estimator.mean[:2]
+        est_heading[k] = estimator.mean[2]
     return decisions

@@ -251,18 +251,27 @@ def load_robot(folder: str | Path, robot: int) -> RobotLog:
     )
 
 
-def load_run(folder: str | Path) -> list[RobotLog]:
-    """Every robot of a run folder that has its three files."""
+def load_run(folder: str | Path, robots=None) -> list[RobotLog]:
+    """Every robot of a run folder that has its three files (``robots``: only those, each of
+    which must be there; a DataError naming --robots otherwise)."""
     folder = Path(folder)
     if not folder.is_dir():
         raise DataError(f"{folder}: not a folder")
-    logs = []
+    present = []
     for robot in ROBOTS:
         try:
             _find(folder, f"Robot{robot}_Odometry.dat")
         except DataError:
             continue
-        logs.append(load_robot(folder, robot))
-    if not logs:
+        present.append(robot)
+    if not present:
         raise DataError(f"{folder}: no RobotN_Odometry.dat files")
-    return logs
+    if robots is not None:
+        missing = [r for r in robots if r not in present]
+        if missing:
+            raise DataError(
+                f"--robots: robot {missing[0]} is not in {folder} (it holds robots "
+                f"{', '.join(str(r) for r in present)})"
+            )
+        present = sorted(set(robots))
+    return [load_robot(folder, robot) for robot in present]

@@ -1,0 +1,89 @@
+"""Replayed windows as TUM trajectory files, for evo (``evo_ape``, ``evo_rpe``, ``evo_traj``).
+
+The TUM format is one pose per line, ``timestamp x y z qx qy qz qw``: here the log time of
+each control period's end, the planar position (z = 0) and the heading as a rotation about
+z (qz = sin(theta / 2), qw = cos(theta / 2)). Only the periods over which lmsel takes a
+window's error are written (those after the selection part), so that evo's APE without
+alignment, ``evo_ape tum truth.tum POLICY.tum``, has lmsel's error as its mean. Numbers are
+written with ``repr``, which reads back to the same double.
+
+Layout of DIR: ``h<H>s/robot<R>-window<III>/truth.tum`` (Vicon) and ``<policy>.tum`` (each
+policy's estimate; the label with every character other than letters, digits, ``.``, ``-``
+and ``_`` replaced by ``_``), and ``index.json``: per window its horizon, robot, index,
+start, files and each policy's lmsel error.
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import numpy as np
+
+from lmsel.io import make_dir, write_json, write_text
+
+HEADER = "# timestamp x y z qx qy qz qw\n"
+
+
+def tum_text(times, xy, heading) -> str:
+    """Poses as TUM lines (planar: z = 0, rotation about z)."""
+    lines = [HEADER]
+    for t, (x, y), theta in zip(times, xy, heading, strict=True):
+        qz, qw = np.sin(0.5 * theta), np.cos(0.5 * theta)
+        values = (float(t), float(x), float(y), 0.0, 0.0, 0.0, float(qz), float(qw))
+        lines.append(" ".join(repr(v) for v in values) + "\n")
+    return "".join(lines)
+
+
+def file_name(label: str) -> str:
+    """A policy's trajectory file: its label made safe for any file system."""
+    return re.sub(r"[^A-Za-z0-9._-]", "_", label).strip("._") + ".tum"
+
+
+def write_trajectories(directory, horizons) -> list[dict]:
+    """Write every window's truth and each policy's estimate under ``directory``;
+    ``horizons``: [(Windows, [PolicyOnRealData, ...]), ...]. Returns index.json's entries."""
+    root = make_dir(Path(directory), "--trajectories")
+    names: dict[str, str] = {}
+    entries = []
+    for windows, results in horizons:
+        for label in (r.label for r in results):
+            if label in names:
+                continue
+            name = file_name(label)
+            if name in {*names.values(), "truth.tum"}:
+                name = f"{name[:-4]}-{len(names)}.tum"  # two labels, one safe name
+            names[label] = name
+        for position, segment in enumerate(windows.windows):
+            folder = make_dir(
+                root / f"h{windows.horizon:g}s" / f"robot{segment.robot}-window{segment.index:03d}",
+                "--trajectories",
+            )
+            after = slice(segment.selection_periods, None)
+            times = segment.period_ends[after]
+            write_text(
+                folder / "truth.tum",
+                tum_text(times, segment.true_xy[after], segment.true_heading[after]),
+            )
+            errors = {}
+            for result in results:
+                replay = result.replays[position]
+                write_text(
+                    folder / names[result.label],
+                    tum_text(times, replay.est_xy[after], replay.est_heading[after]),
+                )
+                errors[result.label] = replay.error
+            entries.append(
+                {
+                    "horizon_seconds": windows.horizon,
+                    "robot": segment.robot,
+                    "window": segment.index,
+                    "start": segment.start,
+                    "folder": str(folder.relative_to(root)),
+                    "truth": "truth.tum",
+                    "estimates": {r.label: names[r.label] for r in results},
+                    "error": errors,
+                }
+            )
+    write_json(root / "index.json", {"windows": entries})
+    return entries
