@@ -8,7 +8,7 @@ JOBS ?= 2
 .PHONY: install test lint format run baselines bench bench-episode bench-update \
 	bench-qfunction bench-training bench-selector bench-compression-fit clean \
 	reference-policy export test-firmware bench-engines arm-toolchain test-firmware-arm \
-	size-report instruction-counts mrclam-policy realdata reproduce test-firmware-package \
+	size-report instruction-counts mrclam-policy realdata realdata-horizons reproduce test-firmware-package \
 	bench-gym bench-rl
 
 install:  ## create the virtual environment and install lmsel with its dev tools
@@ -174,6 +174,16 @@ mrclam-policy:  ## the reference policy for the MRCLAM-matched simulation (round
 
 MRCLAM ?= ../shared/data/mrclam/Dataset7
 REALDATA_POLICIES := none,all,m-first,equidistant,random,information-gain,build/mrclam/knn,lmsel/data/mrclam_policy.json
+
+HORIZON_POLICIES := none,all,m-first,equidistant,random,lmsel/data/mrclam_policy.json
+realdata-horizons:  ## the README's horizon table: overlapping windows of 60-600 s, block tests, M = 3, 5 (~30 min per M on a loaded machine)
+	@mkdir -p results/realdata-horizons
+	for m in 3 5; do \
+		$(LMSEL) realdata --data $(MRCLAM) --capacity $$m --policy $(HORIZON_POLICIES) \
+			--horizon 60,120,300,600 --stride 30,60,100,100 \
+			--out results/realdata-horizons/M$$m.json --plot results/realdata-horizons \
+			| tee results/realdata-horizons/M$$m.txt; \
+	done
 
 realdata:  ## the README's real-data table: every policy on the MRCLAM segments, M = 3, 5, 8 (~6 min; after mrclam-policy)
 	@mkdir -p results/realdata

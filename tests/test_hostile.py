@@ -477,6 +477,19 @@ for value, why in (("1", "not in the folder"), ("6", "no such robot"), ("x", "no
                    ("3,3", "twice"), ("", "empty")):  # fmt: skip
     add(CLI, f"realdata --robots {why}", windows(str(EXCERPT), "--robots", value, "--horizon",
         "10"), "--robots")  # fmt: skip
+LOG_TRAIN = ["train", "--data", str(EXCERPT), "--capacity", "3", "--episodes", "2", "--runs", "1"]
+add(CLI, "train --robots without --data", ["train", "--out", "x", "--robots", "3"], "--robots")
+add(CLI, "train --horizon without --data", ["train", "--out", "x", "--horizon", "10"], "--horizon")
+add(CLI, "train --data with --task", lambda c: [*LOG_TRAIN, "--out", c.path("t"), "--task",
+    "single-goal"], "--task")  # fmt: skip
+add(CLI, "train --data on the c engine", lambda c: [*LOG_TRAIN, "--out", c.path("t"), "--engine",
+    "c"], "--data")  # fmt: skip
+add(CLI, "train --data --robots not in the folder", lambda c: [*LOG_TRAIN, "--out", c.path("t"),
+    "--robots", "4"], "--robots")  # fmt: skip
+add(CLI, "train --data --horizon longer than the log", lambda c: [*LOG_TRAIN, "--out",
+    c.path("t"), "--horizon", "1e9"], "--horizon")  # fmt: skip
+add(CLI, "train --data ''", lambda c: ["train", "--data", "", "--capacity", "3", "--out",
+    c.path("t")], "--data")  # fmt: skip
 add(CLI, "realdata without --data", ["realdata", "--capacity", "3"], "--data")
 add(CLI, "realdata --data ''", ["realdata", "--data", "", "--capacity", "3"], "--data")
 add(CLI, "realdata --seed -1", realdata(str(EXCERPT), "--seed", "-1"), "--seed")

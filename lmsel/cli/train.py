@@ -10,8 +10,10 @@ from lmsel.cli.common import (
     add_scenario,
     episodes,
     positive_int,
+    robot_list,
     runs,
     scenario_config,
+    seconds,
 )
 from lmsel.config import FEATURE_SETS, Config
 
@@ -44,6 +46,18 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     )
     parser.add_argument("--resume", action="store_true", help="continue an interrupted training")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    logs = parser.add_argument_group(
+        "learning from logs (an MRCLAM run folder; numpy engine, runs one after another)"
+    )
+    logs.add_argument(
+        "--data", metavar="DIR", help="train on windows of this run's logs (config default: "
+        "the shipped mrclam.toml)",
+    )  # fmt: skip
+    logs.add_argument("--robots", type=robot_list, metavar="R[,R...]", help="training robots")
+    logs.add_argument("--horizon", type=seconds, metavar="S", help="window length (default 300)")
+    logs.add_argument(
+        "--stride", type=seconds, metavar="S", help="window step (default: --horizon)"
+    )
     return parser
 
 
@@ -55,6 +69,13 @@ def run(args: argparse.Namespace) -> int:
     from lmsel.learning.training import TrainingSpec, train
 
     output_dir(args.out, "--out")
+    if args.data is not None:
+        return _train_on_logs(args)
+    for flag in ("robots", "horizon", "stride"):
+        if getattr(args, flag) is not None:
+            from lmsel.errors import UserError
+
+            raise UserError(f"--{flag}: only with --data (learning from logs)")
     config = scenario_config(args).with_overrides(
         **{
             "learning.features": args.features,
@@ -73,6 +94,61 @@ def run(args: argparse.Namespace) -> int:
     paths = train(spec, jobs=args.jobs, resume=args.resume, quiet=args.quiet)
     if not args.quiet:
         print(f"trained {len(paths)} runs of {spec.episodes} episodes into {spec.out}")
+    return 0
+
+
+LOG_HORIZON = 300.0  # s: the horizon at which selection matters on MRCLAM (issue 16)
+
+
+def _train_on_logs(args: argparse.Namespace) -> int:
+    """Train the k-NN policy on windows of --data's robots (--robots)."""
+    from pathlib import Path
+
+    from lmsel.cli.common import input_file, shipped
+    from lmsel.config import load
+    from lmsel.errors import UserError
+    from lmsel.learning.log_training import LogTrainingSpec, train_on_logs
+    from lmsel.tasks.replay import cut_windows
+    from lmsel.world.mrclam import load_run
+
+    for flag, given in (("--task", args.task), ("--landmarks", args.landmarks)):
+        if given is not None:
+            raise UserError(f"{flag}: not with --data (the logs are the task and the world)")
+    if args.engine != "numpy" or args.resume or args.jobs not in (None, 1):
+        raise UserError(
+            "--data: trains on the numpy engine, one run after another, without --resume "
+            "(--engine, --jobs and --resume are not built for logs yet)"
+        )
+    if args.data.strip() == "":
+        raise UserError("--data: the path is empty")
+    config_file = input_file(args.config, "--config")
+    config = load(config_file if config_file is not None else shipped("mrclam.toml"))
+    config = config.with_overrides(
+        **{
+            "filter.capacity": args.capacity,
+            "learning.features": args.features,
+            "learning.episodes": args.episodes,
+        }
+    )
+    horizon = args.horizon if args.horizon is not None else LOG_HORIZON
+    stride = args.stride if args.stride is not None else horizon
+    logs = load_run(args.data, args.robots)
+    windows = cut_windows(logs, config, horizon, stride, 1.0 / 3.0, args.data)
+    describe = {
+        "data": str(args.data),
+        "robots": [log.robot for log in logs],
+        "horizon_seconds": horizon,
+        "stride_seconds": stride,
+    }
+    spec = LogTrainingSpec(
+        config, tuple(windows.windows), args.seed, args.runs, Path(args.out), describe
+    )
+    paths = train_on_logs(spec)
+    if not args.quiet:
+        print(
+            f"trained {len(paths)} runs of {spec.episodes} windows of {horizon:g} s (robots "
+            f"{describe['robots']}, {len(windows.windows)} windows) into {spec.out}"
+        )
     return 0
 
 

@@ -31,11 +31,17 @@ from lmsel.evaluation.stats import (
     time_blocks,
     windows_per_block,
 )
-from lmsel.features import FeatureSpec
 from lmsel.seeding import Purpose, Stream, stream
 from lmsel.selectors.registry import effective_config, is_heuristic
-from lmsel.tasks import Task
-from lmsel.tasks.replay import ReplayResult, Segment, Windows, cut_run, cut_windows, run_replay
+from lmsel.tasks.replay import (
+    ReplayResult,
+    Segment,
+    Windows,
+    cut_run,
+    cut_windows,
+    rescale_features,
+    run_replay,
+)
 from lmsel.world.mrclam import RobotLog
 
 SEGMENT_SECONDS = 60.0
@@ -72,18 +78,6 @@ def segment_uniforms(seed: int, segment: Segment, n_ids: int) -> np.ndarray:
     return stream(sequence, Stream.DECISIONS).random((n_ids, 3))
 
 
-def _segment_features(selector, config: Config, segment: Segment) -> None:
-    """Rescale a learned policy's d_est bound to this segment's selection distance."""
-    features = getattr(selector, "features", None)
-    if not isinstance(features, FeatureSpec):
-        return
-    start = segment.initial_pose[:2]
-    task = Task("replay", (segment.subgoal,), selection_legs=1, start=start)
-    if task.first_leg_length <= 0:
-        task = Task("replay", ((start[0] + 1e-3, start[1]),), selection_legs=1, start=start)
-    selector.features = FeatureSpec.for_scenario(features.names, config, task)
-
-
 def evaluate_policy_on(
     config: Config, cut: list[Segment], policy: str, seed: int
 ) -> list[PolicyOnRealData]:
@@ -94,7 +88,7 @@ def evaluate_policy_on(
         errors, integrated, gated, replays = [], [], [], []
         per_robot: dict[int, int] = {}
         for segment in cut:
-            _segment_features(selector, run_config, segment)
+            rescale_features(selector, run_config, segment)
             result = run_replay(
                 run_config,
                 segment,
@@ -239,7 +233,7 @@ def plot_segment(
         selector = group.members[0][1]
         label = "odometry only (none)" if policy == "none" else group.label
         run_config = effective_config(selector, config)
-        _segment_features(selector, run_config, segment)
+        rescale_features(selector, run_config, segment)
         runs[label] = run_replay(
             run_config, segment, selector, segment_uniforms(seed, segment, config.world.n_landmarks)
         )

@@ -29,9 +29,11 @@ import numpy as np
 from lmsel.config import Config
 from lmsel.engines import LANDMARK_UNSEEN
 from lmsel.errors import InputError
+from lmsel.features import FeatureSpec
 from lmsel.slam import UkfSlam
 from lmsel.tasks.episode import SightingStreaks, fuse_and_select
 from lmsel.tasks.selection import DecisionContext, EpisodeInfo, Selector, track_length
+from lmsel.tasks.tasks import Task
 from lmsel.world.mrclam import RobotLog
 
 
@@ -295,6 +297,19 @@ def segments(
         start += step * dt
         index += 1
     return out
+
+
+def rescale_features(selector, config: Config, segment: Segment) -> None:
+    """Rescale a learned policy's d_est bound to this segment's selection distance (the
+    bound that scales with the scenario); a selector without features is left alone."""
+    features = getattr(selector, "features", None)
+    if not isinstance(features, FeatureSpec):
+        return
+    start = segment.initial_pose[:2]
+    task = Task("replay", (segment.subgoal,), selection_legs=1, start=start)
+    if task.first_leg_length <= 0:
+        task = Task("replay", ((start[0] + 1e-3, start[1]),), selection_legs=1, start=start)
+    selector.features = FeatureSpec.for_scenario(features.names, config, task)
 
 
 @dataclass

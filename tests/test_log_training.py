@@ -1,0 +1,46 @@
+"""lmsel train --data: the k-NN policy learned on windows of a log (issue 16, item 3)."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from lmsel.cli import main
+from lmsel.learning.log_training import window_returns
+from lmsel.tasks.replay import ReplayResult
+from lmsel.tasks.tasks import Task
+
+ROOT = Path(__file__).parent.parent
+EXCERPT = ROOT / "tests" / "data" / "mrclam-excerpt"
+TRAIN = ["train", "--data", str(EXCERPT), "--robots", "3", "--horizon", "10", "--stride", "2.5",
+         "--capacity", "3", "--episodes", "12", "--runs", "1", "--quiet"]  # fmt: skip
+
+
+def test_a_decision_s_return_is_eq_7_from_its_period_on():
+    rng = np.random.default_rng(0)
+    true_xy, est_xy = rng.random((20, 2)), rng.random((20, 2))
+    result = ReplayResult(3, 0, 0.0, 0, 0, 0, est_xy, true_xy)
+    steps = np.array([0, 3, 3, 19])
+    round_trip = Task("round-trip", ((1.0, 0.0),), selection_legs=1, start=(0.0, 0.0))
+    assert np.array_equal(
+        window_returns(result, steps), round_trip.decision_returns(steps, true_xy, est_xy)
+    )
+
+
+def test_training_on_a_log_is_reproducible_and_its_policy_replays(tmp_path, capsys):
+    first, second = tmp_path / "a", tmp_path / "b"
+    assert main([*TRAIN, "--out", str(first)]) == 0
+    assert main([*TRAIN, "--out", str(second)]) == 0
+    a, b = np.load(first / "run-00" / "policy.npz"), np.load(second / "run-00" / "policy.npz")
+    assert a.files == b.files and all(np.array_equal(a[k], b[k]) for k in a.files)
+    assert a["points"].shape[0] > 0  # decisions were learned from
+    record = json.loads((first / "training.json").read_text())
+    assert record["robots"] == [3] and record["horizon_seconds"] == 10.0
+    out = tmp_path / "real.json"
+    argv = ["realdata", "--data", str(EXCERPT), "--capacity", "3", "--horizon", "10",
+            "--stride", "5", "--policy", f"m-first,{first / 'run-00' / 'policy.json'}",
+            "--out", str(out)]  # fmt: skip
+    assert main(argv) == 0
+    report = json.loads(out.read_text())["horizons"][0]
+    assert [r["policy"] for r in report["results"]] == ["m-first", "run-00"]
+    assert all(np.isfinite(r["mean"]) for r in report["results"])
