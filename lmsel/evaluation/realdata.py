@@ -187,13 +187,13 @@ def evaluate_horizon(
     table rows with block CIs and the block t-tests, and the windows with the replays."""
     windows = cut_windows(logs, config, horizon, stride, selection_fraction, data)
     cut = windows.windows
-    per_block = windows_per_block(horizon, stride)
+    per_block = windows_per_block(horizon, windows.stride)
     blocks = time_blocks([s.robot for s in cut], [s.index for s in cut], per_block)
     results, tests = _compare(config, cut, policies, seed, blocks)
     report = {
         "capacity": config.filter.capacity,
         "horizon_seconds": horizon,
-        "stride_seconds": stride,
+        "stride_seconds": windows.stride,
         "windows": len(cut),
         "skipped_windows": {str(r): n for r, n in windows.skipped.items()},
         "selection_fraction": selection_fraction,

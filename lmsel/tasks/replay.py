@@ -150,14 +150,7 @@ def cut_run(
     _check_identities(logs, config)
     cut = [s for log in logs for s in segments(log, config, length, selection_fraction)]
     if not cut:
-        spans = [
-            0.0,
-            *(
-                min(log.odometry[-1, 0], log.groundtruth[-1, 0])
-                - max(log.odometry[0, 0], log.groundtruth[0, 0], log.times[0])
-                for log in logs
-            ),
-        ]
+        spans = [0.0, *(stop - start for start, stop in map(log_span, logs))]
         where = data if data is not None else (logs[0].source if logs else "the run")
         raise InputError(
             f"--segment-seconds: no segment of {length:g} s fits in {where} (the longest "
@@ -183,7 +176,7 @@ class Windows:
     observing no landmark while selection is allowed."""
 
     horizon: float
-    stride: float
+    stride: float  # s, as cut: a whole number of control periods
     windows: list[Segment]
     skipped: dict[int, int]
 
@@ -218,7 +211,8 @@ def cut_windows(
         useful = [s for s in cut if observes_in_selection(s)]  # never empty: see below
         kept += useful
         skipped[log.robot] = len(cut) - len(useful)
-    return Windows(float(horizon), float(stride), kept, skipped)
+    step = stride_periods(stride, config.robot.dt) * config.robot.dt  # on the control grid
+    return Windows(float(horizon), float(step), kept, skipped)
 
 
 def segments(
@@ -233,8 +227,7 @@ def segments(
     (rounded to control periods; None: ``length``, consecutive segments), from the first
     moment that odometry, measurements and ground truth all cover."""
     dt = config.robot.dt
-    start = max(log.odometry[0, 0], log.groundtruth[0, 0], log.times[0] if log.times.size else 0)
-    stop = min(log.odometry[-1, 0], log.groundtruth[-1, 0])
+    start, stop = log_span(log)
     periods = segment_periods(length, dt, flag)
     step = periods if stride is None else stride_periods(stride, dt)
     out = []
