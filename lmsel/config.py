@@ -84,6 +84,12 @@ class WorldConfig:
 NOISE_PERIOD = 0.5
 
 
+def chi_square_2(probability: float) -> float:
+    """The chi-square quantile of 2 degrees of freedom, -2 ln(1 - p); infinite for p = 0
+    (the test that never fails: a gate or robust threshold turned off)."""
+    return math.inf if probability == 0 else -2.0 * math.log1p(-probability)
+
+
 def noise_factor(dt: float) -> float:
     """sqrt(NOISE_PERIOD / dt): the motion noise's factor for a step of dt seconds."""
     return math.sqrt(NOISE_PERIOD / dt)
@@ -144,12 +150,25 @@ class FilterConfig:
     # quantile of this probability (2 degrees of freedom) is not fused, and is counted.
     # 0 turns the gate off (the simulation's sensor never lies); real data needs it.
     gate_probability: float = 0.0
+    # Robust update (Huber): an observation whose squared Mahalanobis distance q exceeds the
+    # chi-square(2) quantile k^2 of this probability is fused with its noise variances scaled
+    # by sqrt(q / k^2), so its pull grows like its distance, not its square. 0 turns it off.
+    # Real range errors are heavy-tailed (2-4% beyond 0.5 m): results/realdata-diagnosis/.
+    robust_probability: float = 0.0
+    # A landmark is placed from one reading with the sensor noise times this: the first
+    # reading after a landmark comes into view is 1.1-3.9x as wrong as the later ones (MRCLAM,
+    # training robots), and a landmark placed too confidently drags the pose. 1: the noise.
+    init_noise_scale: float = 1.0
 
     @property
     def gate_threshold(self) -> float:
         """The chi-square(2) quantile: -2 ln(1 - p); infinite when the gate is off."""
-        p = self.gate_probability
-        return math.inf if p == 0 else -2.0 * math.log1p(-p)
+        return chi_square_2(self.gate_probability)
+
+    @property
+    def robust_threshold(self) -> float:
+        """k^2 of the robust update, a chi-square(2) quantile; infinite when it is off."""
+        return chi_square_2(self.robust_probability)
 
     @property
     def sigma_spread(self) -> float:
@@ -326,6 +345,14 @@ def validate(config: Config) -> None:
         "must be in [0, 1) (0: no gate)",
         f.gate_probability,
     )
+    _finite("filter.robust_probability", f.robust_probability)
+    _check(
+        0.0 <= f.robust_probability < 1.0,
+        "filter.robust_probability",
+        "must be in [0, 1) (0: no robust update)",
+        f.robust_probability,
+    )
+    _positive("filter.init_noise_scale", f.init_noise_scale)
 
     _positive("controller.heading_gain", c.heading_gain)
     _positive("controller.goal_tolerance", c.goal_tolerance)

@@ -5,7 +5,8 @@ directly above each C function definition is ``/* twin: <module>.<attribute path
 naming the Python it must equal bit for bit (``lmsel.exact.firmware.FirmwareModel.update``
 for ``lmsel_update``). The templates are rendered in configurations that switch on every
 conditional function (float and double, with and without a network or a built-in heuristic,
-2, 4 and 5 features, gate on and off), and both sides are parsed: a C function without a twin
+2, 4 and 5 features, gate on and off, the robust update and the initialisation noise scale on),
+and both sides are parsed: a C function without a twin
 line, a twin that does not import, and a function of the public headers without a twinned
 definition all fail.
 """
@@ -33,10 +34,15 @@ SOURCES = ("lmsel.c", "sim.c")
 HEADERS = ("lmsel.h", "lmsel_sim.h")
 
 
-def _spec(scalar, features, network, gate):
-    """``network``: True (a network), False (external only) or a built-in heuristic's name."""
+ROBUST = {"filter.robust_probability": 0.9, "filter.init_noise_scale": 2.0}
+
+
+def _spec(scalar, features, network, gate, robust=False):
+    """``network``: True (a network), False (external only) or a built-in heuristic's name;
+    ``robust``: the robust update and an initialisation noise scale on."""
     config = Config().with_overrides(
-        **{"learning.features": features, "filter.gate_probability": gate}
+        **{"learning.features": features, "filter.gate_probability": gate},
+        **(ROBUST if robust else {}),
     )
     task = make_task(config)
     spec = FeatureSpec.for_scenario(features, config, task)
@@ -46,15 +52,16 @@ def _spec(scalar, features, network, gate):
 
 
 CONFIGURATIONS = [
-    (scalar, features, network, gate)
+    (scalar, features, network, gate, robust)
     for scalar in ("float", "double")
-    for features, network, gate in (
-        (2, False, 0.0),
-        (4, True, 0.99),
-        (5, True, 0.0),
-        (5, False, 0.99),
-        (4, "random", 0.0),
-        (2, "equidistant", 0.0),
+    for features, network, gate, robust in (
+        (2, False, 0.0, False),
+        (4, True, 0.99, False),
+        (5, True, 0.0, False),
+        (5, False, 0.99, False),
+        (4, "random", 0.0, False),
+        (2, "equidistant", 0.0, False),
+        (4, True, 0.99, True),
     )
 ]
 
@@ -112,7 +119,10 @@ def test_every_c_function_names_a_python_twin_that_exists(rendered):
     assert not missing, f"C functions without a twin comment: {sorted(missing)}"
     assert not unresolved, f"twins that do not exist: {sorted(unresolved)}"
     # the conditional functions were rendered at least once
-    conditional = ("lmsel_log", "lmsel_real_to_bits", "pose_entropy", "sim_sincos", "lmsel_seed")
+    conditional = (
+        "lmsel_log", "lmsel_real_to_bits", "pose_entropy", "sim_sincos", "lmsel_seed",
+        "inflate_outliers",
+    )  # fmt: skip
     for function in conditional:
         assert any(key.endswith(f": {function}") for key in twins), function
     assert twins["lmsel.c: lmsel_update"] == "lmsel.exact.firmware.FirmwareModel.update"

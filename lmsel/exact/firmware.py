@@ -390,6 +390,8 @@ class FirmwareModel:
                 refused.append(bool(q > threshold * (a * c - b * b)))
             if any(refused):
                 return Status.OK
+        if self.spec.has_robust:
+            self.inflate_outliers(innovation, residual, count)
         s_lower = self.cholesky(innovation)
         if s_lower is None:
             return Status.ERR_DIVERGED
@@ -414,6 +416,23 @@ class FirmwareModel:
         self._write_block(list(range(n)), list(range(n)), full - acc)
         return Status.OK
 
+    def inflate_outliers(self, innovation: np.ndarray, residual: np.ndarray, count: int) -> None:
+        """The robust update (Huber), in place: observation j whose r^T S_jj^-1 r exceeds the
+        threshold k^2 has its noise variances scaled by sqrt(r^T S_jj^-1 r / k^2)."""
+        k, T = self.k, self.T
+        one = T(1)
+        for j in range(count):
+            a = innovation[2 * j, 2 * j]
+            b = innovation[2 * j + 1, 2 * j]
+            c = innovation[2 * j + 1, 2 * j + 1]
+            r0, r1 = residual[2 * j], residual[2 * j + 1]
+            q = ((c * r0) * r0 - ((b + b) * r0) * r1) + (a * r1) * r1
+            ratio = q / ((a * c - b * b) * k["ROBUST_THRESHOLD"])
+            if ratio > one:
+                extra = np.sqrt(ratio) - one
+                innovation[2 * j, 2 * j] = a + extra * k["RANGE_VAR"]
+                innovation[2 * j + 1, 2 * j + 1] = c + extra * k["BEARING_VAR"]
+
     # -- landmark initialisation -----------------------------------------------------------
 
     def add_landmark(self, landmark: int, rng, bearing) -> Status:
@@ -427,7 +446,10 @@ class FirmwareModel:
         rng, bearing = T(rng), T(bearing)
         if not self.observation_ok(rng, bearing):
             return Status.ERR_OBSERVATION
-        lower = self.pose_lower(k["RANGE_STD"], k["BEARING_STD"])
+        if self.spec.has_init_noise_scale:
+            lower = self.pose_lower(k["INIT_RANGE_STD"], k["INIT_BEARING_STD"])
+        else:
+            lower = self.pose_lower(k["RANGE_STD"], k["BEARING_STD"])
         if lower is None:
             return Status.ERR_DIVERGED
         lower3 = lower[:3, :3]

@@ -18,7 +18,7 @@ import numpy as np
 
 from lmsel import __version__
 from lmsel.compression.network import parameter_count
-from lmsel.config import NOISE_PERIOD, Config
+from lmsel.config import NOISE_PERIOD, Config, FilterConfig
 from lmsel.engines import SCALARS
 from lmsel.errors import UserError
 from lmsel.exact.numerics import Numerics, numerics
@@ -120,6 +120,16 @@ class FirmwareSpec:
         return self.config.filter.gate_probability > 0
 
     @property
+    def has_robust(self) -> bool:
+        """Whether the update inflates the noise of distant observations (Huber)."""
+        return self.config.filter.robust_probability > 0
+
+    @property
+    def has_init_noise_scale(self) -> bool:
+        """Whether a landmark is placed with other noise than the update's (a scale != 1)."""
+        return self.config.filter.init_noise_scale != 1.0
+
+    @property
     def uses_log(self) -> bool:
         return self.features.needs_log
 
@@ -164,6 +174,11 @@ class FirmwareSpec:
         }
         if self.has_gate:
             out["GATE_THRESHOLD"] = r(f.gate_threshold)
+        if self.has_robust:
+            out["ROBUST_THRESHOLD"] = r(f.robust_threshold)
+        if self.has_init_noise_scale:  # the numpy engine's order: (noise * scale_r) * scale
+            out["INIT_RANGE_STD"] = r(sensor.range_noise * scale_r * f.init_noise_scale)
+            out["INIT_BEARING_STD"] = r(sensor.bearing_noise * scale_r * f.init_noise_scale)
         if self.heuristic is not None:
             out["SELECTOR_SPACING"] = r(self.heuristic.spacing)
             out["SELECTOR_PROBABILITY"] = r(self.heuristic.probability)
@@ -232,9 +247,15 @@ class FirmwareSpec:
 
     def fingerprint(self) -> str:
         """A short hash of everything that changes the generated code."""
+        config = self.config.to_dict()
+        # Options that came after firmwares were fingerprinted are recorded only when set, so
+        # that a firmware which does not use them keeps its fingerprint (and its golden copy).
+        for name, default in LATER_FILTER_OPTIONS.items():
+            if config["filter"][name] == default:
+                del config["filter"][name]
         record = {
             "describe": self.describe(),
-            "config": self.config.to_dict(),
+            "config": config,
             "theta": [float(v).hex() for v in self.theta] if self.theta is not None else None,
         }
         if self.heuristic is not None:
@@ -242,6 +263,12 @@ class FirmwareSpec:
             record["heuristic"] = [h.name, h.spacing.hex(), h.probability.hex(), h.seed]
         text = json.dumps(record, sort_keys=True)
         return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+# filter options added after the first firmwares (issue 16), with their defaults ("off")
+LATER_FILTER_OPTIONS = {
+    name: getattr(FilterConfig(), name) for name in ("robust_probability", "init_noise_scale")
+}
 
 
 def firmware_spec(

@@ -89,6 +89,8 @@ class UkfSlam:
         beta: float = 2.0,
         update_batch: int = 2,
         gate_threshold: float = math.inf,
+        robust_threshold: float = math.inf,
+        init_noise_scale: float = 1.0,
     ):
         if capacity < 1:
             raise InputError(f"capacity must be >= 1, got {capacity}")
@@ -101,6 +103,9 @@ class UkfSlam:
         self.update_batch = update_batch
         self.gate_threshold = float(gate_threshold)
         self.n_gated = 0  # observations the innovation gate refused
+        self.robust_threshold = float(robust_threshold)
+        self.n_inflated = 0  # observations the robust update fused with inflated noise
+        self.init_noise_scale = float(init_noise_scale)
         self._inv_two_root_c = 1.0 / (2.0 * math.sqrt(self.spread))
         self._root_c = math.sqrt(self.spread)
         self._wm5, self._wc5 = weights(5, self.spread, self.beta)
@@ -135,6 +140,8 @@ class UkfSlam:
             beta=f.ut_beta,
             update_batch=f.update_batch,
             gate_threshold=f.gate_threshold,
+            robust_threshold=f.robust_threshold,
+            init_noise_scale=f.init_noise_scale,
         )
 
     def copy(self) -> UkfSlam:
@@ -251,6 +258,11 @@ class UkfSlam:
         r_j^T S_jj^-1 r_j > threshold, written as q > threshold det(S_jj) with
         q = c r0^2 - 2 b r0 r1 + a r1^2. The failing observations are dropped and counted,
         and the rest of the batch is fused jointly, without a second test.
+
+        Robust update (when ``robust_threshold`` k^2 is finite), on the observations that are
+        fused: where r_j^T S_jj^-1 r_j = q / det(S_jj) exceeds k^2, observation j's noise
+        variances are scaled by sqrt(q / (det k^2)) (Huber's weight), i.e. S_jj's diagonal
+        grows by (that - 1) R_j; the joint update then runs on the inflated S.
         """
         k = len(ids)
         index = [0, 1, 2]
@@ -287,6 +299,8 @@ class UkfSlam:
                     kept_z = np.stack([z[0::2][keep], z[1::2][keep]], axis=1).ravel()
                     self._update_batch([ids[i] for i in keep], kept_z, gate=False)
                 return
+        if math.isfinite(self.robust_threshold):
+            self._inflate_outliers(innovation_cov, residual, k)
         # P_xz = P_xs P_ss^-1 P_sz = P_xs (1/(2 sqrt c)) L^-T Delta.
         gain_basis = solve_lower_transposed(lower, paired_differences(dz))
         cross = cov[:n, sub] @ gain_basis  # (n, 2k), still without the 1/(2 sqrt c)
@@ -296,6 +310,20 @@ class UkfSlam:
         self.mean[:n] += g @ solve_lower(s_lower, residual)
         self.mean[2] = wrap_scalar(float(self.mean[2]))
         cov[:n, :n] -= g @ g.T
+
+    def _inflate_outliers(self, innovation_cov: np.ndarray, residual: np.ndarray, k: int) -> None:
+        """Huber's weight on each observation beyond the robust threshold (in place)."""
+        a = innovation_cov[0::2, 0::2].diagonal()
+        c = innovation_cov[1::2, 1::2].diagonal()
+        b = innovation_cov[0::2, 1::2].diagonal()
+        r0, r1 = residual[0::2], residual[1::2]
+        q = ((c * r0) * r0 - ((b + b) * r0) * r1) + (a * r1) * r1
+        ratio = q / ((a * c - b * b) * self.robust_threshold)
+        outliers = ratio > 1.0
+        if outliers.any():
+            self.n_inflated += int(outliers.sum())
+            extra = np.repeat(np.where(outliers, np.sqrt(ratio) - 1.0, 0.0), 2)
+            innovation_cov.flat[:: 2 * k + 1] += extra * self._observation_variances[: 2 * k]
 
     # -- landmark initialisation -----------------------------------------------------------
 
@@ -314,8 +342,8 @@ class UkfSlam:
         cov = self.cov
         lower = np.zeros((5, 5))
         lower[:3, :3] = cholesky_lower(cov[:3, :3], "pose covariance")
-        lower[3, 3] = self.noise.range_noise
-        lower[4, 4] = self.noise.bearing_noise
+        lower[3, 3] = self.noise.range_noise * self.init_noise_scale
+        lower[4, 4] = self.noise.bearing_noise * self.init_noise_scale
         sub_mean = np.zeros(5)
         sub_mean[:3] = self.mean[:3]
         points = sigma_points(sub_mean, lower, self.spread)

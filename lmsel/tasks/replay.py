@@ -217,13 +217,22 @@ class ReplayResult:
     gated: int
     est_xy: np.ndarray
     true_xy: np.ndarray
+    position_cov: np.ndarray | None = None  # (K, 2, 2): the estimate's, at each period's end
+    inflated: int = 0  # observations the robust update fused with inflated noise
 
 
 def run_replay(
-    config: Config, segment: Segment, selector: Selector, uniforms: np.ndarray
+    config: Config,
+    segment: Segment,
+    selector: Selector,
+    uniforms: np.ndarray,
+    estimator: UkfSlam | None = None,
 ) -> ReplayResult:
-    """One segment through the numpy engine; ``uniforms`` (N, 3) are the selector's coins."""
-    estimator = UkfSlam.from_config(config)
+    """One segment through the numpy engine; ``uniforms`` (N, 3) are the selector's coins.
+    ``estimator``: a fresh filter of the config to run instead of the default one (a
+    diagnosis's instrumented filter); its pose is set to the segment's start."""
+    if estimator is None:
+        estimator = UkfSlam.from_config(config)
     estimator.mean[:3] = segment.initial_pose
     n_ids = config.world.n_landmarks
     status = np.full(n_ids, LANDMARK_UNSEEN, dtype=np.int64)
@@ -236,8 +245,11 @@ def run_replay(
         )
     )
     est_xy = np.empty((segment.periods, 2))
+    position_cov = np.empty((segment.periods, 2, 2))
     try:
-        decisions = _replay_periods(estimator, status, segment, selector, uniforms, est_xy)
+        decisions = _replay_periods(
+            estimator, status, segment, selector, uniforms, est_xy, position_cov
+        )
     except InputError as exc:  # a log the filter cannot take: say where it is
         source = f"{segment.source}: " if segment.source else ""
         raise type(exc)(
@@ -255,11 +267,14 @@ def run_replay(
         gated=estimator.n_gated,
         est_xy=est_xy,
         true_xy=segment.true_xy,
+        position_cov=position_cov,
+        inflated=estimator.n_inflated,
     )
 
 
-def _replay_periods(estimator, status, segment, selector, uniforms, est_xy) -> int:
-    """The per-period loop of run_replay (fills ``est_xy``); returns the decisions made."""
+def _replay_periods(estimator, status, segment, selector, uniforms, est_xy, position_cov) -> int:
+    """The per-period loop of run_replay (fills ``est_xy`` and ``position_cov``); returns the
+    decisions made."""
     travelled = 0.0
     decisions = 0
     length = track_length(selector)
@@ -294,4 +309,5 @@ def _replay_periods(estimator, status, segment, selector, uniforms, est_xy) -> i
             )  # fmt: skip
             decisions += len(made)
         est_xy[k] = estimator.mean[:2]
+        position_cov[k] = estimator.cov[:2, :2]
     return decisions
