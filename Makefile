@@ -8,7 +8,7 @@ JOBS ?= 2
 .PHONY: install test lint format run baselines bench bench-episode bench-update \
 	bench-qfunction bench-training bench-selector bench-compression-fit clean \
 	reference-policy export test-firmware bench-engines arm-toolchain test-firmware-arm \
-	size-report instruction-counts mrclam-policy realdata reproduce test-firmware-package \
+	size-report instruction-counts mrclam-policy realdata realdata-diagnosis realdata-horizons reproduce test-firmware-package \
 	bench-gym bench-rl
 
 install:  ## create the virtual environment and install lmsel with its dev tools
@@ -174,6 +174,19 @@ mrclam-policy:  ## the reference policy for the MRCLAM-matched simulation (round
 
 MRCLAM ?= ../shared/data/mrclam/Dataset7
 REALDATA_POLICIES := none,all,m-first,equidistant,random,information-gain,build/mrclam/knn,lmsel/data/mrclam_policy.json
+
+realdata-diagnosis:  ## why every landmark hurt on MRCLAM, against Vicon, and the filter's fit on robots 1-4 (~15 min alone)
+	$(PY) scripts/diagnose_realdata.py --data $(MRCLAM) --train-robots 1,2,3,4 --out results/realdata-diagnosis
+
+realdata-horizons:  ## every policy, before and after the fit, at 60/120/180/300 s (the README's issue-16 table)
+	@mkdir -p results/realdata-diagnosis/horizons
+	for hm in 60:5 120:3 180:3 300:5; do h=$${hm%%:*}; m=$${hm##*:}; \
+		for c in configs/mrclam-before-fit.toml lmsel/data/mrclam.toml; do \
+			$(LMSEL) realdata --data $(MRCLAM) --config $$c --segment-seconds $$h --capacity $$m \
+				--policy none,all,m-first,equidistant,random,lmsel/data/mrclam_policy.json \
+				--out results/realdata-diagnosis/horizons/$$(basename $$c .toml)-$${h}s-M$$m.json; \
+		done; \
+	done
 
 realdata:  ## the README's real-data table: every policy on the MRCLAM segments, M = 3, 5, 8 (~6 min; after mrclam-policy)
 	@mkdir -p results/realdata

@@ -8,8 +8,10 @@ For each capacity: export the firmware, record golden vectors (2 verified episod
     the stack before main and scanning it after: an upper bound for lmsel_step, as it
     includes the harness's own small frames.
 With --selector NAME the firmware builds in that heuristic instead of the reference network
-(export --selector), for the size of a heuristic-only build.
+(export --selector), for the size of a heuristic-only build; with --config FILE the firmware
+of that configuration (e.g. the real-data filter with its robust update compiled in).
 Usage: python scripts/size_report.py [--capacities 5 10 15] [--selector NAME]
+                                     [--config FILE --policy lmsel/data/mrclam_policy.json]
                                      [--json results/size-report.json]
 """
 
@@ -22,7 +24,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from lmsel.config import Config
+from lmsel.config import Config, load
 from lmsel.native import resources
 from lmsel.native.request import spec_from_request, spec_from_selector
 
@@ -31,12 +33,18 @@ M4 = ["-mcpu=cortex-m4", "-mthumb", "-mfloat-abi=hard", "-mfpu=fpv4-sp-d16"]
 BUDGET_FLASH, BUDGET_RAM = 16 * 1024, 4 * 1024
 
 
-def measure(capacity: int, work: Path, selector: str | None = None) -> dict:
+def measure(
+    capacity: int, work: Path, selector: str | None = None, config_file=None, policy=None
+) -> dict:
     directory = work / f"m4-float-M{capacity}{'-' + selector if selector else ''}"
     lmsel = [sys.executable, "-m", "lmsel"]
     common = ["--scalar", "float", "--capacity", str(capacity)]
+    if config_file is not None:
+        common += ["--config", str(config_file)]
     # the reference policy stands in for one trained at this M: the sizes are the same
     choice = ["--selector", selector] if selector else ["--allow-mismatch"]
+    if policy is not None and not selector:
+        choice = ["--policy", str(policy), *choice]
     subprocess.run(
         [*lmsel, "export", *common, *choice, "--out", str(directory)],
         check=True,
@@ -47,7 +55,7 @@ def measure(capacity: int, work: Path, selector: str | None = None) -> dict:
             *lmsel,
             "verify",
             *common,
-            *choice[: 2 if selector else 0],
+            *[option for option in choice if option != "--allow-mismatch"],
             "--episodes",
             "2",
             "--golden",
@@ -70,11 +78,12 @@ def measure(capacity: int, work: Path, selector: str | None = None) -> dict:
     if run.returncode != 0:
         raise SystemExit(f"M={capacity}: the replay failed under QEMU:\n{run.stdout}{run.stderr}")
     stack = int(re.search(r"stack high-water: (\d+) bytes", run.stdout + run.stderr).group(1))
-    config = Config().with_overrides(**{"filter.capacity": capacity})
+    base = load(config_file) if config_file is not None else Config()
+    config = base.with_overrides(**{"filter.capacity": capacity})
     if selector:
         spec = spec_from_selector(config, selector, "float", seed=0)
     else:
-        spec = spec_from_request(config, None, "float")
+        spec = spec_from_request(config, policy, "float")
     r = resources.measure(
         spec, cc="arm-none-eabi-gcc", opt="-Os", extra=M4, size_tool="arm-none-eabi-size"
     )
@@ -94,10 +103,15 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--capacities", type=int, nargs="+", default=[5, 10, 15])
     parser.add_argument("--selector", default=None, help="a built-in heuristic, not the network")
+    parser.add_argument("--config", default=None, help="a config TOML (default: built-in)")
+    parser.add_argument("--policy", default=None, help="a compressed policy (default: reference)")
     parser.add_argument("--work", default=str(ROOT / "build" / "size-report"))
     parser.add_argument("--json", default=None)
     args = parser.parse_args()
-    rows = [measure(m, Path(args.work), args.selector) for m in args.capacities]
+    rows = [
+        measure(m, Path(args.work), args.selector, args.config, args.policy)
+        for m in args.capacities
+    ]
     print(f"Cortex-M4F, float, -Os (bytes), selector {args.selector or 'the reference network'}")
     print(
         "| M | flash (.text+.rodata+.data) | library .data+.bss | sizeof(lmsel_state) "

@@ -186,3 +186,33 @@ def test_the_shipped_fit_replays_real_segments_bit_for_bit_with_the_robust_updat
 def test_the_shipped_real_data_config_turns_the_fit_on():
     shipped = load(ROOT / "lmsel" / "data" / "mrclam.toml").filter
     assert shipped.observation_noise_scale > 1.0
+
+
+def test_golden_vectors_of_a_real_window_where_the_robust_update_fires_replay_in_c(
+    tmp_path, capsys, monkeypatch
+):
+    """The shipped real-data firmware with the robust update and the initialisation scale
+    on: export it with its check, record the golden vectors on the real excerpt (lmsel verify
+    --data --golden), and replay them in the standalone C harness, with no Python."""
+    from replay_check import run_replay as run_harness
+
+    from lmsel.cli import main
+    from lmsel.config import to_toml
+
+    toml = tmp_path / "robust.toml"
+    toml.write_text(to_toml(load(ROOT / "lmsel" / "data" / "mrclam.toml").with_overrides(**ROBUST)))
+    real = ["--config", str(toml), "--policy", str(ROOT / "lmsel/data/mrclam_policy.json"),
+            "--task", "round-trip", "--capacity", "5"]  # fmt: skip
+    out = tmp_path / "fw"
+    assert main(["export", "--target", "c", *real, "--with-check", "--out", str(out)]) == 0
+    fired = _counting_inflations(monkeypatch)
+    golden = out / "check" / "golden_vectors.c"
+    argv = ["verify", "--data", str(EXCERPT), *real, "--segment-seconds", "10",
+            "--golden", str(golden)]  # fmt: skip
+    assert main(argv) == 0
+    assert "bit-identical on real data" in capsys.readouterr().out
+    assert fired[0] > 0
+    assert "LMSEL_ROBUST_THRESHOLD" in (out / "lmsel_config.h").read_text()
+    assert "LMSEL_INIT_RANGE_STD" in (out / "lmsel_config.h").read_text()
+    done = run_harness(out, tmp_path / "replay")
+    assert done.returncode == 0 and "bit-identical" in done.stdout, done.stdout + done.stderr
