@@ -98,7 +98,7 @@ test-firmware:  ## the export's check/replay.c on golden episodes, float and dou
 		$$dir/check/golden_vectors.c -lm -o $$dir/replay || exit 1; \
 	$$dir/replay || exit 1
 	@dir=build/firmware-mrclam; \
-	real="--config lmsel/data/mrclam.toml --policy lmsel/data/mrclam_policy.json \
+	real="--config configs/mrclam-firmware-check.toml --policy lmsel/data/mrclam_policy.json \
 		--task round-trip --capacity 5"; \
 	rm -rf $$dir; $(LMSEL) export --target c $$real --with-check --out $$dir || exit 1; \
 	$(LMSEL) verify --data tests/data/mrclam-excerpt $$real --segment-seconds 10 \
@@ -181,10 +181,10 @@ realdata-diagnosis:  ## why every landmark hurt on MRCLAM, against Vicon, and th
 realdata-horizons:  ## every policy, before and after the fit, at 60/120/180/300 s (the README's issue-16 table)
 	@mkdir -p results/realdata-diagnosis/horizons
 	for hm in 60:5 120:3 180:3 300:5; do h=$${hm%%:*}; m=$${hm##*:}; \
-		for c in configs/mrclam-before-fit.toml lmsel/data/mrclam.toml; do \
+		for c in configs/mrclam.toml lmsel/data/mrclam.toml; do \
 			$(LMSEL) realdata --data $(MRCLAM) --config $$c --segment-seconds $$h --capacity $$m \
 				--policy none,all,m-first,equidistant,random,lmsel/data/mrclam_policy.json \
-				--out results/realdata-diagnosis/horizons/$$(basename $$c .toml)-$${h}s-M$$m.json; \
+				--out results/realdata-diagnosis/horizons/$$(basename $$(dirname $$c))-$${h}s-M$$m.json; \
 		done; \
 	done
 

@@ -92,11 +92,13 @@ def test_realdata_command_on_the_excerpt(tmp_path, capsys):
 @pytest.mark.parametrize("scalar", ["float", "double"])
 def test_the_firmware_replays_real_segments_bit_for_bit(scalar, capsys):
     """lmsel verify --data: the C and the exact engine on every call of the real segments,
-    the gate included, with the shipped matched config and policy; no fault."""
+    the gate included (the firmware check's config, in which it fires on the excerpt; the
+    shipped fit's noise gates nothing there), with the shipped policy; no fault."""
     from lmsel.cli import main
 
     argv = ["verify", "--data", str(EXCERPT), "--capacity", "3", "--scalar", scalar,
-            "--segment-seconds", "10"]  # fmt: skip
+            "--segment-seconds", "10",
+            "--config", str(ROOT / "configs" / "mrclam-firmware-check.toml")]  # fmt: skip
     assert main(argv) == 0
     printed = capsys.readouterr().out
     assert "bit-identical on real data: 2 replayed segments" in printed

@@ -169,38 +169,35 @@ def test_c_and_model_agree_with_the_robust_update_and_scaled_initialisation(
 
 
 @pytest.mark.parametrize("scalar", ["float", "double"])
-def test_the_shipped_fit_replays_real_segments_bit_for_bit_with_the_robust_update_firing(
-    scalar, capsys, monkeypatch
-):
+def test_the_shipped_fit_replays_real_segments_bit_for_bit(scalar, capsys):
     from lmsel.cli import main
 
-    fired = _counting_inflations(monkeypatch)
     argv = ["verify", "--data", str(EXCERPT), "--capacity", "3", "--scalar", scalar,
             "--segment-seconds", "10"]  # fmt: skip
     assert main(argv) == 0
     assert "bit-identical on real data" in capsys.readouterr().out
-    if load(ROOT / "lmsel" / "data" / "mrclam.toml").filter.robust_probability > 0:
-        assert fired[0] > 0
 
 
-def test_the_shipped_real_data_config_turns_the_fit_on():
-    shipped = load(ROOT / "lmsel" / "data" / "mrclam.toml").filter
-    assert shipped.observation_noise_scale > 1.0
+def test_the_shipped_real_data_config_is_the_measured_one_with_the_fitted_noise():
+    """lmsel/data/mrclam.toml = configs/mrclam.toml (scripts/measure_mrclam.py's) + the fit."""
+    shipped, measured = load(ROOT / "lmsel/data/mrclam.toml"), load(ROOT / "configs/mrclam.toml")
+    assert shipped.filter.observation_noise_scale > measured.filter.observation_noise_scale
+    fit = {"filter.observation_noise_scale": shipped.filter.observation_noise_scale}
+    assert measured.with_overrides(**fit) == shipped
 
 
 def test_golden_vectors_of_a_real_window_where_the_robust_update_fires_replay_in_c(
     tmp_path, capsys, monkeypatch
 ):
-    """The shipped real-data firmware with the robust update and the initialisation scale
-    on: export it with its check, record the golden vectors on the real excerpt (lmsel verify
+    """The real-data firmware check (the gate, the robust update and the initialisation scale
+    on): export it with its check, record the golden vectors on the real excerpt (lmsel verify
     --data --golden), and replay them in the standalone C harness, with no Python."""
     from replay_check import run_replay as run_harness
 
     from lmsel.cli import main
-    from lmsel.config import to_toml
 
-    toml = tmp_path / "robust.toml"
-    toml.write_text(to_toml(load(ROOT / "lmsel" / "data" / "mrclam.toml").with_overrides(**ROBUST)))
+    toml = ROOT / "configs" / "mrclam-firmware-check.toml"  # `make test-firmware`'s, too
+    assert load(toml).filter.robust_probability > 0 and load(toml).filter.init_noise_scale != 1
     real = ["--config", str(toml), "--policy", str(ROOT / "lmsel/data/mrclam_policy.json"),
             "--task", "round-trip", "--capacity", "5"]  # fmt: skip
     out = tmp_path / "fw"
