@@ -354,6 +354,9 @@ def main() -> None:
         help="which parts to run (each writes OUT/<part>.json; the report is rebuilt from "
         "every part's file in OUT)",
     )  # fmt: skip
+    parser.add_argument(
+        "--points", default=None, help="the fit's grid points to run, by index (default: all)"
+    )
     parser.add_argument("--out", type=Path, default=ROOT / "results" / "realdata-diagnosis")
     args = parser.parse_args()
     parts = set(args.parts.split(","))
@@ -380,17 +383,26 @@ def main() -> None:
             block = {f"{h:g}": filter_diagnosis(config, logs, h, oracle) for h in horizons}
             write_text(args.out / f"{part}.json", json.dumps({name: block}, indent=1) + "\n")
             print(name, json.dumps(block), flush=True)
-    if "fit" in parts:
-        result = fit(before, logs, train, horizons, GRID)
-        write_text(args.out / "fit.json", json.dumps(result, indent=1) + "\n")
+    if "fit" in parts:  # one file per grid point, so that points can run in parallel
+        points = range(len(GRID)) if args.points is None else map(int, args.points.split(","))
+        for index in points:
+            row = fit(before, logs, train, horizons, [GRID[index]])["rows"][0]
+            write_text(args.out / f"fit-{index}.json", json.dumps(row, indent=1) + "\n")
     report = {
         "data": str(args.data),
         "train_robots": train,
         "test_robots": [log.robot for log in logs if log.robot not in train],
     }
-    for part in ("observations", "fit"):
-        if (args.out / f"{part}.json").exists():
-            report[part] = json.loads((args.out / f"{part}.json").read_text())
+    if (args.out / "observations.json").exists():
+        report["observations"] = json.loads((args.out / "observations.json").read_text())
+    rows = [
+        json.loads((args.out / f"fit-{i}.json").read_text())
+        for i in range(len(GRID))
+        if (args.out / f"fit-{i}.json").exists()
+    ]
+    if rows:
+        best = min(rows, key=lambda r: r["all_mean_error"])
+        report["fit"] = {"horizons": horizons, "rows": rows, "chosen": best["point"]}
     report["filter"] = {}
     for part in runs:
         if (args.out / f"{part}.json").exists():
