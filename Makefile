@@ -181,10 +181,10 @@ realdata-diagnosis:  ## why every landmark hurt on MRCLAM, against Vicon, and th
 realdata-horizons:  ## every policy, before and after the fit, at 60/120/180/300 s (the README's issue-16 table)
 	@mkdir -p results/realdata-diagnosis/horizons
 	for hm in 60:5 120:3 180:3 300:5; do h=$${hm%%:*}; m=$${hm##*:}; \
-		for c in configs/mrclam.toml lmsel/data/mrclam.toml; do \
-			$(LMSEL) realdata --data $(MRCLAM) --config $$c --segment-seconds $$h --capacity $$m \
+		for run in before:configs/mrclam.toml after:lmsel/data/mrclam.toml; do \
+			$(LMSEL) realdata --data $(MRCLAM) --config $${run#*:} --segment-seconds $$h --capacity $$m \
 				--policy none,all,m-first,equidistant,random,lmsel/data/mrclam_policy.json \
-				--out results/realdata-diagnosis/horizons/$$(basename $$(dirname $$c))-$${h}s-M$$m.json; \
+				--out results/realdata-diagnosis/horizons/$${run%%:*}-$${h}s.json; \
 		done; \
 	done
 
