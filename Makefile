@@ -8,7 +8,8 @@ JOBS ?= 2
 .PHONY: install test lint format run baselines bench bench-episode bench-update \
 	bench-qfunction bench-training bench-selector bench-compression-fit clean \
 	reference-policy export test-firmware bench-engines arm-toolchain test-firmware-arm \
-	size-report instruction-counts mrclam-policy realdata realdata-horizons reproduce test-firmware-package \
+	size-report instruction-counts mrclam-policy realdata realdata-diagnosis realdata-fit \
+	realdata-horizons reproduce test-firmware-package \
 	bench-gym bench-rl
 
 install:  ## create the virtual environment and install lmsel with its dev tools
@@ -98,7 +99,7 @@ test-firmware:  ## the export's check/replay.c on golden episodes, float and dou
 		$$dir/check/golden_vectors.c -lm -o $$dir/replay || exit 1; \
 	$$dir/replay || exit 1
 	@dir=build/firmware-mrclam; \
-	real="--config lmsel/data/mrclam.toml --policy lmsel/data/mrclam_policy.json \
+	real="--config configs/mrclam-firmware-check.toml --policy lmsel/data/mrclam_policy.json \
 		--task round-trip --capacity 5"; \
 	rm -rf $$dir; $(LMSEL) export --target c $$real --with-check --out $$dir || exit 1; \
 	$(LMSEL) verify --data tests/data/mrclam-excerpt $$real --segment-seconds 10 \
@@ -183,6 +184,19 @@ realdata-horizons:  ## the README's horizon table: overlapping windows of 60-600
 			--horizon 60,120,300,600 --stride 30,60,100,100 \
 			--out results/realdata-horizons/M$$m.json --plot results/realdata-horizons \
 			| tee results/realdata-horizons/M$$m.txt; \
+	done
+
+realdata-diagnosis:  ## why every landmark hurt on MRCLAM, against Vicon, and the filter's fit on robots 1-4 (~15 min alone)
+	$(PY) scripts/diagnose_realdata.py --data $(MRCLAM) --train-robots 1,2,3,4 --out results/realdata-diagnosis
+
+realdata-fit:  ## every policy, before and after the fit, at 60/120/180/300 s (the README's issue-16 table)
+	@mkdir -p results/realdata-diagnosis/horizons
+	for hm in 60:5 120:3 180:3 300:5; do h=$${hm%%:*}; m=$${hm##*:}; \
+		for run in before:configs/mrclam.toml after:lmsel/data/mrclam.toml; do \
+			$(LMSEL) realdata --data $(MRCLAM) --config $${run#*:} --segment-seconds $$h --capacity $$m \
+				--policy none,all,m-first,equidistant,random,lmsel/data/mrclam_policy.json \
+				--out results/realdata-diagnosis/horizons/$${run%%:*}-$${h}s.json; \
+		done; \
 	done
 
 realdata:  ## the README's real-data table: every policy on the MRCLAM segments, M = 3, 5, 8 (~6 min; after mrclam-policy)
