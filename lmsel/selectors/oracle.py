@@ -13,9 +13,9 @@ decisions, so "the first i decisions as before, then a different answer" is a we
 episode: :class:`ScriptedSelector` replays a script of answers, then asks the base.
 
 Cost: one base episode plus one per decision of the best episode found (the answer the best
-episode gave would only repeat it). It runs on any engine whose
-runner the caller injects: on the exact and c engines the base must decide from the
-firmware's features (a k-NN policy) or be M-first (it accepts whenever asked).
+episode gave would only repeat it). It runs on any engine whose runner the caller injects; on
+the exact and c engines the base must decide from the firmware's features (a k-NN policy) or
+be M-first (it accepts whenever asked).
 """
 
 from __future__ import annotations
