@@ -163,14 +163,21 @@ def evaluate_segments(
         "segments": len(cut),
         "segment_seconds": length,
         "selection_fraction": selection_fraction,
+        **_report_common(cut, results, [r.to_dict() for r in results], tests, seed),
+    }
+    return report, (cut, results)
+
+
+def _report_common(cut, results, rows: list[dict], tests, seed: int) -> dict:
+    """What a segment report and a window report both hold about their cut and policies."""
+    return {
         "robots": sorted({s.robot for s in cut}),
-        "results": [r.to_dict() for r in results],
+        "results": rows,
         "tests": tests,
         "seed": seed,
         "labels": list(dict.fromkeys(r.label for r in results)),
         "finite": all(math.isfinite(e) for r in results for e in r.errors),
     }
-    return report, (cut, results)
 
 
 def evaluate_horizon(
@@ -197,14 +204,9 @@ def evaluate_horizon(
         "windows": len(cut),
         "skipped_windows": {str(r): n for r, n in windows.skipped.items()},
         "selection_fraction": selection_fraction,
-        "robots": sorted({s.robot for s in cut}),
         "windows_per_block": per_block,
         "blocks": int(np.unique(blocks).size),
-        "results": [r.to_dict(blocks) for r in results],
-        "tests": tests,
-        "seed": seed,
-        "labels": list(dict.fromkeys(r.label for r in results)),
-        "finite": all(math.isfinite(e) for r in results for e in r.errors),
+        **_report_common(cut, results, [r.to_dict(blocks) for r in results], tests, seed),
     }
     return report, (windows, results)
 

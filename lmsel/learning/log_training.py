@@ -33,7 +33,7 @@ from lmsel.io import make_dir, write_json
 from lmsel.learning.knn_policy import KnnPolicy
 from lmsel.learning.policy_file import save_policy
 from lmsel.learning.qfunction import KnnQ
-from lmsel.learning.training import _save_errors
+from lmsel.learning.training import _save_errors, run_manifest
 from lmsel.seeding import Purpose, Stream, episode_seed, stream
 from lmsel.selectors.heuristics import NoneSelector, RandomSelector
 from lmsel.tasks.replay import Segment, rescale_features, run_replay
@@ -144,17 +144,8 @@ def train_run_on_logs(spec: LogTrainingSpec, run: int, n_visible: float, r_prior
             q.insert(np.array(policy.states), np.array(policy.actions), returns)
         errors.append(result.error)
     directory = make_dir(spec.out / f"run-{run:02d}", "--out")
-    manifest = {
-        "task": TASK,
-        "seed": spec.seed,
-        "run": run,
-        "episodes": spec.episodes,
-        "epsilon": lc.epsilon,
-        "n_visible": n_visible,
-        "training_error_last_100": float(np.mean(errors[-100:])),
-        "engine": "numpy",
-        "training_config": config.to_dict(),
-    }
+    manifest = run_manifest(TASK, spec.seed, run, spec.episodes, n_visible, errors, "numpy",
+                            config)  # fmt: skip
     path = save_policy(directory, q, features, manifest)
     _save_errors(directory, errors)
     return path

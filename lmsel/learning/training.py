@@ -216,21 +216,28 @@ def train_run(
             progress(run, result.error)
         if (index + 1) % lc.checkpoint_every == 0 and index + 1 < spec.episodes:
             _save_checkpoint(checkpoint, q, errors, meta)
-    manifest = {
-        "task": spec.task,
-        "seed": spec.seed,
-        "run": run,
-        "episodes": spec.episodes,
-        "epsilon": lc.epsilon,
-        "n_visible": n_visible,
-        "training_error_last_100": float(np.mean(errors[-100:])),
-        "engine": spec.engine,
-        "training_config": config.to_dict(),
-    }
+    manifest = run_manifest(spec.task, spec.seed, run, spec.episodes, n_visible, errors,
+                            spec.engine, config)  # fmt: skip
     path = save_policy(directory, q, features, manifest)
     _save_errors(directory, errors)
     checkpoint.unlink(missing_ok=True)
     return path
+
+
+def run_manifest(task: str, seed: int, run: int, episodes: int, n_visible: float,
+                 errors: list[float], engine: str, config) -> dict:  # fmt: skip
+    """What a trained run's policy file records of how it was trained (simulation or logs)."""
+    return {
+        "task": task,
+        "seed": seed,
+        "run": run,
+        "episodes": episodes,
+        "epsilon": config.learning.epsilon,
+        "n_visible": n_visible,
+        "training_error_last_100": float(np.mean(errors[-100:])),
+        "engine": engine,
+        "training_config": config.to_dict(),
+    }
 
 
 def _save_errors(directory: Path, errors: list[float]) -> None:
