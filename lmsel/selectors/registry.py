@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import importlib
+from functools import partial
+
 from lmsel.config import Config
 from lmsel.errors import UserError
 from lmsel.selectors.heuristics import (
@@ -27,89 +30,51 @@ def _information_gain(config: Config, task_name: str, seed: int):
     return InformationGainSelector(threshold, config.robot.max_speed, config.robot.dt)
 
 
-def _spread(config: Config, task_name: str, seed: int, given: dict):
-    from lmsel.selectors.front_end import SPREAD_PARAMETERS, SpreadSelector
-    from lmsel.selectors.tuning import tune
-
-    return tune("spread", config, task_name, seed, SpreadSelector, SPREAD_PARAMETERS, given)
-
-
-def _track_length(config: Config, task_name: str, seed: int, given: dict):
-    from lmsel.selectors.front_end import TRACK_LENGTH_PARAMETERS, TrackLengthSelector
-    from lmsel.selectors.tuning import tune
-
-    return tune(
-        "track-length", config, task_name, seed, TrackLengthSelector, TRACK_LENGTH_PARAMETERS,
-        given,
-    )  # fmt: skip
-
-
-def _anticipatory(config: Config, task_name: str, seed: int, given: dict):
-    from lmsel.selectors.anticipatory import ANTICIPATORY_PARAMETERS, AnticipatorySelector
-    from lmsel.selectors.tuning import tune
-
-    def make(horizon, threshold):
-        return AnticipatorySelector(config, horizon, threshold)
-
-    return tune("anticipatory", config, task_name, seed, make, ANTICIPATORY_PARAMETERS, given)
-
-
-def _evict_oldest(config: Config, task_name: str, seed: int, given: dict):
-    from lmsel.selectors.replacement import EVICT_OLDEST_PARAMETERS, EvictOldestSelector
-    from lmsel.selectors.tuning import tune
-
-    return tune(
-        "evict-oldest", config, task_name, seed, EvictOldestSelector, EVICT_OLDEST_PARAMETERS,
-        given,
-    )  # fmt: skip
+# The tuned baselines, by --policy name: the lmsel.selectors module that holds them, the name
+# of its Parameter table, and ``make(module, config)`` -> the constructor of keyword values.
+# Each is tuned on calibration episodes over the parameters not given (lmsel.selectors.tuning).
+_TUNED = {
+    # the strong baselines (issue 15)
+    "spread": ("front_end", "SPREAD_PARAMETERS", lambda m, config: m.SpreadSelector),
+    "track-length": (
+        "front_end", "TRACK_LENGTH_PARAMETERS", lambda m, config: m.TrackLengthSelector,
+    ),
+    "anticipatory": (
+        "anticipatory", "ANTICIPATORY_PARAMETERS",
+        lambda m, config: partial(m.AnticipatorySelector, config),
+    ),
+    # with replacement (issue 17): M-first, and in a full filter a rule's eviction candidate
+    "evict-oldest": (
+        "replacement", "EVICT_OLDEST_PARAMETERS", lambda m, config: m.EvictOldestSelector,
+    ),
+    "evict-behind": (
+        "replacement", "EVICT_BEHIND_PARAMETERS", lambda m, config: m.EvictBehindSelector,
+    ),
+    "evict-quality": (
+        "replacement", "EVICT_QUALITY_PARAMETERS",
+        lambda m, config: partial(
+            m.EvictQualitySelector, max_range=config.sensor.max_range, fov=config.sensor.fov
+        ),
+    ),
+}  # fmt: skip
 
 
-def _evict_behind(config: Config, task_name: str, seed: int, given: dict):
-    from lmsel.selectors.replacement import EVICT_BEHIND_PARAMETERS, EvictBehindSelector
-    from lmsel.selectors.tuning import tune
-
-    return tune(
-        "evict-behind", config, task_name, seed, EvictBehindSelector, EVICT_BEHIND_PARAMETERS,
-        given,
-    )  # fmt: skip
-
-
-def _evict_quality(config: Config, task_name: str, seed: int, given: dict):
-    from lmsel.selectors.replacement import EVICT_QUALITY_PARAMETERS, EvictQualitySelector
-    from lmsel.selectors.tuning import tune
-
-    def make(threshold):
-        return EvictQualitySelector(threshold, config.sensor.max_range, config.sensor.fov)
-
-    return tune("evict-quality", config, task_name, seed, make, EVICT_QUALITY_PARAMETERS, given)
+def _module(name: str):
+    """The module of a tuned baseline, imported when it is first named (they pull in scipy)."""
+    return importlib.import_module(f"lmsel.selectors.{_TUNED[name][0]}")
 
 
 def _parameters(name: str) -> dict:
     """The tunable parameters of a tuned baseline (its NAME:key=value keys)."""
-    if name.startswith("evict-"):
-        from lmsel.selectors import replacement
-
-        return getattr(replacement, name.upper().replace("-", "_") + "_PARAMETERS")
-    if name == "anticipatory":
-        from lmsel.selectors.anticipatory import ANTICIPATORY_PARAMETERS as parameters
-    else:
-        from lmsel.selectors.front_end import SPREAD_PARAMETERS, TRACK_LENGTH_PARAMETERS
-
-        parameters = SPREAD_PARAMETERS if name == "spread" else TRACK_LENGTH_PARAMETERS
-    return parameters
+    return getattr(_module(name), _TUNED[name][1])
 
 
-# The strong baselines (issue 15), by --policy name: a builder (config, task name, seed,
-# given parameters) -> selector, tuned on calibration episodes over what is not given.
-_TUNED = {
-    "spread": _spread,
-    "track-length": _track_length,
-    "anticipatory": _anticipatory,
-    # with replacement (issue 17): M-first, and in a full filter a rule's eviction candidate
-    "evict-oldest": _evict_oldest,
-    "evict-behind": _evict_behind,
-    "evict-quality": _evict_quality,
-}
+def _tuned(name: str, config: Config, task_name: str, seed: int, given: dict):
+    from lmsel.selectors.tuning import tune
+
+    make = _TUNED[name][2](_module(name), config)
+    return tune(name, config, task_name, seed, make, _parameters(name), given)
+
 
 # Every heuristic, by its --policy name: a builder (config, task name, seed) -> selector.
 # The order is the one help texts and tables list them in.
@@ -143,7 +108,7 @@ def build_selector(spec: str, config: Config, task_name: str, seed: int):
         from lmsel.selectors.tuning import parse_given
 
         given = parse_given(spec, _parameters(name), rest.split(":") if rest else [])
-        return _TUNED[name](config, task_name, seed, given)
+        return _tuned(name, config, task_name, seed, given)
     if rest:
         raise UserError(f"--policy {spec}: {name} takes no parameters")
     return _BUILDERS[name](config, task_name, seed)
