@@ -382,12 +382,8 @@ class FirmwareModel:
         if refused is not None:
             threshold = k["GATE_THRESHOLD"]
             for j in range(count):
-                a = innovation[2 * j, 2 * j]
-                b = innovation[2 * j + 1, 2 * j]
-                c = innovation[2 * j + 1, 2 * j + 1]
-                r0, r1 = residual[2 * j], residual[2 * j + 1]
-                q = ((c * r0) * r0 - ((b + b) * r0) * r1) + (a * r1) * r1
-                refused.append(bool(q > threshold * (a * c - b * b)))
+                _, _, q, det = _mahalanobis_parts(innovation, residual, j)
+                refused.append(bool(q > threshold * det))
             if any(refused):
                 return Status.OK
         if self.spec.has_robust:
@@ -422,12 +418,8 @@ class FirmwareModel:
         k, T = self.k, self.T
         one = T(1)
         for j in range(count):
-            a = innovation[2 * j, 2 * j]
-            b = innovation[2 * j + 1, 2 * j]
-            c = innovation[2 * j + 1, 2 * j + 1]
-            r0, r1 = residual[2 * j], residual[2 * j + 1]
-            q = ((c * r0) * r0 - ((b + b) * r0) * r1) + (a * r1) * r1
-            ratio = q / ((a * c - b * b) * k["ROBUST_THRESHOLD"])
+            a, c, q, det = _mahalanobis_parts(innovation, residual, j)
+            ratio = q / (det * k["ROBUST_THRESHOLD"])
             if ratio > one:
                 extra = np.sqrt(ratio) - one
                 innovation[2 * j, 2 * j] = a + extra * k["RANGE_VAR"]
@@ -767,3 +759,15 @@ class FirmwareModel:
             return self.finish(out, status)
         self.travelled = self.travelled + v * self.k["DT"]
         return self.finish(out, Status.OK)
+
+
+def _mahalanobis_parts(innovation: np.ndarray, residual: np.ndarray, j: int):
+    """Observation j's 2x2 innovation block [[a, b], [b, c]], and r^T adj(S_jj) r = q and
+    det(S_jj) = a c - b^2, so that r^T S_jj^-1 r = q / det with no division before the gate
+    and the robust update compare it (the C's operations, in its order)."""
+    a = innovation[2 * j, 2 * j]
+    b = innovation[2 * j + 1, 2 * j]
+    c = innovation[2 * j + 1, 2 * j + 1]
+    r0, r1 = residual[2 * j], residual[2 * j + 1]
+    q = ((c * r0) * r0 - ((b + b) * r0) * r1) + (a * r1) * r1
+    return a, c, q, a * c - b * b
