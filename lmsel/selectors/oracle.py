@@ -116,12 +116,11 @@ class HindsightOracle:
 
 class OracleEpisodes:
     """``seed -> EpisodeResult``: the best episode the fortified rollout found. Counts the
-    episodes it ran (``episodes_run``) and how often hindsight beat the best so far."""
+    episodes it ran (``episodes_run``: its cost)."""
 
     def __init__(self, episode, scripted: ScriptedSelector):
         self.episode, self.scripted = episode, scripted
         self.episodes_run = 0
-        self.improvements = 0
 
     def _run(self, seed, script: tuple[bool, ...]):
         self.scripted.script = script
@@ -138,6 +137,5 @@ class OracleEpisodes:
             candidate = self._run(seed, flipped)
             if candidate.error < best.error:
                 best = candidate
-                self.improvements += 1
             index += 1
         return best
