@@ -340,8 +340,8 @@ def _baselines(plan: Plan, store: Store) -> tuple[dict, list[dict]]:
             first_block = policies[name][0][0]
             record = store.read("evaluate", first_block.key)["tuning.json"]
             groups[name]["tuning"] = json.loads(record)
+        span = m_first - oracle
         for group in groups.values():
-            span = m_first - oracle
             group["gap_closed"] = (m_first - group["mean_error"]) / span if span > 0 else None
         per_episode = {name: g["_errors"].mean(axis=0) for name, g in groups.items()}
         tests = {
