@@ -16,7 +16,8 @@ import sys
 import warnings
 
 from lmsel import __version__
-from lmsel.cli import (
+from lmsel.cli import (  # _threads first: it must run before anything loads numpy
+    _threads,  # noqa: F401
     compress,
     config,
     evaluate,
