@@ -196,6 +196,10 @@ class TaskConfig:
     step_cap_factor: float = 3.0  # cap = factor * nominal steps of the whole route + 40
 
 
+# learning.replacement: who names the eviction candidate of a learned replacing policy
+REPLACEMENT = ("none", "behind")
+
+
 @dataclass(frozen=True)
 class LearningConfig:
     """Monte-Carlo learning with a k-NN Q-function (paper sec. 3.3 and 5.2)."""
@@ -209,6 +213,9 @@ class LearningConfig:
     rebuild_fraction: float = 0.1  # rebuild a kd-tree when its buffer passes this share
     checkpoint_every: int = 100  # episodes between checkpoints of a run
     calibration_episodes: int = 50  # rollouts that estimate N_visible and R_prior
+    # "none": the paper's accept-only policy; "behind": in a full filter, a second k-NN
+    # learns whether to evict the landmark farthest behind for the new one (issue 17)
+    replacement: str = "none"
 
 
 @dataclass(frozen=True)
@@ -379,6 +386,12 @@ def validate(config: Config) -> None:
     _positive("learning.rebuild_fraction", lc.rebuild_fraction)
     _whole("learning.checkpoint_every", lc.checkpoint_every, 1)
     _whole("learning.calibration_episodes", lc.calibration_episodes, 1)
+    _check(
+        lc.replacement in REPLACEMENT,
+        "learning.replacement",
+        f"must be one of {', '.join(REPLACEMENT)}",
+        lc.replacement,
+    )
     _check_episode_size(config)
 
 

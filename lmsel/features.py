@@ -34,6 +34,15 @@ H       pose entropy ln sqrt((2 pi e)^3 |Sigma_pp|)        [H(0.01 m, 0.01 m, 0.
         (eq. 12)                                           H(5 m, 5 m, 0.5 rad)]
 ======  =================================================  ====================================
 
+Beyond the paper, for the replacement decision (issue 17; numpy engine only so far):
+
+======  =================================================  ====================================
+b_max   max over integrated landmarks of how far the       [-2 r_max, L]
+        estimate lies behind the robot along the
+        direction to the subgoal; -2 r_max while none is
+        integrated
+======  =================================================  ====================================
+
 Values outside the bounds are clipped. Bounds that scale with the scenario (L, r_max) let a
 policy trained in one arena act sensibly in another; the bounds actually used are recorded in
 every policy file. This module is a foundation (layer 0): it reads the decision context, the
@@ -63,15 +72,15 @@ ENTROPY_BOUNDS = (entropy_of_stds(0.01, 0.01, 0.005), entropy_of_stds(5.0, 5.0, 
 
 class Sighting:
     """What a feature may read at a first sighting, in the numpy engine: the decision
-    context, the pose estimate as Python floats, and the top of the feature's own bounds."""
+    context, the pose estimate as Python floats, and the feature's own bounds."""
 
-    __slots__ = ("context", "high", "theta", "x", "y")
+    __slots__ = ("context", "high", "low", "theta", "x", "y")
 
     def __init__(self, context):
         self.context = context
         mean = context.estimator.mean
         self.x, self.y, self.theta = float(mean[0]), float(mean[1]), float(mean[2])
-        self.high = 0.0
+        self.low = self.high = 0.0
 
 
 def _d_est(s: Sighting) -> float:
@@ -100,6 +109,25 @@ def _d_l(s: Sighting) -> float:
 
 def _entropy(s: Sighting) -> float:
     return s.context.estimator.pose_entropy()
+
+
+def distance_behind(x: float, y: float, subgoal, positions: np.ndarray) -> np.ndarray:
+    """m, per landmark position: how far it lies behind (x, y) along the direction to the
+    subgoal (negative: ahead); zeros when the position is the subgoal (no direction)."""
+    gx, gy = subgoal
+    norm = math.hypot(gx - x, gy - y)
+    if norm == 0.0:
+        return np.zeros(positions.shape[0])
+    ux, uy = (gx - x) / norm, (gy - y) / norm
+    return -((positions[:, 0] - x) * ux + (positions[:, 1] - y) * uy)
+
+
+def _b_max(s: Sighting) -> float:
+    estimator = s.context.estimator
+    if not estimator.n_landmarks:
+        return s.low
+    behind = distance_behind(s.x, s.y, s.context.subgoal, estimator.landmark_positions())
+    return float(np.max(behind))
 
 
 @dataclass(frozen=True)
@@ -146,8 +174,27 @@ FEATURES: dict[str, Feature] = {
             "H", "pose entropy ln sqrt((2 pi e)^3 |Sigma_pp|) (eq. 12)", _entropy,
             lambda config, task: ENTROPY_BOUNDS, True, True, "entropy", "entropy",
         ),
+        Feature(
+            "b_max", "how far the integrated landmark farthest behind the robot along the "
+            "route lies behind it (the evict-behind candidate); the bottom of its bounds while "
+            "none is integrated", _b_max,
+            lambda config, task: (-2.0 * config.sensor.max_range, task.first_leg_length),
+            False, False, "", "",
+        ),
     )
 }  # fmt: skip
+
+# The state of a replacement decision (issue 17): a learned replacing policy asks, in a full
+# filter, whether to evict the landmark farthest behind (b_max's) for the new one; m is 1
+# there, so it is left out.
+REPLACEMENT_FEATURES: tuple[str, ...] = ("d_est", "phi", "d_l", "b_max")
+
+
+def in_firmware(name: str) -> bool:
+    """Whether the firmware computes a feature (an exact function and a C macro): the
+    replacement decision's b_max is on the numpy engine only so far."""
+    return bool(FEATURES[name].exact)
+
 
 # The paper's sets, by the name the configuration (learning.features) and the CLI use.
 FEATURE_SETS: dict[int, tuple[str, ...]] = {
@@ -252,8 +299,8 @@ class FeatureSpec:
         """The un-normalised feature values."""
         sighting = Sighting(context)
         values = []
-        for feature, high in zip(self.features, self.high, strict=True):
-            sighting.high = high
+        for feature, low, high in zip(self.features, self.low, self.high, strict=True):
+            sighting.low, sighting.high = low, high
             values.append(feature.value(sighting))
         return values
 

@@ -16,8 +16,8 @@ def c_macros():
     return environment().get_template("features.c.j2").module
 
 
-@pytest.mark.parametrize("name", list(FEATURES))
-def test_every_feature_has_its_three_implementations(name):
+@pytest.mark.parametrize("name", [name for name in FEATURES if registry.in_firmware(name)])
+def test_every_firmware_feature_has_its_three_implementations(name):
     feature = FEATURES[name]
     assert feature.name == name and feature.definition
     assert callable(feature.value)
@@ -25,6 +25,18 @@ def test_every_feature_has_its_three_implementations(name):
     module = c_macros()
     assert isinstance(getattr(module, feature.c, None), jinja2.runtime.Macro), "no C macro"
     assert feature.c in module.reads, "the C macro does not say what it reads"
+
+
+def test_a_numpy_only_feature_is_refused_by_the_firmware_in_one_line():
+    from lmsel.exact.spec import ExportError, firmware_spec
+
+    numpy_only = [name for name in FEATURES if not registry.in_firmware(name)]
+    assert numpy_only == ["b_max"]  # the replacement decision's, issue 17
+    config = Config()
+    task = make_task(config, "single-goal")
+    spec = FeatureSpec.for_scenario(("d_est", "b_max"), config, task)
+    with pytest.raises(ExportError, match="'b_max' is computed on the numpy engine only"):
+        firmware_spec(config, task, spec)
 
 
 def test_sets_are_names_of_registered_features():

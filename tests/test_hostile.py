@@ -634,6 +634,8 @@ BAD_FIELDS = [
     ("learning", "checkpoint_every", "0", "learning.checkpoint_every"),
     ("learning", "calibration_episodes", "0", "learning.calibration_episodes"),
     ("learning", "radius", "-1.0", "learning.radius"),
+    ("learning", "replacement", '"ahead"', "learning.replacement"),
+    ("learning", "replacement", "5", "learning.replacement"),
     ("world", "colour", '"red"', "world.colour"),
 ]
 for section, key, value, expect in BAD_FIELDS:
@@ -791,7 +793,7 @@ for label, edit, expect in [
     ("lmsel_version a number", set_key("lmsel_version", 5), "lmsel_version"),
     ("arrays names another file", lambda m: m["arrays"].update(file="../x.npz"), "'arrays'"),
     ("a v1 file with a digest", set_key("manifest_sha256", "ab"), "manifest_sha256"),
-    ("format_version 3", set_key("format_version", 3), "format version 3"),
+    ("format_version 4", set_key("format_version", 4), "format version 4"),
     ("format_version '1'", set_key("format_version", "1"), "format version"),
     ("format_version true", set_key("format_version", True), "format version"),
     ("format other", set_key("format", "pickle"), "not an lmsel k-NN policy"),

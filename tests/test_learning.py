@@ -202,7 +202,7 @@ def test_checkpoint_of_another_training_is_refused(tmp_path):
         "n_visible": 30.0,
         "r_prior": -1.0,
     }
-    _save_checkpoint(tmp_path / "run-00" / "checkpoint.npz", KnnQ(4), [1.0], meta)
+    _save_checkpoint(tmp_path / "run-00" / "checkpoint.npz", {"": KnnQ(4)}, [1.0], meta)
     with pytest.raises(UserError, match="checkpoint of a different training"):
         train(spec, resume=True, quiet=True)
 

@@ -87,7 +87,7 @@ def corrupt_flipped_byte(d):
         (corrupt_truncated, "does not match the SHA-256"),
         (corrupt_truncated_with_matching_checksum, "not a readable .npz"),
         (corrupt_flipped_byte, "does not match the SHA-256"),
-        (lambda d: rewrite_manifest(d, format_version=3), "format version 3 is not supported"),
+        (lambda d: rewrite_manifest(d, format_version=4), "format version 4 is not supported"),
         (lambda d: rewrite_manifest(d, format="something-else"), "not an lmsel k-NN policy"),
         (lambda d: rewrite_manifest(d, radius=float("nan")), "'radius' must be a finite number"),
         (

@@ -20,7 +20,7 @@ from lmsel.selectors.replacement import (
     EvictBehindSelector,
     EvictOldestSelector,
     EvictQualitySelector,
-    distance_behind,
+    behind_of,
 )
 from lmsel.slam import UkfSlam
 from lmsel.tasks import make_task, run_episode
@@ -121,7 +121,7 @@ def test_evict_behind_names_the_landmark_farthest_behind_along_the_route(config)
     f.add_landmark(1, 5.0, 3.0)  # behind, about 5 m
     f.add_landmark(4, 5.0, 0.2)  # ahead
     ctx = context(f, 6.0, 0.0)
-    behind = distance_behind(ctx)
+    behind = behind_of(ctx)
     assert behind[0] > 4.5 and behind[1] < -4.5
     assert EvictBehindSelector(4.0).decide(ctx) == Evict(1)
     assert EvictBehindSelector(6.0).decide(ctx) is False

@@ -15,7 +15,7 @@ from lmsel.cli.common import (
     scenario_config,
     seconds,
 )
-from lmsel.config import FEATURE_SETS, Config
+from lmsel.config import FEATURE_SETS, REPLACEMENT, Config
 
 NAME = "train"
 
@@ -33,6 +33,13 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     )
     parser.add_argument(
         "--episodes", type=episodes, help=f"episodes per run (default {learning.episodes})"
+    )
+    parser.add_argument(
+        "--replacement",
+        choices=REPLACEMENT,
+        help="learn to replace landmarks in a full filter too: 'behind' proposes the one "
+        "farthest behind on the route, a second k-NN learns whether it goes (numpy engine; "
+        f"default {learning.replacement})",
     )
     parser.add_argument("--runs", type=runs, default=10, help="independent runs (default 10)")
     parser.add_argument("--out", required=True, metavar="DIR", help="training directory")
@@ -70,6 +77,10 @@ def run(args: argparse.Namespace) -> int:
 
     output_dir(args.out, "--out")
     if args.data is not None:
+        if args.replacement not in (None, "none"):
+            from lmsel.errors import UserError
+
+            raise UserError("--replacement: not with --data (learning from logs does not replace)")
         return _train_on_logs(args)
     for flag in ("robots", "horizon", "stride"):
         if getattr(args, flag) is not None:
@@ -81,6 +92,7 @@ def run(args: argparse.Namespace) -> int:
             "learning.features": args.features,
             "learning.episodes": args.episodes,
             "learning.checkpoint_every": args.checkpoint_every,
+            "learning.replacement": args.replacement,
         }
     )
     spec = TrainingSpec(

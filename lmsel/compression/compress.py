@@ -268,6 +268,12 @@ def compress_run(
     search = SearchSettings() if search is None else search
     search_runner = runner if search_runner is None else search_runner
     loaded = load_policy(run_dir)
+    if loaded.replacement is not None:
+        raise UserError(
+            f"{run_dir}: a replacing policy (learning.replacement = "
+            f"{loaded.replacement.proposer}); compression of its replacement decision is not "
+            "built yet"
+        )
     manifest = loaded.manifest
     try:
         config = from_mapping(manifest["training_config"])

@@ -11,8 +11,8 @@ from lmsel.compression.mlp_policy import MlpPolicy, compressed_files, load_compr
 from lmsel.config import Config
 from lmsel.errors import UserError
 from lmsel.features import FeatureSpec
-from lmsel.learning.knn_policy import KnnPolicy
 from lmsel.learning.policy_file import load_policy, run_dirs
+from lmsel.learning.replacing_policy import scenario_selector
 from lmsel.selectors.calibration import expected_visible
 from lmsel.selectors.oracle import ORACLE, HindsightOracle
 from lmsel.selectors.registry import HEURISTICS, build_selector, is_heuristic
@@ -61,9 +61,8 @@ def resolve(spec: str, config: Config, task_name: str, seed: int) -> PolicyGroup
     n_visible = expected_visible(config, task_name, seed)
     members = []
     for loaded in loaded_runs:
-        features = FeatureSpec.for_scenario(loaded.features.names, config, task)
         name = Path(loaded.name).name
-        members.append((name, KnnPolicy(name, loaded.q, features, n_visible, epsilon=0.0)))
+        members.append((name, scenario_selector(name, loaded, config, task, n_visible)))
     return PolicyGroup(label, members, True)
 
 

@@ -23,7 +23,7 @@ from lmsel.engines import SCALARS
 from lmsel.errors import UserError
 from lmsel.exact.numerics import Numerics, numerics
 from lmsel.exact.selectors import FirmwareHeuristic, SelectorKind
-from lmsel.features import HALF_LOG_2PI_E_CUBED, FeatureSpec
+from lmsel.features import HALF_LOG_2PI_E_CUBED, FeatureSpec, in_firmware
 from lmsel.tasks import Task
 
 # Bumped whenever the C API or the state layout changes; Python refuses a library that reports
@@ -303,6 +303,11 @@ def firmware_spec(
                 f"policy has {len(theta)} parameters; {features.count} features need "
                 f"{parameter_count(features.count)}"
             )
+    outside = [name for name in features.names if not in_firmware(name)]
+    if outside:
+        raise ExportError(
+            f"feature {outside[0]!r} is computed on the numpy engine only, not by the firmware"
+        )
     expected = FeatureSpec.for_scenario(features.names, config, task)
     for i, feature in enumerate(features.features):
         # Such bounds come from the sensor or are constants: a policy normalised otherwise

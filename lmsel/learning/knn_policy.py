@@ -59,13 +59,24 @@ class KnnPolicy:
         """Eq. 14 from the normalised features and this landmark's uniforms; this is what an
         external firmware selector calls (the firmware computes the features itself)."""
         state = np.asarray(state, dtype=float)
-        q_reject, q_accept = self.q.query_one(state)
-        chi_1, chi_2 = float(uniforms[1]), float(uniforms[2])
-        if q_reject != q_accept and chi_1 < 1.0 - self.epsilon:
-            accept = q_accept > q_reject
-        else:
-            accept = chi_2 < self.accept_probability
+        accept = eq14(self.q, state, uniforms, self.epsilon, self.accept_probability)
         if self.record:
             self.states.append(state)
             self.actions.append(accept)
         return accept
+
+    def learn(self, returns: np.ndarray) -> None:
+        """Insert the recorded decisions of the episode just run, labelled with their
+        Monte-Carlo ``returns`` (one per decision, in the order they were made)."""
+        if self.states:
+            self.q.insert(np.array(self.states), np.array(self.actions), returns)
+
+
+def eq14(q, state: np.ndarray, uniforms: np.ndarray, epsilon: float, probability: float) -> bool:
+    """Eq. 14: the action of the higher Q-value unless they tie or the landmark's chi_1
+    explores (chi_1 >= 1 - epsilon); then the coin chi_2 < ``probability``."""
+    q_reject, q_accept = q.query_one(state)
+    chi_1, chi_2 = float(uniforms[1]), float(uniforms[2])
+    if q_reject != q_accept and chi_1 < 1.0 - epsilon:
+        return bool(q_accept > q_reject)
+    return bool(chi_2 < probability)

@@ -12,6 +12,13 @@ a bound, the task) is refused like an edited array. Version 1 files are still re
 fields are validated one by one (types, domains, agreement with each other, with the
 training config and with the arrays) and unknown fields are refused, but an edit that keeps
 them consistent cannot be detected in a version 1 file.
+
+Format version 3 is a replacing policy (issue 17, ``learning.replacement``): the manifest's
+``replacement`` table names the proposer, the replacement decision's feature set and its
+point counts, and ``policy.npz`` holds that Q-function's arrays beside the accept decision's,
+each name prefixed ``replace_``. Accept-only policies are written as version 2, as before, so
+an lmsel that reads only 1 and 2 refuses a replacing policy by its version instead of
+evaluating it without its replacements.
 """
 
 from __future__ import annotations
@@ -33,7 +40,8 @@ from lmsel.learning.qfunction import KnnQ
 
 FORMAT = "lmsel-knn-policy"
 FORMAT_VERSION = 2
-READS = (1, 2)  # the format versions this lmsel reads
+REPLACING_VERSION = 3  # what a replacing policy is written as
+READS = (1, 2, 3)  # the format versions this lmsel reads
 ARRAYS = ("points", "actions", "returns", "static_count")
 INTEGRITY = "manifest_sha256"
 # Every field a manifest may hold: what save_policy writes and what training adds to it.
@@ -41,12 +49,23 @@ FIELDS = {
     "format", "format_version", "lmsel_version", "features", "k", "k_min", "radius",
     "r_prior", "rebuild_fraction", "points", "arrays_layout", "arrays", INTEGRITY,
     "task", "seed", "run", "episodes", "epsilon", "n_visible", "training_error_last_100",
-    "engine", "training_config",
+    "engine", "training_config", "replacement",
 }  # fmt: skip
+REPLACE_PREFIX = "replace_"  # the replacement decision's arrays in policy.npz
+REPLACEMENT_FIELDS = {"proposer", "features", "points"}
 
 
 class PolicyFileError(UserError):
     """A policy file is missing, malformed, of another version, or does not match itself."""
+
+
+@dataclass
+class Replacement:
+    """A replacing policy's second decision: its proposer, Q-function and feature set."""
+
+    proposer: str
+    q: KnnQ
+    features: FeatureSpec
 
 
 @dataclass
@@ -55,6 +74,7 @@ class LoadedPolicy:
     q: KnnQ
     features: FeatureSpec
     manifest: dict
+    replacement: Replacement | None = None
 
 
 def sha256_of(path: Path) -> str:
@@ -65,16 +85,36 @@ def sha256_of(path: Path) -> str:
     return digest.hexdigest()
 
 
-def save_policy(run_dir: Path, q, features: FeatureSpec, manifest: dict) -> Path:
+def _point_counts(actions: np.ndarray) -> dict[str, int]:
+    return {
+        action: int(np.count_nonzero(actions == code))
+        for code, action in enumerate(("reject", "accept"))
+    }
+
+
+def save_policy(run_dir: Path, q, features: FeatureSpec, manifest: dict,
+                replacement: tuple | None = None) -> Path:  # fmt: skip
     """Write policy.npz then policy.json (atomically each); returns the manifest's path.
-    ``q`` is a KnnQ or its C twin (both have the parameters and ``to_arrays``)."""
+    ``q`` is a KnnQ or its C twin (both have the parameters and ``to_arrays``);
+    ``replacement`` = (proposer, Q-function, FeatureSpec) of a replacing policy, whose
+    points of action 1 are the evictions."""
     run_dir.mkdir(parents=True, exist_ok=True)
     arrays = q.to_arrays()
+    extra = {}
+    if replacement is not None:
+        proposer, q_replace, replace_features = replacement
+        replace_arrays = q_replace.to_arrays()
+        arrays.update({REPLACE_PREFIX + name: a for name, a in replace_arrays.items()})
+        extra["replacement"] = {
+            "proposer": proposer,
+            "features": replace_features.to_dict(),
+            "points": _point_counts(replace_arrays["actions"]),
+        }
     npz = run_dir / "policy.npz"
     atomic_write(npz, lambda tmp: _savez(tmp, arrays))
     full = {
         "format": FORMAT,
-        "format_version": FORMAT_VERSION,
+        "format_version": REPLACING_VERSION if replacement is not None else FORMAT_VERSION,
         "lmsel_version": __version__,
         "features": features.to_dict(),
         "k": q.k,
@@ -82,13 +122,11 @@ def save_policy(run_dir: Path, q, features: FeatureSpec, manifest: dict) -> Path
         "radius": q.radius,
         "r_prior": q.r_prior,
         "rebuild_fraction": q.rebuild_fraction,
-        "points": {
-            action: int(np.count_nonzero(arrays["actions"] == code))
-            for code, action in enumerate(("reject", "accept"))
-        },
+        "points": _point_counts(arrays["actions"]),
         "arrays_layout": "points (n, d), actions (n,) 0/1, returns (n,), static_count: "
         "insertion order; the first static_count points form the kd-tree",
         **manifest,
+        **extra,
         "arrays": {"file": npz.name, "sha256": sha256_of(npz)},
     }
     full[INTEGRITY] = manifest_digest(full)
@@ -220,7 +258,7 @@ def load_policy(path: str | Path) -> LoadedPolicy:
         _fail(
             path,
             f"format version {version!r} is not supported (this lmsel reads "
-            f"{' and '.join(map(str, READS))})",
+            f"{', '.join(map(str, READS))})",
         )
     try:
         spec = FeatureSpec.from_dict(manifest.get("features"))
@@ -243,41 +281,83 @@ def load_policy(path: str | Path) -> LoadedPolicy:
         _fail(npz, "array file named by the manifest is missing")
     if sha256_of(npz) != arrays_info.get("sha256"):
         _fail(npz, "does not match the SHA-256 in its manifest (truncated or modified)")
+    params = {"k": int(k), "k_min": int(k_min), "radius": float(radius),
+              "r_prior": float(r_prior), "rebuild_fraction": float(rebuild)}  # fmt: skip
+    replacing = version == REPLACING_VERSION
+    names = ARRAYS + tuple(REPLACE_PREFIX + name for name in ARRAYS if replacing)
     try:
         with np.load(npz, allow_pickle=False) as data:
-            arrays = {name: np.array(data[name]) for name in ARRAYS}
+            arrays = {name: np.array(data[name]) for name in names}
     except KeyError as exc:
         _fail(npz, f"missing array {exc}")
     except (zipfile.BadZipFile, ValueError, OSError, EOFError) as exc:
         _fail(npz, f"not a readable .npz ({exc})")
-    points, actions, returns = arrays["points"], arrays["actions"], arrays["returns"]
-    if points.ndim != 2 or points.shape[1] != count:
-        _fail(npz, f"points has shape {points.shape}, expected (n, {count})")
-    n = points.shape[0]
+    q = _knn_of(path, npz, arrays, "", count, manifest.get("points"), params)
+    replacement = None
+    if replacing:
+        replace_spec, proposer, points = _replacement_fields(path, manifest)
+        replace_q = _knn_of(path, npz, arrays, REPLACE_PREFIX, replace_spec.count, points, params)
+        replacement = Replacement(proposer, replace_q, replace_spec)
+    elif "replacement" in manifest:
+        _fail(path, f"manifest field 'replacement' needs format version {REPLACING_VERSION}")
+    elif _trained_proposer(manifest) not in (None, "none"):
+        _fail(path, "its training_config learned replacement, but the file holds no "
+              "replacement decision (format version 3)")  # fmt: skip
+    return LoadedPolicy(str(path.parent), q, spec, manifest, replacement)
+
+
+def _replacement_fields(path: Path, manifest: dict) -> tuple[FeatureSpec, str, dict]:
+    """A version 3 manifest's replacement table: (feature set, proposer, point counts)."""
+    from lmsel.config import REPLACEMENT
+
+    table = manifest.get("replacement")
+    if not isinstance(table, dict) or set(table) != REPLACEMENT_FIELDS:
+        _fail(path, f"manifest field 'replacement' must be a table of "
+              f"{', '.join(sorted(REPLACEMENT_FIELDS))}")  # fmt: skip
+    proposer = table["proposer"]
+    if proposer not in REPLACEMENT or proposer == "none":
+        _fail(path, f"manifest field 'replacement.proposer' must be one of "
+              f"{', '.join(p for p in REPLACEMENT if p != 'none')}, got {proposer!r}")  # fmt: skip
+    try:
+        replace_spec = FeatureSpec.from_dict(table["features"])
+    except ValueError as exc:
+        _fail(path, f"manifest field 'replacement': {exc}")
+    if _trained_proposer(manifest) not in (None, proposer):
+        _fail(path, "manifest field 'replacement.proposer' does not match its training_config")
+    return replace_spec, proposer, table["points"]
+
+
+def _trained_proposer(manifest: dict) -> str | None:
+    """learning.replacement of the manifest's training_config (checked by check_manifest),
+    or None without one."""
+    from lmsel.config import from_mapping
+
+    config = manifest.get("training_config")
+    return from_mapping(config).learning.replacement if isinstance(config, dict) else None
+
+
+def _knn_of(path: Path, npz: Path, arrays: dict, prefix: str, count: int, points,
+            params: dict) -> KnnQ:  # fmt: skip
+    """The Q-function of the arrays named ``prefix`` + ARRAYS, every defect one line."""
+    own = {name: arrays[prefix + name] for name in ARRAYS}
+    points_, actions, returns = own["points"], own["actions"], own["returns"]
+    if points_.ndim != 2 or points_.shape[1] != count:
+        _fail(npz, f"{prefix}points has shape {points_.shape}, expected (n, {count})")
+    n = points_.shape[0]
     if returns.shape != (n,) or actions.shape != (n,):
-        _fail(npz, f"returns {returns.shape} and actions {actions.shape} must both be ({n},)")
-    if not (np.isfinite(points).all() and np.isfinite(returns).all()):
-        _fail(npz, "points or returns hold NaN or Inf")
+        _fail(npz, f"{prefix}returns {returns.shape} and {prefix}actions {actions.shape} "
+              f"must both be ({n},)")  # fmt: skip
+    if not (np.isfinite(points_).all() and np.isfinite(returns).all()):
+        _fail(npz, f"{prefix}points or {prefix}returns hold NaN or Inf")
     if not np.isin(actions, (0, 1)).all():
-        _fail(npz, "actions must be 0 (reject) or 1 (accept)")
-    if arrays["static_count"].shape != () or not 0 <= int(arrays["static_count"]) <= n:
-        _fail(npz, "static_count is inconsistent with the arrays")
-    counts = {
-        "reject": int(np.count_nonzero(actions == 0)),
-        "accept": int(np.count_nonzero(actions)),
-    }
-    if "points" in manifest and manifest["points"] != counts:
-        _fail(path, f"manifest field 'points' is {manifest['points']!r}, the arrays hold {counts}")
-    q = KnnQ.from_arrays(
-        arrays,
-        dim=count,
-        k=int(k),
-        k_min=int(k_min),
-        radius=float(radius),
-        r_prior=float(r_prior),
-        rebuild_fraction=float(rebuild),
-    )
-    return LoadedPolicy(name=str(path.parent), q=q, features=spec, manifest=manifest)
+        _fail(npz, f"{prefix}actions must be 0 (reject) or 1 (accept)")
+    if own["static_count"].shape != () or not 0 <= int(own["static_count"]) <= n:
+        _fail(npz, f"{prefix}static_count is inconsistent with the arrays")
+    counts = _point_counts(actions)
+    if points is not None and points != counts:
+        field = "replacement.points" if prefix else "points"
+        _fail(path, f"manifest field '{field}' is {points!r}, the arrays hold {counts}")
+    return KnnQ.from_arrays(own, dim=count, **params)
 
 
 def run_dirs(training_dir: Path) -> list[Path]:

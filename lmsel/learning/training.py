@@ -31,11 +31,12 @@ import numpy as np
 from lmsel import __version__
 from lmsel.config import Config
 from lmsel.errors import UserError
-from lmsel.features import FEATURE_SETS, FeatureSpec
+from lmsel.features import FEATURE_SETS, REPLACEMENT_FEATURES, FeatureSpec
 from lmsel.io import atomic_write, make_dir, write_json
 from lmsel.learning.knn_policy import KnnPolicy
 from lmsel.learning.policy_file import save_policy
 from lmsel.learning.qfunction import KnnQ
+from lmsel.learning.replacing_policy import knn_selector
 from lmsel.seeding import Purpose, episode_seed
 from lmsel.selectors.calibration import expected_visible, prior_return
 from lmsel.tasks import episode_function, make_task
@@ -105,10 +106,12 @@ def qfunction_class(spec: TrainingSpec):
     return getattr(spec.runner, "qfunction", KnnQ)
 
 
-def new_q(spec: TrainingSpec, r_prior: float) -> KnnQ:
+def new_q(spec: TrainingSpec, r_prior: float, dim: int | None = None) -> KnnQ:
+    """An empty Q-function of the learning config over ``dim`` features (default: the
+    configured set's)."""
     lc = spec.config.learning
     return qfunction_class(spec)(
-        len(FEATURE_SETS[lc.features]),  # the set's key is its name, not its size
+        len(FEATURE_SETS[lc.features]) if dim is None else dim,  # a set's key is not its size
         k=lc.k,
         k_min=lc.k_min,
         radius=lc.radius,
@@ -117,8 +120,36 @@ def new_q(spec: TrainingSpec, r_prior: float) -> KnnQ:
     )
 
 
-def _save_checkpoint(path: Path, q: KnnQ, errors: list[float], meta: dict) -> None:
-    arrays = q.to_arrays()
+# The Q-functions of a run by the prefix of their arrays in a checkpoint: the accept
+# decision's, and with learning.replacement the replacement decision's.
+REPLACE_PREFIX = "replace_"
+
+
+def q_dims(config: Config) -> dict[str, int]:
+    """Array prefix -> feature count of each Q-function a run of ``config`` learns."""
+    lc = config.learning
+    dims = {"": len(FEATURE_SETS[lc.features])}
+    if lc.replacement != "none":
+        dims[REPLACE_PREFIX] = len(REPLACEMENT_FEATURES)
+    return dims
+
+
+def make_policy(name: str, qs: dict, config: Config, task, n_visible: float,
+                epsilon: float = 0.0, record: bool = False) -> KnnPolicy:  # fmt: skip
+    """The selector over a run's Q-functions (``q_dims``' prefixes) in a scenario: a
+    KnnPolicy, or with learning.replacement a ReplacingKnnPolicy."""
+    features = FeatureSpec.for_scenario(config.learning.features, config, task)
+    replacement = None
+    if REPLACE_PREFIX in qs:
+        replacement = (qs[REPLACE_PREFIX], FeatureSpec.for_scenario(REPLACEMENT_FEATURES,
+                                                                     config, task))  # fmt: skip
+    return knn_selector(name, qs[""], features, n_visible, replacement, epsilon, record)
+
+
+def _save_checkpoint(path: Path, qs: dict, errors: list[float], meta: dict) -> None:
+    arrays = {
+        prefix + name: array for prefix, q in qs.items() for name, array in q.to_arrays().items()
+    }
     arrays["errors"] = np.asarray(errors, dtype=float)
     arrays["meta"] = np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8)
 
@@ -130,8 +161,9 @@ def _save_checkpoint(path: Path, q: KnnQ, errors: list[float], meta: dict) -> No
 
 
 def _load_checkpoint(path: Path, spec: TrainingSpec, run: int):
-    """(Q-function, errors so far, meta) of a run's checkpoint; every defect (unreadable,
-    another training's, arrays that do not fit together) is one UserError naming the file."""
+    """(Q-functions by prefix, errors so far, meta) of a run's checkpoint; every defect
+    (unreadable, another training's, arrays that do not fit together) is one UserError
+    naming the file."""
     import math
 
     try:
@@ -151,36 +183,38 @@ def _load_checkpoint(path: Path, spec: TrainingSpec, run: int):
         if not math.isfinite(value):
             raise UserError(f"{path}: checkpoint field {key!r} must be finite, got {value!r}")
     lc = spec.config.learning
-    dim = len(FEATURE_SETS[lc.features])
     try:
         errors = arrays.pop("errors")
-        points, actions, returns = arrays["points"], arrays["actions"], arrays["returns"]
-        n = points.shape[0]
-        if (
-            errors.ndim != 1
-            or errors.dtype.kind != "f"
-            or not 0 < errors.size < spec.episodes
-            or points.shape != (n, dim)
-            or actions.shape != (n,)
-            or returns.shape != (n,)
-            or not np.isin(actions, (0, 1)).all()
-            or not (np.isfinite(points).all() and np.isfinite(returns).all())
-            or arrays["static_count"].shape != ()
-            or not 0 <= int(arrays["static_count"]) <= n
-        ):
-            raise ValueError("arrays do not fit together")
-        q = qfunction_class(spec).from_arrays(
-            arrays,
-            dim=dim,
-            k=lc.k,
-            k_min=lc.k_min,
-            radius=lc.radius,
-            r_prior=meta["r_prior"],
-            rebuild_fraction=lc.rebuild_fraction,
-        )
+        if errors.ndim != 1 or errors.dtype.kind != "f" or not 0 < errors.size < spec.episodes:
+            raise ValueError("errors do not fit the training")
+        qs = {}
+        for prefix, dim in q_dims(spec.config).items():
+            own = {name: arrays[prefix + name] for name in ("points", "actions", "returns",
+                                                             "static_count")}  # fmt: skip
+            points, actions, returns = own["points"], own["actions"], own["returns"]
+            n = points.shape[0]
+            if (
+                points.shape != (n, dim)
+                or actions.shape != (n,)
+                or returns.shape != (n,)
+                or not np.isin(actions, (0, 1)).all()
+                or not (np.isfinite(points).all() and np.isfinite(returns).all())
+                or own["static_count"].shape != ()
+                or not 0 <= int(own["static_count"]) <= n
+            ):
+                raise ValueError(f"{prefix}arrays do not fit together")
+            qs[prefix] = qfunction_class(spec).from_arrays(
+                own,
+                dim=dim,
+                k=lc.k,
+                k_min=lc.k_min,
+                radius=lc.radius,
+                r_prior=meta["r_prior"],
+                rebuild_fraction=lc.rebuild_fraction,
+            )
     except (KeyError, ValueError, TypeError, IndexError, AttributeError) as exc:
         raise UserError(f"{path}: damaged checkpoint ({str(exc)[:80]})") from None
-    return q, list(errors), meta
+    return qs, list(errors), meta
 
 
 def train_run(
@@ -198,27 +232,29 @@ def train_run(
     make_dir(directory, "--out")
     checkpoint = directory / CHECKPOINT
     if resume and checkpoint.exists():
-        q, errors, meta = _load_checkpoint(checkpoint, spec, run)
+        qs, errors, meta = _load_checkpoint(checkpoint, spec, run)
         n_visible, r_prior = meta["n_visible"], meta["r_prior"]
     else:
-        q, errors = new_q(spec, r_prior), []
+        qs = {prefix: new_q(spec, r_prior, dim) for prefix, dim in q_dims(config).items()}
+        errors = []
     meta = {"identity": spec.identity(), "run": run, "n_visible": n_visible, "r_prior": r_prior}
-    features = FeatureSpec.for_scenario(lc.features, config, task)
-    policy = KnnPolicy(f"run-{run:02d}", q, features, n_visible, epsilon=lc.epsilon, record=True)
+    policy = make_policy(f"run-{run:02d}", qs, config, task, n_visible, lc.epsilon, record=True)
     episode = episode_function(config, task, policy, spec.runner)
     for index in range(len(errors), spec.episodes):
         seed = episode_seed(spec.seed, Purpose.TRAINING, index, run=run)
         result = episode(seed)
-        if policy.states:
-            q.insert(np.array(policy.states), np.array(policy.actions), result.returns)
+        policy.learn(result.returns)
         errors.append(result.error)
         if progress is not None:
             progress(run, result.error)
         if (index + 1) % lc.checkpoint_every == 0 and index + 1 < spec.episodes:
-            _save_checkpoint(checkpoint, q, errors, meta)
+            _save_checkpoint(checkpoint, qs, errors, meta)
     manifest = run_manifest(spec.task, spec.seed, run, spec.episodes, n_visible, errors,
                             spec.engine, config)  # fmt: skip
-    path = save_policy(directory, q, features, manifest)
+    replacement = None
+    if REPLACE_PREFIX in qs:
+        replacement = (lc.replacement, qs[REPLACE_PREFIX], policy.replace_features)
+    path = save_policy(directory, qs[""], policy.features, manifest, replacement)
     _save_errors(directory, errors)
     checkpoint.unlink(missing_ok=True)
     return path
@@ -262,6 +298,11 @@ def train(
     """Train ``spec.runs`` independent runs; returns their policy.json paths in run order."""
     from tqdm import tqdm
 
+    if spec.config.learning.replacement != "none" and spec.runner is not None:
+        raise UserError(
+            f"--replacement {spec.config.learning.replacement}: learns on the numpy engine only "
+            f"(the firmware's engines do not replace landmarks yet), not --engine {spec.engine}"
+        )
     make_dir(spec.out)
     invocation = spec.out / "training.json"
     record = {

@@ -42,6 +42,7 @@ from lmsel.native.build import NativeModule, build
 from lmsel.native.firmware import CFirmware
 from lmsel.native.knn import CKnnQ, EpisodeDecisions
 from lmsel.tasks import EpisodeInfo
+from lmsel.tasks.selection import replaces
 from lmsel.world import EpisodeWorld
 
 
@@ -210,6 +211,11 @@ class FirmwareRunner:
         return CKnnQ if self.engine == "c" else KnnQ
 
     def __call__(self, config: Config, task, selector):
+        if replaces(selector):
+            raise UserError(
+                f"--engine {self.engine}: {getattr(selector, 'name', selector)!r} replaces "
+                "landmarks, which the firmware's episode loop does not do yet (use --engine numpy)"
+            )
         heuristic = heuristic_of(config, task, selector)
         if heuristic is not None:
             spec = heuristic_spec(config, task, heuristic, self.scalar, built_in=False)

@@ -43,8 +43,8 @@ from lmsel.compression.search import SearchSettings
 from lmsel.config import Config, from_mapping
 from lmsel.evaluation.evaluate import run_episodes
 from lmsel.features import FeatureSpec
-from lmsel.learning.knn_policy import KnnPolicy
 from lmsel.learning.policy_file import load_policy
+from lmsel.learning.replacing_policy import scenario_selector
 from lmsel.learning.training import TrainingSpec, train_run
 from lmsel.native.engine import FirmwareRunner
 from lmsel.native.search_runner import SearchRunner
@@ -196,9 +196,8 @@ def _evaluate(params: dict, folder: Path) -> Files:
         task = make_task(config, task_name)
         if policy["kind"] in ("knn", "oracle"):
             loaded = load_policy(folder / "policy")
-            features = FeatureSpec.for_scenario(loaded.features.names, config, task)
             n_visible = _calibration(folder)["n_visible"]
-            selector = KnnPolicy("knn", loaded.q, features, n_visible, epsilon=0.0)
+            selector = scenario_selector("knn", loaded, config, task, n_visible)
             if policy["kind"] == "oracle":
                 selector = HindsightOracle(selector)
         else:

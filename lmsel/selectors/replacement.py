@@ -26,6 +26,7 @@ import math
 
 import numpy as np
 
+from lmsel.features import distance_behind
 from lmsel.selectors.tuning import Parameter
 from lmsel.tasks.selection import DecisionContext, EpisodeInfo, Evict
 
@@ -92,17 +93,12 @@ class EvictOldestSelector(_Replacing):
         return None
 
 
-def distance_behind(context: DecisionContext) -> np.ndarray:
+def behind_of(context: DecisionContext) -> np.ndarray:
     """m, per integrated landmark: how far its estimate lies behind the estimated position
     along the direction to the current subgoal (negative: ahead)."""
     x, y = context.estimator.mean[:2]
-    gx, gy = context.subgoal
-    norm = math.hypot(gx - x, gy - y)
-    if norm == 0.0:
-        return np.zeros(context.estimator.n_landmarks)
-    ux, uy = (gx - x) / norm, (gy - y) / norm
     positions = context.estimator.landmark_positions()
-    return -((positions[:, 0] - x) * ux + (positions[:, 1] - y) * uy)
+    return distance_behind(float(x), float(y), context.subgoal, positions)
 
 
 class EvictBehindSelector(_Replacing):
@@ -116,7 +112,7 @@ class EvictBehindSelector(_Replacing):
         self.behind = float(behind)
 
     def candidate(self, context: DecisionContext) -> int | None:
-        behind = distance_behind(context)
+        behind = behind_of(context)
         farthest = int(np.argmax(behind))
         if behind[farthest] > self.behind:
             return int(context.estimator.slot_ids[farthest])
