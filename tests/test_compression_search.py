@@ -26,10 +26,15 @@ from lmsel.tasks import episode_function, make_task
 
 OLD_FILE = Path(__file__).parent / "data" / "compressed-format-1.json"
 # Errors of test episodes 0-2 (seed 0) of OLD_FILE, computed by the code before issue 18.
+# The c engine's bits are the firmware's own arithmetic, the same on every machine. The numpy
+# engine's last bits are its BLAS and LAPACK's: in a fresh environment (numpy 2.4.6, scipy
+# 1.17.1, 2026-12-18) the first error came out 4.1e-13 (relative) from the recorded one, with
+# the test's code unchanged; so they are compared to a relative 1e-9.
 OLD_ERRORS = {
     "numpy": ["0x1.3a84540712aa9p-1", "0x1.e799bd003c39bp-2", "0x1.a2af3a65e2b9cp-1"],
     "c-float": ["0x1.3a886ed38ffbdp-1", "0x1.e799be1f7ae31p-2", "0x1.a2ac61873dd2ep-1"],
 }
+BIT_EXACT = {"numpy": False, "c-float": True}
 FAST_FIT = RpropSettings(max_epochs=300)
 
 
@@ -139,7 +144,11 @@ def test_a_compressed_file_from_before_the_search_loads_and_evaluates_the_same()
     for name, runner in (("numpy", None), ("c-float", FirmwareRunner("c", "float"))):
         episode = episode_function(config, task, selector, runner)
         errors = [episode(episode_seed(0, Purpose.EVALUATION, i)).error for i in range(3)]
-        assert [e.hex() for e in errors] == OLD_ERRORS[name], name
+        expected = [float.fromhex(e) for e in OLD_ERRORS[name]]
+        if BIT_EXACT[name]:
+            assert [e.hex() for e in errors] == OLD_ERRORS[name], name
+        else:
+            assert np.allclose(errors, expected, rtol=1e-9, atol=0.0), name
 
 
 def test_the_search_runner_gives_the_compiled_networks_episodes():

@@ -167,22 +167,80 @@ def test_evaluate_resolves_it_as_a_replacing_policy_that_evicts(trained):
     assert sum(r.n_evicted for r in results) > 0
 
 
-@pytest.mark.parametrize(
-    "argv, message",
-    [
-        (["evaluate", "--engine", "c", "--episodes", "1"], "replaces landmarks"),
-        (["compress", "--episodes", "1"], "compression of its replacement decision is not built"),
-    ],
-)
-def test_the_firmware_and_compression_refuse_it_in_one_line(trained, tmp_path, capsys, argv,
-                                                              message):  # fmt: skip
-    if argv[0] == "evaluate":
-        argv = [*argv, "--capacity", str(CAPACITY), "--policy", str(trained)]
-    else:
-        argv = ["compress", str(trained.parent), "--out", str(tmp_path / "c"), "--rollouts", "1"]
+def test_the_firmware_engines_refuse_it_in_one_line(trained, capsys):
+    argv = ["evaluate", "--engine", "c", "--episodes", "1", "--capacity", str(CAPACITY),
+            "--policy", str(trained)]  # fmt: skip
     assert main(argv) == 2
     err = capsys.readouterr().err
-    assert err.count("\n") == 1 and message in err
+    assert err.count("\n") == 1 and "replaces landmarks" in err
+
+
+@pytest.fixture(scope="module")
+def compressed(trained) -> Path:
+    out = trained.parent / "net"
+    assert main(["compress", str(trained.parent), "--out", str(out), "--engine", "numpy",
+                 "--rollouts", "3", "--search-generations", "1", "--search-episodes", "2",
+                 "--guard-episodes", "2"]) == 0  # fmt: skip
+    return out / "run-00.json"
+
+
+def test_compression_gives_two_networks_that_replace(compressed, trained, capsys):
+    from lmsel.compression.mlp_policy import ReplacingMlpPolicy, load_compressed
+    from lmsel.evaluation.policies import resolve
+
+    policy = load_compressed(compressed)
+    assert policy.manifest["format_version"] == 2
+    assert policy.theta.shape == (19,) and policy.replacement.theta.shape == (19,)
+    assert policy.replacement.features.names == REPLACEMENT_FEATURES
+    training = policy.manifest["training"]
+    assert training["replacement"]["decisions"] > 0
+    assert training["search"]["evaluations"] > 1 and "guard" in training
+    config = _config()
+    selector = resolve(str(compressed), config, "single-goal", 0).members[0][1]
+    assert isinstance(selector, ReplacingMlpPolicy)
+    task = make_task(config, "single-goal")
+    assert any(run_episode(config, task, selector, episode_seed(0, Purpose.EVALUATION, i))
+               .n_evicted for i in range(4))  # fmt: skip
+
+
+def test_the_compressed_form_is_refused_by_export_and_on_the_firmware_engines(
+    compressed, tmp_path, capsys
+):
+    out = str(tmp_path / "fw")
+    assert main(["export", "--target", "c", "--policy", str(compressed), "--capacity",
+                 str(CAPACITY), "--allow-mismatch", "--out", out]) == 2  # fmt: skip
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "does not replace landmarks yet" in err
+    assert main(["evaluate", "--engine", "c", "--episodes", "1", "--capacity", str(CAPACITY),
+                 "--policy", str(compressed)]) == 2  # fmt: skip
+    assert "replaces landmarks" in capsys.readouterr().err
+
+
+def test_compress_refuses_a_replacing_policy_on_the_firmware_engines(trained, tmp_path, capsys):
+    argv = ["compress", str(trained.parent), "--out", str(tmp_path / "c"), "--rollouts", "1"]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "compressed on the numpy engine" in err
+
+
+@pytest.mark.parametrize(
+    "edit, message",
+    [
+        (lambda r: r.update(format_version=1), "'replacement' needs format version 2"),
+        (lambda r: r["replacement"].update(proposer="ahead"), "replacement.proposer"),
+        (lambda r: r["replacement"]["parameters"].update(b2="0.5"), "replacement.b2"),
+        (lambda r: r["replacement"].pop("features"), "'replacement' must be a table"),
+    ],
+)
+def test_a_damaged_compressed_replacing_policy_is_one_line(compressed, tmp_path, edit, message):
+    from lmsel.compression.mlp_policy import CompressedPolicyError, load_compressed
+
+    record = json.loads(compressed.read_text())
+    edit(record)
+    path = tmp_path / "run-00.json"
+    path.write_text(json.dumps(record))
+    with pytest.raises(CompressedPolicyError, match=message):
+        load_compressed(path)
 
 
 def test_train_refuses_replacement_on_the_firmwares_engines_and_on_logs(tmp_path, capsys):

@@ -108,10 +108,17 @@ def run(args: argparse.Namespace) -> int:
             if found["settings"]["generations"] > 0
             else f"no search (distilled: {found['start_error']:.3f} m on its episodes)"
         )
+        replacing = training.get("replacement")
+        replaced = (
+            f"; replacement network: {replacing['decisions']} decisions, accuracy "
+            f"{replacing['train_accuracy']:.3f}, loss {replacing['final_loss']:.4f}"
+            if replacing
+            else ""
+        )
         print(
             f"{path}: {training['decisions']} decisions, {training['weighting']} weights, "
             f"accuracy {training['train_accuracy']:.3f}, loss {training['final_loss']:.4f}, "
-            f"{training['epochs']} epochs; {searched}"
+            f"{training['epochs']} epochs{replaced}; {searched}"
         )
     print(f"{len(paths)} run(s) in {seconds:.0f} s (--jobs {args.jobs})")
     if args.guard_episodes > 0:

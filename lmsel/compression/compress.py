@@ -27,7 +27,13 @@ from pathlib import Path
 import numpy as np
 from joblib import Parallel, delayed
 
-from lmsel.compression.mlp_policy import MlpPolicy, parameters_to_json, save_compressed
+from lmsel.compression.mlp_policy import (
+    CompressedReplacement,
+    MlpPolicy,
+    ReplacingMlpPolicy,
+    parameters_to_json,
+    save_compressed,
+)
 from lmsel.compression.network import CrossEntropy, forward, parameter_count
 from lmsel.compression.rprop import RpropSettings, irprop_plus
 from lmsel.compression.search import GUARD_EPISODES, SearchSettings, cma_search
@@ -37,8 +43,10 @@ from lmsel.errors import UserError
 from lmsel.io import atomic_write
 from lmsel.learning.knn_policy import KnnPolicy
 from lmsel.learning.policy_file import load_policy, run_dirs, sha256_of
+from lmsel.learning.replacing_policy import knn_selector
 from lmsel.seeding import Purpose, episode_seed
 from lmsel.tasks import episode_function, make_task
+from lmsel.tasks.selection import replaces
 
 RESTARTS = 5
 # Decision-log episode indices of the search and the guard: above every logged rollout
@@ -46,6 +54,7 @@ RESTARTS = 5
 SEARCH_FIRST = 2 * 10**6
 GUARD_FIRST = 3 * 10**6
 SEARCH_SEED_KEY = 4 * 10**6  # spawn-key index of the CMA-ES sampling stream
+REPLACE_FIT_STREAM = 5 * 10**6  # spawn-key indices of the replacement network's restarts
 
 
 def log_decisions(
@@ -56,14 +65,32 @@ def log_decisions(
     ``runner`` is None for the numpy engine, else a factory ``runner(config, task, selector)
     -> (seed -> EpisodeResult)`` (lmsel.native.engine.FirmwareRunner, injected from above);
     the firmware calls a k-NN selector back at every decision, so it records as it would."""
+    return log_all_decisions(config, task_name, selector, seed, run, rollouts, runner)[ACCEPT]
+
+
+ACCEPT, REPLACE = "accept", "replace"  # the kinds of decision a policy makes
+
+
+def log_all_decisions(
+    config, task_name: str, selector, seed: int, run: int, rollouts: int, runner=None
+) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """:func:`log_decisions` per kind: {ACCEPT: (states, actions)}, and for a replacing
+    selector also REPLACE: its replacement decisions (action True: evict)."""
     task = make_task(config, task_name)
     episode = episode_function(config, task, selector, runner)
-    states, actions = [], []
+    kinds = {ACCEPT: ("states", "actions", selector.features.count)}
+    if replaces(selector):
+        kinds[REPLACE] = ("replace_states", "replace_actions", selector.replace_features.count)
+    logged = {kind: ([], []) for kind in kinds}
     for i in range(rollouts):
         episode(episode_seed(seed, Purpose.DECISION_LOG, i, run=run))
-        states += selector.states
-        actions += selector.actions
-    return np.array(states).reshape(-1, selector.features.count), np.array(actions, dtype=bool)
+        for kind, (states, actions, _) in kinds.items():
+            logged[kind][0].extend(getattr(selector, states))
+            logged[kind][1].extend(getattr(selector, actions))
+    return {
+        kind: (np.array(states).reshape(-1, kinds[kind][2]), np.array(actions, dtype=bool))
+        for kind, (states, actions) in logged.items()
+    }
 
 
 def save_decisions(
@@ -96,9 +123,11 @@ def fit_network(
     restarts: int = RESTARTS,
     settings: RpropSettings | None = None,
     weights: np.ndarray | None = None,
+    stream: int = 10**6,
 ):
     """Best of ``restarts`` iRprop+ fits, each decision weighted by ``weights`` (None: all
-    alike); returns (theta, details)."""
+    alike); returns (theta, details). Restart r starts from the spawn key (DECISION_LOG,
+    run, ``stream`` + r): the replacement network has a stream of its own."""
     settings = settings or RpropSettings()
     # one workspace for every fit
     objective = CrossEntropy(states, actions.astype(float), weights)
@@ -107,7 +136,7 @@ def fit_network(
     for restart in range(restarts):
         rng = np.random.default_rng(
             np.random.SeedSequence(
-                seed, spawn_key=(int(Purpose.DECISION_LOG), run, 10**6 + restart)
+                seed, spawn_key=(int(Purpose.DECISION_LOG), run, stream + restart)
             )
         )
         theta = rng.uniform(-0.5, 0.5, count)
@@ -211,12 +240,13 @@ def guard(config, task, knn, networks: dict, runner, seed: int, run: int, episod
 
 
 def search_network(
-    config, task, features, theta, search_runner, seed: int, run: int, settings: SearchSettings
+    config, task, make_network, theta, search_runner, seed: int, run: int, settings: SearchSettings
 ):
-    """CMA-ES from ``theta`` on the mean error of the search's decision-log episodes."""
+    """CMA-ES from ``theta`` on the mean error of the search's decision-log episodes;
+    ``make_network(name, theta)`` is the candidate selector of a parameter vector."""
 
     def objective(candidate: np.ndarray) -> float:
-        network = MlpPolicy("candidate", candidate, features)
+        network = make_network("candidate", candidate)
         return float(
             episode_errors(
                 config, task, network, search_runner, seed, run, SEARCH_FIRST, settings.episodes
@@ -268,11 +298,11 @@ def compress_run(
     search = SearchSettings() if search is None else search
     search_runner = runner if search_runner is None else search_runner
     loaded = load_policy(run_dir)
-    if loaded.replacement is not None:
+    replacement = loaded.replacement
+    if replacement is not None and (runner is not None or search_runner is not None):
         raise UserError(
-            f"{run_dir}: a replacing policy (learning.replacement = "
-            f"{loaded.replacement.proposer}); compression of its replacement decision is not "
-            "built yet"
+            f"{run_dir}: a replacing policy is compressed on the numpy engine (--engine "
+            "numpy): the firmware's engines do not replace landmarks yet"
         )
     manifest = loaded.manifest
     try:
@@ -281,19 +311,80 @@ def compress_run(
         n_visible = float(manifest["n_visible"])
     except (KeyError, TypeError, ValueError) as exc:
         raise UserError(f"{run_dir}: manifest lacks the training details ({exc})") from None
-    greedy = KnnPolicy(
-        Path(loaded.name).name, loaded.q, loaded.features, n_visible, epsilon=0.0, record=True
-    )
-    states, actions = log_decisions(config, task_name, greedy, seed, run, rollouts, runner)
+    name = Path(loaded.name).name
+    pair = None if replacement is None else (replacement.q, replacement.features)
+    greedy = knn_selector(name, loaded.q, loaded.features, n_visible, pair, record=True)
+    logged = log_all_decisions(config, task_name, greedy, seed, run, rollouts, runner)
+    states, actions = logged[ACCEPT]
     if not len(states):
         raise UserError(f"{run_dir}: the policy made no decision in {rollouts} rollouts")
     values = knn_values(loaded.q, states)
     if decisions_path is not None:
         save_decisions(decisions_path, states, actions, values)
+    distilled, training = _distil(states, actions, values, weighting, seed, run, rollouts)
+    task = make_task(config, task_name)
+    replace_distilled = None
+    if replacement is not None:
+        replace_states, replace_actions = logged[REPLACE]
+        if not len(replace_states):
+            raise UserError(f"{run_dir}: the policy made no replacement decision in "
+                            f"{rollouts} rollouts")  # fmt: skip
+        replace_distilled, training["replacement"] = _distil(
+            replace_states, replace_actions, knn_values(replacement.q, replace_states),
+            weighting, seed, run, rollouts, REPLACE_FIT_STREAM,
+        )  # fmt: skip
+    count = loaded.features.count
+    split = parameter_count(count)  # the accept network's parameters come first
+
+    def make_network(label: str, theta: np.ndarray) -> MlpPolicy:
+        if replacement is None:
+            return MlpPolicy(label, theta, loaded.features)
+        return ReplacingMlpPolicy(label, theta[:split], loaded.features, theta[split:],
+                                  replacement.features)  # fmt: skip
+
+    start = distilled if replacement is None else np.concatenate([distilled, replace_distilled])
+    theta, found = search_network(config, task, make_network, start, search_runner, seed, run,
+                                  search)  # fmt: skip
+    training["distilled_parameters"] = parameters_to_json(distilled, count)
+    if replacement is not None:
+        training["replacement"]["distilled_parameters"] = parameters_to_json(
+            replace_distilled, replacement.features.count
+        )
+    training["search"] = found
+    if guard_episodes > 0:
+        training["guard"] = guard(
+            config,
+            task,
+            greedy_selector(loaded, n_visible),
+            {"distilled": make_network("distilled", start),
+             "searched": make_network("searched", theta)},
+            runner,
+            seed,
+            run,
+            guard_episodes,
+        )  # fmt: skip
+    source = {
+        "run": source_name or str(run_dir),
+        "manifest_sha256": sha256_of(Path(run_dir) / "policy.json"),
+        "manifest": manifest,
+    }
+    compressed_replacement = None
+    if replacement is not None:
+        compressed_replacement = CompressedReplacement(
+            replacement.proposer, theta[split:], replacement.features
+        )
+    return save_compressed(out_path, theta[:split], loaded.features, training, source,
+                           compressed_replacement)  # fmt: skip
+
+
+def _distil(states, actions, values, weighting: str, seed: int, run: int, rollouts: int,
+            stream: int = 10**6) -> tuple[np.ndarray, dict]:  # fmt: skip
+    """The network fitted to one kind of logged decisions, and what the file records of it."""
     weights = decision_weights(weighting, values)
     distilled, training = fit_network(
-        states, actions, seed, run, weights=None if weighting == UNIFORM else weights
-    )
+        states, actions, seed, run, weights=None if weighting == UNIFORM else weights,
+        stream=stream,
+    )  # fmt: skip
     training.update(
         {
             "rollouts": rollouts,
@@ -307,37 +398,14 @@ def compress_run(
             },
         }
     )
-    task = make_task(config, task_name)
-    theta, found = search_network(
-        config, task, loaded.features, distilled, search_runner, seed, run, search
-    )
-    training["distilled_parameters"] = parameters_to_json(distilled, loaded.features.count)
-    training["search"] = found
-    if guard_episodes > 0:
-        training["guard"] = guard(
-            config,
-            task,
-            greedy_selector(loaded, n_visible),
-            {
-                "distilled": MlpPolicy("distilled", distilled, loaded.features),
-                "searched": MlpPolicy("searched", theta, loaded.features),
-            },
-            runner,
-            seed,
-            run,
-            guard_episodes,
-        )
-    source = {
-        "run": source_name or str(run_dir),
-        "manifest_sha256": sha256_of(Path(run_dir) / "policy.json"),
-        "manifest": manifest,
-    }
-    return save_compressed(out_path, theta, loaded.features, training, source)
+    return distilled, training
 
 
 def greedy_selector(loaded, n_visible: float) -> KnnPolicy:
-    """The run's greedy (evaluation) k-NN policy, not recording."""
-    return KnnPolicy(Path(loaded.name).name, loaded.q, loaded.features, n_visible, epsilon=0.0)
+    """The run's greedy (evaluation) k-NN policy, not recording (replacing, if it is)."""
+    pair = None if loaded.replacement is None else (loaded.replacement.q,
+                                                     loaded.replacement.features)  # fmt: skip
+    return knn_selector(Path(loaded.name).name, loaded.q, loaded.features, n_visible, pair)
 
 
 def compress(

@@ -8,6 +8,11 @@ unknown top-level fields, an architecture that contradicts the parameter vector,
 feature bounds, and parameters that are not exactly ``float.hex`` text (``"0.5"`` would be
 read by ``float.fromhex`` as 0.3125, so a parameter must be the canonical hex form of its
 value, as ``float.hex`` writes it).
+
+Format version 2 is a compressed *replacing* policy (issue 17): beside the accept decision's
+network, ``replacement`` holds the replacement decision's d-3-1 network (its proposer,
+architecture, feature set and parameters, checked like the first). Accept-only files stay
+version 1, so an lmsel that reads only 1 refuses a replacing network by its version.
 """
 
 from __future__ import annotations
@@ -24,15 +29,19 @@ from lmsel.compression.network import HIDDEN, forward, parameter_count, unpack
 from lmsel.errors import UserError
 from lmsel.features import FeatureSpec
 from lmsel.io import write_json
+from lmsel.learning.replacing_policy import PROPOSERS, farthest_behind
 from lmsel.tasks import DecisionContext, EpisodeInfo
+from lmsel.tasks.selection import Evict
 
 FORMAT = "lmsel-mlp-policy"
 FORMAT_VERSION = 1
+REPLACING_VERSION = 2  # a compressed replacing policy
 THRESHOLD = 0.5
 FIELDS = (
     "format", "format_version", "lmsel_version", "architecture", "threshold", "features",
-    "parameters", "training", "source",
+    "parameters", "training", "source", "replacement",
 )  # fmt: skip
+REPLACEMENT_FIELDS = {"proposer", "architecture", "features", "parameters"}
 
 
 def architecture(inputs: int) -> dict:
@@ -52,11 +61,21 @@ class CompressedPolicyError(UserError):
 
 
 @dataclass
+class CompressedReplacement:
+    """The replacement decision's network: evict the proposer's candidate when >= 1/2."""
+
+    proposer: str
+    theta: np.ndarray
+    features: FeatureSpec
+
+
+@dataclass
 class CompressedPolicy:
     name: str
     theta: np.ndarray
     features: FeatureSpec
     manifest: dict
+    replacement: CompressedReplacement | None = None
 
     @property
     def inputs(self) -> int:
@@ -86,6 +105,49 @@ class MlpPolicy:
         return accept
 
 
+class ReplacingMlpPolicy(MlpPolicy):
+    """The compressed form of a ReplacingKnnPolicy: the accept network with a free slot; in
+    a full filter, evict the proposer's candidate when the replacement network says >= 1/2.
+    With ``record``, the replacement decisions are kept apart, as the k-NN form keeps them."""
+
+    replaces = True
+
+    def __init__(self, name: str, theta: np.ndarray, features: FeatureSpec,
+                 replace_theta: np.ndarray, replace_features: FeatureSpec,
+                 record: bool = False):  # fmt: skip
+        super().__init__(name, theta, features, record)
+        self.replace_theta = np.asarray(replace_theta, dtype=float)
+        self.replace_features = replace_features
+
+    def reset(self, info: EpisodeInfo) -> None:
+        super().reset(info)
+        self.replace_states: list[np.ndarray] = []
+        self.replace_actions: list[bool] = []
+
+    def observed(self, step: int, ids, estimator) -> None:
+        """The proposer reads the map as it is at the decision; no record is kept."""
+
+    def decide(self, context: DecisionContext):
+        if not context.estimator.is_full:
+            return super().decide(context)
+        state = self.replace_features(context)
+        evict = bool(forward(self.replace_theta, state[None, :])[0] >= THRESHOLD)
+        if self.record:
+            self.replace_states.append(state)
+            self.replace_actions.append(evict)
+        return Evict(farthest_behind(context)) if evict else False
+
+
+def selector_of(name: str, policy: CompressedPolicy, config, task) -> MlpPolicy:
+    """The selector of a loaded compressed policy in a scenario (each feature set's bounds
+    the scenario's): an MlpPolicy, or a ReplacingMlpPolicy."""
+    features = FeatureSpec.for_scenario(policy.features.names, config, task)
+    if policy.replacement is None:
+        return MlpPolicy(name, policy.theta, features)
+    replace = FeatureSpec.for_scenario(policy.replacement.features.names, config, task)
+    return ReplacingMlpPolicy(name, policy.theta, features, policy.replacement.theta, replace)
+
+
 def parameters_to_json(theta: np.ndarray, inputs: int) -> dict:
     """The parameters as float.hex strings, grouped by tensor."""
     parts = unpack(theta, inputs)
@@ -98,11 +160,12 @@ def parameters_to_json(theta: np.ndarray, inputs: int) -> dict:
 
 
 def save_compressed(
-    path: Path, theta: np.ndarray, features: FeatureSpec, training: dict, source: dict
-) -> Path:
+    path: Path, theta: np.ndarray, features: FeatureSpec, training: dict, source: dict,
+    replacement: CompressedReplacement | None = None,
+) -> Path:  # fmt: skip
     record = {
         "format": FORMAT,
-        "format_version": FORMAT_VERSION,
+        "format_version": FORMAT_VERSION if replacement is None else REPLACING_VERSION,
         "lmsel_version": __version__,
         "architecture": architecture(features.count),
         "threshold": THRESHOLD,
@@ -111,6 +174,13 @@ def save_compressed(
         "training": training,
         "source": source,
     }
+    if replacement is not None:
+        record["replacement"] = {
+            "proposer": replacement.proposer,
+            "architecture": architecture(replacement.features.count),
+            "features": replacement.features.to_dict(),
+            "parameters": parameters_to_json(replacement.theta, replacement.features.count),
+        }
     return write_json(path, record)
 
 
@@ -146,29 +216,15 @@ def load_compressed(path: str | Path) -> CompressedPolicy:
     if not isinstance(record, dict) or record.get("format") != FORMAT:
         _fail(path, "not an lmsel compressed policy")
     version = record.get("format_version")
-    if isinstance(version, bool) or version != FORMAT_VERSION:
+    if isinstance(version, bool) or version not in (FORMAT_VERSION, REPLACING_VERSION):
         _fail(
             path,
             f"format version {record.get('format_version')!r} is not supported "
-            f"(this lmsel reads {FORMAT_VERSION})",
+            f"(this lmsel reads {FORMAT_VERSION} and {REPLACING_VERSION})",
         )
-    try:
-        spec = FeatureSpec.from_dict(record.get("features"))
-    except ValueError as exc:
-        _fail(path, str(exc))
-    count = spec.count
     unknown = [key for key in record if key not in FIELDS]
     if unknown:
         _fail(path, f"unknown field {unknown[0]!r} (edited, or not written by lmsel)")
-    for low, high, name in zip(spec.low, spec.high, spec.names, strict=True):
-        if not low < high:
-            _fail(path, f"feature {name!r}: bounds must have low < high, got [{low}, {high}]")
-    if record.get("architecture") != architecture(count):
-        _fail(
-            path,
-            f"'architecture' must be {json.dumps(architecture(count))} for {count} features, "
-            f"got {json.dumps(record.get('architecture'))[:120]}",
-        )
     if record.get("threshold") != THRESHOLD or isinstance(record.get("threshold"), bool):
         _fail(path, f"threshold must be {THRESHOLD}")
     if not isinstance(record.get("lmsel_version"), str):
@@ -176,28 +232,63 @@ def load_compressed(path: str | Path) -> CompressedPolicy:
     for key in ("training", "source"):
         if key in record and not isinstance(record[key], dict):
             _fail(path, f"'{key}' must be a table")
+    theta, spec = _network(path, record, "")
+    replacement = None
+    if version == REPLACING_VERSION:
+        table = record.get("replacement")
+        if not isinstance(table, dict) or set(table) != REPLACEMENT_FIELDS:
+            _fail(path, "'replacement' must be a table of "
+                  f"{', '.join(sorted(REPLACEMENT_FIELDS))}")  # fmt: skip
+        if table["proposer"] not in PROPOSERS:
+            _fail(path, f"'replacement.proposer' must be one of {', '.join(PROPOSERS)}, got "
+                  f"{table['proposer']!r}")  # fmt: skip
+        replace_theta, replace_spec = _network(path, table, "replacement.")
+        replacement = CompressedReplacement(table["proposer"], replace_theta, replace_spec)
+    elif "replacement" in record:
+        _fail(path, f"'replacement' needs format version {REPLACING_VERSION}")
+    return CompressedPolicy(path.stem, theta, spec, record, replacement)
+
+
+def _network(path: Path, record: dict, where: str) -> tuple[np.ndarray, FeatureSpec]:
+    """One network's parameters and feature set from its table (the file, or its
+    ``replacement``); every defect one line naming the field (``where`` its prefix)."""
+    try:
+        spec = FeatureSpec.from_dict(record.get("features"))
+    except ValueError as exc:
+        _fail(path, f"{where}{exc}" if where else str(exc))
+    count = spec.count
+    for low, high, name in zip(spec.low, spec.high, spec.names, strict=True):
+        if not low < high:
+            _fail(path, f"{where}feature {name!r}: bounds must have low < high, got "
+                  f"[{low}, {high}]")  # fmt: skip
+    if record.get("architecture") != architecture(count):
+        _fail(
+            path,
+            f"'{where}architecture' must be {json.dumps(architecture(count))} for {count} "
+            f"features, got {json.dumps(record.get('architecture'))[:120]}",
+        )
     p = record.get("parameters")
     if not isinstance(p, dict):
-        _fail(path, "'parameters' is missing")
+        _fail(path, f"'{where}parameters' is missing")
     if set(p) != {"w1", "b1", "w2", "b2"}:
-        _fail(path, "'parameters' must hold exactly w1, b1, w2 and b2")
+        _fail(path, f"'{where}parameters' must hold exactly w1, b1, w2 and b2")
     w1 = p.get("w1")
     if (
         not isinstance(w1, list)
         or len(w1) != HIDDEN
         or any(not isinstance(row, list) or len(row) != count for row in w1)
     ):
-        _fail(path, f"w1 must be {HIDDEN} rows of {count} values")
+        _fail(path, f"{where}w1 must be {HIDDEN} rows of {count} values")
     for name in ("b1", "w2"):
         if not isinstance(p.get(name), list) or len(p[name]) != HIDDEN:
-            _fail(path, f"{name} must hold {HIDDEN} values")
+            _fail(path, f"{where}{name} must hold {HIDDEN} values")
     values = (
-        _hex_values(path, [v for row in w1 for v in row], "w1")
-        + _hex_values(path, p["b1"], "b1")
-        + _hex_values(path, p["w2"], "w2")
-        + _hex_values(path, [p.get("b2")], "b2")
+        _hex_values(path, [v for row in w1 for v in row], f"{where}w1")
+        + _hex_values(path, p["b1"], f"{where}b1")
+        + _hex_values(path, p["w2"], f"{where}w2")
+        + _hex_values(path, [p.get("b2")], f"{where}b2")
     )
-    return CompressedPolicy(path.stem, np.array(values), spec, record)
+    return np.array(values), spec
 
 
 def compressed_files(path: Path) -> list[Path]:

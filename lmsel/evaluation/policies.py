@@ -7,10 +7,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-from lmsel.compression.mlp_policy import MlpPolicy, compressed_files, load_compressed
+from lmsel.compression.mlp_policy import compressed_files, load_compressed, selector_of
 from lmsel.config import Config
 from lmsel.errors import UserError
-from lmsel.features import FeatureSpec
 from lmsel.learning.policy_file import load_policy, run_dirs
 from lmsel.learning.replacing_policy import scenario_selector
 from lmsel.selectors.calibration import expected_visible
@@ -45,8 +44,7 @@ def resolve(spec: str, config: Config, task_name: str, seed: int) -> PolicyGroup
         members = []
         for file in compressed:
             policy = load_compressed(file)
-            features = FeatureSpec.for_scenario(policy.features.names, config, task)
-            members.append((file.stem, MlpPolicy(file.stem, policy.theta, features)))
+            members.append((file.stem, selector_of(file.stem, policy, config, task)))
         return PolicyGroup(label, members, True)
     if path.is_dir() and not (path / "policy.json").exists():
         runs = run_dirs(path)

@@ -23,6 +23,12 @@ def spec_from_request(config: Config, policy: str | None, scalar: str) -> Firmwa
     """Load the policy (the reference one when None) and check it against the config."""
     path = Path(policy) if policy else reference_policy_path()
     compressed = load_compressed(path)
+    if compressed.replacement is not None:
+        raise ExportError(
+            f"{path}: a replacing policy (its replacement decision reads "
+            f"{', '.join(compressed.replacement.features.names)}); the firmware does not "
+            "replace landmarks yet"
+        )
     count = compressed.features.count
     if compressed.features.names != FEATURE_SETS[config.learning.features]:
         raise ExportError(

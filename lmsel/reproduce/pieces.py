@@ -38,7 +38,7 @@ from pathlib import Path
 import numpy as np
 
 from lmsel.compression.compress import compress_run, load_decisions, log_decisions, save_decisions
-from lmsel.compression.mlp_policy import MlpPolicy, load_compressed
+from lmsel.compression.mlp_policy import MlpPolicy, load_compressed, selector_of
 from lmsel.compression.search import SearchSettings
 from lmsel.config import Config, from_mapping
 from lmsel.evaluation.evaluate import run_episodes
@@ -202,8 +202,7 @@ def _evaluate(params: dict, folder: Path) -> Files:
                 selector = HindsightOracle(selector)
         else:
             compressed = load_compressed(folder / "policy" / "compressed.json")
-            features = FeatureSpec.for_scenario(compressed.features.names, config, task)
-            selector = MlpPolicy("network", compressed.theta, features)
+            selector = selector_of("network", compressed, config, task)
     start, count = params["start"], params["count"]
     rows = run_episodes(
         config, task_name, selector, params["seed"], range(start, start + count), engine, scalar
