@@ -922,7 +922,12 @@ for label, edit, expect in [
     ("architecture missing", lambda r: r.pop("architecture"), "architecture"),
     ("threshold 0.6", lambda r: r.update(threshold=0.6), "threshold"),
     ("threshold true", lambda r: r.update(threshold=True), "threshold"),
-    ("format_version 2", lambda r: r.update(format_version=2), "format version"),
+    ("format_version 3", lambda r: r.update(format_version=3), "format version"),
+    (
+        "format_version 2 without a replacement network",
+        lambda r: r.update(format_version=2),
+        "'replacement' must be a table",
+    ),
     ("format_version '1'", lambda r: r.update(format_version="1"), "format version"),
     ("format_version true", lambda r: r.update(format_version=True), "format version"),
     ("format other", lambda r: r.update(format="onnx"), "not an lmsel compressed policy"),

@@ -308,16 +308,16 @@ def load_policy(path: str | Path) -> LoadedPolicy:
 
 def _replacement_fields(path: Path, manifest: dict) -> tuple[FeatureSpec, str, dict]:
     """A version 3 manifest's replacement table: (feature set, proposer, point counts)."""
-    from lmsel.config import REPLACEMENT
+    from lmsel.learning.replacing_policy import PROPOSERS
 
     table = manifest.get("replacement")
     if not isinstance(table, dict) or set(table) != REPLACEMENT_FIELDS:
         _fail(path, f"manifest field 'replacement' must be a table of "
               f"{', '.join(sorted(REPLACEMENT_FIELDS))}")  # fmt: skip
     proposer = table["proposer"]
-    if proposer not in REPLACEMENT or proposer == "none":
+    if proposer not in PROPOSERS:
         _fail(path, f"manifest field 'replacement.proposer' must be one of "
-              f"{', '.join(p for p in REPLACEMENT if p != 'none')}, got {proposer!r}")  # fmt: skip
+              f"{', '.join(PROPOSERS)}, got {proposer!r}")  # fmt: skip
     try:
         replace_spec = FeatureSpec.from_dict(table["features"])
     except ValueError as exc:

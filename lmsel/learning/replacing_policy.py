@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from lmsel.config import REPLACEMENT
 from lmsel.features import FeatureSpec
 from lmsel.learning.knn_policy import KnnPolicy, eq14
 from lmsel.learning.qfunction import KnnQ
@@ -36,7 +37,8 @@ from lmsel.tasks import DecisionContext, EpisodeInfo
 from lmsel.tasks.selection import Evict
 
 EVICT_PROBABILITY = 0.5  # eq. 14's coin for a replacement decision (a fair coin)
-PROPOSERS = ("behind",)  # learning.replacement values that replace ("none" does not)
+# the learning.replacement values that replace ("none" does not)
+PROPOSERS = tuple(name for name in REPLACEMENT if name != "none")
 
 
 def farthest_behind(context: DecisionContext) -> int:

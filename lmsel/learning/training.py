@@ -34,7 +34,7 @@ from lmsel.errors import UserError
 from lmsel.features import FEATURE_SETS, REPLACEMENT_FEATURES, FeatureSpec
 from lmsel.io import atomic_write, make_dir, write_json
 from lmsel.learning.knn_policy import KnnPolicy
-from lmsel.learning.policy_file import save_policy
+from lmsel.learning.policy_file import ARRAYS, REPLACE_PREFIX, save_policy
 from lmsel.learning.qfunction import KnnQ
 from lmsel.learning.replacing_policy import knn_selector
 from lmsel.seeding import Purpose, episode_seed
@@ -120,13 +120,10 @@ def new_q(spec: TrainingSpec, r_prior: float, dim: int | None = None) -> KnnQ:
     )
 
 
-# The Q-functions of a run by the prefix of their arrays in a checkpoint: the accept
-# decision's, and with learning.replacement the replacement decision's.
-REPLACE_PREFIX = "replace_"
-
-
 def q_dims(config: Config) -> dict[str, int]:
-    """Array prefix -> feature count of each Q-function a run of ``config`` learns."""
+    """Array prefix -> feature count of each Q-function a run of ``config`` learns: the
+    accept decision's (no prefix), and with learning.replacement the replacement decision's
+    (its arrays prefixed as in policy files)."""
     lc = config.learning
     dims = {"": len(FEATURE_SETS[lc.features])}
     if lc.replacement != "none":
@@ -189,8 +186,7 @@ def _load_checkpoint(path: Path, spec: TrainingSpec, run: int):
             raise ValueError("errors do not fit the training")
         qs = {}
         for prefix, dim in q_dims(spec.config).items():
-            own = {name: arrays[prefix + name] for name in ("points", "actions", "returns",
-                                                             "static_count")}  # fmt: skip
+            own = {name: arrays[prefix + name] for name in ARRAYS}
             points, actions, returns = own["points"], own["actions"], own["returns"]
             n = points.shape[0]
             if (
