@@ -81,22 +81,36 @@ class Segment:
         return self.start + self.dt * np.arange(1, self.periods + 1)
 
 
+class OdometryIntegral:
+    """The running integral of piecewise-constant odometry, computed once per log: cutting
+    a window asks for the mean controls of every period and of every interval between
+    camera frames, and recomputing the integral of the whole log each time made cutting a
+    300 s window of MRCLAM cost ~1.5 s."""
+
+    def __init__(self, odometry: np.ndarray):
+        self.odometry = odometry
+        self.t = odometry[:, 0]
+        # integral of each signal from t[0]: exact for a step function held until the next sample
+        held = np.diff(self.t, append=self.t[-1])
+        self.cumulative = np.concatenate(
+            [np.zeros((1, 2)), np.cumsum(odometry[:, 1:3] * held[:, None], axis=0)]
+        )
+
+    def _integral(self, at: np.ndarray) -> np.ndarray:
+        t = self.t
+        i = np.clip(np.searchsorted(t, at, side="right") - 1, 0, len(t) - 1)
+        before = self.cumulative[i]
+        return before + self.odometry[i, 1:3] * np.clip(at - t[i], 0.0, None)[:, None]
+
+    def mean(self, edges: np.ndarray) -> np.ndarray:
+        """Time-averaged (v, w) over each [edges[k], edges[k+1])."""
+        values = self._integral(edges)
+        return np.diff(values, axis=0) / np.diff(edges)[:, None]
+
+
 def mean_controls(odometry: np.ndarray, edges: np.ndarray) -> np.ndarray:
     """Time-averaged (v, w) of piecewise-constant odometry over each [edges[k], edges[k+1])."""
-    t = odometry[:, 0]
-    # integral of each signal from t[0]: exact for a step function held until the next sample
-    held = np.diff(t, append=t[-1])
-    cumulative = np.concatenate(
-        [np.zeros((1, 2)), np.cumsum(odometry[:, 1:3] * held[:, None], axis=0)]
-    )
-
-    def integral(at: np.ndarray) -> np.ndarray:
-        i = np.clip(np.searchsorted(t, at, side="right") - 1, 0, len(t) - 1)
-        before = cumulative[i]
-        return before + odometry[i, 1:3] * np.clip(at - t[i], 0.0, None)[:, None]
-
-    values = integral(edges)
-    return np.diff(values, axis=0) / np.diff(edges)[:, None]
+    return OdometryIntegral(odometry).mean(edges)
 
 
 MIN_PERIODS = 3  # a segment: at least one period of selection and one after it
@@ -232,9 +246,10 @@ def segments(
     step = periods if stride is None else stride_periods(stride, dt)
     out = []
     index = 0
+    odometry = OdometryIntegral(log.odometry)
     while start + periods * dt <= stop:
         edges = start + dt * np.arange(periods + 1)
-        controls = mean_controls(log.odometry, edges)
+        controls = odometry.mean(edges)
         period_of = np.searchsorted(edges, log.times, side="right") - 1
         frames: list[list[Frame]] = [[] for _ in range(periods)]
         stamps: list[list[float]] = [[] for _ in range(periods)]
@@ -253,14 +268,14 @@ def segments(
         for k in range(periods):
             times = np.array([edges[k], *stamps[k], edges[k + 1]])
             sub = np.diff(times)
-            means = mean_controls(log.odometry, times) if (sub > 0).all() else None
+            means = odometry.mean(times) if (sub > 0).all() else None
             steps = []
             for i, frame in enumerate([*frames[k], None]):
                 if sub[i] > 0:
                     v, w = (
                         means[i]
                         if means is not None
-                        else mean_controls(log.odometry, times[i : i + 2])[0]
+                        else odometry.mean(times[i : i + 2])[0]
                     )
                     steps.append(Motion(float(v), float(w), float(sub[i]), frame))
                 else:
