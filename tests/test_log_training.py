@@ -44,3 +44,21 @@ def test_training_on_a_log_is_reproducible_and_its_policy_replays(tmp_path, caps
     report = json.loads(out.read_text())["horizons"][0]
     assert [r["policy"] for r in report["results"]] == ["m-first", "run-00"]
     assert all(np.isfinite(r["mean"]) for r in report["results"])
+
+
+def test_training_on_a_log_holds_blas_to_one_thread(tmp_path, monkeypatch):
+    # the filter's small matrices only pay for OpenBLAS's threads (see one_blas_thread)
+    from threadpoolctl import threadpool_info
+
+    import lmsel.learning.log_training as log_training
+
+    seen = []
+    replay = log_training.run_replay
+
+    def recording(*args, **kwargs):
+        seen.append({pool["num_threads"] for pool in threadpool_info()})
+        return replay(*args, **kwargs)
+
+    monkeypatch.setattr(log_training, "run_replay", recording)
+    assert main([*TRAIN, "--episodes", "2", "--out", str(tmp_path / "t")]) == 0
+    assert seen and all(threads <= {1} for threads in seen)

@@ -110,6 +110,7 @@ def run(args: argparse.Namespace) -> int:
     from lmsel.errors import UserError
     from lmsel.io import output_dir, output_file
     from lmsel.selectors.registry import HEURISTICS
+    from lmsel.tasks.replay import one_blas_thread
     from lmsel.world.mrclam import load_run
 
     output_file(args.out, "--out")
@@ -125,9 +126,10 @@ def run(args: argparse.Namespace) -> int:
         split_policies(args.policy) if args.policy else [*HEURISTICS, shipped(REFERENCE_POLICY)]
     )
     logs = load_run(args.data, args.robots)
-    if protocol is None:
-        return _run_segments(args, config, logs, policies)
-    return _run_horizons(args, config, logs, policies, protocol)
+    with one_blas_thread():  # every replay of every policy: BLAS threads only cost there
+        if protocol is None:
+            return _run_segments(args, config, logs, policies)
+        return _run_horizons(args, config, logs, policies, protocol)
 
 
 def _run_segments(args: argparse.Namespace, config, logs, policies: list[str]) -> int:

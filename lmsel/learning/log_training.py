@@ -15,7 +15,9 @@ mean return of a decision of the random policy) replays up to
 ``learning.calibration_episodes`` windows of the training robots drawn from
 ``episode_seed(S, CALIBRATION, i)``: nothing is fitted on a robot that is not trained on.
 
-Runs one process, numpy engine. Not built yet: checkpoints and --resume, parallel runs.
+Runs one process, numpy engine, BLAS held to one thread
+(:func:`lmsel.tasks.replay.one_blas_thread`). Not built
+yet: checkpoints and --resume, parallel runs.
 """
 
 from __future__ import annotations
@@ -36,7 +38,7 @@ from lmsel.learning.qfunction import KnnQ
 from lmsel.learning.training import _save_errors, run_manifest
 from lmsel.seeding import Purpose, Stream, episode_seed, stream
 from lmsel.selectors.heuristics import NoneSelector, RandomSelector
-from lmsel.tasks.replay import Segment, rescale_features, run_replay
+from lmsel.tasks.replay import Segment, one_blas_thread, rescale_features, run_replay
 from lmsel.tasks.tasks import Task
 
 # The policy manifest's task: the task whose return (eq. 7, a trajectory-mean error) the
@@ -170,5 +172,6 @@ def train_on_logs(spec: LogTrainingSpec) -> list[Path]:
             "config": spec.config.to_dict(),
         },
     )
-    n_visible, r_prior = calibrate_on_logs(spec)
-    return [train_run_on_logs(spec, r, n_visible, r_prior) for r in range(spec.runs)]
+    with one_blas_thread():
+        n_visible, r_prior = calibrate_on_logs(spec)
+        return [train_run_on_logs(spec, r, n_visible, r_prior) for r in range(spec.runs)]
