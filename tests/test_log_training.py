@@ -62,3 +62,21 @@ def test_training_on_a_log_holds_blas_to_one_thread(tmp_path, monkeypatch):
     monkeypatch.setattr(log_training, "run_replay", recording)
     assert main([*TRAIN, "--episodes", "2", "--out", str(tmp_path / "t")]) == 0
     assert seen and all(threads <= {1} for threads in seen)
+
+
+def test_one_blas_thread_holds_the_filter_s_lapack_too():
+    # a fresh process: scipy's OpenBLAS is loaded lazily, after the context is entered
+    import subprocess
+    import sys
+
+    code = (
+        "from threadpoolctl import threadpool_info\n"
+        "from lmsel.tasks.replay import one_blas_thread\n"
+        "with one_blas_thread():\n"
+        "    from lmsel.slam.linalg import solve_lower\n"
+        "    import numpy as np\n"
+        "    solve_lower(np.eye(3), np.ones((3, 4)))\n"
+        "    print(sorted({pool['num_threads'] for pool in threadpool_info()}))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[1]"

@@ -339,9 +339,14 @@ def one_blas_thread():
     """A context holding BLAS to one thread, for many replays in a row. The filter's
     matrices are 3x3 to 33x33, where OpenBLAS's threads only cost: on the shared 2-core
     machine a 300 s MRCLAM window replayed in ~1.3 s with its default two threads and ~0.25 s
-    with one (every landmark, M = 15), with the same bits."""
+    with one (every landmark, M = 15), with the same bits. The filter's LAPACK (scipy's,
+    with an OpenBLAS of its own) is loaded first: threadpoolctl limits only the libraries
+    loaded when the context is entered."""
     from threadpoolctl import threadpool_limits
 
+    from lmsel.slam.linalg import _lapack
+
+    _lapack()
     return threadpool_limits(1)
 
 
