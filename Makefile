@@ -9,7 +9,7 @@ JOBS ?= 2
 	bench-qfunction bench-training bench-selector bench-compression-fit clean \
 	reference-policy export test-firmware bench-engines arm-toolchain test-firmware-arm \
 	size-report instruction-counts mrclam-policy realdata realdata-diagnosis realdata-fit \
-	realdata-horizons reproduce test-firmware-package \
+	realdata-horizons realdata-loro reproduce test-firmware-package \
 	bench-gym bench-rl
 
 install:  ## create the virtual environment and install lmsel with its dev tools
@@ -185,6 +185,9 @@ realdata-horizons:  ## the README's horizon table: overlapping windows of 60-600
 			--out results/realdata-horizons/M$$m.json --plot results/realdata-horizons \
 			| tee results/realdata-horizons/M$$m.txt; \
 	done
+
+realdata-loro:  ## leave-one-robot-out: k-NN trained on four robots' logs, tested on the fifth, M = 3, 5; and the policy of all five (~35 min under load)
+	$(PY) scripts/realdata_loro.py --data $(MRCLAM) --out results/realdata-loro --episodes 1000 --ship --jobs $(JOBS)
 
 realdata-diagnosis:  ## why every landmark hurt on MRCLAM, against Vicon, and the filter's fit on robots 1-4 (~15 min alone)
 	$(PY) scripts/diagnose_realdata.py --data $(MRCLAM) --train-robots 1,2,3,4 --out results/realdata-diagnosis

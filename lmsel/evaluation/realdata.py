@@ -243,3 +243,74 @@ def plot_segment(
     path.parent.mkdir(parents=True, exist_ok=True)
     title = f"MRCLAM robot {segment.robot}, segment {segment.index}, M={config.filter.capacity}"
     return [plot_replay(segment, log.landmarks, runs, path, title, {"seed": seed})]
+
+
+@dataclass(frozen=True)
+class Fold:
+    """One fold of a leave-one-robot-out cross-validation: every policy on the windows of
+    the robot held out (``evaluate_horizon`` on that robot's log alone), the policies in the
+    order of the pooled labels; the fold's own learned policy among them."""
+
+    held_out: int
+    windows: Windows
+    results: list[PolicyOnRealData]
+
+
+def gap_closed(none: float, every: float, value: float) -> float:
+    """The share of the gap between odometry alone and every landmark that ``value``
+    closes: 0 at odometry alone, 1 at every landmark."""
+    return (none - value) / (none - every) if none != every else math.nan
+
+
+def pool_folds(folds: list[Fold], labels: list[str], learned: str, none: str, every: str) -> dict:
+    """The held-out windows of every fold, pooled: each window's errors under each policy
+    (the learned label: each fold's own policy, trained without the window's robot), the
+    rows with block CIs, the block t-tests of ``learned`` against every other label, and
+    each policy's share of the gap between ``none`` and ``every``. The blocks are those of
+    the horizon's protocol, within robots, as for one run's windows."""
+    if not folds or any(len(f.results) != len(labels) for f in folds):
+        raise ValueError("every fold needs one result per label")
+    cut = [s for f in folds for s in f.windows.windows]
+    horizon, stride = folds[0].windows.horizon, folds[0].windows.stride
+    per_block = windows_per_block(horizon, stride)
+    blocks = time_blocks([s.robot for s in cut], [s.index for s in cut], per_block)
+    errors = {
+        label: np.concatenate([f.results[i].errors for f in folds])
+        for i, label in enumerate(labels)
+    }
+    means = {label: float(np.mean(e)) for label, e in errors.items()}
+    rows = []
+    for i, label in enumerate(labels):
+        rows.append(
+            {
+                "policy": label,
+                **block_summary(errors[label], blocks).to_dict(),
+                "mean_integrated": float(
+                    np.mean(np.concatenate([f.results[i].integrated for f in folds]))
+                ),
+                "gap_closed": gap_closed(means[none], means[every], means[label]),
+                "per_robot": {str(f.held_out): float(np.mean(f.results[i].errors)) for f in folds},
+            }
+        )
+    tests = [
+        {
+            "first": learned,
+            "second": label,
+            **block_test(errors[learned], errors[label], blocks).to_dict(),
+        }
+        for label in labels
+        if label != learned
+    ]
+    return {
+        "horizon_seconds": horizon,
+        "stride_seconds": stride,
+        "folds": [f.held_out for f in folds],
+        "windows": len(cut),
+        "windows_per_block": per_block,
+        "blocks": int(np.unique(blocks).size),
+        "results": rows,
+        "tests": tests,
+        "errors": {label: e.tolist() for label, e in errors.items()},
+        "window_robots": [s.robot for s in cut],
+        "window_starts": [s.start for s in cut],
+    }

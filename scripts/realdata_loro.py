@@ -1,0 +1,155 @@
+"""Leave-one-robot-out cross-validation of the k-NN policy learned on the MRCLAM logs.
+
+Per fold, robot r held out: ``lmsel train --data`` on the other robots' windows (the training
+horizon and stride, one run, the training capacity), then every policy on robot r's windows
+(``lmsel.evaluation.realdata.evaluate_horizon`` on r's log alone) at each capacity: odometry
+alone, every landmark, the heuristics, the simulation-trained shipped policy and the fold's
+log-trained one. The held-out windows of the five folds are pooled and tested with the block
+t-test (``lmsel.evaluation.realdata.pool_folds``). ``--ship`` also trains on every robot, the
+policy a user gets as the real-data reference.
+
+Nothing is fitted on the held-out robot here: N_visible and R_prior are calibrated on the
+fold's training windows, the heuristics in the matched simulation. The filter's noise scale
+(4.0 in lmsel/data/mrclam.toml) was fitted on robots 1-4 before this script existed, so for
+the folds that hold out robots 1-4 it has seen the test robot.
+
+    python scripts/realdata_loro.py --data ../shared/data/mrclam/Dataset7 \
+        --out results/realdata-loro --episodes 1000 --ship
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+from joblib import Parallel, delayed
+
+from lmsel import __version__
+from lmsel.cli import main as lmsel_main
+from lmsel.cli.common import shipped
+from lmsel.config import load
+from lmsel.evaluation.realdata import Fold, evaluate_horizon, pool_folds
+from lmsel.tasks.replay import one_blas_thread
+from lmsel.world.mrclam import load_run
+
+SIM_POLICY = "mrclam_policy.json"
+HEURISTICS = ["none", "all", "m-first", "equidistant", "random"]
+LEARNED = "log-trained (LORO)"
+LABELS = [*HEURISTICS, "sim-trained (mrclam_policy.json)", LEARNED]
+
+
+def _train(data: str, robots: list[int], out: Path, args) -> tuple[Path, float]:
+    """One training into ``out`` (kept if it is already complete); its policy and seconds."""
+    policy = out / "run-00" / "policy.json"
+    if policy.exists():
+        return policy, 0.0
+    start = time.perf_counter()
+    argv = ["train", "--data", data, "--robots", ",".join(map(str, robots)),
+            "--horizon", str(args.horizon), "--stride", str(args.train_stride),
+            "--capacity", str(args.train_capacity), "--episodes", str(args.episodes),
+            "--runs", "1", "--seed", str(args.seed), "--out", str(out), "--quiet"]  # fmt: skip
+    if lmsel_main(argv) != 0:
+        raise SystemExit(f"training {out} failed")
+    return policy, time.perf_counter() - start
+
+
+def _evaluate(data: str, robot: int, capacity: int, policy: Path, args):
+    """Every policy on the held-out robot's test windows at one capacity."""
+    config = load(shipped("mrclam.toml")).with_overrides(**{"filter.capacity": capacity})
+    policies = [*HEURISTICS, str(shipped(SIM_POLICY)), str(policy)]
+    with one_blas_thread():
+        report, (windows, results) = evaluate_horizon(
+            config, load_run(data, [robot]), policies, args.horizon, args.test_stride,
+            seed=args.seed, data=data,
+        )  # fmt: skip
+    return capacity, Fold(robot, windows, results), report
+
+
+def _table(pooled: dict, capacity: int) -> str:
+    lines = [
+        f"M = {capacity}: {pooled['windows']} held-out windows of {pooled['horizon_seconds']:g} s "
+        f"every {pooled['stride_seconds']:g} s, {pooled['blocks']} blocks (block t-test, "
+        f"{pooled['blocks'] - 1} df)",
+        f"{'policy':<34}{'mean [m]':>10}{'95% block CI':>20}{'gap closed':>12}  per held-out robot",
+    ]
+    for row in pooled["results"]:
+        low, high = row["ci95"]
+        robots = ", ".join(f"{r}: {e:.3f}" for r, e in row["per_robot"].items())
+        lines.append(
+            f"{row['policy']:<34}{row['mean']:>10.3f}{f'[{low:.3f}, {high:.3f}]':>20}"
+            f"{row['gap_closed']:>12.2f}  {robots}"
+        )
+    lines.append("block t-tests (first - second):")
+    for test in pooled["tests"]:
+        lines.append(
+            f"  {test['first']} - {test['second']}: {test['mean_difference']:+.3f} m, "
+            f"p = {test['p_value']:.2g}"
+        )
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--data", required=True)
+    parser.add_argument("--out", required=True, type=Path)
+    parser.add_argument("--episodes", type=int, default=1000, help="training windows per fold")
+    parser.add_argument("--horizon", type=float, default=300.0)
+    parser.add_argument("--train-stride", type=float, default=60.0)
+    parser.add_argument("--test-stride", type=float, default=100.0)
+    parser.add_argument("--train-capacity", type=int, default=5)
+    parser.add_argument("--capacities", default="3,5")
+    parser.add_argument("--folds", default="1,2,3,4,5", help="the robots, each held out once")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--jobs", type=int, default=2)
+    parser.add_argument("--ship", action="store_true", help="also train on every robot")
+    args = parser.parse_args(argv)
+    robots = [int(r) for r in args.folds.split(",")]
+    capacities = [int(m) for m in args.capacities.split(",")]
+    args.out.mkdir(parents=True, exist_ok=True)
+    started = time.perf_counter()
+
+    jobs = [
+        (robots[:i] + robots[i + 1 :], args.out / "train" / f"fold-{r}")
+        for i, r in enumerate(robots)
+    ]
+    if args.ship:
+        jobs.append((robots, args.out / "train" / "all-robots"))
+    trained = Parallel(n_jobs=args.jobs)(
+        delayed(_train)(args.data, train, out, args) for train, out in jobs
+    )
+    policies = {r: trained[i][0] for i, r in enumerate(robots)}
+    training_seconds = {
+        str(out): seconds for (_, out), (_, seconds) in zip(jobs, trained, strict=True)
+    }
+    print(f"trained {len(jobs)} policies ({time.perf_counter() - started:.0f} s)", flush=True)
+
+    evaluated = Parallel(n_jobs=args.jobs)(
+        delayed(_evaluate)(args.data, r, m, policies[r], args) for m in capacities for r in robots
+    )
+    record = {
+        "format": "lmsel-realdata-loro",
+        "lmsel_version": __version__,
+        "argv": sys.argv[1:] if argv is None else argv,
+        "training_seconds": training_seconds,
+        "capacities": {},
+    }
+    text = []
+    for m in capacities:
+        folds = [fold for capacity, fold, _ in evaluated if capacity == m]
+        pooled = pool_folds(folds, LABELS, LEARNED, "none", "all")
+        pooled["fold_reports"] = [report for capacity, _, report in evaluated if capacity == m]
+        record["capacities"][str(m)] = pooled
+        text.append(_table(pooled, m))
+    record["wall_seconds"] = time.perf_counter() - started
+    (args.out / "loro.json").write_text(json.dumps(record, indent=1, default=str) + "\n")
+    (args.out / "loro.txt").write_text("\n\n".join(text) + "\n")
+    print("\n\n".join(text))
+    print(f"wall {record['wall_seconds']:.0f} s; wrote {args.out / 'loro.json'}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

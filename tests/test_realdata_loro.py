@@ -1,0 +1,60 @@
+"""Leave-one-robot-out pooling (lmsel.evaluation.realdata.pool_folds, issue 16 item 3)."""
+
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from lmsel.evaluation.realdata import Fold, PolicyOnRealData, gap_closed, pool_folds
+from lmsel.evaluation.stats import block_summary, block_test, time_blocks, windows_per_block
+from lmsel.tasks.replay import Windows
+
+LABELS = ["none", "all", "m-first", "learned"]
+
+
+def _fold(robot: int, rng, count: int) -> Fold:
+    windows = [SimpleNamespace(robot=robot, index=i, start=100.0 * i) for i in range(count)]
+    results = [
+        PolicyOnRealData(label, rng.random(count) + shift, np.full(count, 2), np.zeros(count))
+        for label, shift in zip(LABELS, (2.0, 0.0, 0.5, 0.4), strict=True)
+    ]
+    return Fold(robot, Windows(300.0, 100.0, windows, {robot: 0}), results)
+
+
+def test_pooled_folds_are_each_robot_s_held_out_windows_tested_in_its_blocks():
+    rng = np.random.default_rng(5)
+    folds = [_fold(robot, rng, count) for robot, count in ((1, 6), (2, 11), (3, 5))]
+    pooled = pool_folds(folds, LABELS, "learned", "none", "all")
+    robots = [1] * 6 + [2] * 11 + [3] * 5
+    indices = [*range(6), *range(11), *range(5)]
+    blocks = time_blocks(robots, indices, windows_per_block(300.0, 100.0))
+    errors = {
+        label: np.concatenate([f.results[i].errors for f in folds])
+        for i, label in enumerate(LABELS)
+    }
+    assert pooled["windows"] == 22 and pooled["blocks"] == 4  # robot 2's 11 windows: 2 blocks
+    for row, label in zip(pooled["results"], LABELS, strict=True):
+        assert row["policy"] == label
+        assert row["mean"] == block_summary(errors[label], blocks).mean
+        assert row["per_robot"]["2"] == float(np.mean(folds[1].results[LABELS.index(label)].errors))
+    learned = pooled["results"][3]
+    none, every = errors["none"].mean(), errors["all"].mean()
+    assert learned["gap_closed"] == pytest.approx(
+        (none - errors["learned"].mean()) / (none - every)
+    )
+    assert [t["second"] for t in pooled["tests"]] == ["none", "all", "m-first"]
+    expected = block_test(errors["learned"], errors["m-first"], blocks)
+    assert pooled["tests"][2]["p_value"] == expected.p_value
+
+
+def test_the_gap_closed_is_zero_at_odometry_one_at_every_landmark():
+    assert gap_closed(2.0, 0.5, 2.0) == 0.0 and gap_closed(2.0, 0.5, 0.5) == 1.0
+    assert gap_closed(2.0, 0.5, 0.8) == pytest.approx(0.8)
+    assert np.isnan(gap_closed(1.0, 1.0, 1.0))
+
+
+def test_a_fold_without_a_result_per_label_is_refused():
+    rng = np.random.default_rng(0)
+    fold = _fold(1, rng, 4)
+    with pytest.raises(ValueError, match="one result per label"):
+        pool_folds([fold], LABELS[:3], "m-first", "none", "all")
