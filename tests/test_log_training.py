@@ -80,3 +80,26 @@ def test_one_blas_thread_holds_the_filter_s_lapack_too():
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[1]"
+
+
+def test_a_log_trained_policy_compresses_on_its_training_windows_reproducibly(tmp_path, capsys):
+    from lmsel.compression.mlp_policy import load_compressed
+    from lmsel.config import from_mapping
+    from lmsel.learning.log_training import training_windows
+
+    trained = tmp_path / "t"
+    assert main([*TRAIN, "--out", str(trained)]) == 0
+    record = json.loads((trained / "training.json").read_text())
+    config = from_mapping(record["config"])
+    assert len(training_windows(trained, config)) == record["windows"]
+    outs = [tmp_path / "c1", tmp_path / "c2"]
+    for out in outs:
+        assert main(["compress", str(trained), "--out", str(out)]) == 0
+    assert "training windows of the log" in capsys.readouterr().out
+    first, second = (json.loads((o / "run-00.json").read_text()) for o in outs)
+    assert first["parameters"] == second["parameters"]
+    training = first["training"]
+    assert training["decisions"] > 0 and training["windows"] == record["windows"]
+    assert training["search"] == "not run on logs"
+    network = load_compressed(outs[0] / "run-00.json")
+    assert network.features.names == ("d_est", "m", "phi", "d_l")

@@ -84,6 +84,8 @@ def run(args: argparse.Namespace) -> int:
     _refuse_overwrite(args.policy_dir, Path(args.out))
     if args.search_generations > 0 and args.search_episodes == 0:
         raise UserError("--search-episodes: the search needs at least 1 episode per evaluation")
+    if _trained_on_logs(Path(args.policy_dir)):
+        return _compress_log_runs(args)
     search = SearchSettings(generations=args.search_generations, episodes=args.search_episodes)
     runner, search_runner = _runners(args.engine, args.scalar)
     start = time.perf_counter()
@@ -116,6 +118,47 @@ def run(args: argparse.Namespace) -> int:
     print(f"{len(paths)} run(s) in {seconds:.0f} s (--jobs {args.jobs})")
     if args.guard_episodes > 0:
         _print_guard(paths, records)
+    return 0
+
+
+def _trained_on_logs(policy_dir) -> bool:
+    """Whether POLICY_DIR (a training directory or one of its runs) was trained on logs."""
+    from lmsel.learning.log_training import FORMAT
+
+    for folder in (policy_dir, policy_dir.parent):
+        record = folder / "training.json"
+        if record.is_file():
+            try:
+                return json.loads(record.read_text()).get("format") == FORMAT
+            except (OSError, ValueError, AttributeError):
+                return False
+    return False
+
+
+def _compress_log_runs(args: argparse.Namespace) -> int:
+    """A policy trained on logs is distilled on its own training windows' decisions
+    (lmsel.compression.from_logs), not on simulated episodes; the search and the simulated
+    guard do not apply."""
+    from pathlib import Path
+
+    from lmsel.compression.from_logs import compress_log_run
+    from lmsel.learning.policy_file import run_dirs
+
+    policy_dir, out = Path(args.policy_dir), Path(args.out)
+    runs = [policy_dir] if (policy_dir / "policy.json").exists() else run_dirs(policy_dir)
+    if not runs:
+        raise UserError(f"{policy_dir}: no trained runs (run-XX/policy.json) inside")
+    out.mkdir(parents=True, exist_ok=True)
+    for run in runs:
+        path = compress_log_run(run, out / f"{run.name}.json", args.weighting)
+        training = json.loads(path.read_text())["training"]
+        guard = training["guard_on_training_windows"]
+        print(
+            f"{path}: {training['decisions']} decisions on {training['windows']} training "
+            f"windows of the log, {training['weighting']} weights, accuracy "
+            f"{training['train_accuracy']:.3f}; on those windows k-NN {guard['knn_mean']:.3f} m, "
+            f"network {guard['network_mean']:.3f} m (overlapping windows: no test; no search)"
+        )
     return 0
 
 

@@ -108,7 +108,7 @@ def _train_on_logs(args: argparse.Namespace) -> int:
     from lmsel.config import load
     from lmsel.errors import UserError
     from lmsel.learning.log_training import LogTrainingSpec, train_on_logs
-    from lmsel.tasks.replay import cut_windows
+    from lmsel.tasks.replay import SELECTION_FRACTION, cut_windows
     from lmsel.world.mrclam import load_run
 
     for flag, given in (("--task", args.task), ("--landmarks", args.landmarks)):
@@ -133,7 +133,7 @@ def _train_on_logs(args: argparse.Namespace) -> int:
     horizon = args.horizon if args.horizon is not None else LOG_HORIZON
     stride = args.stride if args.stride is not None else horizon
     logs = load_run(args.data, args.robots)
-    windows = cut_windows(logs, config, horizon, stride, 1.0 / 3.0, args.data)
+    windows = cut_windows(logs, config, horizon, stride, SELECTION_FRACTION, args.data)
     describe = {
         "data": str(args.data),
         "robots": [log.robot for log in logs],

@@ -34,6 +34,7 @@ from lmsel.evaluation.stats import (
 from lmsel.seeding import Purpose, Stream, stream
 from lmsel.selectors.registry import effective_config, is_heuristic
 from lmsel.tasks.replay import (
+    SELECTION_FRACTION,
     ReplayResult,
     Segment,
     Windows,
@@ -45,7 +46,6 @@ from lmsel.tasks.replay import (
 from lmsel.world.mrclam import RobotLog
 
 SEGMENT_SECONDS = 60.0
-SELECTION_FRACTION = 1.0 / 3.0
 TRAINING_TASK = "round-trip"  # the matched simulation's task: a trajectory-mean error, like eq. 7
 
 

@@ -44,6 +44,7 @@ from lmsel.tasks.tasks import Task
 # The policy manifest's task: the task whose return (eq. 7, a trajectory-mean error) the
 # windows' returns are; training.json says that the episodes were windows of a log.
 TASK = "round-trip"
+FORMAT = "lmsel-log-training"  # training.json's format: episodes were windows of a log
 
 
 @dataclass(frozen=True)
@@ -97,8 +98,37 @@ def _episode(spec: LogTrainingSpec, purpose: Purpose, index: int, run: int = 0):
     """(window, coins) of one episode."""
     sequence = episode_seed(spec.seed, purpose, index, run=run)
     window = spec.windows[int(stream(sequence, Stream.LANDMARKS).integers(len(spec.windows)))]
-    coins = stream(sequence, Stream.DECISIONS).random((spec.config.world.n_landmarks, 3))
-    return window, coins
+    return window, _coins(sequence, spec.config)
+
+
+def _coins(sequence, config: Config) -> np.ndarray:
+    return stream(sequence, Stream.DECISIONS).random((config.world.n_landmarks, 3))
+
+
+def window_coins(seed: int, purpose: Purpose, index: int, run: int, config: Config) -> np.ndarray:
+    """The selector's coins (N, 3) of episode ``index`` of ``purpose``: those a training
+    episode's window is replayed with, or (``Purpose.DECISION_LOG``) a compression's."""
+    return _coins(episode_seed(seed, purpose, index, run=run), config)
+
+
+def training_windows(training_dir: Path, config: Config) -> tuple[Segment, ...]:
+    """The windows a log training in ``training_dir`` drew its episodes from, cut again from
+    the data, robots, horizon and stride its ``training.json`` records."""
+    from lmsel.io import read_json
+    from lmsel.tasks.replay import SELECTION_FRACTION, cut_windows
+    from lmsel.world.mrclam import load_run
+
+    path = Path(training_dir) / "training.json"
+    record = read_json(path)
+    if not isinstance(record, dict) or record.get("format") != FORMAT:
+        raise UserError(f"{path}: not the record of a training on logs (lmsel train --data)")
+    try:
+        data, robots = record["data"], [int(r) for r in record["robots"]]
+        horizon, stride = float(record["horizon_seconds"]), float(record["stride_seconds"])
+    except (KeyError, TypeError, ValueError) as exc:
+        raise UserError(f"{path}: lacks the windows' description ({exc})") from None
+    cut = cut_windows(load_run(data, robots), config, horizon, stride, SELECTION_FRACTION, data)
+    return tuple(cut.windows)
 
 
 def calibrate_on_logs(spec: LogTrainingSpec) -> tuple[float, float]:
@@ -162,7 +192,7 @@ def train_on_logs(spec: LogTrainingSpec) -> list[Path]:
     write_json(
         record,
         {
-            "format": "lmsel-log-training",
+            "format": FORMAT,
             "lmsel_version": __version__,
             "runs": spec.runs,
             "episodes": spec.episodes,

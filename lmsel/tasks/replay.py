@@ -113,6 +113,10 @@ def mean_controls(odometry: np.ndarray, edges: np.ndarray) -> np.ndarray:
     return OdometryIntegral(odometry).mean(edges)
 
 
+# Selection is allowed in the first third of a segment or window, like the round-trip task's
+# first leg; the error is the mean over the rest.
+SELECTION_FRACTION = 1.0 / 3.0
+
 MIN_PERIODS = 3  # a segment: at least one period of selection and one after it
 
 
@@ -272,11 +276,7 @@ def segments(
             steps = []
             for i, frame in enumerate([*frames[k], None]):
                 if sub[i] > 0:
-                    v, w = (
-                        means[i]
-                        if means is not None
-                        else odometry.mean(times[i : i + 2])[0]
-                    )
+                    v, w = means[i] if means is not None else odometry.mean(times[i : i + 2])[0]
                     steps.append(Motion(float(v), float(w), float(sub[i]), frame))
                 else:
                     steps.append(Motion(0.0, 0.0, 0.0, frame))  # at the period's start: no motion
