@@ -38,7 +38,8 @@ from lmsel.world.mrclam import load_run
 SIM_POLICY = "mrclam_policy.json"
 HEURISTICS = ["none", "all", "m-first", "equidistant", "random"]
 LEARNED = "log-trained (LORO)"
-LABELS = [*HEURISTICS, "sim-trained (mrclam_policy.json)", LEARNED]
+COMPRESSED = "log-trained 4-3-1 (LORO)"
+LABELS = [*HEURISTICS, "sim-trained (mrclam_policy.json)", LEARNED, COMPRESSED]
 
 
 def _train(data: str, robots: list[int], out: Path, args) -> tuple[Path, float]:
@@ -56,10 +57,18 @@ def _train(data: str, robots: list[int], out: Path, args) -> tuple[Path, float]:
     return policy, time.perf_counter() - start
 
 
-def _evaluate(data: str, robot: int, capacity: int, policy: Path, args):
+def _compress(policy: Path) -> Path:
+    """The run's 4-3-1 network, distilled on its training windows (kept if already made)."""
+    from lmsel.compression.from_logs import compress_log_run
+
+    out = policy.parent.parent / "compressed.json"
+    return out if out.exists() else compress_log_run(policy.parent, out)
+
+
+def _evaluate(data: str, robot: int, capacity: int, learned: tuple[Path, Path], args):
     """Every policy on the held-out robot's test windows at one capacity."""
     config = load(shipped("mrclam.toml")).with_overrides(**{"filter.capacity": capacity})
-    policies = [*HEURISTICS, str(shipped(SIM_POLICY)), str(policy)]
+    policies = [*HEURISTICS, str(shipped(SIM_POLICY)), *map(str, learned)]
     with one_blas_thread():
         report, (windows, results) = evaluate_horizon(
             config, load_run(data, [robot]), policies, args.horizon, args.test_stride,
@@ -120,11 +129,13 @@ def main(argv=None) -> int:
     trained = Parallel(n_jobs=args.jobs)(
         delayed(_train)(args.data, train, out, args) for train, out in jobs
     )
-    policies = {r: trained[i][0] for i, r in enumerate(robots)}
     training_seconds = {
         str(out): seconds for (_, out), (_, seconds) in zip(jobs, trained, strict=True)
     }
     print(f"trained {len(jobs)} policies ({time.perf_counter() - started:.0f} s)", flush=True)
+    compressed = Parallel(n_jobs=args.jobs)(delayed(_compress)(policy) for policy, _ in trained)
+    policies = {r: (trained[i][0], compressed[i]) for i, r in enumerate(robots)}
+    print(f"compressed them ({time.perf_counter() - started:.0f} s)", flush=True)
 
     evaluated = Parallel(n_jobs=args.jobs)(
         delayed(_evaluate)(args.data, r, m, policies[r], args) for m in capacities for r in robots
