@@ -45,7 +45,7 @@ LABELS = [*HEURISTICS, "sim-trained (mrclam_policy.json)", LEARNED, COMPRESSED]
 def _train(data: str, robots: list[int], out: Path, args) -> tuple[Path, float]:
     """One training into ``out`` (kept if it is already complete); its policy and seconds."""
     policy = out / "run-00" / "policy.json"
-    if policy.exists():
+    if policy.exists() and policy.with_suffix(".npz").exists():
         return policy, 0.0
     start = time.perf_counter()
     argv = ["train", "--data", data, "--robots", ",".join(map(str, robots)),

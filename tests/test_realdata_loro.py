@@ -58,3 +58,25 @@ def test_a_fold_without_a_result_per_label_is_refused():
     fold = _fold(1, rng, 4)
     with pytest.raises(ValueError, match="one result per label"):
         pool_folds([fold], LABELS[:3], "m-first", "none", "all")
+
+
+def test_realdata_defaults_to_the_policy_trained_on_all_five_robots_logs(capsys):
+    import json
+    from pathlib import Path
+
+    from lmsel.cli import main
+    from lmsel.cli.common import shipped
+    from lmsel.cli.realdata import REFERENCE_POLICY
+
+    data = Path(__file__).parent.parent / "lmsel" / "data"
+    assert Path(shipped(REFERENCE_POLICY)) == data / "mrclam_log_policy"
+    record = json.loads((data / "mrclam_log_policy" / "training.json").read_text())
+    assert record["format"] == "lmsel-log-training" and record["robots"] == [1, 2, 3, 4, 5]
+    assert (data / "mrclam_policy.json").is_file()  # the simulation-trained one stays
+    excerpt = Path(__file__).parent / "data" / "mrclam-excerpt"
+    argv = ["realdata", "--data", str(excerpt), "--capacity", "3", "--horizon", "10",
+            "--policy", f"m-first,{shipped(REFERENCE_POLICY)}", "--json"]  # fmt: skip
+    assert main(argv) == 0
+    report = json.loads(capsys.readouterr().out)["horizons"][0]
+    assert report["labels"] == ["m-first", "mrclam_log_policy"]
+    assert all(np.isfinite(r["mean"]) for r in report["results"])

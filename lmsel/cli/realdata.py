@@ -19,7 +19,11 @@ from lmsel.cli.common import (
 from lmsel.cli.output import Column, header, interval, print_json, print_tests, row, save_json
 
 NAME = "realdata"
-REFERENCE_POLICY = "mrclam_policy.json"  # in lmsel.data: the MRCLAM-matched compressed policy
+# In lmsel.data: the default policy, the k-NN trained on the logs of all five robots of
+# MRCLAM Dataset 7 (scripts/realdata_loro.py --ship; in leave-one-robot-out cross-validation
+# it was not worse than the simulation-trained mrclam_policy.json, README "Learning from the
+# logs"). mrclam_policy.json, the compressed policy of the matched simulation, stays shipped.
+REFERENCE_POLICY = "mrclam_log_policy"
 
 COLUMNS = (
     Column("policy", "<24"),
@@ -39,7 +43,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         "--policy",
         action="append",
         help=f"policies (default: the heuristics {HEURISTIC_NAMES} and the shipped "
-        "reference policy)",
+        "reference policy for real data, the k-NN trained on Dataset 7's logs; the "
+        "simulation-trained one is lmsel/data/mrclam_policy.json)",
     )
     parser.add_argument("--config", metavar="FILE", help="matched simulation (default: shipped)")
     parser.add_argument("--seed", type=seed, default=0)
