@@ -44,3 +44,62 @@ def test_training_on_a_log_is_reproducible_and_its_policy_replays(tmp_path, caps
     report = json.loads(out.read_text())["horizons"][0]
     assert [r["policy"] for r in report["results"]] == ["m-first", "run-00"]
     assert all(np.isfinite(r["mean"]) for r in report["results"])
+
+
+def test_training_on_a_log_holds_blas_to_one_thread(tmp_path, monkeypatch):
+    # the filter's small matrices only pay for OpenBLAS's threads (see one_blas_thread)
+    from threadpoolctl import threadpool_info
+
+    import lmsel.learning.log_training as log_training
+
+    seen = []
+    replay = log_training.run_replay
+
+    def recording(*args, **kwargs):
+        seen.append({pool["num_threads"] for pool in threadpool_info()})
+        return replay(*args, **kwargs)
+
+    monkeypatch.setattr(log_training, "run_replay", recording)
+    assert main([*TRAIN, "--episodes", "2", "--out", str(tmp_path / "t")]) == 0
+    assert seen and all(threads <= {1} for threads in seen)
+
+
+def test_one_blas_thread_holds_the_filter_s_lapack_too():
+    # a fresh process: scipy's OpenBLAS is loaded lazily, after the context is entered
+    import subprocess
+    import sys
+
+    code = (
+        "from threadpoolctl import threadpool_info\n"
+        "from lmsel.tasks.replay import one_blas_thread\n"
+        "with one_blas_thread():\n"
+        "    from lmsel.slam.linalg import solve_lower\n"
+        "    import numpy as np\n"
+        "    solve_lower(np.eye(3), np.ones((3, 4)))\n"
+        "    print(sorted({pool['num_threads'] for pool in threadpool_info()}))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[1]"
+
+
+def test_a_log_trained_policy_compresses_on_its_training_windows_reproducibly(tmp_path, capsys):
+    from lmsel.compression.mlp_policy import load_compressed
+    from lmsel.config import from_mapping
+    from lmsel.learning.log_training import training_windows
+
+    trained = tmp_path / "t"
+    assert main([*TRAIN, "--out", str(trained)]) == 0
+    record = json.loads((trained / "training.json").read_text())
+    config = from_mapping(record["config"])
+    assert len(training_windows(trained, config)) == record["windows"]
+    outs = [tmp_path / "c1", tmp_path / "c2"]
+    for out in outs:
+        assert main(["compress", str(trained), "--out", str(out)]) == 0
+    assert "training windows of the log" in capsys.readouterr().out
+    first, second = (json.loads((o / "run-00.json").read_text()) for o in outs)
+    assert first["parameters"] == second["parameters"]
+    training = first["training"]
+    assert training["decisions"] > 0 and training["windows"] == record["windows"]
+    assert training["search"] == "not run on logs"
+    network = load_compressed(outs[0] / "run-00.json")
+    assert network.features.names == ("d_est", "m", "phi", "d_l")

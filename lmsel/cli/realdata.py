@@ -19,7 +19,11 @@ from lmsel.cli.common import (
 from lmsel.cli.output import Column, header, interval, print_json, print_tests, row, save_json
 
 NAME = "realdata"
-REFERENCE_POLICY = "mrclam_policy.json"  # in lmsel.data: the MRCLAM-matched compressed policy
+# In lmsel.data: the default policy, the k-NN trained on the logs of all five robots of
+# MRCLAM Dataset 7 (scripts/realdata_loro.py --ship; in leave-one-robot-out cross-validation
+# it was not worse than the simulation-trained mrclam_policy.json, README "Learning from the
+# logs"). mrclam_policy.json, the compressed policy of the matched simulation, stays shipped.
+REFERENCE_POLICY = "mrclam_log_policy"
 
 COLUMNS = (
     Column("policy", "<24"),
@@ -39,7 +43,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         "--policy",
         action="append",
         help=f"policies (default: the heuristics {HEURISTIC_NAMES} and the shipped "
-        "reference policy)",
+        "reference policy for real data, the k-NN trained on Dataset 7's logs; the "
+        "simulation-trained one is lmsel/data/mrclam_policy.json)",
     )
     parser.add_argument("--config", metavar="FILE", help="matched simulation (default: shipped)")
     parser.add_argument("--seed", type=seed, default=0)
@@ -110,6 +115,7 @@ def run(args: argparse.Namespace) -> int:
     from lmsel.errors import UserError
     from lmsel.io import output_dir, output_file
     from lmsel.selectors.registry import HEURISTICS
+    from lmsel.tasks.replay import one_blas_thread
     from lmsel.world.mrclam import load_run
 
     output_file(args.out, "--out")
@@ -125,9 +131,10 @@ def run(args: argparse.Namespace) -> int:
         split_policies(args.policy) if args.policy else [*HEURISTICS, shipped(REFERENCE_POLICY)]
     )
     logs = load_run(args.data, args.robots)
-    if protocol is None:
-        return _run_segments(args, config, logs, policies)
-    return _run_horizons(args, config, logs, policies, protocol)
+    with one_blas_thread():  # every replay of every policy: BLAS threads only cost there
+        if protocol is None:
+            return _run_segments(args, config, logs, policies)
+        return _run_horizons(args, config, logs, policies, protocol)
 
 
 def _run_segments(args: argparse.Namespace, config, logs, policies: list[str]) -> int:
