@@ -148,6 +148,28 @@ def test_thousands_tied_at_the_kth_are_all_members():
     assert python.total - python.static_count > 0
 
 
+@pytest.mark.parametrize("spot", ["distinct", "duplicates"])
+def test_a_leaf_that_outgrows_its_slack_keeps_every_point(spot):
+    """Buffered points all routed to one leaf (a tiny spot, or one point over and over): its
+    block outgrows the slack and moves, more than once, to a block of its own; every value
+    stays the brute force's, and the search's bounds grow with the leaf's box."""
+    rng = np.random.default_rng(len(spot))
+    python, native = both(4, k=20, k_min=4, radius=0.2, r_prior=-1.0, rebuild_fraction=0.5)
+    batch = (rng.random((2000, 4)), rng.random(2000) < 0.5, rng.normal(size=2000))
+    python.insert(*batch)
+    native.insert(*batch)
+    centre = np.array([0.3, 0.6, 0.2, 0.8])
+    for n in (3, 10, 40, 150, 400):  # 603 buffered: below half of the 2000 static ones
+        spread = 1e-9 if spot == "distinct" else 0.0
+        points = centre + spread * rng.random((n, 4))
+        batch = (points, np.ones(n, dtype=bool), rng.normal(size=n))
+        python.insert(*batch)
+        native.insert(*batch)
+        near = centre + rng.uniform(-0.15, 0.15, (6, 4))
+        check(python, native, np.concatenate([near, states_for(rng, python, 4)]), brute=6)
+    assert python.static_count == 2000 and python.total == 2603
+
+
 @pytest.mark.parametrize("static", ["all", "none", "half"])
 def test_from_arrays_keeps_the_split_and_later_inserts_rebuild_alike(static):
     """A policy file's arrays with any split (none of it static, as a file may store it) load

@@ -40,7 +40,7 @@ KNN_FLAGS = (
     "-Wextra",
     "-Werror",
 )
-LEAF_SIZE = 64  # most static points per kd-tree leaf: measured, see benchmarks/bench_qfunction.py
+LEAF_SIZE = 16  # most static points per kd-tree leaf: measured, see benchmarks/bench_qfunction.py
 FILES = {"lmsel_knn.h": "knn.h.j2", "lmsel_knn.c": "knn.c.j2"}
 OK, ERR_MEMORY, ERR_ARGUMENT = 0, -1, -2
 
