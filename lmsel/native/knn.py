@@ -40,7 +40,10 @@ KNN_FLAGS = (
     "-Wextra",
     "-Werror",
 )
-LEAF_SIZE = 16  # most static points per kd-tree leaf: measured, see benchmarks/bench_qfunction.py
+# Most static points per kd-tree leaf: measured (benchmarks/bench_qfunction.py, --leaf). Leaves
+# of 16 scan fewer points and miss less in callgrind's cache model, but are ~25% slower on
+# the machine: a query pays per leaf it enters, and short blocks defeat the prefetcher.
+LEAF_SIZE = 64
 FILES = {"lmsel_knn.h": "knn.h.j2", "lmsel_knn.c": "knn.c.j2"}
 OK, ERR_MEMORY, ERR_ARGUMENT = 0, -1, -2
 
