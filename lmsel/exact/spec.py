@@ -18,7 +18,7 @@ import numpy as np
 
 from lmsel import __version__
 from lmsel.compression.network import parameter_count
-from lmsel.config import NOISE_PERIOD, Config, FilterConfig
+from lmsel.config import NOISE_PERIOD, Config, FilterConfig, LearningConfig
 from lmsel.engines import SCALARS
 from lmsel.errors import UserError
 from lmsel.exact.numerics import Numerics, numerics
@@ -250,9 +250,9 @@ class FirmwareSpec:
         config = self.config.to_dict()
         # Options that came after firmwares were fingerprinted are recorded only when set, so
         # that a firmware which does not use them keeps its fingerprint (and its golden copy).
-        for name, default in LATER_FILTER_OPTIONS.items():
-            if config["filter"][name] == default:
-                del config["filter"][name]
+        for (section, name), default in LATER_OPTIONS.items():
+            if config[section][name] == default:
+                del config[section][name]
         record = {
             "describe": self.describe(),
             "config": config,
@@ -265,10 +265,13 @@ class FirmwareSpec:
         return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
-# filter options added after the first firmwares (issue 16), with their defaults ("off")
-LATER_FILTER_OPTIONS = {
-    name: getattr(FilterConfig(), name) for name in ("robust_probability", "init_noise_scale")
-}
+# options added after the first firmwares, with their defaults ("off"): the filter's of issue
+# 16, and issue 17's learning.replacement (which the firmware does not do yet)
+LATER_OPTIONS = {
+    **{("filter", name): getattr(FilterConfig(), name)
+       for name in ("robust_probability", "init_noise_scale")},
+    ("learning", "replacement"): LearningConfig().replacement,
+}  # fmt: skip
 
 
 def firmware_spec(
