@@ -1,3 +1,7 @@
+# First, before anything loads numpy: one BLAS thread per process, as the command line runs
+# (lmsel.cli._threads); two threads per xdist worker on two cores only contend.
+import lmsel.cli._threads  # noqa: F401, I001
+
 import pytest
 
 from lmsel.config import Config
