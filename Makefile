@@ -81,7 +81,7 @@ CC ?= cc
 export:  ## generate the reference firmware (float, defaults) into build/firmware-float
 	$(LMSEL) export --target c --scalar float --out build/firmware-float
 
-test-firmware:  ## the export's check/replay.c on golden episodes, float and double, the real-data and a heuristic (random) build
+test-firmware:  ## the export's check/replay.c on golden episodes, float and double, the real-data, a heuristic (random) and a replacing build
 	@for scalar in float double; do \
 		dir=build/firmware-$$scalar; rm -rf $$dir; \
 		$(LMSEL) export --target c --scalar $$scalar --with-check --out $$dir || exit 1; \
@@ -103,6 +103,14 @@ test-firmware:  ## the export's check/replay.c on golden episodes, float and dou
 		--task round-trip --capacity 5"; \
 	rm -rf $$dir; $(LMSEL) export --target c $$real --with-check --out $$dir || exit 1; \
 	$(LMSEL) verify --data tests/data/mrclam-excerpt $$real --segment-seconds 10 \
+		--golden $$dir/check/golden_vectors.c || exit 1; \
+	$(CC) $(FIRMWARE_FLAGS) -I$$dir -I$$dir/check $$dir/check/replay.c $$dir/lmsel.c \
+		$$dir/check/golden_vectors.c -lm -o $$dir/replay || exit 1; \
+	$$dir/replay || exit 1
+	@dir=build/firmware-replacing; \
+	replacing="--policy lmsel/data/replacing_policy.json --capacity 5"; \
+	rm -rf $$dir; $(LMSEL) export --target c $$replacing --with-check --out $$dir || exit 1; \
+	$(LMSEL) verify $$replacing --episodes $(FIRMWARE_EPISODES) --seed 0 \
 		--golden $$dir/check/golden_vectors.c || exit 1; \
 	$(CC) $(FIRMWARE_FLAGS) -I$$dir -I$$dir/check $$dir/check/replay.c $$dir/lmsel.c \
 		$$dir/check/golden_vectors.c -lm -o $$dir/replay || exit 1; \
@@ -135,6 +143,7 @@ test-firmware-arm: arm-toolchain test-firmware  ## the golden vectors on Cortex-
 	firmware/arm/run.sh build/firmware-double mps2-an500 -mcpu=cortex-m7 -mfpu=fpv5-d16
 	firmware/arm/run.sh build/firmware-mrclam mps2-an386 -mcpu=cortex-m4 -mfpu=fpv4-sp-d16
 	firmware/arm/run.sh build/firmware-random mps2-an386 -mcpu=cortex-m4 -mfpu=fpv4-sp-d16
+	firmware/arm/run.sh build/firmware-replacing mps2-an386 -mcpu=cortex-m4 -mfpu=fpv4-sp-d16
 
 PACKAGE_DIR := build/firmware-package
 PACKAGE_WARNINGS := -Wall -Wextra -Wpedantic -Wdouble-promotion -Wfloat-conversion -Wshadow -Werror

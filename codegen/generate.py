@@ -141,14 +141,18 @@ def context(spec: FirmwareSpec, backend: Backend = C_BACKEND) -> dict:
     def lit(v):
         return backend.literal(v, spec.scalar)
 
-    network = spec.network()
-    if network is not None:
-        network = {
+    def literals(network):
+        if network is None:
+            return None
+        return {
             "w1": [[lit(v) for v in row] for row in network["w1"]],
             "b1": [lit(v) for v in network["b1"]],
             "w2": [lit(v) for v in network["w2"]],
             "b2": lit(network["b2"]),
         }
+
+    replace = spec.replacement.features if spec.replaces else None
+    names = [*spec.features.names, *(replace.names if replace else ())]
     return {
         "backend": backend,
         "spec": spec,
@@ -164,7 +168,13 @@ def context(spec: FirmwareSpec, backend: Backend = C_BACKEND) -> dict:
         "feature_low": [lit(v) for v in spec.feature_low()],
         "feature_span": [lit(v) for v in spec.feature_span()],
         "feature_high": [lit(v) for v in spec.feature_high()],
-        "network": network,
+        "network": literals(spec.network()),
+        "replace_network": literals(spec.replace_network()),
+        "replace_feature_low": [lit(v) for v in spec.feature_low(replace)] if replace else [],
+        "replace_feature_span": [lit(v) for v in spec.feature_span(replace)] if replace else [],
+        "replace_feature_high": [lit(v) for v in spec.feature_high(replace)] if replace else [],
+        # farthest_behind: the replacement's proposer, and the feature b_max
+        "needs_behind": spec.replaces or "b_max" in names,
         "selector_kinds": list(SelectorKind),
         "uniform_scale": lit(2.0**-spec.numerics.precision),
         "sub_dims": [5, *(3 + 2 * k for k in range(1, spec.update_batch + 1) if 3 + 2 * k != 5)],

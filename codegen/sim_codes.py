@@ -15,6 +15,8 @@ class SimCode(DescribedIntEnum):
     FINISHED = 0, "the task is done, or the step cap is reached"
     NEED_NOISE = 1, "more sensor-noise rows are needed: extend and call again"
     FAULT = 2, "the firmware returned an error (sim->status)"
+    NEED_ROOM = 3, "a replacing firmware's decisions may outgrow the arrays: grow them, call again"
 
 
 SIM_FINISHED, SIM_NEED_NOISE, SIM_FAULT = SimCode.FINISHED, SimCode.NEED_NOISE, SimCode.FAULT
+SIM_NEED_ROOM = SimCode.NEED_ROOM

@@ -34,7 +34,7 @@ H       pose entropy ln sqrt((2 pi e)^3 |Sigma_pp|)        [H(0.01 m, 0.01 m, 0.
         (eq. 12)                                           H(5 m, 5 m, 0.5 rad)]
 ======  =================================================  ====================================
 
-Beyond the paper, for the replacement decision (issue 17; numpy engine only so far):
+Beyond the paper, for the replacement decision (issue 17):
 
 ======  =================================================  ====================================
 b_max   max over integrated landmarks of how far the       [-2 r_max, L]
@@ -179,7 +179,7 @@ FEATURES: dict[str, Feature] = {
             "route lies behind it (the evict-behind candidate); the bottom of its bounds while "
             "none is integrated", _b_max,
             lambda config, task: (-2.0 * config.sensor.max_range, task.first_leg_length),
-            False, False, "", "",
+            False, False, "b_max", "b_max",
         ),
     )
 }  # fmt: skip
@@ -191,8 +191,8 @@ REPLACEMENT_FEATURES: tuple[str, ...] = ("d_est", "phi", "d_l", "b_max")
 
 
 def in_firmware(name: str) -> bool:
-    """Whether the firmware computes a feature (an exact function and a C macro): the
-    replacement decision's b_max is on the numpy engine only so far."""
+    """Whether the firmware computes a feature (an exact function and a C macro); a feature
+    may be declared for the numpy engine first, with empty ``exact`` and ``c``."""
     return bool(FEATURES[name].exact)
 
 

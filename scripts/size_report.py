@@ -9,9 +9,11 @@ For each capacity: export the firmware, record golden vectors (2 verified episod
     includes the harness's own small frames.
 With --selector NAME the firmware builds in that heuristic instead of the reference network
 (export --selector), for the size of a heuristic-only build; with --config FILE the firmware
-of that configuration (e.g. the real-data filter with its robust update compiled in).
+of that configuration (e.g. the real-data filter with its robust update compiled in); with
+--policy FILE the networks of that compressed policy (a replacing one's two, issue 17).
 Usage: python scripts/size_report.py [--capacities 5 10 15] [--selector NAME]
                                      [--config FILE --policy lmsel/data/mrclam_policy.json]
+                                     [--policy lmsel/data/replacing_policy.json]
                                      [--json results/size-report.json]
 """
 
@@ -112,7 +114,8 @@ def main() -> None:
         measure(m, Path(args.work), args.selector, args.config, args.policy)
         for m in args.capacities
     ]
-    print(f"Cortex-M4F, float, -Os (bytes), selector {args.selector or 'the reference network'}")
+    chosen = args.selector or (f"the network(s) of {args.policy}" if args.policy else None)
+    print(f"Cortex-M4F, float, -Os (bytes), selector {chosen or 'the reference network'}")
     print(
         "| M | flash (.text+.rodata+.data) | library .data+.bss | sizeof(lmsel_state) "
         "| stack high-water (QEMU) | RAM + stack |"

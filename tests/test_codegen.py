@@ -86,9 +86,16 @@ def _compilers():
     return found
 
 
+REPLACING_POLICY = ROOT / "lmsel" / "data" / "replacing_policy.json"
+
+
 @pytest.mark.parametrize("scalar", ["float", "double"])
-def test_compiles_warning_free_with_gcc_and_clang_and_allocates_nothing(scalar, tmp_path):
-    write_c(reference_spec(scalar, **{"learning.features": 4}), tmp_path)
+@pytest.mark.parametrize("policy", [None, REPLACING_POLICY], ids=["reference", "replacing"])
+def test_compiles_warning_free_with_gcc_and_clang_and_allocates_nothing(scalar, policy, tmp_path):
+    if policy is None:
+        write_c(reference_spec(scalar, **{"learning.features": 4}), tmp_path)
+    else:
+        write_c(spec_from_request(Config(), str(policy), scalar), tmp_path)
     for cc in _compilers():
         obj = tmp_path / f"lmsel-{cc}.o"
         subprocess.run([cc, *WARNINGS, "-c", str(tmp_path / "lmsel.c"), "-o", str(obj)], check=True)
@@ -219,9 +226,11 @@ def test_harness_fails_on_a_corrupted_golden_vector(tmp_path):
     assert "FAIL episode 0 step 20: w expected" in result.stdout
 
 
-def test_fuzz_under_address_and_undefined_sanitizers():
-    """100k random and garbage calls (lmsel_forget among them) through cffi into the
-    ASan+UBSan build, then verify episodes, with and without forget, on the same build."""
+@pytest.mark.parametrize("policy, calls", [(None, 100_000), (REPLACING_POLICY, 30_000)])
+def test_fuzz_under_address_and_undefined_sanitizers(policy, calls):
+    """Random and garbage calls (lmsel_forget among them) through cffi into the ASan+UBSan
+    build, then verify episodes, with and without forget, on the same build: of the reference
+    policy, and of a replacing one (the built-in replacement decision in every full step)."""
     libs = [
         subprocess.run(
             ["gcc", f"-print-file-name={lib}"], capture_output=True, text=True, check=True
@@ -235,11 +244,12 @@ def test_fuzz_under_address_and_undefined_sanitizers():
             "-m",
             "lmsel.native.fuzz",
             "--calls",
-            "100000",
+            str(calls),
             "--seed",
             "7",
             "--verify-episodes",
             "2",
+            *(["--policy", str(policy)] if policy else []),
         ],
         env=env,
         capture_output=True,
@@ -247,7 +257,9 @@ def test_fuzz_under_address_and_undefined_sanitizers():
         timeout=600,
     )
     assert result.returncode == 0, result.stderr[-3000:]
-    assert "fuzz: 100000 calls" in result.stdout
+    assert f"fuzz: {calls} calls" in result.stdout
+    replaced = int(result.stdout.split("replaced: ")[1].split()[0])
+    assert (replaced > 0) == (policy is not None)
     assert "verify: 2 episodes" in result.stdout  # the verify episodes run clean too
     assert "then 2 with " in result.stdout
     forgets = result.stdout.split("forget: ")[1].splitlines()[0]

@@ -27,11 +27,16 @@ def test_every_firmware_feature_has_its_three_implementations(name):
     assert feature.c in module.reads, "the C macro does not say what it reads"
 
 
-def test_a_numpy_only_feature_is_refused_by_the_firmware_in_one_line():
+def test_a_numpy_only_feature_is_refused_by_the_firmware_in_one_line(monkeypatch):
+    """A feature declared for the numpy engine first (no exact function, no C macro yet) is
+    one line at export; today every registered feature is in the firmware."""
+    import dataclasses
+
     from lmsel.exact.spec import ExportError, firmware_spec
 
-    numpy_only = [name for name in FEATURES if not registry.in_firmware(name)]
-    assert numpy_only == ["b_max"]  # the replacement decision's, issue 17
+    assert all(registry.in_firmware(name) for name in FEATURES)
+    numpy_only = dataclasses.replace(FEATURES["b_max"], exact="", c="")
+    monkeypatch.setitem(FEATURES, "b_max", numpy_only)
     config = Config()
     task = make_task(config, "single-goal")
     spec = FeatureSpec.for_scenario(("d_est", "b_max"), config, task)
@@ -68,7 +73,9 @@ def test_only_the_entropy_needs_the_firmware_log():
     assert not FeatureSpec.for_scenario(4, config, task).needs_log
 
 
-@pytest.mark.parametrize("names", [("H", "d_l", "d_est"), ("phi", "m"), ("m",)])
+@pytest.mark.parametrize(
+    "names", [("H", "d_l", "d_est"), ("phi", "m"), ("m",), ("b_max", "d_est", "m")]
+)
 def test_any_set_of_names_runs_bit_identically_in_the_exact_model_and_the_c(names):
     """Sets that are not the paper's prefixes, in any order: the exact model and the compiled
     C agree on every byte of every step, with a network whose decisions read every input."""

@@ -203,17 +203,45 @@ def test_compression_gives_two_networks_that_replace(compressed, trained, capsys
                .n_evicted for i in range(4))  # fmt: skip
 
 
-def test_the_compressed_form_is_refused_by_export_and_on_the_firmware_engines(
+def test_the_compressed_form_exports_verifies_and_runs_on_every_engine(
     compressed, tmp_path, capsys
 ):
-    out = str(tmp_path / "fw")
+    """Its two networks go into the firmware: exported with the replacement built in, the
+    model and the C agree byte for byte (lmsel verify), and the exact and c engines give the
+    numpy engine's decisions and evictions, the c engine the exact engine's bits."""
+    from lmsel.evaluation.policies import resolve
+    from lmsel.native.engine import FirmwareRunner
+    from lmsel.tasks import episode_function
+
+    out = tmp_path / "fw"
     assert main(["export", "--target", "c", "--policy", str(compressed), "--capacity",
-                 str(CAPACITY), "--allow-mismatch", "--out", out]) == 2  # fmt: skip
-    err = capsys.readouterr().err
-    assert err.count("\n") == 1 and "does not replace landmarks yet" in err
-    assert main(["evaluate", "--engine", "c", "--episodes", "1", "--capacity", str(CAPACITY),
-                 "--policy", str(compressed)]) == 2  # fmt: skip
-    assert "replaces landmarks" in capsys.readouterr().err
+                 str(CAPACITY), "--allow-mismatch", "--out", str(out)]) == 0  # fmt: skip
+    assert "#define LMSEL_REPLACES 1" in (out / "lmsel_config.h").read_text()
+    assert "evicted_id[LMSEL_N_IDS]" in (out / "lmsel.h").read_text()
+    capsys.readouterr()
+    assert main(["verify", "--policy", str(compressed), "--capacity", str(CAPACITY),
+                 "--episodes", "3", "--forget-episodes", "1"]) == 0  # fmt: skip
+    config = _config()
+    task = make_task(config, "single-goal")
+    selector = resolve(str(compressed), config, "single-goal", 0).members[0][1]
+    functions = {
+        "numpy": episode_function(config, task, selector),
+        **{engine: episode_function(config, task, selector, FirmwareRunner(engine, "double"))
+           for engine in ("exact", "c")},
+    }  # fmt: skip
+    evicted = 0
+    for i in range(4):
+        seed = episode_seed(0, Purpose.EVALUATION, i)
+        numpy_run, exact, c = (functions[name](seed) for name in ("numpy", "exact", "c"))
+        assert c.error == exact.error and c.n_evicted == exact.n_evicted
+        assert c.decision_ids.tolist() == exact.decision_ids.tolist()
+        assert exact.decision_ids.tolist() == numpy_run.decision_ids.tolist()
+        assert exact.accepted.tolist() == numpy_run.accepted.tolist()
+        assert exact.n_evicted == numpy_run.n_evicted
+        assert exact.n_integrated == numpy_run.n_integrated
+        assert exact.error == pytest.approx(numpy_run.error, rel=1e-9)
+        evicted += exact.n_evicted
+    assert evicted > 0
 
 
 def test_compress_refuses_a_replacing_policy_on_the_firmware_engines(trained, tmp_path, capsys):

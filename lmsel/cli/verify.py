@@ -98,7 +98,9 @@ def _print_report(args: argparse.Namespace, spec, report) -> None:
     else:
         print(
             f"bit-identical: {report.episodes} episodes, {report.steps} steps, "
-            f"{report.decisions} decisions ({report.accepted} accepted, {report.full_episodes} "
+            f"{report.decisions} decisions ({report.accepted} accepted"
+            + (f", {report.evicted} of them replacing a landmark" if spec.replaces else "")
+            + f", {report.full_episodes} "
             f"episodes filled all {spec.capacity} slots; {report.gated} observations gated); "
             f"then {report.forget_episodes} episodes, {report.forget_steps} steps with "
             f"{report.forgets} forget calls ({report.forgotten} landmarks forgotten); "

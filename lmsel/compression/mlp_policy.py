@@ -111,6 +111,7 @@ class ReplacingMlpPolicy(MlpPolicy):
     With ``record``, the replacement decisions are kept apart, as the k-NN form keeps them."""
 
     replaces = True
+    proposer = "behind"  # farthest_behind names the candidate
 
     def __init__(self, name: str, theta: np.ndarray, features: FeatureSpec,
                  replace_theta: np.ndarray, replace_features: FeatureSpec,

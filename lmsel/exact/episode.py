@@ -43,6 +43,7 @@ def run_firmware_episode(
     decision_steps: list[int] = []
     decision_ids: list[int] = []
     accepted: list[bool] = []
+    evicted: list[int] = []
     success = False
     step = 0
     for step in range(cap):
@@ -56,6 +57,7 @@ def run_firmware_episode(
         decision_steps += [step] * len(out.decision_ids)
         decision_ids += out.decision_ids
         accepted += out.accepted
+        evicted += out.evicted
         true_xy[step] = world.x, world.y
         est_xy[step] = float(out.x), float(out.y)
         if out.done:
@@ -64,16 +66,20 @@ def run_firmware_episode(
         world.move(step, float(out.v), float(out.w))
     steps = step + 1
     return episode_result(
-        task, true_xy[:steps], est_xy[:steps], success, decision_steps, decision_ids, accepted
-    )
+        task, true_xy[:steps], est_xy[:steps], success, decision_steps, decision_ids, accepted,
+        evicted,
+    )  # fmt: skip
 
 
 def episode_result(
-    task: Task, true_xy, est_xy, success: bool, decision_steps, decision_ids, accepted
-) -> EpisodeResult:
-    """The result of a firmware-driven episode from its trajectories and decisions."""
+    task: Task, true_xy, est_xy, success: bool, decision_steps, decision_ids, accepted,
+    evicted=(),
+) -> EpisodeResult:  # fmt: skip
+    """The result of a firmware-driven episode from its trajectories and decisions;
+    ``evicted`` per decision the identity a replacement forgot, or -1 (empty: none)."""
     decision_steps = np.asarray(decision_steps, dtype=int)
     accepted = np.asarray(accepted, dtype=bool)
+    n_evicted = int(np.count_nonzero(np.asarray(evicted, dtype=int) >= 0))
     return EpisodeResult(
         task=task.name,
         error=task.error(task.subgoals[-1], true_xy, est_xy),
@@ -83,5 +89,6 @@ def episode_result(
         decision_ids=np.asarray(decision_ids, dtype=int),
         accepted=accepted,
         returns=task.decision_returns(decision_steps, true_xy, est_xy),
-        n_integrated=int(np.count_nonzero(accepted)),
+        n_integrated=int(np.count_nonzero(accepted)) - n_evicted,
+        n_evicted=n_evicted,
     )

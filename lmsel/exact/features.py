@@ -16,7 +16,8 @@ import numpy as np
 @dataclass
 class ExactSighting:
     """A first sighting as the firmware sees it: the pose mean, the goal d_est is measured
-    towards, the measurement, and the top of the current feature's bounds (in the scalar)."""
+    towards, the measurement, and the bottom and top of the current feature's bounds (in the
+    scalar)."""
 
     x: np.generic
     y: np.generic
@@ -25,6 +26,7 @@ class ExactSighting:
     range: np.generic
     bearing: np.generic
     high: np.generic = None
+    low: np.generic = None
 
 
 def d_est(model, s: ExactSighting):
@@ -63,3 +65,12 @@ def d_l(model, s: ExactSighting):
 def entropy(model, s: ExactSighting):
     """The pose entropy, by the model's cofactor determinant (``pose_entropy``)."""
     return model.pose_entropy()
+
+
+def b_max(model, s: ExactSighting):
+    """How far the integrated landmark farthest behind the robot along the direction to the
+    goal lies behind it (``FirmwareModel.farthest_behind``, the replacement's candidate); the
+    bottom of the bounds while none is integrated."""
+    if model.n_landmarks == 0:
+        return s.low
+    return model.farthest_behind(s.x, s.y, s.goal)[1]

@@ -65,6 +65,8 @@ class StepOutput:
     accepted: list[bool] = field(default_factory=list)
     # per screened observation: 0 (used), or the status it was refused alone with
     obs_status: list[int] = field(default_factory=list)
+    # per decision: the identity forgotten for the new landmark (a replacement), or -1
+    evicted: list[int] = field(default_factory=list)
 
     @property
     def n_refused(self) -> int:
@@ -85,17 +87,11 @@ class FirmwareModel:
         rows, cols = np.indices((size, size))
         high, low = np.maximum(rows, cols), np.minimum(rows, cols)
         self._packed = high * (high + 1) // 2 + low  # (i, j) -> packed index
-        self._low = np.array(spec.feature_low(), dtype=self.T)
-        self._span = np.array(spec.feature_span(), dtype=self.T)
-        self._high = spec.feature_high()
         self._index_of = {sensor: index for sensor, index in spec.id_table()}
-        self._feature_functions = [getattr(exact_features, f.exact) for f in spec.features.features]
-        net = spec.network()
-        if net is not None:
-            self._w1 = np.array(net["w1"], dtype=self.T)
-            self._b1 = np.array(net["b1"], dtype=self.T)
-            self._w2 = np.array(net["w2"], dtype=self.T)
-            self._b2 = net["b2"]
+        self._accept = _DecisionTables(spec, spec.features, spec.network())
+        self._replace = None
+        if spec.replaces:
+            self._replace = _DecisionTables(spec, spec.replacement.features, spec.replace_network())
         self.init()
 
     # -- state -----------------------------------------------------------------------------
@@ -515,21 +511,50 @@ class FirmwareModel:
         """The normalised feature vector of a first sighting, or None if it came out NaN;
         d_est towards ``goal`` (default: the current subgoal). Each feature's raw value comes
         from its function in ``lmsel.exact.features``, in the set's order."""
+        return self._features(self._accept, rng, bearing, goal)
+
+    def replace_features(self, rng, bearing, goal=None) -> np.ndarray | None:
+        """The replacement decision's normalised features (C: replace_features_towards)."""
+        return self._features(self._replace, rng, bearing, goal)
+
+    def _features(self, tables, rng, bearing, goal) -> np.ndarray | None:
         num = self.num
         sighting = ExactSighting(
             self.mean[0], self.mean[1], self.mean[2],
             self._subgoals[self.leg] if goal is None else goal, rng, bearing,
         )  # fmt: skip
         values = []
-        for implementation, high in zip(self._feature_functions, self._high, strict=True):
-            sighting.high = high
+        for implementation, low, high in zip(tables.functions, tables.low, tables.high,
+                                             strict=True):  # fmt: skip
+            sighting.low, sighting.high = low, high
             values.append(implementation(self, sighting))
-        u = (np.array(values, dtype=self.T) - self._low) / self._span
+        u = (np.array(values, dtype=self.T) - tables.low) / tables.span
         u = num.select(u < num.zero, num.zero, u)
         u = num.select(u > num.one, num.one, u)
         if np.any(u != u):
             return None
         return u
+
+    def farthest_behind(self, x, y, goal) -> tuple[int, np.generic]:
+        """The replacement's candidate (proposer "behind"): the slot whose landmark estimate
+        lies farthest behind (x, y) along the direction to ``goal``, the first on a tie, and
+        that distance, -((l - p) . u) with u = (goal - p) / |goal - p|; (0, 0) when p is the
+        goal (no direction), as the numpy engine's distance_behind."""
+        dx = goal[0] - x
+        dy = goal[1] - y
+        norm = np.sqrt(dx * dx + dy * dy)
+        if norm == self.num.zero:
+            return 0, self.T(0)
+        ux = dx / norm
+        uy = dy / norm
+        best_slot, best = 0, self.T(0)
+        for slot in range(self.n_landmarks):
+            ex = self.mean[3 + 2 * slot] - x
+            ey = self.mean[4 + 2 * slot] - y
+            behind = -(ex * ux + ey * uy)
+            if slot == 0 or behind > best:
+                best_slot, best = slot, behind
+        return best_slot, best
 
     def pose_entropy(self):
         """H = 3/2 ln(2 pi e) + 1/2 ln det P_pp, the determinant by cofactors of row 0."""
@@ -543,17 +568,24 @@ class FirmwareModel:
 
     def select(self, u: np.ndarray) -> bool:
         """The built-in d-3-1 network: sigmoid(w2 . sigmoid(W1 u + b1) + b2) >= 1/2."""
+        return self._network(self._accept, u)
+
+    def select_replacement(self, u: np.ndarray) -> bool:
+        """The replacement network (C: select_replacement): evict the candidate iff >= 1/2."""
+        return self._network(self._replace, u)
+
+    def _network(self, tables, u: np.ndarray) -> bool:
         num, T = self.num, self.T
         hidden = np.empty(3, dtype=T)
         for j in range(3):
             acc = T(0)
             for i in range(u.shape[0]):
-                acc = acc + self._w1[j, i] * u[i]
-            hidden[j] = num.sigmoid(acc + self._b1[j])
+                acc = acc + tables.w1[j, i] * u[i]
+            hidden[j] = num.sigmoid(acc + tables.b1[j])
         acc = T(0)
         for j in range(3):
-            acc = acc + self._w2[j] * hidden[j]
-        return bool(num.sigmoid(acc + self._b2) >= num.half)
+            acc = acc + tables.w2[j] * hidden[j]
+        return bool(num.sigmoid(acc + tables.b2) >= num.half)
 
     def builtin_decide(self, landmark: int, u: np.ndarray) -> bool:
         """What decides without a decide function (C: builtin_decide): the network, or the
@@ -694,21 +726,54 @@ class FirmwareModel:
         fresh = [i for i, landmark in enumerate(ids) if self.status[landmark] == LANDMARK_UNSEEN]
         for i in fresh:
             self.status[ids[i]] = LANDMARK_REJECTED
-        if allow_selection:
-            for i in fresh:
-                if self.n_landmarks >= self.spec.capacity:
+        if not allow_selection:
+            return Status.OK
+        # an external decide is accept-only; the built-in selector of a replacing firmware
+        # is the whole replacing policy
+        replacing = self.spec.replaces and self.decide is None
+        for i in fresh:
+            if self.n_landmarks >= self.spec.capacity:
+                if not replacing:
                     break
-                u = self.features(ranges[i], bearings[i], goal)
-                if u is None:
-                    return Status.ERR_FEATURES
-                accept = self.decide(ids[i], u) if self.decide else self.builtin_decide(ids[i], u)
-                out.decision_ids.append(ids[i])
-                out.accepted.append(bool(accept))
-                if accept:
-                    status = self.add_landmark(ids[i], ranges[i], bearings[i])
-                    if status != Status.OK:
-                        return status
+                status = self.replace_decision(ids[i], ranges[i], bearings[i], goal, out)
+            else:
+                status = self.accept_decision(ids[i], ranges[i], bearings[i], goal, out)
+            if status != Status.OK:
+                return status
         return Status.OK
+
+    def accept_decision(self, landmark, rng, bearing, goal, out: StepOutput) -> Status:
+        """A first sighting with a free slot: the selector accepts or rejects it."""
+        u = self.features(rng, bearing, goal)
+        if u is None:
+            return Status.ERR_FEATURES
+        accept = self.decide(landmark, u) if self.decide else self.builtin_decide(landmark, u)
+        out.decision_ids.append(landmark)
+        out.accepted.append(bool(accept))
+        out.evicted.append(-1)
+        if accept:
+            return self.add_landmark(landmark, rng, bearing)
+        return Status.OK
+
+    def replace_decision(self, landmark, rng, bearing, goal, out: StepOutput) -> Status:
+        """A first sighting in a full filter (C: replace_decision): the replacement network
+        decides whether the candidate (farthest_behind) is forgotten for the new landmark."""
+        u = self.replace_features(rng, bearing, goal)
+        if u is None:
+            return Status.ERR_FEATURES
+        goal = self._subgoals[self.leg] if goal is None else goal
+        slot, _ = self.farthest_behind(self.mean[0], self.mean[1], goal)
+        evict = self.select_replacement(u)
+        candidate = int(self.slot_id[slot])
+        out.decision_ids.append(landmark)
+        out.accepted.append(evict)
+        out.evicted.append(candidate if evict else -1)
+        if not evict:
+            return Status.OK
+        status = self.forget(candidate)
+        if status != Status.OK:
+            return status
+        return self.add_landmark(landmark, rng, bearing)
 
     def observe(self, ids, ranges, bearings, goal, allow_selection: bool) -> StepOutput:
         """lmsel_observe: the step without the controller (a robot driven otherwise)."""
@@ -759,6 +824,34 @@ class FirmwareModel:
             return self.finish(out, status)
         self.travelled = self.travelled + v * self.k["DT"]
         return self.finish(out, Status.OK)
+
+
+@dataclass
+class _DecisionTables:
+    """What one built-in decision reads, in the scalar type: its features' functions
+    (``lmsel.exact.features``) and bounds, and its d-3-1 network (None: external)."""
+
+    functions: list
+    low: np.ndarray
+    span: np.ndarray
+    high: list
+    w1: np.ndarray | None
+    b1: np.ndarray | None
+    w2: np.ndarray | None
+    b2: np.generic | None
+
+    def __init__(self, spec: FirmwareSpec, features, network: dict | None):
+        T = spec.numerics.T
+        self.functions = [getattr(exact_features, f.exact) for f in features.features]
+        self.low = np.array(spec.feature_low(features), dtype=T)
+        self.span = np.array(spec.feature_span(features), dtype=T)
+        self.high = spec.feature_high(features)
+        self.w1 = self.b1 = self.w2 = self.b2 = None
+        if network is not None:
+            self.w1 = np.array(network["w1"], dtype=T)
+            self.b1 = np.array(network["b1"], dtype=T)
+            self.w2 = np.array(network["w2"], dtype=T)
+            self.b2 = network["b2"]
 
 
 def _mahalanobis_parts(innovation: np.ndarray, residual: np.ndarray, j: int):

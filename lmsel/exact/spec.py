@@ -18,7 +18,7 @@ import numpy as np
 
 from lmsel import __version__
 from lmsel.compression.network import parameter_count
-from lmsel.config import NOISE_PERIOD, Config, FilterConfig, LearningConfig
+from lmsel.config import NOISE_PERIOD, REPLACEMENT, Config, FilterConfig, LearningConfig
 from lmsel.engines import SCALARS
 from lmsel.errors import UserError
 from lmsel.exact.numerics import Numerics, numerics
@@ -41,6 +41,24 @@ class ExportError(UserError):
     """A firmware request that cannot be honoured (inconsistent policy and configuration)."""
 
 
+# The replacement proposers the firmware implements (learning.replacement's values but "none")
+FIRMWARE_PROPOSERS = tuple(name for name in REPLACEMENT if name != "none")
+
+
+@dataclass(frozen=True)
+class FirmwareReplacement:
+    """The replacement decision built into a firmware (issue 17). In a full filter, while
+    selection is allowed and the built-in selector decides, the proposer names the candidate
+    (``"behind"``: the integrated landmark farthest behind along the direction to the goal,
+    ``FirmwareModel.farthest_behind``) and a second d-3-1 network over ``features`` decides:
+    >= 1/2 forgets the candidate and integrates the new landmark, else the new one is
+    rejected."""
+
+    proposer: str
+    features: FeatureSpec
+    theta: tuple[float, ...]
+
+
 @dataclass(frozen=True)
 class FirmwareSpec:
     scalar: str  # "float" or "double"
@@ -54,6 +72,8 @@ class FirmwareSpec:
     id_map: tuple[int, ...] | None = None
     # A heuristic built in instead of the network (export --selector), or None.
     heuristic: FirmwareHeuristic | None = None
+    # The built-in replacement decision beside the network, or None (accept-only).
+    replacement: FirmwareReplacement | None = None
 
     # -- sizes -----------------------------------------------------------------------------
 
@@ -99,6 +119,15 @@ class FirmwareSpec:
         return self.theta is not None
 
     @property
+    def replaces(self) -> bool:
+        """Whether the built-in selector may evict a landmark for a new one (issue 17)."""
+        return self.replacement is not None
+
+    @property
+    def replace_feature_count(self) -> int:
+        return self.replacement.features.count if self.replacement is not None else 0
+
+    @property
     def selector_kind(self) -> SelectorKind:
         """What lmsel_step decides with (LMSEL_SELECTOR)."""
         if self.heuristic is not None:
@@ -131,7 +160,8 @@ class FirmwareSpec:
 
     @property
     def uses_log(self) -> bool:
-        return self.features.needs_log
+        replace_log = self.replacement is not None and self.replacement.features.needs_log
+        return self.features.needs_log or replace_log
 
     # -- constants, in the scalar type -----------------------------------------------------
 
@@ -191,24 +221,31 @@ class FirmwareSpec:
         r = self.numerics.round
         return [(r(x), r(y)) for x, y in self.task.subgoals]
 
-    def feature_low(self) -> list[np.generic]:
-        return [self.numerics.round(v) for v in self.features.low]
+    def feature_low(self, features: FeatureSpec | None = None) -> list[np.generic]:
+        """The bottom of each feature's bounds: the accept decision's, or ``features``'."""
+        return [self.numerics.round(v) for v in (features or self.features).low]
 
-    def feature_high(self) -> list[np.generic]:
-        return [self.numerics.round(v) for v in self.features.high]
+    def feature_high(self, features: FeatureSpec | None = None) -> list[np.generic]:
+        return [self.numerics.round(v) for v in (features or self.features).high]
 
-    def feature_span(self) -> list[np.generic]:
+    def feature_span(self, features: FeatureSpec | None = None) -> list[np.generic]:
+        features = features or self.features
         return [
-            self.numerics.round(h - lo)
-            for lo, h in zip(self.features.low, self.features.high, strict=True)
+            self.numerics.round(h - lo) for lo, h in zip(features.low, features.high, strict=True)
         ]
 
     def network(self) -> dict[str, list] | None:
-        if self.theta is None:
+        """The accept decision's d-3-1 network in the scalar type, or None."""
+        return None if self.theta is None else self._tables(self.theta, self.feature_count)
+
+    def replace_network(self) -> dict[str, list] | None:
+        """The replacement decision's d-3-1 network in the scalar type, or None."""
+        if self.replacement is None:
             return None
+        return self._tables(self.replacement.theta, self.replacement.features.count)
+
+    def _tables(self, theta, d: int) -> dict[str, list]:
         r = self.numerics.round
-        d = self.feature_count
-        theta = self.theta
         cut = 3 * d
         return {
             "w1": [[r(theta[j * d + i]) for i in range(d)] for j in range(3)],
@@ -233,6 +270,13 @@ class FirmwareSpec:
             "features": self.features.to_dict(),
             "selector": self._selector_name(),
             **({"id_map": list(self.id_map)} if self.id_map is not None else {}),
+            **({"replacement": self._replacement_record()} if self.replaces else {}),
+        }
+
+    def _replacement_record(self) -> dict:
+        return {
+            "proposer": self.replacement.proposer,
+            "features": self.replacement.features.to_dict(),
         }
 
     def _selector_name(self) -> str:
@@ -261,17 +305,30 @@ class FirmwareSpec:
         if self.heuristic is not None:
             h = self.heuristic
             record["heuristic"] = [h.name, h.spacing.hex(), h.probability.hex(), h.seed]
+        if self.replacement is not None:  # describe() holds its proposer and features
+            record["replace_theta"] = [float(v).hex() for v in self.replacement.theta]
         text = json.dumps(record, sort_keys=True)
         return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
 # options added after the first firmwares, with their defaults ("off"): the filter's of issue
-# 16, and issue 17's learning.replacement (which the firmware does not do yet)
+# 16, and issue 17's learning.replacement (a replacing firmware is told by its policy's
+# replacement network, FirmwareSpec.replacement, whatever the configuration says)
 LATER_OPTIONS = {
     **{("filter", name): getattr(FilterConfig(), name)
        for name in ("robust_probability", "init_noise_scale")},
     ("learning", "replacement"): LearningConfig().replacement,
 }  # fmt: skip
+
+
+def firmware_replacement(selector) -> FirmwareReplacement | None:
+    """The built-in replacement decision of a compressed selector (``ReplacingMlpPolicy``:
+    its proposer, its replacement features and network), or None for an accept-only one."""
+    if not getattr(selector, "replaces", False):
+        return None
+    return FirmwareReplacement(
+        selector.proposer, selector.replace_features, tuple(selector.replace_theta)
+    )
 
 
 def firmware_spec(
@@ -283,6 +340,7 @@ def firmware_spec(
     policy_name: str = "external",
     id_map=None,
     heuristic: FirmwareHeuristic | None = None,
+    replacement: FirmwareReplacement | None = None,
 ) -> FirmwareSpec:
     """Check that the request is consistent and build the spec; ExportError names the problem."""
     if scalar not in SCALARS:
@@ -300,27 +358,21 @@ def firmware_spec(
             f"32-bit covariance index holds at most M = {MAX_CAPACITY}"
         )
     if theta is not None:
-        theta = tuple(float(v) for v in theta)
-        if len(theta) != parameter_count(features.count):
+        theta = _checked_theta(theta, features, "policy")
+    _check_features(features, config, task, "policy")
+    if replacement is not None:
+        if theta is None:
+            raise ExportError("a replacing firmware needs the accept decision's network too")
+        if replacement.proposer not in FIRMWARE_PROPOSERS:
             raise ExportError(
-                f"policy has {len(theta)} parameters; {features.count} features need "
-                f"{parameter_count(features.count)}"
+                f"replacement.proposer must be one of {', '.join(FIRMWARE_PROPOSERS)}, got "
+                f"{replacement.proposer!r}"
             )
-    outside = [name for name in features.names if not in_firmware(name)]
-    if outside:
-        raise ExportError(
-            f"feature {outside[0]!r} is computed on the numpy engine only, not by the firmware"
-        )
-    expected = FeatureSpec.for_scenario(features.names, config, task)
-    for i, feature in enumerate(features.features):
-        # Such bounds come from the sensor or are constants: a policy normalised otherwise
-        # would see shifted features. The other bounds are the policy's own choice.
-        ours, theirs = (features.low[i], features.high[i]), (expected.low[i], expected.high[i])
-        if feature.bounds_from_scenario and ours != theirs:
-            raise ExportError(
-                f"policy normalises {feature.name} to [{ours[0]}, {ours[1]}] but the "
-                f"configuration gives [{theirs[0]}, {theirs[1]}]"
-            )
+        _check_features(replacement.features, config, task, "replacement decision")
+        replace_theta = _checked_theta(replacement.theta, replacement.features,
+                                       "replacement decision")  # fmt: skip
+        replacement = FirmwareReplacement(replacement.proposer, replacement.features,
+                                          replace_theta)  # fmt: skip
     if id_map is not None:
         id_map = tuple(int(v) for v in id_map)
         n = config.world.n_landmarks
@@ -332,7 +384,38 @@ def firmware_spec(
             raise ExportError("--id-map: sensor ids must be distinct integers in [0, 2^31)")
     if heuristic is not None and theta is not None:
         raise ExportError("a firmware has one built-in selector: a network or a heuristic")
-    return FirmwareSpec(scalar, config, task, features, theta, policy_name, id_map, heuristic)
+    return FirmwareSpec(
+        scalar, config, task, features, theta, policy_name, id_map, heuristic, replacement
+    )
+
+
+def _checked_theta(theta, features: FeatureSpec, what: str) -> tuple[float, ...]:
+    theta = tuple(float(v) for v in theta)
+    if len(theta) != parameter_count(features.count):
+        raise ExportError(
+            f"{what} has {len(theta)} parameters; {features.count} features need "
+            f"{parameter_count(features.count)}"
+        )
+    return theta
+
+
+def _check_features(features: FeatureSpec, config: Config, task: Task, what: str) -> None:
+    """Every feature computed by the firmware, and the bounds that come from the scenario
+    equal to the scenario's (they depend on the sensor or are constants: a policy normalised
+    otherwise would see shifted features; the other bounds are the policy's own choice)."""
+    outside = [name for name in features.names if not in_firmware(name)]
+    if outside:
+        raise ExportError(
+            f"feature {outside[0]!r} is computed on the numpy engine only, not by the firmware"
+        )
+    expected = FeatureSpec.for_scenario(features.names, config, task)
+    for i, feature in enumerate(features.features):
+        ours, theirs = (features.low[i], features.high[i]), (expected.low[i], expected.high[i])
+        if feature.bounds_from_scenario and ours != theirs:
+            raise ExportError(
+                f"{what} normalises {feature.name} to [{ours[0]}, {ours[1]}] but the "
+                f"configuration gives [{theirs[0]}, {theirs[1]}]"
+            )
 
 
 def heuristic_spec(

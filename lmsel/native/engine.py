@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from lmsel.codegen.sim_codes import SIM_FAULT, SIM_NEED_NOISE
+from lmsel.codegen.sim_codes import SIM_FAULT, SIM_NEED_NOISE, SIM_NEED_ROOM
 from lmsel.config import Config
 from lmsel.errors import UserError
 from lmsel.exact.episode import episode_result, run_firmware_episode
@@ -34,7 +34,7 @@ from lmsel.exact.selectors import (
     HeuristicSelector,
     heuristic_of,
 )
-from lmsel.exact.spec import FirmwareSpec, firmware_spec, heuristic_spec
+from lmsel.exact.spec import FirmwareSpec, firmware_replacement, firmware_spec, heuristic_spec
 from lmsel.exact.status import Status
 from lmsel.learning.knn_policy import KnnPolicy
 from lmsel.learning.qfunction import KnnQ
@@ -82,12 +82,11 @@ class FusedEngine:
         nominal = self.task.route_length / (self.config.robot.max_speed * self.config.robot.dt)
         # sensor noise is drawn for slightly more than a nominal run, then in quarter steps
         self.first_rows = math.ceil(1.05 * nominal) + 5
-        n = spec.n_ids
         self.true_xy = np.zeros((self.cap, 2))
         self.est_xy = np.zeros((self.cap, 2))
-        self.decision_step = np.zeros(n, dtype=np.int32)
-        self.decision_id = np.zeros(n, dtype=np.int16)
-        self.accepted = np.zeros(n, dtype=np.uint8)
+        # one decision per landmark at most, unless the firmware replaces (an evicted landmark
+        # comes up again): then the loop asks for room (SIM_NEED_ROOM) and the arrays grow
+        self._decision_arrays(spec.n_ids * (2 if spec.replaces else 1))
         self.hashes = np.zeros(self.cap, dtype=np.uint64)
         # (decide, user) for lmsel_sim_run
         if knn is not None:  # the k-NN C's function and struct, cast into this module's types
@@ -115,6 +114,17 @@ class FusedEngine:
         selector.coins = self._ptr("double *", self.coins)
         return ffi.addressof(lib, "lmsel_decide_heuristic"), selector
 
+    def _decision_arrays(self, room: int) -> None:
+        """Room for ``room`` decisions, keeping those made so far."""
+        arrays = {"decision_step": np.int32, "decision_id": np.int16, "accepted": np.uint8,
+                  "decision_evicted": np.int16}  # fmt: skip
+        for name, dtype in arrays.items():
+            grown = np.zeros(room, dtype=dtype)
+            old = getattr(self, name, None)
+            if old is not None:
+                grown[: old.shape[0]] = old
+            setattr(self, name, grown)
+
     def _ptr(self, ctype: str, array: np.ndarray):
         return self.ffi.cast(ctype, self.ffi.from_buffer(array))
 
@@ -134,16 +144,9 @@ class FusedEngine:
         decide, user = self.selector
         landmarks = np.ascontiguousarray(world.landmarks)
         motion = np.ascontiguousarray(world.motion_noise)
-        outputs = (
-            self._ptr("double *", self.true_xy),
-            self._ptr("double *", self.est_xy),
-            self._ptr("int32_t *", self.decision_step),
-            self._ptr("int16_t *", self.decision_id),
-            self._ptr("uint8_t *", self.accepted),
-            self._ptr("uint64_t *", self.hashes) if hashes else self.ffi.NULL,
-        )
         while True:
             sim.rows_available = world.sensor_noise.shape[0]
+            sim.decision_room = self.accepted.shape[0]
             code = self.lib.lmsel_sim_run(
                 self.firmware.state,
                 sim,
@@ -152,12 +155,21 @@ class FusedEngine:
                 self._ptr("double *", world.sensor_noise),
                 decide,
                 user,
-                *outputs,
+                self._ptr("double *", self.true_xy),
+                self._ptr("double *", self.est_xy),
+                self._ptr("int32_t *", self.decision_step),
+                self._ptr("int16_t *", self.decision_id),
+                self._ptr("uint8_t *", self.accepted),
+                self._ptr("int16_t *", self.decision_evicted),
+                self._ptr("uint64_t *", self.hashes) if hashes else self.ffi.NULL,
             )
-            if code != SIM_NEED_NOISE:
+            if code == SIM_NEED_ROOM:
+                self._decision_arrays(2 * self.accepted.shape[0])
+            elif code == SIM_NEED_NOISE:
+                rows = world.sensor_noise.shape[0]
+                world.extend_sensor_noise(rows + max(rows // 4, 16))
+            else:
                 break
-            rows = world.sensor_noise.shape[0]
-            world.extend_sensor_noise(rows + max(rows // 4, 16))
         if code == SIM_FAULT:
             raise FirmwareFault(Status(sim.status), f"step {sim.step}")
         steps, decisions = sim.step, sim.n_decisions
@@ -169,6 +181,7 @@ class FusedEngine:
             self.decision_step[:decisions],
             self.decision_id[:decisions],
             self.accepted[:decisions].astype(bool),
+            self.decision_evicted[:decisions],
         )
         return (result, self.hashes[:steps].copy()) if hashes else result
 
@@ -211,10 +224,13 @@ class FirmwareRunner:
         return CKnnQ if self.engine == "c" else KnnQ
 
     def __call__(self, config: Config, task, selector):
-        if replaces(selector):
+        from lmsel.compression.mlp_policy import ReplacingMlpPolicy
+
+        if replaces(selector) and not isinstance(selector, ReplacingMlpPolicy):
             raise UserError(
                 f"--engine {self.engine}: {getattr(selector, 'name', selector)!r} replaces "
-                "landmarks, which the firmware's episode loop does not do yet (use --engine numpy)"
+                "landmarks, which the firmware does only as a compressed policy's built-in "
+                "replacement network (use --engine numpy, or compress the policy)"
             )
         heuristic = heuristic_of(config, task, selector)
         if heuristic is not None:
@@ -242,8 +258,9 @@ class FirmwareRunner:
 
         if isinstance(selector, MlpPolicy):
             spec = firmware_spec(
-                config, task, selector.features, selector.theta, self.scalar, selector.name
-            )
+                config, task, selector.features, selector.theta, self.scalar, selector.name,
+                replacement=firmware_replacement(selector),
+            )  # fmt: skip
             return spec, None
         if hasattr(selector, "decide_state"):
             spec = firmware_spec(config, task, selector.features, None, self.scalar, selector.name)

@@ -157,6 +157,7 @@ class CFirmware:
             [int(out.decision_id[i]) for i in range(decisions)],
             [bool(out.accepted[i]) for i in range(decisions)],
             [int(out.obs_status[i]) for i in range(out.n_observations)],
+            [int(out.evicted_id[i]) if self.spec.replaces else -1 for i in range(decisions)],
         )
 
     def snapshot(self) -> dict[str, bytes]:

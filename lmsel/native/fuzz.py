@@ -51,11 +51,15 @@ def check_sound(native, state) -> None:
     assert (status >= -2).all() and (status < m).all(), "identity table out of range"
 
 
-def fuzz(calls: int, seed: int, scalar: str = "float", capacity: int = 3, sanitize: bool = True):
+def fuzz(calls: int, seed: int, scalar: str = "float", capacity: int = 3, sanitize: bool = True,
+         policy: str | None = None):  # fmt: skip
+    """``calls`` random calls into the firmware of ``policy`` (default: the reference one; a
+    replacing policy's build replaces in every full step); returns the statuses' counts, the
+    forget calls' and the replacements made."""
     config = Config().with_overrides(
         **{"filter.capacity": capacity, "world.n_landmarks": 20, "filter.gate_probability": 0.99}
     )
-    spec = spec_from_request(config, None, scalar)
+    spec = spec_from_request(config, policy, scalar)
     native = build(spec, sanitize=sanitize)
     ffi, lib = native.ffi, native.lib
     rng = np.random.default_rng(np.random.SeedSequence(seed))
@@ -77,6 +81,7 @@ def fuzz(calls: int, seed: int, scalar: str = "float", capacity: int = 3, saniti
     lib.lmsel_init(state)
     counts: dict[int, int] = {}
     forgets: dict[int, int] = {}  # the forget calls' statuses, also in counts
+    replaced = 0  # decisions that forgot a landmark for a new one (a replacing build)
     for _ in range(calls):
         kind = rng.integers(0, 11)
         garbage = rng.random() < 0.3
@@ -98,6 +103,8 @@ def fuzz(calls: int, seed: int, scalar: str = "float", capacity: int = 3, saniti
                 else:
                     ids[:count] = ids[:count][::-1]
             status = lib.lmsel_step(state, count, ids_p, ranges_p, bearings_p, out)
+            if spec.replaces:
+                replaced += sum(out.evicted_id[i] >= 0 for i in range(out.n_decisions))
             if status == 12:  # finished: start again
                 lib.lmsel_init(state)
             for i in range(out.n_observations):  # refused alone: tallied by their reason
@@ -145,7 +152,7 @@ def fuzz(calls: int, seed: int, scalar: str = "float", capacity: int = 3, saniti
             status = lib.lmsel_init(state) if rng.random() < 0.05 else 0
         counts[int(status)] = counts.get(int(status), 0) + 1
         check_sound(native, state)
-    return counts, forgets
+    return counts, forgets, replaced
 
 
 def main(argv=None) -> int:
@@ -154,18 +161,22 @@ def main(argv=None) -> int:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--scalar", choices=SCALARS, default="float")
     parser.add_argument("--no-sanitize", action="store_true")
+    parser.add_argument("--policy", default=None, help="a compressed policy (default: reference)")
     parser.add_argument(
         "--verify-episodes", type=int, default=0, help="also run lock-step verify episodes"
     )
     args = parser.parse_args(argv)
-    counts, forgets = fuzz(args.calls, args.seed, args.scalar, sanitize=not args.no_sanitize)
+    counts, forgets, replaced = fuzz(
+        args.calls, args.seed, args.scalar, sanitize=not args.no_sanitize, policy=args.policy
+    )
     print(f"fuzz: {args.calls} calls, statuses {dict(sorted(counts.items()))}")
     print(f"forget: {sum(forgets.values())} calls, statuses {dict(sorted(forgets.items()))}")
+    print(f"replaced: {replaced} landmarks")
     if args.verify_episodes:
         from lmsel.native.firmware import CFirmware
         from lmsel.native.verify import verify
 
-        spec = spec_from_request(Config(), None, args.scalar)
+        spec = spec_from_request(Config(), args.policy, args.scalar)
         compiled = CFirmware(build(spec, sanitize=not args.no_sanitize))
         report = verify(
             spec, args.verify_episodes, args.seed, compiled=compiled,

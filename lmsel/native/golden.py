@@ -42,6 +42,7 @@ class GoldenRecorder:
         self.bearings: list[int] = []
         self.decision_ids: list[int] = []
         self.accepted: list[int] = []
+        self.evicted: list[int] = []  # per decision: the landmark a replacement forgot, or -1
 
     def _bits(self, value) -> int:
         return int(np.asarray(value, dtype=self.dtype).view(self.bits))
@@ -66,6 +67,7 @@ class GoldenRecorder:
         self.bearings += [self._bits(self.dtype.type(b)) for b in bearings]
         self.decision_ids += list(out.decision_ids)
         self.accepted += [int(a) for a in out.accepted]
+        self.evicted += [int(e) for e in out.evicted]
         self.steps.append(
             (
                 episode,
@@ -149,6 +151,9 @@ const int16_t golden_decision_ids[] = {{
 }};
 const uint8_t golden_accepted[] = {{
     {ints(self.accepted)}
+}};
+const int16_t golden_evicted[] = {{
+    {ints(self.evicted)}
 }};
 """
 

@@ -7,7 +7,7 @@ from pathlib import Path
 
 from lmsel.compression.mlp_policy import load_compressed
 from lmsel.config import Config
-from lmsel.exact.spec import ExportError, FirmwareSpec, firmware_spec
+from lmsel.exact.spec import ExportError, FirmwareReplacement, FirmwareSpec, firmware_spec
 from lmsel.features import FEATURE_SETS, FeatureSpec
 from lmsel.tasks import make_task
 
@@ -23,12 +23,10 @@ def spec_from_request(config: Config, policy: str | None, scalar: str) -> Firmwa
     """Load the policy (the reference one when None) and check it against the config."""
     path = Path(policy) if policy else reference_policy_path()
     compressed = load_compressed(path)
+    replacement = None
     if compressed.replacement is not None:
-        raise ExportError(
-            f"{path}: a replacing policy (its replacement decision reads "
-            f"{', '.join(compressed.replacement.features.names)}); the firmware does not "
-            "replace landmarks yet"
-        )
+        table = compressed.replacement
+        replacement = FirmwareReplacement(table.proposer, table.features, tuple(table.theta))
     count = compressed.features.count
     if compressed.features.names != FEATURE_SETS[config.learning.features]:
         raise ExportError(
@@ -38,8 +36,9 @@ def spec_from_request(config: Config, policy: str | None, scalar: str) -> Firmwa
     task = make_task(config)
     try:
         return firmware_spec(
-            config, task, compressed.features, compressed.theta, scalar, policy_name=path.name
-        )
+            config, task, compressed.features, compressed.theta, scalar, policy_name=path.name,
+            replacement=replacement,
+        )  # fmt: skip
     except ExportError as exc:
         raise ExportError(f"{path}: {exc}") from None
 

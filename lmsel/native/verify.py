@@ -37,6 +37,7 @@ from lmsel.seeding import Purpose, episode_seed
 
 OUTPUT_FIELDS = (
     "status", "v", "w", "x", "y", "theta", "done", "decision_ids", "accepted", "obs_status",
+    "evicted",
 )  # fmt: skip
 
 
@@ -104,6 +105,7 @@ def _output_bytes(out: StepOutput) -> dict[str, object]:
         "decision_ids": list(out.decision_ids),
         "accepted": list(out.accepted),
         "obs_status": list(out.obs_status),
+        "evicted": list(out.evicted),
     }
 
 
@@ -186,6 +188,8 @@ def _compare_fused(episode: int, expected, hashes, got, got_hashes) -> None:
     for name in ("decision_steps", "decision_ids", "accepted"):
         if getattr(got, name).tolist() != getattr(expected, name).tolist():
             raise DivergenceError(f"{where}: {name} differ")
+    if got.n_evicted != expected.n_evicted:
+        raise DivergenceError(f"{where}: {got.n_evicted} evictions, exact {expected.n_evicted}")
     mismatch = np.flatnonzero(np.asarray(hashes, dtype=np.uint64) != got_hashes)
     if mismatch.size:
         step = int(mismatch[0])
@@ -292,6 +296,7 @@ class VerifyReport:
     steps: int = 0
     decisions: int = 0
     accepted: int = 0
+    evicted: int = 0  # accepted decisions that forgot a landmark (a replacing firmware)
     full_episodes: int = 0  # episodes that filled every slot
     gated: int = 0  # observations refused by the innovation gate
     errors: list[float] = field(default_factory=list)
@@ -333,6 +338,7 @@ def verify(
         report.steps += result.steps
         report.decisions += len(result.accepted)
         report.accepted += int(result.accepted.sum())
+        report.evicted += result.n_evicted
         report.full_episodes += int(model.n_landmarks == spec.capacity)
         report.gated += model.n_gated
         report.errors.append(result.error)

@@ -1262,8 +1262,11 @@ static lmsel_status observe(lmsel_state *st, int32_t count, const int32_t *ids, 
             continue;
         }
         st->status[ids[i]] = LMSEL_LANDMARK_REJECTED;
-        if (status != LMSEL_OK || !allow_selection || st->n_landmarks >= LMSEL_CAPACITY) {
-            continue; /* after an error, or without selection or a free slot: marked only */
+        if (status != LMSEL_OK || !allow_selection) {
+            continue; /* after an error, or without selection: marked only */
+        }
+        if (st->n_landmarks >= LMSEL_CAPACITY) {
+            continue; /* without a free slot: marked only */
         }
         status = features_towards(st, goal, ranges[i], bearings[i], u);
         if (status != LMSEL_OK) {
