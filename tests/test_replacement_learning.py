@@ -153,9 +153,17 @@ def trained(tmp_path_factory) -> Path:
     return _train(tmp_path_factory.mktemp("replacing") / "train", episodes=12).parent
 
 
-def test_evaluate_resolves_it_as_a_replacing_policy_that_evicts(trained):
+def test_evaluate_resolves_it_as_a_replacing_policy_that_evicts(trained, tmp_path, capsys):
+    out = tmp_path / "evaluation.json"
     assert main(["evaluate", "--capacity", str(CAPACITY), "--policy", f"{trained},m-first",
-                 "--episodes", "2"]) == 0  # fmt: skip
+                 "--episodes", "2", "--out", str(out)]) == 0  # fmt: skip
+    results = {r["policy"]: r for r in json.loads(out.read_text())["results"]}
+    assert results["m-first"]["mean_evicted"] == 0.0
+    evicted = results[trained.name]["mean_evicted"]
+    assert evicted > 0  # reported in the table too, for the replacing policy only
+    printed = capsys.readouterr().out
+    assert f"replacements {trained.name}: {evicted:.2f} landmarks evicted per episode" in printed
+    assert "replacements m-first" not in printed
     from lmsel.evaluation.policies import resolve
 
     config = _config()

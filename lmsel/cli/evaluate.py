@@ -117,3 +117,7 @@ def _print_table(groups: list) -> None:
     for g in groups:
         if g.members[0].tuning is not None:
             print(f"tuning {g.members[0].tuning.describe()}")
+    for g in groups:
+        evicted = sum(m.mean_evicted for m in g.members) / len(g.members)
+        if evicted > 0:
+            print(f"replacements {g.label}: {evicted:.2f} landmarks evicted per episode")

@@ -46,6 +46,7 @@ class PolicyEvaluation:
     steps: np.ndarray
     n_integrated: np.ndarray
     tuning: object = None  # a tuned baseline's lmsel.selectors.tuning.Tuning
+    n_evicted: np.ndarray | None = None  # per episode, landmarks a replacing policy forgot
     summary: Summary = field(init=False)
 
     def __post_init__(self):
@@ -54,6 +55,13 @@ class PolicyEvaluation:
     @property
     def failures(self) -> int:
         return int((~self.success).sum())
+
+    @property
+    def mean_evicted(self) -> float:
+        """Replacements per episode (0 for a policy that never evicts)."""
+        if self.n_evicted is None or not self.n_evicted.size:
+            return 0.0
+        return float(self.n_evicted.mean())
 
     def to_dict(self) -> dict:
         s = self.summary
@@ -67,6 +75,7 @@ class PolicyEvaluation:
             "failures": self.failures,
             "mean_integrated": float(self.n_integrated.mean()) if self.n_integrated.size else 0.0,
             "mean_steps": float(self.steps.mean()) if self.steps.size else 0.0,
+            "mean_evicted": self.mean_evicted,
             "landmarks": self.config.world.n_landmarks,
             "capacity": self.config.filter.capacity,
             "seed": self.seed,
@@ -124,6 +133,7 @@ class GroupEvaluation:
             "episodes": first["episodes"],
             "failures": sum(m.failures for m in self.members),
             "mean_integrated": float(np.mean([m.n_integrated.mean() for m in self.members])),
+            "mean_evicted": float(np.mean([m.mean_evicted for m in self.members])),
             "per_run": [
                 {
                     "run": m.policy,
@@ -152,7 +162,9 @@ def run_episodes(
     rows = []
     for i in indices:
         result = episode(episode_seed(seed, Purpose.EVALUATION, i))
-        rows.append((result.error, result.success, result.steps, result.n_integrated))
+        rows.append(
+            (result.error, result.success, result.steps, result.n_integrated, result.n_evicted)
+        )
     return rows
 
 
@@ -186,7 +198,8 @@ def evaluate_selector(
             for chunk in _chunks(episodes, jobs * 4)
         )
         rows = [row for part in parts for row in part]
-    errors, success, steps, integrated = (np.array(column) for column in zip(*rows, strict=True))
+    columns = (np.array(column) for column in zip(*rows, strict=True))
+    errors, success, steps, integrated, evicted = columns
     return PolicyEvaluation(
         policy=name,
         task=task_name,
@@ -197,6 +210,7 @@ def evaluate_selector(
         steps=steps.astype(int),
         n_integrated=integrated.astype(int),
         tuning=getattr(selector, "tuning", None),
+        n_evicted=evicted.astype(int),
     )
 
 

@@ -207,7 +207,7 @@ def _evaluate(params: dict, folder: Path) -> Files:
     rows = run_episodes(
         config, task_name, selector, params["seed"], range(start, start + count), engine, scalar
     )
-    errors, success, steps, integrated = (np.array(c) for c in zip(*rows, strict=True))
+    errors, success, steps, integrated, _ = (np.array(c) for c in zip(*rows, strict=True))
     buffer = io.BytesIO()
     np.savez(
         buffer,
