@@ -135,3 +135,33 @@ def test_the_fingerprint_of_an_accept_only_firmware_is_unchanged_by_replacement_
     changed = firmware_spec(spec.config, spec.task, spec.features, spec.theta, "double",
                             "hand-built", replacement=other)  # fmt: skip
     assert len({accept_only.fingerprint(), spec.fingerprint(), changed.fingerprint()}) == 3
+
+
+def test_a_replacing_firmware_replays_real_data_byte_for_byte():
+    """lmsel_observe with its own goal and the built-in selector replaces on replayed MRCLAM
+    segments too (the real-data filter's gate and robust update compiled in), call by call
+    equal to the exact engine."""
+    from pathlib import Path
+
+    from lmsel.config import load
+    from lmsel.native.verify import verify_replay
+    from lmsel.tasks.replay import cut_run
+    from lmsel.world.mrclam import load_run
+
+    root = Path(__file__).parent.parent
+    config = load(root / "configs" / "mrclam-firmware-check.toml").with_overrides(
+        **{"filter.capacity": 3}
+    )
+    task = make_task(config, "round-trip")
+    accept, replace = _networks(bias=-4.0)
+    features = FeatureSpec.for_scenario(4, config, task)
+    replacing = FirmwareReplacement(
+        "behind", FeatureSpec.for_scenario(REPLACEMENT_FEATURES, config, task), tuple(replace)
+    )
+    data = root / "tests" / "data" / "mrclam-excerpt"
+    for scalar in ("float", "double"):
+        spec = firmware_spec(config, task, features, accept, scalar, "hand-built",
+                             replacement=replacing)  # fmt: skip
+        cut = cut_run(load_run(data), spec.config, 10.0, 1.0 / 3.0, data)
+        report = verify_replay(spec, cut)
+        assert report.episodes >= 1 and report.evicted > 0

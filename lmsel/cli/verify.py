@@ -92,7 +92,9 @@ def _print_report(args: argparse.Namespace, spec, report) -> None:
         print(
             f"bit-identical on real data: {report.episodes} replayed segments of "
             f"{args.segment_seconds:g} s, {report.steps} firmware calls, {report.gated} "
-            f"observations gated, no fault; {spec.scalar}, M={spec.capacity}, the C (cffi) vs "
+            "observations gated"
+            + (f", {report.evicted} landmarks replaced" if spec.replaces else "")
+            + f", no fault; {spec.scalar}, M={spec.capacity}, the C (cffi) vs "
             "the exact engine"
         )
     else:

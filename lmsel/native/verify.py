@@ -208,6 +208,7 @@ class ReplayLockStep(LockStep):
     def __init__(self, model, compiled, episode: int = 0, recorder=None):
         super().__init__(model, compiled, episode)
         self.recorder = recorder
+        self.evicted = 0  # landmarks a replacing firmware forgot in this segment
 
     def _record_status(self, kind: int, status, args) -> None:
         if self.recorder is not None:
@@ -245,6 +246,7 @@ class ReplayLockStep(LockStep):
                     f"segment {self.episode} call {self.step_index}: observe {name} differs"
                 )
         self._compare_state(str(self.step_index))
+        self.evicted += sum(e >= 0 for e in expected.evicted)
         if self.recorder is not None:
             self.recorder.record(
                 self.episode, self.step_index, (ids, ranges, bearings), expected,
@@ -269,6 +271,7 @@ def verify_replay(spec: FirmwareSpec, cut, recorder=None) -> VerifyReport:
         report.episodes += 1
         report.steps += lock.step_index
         report.gated += model.n_gated
+        report.evicted += lock.evicted
         report.full_episodes += int(model.n_landmarks == spec.capacity)
         report.errors.append(result["error"])
     return report
