@@ -95,6 +95,8 @@ def run(args: argparse.Namespace) -> int:
     info = spec.describe()
     print(
         f"wrote {len(paths)} files to {args.out}: {info['scalar']}, M={info['capacity']}, "
-        f"task {info['task']}, selector {info['selector']} (fingerprint {spec.fingerprint()})"
+        f"task {info['task']}, selector {info['selector']}"
+        + (" with its replacement network (it evicts in a full filter)" if spec.replaces else "")
+        + f" (fingerprint {spec.fingerprint()})"
     )
     return 0
