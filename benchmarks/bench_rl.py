@@ -354,9 +354,17 @@ def main() -> None:
     start = time.perf_counter()
     steps_per_episode = decisions_per_episode(args)
     log = out / "runs.jsonl"  # one line per finished piece: a rerun continues from it
+    # what the pieces' results depend on: not the budgets and seeds asked for (more may be
+    # added), the workers, nor where the log lies (it may be moved, e.g. into results/)
     identity = {k: v for k, v in vars(args).items() if k not in ("budgets", "seeds", "jobs")}
     identity["seeds_list"] = None
-    rows = [row for row in read_log(log) if row.get("identity") == json.loads(json.dumps(identity))]
+
+    def same_run(row: dict) -> bool:
+        theirs = {k: v for k, v in (row.get("identity") or {}).items() if k != "out"}
+        ours = {k: v for k, v in json.loads(json.dumps(identity)).items() if k != "out"}
+        return theirs == ours
+
+    rows = [row for row in read_log(log) if same_run(row)]
     done = {(r["learner"], r["seed"], r["budget"]) for r in rows}
     work = [
         (learner, seed, budget)
