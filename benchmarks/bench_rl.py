@@ -269,17 +269,19 @@ def figure(table: dict, heuristics: dict, path: Path, args) -> None:
             ax.plot([xb] * len(runs), runs, ".", color=line[0].get_color(), alpha=0.35)
     for (name, value), style in zip(heuristics.items(), (":", "--"), strict=False):
         ax.axhline(value, color="grey", linestyle=style, label=f"{name} (heuristic)")
-    highest = max(
-        max(cell["learners"][name]["runs"]) for cell in table.values() for name in args.learners
-    )
-    ax.set_ylim(0.0, 1.1 * max(highest, *heuristics.values(), 0.1))  # errors are >= 0
+    every = [v for cell in table.values() for name in args.learners
+             for v in cell["learners"][name]["runs"]] + list(heuristics.values())  # fmt: skip
+    # log scale: the learners near 0.5 m and DQN near "never accept" differ 20-fold
+    ax.set_yscale("log")
+    ax.set_ylim(0.8 * min(every), 1.25 * max(every))
     ax.set_xscale("log")
     ax.set_xticks(budgets, [str(b) for b in budgets])
     ax.set_xlabel("training episodes")
     ax.set_ylabel(f"mean test error [m] ({args.test_episodes} test episodes)")
     ax.set_title(
-        f"{args.task}, N={args.landmarks}, M={args.capacity}: mean, "
-        f"95% CI over {args.seeds} seeds (dots: each seed)"
+        f"{args.task}, N={args.landmarks}, M={args.capacity}: mean and 95% CI over "
+        f"{args.seeds} seeds\n(dots: each seed)",
+        fontsize=10,
     )
     ax.legend(fontsize=8)
     fig.tight_layout()
