@@ -2,7 +2,10 @@
 
 Whole single-goal episodes (N=50, M=10) with the reference compressed policy, world
 included, on one core; the engines take turns on the same episode indices so that machine
-noise hits them alike. Usage: python benchmarks/bench_engines.py [--episodes 60]
+noise hits them alike. ``--policy FILE --capacity M`` takes another compressed policy (a
+replacing one's built-in replacement included). Each engine's mean error and evictions over
+the episodes it ran are reported beside its speed, so that agreement is seen too.
+Usage: python benchmarks/bench_engines.py [--episodes 60] [--policy FILE --capacity M]
 """
 
 from __future__ import annotations
@@ -10,10 +13,12 @@ from __future__ import annotations
 import argparse
 import json
 import time
+from pathlib import Path
 
+import _single_core  # noqa: F401  (first: BLAS on one thread, as the command line runs it)
 import numpy as np
 
-from lmsel.compression.mlp_policy import MlpPolicy
+from lmsel.compression.mlp_policy import MlpPolicy, load_compressed, selector_of
 from lmsel.config import Config
 from lmsel.exact.episode import run_firmware_episode
 from lmsel.exact.firmware import FirmwareModel
@@ -28,10 +33,19 @@ def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--episodes", type=int, default=60)
     parser.add_argument("--scalar", choices=("float", "double"), default="float")
+    parser.add_argument("--policy", default=None, help="a compressed policy (default: reference)")
+    parser.add_argument("--capacity", type=int, default=None, help="M (default: the config's)")
     parser.add_argument("--out", default="results/bench-engines.json")
     args = parser.parse_args()
-    spec = spec_from_request(Config(), None, args.scalar)
-    selector = MlpPolicy("reference", np.array(spec.theta), spec.features)
+    config = Config()
+    if args.capacity is not None:
+        config = config.with_overrides(**{"filter.capacity": args.capacity})
+    spec = spec_from_request(config, args.policy, args.scalar)
+    policy = load_compressed(Path(args.policy)) if args.policy else None
+    selector = (
+        selector_of(policy.name, policy, spec.config, spec.task) if policy
+        else MlpPolicy("reference", np.array(spec.theta), spec.features)
+    )  # fmt: skip
     model, compiled = FirmwareModel(spec), CFirmware(spec)
     fused = FusedEngine(spec, native=compiled.native)
     engines = {
@@ -43,19 +57,30 @@ def main() -> None:
         "c": fused.run,
     }
     times: dict[str, list[float]] = {name: [] for name in engines}
+    outcomes: dict[str, dict] = {name: {} for name in engines}  # index -> (error, evictions)
     for i in range(args.episodes):
         seed = episode_seed(0, Purpose.EVALUATION, i)
         for name, run in engines.items():
             if name == "exact" and i % 5:  # the model is slow: every fifth episode
                 continue
             start = time.perf_counter()
-            run(seed)
+            episode = run(seed)
             times[name].append(time.perf_counter() - start)
+            outcomes[name][i] = (episode.error, episode.n_evicted)
     result = {
         name: {
             "episodes": len(t),
             "median_ms": 1e3 * float(np.median(t)),
             "episodes_per_s": 1.0 / float(np.median(t)),
+            # against numpy on the episodes this engine ran: the largest error difference
+            # and whether every episode made as many evictions
+            "max_error_difference_vs_numpy": max(
+                abs(error - outcomes["numpy"][i][0]) for i, (error, _) in outcomes[name].items()
+            ),
+            "same_evictions_as_numpy": all(
+                n == outcomes["numpy"][i][1] for i, (_, n) in outcomes[name].items()
+            ),
+            "evictions": int(sum(n for _, n in outcomes[name].values())),
         }
         for name, t in times.items()
     }
@@ -64,6 +89,8 @@ def main() -> None:
             result[name]["episodes_per_s"] / result["numpy"]["episodes_per_s"]
         )
     result["scalar"] = args.scalar
+    result["policy"] = args.policy or "reference"
+    result["capacity"] = spec.capacity
     print(json.dumps(result, indent=1))
     with open(args.out, "w") as f:
         json.dump(result, f, indent=1)
