@@ -1,6 +1,8 @@
 """What ``--policy`` names: a heuristic; a trained k-NN run (its directory or policy.json) or a
 training directory; a compressed policy (run-XX.json) or a directory of them; the hindsight
-oracle over any of these (``oracle``, over M-first, or ``oracle:base=POLICY``)."""
+oracle over any of these (``oracle``, over M-first, or ``oracle:base=POLICY``); the online
+Monte-Carlo planner over any the c engine runs (``planner[:samples=K][:seed=S][:base=POLICY]``,
+base last: it takes the rest of the text)."""
 
 from __future__ import annotations
 
@@ -10,8 +12,10 @@ from pathlib import Path
 from lmsel.compression.mlp_policy import compressed_files, load_compressed, selector_of
 from lmsel.config import Config
 from lmsel.errors import UserError
+from lmsel.exact.selectors import FIRMWARE_HEURISTICS
 from lmsel.learning.policy_file import load_policy, run_dirs
 from lmsel.learning.replacing_policy import scenario_selector
+from lmsel.native.planner import PLANNER, MonteCarloPlanner
 from lmsel.selectors.calibration import expected_visible
 from lmsel.selectors.oracle import ORACLE, HindsightOracle
 from lmsel.selectors.registry import HEURISTICS, build_selector, is_heuristic
@@ -30,6 +34,8 @@ class PolicyGroup:
 def resolve(spec: str, config: Config, task_name: str, seed: int) -> PolicyGroup:
     if spec.partition(":")[0] == ORACLE:
         return _oracle(spec, config, task_name, seed)
+    if spec.partition(":")[0] == PLANNER:
+        return _planner(spec, config, task_name, seed)
     if is_heuristic(spec):
         return PolicyGroup(spec, [(spec, build_selector(spec, config, task_name, seed))], False)
     path = Path(spec)
@@ -77,6 +83,49 @@ def _oracle(spec: str, config: Config, task_name: str, seed: int) -> PolicyGroup
     label = ORACLE if not given else f"oracle({base.label})"
     if not given:
         members = [(ORACLE, members[0][1])]
+    return PolicyGroup(label, members, base.learned)
+
+
+def _planner(spec: str, config: Config, task_name: str, seed: int) -> PolicyGroup:
+    """``planner[:samples=K][:seed=S][:base=POLICY]``: one planner per member of the base."""
+    options: dict[str, int] = {}
+    base_spec = ""
+    rest = spec.partition(":")[2]
+    while rest:
+        item, _, after = rest.partition(":")
+        key, equals, value = item.partition("=")
+        if key == "base" and equals:
+            base_spec = rest.partition("=")[2]
+            break
+        if key not in ("samples", "seed") or not equals or key in options:
+            raise UserError(
+                f"--policy {spec}: the planner takes samples=K, seed=S and base=POLICY (last)"
+            )
+        try:
+            options[key] = int(value)
+        except ValueError:
+            raise UserError(f"--policy {spec}: {key} must be an integer, got {value!r}") from None
+        rest = after
+    if base_spec == "" and "base=" in spec:
+        raise UserError(f"--policy {spec}: base= names no policy")
+    if is_heuristic(base_spec) and base_spec not in FIRMWARE_HEURISTICS:
+        raise UserError(
+            f"--policy {spec}: the planner finishes its futures on the c engine, whose base "
+            f"is a compressed or a k-NN policy or one of {', '.join(FIRMWARE_HEURISTICS)}"
+        )
+    base = resolve(base_spec or "m-first", config, task_name, seed)
+    if any(not hasattr(selector, "decide") or hasattr(selector, "own_episodes")
+           for _, selector in base.members):  # fmt: skip
+        raise UserError(f"--policy {spec}: the planner's base cannot own its episodes")
+    task = make_task(config, task_name)
+    members = [
+        (f"planner({name})" if base_spec else PLANNER,
+         MonteCarloPlanner(config, task, selector, **options))
+        for name, selector in base.members
+    ]  # fmt: skip
+    label = PLANNER if not base_spec else f"planner({base.label})"
+    if options:
+        label += "[" + ",".join(f"{k}={v}" for k, v in sorted(options.items())) + "]"
     return PolicyGroup(label, members, base.learned)
 
 

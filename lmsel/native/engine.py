@@ -44,6 +44,7 @@ from lmsel.native.knn import CKnnQ, EpisodeDecisions
 from lmsel.tasks import EpisodeInfo
 from lmsel.tasks.selection import replaces
 from lmsel.world import EpisodeWorld
+from lmsel.world.motion import advance, true_velocities
 
 
 class FusedEngine:
@@ -132,15 +133,80 @@ class FusedEngine:
         """One episode; returns its EpisodeResult (and the per-step state hashes if asked).
         ``on_world(world)`` is called once the episode's world is drawn, before it runs."""
         world = EpisodeWorld(self.config, seed, self.cap, sensor_rows=self.first_rows)
+        self._enter(world, on_world)
+        self.firmware.init()
+        self._place(world.pose, 0)
+        code = self._loop(world, hashes)
+        if code == SIM_FAULT:
+            raise FirmwareFault(Status(self.sim.status), f"step {self.sim.step}")
+        steps, decisions = self.sim.step, self.sim.n_decisions
+        result = episode_result(
+            self.task,
+            self.true_xy[:steps].copy(),
+            self.est_xy[:steps].copy(),
+            bool(self.sim.done),
+            self.decision_step[:decisions],
+            self.decision_id[:decisions],
+            self.accepted[:decisions].astype(bool),
+            self.decision_evicted[:decisions],
+        )
+        return (result, self.hashes[:steps].copy()) if hashes else result
+
+    def rollout(self, start: RolloutStart, on_world=None) -> tuple[np.ndarray, np.ndarray, bool]:
+        """The rest of an episode from the middle of step ``start.step``, right after a
+        decision (an online planner's rollout): the firmware state is ``start.state``, the
+        true pose ``start.pose``, the world ``start.world`` (its noise rows from
+        ``start.step`` on are the future's; it must hold all ``cap`` rows).
+
+        The rest of step t is the firmware's step without observations (subgoal, control,
+        predict) and the world's move with noise row t; then the loop runs from step t + 1.
+        Returns the true and estimated positions of steps t..end, and whether the task ended.
+        """
+        t, sim, ffi = start.step, self.sim, self.ffi
+        world = start.world
+        if world.sensor_noise.shape[0] < self.cap:
+            raise ValueError("a rollout's world holds the sensor noise of every step")
+        self._enter(world, on_world)
+        ffi.memmove(self.firmware.state, start.state, ffi.sizeof("lmsel_state"))
+        out = self.firmware.out
+        null = ffi.NULL
+        decide, user = self.selector
+        status = self.lib.lmsel_step_external(
+            self.firmware.state, 0, null, null, null, decide, user, out
+        )
+        if status != Status.OK:
+            raise FirmwareFault(Status(status), f"rollout at step {t}")
+        self.true_xy[t] = start.pose[:2]
+        self.est_xy[t] = out.x, out.y
+        if out.done:
+            return self.true_xy[t : t + 1].copy(), self.est_xy[t : t + 1].copy(), True
+        n_speed, n_turn = world.motion_noise[t]
+        robot = self.config.robot
+        v_true, w_true = true_velocities(robot, out.v, out.w, float(n_speed), float(n_turn))
+        self._place(advance(*start.pose, v_true, w_true, robot.dt), t + 1)
+        if self._loop(world, hashes=False) == SIM_FAULT:
+            raise FirmwareFault(Status(sim.status), f"rollout step {sim.step}")
+        end = sim.step
+        return self.true_xy[t:end].copy(), self.est_xy[t:end].copy(), bool(sim.done)
+
+    def _enter(self, world, on_world) -> None:
+        """Make ``world`` the episode's (its coins the heuristic's) and tell ``on_world``."""
         self._world = world
         if on_world is not None:
             on_world(world)
-        self.firmware.init()
-        sim = self.sim
-        sim.x, sim.y, sim.theta = world.x, world.y, world.theta
-        sim.step, sim.cap, sim.status, sim.done, sim.n_decisions = 0, self.cap, 0, 0, 0
         if self.heuristic is not None:
             self.coins[:] = world.decision_uniforms[:, 0]
+
+    def _place(self, pose, step: int) -> None:
+        """The simulator at ``step`` with true ``pose``, no decisions made yet."""
+        sim = self.sim
+        sim.x, sim.y, sim.theta = pose
+        sim.step, sim.cap, sim.status, sim.done, sim.n_decisions = step, self.cap, 0, 0, 0
+
+    def _loop(self, world, hashes: bool) -> int:
+        """Run the C loop until the episode ends or faults, giving it noise and room for
+        decisions as it asks; returns the last code."""
+        sim = self.sim
         decide, user = self.selector
         landmarks = np.ascontiguousarray(world.landmarks)
         motion = np.ascontiguousarray(world.motion_noise)
@@ -169,21 +235,20 @@ class FusedEngine:
                 rows = world.sensor_noise.shape[0]
                 world.extend_sensor_noise(rows + max(rows // 4, 16))
             else:
-                break
-        if code == SIM_FAULT:
-            raise FirmwareFault(Status(sim.status), f"step {sim.step}")
-        steps, decisions = sim.step, sim.n_decisions
-        result = episode_result(
-            self.task,
-            self.true_xy[:steps].copy(),
-            self.est_xy[:steps].copy(),
-            bool(sim.done),
-            self.decision_step[:decisions],
-            self.decision_id[:decisions],
-            self.accepted[:decisions].astype(bool),
-            self.decision_evicted[:decisions],
-        )
-        return (result, self.hashes[:steps].copy()) if hashes else result
+                return code
+
+
+@dataclass(frozen=True)
+class RolloutStart:
+    """Where :meth:`FusedEngine.rollout` starts: the bytes of an ``lmsel_state`` in the middle
+    of ``step`` (after a decision), the true pose then, and the world to continue in (an
+    object with ``landmarks``, ``motion_noise``, ``sensor_noise`` of every step and
+    ``decision_uniforms``)."""
+
+    state: bytes
+    pose: tuple[float, float, float]
+    step: int
+    world: object
 
 
 def _episode_info(config: Config, task) -> EpisodeInfo:
@@ -286,6 +351,11 @@ class _FusedEpisodes:
         self.selector.reset(self.info)
         return self.engine.run(seed)
 
+    def rollout(self, start: RolloutStart):
+        """The rest of an episode from ``start`` (:meth:`FusedEngine.rollout`)."""
+        self.selector.reset(self.info)
+        return self.engine.rollout(start)
+
 
 class _FusedKnnEpisodes:
     """``seed -> EpisodeResult`` of a k-NN policy on the c engine, its decisions made in C: the
@@ -316,6 +386,15 @@ class _FusedKnnEpisodes:
         if self.policy.record:
             self.policy.states, self.policy.actions = states, actions
         return result
+
+    def rollout(self, start: RolloutStart):
+        """The rest of an episode from ``start`` (:meth:`FusedEngine.rollout`); its decisions
+        are not recorded."""
+        self._check_not_stale()
+        self.policy.reset(self.info)
+        positions = self.engine.rollout(start, on_world=self._on_world)
+        self.engine.knn.finish()
+        return positions
 
 
 class _ModelEpisodes:
