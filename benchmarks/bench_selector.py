@@ -1,6 +1,7 @@
 """Per-decision cost and size: the k-NN policy against its 19-parameter compression (and,
-with --policy, any heuristic beside them: issue 15's baselines with their parameters fixed,
-e.g. --policy anticipatory:horizon=16:threshold=1, so that nothing is tuned here).
+with --policy, any policy beside them: issue 15's baselines with their parameters fixed,
+e.g. --policy anticipatory:horizon=16:threshold=1, so that nothing is tuned here, or the
+online planner, --policy planner:samples=16).
 
     python benchmarks/bench_selector.py --knn RUN_DIR --network RUN.json [--decisions 2000]
         [--policy SPEC ...]
@@ -20,11 +21,11 @@ import _single_core  # noqa: F401  (must precede numpy)
 
 from lmsel.compression.mlp_policy import MlpPolicy, load_compressed
 from lmsel.config import Config, from_mapping
+from lmsel.evaluation.policies import resolve
 from lmsel.features import FeatureSpec
 from lmsel.learning.knn_policy import KnnPolicy
 from lmsel.learning.policy_file import load_policy
 from lmsel.seeding import Purpose, episode_seed
-from lmsel.selectors.registry import build_selector
 from lmsel.tasks import EpisodeInfo, make_task, run_episode
 
 
@@ -47,7 +48,7 @@ def main() -> None:
     parser.add_argument("--knn", required=True, type=Path)
     parser.add_argument("--network", required=True, type=Path)
     parser.add_argument("--decisions", type=int, default=2000)
-    parser.add_argument("--policy", action="append", default=[], help="a heuristic to time too")
+    parser.add_argument("--policy", action="append", default=[], help="a policy to time too")
     args = parser.parse_args()
     knn = load_policy(args.knn)
     network = load_compressed(args.network)
@@ -72,7 +73,7 @@ def main() -> None:
         "network": MlpPolicy("network", network.theta, features),
     }
     for spec in args.policy:
-        selectors[spec] = build_selector(spec, config, "single-goal", 0)
+        selectors[spec] = resolve(spec, config, "single-goal", 0).members[0][1]
     best = dict.fromkeys(selectors, float("inf"))
     for _ in range(7):
         for name, selector in selectors.items():

@@ -263,6 +263,21 @@ add(
     "--selector",
 )
 add(CLI, "evaluate without --policy", ["evaluate"], "--policy")
+for spec in ("planner:samples=0", "planner:samples=1e3", "planner:seed=-1", "planner:k=3",
+             "planner:base=anticipatory", "planner:base=", "planner:base=telepathy"):  # fmt: skip
+    add(CLI, f"evaluate --policy {spec}", ["evaluate", "--policy", spec], "planner")
+add(
+    CLI,
+    "evaluate the planner on the c engine",
+    ["evaluate", "--policy", "planner", "--engine", "c"],
+    "planner",
+)
+add(
+    CLI,
+    "realdata --policy planner",
+    [*realdata(str(EXCERPT))[:6], "planner", "--segment-seconds", "10"],
+    "planner",
+)
 add(
     CLI,
     "evaluate --policy missing path",

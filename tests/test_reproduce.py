@@ -125,6 +125,10 @@ def test_report_has_every_figure_and_claim(local_run):
         else:  # tiny training: no gap to close
             assert all(p["gap_closed"] is None for p in policies.values())
         assert f"### {label}" in report
+        # the online planner over network run 0, beside them on the same test episodes
+        assert policies["planner"]["episodes"] == TINY.test_episodes, label
+        assert "planner" in section["paired"]["network"], label
+    assert "| planner |" in report
     assert "This section's own pieces" in report
     grid = results["results"]["grid"]["single-goal"]
     assert len(grid) == 36 and all(len(cell["run_means"]) == TINY.runs for cell in grid.values())

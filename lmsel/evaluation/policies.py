@@ -70,13 +70,21 @@ def resolve(spec: str, config: Config, task_name: str, seed: int) -> PolicyGroup
     return PolicyGroup(label, members, True)
 
 
+def _base(spec: str, base_spec: str, config: Config, task_name: str, seed: int) -> PolicyGroup:
+    """The base policy of an oracle or a planner (default M-first); its errors name ``spec``."""
+    try:
+        return resolve(base_spec or "m-first", config, task_name, seed)
+    except UserError as error:
+        raise UserError(f"--policy {spec}: {error}") from None
+
+
 def _oracle(spec: str, config: Config, task_name: str, seed: int) -> PolicyGroup:
     """``oracle`` (over M-first) or ``oracle:base=POLICY``: one oracle per member of the base."""
     _, _, given = spec.partition(":")
     key, equals, base_spec = given.partition("=")
     if given and (key != "base" or not equals or not base_spec):
         raise UserError(f"--policy {spec}: the oracle takes base=POLICY (default m-first)")
-    base = resolve(base_spec or "m-first", config, task_name, seed)
+    base = _base(spec, base_spec, config, task_name, seed)
     if any(isinstance(selector, HindsightOracle) for _, selector in base.members):
         raise UserError(f"--policy {spec}: the oracle's base cannot be an oracle")
     members = [(f"oracle({name})", HindsightOracle(selector)) for name, selector in base.members]
@@ -113,7 +121,7 @@ def _planner(spec: str, config: Config, task_name: str, seed: int) -> PolicyGrou
             f"--policy {spec}: the planner finishes its futures on the c engine, whose base "
             f"is a compressed or a k-NN policy or one of {', '.join(FIRMWARE_HEURISTICS)}"
         )
-    base = resolve(base_spec or "m-first", config, task_name, seed)
+    base = _base(spec, base_spec, config, task_name, seed)
     if any(not hasattr(selector, "decide") or hasattr(selector, "own_episodes")
            for _, selector in base.members):  # fmt: skip
         raise UserError(f"--policy {spec}: the planner's base cannot own its episodes")

@@ -22,6 +22,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from lmsel.config import Config
+from lmsel.errors import UserError
 from lmsel.evaluation.policies import resolve
 from lmsel.evaluation.stats import (
     block_summary,
@@ -31,6 +32,7 @@ from lmsel.evaluation.stats import (
     time_blocks,
     windows_per_block,
 )
+from lmsel.native.planner import MonteCarloPlanner
 from lmsel.seeding import Purpose, Stream, stream
 from lmsel.selectors.registry import effective_config, is_heuristic
 from lmsel.tasks.replay import (
@@ -78,10 +80,20 @@ def segment_uniforms(seed: int, segment: Segment, n_ids: int) -> np.ndarray:
     return stream(sequence, Stream.DECISIONS).random((n_ids, 3))
 
 
+def _replayable(policy: str, config: Config, seed: int):
+    """The policy group ``policy`` names, refused if it cannot decide on a replayed log."""
+    group = resolve(policy, config, TRAINING_TASK, seed)
+    if any(isinstance(selector, MonteCarloPlanner) for _, selector in group.members):
+        raise UserError(
+            f"--policy {policy}: the planner draws simulated futures; a replayed log has none"
+        )
+    return group
+
+
 def evaluate_policy_on(
     config: Config, cut: list[Segment], policy: str, seed: int
 ) -> list[PolicyOnRealData]:
-    group = resolve(policy, config, TRAINING_TASK, seed)
+    group = _replayable(policy, config, seed)
     out = []
     for name, selector in group.members:
         run_config = effective_config(selector, config)
@@ -231,7 +243,7 @@ def plot_segment(
     log = next(log for log in logs if log.robot == segment.robot)
     runs = {}
     for policy in [*policies, "none"]:
-        group = resolve(policy, config, TRAINING_TASK, seed)
+        group = _replayable(policy, config, seed)
         selector = group.members[0][1]
         label = "odometry only (none)" if policy == "none" else group.label
         run_config = effective_config(selector, config)

@@ -23,8 +23,8 @@ Kinds (``params`` are JSON; every config is a full :meth:`Config.to_dict`):
   and ``calibration`` for a learned one (k-NN, network, or the hindsight oracle over a
   k-NN), ``calibration`` for random (its N_visible), ``threshold`` for information gain;
   files ``episodes.npz`` (error, success, steps, integrated landmarks per episode). Every
-  policy runs on the piece's engine except information gain, which needs the research
-  filter and runs on numpy.
+  policy runs on the piece's engine except information gain and the planner, which need
+  the research filter and run on numpy (the planner's rollouts in C).
 """
 
 from __future__ import annotations
@@ -47,6 +47,7 @@ from lmsel.learning.policy_file import load_policy
 from lmsel.learning.replacing_policy import scenario_selector
 from lmsel.learning.training import TrainingSpec, train_run
 from lmsel.native.engine import FirmwareRunner
+from lmsel.native.planner import MonteCarloPlanner
 from lmsel.native.search_runner import SearchRunner
 from lmsel.selectors.calibration import (
     expected_visible,
@@ -203,6 +204,8 @@ def _evaluate(params: dict, folder: Path) -> Files:
         else:
             compressed = load_compressed(folder / "policy" / "compressed.json")
             selector = selector_of("network", compressed, config, task)
+            if policy["kind"] == "planner":
+                selector = MonteCarloPlanner(config, task, selector, policy["samples"])
     start, count = params["start"], params["count"]
     rows = run_episodes(
         config, task_name, selector, params["seed"], range(start, start + count), engine, scalar

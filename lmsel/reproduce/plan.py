@@ -12,7 +12,8 @@ figure and every claim with fewer runs and episodes):
 * issue 15's comparison (``Sizes.strong_baselines``): in Fig. 3's scenario and at N = 50,
   M = 5 of both tasks, the 4-D k-NN and its network against the heuristics, the tuned strong
   baselines and the hindsight oracle over k-NN run 0 (lmsel.selectors.oracle), which scales
-  every result as the share of the gap between M-first and the oracle it closes;
+  every result as the share of the gap between M-first and the oracle it closes; with
+  ``Sizes.planner``, the online Monte-Carlo planner over network run 0 beside them;
 * sec. 6.2: the N = 50, M = 5 single-goal policy tested in the lab scenario
   (``lmsel/data/lab.toml``) against equidistant, ``lab_trials`` times as in the paper and on
   ``lab_check_episodes`` more for every run.
@@ -44,6 +45,7 @@ from lmsel.engines import ENGINES, SCALARS
 from lmsel.errors import ConfigError
 from lmsel.exact.selectors import FIRMWARE_HEURISTICS
 from lmsel.features import PAPER_SETS, set_label
+from lmsel.native.planner import DEFAULT_SAMPLES, PLANNER
 from lmsel.reproduce.store import piece_key
 
 GRID_LANDMARKS = (50, 100)
@@ -105,13 +107,16 @@ class Sizes:
     # Fig. 3's strong baselines (STRONG_BASELINES): their tuning on calibration episodes and
     # the look-ahead's Python decisions take minutes, more than a quick run has
     strong_baselines: bool = True
+    # in issue 15's comparison, the online Monte-Carlo planner over network run 0
+    # (lmsel.native.planner): 2 x 16 rollouts per decision, the dearest policy of all
+    planner: bool = True
     # Fig. 4b and Fig. 7's round-trip half: round-trip episodes are the dearest (up to 10 ms
     # on the c engine at M = 15, against 1-3 ms single-goal)
     round_trip: bool = True
 
     def __post_init__(self):
         for name, value in asdict(self).items():
-            if name in ("strong_baselines", "round_trip"):
+            if name in ("strong_baselines", "round_trip", "planner"):
                 if not isinstance(value, bool):
                     raise ConfigError(f"sizes.{name}: must be true or false, got {value!r}")
                 continue
@@ -137,6 +142,7 @@ QUICK = Sizes(
     block=100,
     calibration_episodes=50,
     strong_baselines=False,
+    planner=False,
     round_trip=False,
 )
 
@@ -317,6 +323,9 @@ def _evaluation(
             common |= _firmware(plan)
         if heuristic == "random":
             inputs["calibration"] = _calibration(plan, config, task, prior=False)
+    elif kind == "planner":  # its episode reads the research filter: numpy (rollouts: c)
+        common["policy"] = {"kind": kind, "samples": DEFAULT_SAMPLES}
+        inputs = {"policy": policy}
     else:
         common["policy"] = {"kind": kind}
         common |= _firmware(plan)
@@ -435,6 +444,10 @@ def _plan_baselines(plan: Plan) -> None:
         for name in (*BASELINE_HEURISTICS, *STRONG_BASELINES):
             policies[name] = [_evaluation(plan, config, task, episodes, heuristic=name)]
         policies[ORACLE] = [_evaluation(plan, config, task, episodes, runs[0], kind="oracle")]
+        if plan.sizes.planner:
+            policies[PLANNER] = [
+                _evaluation(plan, config, task, episodes, networks[0], kind="planner")
+            ]
         plan.baselines[(task, landmarks, capacity)] = policies
 
 

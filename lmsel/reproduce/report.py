@@ -60,6 +60,12 @@ def render(record: dict, base, lab) -> str:
             "their tuning takes minutes; the full run has them)"
         )
         + (
+            ""
+            if sizes.get("planner", True) or not sizes.get("strong_baselines", True)
+            else "; without the online planner in issue 15's comparison (2 x 16 rollouts per "
+            "decision; the full run has it)"
+        )
+        + (
             "."
             if sizes.get("round_trip", True)
             else "; single-goal only: no Fig. 4b and no round-trip half of Fig. 7 "
@@ -229,7 +235,10 @@ def _baselines(results: dict, own: dict | None) -> list[str]:
         "The oracle is the fortified hindsight rollout over k-NN run 0 (it reruns each test "
         "episode on its own seed: a ceiling, not a competitor). Gap closed: (M-first - "
         "policy) / (M-first - oracle). Paired t-tests over the test episodes, learned - other "
-        "(a learned policy's error per episode is its runs' mean).",
+        "(a learned policy's error per episode is its runs' mean). The planner, where "
+        "present, is the online Monte-Carlo planner over network run 0: per decision, 16 "
+        "futures drawn from the robot's belief, each finished on the c engine with accept and "
+        "with reject, the better mean return taken (lmsel.native.planner).",
     ]
     if own:
         lines += [
