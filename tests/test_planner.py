@@ -4,6 +4,7 @@ are one-line errors."""
 
 import dataclasses
 import pickle
+import re
 
 import numpy as np
 import pytest
@@ -124,7 +125,7 @@ def test_the_planner_is_deterministic_and_pickles():
 def test_the_planner_beats_its_base():
     """Over M-first, the planner's first evaluation episodes (N = 30, M = 4) are better on
     average than M-first's: planning is worth its cost, or this fails."""
-    planner = resolve("planner:samples=4", CONFIG, "single-goal", 0).members[0][1]
+    planner = resolve("planner:samples=4:margin=0", CONFIG, "single-goal", 0).members[0][1]
     planned = evaluate_selector(CONFIG, "single-goal", "planner", planner, 4, seed=0)
     base = evaluate_selector(CONFIG, "single-goal", "m-first", MFirstSelector(), 4, seed=0)
     assert planned.errors.mean() < base.errors.mean()
@@ -133,11 +134,13 @@ def test_the_planner_beats_its_base():
 @pytest.mark.parametrize(
     "spec, message",
     [
-        ("planner:samples=0", "samples=0: must be an integer >= 1"),
-        ("planner:samples=x", "samples must be an integer"),
-        ("planner:seed=-1", "seed=-1: must be an integer >= 0"),
-        ("planner:depth=3", "the planner takes samples=K, seed=S and base=POLICY"),
-        ("planner:samples=2:samples=3", "the planner takes samples=K"),
+        ("planner:samples=0", "samples must be an integer in [1, 4096], got '0'"),
+        ("planner:samples=x", "samples must be an integer in [1, 4096], got 'x'"),
+        ("planner:seed=-1", "seed must be an integer in [0, 1e+09], got '-1'"),
+        ("planner:margin=-1", "margin must be a number in [0, 100], got '-1'"),
+        ("planner:margin=nan", "margin must be a number in [0, 100], got 'nan'"),
+        ("planner:depth=3", "key one of samples, seed, margin, got 'depth=3'"),
+        ("planner:samples=2:samples=3", "samples given twice"),
         ("planner:base=spread", "whose base is a compressed or a k-NN policy"),
         ("planner:base=all", "a base that accepts or rejects"),
         ("planner:base=", "base= names no policy"),
@@ -145,7 +148,7 @@ def test_the_planner_beats_its_base():
     ],
 )
 def test_bad_planner_parameters_are_one_line_errors(spec, message):
-    with pytest.raises(UserError, match=message.replace("[", r"\[")) as error:
+    with pytest.raises(UserError, match=re.escape(message)) as error:
         resolve(spec, CONFIG, "single-goal", 0)
     assert "\n" not in str(error.value)
 
@@ -154,10 +157,15 @@ def test_the_planner_runs_from_the_command_line(tmp_path, capsys):
     from lmsel.cli import main
 
     out = tmp_path / "planner.json"
+    config = tmp_path / "two-calibration-episodes.toml"
+    config.write_text("[learning]\ncalibration_episodes = 2\n")
     code = main([
         "evaluate", "--task", "single-goal", "--landmarks", "30", "--capacity", "4",
         "--episodes", "2", "--policy", "m-first,planner:samples=2:seed=1", "--out", str(out),
+        "--config", str(config),
     ])  # fmt: skip
     assert code == 0
-    assert "planner[samples=2,seed=1]" in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert "planner[samples=2,seed=1]" in printed
+    assert "tuning planner[samples=2,seed=1]: margin=" in printed  # on 2 calibration episodes
     assert out.exists()

@@ -42,9 +42,10 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         "parameter with NAME:key=value (spread:delta=3, track-length:k=4, "
         "anticipatory:horizon=8:threshold=1). oracle[:base=POLICY] is the hindsight "
         "ceiling over a base (default m-first): it reruns each episode on its own seed. "
-        "planner[:samples=K][:seed=S][:base=POLICY] is the online Monte-Carlo planner "
-        "(K futures from the belief per decision, each finished with accept and reject by the "
-        "base on the c engine; the episode itself on --engine numpy)",
+        "planner[:samples=K][:seed=S][:margin=Z][:base=POLICY] is the online Monte-Carlo "
+        "planner (K futures from the belief per decision, each finished with accept and "
+        "reject by the base on the c engine; it leaves the base's answer when the other is "
+        "better by more than Z standard errors; the episode itself on --engine numpy)",
     )
     parser.add_argument("--episodes", type=episodes, default=100, metavar="E")
     add_engine(parser)

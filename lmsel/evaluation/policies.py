@@ -1,8 +1,8 @@
 """What ``--policy`` names: a heuristic; a trained k-NN run (its directory or policy.json) or a
 training directory; a compressed policy (run-XX.json) or a directory of them; the hindsight
 oracle over any of these (``oracle``, over M-first, or ``oracle:base=POLICY``); the online
-Monte-Carlo planner over any the c engine runs (``planner[:samples=K][:seed=S][:base=POLICY]``,
-base last: it takes the rest of the text)."""
+Monte-Carlo planner over any the c engine runs
+(``planner[:samples=K][:seed=S][:margin=Z][:base=POLICY]``, base last: it takes the rest)."""
 
 from __future__ import annotations
 
@@ -15,10 +15,11 @@ from lmsel.errors import UserError
 from lmsel.exact.selectors import FIRMWARE_HEURISTICS
 from lmsel.learning.policy_file import load_policy, run_dirs
 from lmsel.learning.replacing_policy import scenario_selector
-from lmsel.native.planner import PLANNER, MonteCarloPlanner
+from lmsel.native.planner import PLANNER, PLANNER_PARAMETERS, tuned_planner
 from lmsel.selectors.calibration import expected_visible
 from lmsel.selectors.oracle import ORACLE, HindsightOracle
 from lmsel.selectors.registry import HEURISTICS, build_selector, is_heuristic
+from lmsel.selectors.tuning import parse_given
 from lmsel.tasks import make_task
 
 
@@ -95,27 +96,19 @@ def _oracle(spec: str, config: Config, task_name: str, seed: int) -> PolicyGroup
 
 
 def _planner(spec: str, config: Config, task_name: str, seed: int) -> PolicyGroup:
-    """``planner[:samples=K][:seed=S][:base=POLICY]``: one planner per member of the base."""
-    options: dict[str, int] = {}
-    base_spec = ""
+    """``planner[:samples=K][:seed=S][:margin=Z][:base=POLICY]``: one planner per member of
+    the base, its margin tuned on calibration episodes unless given."""
+    pairs, base_spec = [], ""
     rest = spec.partition(":")[2]
     while rest:
-        item, _, after = rest.partition(":")
-        key, equals, value = item.partition("=")
-        if key == "base" and equals:
-            base_spec = rest.partition("=")[2]
+        if rest.startswith("base="):
+            base_spec = rest.removeprefix("base=")
+            if not base_spec:
+                raise UserError(f"--policy {spec}: base= names no policy")
             break
-        if key not in ("samples", "seed") or not equals or key in options:
-            raise UserError(
-                f"--policy {spec}: the planner takes samples=K, seed=S and base=POLICY (last)"
-            )
-        try:
-            options[key] = int(value)
-        except ValueError:
-            raise UserError(f"--policy {spec}: {key} must be an integer, got {value!r}") from None
-        rest = after
-    if base_spec == "" and "base=" in spec:
-        raise UserError(f"--policy {spec}: base= names no policy")
+        item, _, rest = rest.partition(":")
+        pairs.append(item)
+    given = parse_given(spec, PLANNER_PARAMETERS, pairs)
     if is_heuristic(base_spec) and base_spec not in FIRMWARE_HEURISTICS:
         raise UserError(
             f"--policy {spec}: the planner finishes its futures on the c engine, whose base "
@@ -125,15 +118,12 @@ def _planner(spec: str, config: Config, task_name: str, seed: int) -> PolicyGrou
     if any(not hasattr(selector, "decide") or hasattr(selector, "own_episodes")
            for _, selector in base.members):  # fmt: skip
         raise UserError(f"--policy {spec}: the planner's base cannot own its episodes")
-    task = make_task(config, task_name)
-    members = [
-        (f"planner({name})" if base_spec else PLANNER,
-         MonteCarloPlanner(config, task, selector, **options))
-        for name, selector in base.members
-    ]  # fmt: skip
-    label = PLANNER if not base_spec else f"planner({base.label})"
-    if options:
-        label += "[" + ",".join(f"{k}={v}" for k, v in sorted(options.items())) + "]"
+    options = "[" + ",".join(f"{k}={v:g}" for k, v in given.items()) + "]" if given else ""
+    members = []
+    for name, selector in base.members:
+        member = (f"planner({name})" if base_spec else PLANNER) + options
+        members.append((member, tuned_planner(member, config, task_name, seed, selector, given)))
+    label = (PLANNER if not base_spec else f"planner({base.label})") + options
     return PolicyGroup(label, members, base.learned)
 
 

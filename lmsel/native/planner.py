@@ -5,11 +5,12 @@ At each decision (a first sighting with a free slot while selection is allowed) 
 futures from what the robot believes now, finishes each of them twice in compiled C, once
 with the landmark accepted and once with it rejected, every later decision taken by a base
 policy (M-first by default, or any policy the c engine runs: a compressed network, a k-NN
-policy, a firmware heuristic), and gives the answer whose mean return over the K futures is
-higher. The return is the task's own (eq. 6, eq. 7): minus the final error in single-goal,
-minus the mean error from the decision on in round-trip; a tie accepts. Both answers meet the
-same K futures (common random numbers), so their difference is not lost in the spread of
-the futures.
+policy, a firmware heuristic). It gives the base's own answer unless the other answer's
+mean return over the K futures is higher by more than ``margin`` standard errors of the
+paired difference (``margin = 0``: whichever is higher; a tie keeps the base's). The return
+is the task's own (eq. 6, eq. 7): minus the final error in single-goal, minus the mean error
+from the decision on in round-trip. Both answers meet the same K futures (common random
+numbers), so their difference is not lost in the spread of the futures.
 
 One future, drawn from the robot's belief and from nothing else:
 
@@ -36,7 +37,10 @@ Cost: 2K rollouts of the rest of the episode per decision.
 
 from __future__ import annotations
 
+import hashlib
 import math
+import pickle
+from functools import partial
 
 import numpy as np
 
@@ -46,16 +50,39 @@ from lmsel.errors import UserError
 from lmsel.exact.status import Status
 from lmsel.native.engine import FirmwareRunner, RolloutStart
 from lmsel.selectors.heuristics import MFirstSelector
+from lmsel.selectors.tuning import Parameter, tune
 from lmsel.slam.linalg import cholesky_lower
-from lmsel.tasks import DecisionContext, EpisodeInfo
+from lmsel.tasks import DecisionContext, EpisodeInfo, make_task
 from lmsel.tasks.selection import replaces, track_length
 from lmsel.world.episode_world import DECISION_UNIFORMS
 from lmsel.world.landmarks import draw_landmarks
 
 PLANNER = "planner"  # its --policy name
 DEFAULT_SAMPLES = 16  # K, futures per decision
+# planner:key=value; only the margin is tuned (on calibration episodes, when not given): K is
+# the compute the user grants, the seed a name for the planner's own draws
+PLANNER_PARAMETERS = {
+    "samples": Parameter("samples", int, 1, 4096, (DEFAULT_SAMPLES,)),
+    "seed": Parameter("seed", int, 0, 10**9, (0,)),
+    "margin": Parameter("margin", float, 0.0, 100.0, (0.0, 1.0, 2.0)),
+}
 REDRAWS = 50  # at most this many new draws of an unseen landmark that would have been sensed
 PATH_SPACING = 1.0  # m, between the poses that stand for the route driven so far
+
+
+def tuned_planner(label: str, config: Config, task_name: str, seed: int, base, given: dict):
+    """The planner over ``base`` with the ``given`` parameters (PLANNER_PARAMETERS); a margin
+    not given is the one of lowest mean error on the calibration episodes of ``seed``
+    (lmsel.selectors.tuning), reported as the planner's ``tuning``. ``label`` names the
+    planner and its base in the tuning's record and cache."""
+    samples = given.get("samples", DEFAULT_SAMPLES)
+    make = partial(
+        MonteCarloPlanner, config, make_task(config, task_name), base, samples, given.get("seed", 0)
+    )
+    tuned = {"margin": PLANNER_PARAMETERS["margin"]}
+    margin = {k: v for k, v in given.items() if k in tuned}
+    base_identity = hashlib.sha256(pickle.dumps(base)).hexdigest()  # two bases of one name
+    return tune(label, config, task_name, seed, make, tuned, margin, identity=base_identity)
 
 
 class Future:
@@ -72,7 +99,10 @@ class Future:
 class MonteCarloPlanner:
     """The planner over ``base`` with ``samples`` futures per decision (see the module)."""
 
-    def __init__(self, config: Config, task, base, samples: int = DEFAULT_SAMPLES, seed: int = 0):
+    def __init__(
+        self, config: Config, task, base, samples: int = DEFAULT_SAMPLES, seed: int = 0,
+        margin: float = 0.0,
+    ):  # fmt: skip
         label = getattr(base, "name", base)
         if replaces(base) or track_length(base) > 1 or getattr(base, "full_capacity", False):
             raise UserError(
@@ -83,8 +113,10 @@ class MonteCarloPlanner:
             raise UserError(f"--policy {PLANNER}:samples={samples}: must be an integer >= 1")
         if not isinstance(seed, int) or isinstance(seed, bool) or seed < 0:
             raise UserError(f"--policy {PLANNER}:seed={seed}: must be an integer >= 0")
+        if not isinstance(margin, (int, float)) or not 0.0 <= margin < float("inf"):
+            raise UserError(f"--policy {PLANNER}:margin={margin}: must be a number >= 0")
         self.config, self.task, self.base = config, task, base
-        self.samples, self.seed = samples, seed
+        self.samples, self.seed, self.margin = samples, seed, float(margin)
         self.name = PLANNER if type(base) is MFirstSelector else f"planner({label})"
         self.rollouts = 0  # run so far: the planner's cost
         self._episodes = None  # the base's c-engine episodes, built on first use
@@ -102,6 +134,7 @@ class MonteCarloPlanner:
         return self._episodes
 
     def reset(self, info: EpisodeInfo) -> None:
+        self.base.reset(info)
         self._asked = set()
 
     def decide(self, context: DecisionContext) -> bool:
@@ -120,8 +153,13 @@ class MonteCarloPlanner:
                 )
                 returns[row, k] = self.task.decision_returns(np.zeros(1, int), true_xy, est_xy)[0]
         self.rollouts += 2 * self.samples
-        mean_accept, mean_reject = returns.mean(axis=1)
-        return bool(mean_accept >= mean_reject)
+        base_accepts = bool(self.base.decide(context))
+        # the paired advantage of the base's answer over the other one, per future
+        advantage = (returns[0] - returns[1]) * (1.0 if base_accepts else -1.0)
+        error = advantage.std(ddof=1) / math.sqrt(self.samples) if self.samples > 1 else 0.0
+        if advantage.mean() < -self.margin * error:
+            return not base_accepts
+        return base_accepts
 
     def _seed_sequence(self, context: DecisionContext) -> np.random.SeedSequence:
         """The decision's own seed: the planner's, the step, and the landmark's reserved

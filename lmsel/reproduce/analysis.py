@@ -28,6 +28,7 @@ from lmsel.reproduce.plan import (
     GRID_CELLS,
     NETWORK,
     ORACLE,
+    PLANNER,
     POLICY_FEATURES,
     STRONG_BASELINES,
     Plan,
@@ -336,7 +337,7 @@ def _baselines(plan: Plan, store: Store) -> tuple[dict, list[dict]]:
         label = baseline_label(scenario)
         groups = {name: _group(store, runs) for name, runs in policies.items()}
         m_first, oracle = groups["m-first"]["mean_error"], groups[ORACLE]["mean_error"]
-        for name in STRONG_BASELINES:
+        for name in (*STRONG_BASELINES, *((PLANNER,) if PLANNER in policies else ())):
             first_block = policies[name][0][0]
             record = store.read("evaluate", first_block.key)["tuning.json"]
             groups[name]["tuning"] = json.loads(record)

@@ -47,7 +47,7 @@ from lmsel.learning.policy_file import load_policy
 from lmsel.learning.replacing_policy import scenario_selector
 from lmsel.learning.training import TrainingSpec, train_run
 from lmsel.native.engine import FirmwareRunner
-from lmsel.native.planner import MonteCarloPlanner
+from lmsel.native.planner import tuned_planner
 from lmsel.native.search_runner import SearchRunner
 from lmsel.selectors.calibration import (
     expected_visible,
@@ -204,8 +204,12 @@ def _evaluate(params: dict, folder: Path) -> Files:
         else:
             compressed = load_compressed(folder / "policy" / "compressed.json")
             selector = selector_of("network", compressed, config, task)
-            if policy["kind"] == "planner":
-                selector = MonteCarloPlanner(config, task, selector, policy["samples"])
+            if policy["kind"] == "planner":  # its margin tuned on calibration episodes
+                given = {"samples": policy["samples"]}
+                selector = tuned_planner(
+                    "planner(network)", config, task_name, params["seed"], selector, given
+                )
+                tuning = selector.tuning
     start, count = params["start"], params["count"]
     rows = run_episodes(
         config, task_name, selector, params["seed"], range(start, start + count), engine, scalar
@@ -220,7 +224,7 @@ def _evaluate(params: dict, folder: Path) -> Files:
         integrated=integrated.astype(np.int64),
     )
     files = {"episodes.npz": buffer.getvalue()}
-    if tuning is not None:  # a strong baseline: what its calibration chose, for the report
+    if tuning is not None:  # a tuned policy: what its calibration chose, for the report
         files["tuning.json"] = json.dumps(tuning.to_dict(), sort_keys=True).encode()
     return files
 

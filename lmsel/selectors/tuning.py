@@ -113,13 +113,15 @@ def tune(
     parameters: dict[str, Parameter],
     given: dict,
     episodes: int | None = None,
+    identity: str = "",
 ):
     """``make(**values)`` with the values of lowest mean calibration error over ``episodes``
     calibration episodes (default: TUNING_EPISODES, or ``learning.calibration_episodes`` if
-    fewer); the selector carries its :class:`Tuning` as ``.tuning``."""
+    fewer); the selector carries its :class:`Tuning` as ``.tuning``. ``identity`` tells apart
+    selectors of one name that ``make`` builds differently (a planner's base policy)."""
     if episodes is None:  # a reduced run's fewer calibration episodes (reproduce --quick)
         episodes = min(TUNING_EPISODES, config.learning.calibration_episodes)
-    key = (policy, config, task_name, seed, tuple(sorted(given.items())), episodes)
+    key = (policy, identity, config, task_name, seed, tuple(sorted(given.items())), episodes)
     if key not in _TUNED:  # a reproduction asks once per evaluation block, in one process
         if len(_TUNED) >= 64:
             _TUNED.clear()
@@ -130,7 +132,7 @@ def tune(
     return selector
 
 
-_TUNED: dict[tuple, Tuning] = {}  # (policy, config, task, seed, given, episodes) -> Tuning
+_TUNED: dict[tuple, Tuning] = {}  # (policy, identity, config, task, seed, given, episodes)
 
 
 def _tuned(policy, config, task_name, seed, make, parameters, given, episodes) -> Tuning:
