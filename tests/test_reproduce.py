@@ -60,6 +60,11 @@ CLAIM_IDS = {
         for learned in ("knn", "network")
         for claim in ("beats-strong", "gap")
     ),
+    *(
+        f"replacement-{task}-n50-m5-{claim}"
+        for task in ("single-goal", "round-trip")
+        for claim in ("below-accept-only", "beats-rules")
+    ),
 }
 FIGURES = {
     "fig3.png",
@@ -72,6 +77,7 @@ FIGURES = {
     "fig7.png",
     "lab.png",
     "baselines.png",
+    "replacement.png",
 }
 
 
@@ -129,6 +135,18 @@ def test_report_has_every_figure_and_claim(local_run):
         assert policies["planner"]["episodes"] == TINY.test_episodes, label
         assert "planner" in section["paired"]["network"], label
     assert "| planner |" in report
+    # issue 17: accept-only against replacement at N = 50, M = 5 and 10, evictions reported
+    replacement = results["results"]["replacement"]
+    assert set(replacement) == {
+        f"{task}, N=50, M={m}" for task in ("single-goal", "round-trip") for m in (5, 10)
+    }
+    for label, section in replacement.items():
+        policies = section["policies"]
+        assert policies["replacing k-NN 4-D"]["runs"] == TINY.runs, label
+        assert "mean_evicted" in policies["evict-behind"], label
+        assert "mean_evicted" not in policies["m-first"], label
+        assert policies["evict-oldest"]["tuning"]["purpose"] == "calibration", label
+        assert f"### {label}" in report.split("## Replacement (issue 17)", 1)[1]
     assert "This section's own pieces" in report
     grid = results["results"]["grid"]["single-goal"]
     assert len(grid) == 36 and all(len(cell["run_means"]) == TINY.runs for cell in grid.values())

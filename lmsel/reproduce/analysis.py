@@ -25,11 +25,14 @@ from lmsel.features import PAPER_SETS
 from lmsel.reproduce.pieces import decisions_of, load_episodes
 from lmsel.reproduce.plan import (
     FIG4_LETTERS,
+    GOAL_CAPACITY,
     GRID_CELLS,
     NETWORK,
     ORACLE,
     PLANNER,
     POLICY_FEATURES,
+    REPLACEMENT_HEURISTICS,
+    REPLACING_KNN,
     STRONG_BASELINES,
     Plan,
     grid_label,
@@ -63,6 +66,11 @@ def _group(store: Store, runs) -> dict:
         "ci95_across": "runs" if learned else "episodes",
         "failures": int(sum((~e["success"]).sum() for e in episodes)),
         "mean_integrated": float(np.mean([e["integrated"].mean() for e in episodes])),
+        **(
+            {"mean_evicted": float(np.mean([e["evicted"].mean() for e in episodes]))}
+            if all("evicted" in e for e in episodes)
+            else {}
+        ),
         "_errors": errors,
     }
 
@@ -90,7 +98,8 @@ def analyse(plan: Plan, store: Store) -> dict:
     """Every number of the reproduction and the claims' verdicts, from the stored pieces.
 
     The result's sections in order: ``claims`` (in the order of the figures below), ``fig3``,
-    ``grid``, ``fig7``, ``projections``, ``baselines`` (issue 15, when planned), ``lab``."""
+    ``grid``, ``fig7``, ``projections``, ``baselines`` (issue 15, when planned),
+    ``replacement`` (issue 17, when planned), ``lab``."""
     claims: list[dict] = []
     results: dict = {"claims": claims}
     results["fig3"], fig3_claims = _fig3(plan, store)
@@ -105,6 +114,9 @@ def analyse(plan: Plan, store: Store) -> dict:
     if plan.baselines:
         results["baselines"], baseline_claims = _baselines(plan, store)
         claims += baseline_claims
+    if plan.replacement:
+        results["replacement"], replacement_claims = _replacement(plan, store)
+        claims += replacement_claims
     results["lab"], lab_claims = _lab(plan, store)
     claims += lab_claims
     return results
@@ -394,6 +406,67 @@ def _baselines(plan: Plan, store: Store) -> tuple[dict, list[dict]]:
     return section, claims
 
 
+def _replacement(plan: Plan, store: Store) -> tuple[dict, list[dict]]:
+    """Issue 17, per scenario: every policy's error (and evictions per episode), paired tests
+    of the replacing k-NN against every other policy (a learned policy's error per episode is
+    its runs' mean), the eviction rules' tuning, and at M = GOAL_CAPACITY the issue's goals as
+    claims: at least 30% below the accept-only k-NN and significantly better than it, and
+    significantly better than every eviction rule."""
+    section, claims = {}, []
+    for scenario, policies in plan.replacement.items():
+        label = baseline_label(scenario)
+        groups = {name: _group(store, runs) for name, runs in policies.items()}
+        for name in REPLACEMENT_HEURISTICS[1:]:  # the eviction rules are tuned
+            record = store.read("evaluate", policies[name][0][0].key)["tuning.json"]
+            groups[name]["tuning"] = json.loads(record)
+        per_episode = {name: g["_errors"].mean(axis=0) for name, g in groups.items()}
+        tests = {
+            other: paired_test(per_episode[REPLACING_KNN], per_episode[other]).to_dict()
+            for other in groups
+            if other != REPLACING_KNN
+        }
+        section[label] = {
+            "policies": {name: _public(g) for name, g in groups.items()},
+            "paired": {REPLACING_KNN: tests},
+            "order": "replacing k-NN - other, paired over test episodes",
+        }
+        if scenario[2] != GOAL_CAPACITY:
+            continue
+        slug = label.replace(", ", "-").replace("=", "").lower()
+        accept = knn_label(POLICY_FEATURES)
+        test = tests[accept]
+        reduction = 1.0 - groups[REPLACING_KNN]["mean_error"] / groups[accept]["mean_error"]
+        claims.append(
+            {
+                "id": f"replacement-{slug}-below-accept-only",
+                "figure": "Replacement (issue 17)",
+                "claim": f"{label}: the replacing k-NN's mean error is at least 30% below the "
+                "accept-only k-NN's, and significantly lower (paired)",
+                **test,
+                "test": f"paired t-test over test episodes; {reduction:.1%} below",
+                "verdict": "reproduced"
+                if reduction >= 0.3 and test["p_value"] < ALPHA and test["mean_difference"] < 0
+                else "not reproduced",
+            }
+        )
+        rules = [(name, tests[name]) for name in REPLACEMENT_HEURISTICS[1:]]
+        better = [n for n, t in rules if t["p_value"] < ALPHA and t["mean_difference"] < 0]
+        weakest_name, weakest = max(rules, key=lambda row: row[1]["p_value"])
+        claims.append(
+            {
+                "id": f"replacement-{slug}-beats-rules",
+                "figure": "Replacement (issue 17)",
+                "claim": f"{label}: the replacing k-NN is significantly better (paired) than "
+                f"{', '.join(n for n, _ in rules)}",
+                **weakest,
+                "test": f"paired t-test per rule ({len(better)}/{len(rules)} significant; "
+                f"weakest: {weakest_name})",
+                "verdict": "reproduced" if len(better) == len(rules) else "not reproduced",
+            }
+        )
+    return section, claims
+
+
 def _lab(plan: Plan, store: Store) -> tuple[dict, list[dict]]:
     """Sec. 6.2: the paper's trials, then lmsel's check on more episodes."""
     trials, trials_claim = _lab_trials(plan, store)
@@ -549,4 +622,4 @@ def _count_row(claim_id, figure, statement, rows) -> dict:
 
 # The sections a part of the reproduction can be analysed by alone (scripts/reproduce_section.py):
 # name -> (plan, store) -> (section results, claims)
-SECTIONS = {"fig7": _fig7, "baselines": _baselines}
+SECTIONS = {"fig7": _fig7, "baselines": _baselines, "replacement": _replacement}

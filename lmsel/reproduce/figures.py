@@ -39,6 +39,8 @@ def draw(plan: Plan, store: Store, results: dict, folder: Path, metadata: dict) 
     paths += _projections(plan, store, sizes, folder)
     if "baselines" in results:
         paths.append(_baselines(results, sizes, folder, metadata))
+    if "replacement" in results:
+        paths.append(_replacement(results, sizes, folder, metadata))
     paths.append(_lab(results, folder, metadata))
     return [p.name for p in paths]
 
@@ -53,6 +55,21 @@ def _baselines(results: dict, sizes: Sizes, folder: Path, metadata: dict) -> Pat
         folder / "baselines.png",
         f"Strong baselines and the hindsight oracle: {sizes.runs} runs, "
         f"{sizes.test_episodes} test episodes",
+        xlabel="mean error [m]; 95% CI over runs (learned) or episodes",
+        metadata=metadata,
+    )
+
+
+def _replacement(results: dict, sizes: Sizes, folder: Path, metadata: dict) -> Path:
+    """replacement.png: per scenario, accept-only against replacement, learned and fixed
+    rules, with 95% CIs."""
+    panels = {
+        label: _bars(r["policies"], r["policies"]) for label, r in results["replacement"].items()
+    }
+    return plot_comparison(
+        panels,
+        folder / "replacement.png",
+        f"Replacement (issue 17): {sizes.runs} runs, {sizes.test_episodes} test episodes",
         xlabel="mean error [m]; 95% CI over runs (learned) or episodes",
         metadata=metadata,
     )

@@ -22,7 +22,8 @@ Kinds (``params`` are JSON; every config is a full :meth:`Config.to_dict`):
 * ``evaluate``: a block of test episodes of one policy in one scenario; inputs ``policy``
   and ``calibration`` for a learned one (k-NN, network, or the hindsight oracle over a
   k-NN), ``calibration`` for random (its N_visible), ``threshold`` for information gain;
-  files ``episodes.npz`` (error, success, steps, integrated landmarks per episode). Every
+  files ``episodes.npz`` (error, success, steps, integrated landmarks per episode, and for
+  a policy that replaces the landmarks it evicted). Every
   policy runs on the piece's engine except information gain and the planner, which need
   the research filter and run on numpy (the planner's rollouts in C).
 """
@@ -59,6 +60,7 @@ from lmsel.selectors.information_gain import InformationGainSelector
 from lmsel.selectors.oracle import HindsightOracle
 from lmsel.selectors.registry import build_selector, effective_config
 from lmsel.tasks import make_task
+from lmsel.tasks.selection import replaces
 
 Files = dict[str, bytes]
 KINDS = ("calibrate", "gain-threshold", "train", "compress", "decisions", "evaluate")
@@ -214,15 +216,17 @@ def _evaluate(params: dict, folder: Path) -> Files:
     rows = run_episodes(
         config, task_name, selector, params["seed"], range(start, start + count), engine, scalar
     )
-    errors, success, steps, integrated, _ = (np.array(c) for c in zip(*rows, strict=True))
+    errors, success, steps, integrated, evicted = (np.array(c) for c in zip(*rows, strict=True))
+    arrays = {
+        "errors": errors.astype(float),
+        "success": success.astype(bool),
+        "steps": steps.astype(np.int64),
+        "integrated": integrated.astype(np.int64),
+    }
+    if replaces(selector):  # only then: every other piece keeps its bytes
+        arrays["evicted"] = evicted.astype(np.int64)
     buffer = io.BytesIO()
-    np.savez(
-        buffer,
-        errors=errors.astype(float),
-        success=success.astype(bool),
-        steps=steps.astype(np.int64),
-        integrated=integrated.astype(np.int64),
-    )
+    np.savez(buffer, **arrays)
     files = {"episodes.npz": buffer.getvalue()}
     if tuning is not None:  # a tuned policy: what its calibration chose, for the report
         files["tuning.json"] = json.dumps(tuning.to_dict(), sort_keys=True).encode()

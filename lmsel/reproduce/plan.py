@@ -14,6 +14,10 @@ figure and every claim with fewer runs and episodes):
   baselines and the hindsight oracle over k-NN run 0 (lmsel.selectors.oracle), which scales
   every result as the share of the gap between M-first and the oracle it closes; with
   ``Sizes.planner``, the online Monte-Carlo planner over network run 0 beside them;
+* issue 17's comparison (``Sizes.replacement``): at N = 50, M = 5 and 10 of the plan's tasks,
+  the 4-D k-NN that accepts only against the one that learned to evict (lmsel train
+  --replacement behind; numpy), M-first and the eviction rules evict-oldest, evict-behind and
+  evict-quality;
 * sec. 6.2: the N = 50, M = 5 single-goal policy tested in the lab scenario
   (``lmsel/data/lab.toml``) against equidistant, ``lab_trials`` times as in the paper and on
   ``lab_check_episodes`` more for every run.
@@ -68,6 +72,14 @@ BASELINE_HEURISTICS = ("m-first", "equidistant", "random")
 ORACLE = "oracle"
 NETWORK = "network"
 POLICY_FEATURES = 4  # the feature set of Fig. 4, Fig. 6-8 and the lab: the paper's 4-D policy
+# issue 17's comparison: accept-only against replacement, learned and fixed rules, at N = 50,
+# M = 5 and 10, in the plan's tasks; the learned policy's eviction candidate is the landmark
+# farthest behind (learning.replacement), the rule chosen by measurement in issue 17
+REPLACEMENT_CAPACITIES = (5, 10)
+REPLACEMENT_RULE = "behind"
+REPLACEMENT_HEURISTICS = ("m-first", "evict-oldest", "evict-behind", "evict-quality")
+REPLACING_KNN = "replacing k-NN 4-D"
+GOAL_CAPACITY = 5  # the issue's goals are stated at M = 5; M = 10 is reported beside them
 COMPRESSED_SCENARIO = (50, 5)  # Fig. 7, and the policy taken to the lab
 TASKS = ("single-goal", "round-trip")
 FIG4_LETTERS = {"single-goal": "a", "round-trip": "b"}  # Fig. 4a, Fig. 4b
@@ -110,13 +122,15 @@ class Sizes:
     # in issue 15's comparison, the online Monte-Carlo planner over network run 0
     # (lmsel.native.planner): 2 x 16 rollouts per decision, the dearest policy of all
     planner: bool = True
+    # issue 17's comparison (REPLACEMENT_SCENARIOS): the replacing k-NN learns on numpy
+    replacement: bool = True
     # Fig. 4b and Fig. 7's round-trip half: round-trip episodes are the dearest (up to 10 ms
     # on the c engine at M = 15, against 1-3 ms single-goal)
     round_trip: bool = True
 
     def __post_init__(self):
         for name, value in asdict(self).items():
-            if name in ("strong_baselines", "round_trip", "planner"):
+            if name in ("strong_baselines", "round_trip", "planner", "replacement"):
                 if not isinstance(value, bool):
                     raise ConfigError(f"sizes.{name}: must be true or false, got {value!r}")
                 continue
@@ -143,6 +157,7 @@ QUICK = Sizes(
     calibration_episodes=50,
     strong_baselines=False,
     planner=False,
+    replacement=False,
     round_trip=False,
 )
 
@@ -181,6 +196,7 @@ class Plan:
     projections: dict = field(default_factory=dict)  # task -> {"knn"|"network": piece}
     baselines: dict = field(default_factory=dict)  # (task, N, M) -> {label: [pieces per run]}
     compressed: dict = field(default_factory=dict)  # (task, N, M) -> [compress piece per run]
+    replacement: dict = field(default_factory=dict)  # (task, N, M) -> {label: [pieces per run]}
     # a section planned after the paper's -> the keys of the pieces only it needs, so that it
     # reports its own time
     own_pieces: dict = field(default_factory=dict)
@@ -232,6 +248,10 @@ def build_plan(
     _plan_baselines(plan)
     if plan.baselines:
         plan.own_pieces["baselines"] = [key for key in plan.pieces if key not in before]
+    before = set(plan.pieces)
+    _plan_replacement(plan)
+    if plan.replacement:
+        plan.own_pieces["replacement"] = [key for key in plan.pieces if key not in before]
     _plan_lab(plan)
     return plan
 
@@ -281,20 +301,28 @@ def _gain_threshold(plan: Plan, config: Config, task: str) -> Piece:
     return plan.add(Piece.make("gain-threshold", params))
 
 
-def _training(plan: Plan, task: str, features: int, landmarks: int, capacity: int) -> list[Piece]:
-    """The ``sizes.runs`` training runs of one policy (named once, then reused)."""
-    name = (task, features, landmarks, capacity)
+def _training(
+    plan: Plan, task: str, features: int, landmarks: int, capacity: int, replacement: str = "none"
+) -> list[Piece]:
+    """The ``sizes.runs`` training runs of one policy (named once, then reused). With a
+    ``replacement`` rule the policy learns to evict too (issue 17), on the numpy engine (the
+    only one a replacing k-NN learns on), from the accept-only policy's calibration."""
+    name = (task, features, landmarks, capacity, replacement)
     if name not in plan.trainings:
         config = scenario(plan.base, task, landmarks, capacity).with_overrides(
             **{"learning.features": features}
         )
         calibrated = _calibration(plan, config, task, prior=True)
+        engine = _firmware(plan)
+        if replacement != "none":
+            config = config.with_overrides(**{"learning.replacement": replacement})
+            engine = {}
         plan.trainings[name] = [
             plan.add(
                 Piece.make(
                     "train",
                     {"config": config.to_dict(), "task": task, "seed": plan.seed, "run": run}
-                    | _firmware(plan),
+                    | engine,
                     calibration=calibrated,
                 )
             )
@@ -311,8 +339,10 @@ def _evaluation(
     policy: Piece | None = None,
     kind: str = "knn",
     heuristic: str = "",
+    numpy: bool = False,
 ) -> list[Piece]:
-    """The blocks of test episodes 0..episodes-1 of one policy in one scenario."""
+    """The blocks of test episodes 0..episodes-1 of one policy in one scenario (``numpy``: a
+    learned policy the firmware's engines cannot run, a replacing k-NN)."""
     common = {"config": config.to_dict(), "task": task, "seed": plan.seed}
     if policy is None:
         common["policy"] = {"kind": "heuristic", "name": heuristic}
@@ -328,7 +358,8 @@ def _evaluation(
         inputs = {"policy": policy}
     else:
         common["policy"] = {"kind": kind}
-        common |= _firmware(plan)
+        if not numpy:
+            common |= _firmware(plan)
         inputs = {"policy": policy}
         if kind in ("knn", "oracle"):  # a greedy k-NN policy, or the oracle over one
             inputs["calibration"] = _calibration(plan, config, task, prior=False)
@@ -449,6 +480,32 @@ def _plan_baselines(plan: Plan) -> None:
                 _evaluation(plan, config, task, episodes, networks[0], kind="planner")
             ]
         plan.baselines[(task, landmarks, capacity)] = policies
+
+
+def _plan_replacement(plan: Plan) -> None:
+    """Issue 17: at N = 50 and each of REPLACEMENT_CAPACITIES, in the plan's tasks, on
+    ``test_episodes``: the accept-only 4-D k-NN runs, the replacing ones (trained with
+    REPLACEMENT_RULE, tested on numpy), M-first and the eviction rules (tuned on calibration
+    episodes inside their pieces)."""
+    if not plan.sizes.replacement:
+        return
+    episodes = plan.sizes.test_episodes
+    for task in plan.tasks:
+        for capacity in REPLACEMENT_CAPACITIES:
+            config = scenario(plan.base, task, 50, capacity)
+            accept = _training(plan, task, POLICY_FEATURES, 50, capacity)
+            replacing = _training(plan, task, POLICY_FEATURES, 50, capacity, REPLACEMENT_RULE)
+            policies = {
+                knn_label(POLICY_FEATURES): [
+                    _evaluation(plan, config, task, episodes, run) for run in accept
+                ],
+                REPLACING_KNN: [
+                    _evaluation(plan, config, task, episodes, run, numpy=True) for run in replacing
+                ],
+            }
+            for name in REPLACEMENT_HEURISTICS:
+                policies[name] = [_evaluation(plan, config, task, episodes, heuristic=name)]
+            plan.replacement[(task, 50, capacity)] = policies
 
 
 def _plan_lab(plan: Plan) -> None:

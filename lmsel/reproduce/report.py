@@ -66,6 +66,12 @@ def render(record: dict, base, lab) -> str:
             "decision; the full run has it)"
         )
         + (
+            ""
+            if sizes.get("replacement", True)
+            else "; without issue 17's replacement comparison (its replacing k-NN learns on "
+            "the numpy engine; the full run has it)"
+        )
+        + (
             "."
             if sizes.get("round_trip", True)
             else "; single-goal only: no Fig. 4b and no round-trip half of Fig. 7 "
@@ -92,6 +98,7 @@ def render(record: dict, base, lab) -> str:
             lines.append(f"- {c['figure']}: {c['claim']}: {_why(c)}")
     lines += _fig3(results) + _grid(results, sizes) + _fig7(results) + _projections(results)
     lines += _baselines(results, record.get("section_worker_seconds", {}).get("baselines"))
+    lines += _replacement(results, record.get("section_worker_seconds", {}).get("replacement"))
     lines += _lab(results) + _timing(record) + _config(base, lab)
     return "\n".join(lines) + "\n"
 
@@ -240,12 +247,7 @@ def _baselines(results: dict, own: dict | None) -> list[str]:
         "futures drawn from the robot's belief, each finished on the c engine with accept and "
         "with reject, the better mean return taken (lmsel.native.planner).",
     ]
-    if own:
-        lines += [
-            "",
-            f"This section's own pieces (those no other section needs): {own['pieces']}, "
-            f"{own['worker_seconds']:.0f} worker-seconds as stored.",
-        ]
+    lines += _own_cost(own)
     for label, r in results["baselines"].items():
         knn, network = r["paired"]
         lines += [
@@ -264,6 +266,60 @@ def _baselines(results: dict, own: dict | None) -> list[str]:
                 for mine in (knn, network)
             ]
             lines.append(f"| {name} | {_ci(g)} | {across} | {gap} | {tests[0]} | {tests[1]} |")
+        tuned = [(n, g["tuning"]) for n, g in r["policies"].items() if "tuning" in g]
+        if tuned:
+            chosen = "; ".join(
+                f"{n}: " + ", ".join(f"{k} = {v:g}" for k, v in t["chosen"].items())
+                for n, t in tuned
+            )
+            lines += ["", f"Tuned on calibration episodes: {chosen}."]
+    return lines
+
+
+def _own_cost(own: dict | None) -> list[str]:
+    """What a section added after the paper's costs by itself, as stored."""
+    if not own:
+        return []
+    return [
+        "",
+        f"This section's own pieces (those no other section needs): {own['pieces']}, "
+        f"{own['worker_seconds']:.0f} worker-seconds as stored.",
+    ]
+
+
+def _replacement(results: dict, own: dict | None) -> list[str]:
+    """Issue 17's comparison, one table per scenario, and what its own pieces cost."""
+    if "replacement" not in results:
+        return []
+    lines = [
+        "",
+        "## Replacement (issue 17)",
+        "",
+        "![Replacement](figures/replacement.png)",
+        "",
+        "In a full filter (while selection is allowed) the replacing k-NN decides whether to "
+        "forget the landmark farthest behind for the new one (trained with --replacement "
+        "behind, on the numpy engine); the rules evict-oldest, evict-behind and evict-quality "
+        "are M-first while a slot is free and a tuned eviction rule after. Paired t-tests over "
+        "the test episodes, replacing k-NN - other (a learned policy's error per episode is "
+        "its runs' mean). The issue's goals are claims at M = 5; M = 10 is reported beside.",
+        *_own_cost(own),
+    ]
+    for label, r in results["replacement"].items():
+        (mine,) = r["paired"]
+        lines += [
+            "",
+            f"### {label}",
+            "",
+            f"| policy | mean error [m], 95% CI | CI across | evicted per episode | "
+            f"{mine} - policy, p |",
+            "|---|---|---|---|---|",
+        ]
+        for name, g in r["policies"].items():
+            across = f"{g['runs']} runs" if g["ci95_across"] == "runs" else f"{g['episodes']} ep."
+            evicted = f"{g['mean_evicted']:.2f}" if "mean_evicted" in g else "-"
+            test = "-" if name not in r["paired"][mine] else _difference(r["paired"][mine][name])
+            lines.append(f"| {name} | {_ci(g)} | {across} | {evicted} | {test} |")
         tuned = [(n, g["tuning"]) for n, g in r["policies"].items() if "tuning" in g]
         if tuned:
             chosen = "; ".join(

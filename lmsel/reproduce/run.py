@@ -107,13 +107,16 @@ def reproduce(
 
 
 def _link_policies(plan, store: Store, folder: Path) -> None:
-    """``policies/<task>/knn-<d>d-N<n>-M<m>/run-XX`` (a training directory) and
-    ``policies/<task>/network-N50-M5/run-XX.json``: relative links into the store."""
+    """``policies/<task>/knn-<d>d-N<n>-M<m>[-replacing-<rule>]/run-XX`` (a training
+    directory) and ``policies/<task>/network-N50-M5/run-XX.json``: relative links into the
+    store."""
     import os
 
     links = {}
-    for (task, features, landmarks, capacity), runs in plan.trainings.items():
+    for (task, features, landmarks, capacity, replacement), runs in plan.trainings.items():
         name = f"{task}/knn-{features}d-N{landmarks}-M{capacity}"
+        if replacement != "none":
+            name += f"-replacing-{replacement}"
         for run, piece in enumerate(runs):
             links[f"{name}/run-{run:02d}"] = store.folder("train", piece.key)
     for task, pieces in plan.compressions.items():
