@@ -136,7 +136,7 @@ def test_report_has_every_figure_and_claim(local_run):
         assert "planner" in section["paired"]["network"], label
     assert "| planner |" in report
     # issue 17: accept-only against replacement at N = 50, M = 5 and 10, evictions reported
-    replacement = results["results"]["replacement"]
+    replacement = results["results"]["replacement"]["scenarios"]
     assert set(replacement) == {
         f"{task}, N=50, M={m}" for task in ("single-goal", "round-trip") for m in (5, 10)
     }
@@ -147,6 +147,9 @@ def test_report_has_every_figure_and_claim(local_run):
         assert "mean_evicted" not in policies["m-first"], label
         assert policies["evict-oldest"]["tuning"]["purpose"] == "calibration", label
         assert f"### {label}" in report.split("## Replacement (issue 17)", 1)[1]
+    for task, cells in results["results"]["replacement"]["grid"].items():
+        assert len(cells) == 36 and all(c["runs"] == TINY.runs for c in cells.values()), task
+        assert f"### Generalisation, {task}: replacing k-NN" in report
     assert "This section's own pieces" in report
     grid = results["results"]["grid"]["single-goal"]
     assert len(grid) == 36 and all(len(cell["run_means"]) == TINY.runs for cell in grid.values())

@@ -407,12 +407,13 @@ def _baselines(plan: Plan, store: Store) -> tuple[dict, list[dict]]:
 
 
 def _replacement(plan: Plan, store: Store) -> tuple[dict, list[dict]]:
-    """Issue 17, per scenario: every policy's error (and evictions per episode), paired tests
-    of the replacing k-NN against every other policy (a learned policy's error per episode is
-    its runs' mean), the eviction rules' tuning, and at M = GOAL_CAPACITY the issue's goals as
-    claims: at least 30% below the accept-only k-NN and significantly better than it, and
-    significantly better than every eviction rule."""
-    section, claims = {}, []
+    """Issue 17. ``scenarios``: per scenario, every policy's error (and evictions per
+    episode), paired tests of the replacing k-NN against every other policy (a learned
+    policy's error per episode is its runs' mean), the eviction rules' tuning, and at
+    M = GOAL_CAPACITY the issue's goals as claims: at least 30% below the accept-only k-NN
+    and significantly better than it, and significantly better than every eviction rule.
+    ``grid``: Fig. 4's grid for the replacing k-NN (:func:`_replacement_grid`)."""
+    scenarios, claims = {}, []
     for scenario, policies in plan.replacement.items():
         label = baseline_label(scenario)
         groups = {name: _group(store, runs) for name, runs in policies.items()}
@@ -425,7 +426,7 @@ def _replacement(plan: Plan, store: Store) -> tuple[dict, list[dict]]:
             for other in groups
             if other != REPLACING_KNN
         }
-        section[label] = {
+        scenarios[label] = {
             "policies": {name: _public(g) for name, g in groups.items()},
             "paired": {REPLACING_KNN: tests},
             "order": "replacing k-NN - other, paired over test episodes",
@@ -464,7 +465,29 @@ def _replacement(plan: Plan, store: Store) -> tuple[dict, list[dict]]:
                 "verdict": "reproduced" if len(better) == len(rules) else "not reproduced",
             }
         )
-    return section, claims
+    return {"scenarios": scenarios, "grid": _replacement_grid(plan, store)}, claims
+
+
+def _replacement_grid(plan: Plan, store: Store) -> dict:
+    """Fig. 4's grid for the replacing k-NN, per task and (trained, tested) pair of cells:
+    its error, the accept-only k-NN's of the same cells on the same episodes, and the paired
+    test of the two (each policy's error per episode the mean over its runs)."""
+    grid = {}
+    for task, cells in plan.replacement_grid.items():
+        grid[task] = {}
+        for (trained, tested), runs in cells.items():
+            replacing = _group(store, runs)
+            accept = _group(store, plan.grid[task][(trained, tested)])
+            test = paired_test(replacing["_errors"].mean(axis=0), accept["_errors"].mean(axis=0))
+            grid[task][grid_label(trained, tested)] = {
+                "trained": list(trained),
+                "tested": list(tested),
+                **_public(replacing),
+                "accept_only": accept["mean_error"],
+                "test": test.to_dict(),  # replacing - accept-only
+                "significantly_better": _better(test),
+            }
+    return grid
 
 
 def _lab(plan: Plan, store: Store) -> tuple[dict, list[dict]]:

@@ -64,7 +64,8 @@ def _replacement(results: dict, sizes: Sizes, folder: Path, metadata: dict) -> P
     """replacement.png: per scenario, accept-only against replacement, learned and fixed
     rules, with 95% CIs."""
     panels = {
-        label: _bars(r["policies"], r["policies"]) for label, r in results["replacement"].items()
+        label: _bars(r["policies"], r["policies"])
+        for label, r in results["replacement"]["scenarios"].items()
     }
     return plot_comparison(
         panels,

@@ -197,6 +197,8 @@ class Plan:
     baselines: dict = field(default_factory=dict)  # (task, N, M) -> {label: [pieces per run]}
     compressed: dict = field(default_factory=dict)  # (task, N, M) -> [compress piece per run]
     replacement: dict = field(default_factory=dict)  # (task, N, M) -> {label: [pieces per run]}
+    # task -> {(train N, M), (test N, M)): [pieces per run]}: Fig. 4's grid, replacing k-NN
+    replacement_grid: dict = field(default_factory=dict)
     # a section planned after the paper's -> the keys of the pieces only it needs, so that it
     # reports its own time
     own_pieces: dict = field(default_factory=dict)
@@ -486,7 +488,9 @@ def _plan_replacement(plan: Plan) -> None:
     """Issue 17: at N = 50 and each of REPLACEMENT_CAPACITIES, in the plan's tasks, on
     ``test_episodes``: the accept-only 4-D k-NN runs, the replacing ones (trained with
     REPLACEMENT_RULE, tested on numpy), M-first and the eviction rules (tuned on calibration
-    episodes inside their pieces)."""
+    episodes inside their pieces); then Fig. 4's generalisation grid for the replacing k-NN
+    (trained in every cell, tested in every cell on ``grid_test_episodes``, the episodes of
+    the accept-only grid)."""
     if not plan.sizes.replacement:
         return
     episodes = plan.sizes.test_episodes
@@ -506,6 +510,16 @@ def _plan_replacement(plan: Plan) -> None:
             for name in REPLACEMENT_HEURISTICS:
                 policies[name] = [_evaluation(plan, config, task, episodes, heuristic=name)]
             plan.replacement[(task, 50, capacity)] = policies
+    grid_episodes = plan.sizes.grid_test_episodes  # Fig. 4's grid, its test episodes
+    for task in plan.tasks:
+        plan.replacement_grid[task] = {}
+        for trained in GRID_CELLS:
+            runs = _training(plan, task, POLICY_FEATURES, *trained, REPLACEMENT_RULE)
+            for test in GRID_CELLS:
+                config = scenario(plan.base, task, *test)
+                plan.replacement_grid[task][(trained, test)] = [
+                    _evaluation(plan, config, task, grid_episodes, run, numpy=True) for run in runs
+                ]
 
 
 def _plan_lab(plan: Plan) -> None:

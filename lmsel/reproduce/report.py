@@ -305,7 +305,7 @@ def _replacement(results: dict, own: dict | None) -> list[str]:
         "its runs' mean). The issue's goals are claims at M = 5; M = 10 is reported beside.",
         *_own_cost(own),
     ]
-    for label, r in results["replacement"].items():
+    for label, r in results["replacement"]["scenarios"].items():
         (mine,) = r["paired"]
         lines += [
             "",
@@ -327,6 +327,33 @@ def _replacement(results: dict, own: dict | None) -> list[str]:
                 for n, t in tuned
             )
             lines += ["", f"Tuned on calibration episodes: {chosen}."]
+    return lines + _replacement_grid(results["replacement"]["grid"])
+
+
+def _replacement_grid(grid: dict) -> list[str]:
+    """Fig. 4's grid for the replacing k-NN: per task, its error against the accept-only
+    k-NN's in every (trained, tested) pair."""
+    cells = GRID_CELLS
+    lines = []
+    for task, rows in grid.items():
+        lines += [
+            "",
+            f"### Generalisation, {task}: replacing k-NN (accept-only k-NN)",
+            "",
+            "Mean error over runs, the accept-only 4-D k-NN of the same cells in brackets, on "
+            "Fig. 4's test episodes; `*`: the replacing policy significantly better (paired "
+            "over episodes, alpha = 0.05).",
+            "",
+            "| trained in \\ tested in | " + " | ".join(f"N={n}, M={m}" for n, m in cells) + " |",
+            "|---" * (len(cells) + 1) + "|",
+        ]
+        for trained in cells:
+            entries = []
+            for tested in cells:
+                r = rows[grid_label(trained, tested)]
+                star = "*" if r["significantly_better"] else ""
+                entries.append(f"{r['mean_error']:.3f}{star} ({r['accept_only']:.3f})")
+            lines.append(f"| N={trained[0]}, M={trained[1]} | " + " | ".join(entries) + " |")
     return lines
 
 
