@@ -25,6 +25,8 @@ from lmsel.evaluation.policies import resolve
 from lmsel.features import FeatureSpec
 from lmsel.learning.knn_policy import KnnPolicy
 from lmsel.learning.policy_file import load_policy
+from lmsel.native.engine import FirmwareRunner
+from lmsel.native.planner import firmware_state
 from lmsel.seeding import Purpose, episode_seed
 from lmsel.tasks import EpisodeInfo, make_task, run_episode
 
@@ -74,6 +76,31 @@ def main() -> None:
     }
     for spec in args.policy:
         selectors[spec] = resolve(spec, config, "single-goal", 0).members[0][1]
+    # the network as the firmware runs it: lmsel_features and lmsel_select in C (float), on
+    # each context's filter loaded into an lmsel_state (two cffi calls per decision)
+    firmware = FirmwareRunner("c", "float")(config, task, selectors["network"]).engine
+    ffi, lib = firmware.ffi, firmware.lib
+    states = []
+    for context in contexts:
+        state = ffi.new("lmsel_state *")
+        data = firmware_state(ffi, lib, firmware.spec.n_ids, context, ())
+        ffi.memmove(state, data, len(data))
+        states.append((state, context.range, context.bearing))
+    features = ffi.new(f"lmsel_scalar[{firmware.spec.feature_count}]")
+    accept = ffi.new("int32_t *")
+
+    class FirmwareNetwork:
+        def reset(self, info):
+            self.index = 0
+
+        def decide(self, context):
+            state, rng, bearing = states[self.index]
+            self.index += 1
+            lib.lmsel_features(state, rng, bearing, features)
+            lib.lmsel_select(features, accept)
+            return bool(accept[0])
+
+    selectors["network (firmware, C float)"] = FirmwareNetwork()
     best = dict.fromkeys(selectors, float("inf"))
     for _ in range(7):
         for name, selector in selectors.items():

@@ -45,7 +45,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         "planner[:samples=K][:seed=S][:margin=Z][:base=POLICY] is the online Monte-Carlo "
         "planner (K futures from the belief per decision, each finished with accept and "
         "reject by the base on the c engine; it leaves the base's answer when the other is "
-        "better by more than Z standard errors; the episode itself on --engine numpy)",
+        "better by more than Z standard errors; the episode itself on the numpy engine)",
     )
     parser.add_argument("--episodes", type=episodes, default=100, metavar="E")
     add_engine(parser)

@@ -170,31 +170,9 @@ class MonteCarloPlanner:
         )
 
     def _belief_state(self, context: DecisionContext) -> bytes:
-        """The robot's firmware state now, candidate rejected: the numpy filter's mean and
-        covariance, its slots, the landmarks' status, the command, the distance and leg."""
+        """The robot's firmware state now, candidate rejected."""
         engine = self._base_episodes().engine
-        ffi, lib = engine.ffi, engine.lib
-        estimator = context.estimator
-        state = ffi.new("lmsel_state *")
-        lib.lmsel_init(state)
-        dim = estimator.dim
-        mean = np.ascontiguousarray(estimator.mean[:dim], dtype=float)
-        ffi.memmove(state.mean, ffi.from_buffer(mean), mean.nbytes)
-        rows, cols = np.tril_indices(dim)
-        packed = np.ascontiguousarray(estimator.cov[rows, cols], dtype=float)
-        ffi.memmove(state.cov, ffi.from_buffer(packed), packed.nbytes)
-        state.n_landmarks = estimator.n_landmarks
-        status = np.full(engine.spec.n_ids, LANDMARK_UNSEEN)
-        status[sorted(self._asked)] = LANDMARK_REJECTED
-        for slot, identity in enumerate(estimator.slot_ids):
-            state.slot_id[slot] = identity
-            status[identity] = slot
-        for identity, value in enumerate(status):
-            state.status[identity] = int(value)
-        state.v, state.w = context.command
-        state.travelled = context.travelled
-        state.leg = context.leg
-        return bytes(ffi.buffer(state))
+        return firmware_state(engine.ffi, engine.lib, engine.spec.n_ids, context, self._asked)
 
     def _with_landmark(self, state: bytes, context: DecisionContext) -> bytes:
         """``state`` with the candidate integrated from its observation (lmsel_add_landmark)."""
@@ -238,6 +216,35 @@ class MonteCarloPlanner:
         future.sensor_noise[t:] = rng.standard_normal(future.sensor_noise[t:].shape)
         future.decision_uniforms[:] = rng.random(future.decision_uniforms.shape)
         return x, y, theta
+
+
+def firmware_state(ffi, lib, n_ids: int, context: DecisionContext, rejected) -> bytes:
+    """The bytes of an ``lmsel_state`` (of the cffi module ``ffi``, ``lib``) holding a numpy
+    episode at a decision: the filter's mean and covariance (packed lower), its slots, each
+    landmark's status (``rejected`` those seen and rejected; the rest unseen), the command,
+    the distance travelled and the leg."""
+    estimator = context.estimator
+    state = ffi.new("lmsel_state *")
+    lib.lmsel_init(state)
+    dim = estimator.dim
+    scalar = np.float32 if ffi.sizeof("lmsel_scalar") == 4 else np.float64
+    mean = np.ascontiguousarray(estimator.mean[:dim], dtype=scalar)
+    ffi.memmove(state.mean, ffi.from_buffer(mean), mean.nbytes)
+    rows, cols = np.tril_indices(dim)
+    packed = np.ascontiguousarray(estimator.cov[rows, cols], dtype=scalar)
+    ffi.memmove(state.cov, ffi.from_buffer(packed), packed.nbytes)
+    state.n_landmarks = estimator.n_landmarks
+    status = np.full(n_ids, LANDMARK_UNSEEN)
+    status[sorted(rejected)] = LANDMARK_REJECTED
+    for slot, identity in enumerate(estimator.slot_ids):
+        state.slot_id[slot] = identity
+        status[identity] = slot
+    for identity, value in enumerate(status):
+        state.status[identity] = int(value)
+    state.v, state.w = context.command
+    state.travelled = context.travelled
+    state.leg = context.leg
+    return bytes(ffi.buffer(state))
 
 
 def _route_so_far(start, position) -> np.ndarray:
