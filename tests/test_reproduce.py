@@ -29,6 +29,7 @@ TINY = Sizes(
     lab_check_episodes=5,
     block=4,
     calibration_episodes=3,
+    replacement=True,
 )
 CLAIM_IDS = {
     "fig3-4d-vs-equidistant",

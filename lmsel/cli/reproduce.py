@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 from pathlib import Path
 
@@ -33,6 +34,12 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         engine_help_text="engine for training and learned policies (default c: the generated C)",
         scalar_help_text=f"firmware scalar for {firmware_engines_flag()} (default double)",
     )
+    parser.add_argument(
+        "--replacement",
+        action="store_true",
+        help="add issue 17's comparison of accept-only and replacing policies (the replacing "
+        "k-NN learns on the numpy engine: hours at the full size, about 20 min with --quick)",
+    )
     parser.add_argument("--backend", choices=BACKENDS, default="loky")
     parser.add_argument(
         "--scheduler",
@@ -62,7 +69,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         record = reproduce(
             Path(args.out),
-            QUICK if args.quick else FULL,
+            dataclasses.replace(QUICK if args.quick else FULL, replacement=args.replacement),
             jobs=args.jobs,
             engine=args.engine,
             scalar=args.scalar,

@@ -14,10 +14,10 @@ figure and every claim with fewer runs and episodes):
   baselines and the hindsight oracle over k-NN run 0 (lmsel.selectors.oracle), which scales
   every result as the share of the gap between M-first and the oracle it closes; with
   ``Sizes.planner``, the online Monte-Carlo planner over network run 0 beside them;
-* issue 17's comparison (``Sizes.replacement``): at N = 50, M = 5 and 10 of the plan's tasks,
-  the 4-D k-NN that accepts only against the one that learned to evict (lmsel train
-  --replacement behind; numpy), M-first and the eviction rules evict-oldest, evict-behind and
-  evict-quality;
+* issue 17's comparison (``Sizes.replacement``, opt-in): at N = 50, M = 5 and 10 of the
+  plan's tasks, the 4-D k-NN that accepts only against the one that learned to evict (lmsel
+  train --replacement behind; numpy), M-first and the eviction rules evict-oldest,
+  evict-behind and evict-quality, and Fig. 4's generalisation grid for the replacing k-NN;
 * sec. 6.2: the N = 50, M = 5 single-goal policy tested in the lab scenario
   (``lmsel/data/lab.toml``) against equidistant, ``lab_trials`` times as in the paper and on
   ``lab_check_episodes`` more for every run.
@@ -122,8 +122,10 @@ class Sizes:
     # in issue 15's comparison, the online Monte-Carlo planner over network run 0
     # (lmsel.native.planner): 2 x 16 rollouts per decision, the dearest policy of all
     planner: bool = True
-    # issue 17's comparison (REPLACEMENT_SCENARIOS): the replacing k-NN learns on numpy
-    replacement: bool = True
+    # issue 17's comparison (_plan_replacement): opt-in (lmsel reproduce --replacement), as
+    # the replacing k-NN learns on the numpy engine, its decisions Python k-NN queries: at
+    # the full size, hours more than everything else together
+    replacement: bool = False
     # Fig. 4b and Fig. 7's round-trip half: round-trip episodes are the dearest (up to 10 ms
     # on the c engine at M = 15, against 1-3 ms single-goal)
     round_trip: bool = True
@@ -157,7 +159,6 @@ QUICK = Sizes(
     calibration_episodes=50,
     strong_baselines=False,
     planner=False,
-    replacement=False,
     round_trip=False,
 )
 

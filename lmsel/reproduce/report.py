@@ -68,8 +68,8 @@ def render(record: dict, base, lab) -> str:
         + (
             ""
             if sizes.get("replacement", True)
-            else "; without issue 17's replacement comparison (its replacing k-NN learns on "
-            "the numpy engine; the full run has it)"
+            else "; without issue 17's replacement comparison (--replacement adds it; its "
+            "replacing k-NN learns on the numpy engine)"
         )
         + (
             "."
