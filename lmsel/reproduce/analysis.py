@@ -373,22 +373,15 @@ def _baselines(plan: Plan, store: Store) -> tuple[dict, list[dict]]:
         slug = label.replace(", ", "-").replace("=", "").lower()
         for mine in learned:
             kind = "network" if mine == NETWORK else "knn"
-            rows = [(name, tests[mine][name]) for name in STRONG_BASELINES]
-            better = [n for n, t in rows if t["p_value"] < ALPHA and t["mean_difference"] < 0]
-            weakest_name, weakest = max(rows, key=lambda row: row[1]["p_value"])
             claims.append(
-                {
-                    "id": f"baselines-{slug}-{kind}-beats-strong",
-                    "figure": "Baselines (issue 15)",
-                    "claim": f"{label}: the {mine} is significantly better (paired) than "
+                _beats_each(
+                    f"baselines-{slug}-{kind}-beats-strong",
+                    "Baselines (issue 15)",
+                    f"{label}: the {mine} is significantly better (paired) than "
                     f"{', '.join(STRONG_BASELINES)}",
-                    "test": f"paired t-test per baseline ({len(better)}/{len(rows)} significant; "
-                    f"weakest: {weakest_name})",
-                    "statistic": weakest["statistic"],
-                    "p_value": weakest["p_value"],
-                    "mean_difference": weakest["mean_difference"],
-                    "verdict": "reproduced" if len(better) == len(rows) else "not reproduced",
-                }
+                    "baseline",
+                    {name: tests[mine][name] for name in STRONG_BASELINES},
+                )
             )
             gap = groups[mine]["gap_closed"]
             claims.append(
@@ -450,22 +443,36 @@ def _replacement(plan: Plan, store: Store) -> tuple[dict, list[dict]]:
                 else "not reproduced",
             }
         )
-        rules = [(name, tests[name]) for name in REPLACEMENT_HEURISTICS[1:]]
-        better = [n for n, t in rules if t["p_value"] < ALPHA and t["mean_difference"] < 0]
-        weakest_name, weakest = max(rules, key=lambda row: row[1]["p_value"])
+        rules = REPLACEMENT_HEURISTICS[1:]
         claims.append(
-            {
-                "id": f"replacement-{slug}-beats-rules",
-                "figure": "Replacement (issue 17)",
-                "claim": f"{label}: the replacing k-NN is significantly better (paired) than "
-                f"{', '.join(n for n, _ in rules)}",
-                **weakest,
-                "test": f"paired t-test per rule ({len(better)}/{len(rules)} significant; "
-                f"weakest: {weakest_name})",
-                "verdict": "reproduced" if len(better) == len(rules) else "not reproduced",
-            }
+            _beats_each(
+                f"replacement-{slug}-beats-rules",
+                "Replacement (issue 17)",
+                f"{label}: the replacing k-NN is significantly better (paired) than "
+                f"{', '.join(rules)}",
+                "rule",
+                {name: tests[name] for name in rules},
+            )
         )
     return {"scenarios": scenarios, "grid": _replacement_grid(plan, store)}, claims
+
+
+def _beats_each(claim_id: str, figure: str, statement: str, what: str, tests: dict) -> dict:
+    """A claim that one policy is significantly better (paired) than each of several: its
+    statistic the weakest test's (largest p), its verdict whether every test is."""
+    better = [n for n, t in tests.items() if t["p_value"] < ALPHA and t["mean_difference"] < 0]
+    weakest_name, weakest = max(tests.items(), key=lambda row: row[1]["p_value"])
+    return {
+        "id": claim_id,
+        "figure": figure,
+        "claim": statement,
+        "test": f"paired t-test per {what} ({len(better)}/{len(tests)} significant; "
+        f"weakest: {weakest_name})",
+        "statistic": weakest["statistic"],
+        "p_value": weakest["p_value"],
+        "mean_difference": weakest["mean_difference"],
+        "verdict": "reproduced" if len(better) == len(tests) else "not reproduced",
+    }
 
 
 def _replacement_grid(plan: Plan, store: Store) -> dict:

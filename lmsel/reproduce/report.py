@@ -167,16 +167,8 @@ def _grid(results: dict, sizes: dict) -> list[str]:
             "Mean error over runs +- std; `*`: significantly better than equidistant "
             "(one-sample t-test of the run means, alpha = 0.05).",
             "",
-            "| trained in \\ tested in | " + " | ".join(f"N={n}, M={m}" for n, m in cells) + " |",
-            "|---" * (len(cells) + 1) + "|",
         ]
-        for trained in cells:
-            entries = []
-            for tested in cells:
-                r = rows[grid_label(trained, tested)]
-                star = "*" if r["significantly_better"] else ""
-                entries.append(f"{r['mean_error']:.3f} +- {r['std']:.3f}{star}")
-            lines.append(f"| N={trained[0]}, M={trained[1]} | " + " | ".join(entries) + " |")
+        lines += _grid_table(rows, lambda r: f"{r['mean_error']:.3f} +- {r['std']:.3f}")
         # every row tested in a cell holds that cell's equidistant error: the first one's
         equidistant = [rows[grid_label(cells[0], tested)]["equidistant"] for tested in cells]
         lines.append("| equidistant | " + " | ".join(f"{e:.3f}" for e in equidistant) + " |")
@@ -259,21 +251,32 @@ def _baselines(results: dict, own: dict | None) -> list[str]:
             "|---|---|---|---|---|---|",
         ]
         for name, g in r["policies"].items():
-            across = f"{g['runs']} runs" if g["ci95_across"] == "runs" else f"{g['episodes']} ep."
             gap = "-" if g["gap_closed"] is None else f"{g['gap_closed']:.1%}"
             tests = [
                 "-" if name not in r["paired"][mine] else _difference(r["paired"][mine][name])
                 for mine in (knn, network)
             ]
-            lines.append(f"| {name} | {_ci(g)} | {across} | {gap} | {tests[0]} | {tests[1]} |")
-        tuned = [(n, g["tuning"]) for n, g in r["policies"].items() if "tuning" in g]
-        if tuned:
-            chosen = "; ".join(
-                f"{n}: " + ", ".join(f"{k} = {v:g}" for k, v in t["chosen"].items())
-                for n, t in tuned
-            )
-            lines += ["", f"Tuned on calibration episodes: {chosen}."]
+            lines.append(f"| {name} | {_ci(g)} | {_across(g)} | {gap} | {tests[0]} | {tests[1]} |")
+        lines += _tuned(r["policies"])
     return lines
+
+
+def _across(group: dict) -> str:
+    """What a policy's CI is across: its runs (learned) or its episodes."""
+    if group["ci95_across"] == "runs":
+        return f"{group['runs']} runs"
+    return f"{group['episodes']} ep."
+
+
+def _tuned(policies: dict) -> list[str]:
+    """The line naming what calibration chose for the tuned policies of a table."""
+    tuned = [(n, g["tuning"]) for n, g in policies.items() if "tuning" in g]
+    if not tuned:
+        return []
+    chosen = "; ".join(
+        f"{n}: " + ", ".join(f"{k} = {v:g}" for k, v in t["chosen"].items()) for n, t in tuned
+    )
+    return ["", f"Tuned on calibration episodes: {chosen}."]
 
 
 def _own_cost(own: dict | None) -> list[str]:
@@ -316,24 +319,16 @@ def _replacement(results: dict, own: dict | None) -> list[str]:
             "|---|---|---|---|---|",
         ]
         for name, g in r["policies"].items():
-            across = f"{g['runs']} runs" if g["ci95_across"] == "runs" else f"{g['episodes']} ep."
             evicted = f"{g['mean_evicted']:.2f}" if "mean_evicted" in g else "-"
             test = "-" if name not in r["paired"][mine] else _difference(r["paired"][mine][name])
-            lines.append(f"| {name} | {_ci(g)} | {across} | {evicted} | {test} |")
-        tuned = [(n, g["tuning"]) for n, g in r["policies"].items() if "tuning" in g]
-        if tuned:
-            chosen = "; ".join(
-                f"{n}: " + ", ".join(f"{k} = {v:g}" for k, v in t["chosen"].items())
-                for n, t in tuned
-            )
-            lines += ["", f"Tuned on calibration episodes: {chosen}."]
+            lines.append(f"| {name} | {_ci(g)} | {_across(g)} | {evicted} | {test} |")
+        lines += _tuned(r["policies"])
     return lines + _replacement_grid(results["replacement"]["grid"])
 
 
 def _replacement_grid(grid: dict) -> list[str]:
     """Fig. 4's grid for the replacing k-NN: per task, its error against the accept-only
     k-NN's in every (trained, tested) pair."""
-    cells = GRID_CELLS
     lines = []
     for task, rows in grid.items():
         lines += [
@@ -344,16 +339,26 @@ def _replacement_grid(grid: dict) -> list[str]:
             "Fig. 4's test episodes; `*`: the replacing policy significantly better (paired "
             "over episodes, alpha = 0.05).",
             "",
-            "| trained in \\ tested in | " + " | ".join(f"N={n}, M={m}" for n, m in cells) + " |",
-            "|---" * (len(cells) + 1) + "|",
         ]
-        for trained in cells:
-            entries = []
-            for tested in cells:
-                r = rows[grid_label(trained, tested)]
-                star = "*" if r["significantly_better"] else ""
-                entries.append(f"{r['mean_error']:.3f}{star} ({r['accept_only']:.3f})")
-            lines.append(f"| N={trained[0]}, M={trained[1]} | " + " | ".join(entries) + " |")
+        lines += _grid_table(rows, lambda r: f"{r['mean_error']:.3f}", " ({accept_only:.3f})")
+    return lines
+
+
+def _grid_table(rows: dict, entry, suffix: str = "") -> list[str]:
+    """A Fig. 4 table: trained cells down, tested cells across; each cell ``entry(row)``, a
+    ``*`` when significantly better, then ``suffix`` formatted with the row."""
+    cells = GRID_CELLS
+    lines = [
+        "| trained in \\ tested in | " + " | ".join(f"N={n}, M={m}" for n, m in cells) + " |",
+        "|---" * (len(cells) + 1) + "|",
+    ]
+    for trained in cells:
+        entries = []
+        for tested in cells:
+            r = rows[grid_label(trained, tested)]
+            star = "*" if r["significantly_better"] else ""
+            entries.append(entry(r) + star + suffix.format(**r))
+        lines.append(f"| N={trained[0]}, M={trained[1]} | " + " | ".join(entries) + " |")
     return lines
 
 
