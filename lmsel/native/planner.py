@@ -119,12 +119,14 @@ class MonteCarloPlanner:
         self.samples, self.seed, self.margin = samples, seed, float(margin)
         self.name = PLANNER if type(base) is MFirstSelector else f"planner({label})"
         self.rollouts = 0  # run so far: the planner's cost
-        self._episodes = None  # the base's c-engine episodes, built on first use
-        self._episodes = self._base_episodes()  # fail now on a base the c engine cannot run
         self._asked: set[int] = set()
+        # the base's c-engine episodes and the future's arrays, made again after unpickling;
+        # made now so that a base the c engine cannot run fails at once
+        self._episodes = self._future = None
+        self._base_episodes()
 
     def __getstate__(self):  # the compiled engine stays behind (cffi objects do not pickle)
-        return {**self.__dict__, "_episodes": None}
+        return {**self.__dict__, "_episodes": None, "_future": None}
 
     def _base_episodes(self):
         if self._episodes is None:
