@@ -38,7 +38,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         "--replacement",
         action="store_true",
         help="add issue 17's comparison of accept-only and replacing policies (the replacing "
-        "k-NN learns on the numpy engine: hours at the full size, about 20 min with --quick)",
+        "k-NN learns on the numpy engine: hours at the full size, 46 min with --quick on 2 "
+        "busy cores)",
     )
     parser.add_argument("--backend", choices=BACKENDS, default="loky")
     parser.add_argument(
