@@ -242,7 +242,7 @@ def evaluate(
     scalar: str = "float",
 ) -> GroupEvaluation:
     """Evaluate a policy as named on the command line (heuristic name or path)."""
-    group = resolve(policy, config, task_name, seed)
+    group = resolve(policy, config, task_name, seed, engine)
     return evaluate_group(config, task_name, group, episodes, seed, jobs, engine, scalar)
 
 

@@ -32,10 +32,19 @@ class PolicyGroup:
     learned: bool
 
 
-def resolve(spec: str, config: Config, task_name: str, seed: int) -> PolicyGroup:
+def resolve(
+    spec: str, config: Config, task_name: str, seed: int, engine: str = "numpy"
+) -> PolicyGroup:
+    """The policy ``spec`` names, for episodes on ``engine`` (only the planner asks: it is
+    refused on the firmware's engines before its margin is tuned)."""
     if spec.partition(":")[0] == ORACLE:
         return _oracle(spec, config, task_name, seed)
     if spec.partition(":")[0] == PLANNER:
+        if engine != "numpy":
+            raise UserError(
+                f"--policy {spec}: the planner's episodes run on the numpy engine (it reads the "
+                f"research filter; its rollouts run in C), not --engine {engine}"
+            )
         return _planner(spec, config, task_name, seed)
     if is_heuristic(spec):
         return PolicyGroup(spec, [(spec, build_selector(spec, config, task_name, seed))], False)

@@ -32,7 +32,7 @@ from lmsel.evaluation.stats import (
     time_blocks,
     windows_per_block,
 )
-from lmsel.native.planner import MonteCarloPlanner
+from lmsel.native.planner import PLANNER
 from lmsel.seeding import Purpose, Stream, stream
 from lmsel.selectors.registry import effective_config, is_heuristic
 from lmsel.tasks.replay import (
@@ -81,13 +81,13 @@ def segment_uniforms(seed: int, segment: Segment, n_ids: int) -> np.ndarray:
 
 
 def _replayable(policy: str, config: Config, seed: int):
-    """The policy group ``policy`` names, refused if it cannot decide on a replayed log."""
-    group = resolve(policy, config, TRAINING_TASK, seed)
-    if any(isinstance(selector, MonteCarloPlanner) for _, selector in group.members):
+    """The policy group ``policy`` names, refused (before any tuning) if it cannot decide on
+    a replayed log."""
+    if policy.partition(":")[0] == PLANNER:
         raise UserError(
             f"--policy {policy}: the planner draws simulated futures; a replayed log has none"
         )
-    return group
+    return resolve(policy, config, TRAINING_TASK, seed)
 
 
 def evaluate_policy_on(
