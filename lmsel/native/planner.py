@@ -109,16 +109,11 @@ class MonteCarloPlanner:
                 f"--policy {PLANNER}:base={label}: the planner finishes its futures with a "
                 "base that accepts or rejects at a first sighting with a free slot"
             )
-        if not isinstance(samples, int) or isinstance(samples, bool) or samples < 1:
-            raise UserError(f"--policy {PLANNER}:samples={samples}: must be an integer >= 1")
-        if not isinstance(seed, int) or isinstance(seed, bool) or seed < 0:
-            raise UserError(f"--policy {PLANNER}:seed={seed}: must be an integer >= 0")
-        if not isinstance(margin, (int, float)) or not 0.0 <= margin < float("inf"):
-            raise UserError(f"--policy {PLANNER}:margin={margin}: must be a number >= 0")
+        for name, value in (("samples", samples), ("seed", seed), ("margin", margin)):
+            PLANNER_PARAMETERS[name].parse(PLANNER, str(value))  # the ranges --policy checks
         self.config, self.task, self.base = config, task, base
         self.samples, self.seed, self.margin = samples, seed, float(margin)
         self.name = PLANNER if type(base) is MFirstSelector else f"planner({label})"
-        self.rollouts = 0  # run so far: the planner's cost
         self._asked: set[int] = set()
         # the base's c-engine episodes and the future's arrays, made again after unpickling;
         # made now so that a base the c engine cannot run fails at once
@@ -146,15 +141,15 @@ class MonteCarloPlanner:
         rng = np.random.default_rng(self._seed_sequence(context))
         reject = self._belief_state(context)
         accept = self._with_landmark(reject, context)
+        belief = self._belief(context)
         returns = np.zeros((2, self.samples))  # [accept, reject] x future
         for k in range(self.samples):
-            pose = self._draw_future(context, rng)
+            pose = self._draw_future(context, belief, rng)
             for row, state in enumerate((accept, reject)):
                 true_xy, est_xy, _ = episodes.rollout(
                     RolloutStart(state, pose, context.step, self._future)
                 )
                 returns[row, k] = self.task.decision_returns(np.zeros(1, int), true_xy, est_xy)[0]
-        self.rollouts += 2 * self.samples
         base_accepts = bool(self.base.decide(context))
         # the paired advantage of the base's answer over the other one, per future
         advantage = (returns[0] - returns[1]) * (1.0 if base_accepts else -1.0)
@@ -189,20 +184,26 @@ class MonteCarloPlanner:
             raise RuntimeError(f"lmsel_add_landmark: {Status(code).name}")
         return bytes(ffi.buffer(accepted))
 
-    def _draw_future(self, context: DecisionContext, rng: np.random.Generator):
+    def _belief(self, context: DecisionContext):
+        """What every future of one decision shares: the factor of the filter's covariance,
+        the landmarks never seen, and the route so far."""
+        estimator = context.estimator
+        dim = estimator.dim
+        lower = cholesky_lower(estimator.cov[:dim, :dim], "the filter's covariance")
+        unseen = np.ones(self.config.world.n_landmarks, dtype=bool)
+        unseen[list(self._asked)] = False
+        unseen[list(estimator.slot_ids)] = False
+        return lower, unseen, _route_so_far(self.config.world.start, estimator.mean[:2])
+
+    def _draw_future(self, context: DecisionContext, belief, rng: np.random.Generator):
         """Fill ``self._future`` with one world drawn from the belief; returns its true pose."""
         config, future, estimator = self.config, self._future, context.estimator
         sensor, t = config.sensor, context.step
-        dim = estimator.dim
-        lower = cholesky_lower(estimator.cov[:dim, :dim], "the filter's covariance")
-        truth = estimator.mean[:dim] + lower @ rng.standard_normal(dim)
+        lower, unseen, path = belief
+        truth = estimator.mean[: estimator.dim] + lower @ rng.standard_normal(estimator.dim)
         x, y, theta = float(truth[0]), float(truth[1]), float(truth[2])
         theta = math.remainder(theta, 2.0 * math.pi)
         landmarks = draw_landmarks(config.world, rng)
-        unseen = np.ones(len(landmarks), dtype=bool)
-        unseen[list(self._asked)] = False
-        unseen[list(estimator.slot_ids)] = False
-        path = _route_so_far(config.world.start, estimator.mean[:2])
         for _ in range(REDRAWS):
             sensed = unseen & _within_reach(landmarks, path, sensor)
             if not sensed.any():

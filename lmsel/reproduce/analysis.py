@@ -24,6 +24,7 @@ from lmsel.evaluation.stats import one_sample_test, paired_test, summarize, two_
 from lmsel.features import PAPER_SETS
 from lmsel.reproduce.pieces import decisions_of, load_episodes
 from lmsel.reproduce.plan import (
+    EVICTION_RULES,
     FIG4_LETTERS,
     GOAL_CAPACITY,
     GRID_CELLS,
@@ -31,7 +32,6 @@ from lmsel.reproduce.plan import (
     ORACLE,
     PLANNER,
     POLICY_FEATURES,
-    REPLACEMENT_HEURISTICS,
     REPLACING_KNN,
     STRONG_BASELINES,
     Plan,
@@ -410,7 +410,7 @@ def _replacement(plan: Plan, store: Store) -> tuple[dict, list[dict]]:
     for scenario, policies in plan.replacement.items():
         label = baseline_label(scenario)
         groups = {name: _group(store, runs) for name, runs in policies.items()}
-        for name in REPLACEMENT_HEURISTICS[1:]:  # the eviction rules are tuned
+        for name in EVICTION_RULES:
             record = store.read("evaluate", policies[name][0][0].key)["tuning.json"]
             groups[name]["tuning"] = json.loads(record)
         per_episode = {name: g["_errors"].mean(axis=0) for name, g in groups.items()}
@@ -443,7 +443,7 @@ def _replacement(plan: Plan, store: Store) -> tuple[dict, list[dict]]:
                 else "not reproduced",
             }
         )
-        rules = REPLACEMENT_HEURISTICS[1:]
+        rules = EVICTION_RULES
         claims.append(
             _beats_each(
                 f"replacement-{slug}-beats-rules",

@@ -77,7 +77,8 @@ POLICY_FEATURES = 4  # the feature set of Fig. 4, Fig. 6-8 and the lab: the pape
 # farthest behind (learning.replacement), the rule chosen by measurement in issue 17
 REPLACEMENT_CAPACITIES = (5, 10)
 REPLACEMENT_RULE = "behind"
-REPLACEMENT_HEURISTICS = ("m-first", "evict-oldest", "evict-behind", "evict-quality")
+EVICTION_RULES = ("evict-oldest", "evict-behind", "evict-quality")  # tuned in their pieces
+REPLACEMENT_HEURISTICS = ("m-first", *EVICTION_RULES)
 REPLACING_KNN = "replacing k-NN 4-D"
 GOAL_CAPACITY = 5  # the issue's goals are stated at M = 5; M = 10 is reported beside them
 COMPRESSED_SCENARIO = (50, 5)  # Fig. 7, and the policy taken to the lab
