@@ -204,7 +204,7 @@ REPLACEMENT = ("none", "behind")
 class LearningConfig:
     """Monte-Carlo learning with a k-NN Q-function (paper sec. 3.3 and 5.2)."""
 
-    features: int = 4  # 2, 4 or 5 state features (sec. 5.2)
+    features: int | str = 4  # a FEATURE_SETS key: 2, 4 or 5 state features (sec. 5.2), or 4g
     episodes: int = 1000  # training episodes per run
     k: int = 50  # neighbours averaged by a Q query
     k_min: int = 10  # fewer neighbours inside the radius -> R_prior
@@ -423,6 +423,14 @@ def _check_episode_size(config: Config) -> None:
 
 def _coerce(name: str, default: Any, value: Any) -> Any:
     """Turn a TOML value into the type of the field's default, refusing what does not fit."""
+    if name == "learning.features":  # a set's key: an int (2, 4, 5) or a name (4g)
+        _check(
+            isinstance(value, (int, str)) and not isinstance(value, bool),
+            name,
+            f"must be one of {', '.join(map(str, FEATURE_SETS))}",
+            value,
+        )
+        return value
     if isinstance(default, bool):
         _check(isinstance(value, bool), name, "must be true or false", value)
         return value

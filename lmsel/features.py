@@ -43,6 +43,15 @@ b_max   max over integrated landmarks of how far the       [-2 r_max, L]
         integrated
 ======  =================================================  ====================================
 
+Beyond the paper, the strongest baseline's score as a feature (issue 15; numpy engine only):
+
+======  =================================================  ====================================
+g_ant   the anticipatory selector's look-ahead gain        [0, 16] nats (the top of the
+        logdet(Omega_0 + Delta_j) - logdet(Omega_0) over   anticipatory threshold grid)
+        H = 16 predicted steps
+        (:func:`lmsel.selectors.anticipatory.gain_feature`)
+======  =================================================  ====================================
+
 Values outside the bounds are clipped. Bounds that scale with the scenario (L, r_max) let a
 policy trained in one arena act sensibly in another; the bounds actually used are recorded in
 every policy file. This module is a foundation (layer 0): it reads the decision context, the
@@ -51,9 +60,10 @@ configuration and the task by their attributes only.
 
 from __future__ import annotations
 
+import importlib
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -72,12 +82,13 @@ ENTROPY_BOUNDS = (entropy_of_stds(0.01, 0.01, 0.005), entropy_of_stds(5.0, 5.0, 
 
 class Sighting:
     """What a feature may read at a first sighting, in the numpy engine: the decision
-    context, the pose estimate as Python floats, and the feature's own bounds."""
+    context, the pose estimate as Python floats, the feature's own bounds, and the
+    scenario's configuration (None in a spec read from a file and not yet bound to one)."""
 
-    __slots__ = ("context", "high", "low", "theta", "x", "y")
+    __slots__ = ("config", "context", "high", "low", "theta", "x", "y")
 
-    def __init__(self, context):
-        self.context = context
+    def __init__(self, context, config=None):
+        self.context, self.config = context, config
         mean = context.estimator.mean
         self.x, self.y, self.theta = float(mean[0]), float(mean[1]), float(mean[2])
         self.low = self.high = 0.0
@@ -134,6 +145,8 @@ def _b_max(s: Sighting) -> float:
 class Feature:
     """One state feature, declared once.
 
+    ``value`` is a function of a :class:`Sighting`, or the "module:function" name of one in a
+    higher layer (as ``exact`` and ``c`` name theirs), imported at the first decision.
     ``bounds(config, task)`` gives (low, high) for a scenario. ``bounds_from_scenario``: the
     firmware requires a policy's bounds to equal the scenario's (they depend on the sensor or
     are constants, not the policy's own choice of scaling). ``needs_log``: the firmware must
@@ -143,13 +156,29 @@ class Feature:
 
     name: str
     definition: str
-    value: Callable[[Sighting], float]
+    value: Callable[[Sighting], float] | str
     bounds: Callable[[object, object], tuple[float, float]]
     bounds_from_scenario: bool
     needs_log: bool
     exact: str
     c: str
 
+    def compute(self, sighting: Sighting) -> float:
+        """The feature's numpy value at a sighting."""
+        value = self.value if callable(self.value) else _imported(self.value)
+        return value(sighting)
+
+
+def _imported(path: str) -> Callable[[Sighting], float]:
+    module, _, name = path.partition(":")
+    return getattr(importlib.import_module(module), name)
+
+
+# The anticipatory score's horizon as a feature: what the anticipatory baseline's tuning chose
+# on calibration episodes at N = 50, M = 10 in the reduced reproduction (H = 16, before its
+# grid was widened to 32); the bounds' top is that grid's largest threshold.
+GAIN_HORIZON = 16
+GAIN_BOUNDS = (0.0, 16.0)
 
 FEATURES: dict[str, Feature] = {
     f.name: f
@@ -181,6 +210,12 @@ FEATURES: dict[str, Feature] = {
             lambda config, task: (-2.0 * config.sensor.max_range, task.first_leg_length),
             False, False, "b_max", "b_max",
         ),
+        Feature(
+            "g_ant", f"anticipated information gain over H = {GAIN_HORIZON} predicted steps "
+            "(the anticipatory baseline's score), numpy engine only",
+            "lmsel.selectors.anticipatory:gain_feature",
+            lambda config, task: GAIN_BOUNDS, True, False, "", "",
+        ),
     )
 }  # fmt: skip
 
@@ -201,6 +236,8 @@ FEATURE_SETS: dict[int, tuple[str, ...]] = {
     2: ("d_est", "m"),
     4: ("d_est", "m", "phi", "d_l"),
     5: ("d_est", "m", "phi", "d_l", "H"),
+    # issue 15: the 4-D set and the anticipatory baseline's score
+    "4g": ("d_est", "m", "phi", "d_l", "g_ant"),
 }
 
 
@@ -237,6 +274,9 @@ class FeatureSpec:
     names: tuple[str, ...]
     low: tuple[float, ...]
     high: tuple[float, ...]
+    # the scenario a feature such as g_ant reads (robot, controller, sensor); not part of the
+    # spec's identity, nor of its file form
+    config: object = field(default=None, compare=False, repr=False)
 
     @property
     def count(self) -> int:
@@ -259,7 +299,7 @@ class FeatureSpec:
         """The bounds of a set (its key, or its names) in a scenario."""
         names = _names_of(which)
         bounds = [FEATURES[n].bounds(config, task) for n in names]
-        return cls(names, tuple(lo for lo, _ in bounds), tuple(hi for _, hi in bounds))
+        return cls(names, tuple(lo for lo, _ in bounds), tuple(hi for _, hi in bounds), config)
 
     @classmethod
     def from_dict(cls, data) -> FeatureSpec:
@@ -297,11 +337,11 @@ class FeatureSpec:
 
     def raw(self, context) -> list[float]:
         """The un-normalised feature values."""
-        sighting = Sighting(context)
+        sighting = Sighting(context, self.config)
         values = []
         for feature, low, high in zip(self.features, self.low, self.high, strict=True):
             sighting.low, sighting.high = low, high
-            values.append(feature.value(sighting))
+            values.append(feature.compute(sighting))
         return values
 
     def __post_init__(self):

@@ -27,27 +27,23 @@ def test_every_firmware_feature_has_its_three_implementations(name):
     assert feature.c in module.reads, "the C macro does not say what it reads"
 
 
-def test_a_numpy_only_feature_is_refused_by_the_firmware_in_one_line(monkeypatch):
-    """A feature declared for the numpy engine first (no exact function, no C macro yet) is
-    one line at export; today every registered feature is in the firmware."""
-    import dataclasses
-
+def test_a_numpy_only_feature_is_refused_by_the_firmware_in_one_line():
+    """g_ant (the anticipatory score) is declared for the numpy engine only: no exact
+    function, no C macro; an export of a policy that reads it is one line."""
     from lmsel.exact.spec import ExportError, firmware_spec
 
-    assert all(registry.in_firmware(name) for name in FEATURES)
-    numpy_only = dataclasses.replace(FEATURES["b_max"], exact="", c="")
-    monkeypatch.setitem(FEATURES, "b_max", numpy_only)
+    assert not registry.in_firmware("g_ant")
     config = Config()
     task = make_task(config, "single-goal")
-    spec = FeatureSpec.for_scenario(("d_est", "b_max"), config, task)
-    with pytest.raises(ExportError, match="'b_max' is computed on the numpy engine only"):
+    spec = FeatureSpec.for_scenario("4g", config, task)
+    with pytest.raises(ExportError, match="'g_ant' is computed on the numpy engine only"):
         firmware_spec(config, task, spec)
 
 
 def test_sets_are_names_of_registered_features():
     for key, names in FEATURE_SETS.items():
         assert len(set(names)) == len(names) and set(names) <= set(FEATURES)
-        assert registry.set_label(key) == f"{key}-D"
+        assert registry.set_label(key) == (f"{key}-D" if isinstance(key, int) else key)
     assert set(registry.PAPER_SETS) <= set(FEATURE_SETS)
 
 

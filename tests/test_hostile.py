@@ -294,6 +294,22 @@ add(
     lambda c: ["train", "--features", "3", "--out", c.path("o")],
     "--features",
 )
+add(
+    CLI,
+    "train --features 4g on the c engine",
+    lambda c: [
+        "train",
+        "--features",
+        "4g",
+        "--engine",
+        "c",
+        "--episodes",
+        "2",
+        "--out",
+        c.path("o"),
+    ],
+    "'g_ant' is computed on the numpy engine only",
+)
 for flag, value in (
     ("--runs", "0"),
     ("--runs", "1001"),

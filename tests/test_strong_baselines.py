@@ -12,8 +12,9 @@ from test_features import context as feature_context
 import lmsel.selectors.tuning as tuning
 import lmsel.tasks.episode as episode_module
 from lmsel.cli import main
-from lmsel.errors import UserError
+from lmsel.errors import ConfigError, UserError
 from lmsel.evaluation.evaluate import evaluate_selector
+from lmsel.features import GAIN_BOUNDS, GAIN_HORIZON, FeatureSpec
 from lmsel.seeding import Purpose, episode_seed
 from lmsel.selectors import MFirstSelector, build_selector
 from lmsel.selectors.anticipatory import (
@@ -129,6 +130,25 @@ def test_a_landmark_ahead_on_the_path_gains_more_than_one_behind(config):
     ahead = anticipated_gain(config, context(f, 10.0, 0.3), horizon=16)
     behind = anticipated_gain(config, context(f, 10.0, math.pi - 0.3), horizon=16)
     assert ahead > 2 * behind > 0
+
+
+def test_the_anticipatory_score_is_a_feature_the_learned_policy_can_read(config):
+    """g_ant (feature set 4g) is anticipated_gain at H = GAIN_HORIZON, read through the
+    scenario the spec was built for; a spec read from a file has no scenario until it is
+    bound to one, and says so in one line."""
+    f = UkfSlam.from_config(config)
+    f.predict(1.0, 0.0, config.robot.dt)
+    f.add_landmark(1, 6.0, 1.0)
+    spec = FeatureSpec.for_scenario("4g", config, make_task(config, "single-goal"))
+    ahead, behind = context(f, 10.0, 0.3), context(f, 10.0, math.pi - 0.3)
+    gains = [spec.raw(c)[spec.index("g_ant")] for c in (ahead, behind)]
+    assert gains == [anticipated_gain(config, c, GAIN_HORIZON) for c in (ahead, behind)]
+    assert gains[0] > gains[1] > 0.0
+    assert spec(ahead)[-1] == min(gains[0] / GAIN_BOUNDS[1], 1.0)
+    unbound = FeatureSpec.from_dict(spec.to_dict())
+    assert unbound == spec and unbound.config is None
+    with pytest.raises(ConfigError, match="g_ant needs the scenario"):
+        unbound.raw(ahead)
 
 
 def test_a_landmark_never_visible_again_gains_nothing(config):

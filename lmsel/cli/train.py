@@ -20,6 +20,11 @@ from lmsel.config import FEATURE_SETS, REPLACEMENT, Config
 NAME = "train"
 
 
+def feature_set(text: str):
+    """A feature set's key as the command line writes it: 4 is the int key 4, 4g a name."""
+    return int(text) if text.isdigit() else text
+
+
 def add_parser(subparsers) -> argparse.ArgumentParser:
     """The train command's options; the defaults named in the help are the config's."""
     learning = Config().learning
@@ -27,9 +32,10 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     add_scenario(parser)
     parser.add_argument(
         "--features",
-        type=int,
+        type=feature_set,
         choices=FEATURE_SETS,
-        help=f"state features (default {learning.features})",
+        help=f"state features (default {learning.features}; 4g: 4 and the anticipatory "
+        "baseline's score, numpy engine only)",
     )
     parser.add_argument(
         "--episodes", type=episodes, help=f"episodes per run (default {learning.episodes})"

@@ -27,6 +27,8 @@ import numpy as np
 
 from lmsel.angles import wrap
 from lmsel.config import Config
+from lmsel.errors import ConfigError
+from lmsel.features import GAIN_HORIZON
 from lmsel.selectors.front_end import candidate_position
 from lmsel.selectors.tuning import Parameter
 from lmsel.tasks.controller import control
@@ -146,6 +148,16 @@ def anticipated_gain(config: Config, context: DecisionContext, horizon: int) -> 
     seen[0] = True  # the sighting itself
     delta = landmark_information(estimator, poses, candidate, seen)
     return logdet(omega + delta) - logdet(omega)
+
+
+def gain_feature(sighting) -> float:
+    """The feature g_ant (:mod:`lmsel.features`): this selector's score at H = GAIN_HORIZON,
+    so that a learned policy can weigh it against the other features instead of comparing it
+    with one threshold. A singular information matrix (never met) counts as no gain."""
+    if sighting.config is None:
+        raise ConfigError("features: g_ant needs the scenario's configuration (a bound spec)")
+    gain = anticipated_gain(sighting.config, sighting.context, GAIN_HORIZON)
+    return gain if math.isfinite(gain) else 0.0
 
 
 class AnticipatorySelector:
