@@ -1,7 +1,9 @@
 """lmsel reproduce: the whole structure on a tiny experiment, the store (reuse, resumption,
 recomputing only what a change touches), and Dask giving the same bytes as local processes."""
 
+import dataclasses
 import json
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -95,6 +97,27 @@ def _piece_files(out: Path) -> dict:
 def local_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("reproduce-local")
     record = reproduce(out, TINY, jobs=2, backend="loky", engine="c", quiet=True)
+    return out, record
+
+
+# The tests that compute a whole reproduction again (on Dask, after an interruption) leave
+# issue 17's section out: it is most of the tiny run's time, and its pieces are pieces like
+# the others (the same store, keys and scheduling).
+CORE = dataclasses.replace(TINY, replacement=False)
+
+
+@pytest.fixture(scope="module")
+def core_run(local_run, tmp_path_factory):
+    """The reproduction without issue 17's section, read from the local run's store: every
+    one of its pieces is in there, so nothing is computed; then only its pieces are kept."""
+    out = tmp_path_factory.mktemp("reproduce-core")
+    shutil.copytree(local_run[0] / "cache", out / "cache")
+    record = reproduce(out, CORE, jobs=2, backend="loky", engine="c", quiet=True)
+    assert not any(p["computed"] for p in record["timing"]["phases"].values())
+    assert len(record["pieces"]) < len(local_run[1]["pieces"])
+    for piece in (out / "cache").glob("*/*"):
+        if record["pieces"].get(piece.name) != piece.parent.name:
+            shutil.rmtree(piece)
     return out, record
 
 
@@ -194,8 +217,8 @@ def test_a_changed_parameter_recomputes_only_what_depends_on_it(local_run, tmp_p
     assert again["results"]["lab"]["trials"]["learned"]["episodes"] == TINY.lab_trials + 2
 
 
-def test_an_interrupted_run_resumes_where_it_stopped(local_run, tmp_path):
-    out, record = local_run
+def test_an_interrupted_run_resumes_where_it_stopped(core_run, tmp_path):
+    out, record = core_run
     stored = []
 
     def interrupt(piece):
@@ -205,10 +228,10 @@ def test_an_interrupted_run_resumes_where_it_stopped(local_run, tmp_path):
 
     with pytest.raises(KeyboardInterrupt):
         reproduce(
-            tmp_path, TINY, jobs=2, backend="loky", engine="c", quiet=True, on_stored=interrupt
+            tmp_path, CORE, jobs=2, backend="loky", engine="c", quiet=True, on_stored=interrupt
         )
     assert not (tmp_path / "results.json").exists()
-    resumed = reproduce(tmp_path, TINY, jobs=2, backend="loky", engine="c", quiet=True)
+    resumed = reproduce(tmp_path, CORE, jobs=2, backend="loky", engine="c", quiet=True)
     phases = resumed["timing"]["phases"]
     assert sum(p["cached"] for p in phases.values()) == 40
     assert sum(p["computed"] for p in phases.values()) == len(record["pieces"]) - 40
@@ -216,10 +239,10 @@ def test_an_interrupted_run_resumes_where_it_stopped(local_run, tmp_path):
     assert _piece_files(tmp_path) == _piece_files(out)
 
 
-def test_dask_local_cluster_is_bit_identical_to_local_processes(local_run, tmp_path):
+def test_dask_local_cluster_is_bit_identical_to_local_processes(core_run, tmp_path):
     pytest.importorskip("distributed")
-    out, record = local_run
-    on_dask = reproduce(tmp_path, TINY, jobs=2, backend="dask", engine="c", quiet=True)
+    out, record = core_run
+    on_dask = reproduce(tmp_path, CORE, jobs=2, backend="dask", engine="c", quiet=True)
     assert on_dask["timing"]["backend"].startswith("dask, LocalCluster")
     assert on_dask["pieces"] == record["pieces"]
     assert _piece_files(tmp_path) == _piece_files(out)
