@@ -151,6 +151,26 @@ def test_the_anticipatory_score_is_a_feature_the_learned_policy_can_read(config)
         unbound.raw(ahead)
 
 
+def test_a_policy_with_the_anticipatory_score_trains_compresses_and_evaluates(tmp_path):
+    """The whole path of a 4g policy on the numpy engine: its file's spec is bound to its
+    training scenario when loaded (the compression reads g_ant there), and the network
+    carries the five features."""
+    from lmsel.compression.mlp_policy import load_compressed
+    from lmsel.learning.policy_file import load_policy
+
+    train, net = tmp_path / "train", tmp_path / "net"
+    common = ["--task", "single-goal", "--landmarks", "20", "--capacity", "3"]
+    assert main(["train", *common, "--features", "4g", "--episodes", "3", "--runs", "1",
+                 "--out", str(train), "--quiet"]) == 0  # fmt: skip
+    loaded = load_policy(train / "run-00")
+    assert loaded.features.names[-1] == "g_ant" and loaded.features.config is not None
+    assert main(["compress", str(train), "--out", str(net), "--rollouts", "2", "--engine",
+                 "numpy", "--search-generations", "0", "--guard-episodes", "0"]) == 0  # fmt: skip
+    assert load_compressed(net / "run-00.json").features.names == loaded.features.names
+    assert main(["evaluate", *common, "--episodes", "2",
+                 "--policy", f"{train},{net / 'run-00.json'}"]) == 0  # fmt: skip
+
+
 def test_a_landmark_never_visible_again_gains_nothing(config):
     f = UkfSlam.from_config(config)
     f.predict(1.0, 0.0, config.robot.dt)

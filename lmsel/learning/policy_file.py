@@ -27,7 +27,7 @@ import hashlib
 import json
 import math
 import zipfile
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -175,9 +175,9 @@ def read_manifest(path: Path) -> dict:
     return manifest
 
 
-def check_manifest(path: Path, manifest: dict, spec: FeatureSpec) -> None:
+def check_manifest(path: Path, manifest: dict, spec: FeatureSpec):
     """Every field of a manifest in its domain and consistent with the others; a version 2
-    manifest also matches its own digest."""
+    manifest also matches its own digest. Returns its training config (None if it has none)."""
     from lmsel.config import LIMITS, TASKS, from_mapping
     from lmsel.engines import ENGINES, SCALARS
     from lmsel.errors import ConfigError
@@ -243,6 +243,8 @@ def check_manifest(path: Path, manifest: dict, spec: FeatureSpec) -> None:
                 )
         if tuple(FEATURE_SETS[lc.features]) != tuple(spec.names):
             _fail(path, "manifest field 'features' does not match its training_config")
+        return config
+    return None
 
 
 def load_policy(path: str | Path) -> LoadedPolicy:
@@ -264,7 +266,10 @@ def load_policy(path: str | Path) -> LoadedPolicy:
         spec = FeatureSpec.from_dict(manifest.get("features"))
     except ValueError as exc:
         _fail(path, str(exc))
-    check_manifest(path, manifest, spec)
+    training_config = check_manifest(path, manifest, spec)
+    # the policy acts in its training scenario until a command binds it to another; a feature
+    # such as g_ant reads that scenario
+    spec = replace(spec, config=training_config)
     count = spec.count
     k = _number(path, manifest, "k", positive=True)
     k_min = _number(path, manifest, "k_min", positive=True)
