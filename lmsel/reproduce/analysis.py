@@ -16,12 +16,14 @@ The tests are the paper's where it names them, and scipy.stats' throughout
 
 from __future__ import annotations
 
+import io
 import json
 
 import numpy as np
 
+from lmsel.compression.network import parameter_count
 from lmsel.evaluation.stats import one_sample_test, paired_test, summarize, two_sample_test
-from lmsel.features import PAPER_SETS
+from lmsel.features import FEATURE_SETS, PAPER_SETS
 from lmsel.reproduce.pieces import decisions_of, load_episodes
 from lmsel.reproduce.plan import (
     EVICTION_RULES,
@@ -337,6 +339,34 @@ def baseline_label(scenario) -> str:
     return f"{task}, N={landmarks}, M={capacity}"
 
 
+FLOAT32 = 4  # bytes per number on a small robot (the firmware's float build)
+
+
+def _robot_bytes(name: str, group: dict, runs, store: Store, landmarks: int) -> int | None:
+    """Bytes a policy's decision needs on the robot beyond the filter's own state, as float32
+    numbers; None where no robot holds it (the oracle knows the future, the planner simulates
+    2K of them). The k-NN: every stored point with its return (the runs' mean); the network:
+    its parameters; anticipatory: its dense (3(H+1))^2 information matrix at the tuned H;
+    track-length: a count and a last step per identity (uint8 + uint16), none at k = 1."""
+    if name == knn_label(POLICY_FEATURES):
+        numbers = []
+        for blocks in runs:
+            arrays = store.read("train", blocks[0].inputs["policy"].key)["policy.npz"]
+            with np.load(io.BytesIO(arrays), allow_pickle=False) as data:
+                numbers.append(data["points"].size + data["returns"].size)
+        return round(float(np.mean(numbers))) * FLOAT32
+    chosen = group.get("tuning", {}).get("chosen", {})
+    if name == NETWORK:
+        return parameter_count(len(FEATURE_SETS[POLICY_FEATURES])) * FLOAT32
+    if name == "anticipatory":
+        return (3 * (chosen["horizon"] + 1)) ** 2 * FLOAT32
+    if name == "track-length":
+        return 0 if chosen["k"] == 1 else 3 * landmarks
+    if name in (ORACLE, PLANNER):
+        return None
+    return 0  # M-first, equidistant, random, spread: what the filter's state already holds
+
+
 def _baselines(plan: Plan, store: Store) -> tuple[dict, list[dict]]:
     """Issue 15, per scenario: every policy's error, the share of the gap between M-first
     and the oracle it closes, paired tests (over test episodes; a learned policy's error is
@@ -354,8 +384,9 @@ def _baselines(plan: Plan, store: Store) -> tuple[dict, list[dict]]:
             record = store.read("evaluate", first_block.key)["tuning.json"]
             groups[name]["tuning"] = json.loads(record)
         span = m_first - oracle
-        for group in groups.values():
+        for name, group in groups.items():
             group["gap_closed"] = (m_first - group["mean_error"]) / span if span > 0 else None
+            group["robot_bytes"] = _robot_bytes(name, group, policies[name], store, scenario[1])
         per_episode = {name: g["_errors"].mean(axis=0) for name, g in groups.items()}
         tests = {
             mine: {

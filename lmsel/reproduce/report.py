@@ -237,7 +237,11 @@ def _baselines(results: dict, own: dict | None) -> list[str]:
         "(a learned policy's error per episode is its runs' mean). The planner, where "
         "present, is the online Monte-Carlo planner over network run 0: per decision, 16 "
         "futures drawn from the robot's belief, each finished on the c engine with accept and "
-        "with reject, the better mean return taken (lmsel.native.planner).",
+        "with reject, the better mean return taken (lmsel.native.planner). Memory on the "
+        "robot: what the decision needs beyond the filter's state, in float32 (the k-NN's "
+        "points and returns, the network's parameters, anticipatory's information matrix at "
+        "its tuned horizon); the compute per decision is a benchmark, not part of a "
+        "reproduction: benchmarks/bench_selector.py, in the README.",
     ]
     lines += _own_cost(own)
     for label, r in results["baselines"].items():
@@ -247,8 +251,8 @@ def _baselines(results: dict, own: dict | None) -> list[str]:
             f"### {label}",
             "",
             f"| policy | mean error [m], 95% CI | CI across | gap closed | {knn} - policy, p | "
-            f"{network} - policy, p |",
-            "|---|---|---|---|---|---|",
+            f"{network} - policy, p | memory on the robot |",
+            "|---|---|---|---|---|---|---|",
         ]
         for name, g in r["policies"].items():
             gap = "-" if g["gap_closed"] is None else f"{g['gap_closed']:.1%}"
@@ -256,9 +260,19 @@ def _baselines(results: dict, own: dict | None) -> list[str]:
                 "-" if name not in r["paired"][mine] else _difference(r["paired"][mine][name])
                 for mine in (knn, network)
             ]
-            lines.append(f"| {name} | {_ci(g)} | {_across(g)} | {gap} | {tests[0]} | {tests[1]} |")
+            memory = _bytes(g.get("robot_bytes"))
+            lines.append(
+                f"| {name} | {_ci(g)} | {_across(g)} | {gap} | {tests[0]} | {tests[1]} | {memory} |"
+            )
         lines += _tuned(r["policies"])
     return lines
+
+
+def _bytes(count: int | None) -> str:
+    """A decision's memory on the robot, as the table gives it."""
+    if count is None:
+        return "no robot's"
+    return "none" if count == 0 else f"{count:,} B"
 
 
 def _across(group: dict) -> str:
