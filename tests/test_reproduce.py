@@ -158,6 +158,7 @@ def test_report_has_every_figure_and_claim(local_run):
         # the online planner over network run 0, beside them on the same test episodes
         assert policies["planner"]["episodes"] == TINY.test_episodes, label
         assert "planner" in section["paired"]["network"], label
+        assert 0.0 <= section["planner_vs_base"]["p_value"] <= 1.0, label
         # the memory a decision needs on the robot: 19 float32 parameters; every k-NN point
         # (4 coordinates and a return); nothing for M-first; no robot's for the oracle
         memory = {name: g["robot_bytes"] for name, g in policies.items()}
@@ -166,6 +167,7 @@ def test_report_has_every_figure_and_claim(local_run):
         horizon = policies["anticipatory"]["tuning"]["chosen"]["horizon"]
         assert memory["anticipatory"] == 4 * (3 * (horizon + 1)) ** 2, label
     assert "| planner |" in report and "| 76 B |" in report
+    assert "The planner against its own base, network run 0" in report
     # issue 17: accept-only against replacement at N = 50, M = 5 and 10, evictions reported
     replacement = results["results"]["replacement"]["scenarios"]
     assert set(replacement) == {

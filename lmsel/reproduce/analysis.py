@@ -401,6 +401,11 @@ def _baselines(plan: Plan, store: Store) -> tuple[dict, list[dict]]:
             "paired": tests,
             "order": "learned - other, paired over test episodes",
         }
+        if PLANNER in policies:  # against its own base, not the runs' mean of the network
+            base = _group(store, policies[NETWORK][:1])["_errors"][0]
+            section[label]["planner_vs_base"] = paired_test(
+                groups[PLANNER]["_errors"][0], base
+            ).to_dict()
         slug = label.replace(", ", "-").replace("=", "").lower()
         for mine in learned:
             kind = "network" if mine == NETWORK else "knn"

@@ -264,6 +264,12 @@ def _baselines(results: dict, own: dict | None) -> list[str]:
             lines.append(
                 f"| {name} | {_ci(g)} | {_across(g)} | {gap} | {tests[0]} | {tests[1]} | {memory} |"
             )
+        if "planner_vs_base" in r:
+            lines += [
+                "",
+                "The planner against its own base, network run 0 (paired, planner - base): "
+                f"{_difference(r['planner_vs_base'])}.",
+            ]
         lines += _tuned(r["policies"])
     return lines
 
