@@ -231,8 +231,9 @@ def in_firmware(name: str) -> bool:
     return bool(FEATURES[name].exact)
 
 
-# The paper's sets, by the name the configuration (learning.features) and the CLI use.
-FEATURE_SETS: dict[int, tuple[str, ...]] = {
+# The sets by the name the configuration (learning.features) and the CLI use: the paper's
+# three, and 4g (issue 15).
+FEATURE_SETS: dict[int | str, tuple[str, ...]] = {
     2: ("d_est", "m"),
     4: ("d_est", "m", "phi", "d_l"),
     5: ("d_est", "m", "phi", "d_l", "H"),
