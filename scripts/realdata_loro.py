@@ -11,7 +11,11 @@ policy a user gets as the real-data reference.
 Nothing is fitted on the held-out robot here: N_visible and R_prior are calibrated on the
 fold's training windows, the heuristics in the matched simulation. The filter's noise scale
 (4.0 in lmsel/data/mrclam.toml) was fitted on robots 1-4 before this script existed, so for
-the folds that hold out robots 1-4 it has seen the test robot.
+the folds that hold out robots 1-4 it has seen the test robot, unless ``--refit-noise``:
+then each fold fits the filter again on its own training robots, with the fit that chose
+4.0 (scripts/diagnose_realdata.py's ``fit``: its grid of observation noise scale,
+initialisation noise scale and robust update, lowest mean error with every landmark at
+180 and 300 s), and trains, compresses and tests with that filter.
 
     python scripts/realdata_loro.py --data ../shared/data/mrclam/Dataset7 \
         --out results/realdata-loro --episodes 1000 --ship
@@ -25,13 +29,15 @@ import sys
 import time
 from pathlib import Path
 
+from diagnose_realdata import GRID, GRID_FIELDS, fit
 from joblib import Parallel, delayed
 
 from lmsel import __version__
 from lmsel.cli import main as lmsel_main
 from lmsel.cli.common import shipped
-from lmsel.config import load
+from lmsel.config import load, to_toml
 from lmsel.evaluation.realdata import Fold, evaluate_horizon, pool_folds
+from lmsel.io import write_text
 from lmsel.tasks.replay import one_blas_thread
 from lmsel.world.mrclam import load_run
 
@@ -42,7 +48,28 @@ COMPRESSED = "log-trained 4-3-1 (LORO)"
 LABELS = [*HEURISTICS, "sim-trained (mrclam_policy.json)", LEARNED, COMPRESSED]
 
 
-def _train(data: str, robots: list[int], out: Path, args) -> tuple[Path, float]:
+REFIT_HORIZONS = [180.0, 300.0]  # the horizons of the fit that chose the shipped filter
+
+
+def _filter_for(data: str, robots: list[int], out: Path) -> tuple[Path, dict]:
+    """The filter fitted on ``robots`` alone, as a config file in ``out`` (kept if there)."""
+    path = out / "filter.toml"
+    record = out / "filter-fit.json"
+    if path.exists() and record.exists():
+        return path, json.loads(record.read_text())
+    shipped_config = load(shipped("mrclam.toml"))
+    before = shipped_config.with_overrides(**dict(zip(GRID_FIELDS, GRID[0], strict=True)))
+    with one_blas_thread():
+        fitted = fit(before, load_run(data), robots, REFIT_HORIZONS, GRID)
+    out.mkdir(parents=True, exist_ok=True)
+    write_text(path, to_toml(before.with_overrides(**fitted["chosen"])))
+    write_text(record, json.dumps(fitted, indent=1) + "\n")
+    return path, fitted
+
+
+def _train(
+    data: str, robots: list[int], out: Path, args, config: Path | None
+) -> tuple[Path, float]:
     """One training into ``out`` (kept if it is already complete); its policy and seconds."""
     policy = out / "run-00" / "policy.json"
     if policy.exists() and policy.with_suffix(".npz").exists():
@@ -52,6 +79,8 @@ def _train(data: str, robots: list[int], out: Path, args) -> tuple[Path, float]:
             "--horizon", str(args.horizon), "--stride", str(args.train_stride),
             "--capacity", str(args.train_capacity), "--episodes", str(args.episodes),
             "--runs", "1", "--seed", str(args.seed), "--out", str(out), "--quiet"]  # fmt: skip
+    if config is not None:
+        argv += ["--config", str(config)]
     if lmsel_main(argv) != 0:
         raise SystemExit(f"training {out} failed")
     return policy, time.perf_counter() - start
@@ -65,9 +94,13 @@ def _compress(policy: Path) -> Path:
     return out if out.exists() else compress_log_run(policy.parent, out)
 
 
-def _evaluate(data: str, robot: int, capacity: int, learned: tuple[Path, Path], args):
-    """Every policy on the held-out robot's test windows at one capacity."""
-    config = load(shipped("mrclam.toml")).with_overrides(**{"filter.capacity": capacity})
+def _evaluate(
+    data: str, robot: int, capacity: int, learned: tuple[Path, Path], args, config: Path | None
+):
+    """Every policy on the held-out robot's test windows at one capacity, with the fold's
+    filter (``config``; None: the shipped one)."""
+    base = load(config if config is not None else shipped("mrclam.toml"))
+    config = base.with_overrides(**{"filter.capacity": capacity})
     policies = [*HEURISTICS, str(shipped(SIM_POLICY)), *map(str, learned)]
     with one_blas_thread():
         report, (windows, results) = evaluate_horizon(
@@ -114,6 +147,12 @@ def main(argv=None) -> int:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--ship", action="store_true", help="also train on every robot")
+    parser.add_argument(
+        "--refit-noise",
+        action="store_true",
+        help="fit the filter on each fold's training robots (the fit that chose the shipped "
+        "mrclam.toml on robots 1-4), instead of the shipped filter",
+    )
     args = parser.parse_args(argv)
     robots = [int(r) for r in args.folds.split(",")]
     capacities = [int(m) for m in args.capacities.split(",")]
@@ -126,8 +165,18 @@ def main(argv=None) -> int:
     ]
     if args.ship:
         jobs.append((robots, args.out / "train" / "all-robots"))
+    filters = [None] * len(jobs)
+    fits = {}
+    if args.refit_noise:
+        fitted = Parallel(n_jobs=args.jobs)(
+            delayed(_filter_for)(args.data, train, out) for train, out in jobs
+        )
+        filters = [path for path, _ in fitted]
+        fits = {str(out): f["chosen"] for (_, out), (_, f) in zip(jobs, fitted, strict=True)}
+        print(f"fitted {len(jobs)} filters ({time.perf_counter() - started:.0f} s): {fits}")
     trained = Parallel(n_jobs=args.jobs)(
-        delayed(_train)(args.data, train, out, args) for train, out in jobs
+        delayed(_train)(args.data, train, out, args, config)
+        for (train, out), config in zip(jobs, filters, strict=True)
     )
     training_seconds = {
         str(out): seconds for (_, out), (_, seconds) in zip(jobs, trained, strict=True)
@@ -138,12 +187,15 @@ def main(argv=None) -> int:
     print(f"compressed them ({time.perf_counter() - started:.0f} s)", flush=True)
 
     evaluated = Parallel(n_jobs=args.jobs)(
-        delayed(_evaluate)(args.data, r, m, policies[r], args) for m in capacities for r in robots
+        delayed(_evaluate)(args.data, r, m, policies[r], args, filters[i])
+        for m in capacities
+        for i, r in enumerate(robots)
     )
     record = {
         "format": "lmsel-realdata-loro",
         "lmsel_version": __version__,
         "argv": sys.argv[1:] if argv is None else argv,
+        "filters": fits or "the shipped lmsel/data/mrclam.toml",
         "training_seconds": training_seconds,
         "capacities": {},
     }

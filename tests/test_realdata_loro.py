@@ -80,3 +80,33 @@ def test_realdata_defaults_to_the_policy_trained_on_all_five_robots_logs(capsys)
     report = json.loads(capsys.readouterr().out)["horizons"][0]
     assert report["labels"] == ["m-first", "mrclam_log_policy"]
     assert all(np.isfinite(r["mean"]) for r in report["results"])
+
+
+def test_refit_noise_fits_the_filter_on_the_folds_training_robots_only(tmp_path, monkeypatch):
+    """scripts/realdata_loro.py --refit-noise: a fold's filter is the grid point with the
+    lowest error with every landmark on its training robots' windows, written as a config
+    the fold's training and tests load; a second call reads it back instead of fitting."""
+    import sys
+    from pathlib import Path
+
+    from lmsel.config import load
+
+    root = Path(__file__).parent.parent
+    monkeypatch.syspath_prepend(str(root / "scripts"))
+    import realdata_loro
+
+    grid = [(1.0, 1.0, 0.0), (4.0, 1.0, 0.0)]
+    monkeypatch.setattr(realdata_loro, "GRID", grid)
+    monkeypatch.setattr(realdata_loro, "REFIT_HORIZONS", [10.0])
+    excerpt = str(Path(__file__).parent / "data" / "mrclam-excerpt")
+    path, fitted = realdata_loro._filter_for(excerpt, [3], tmp_path / "fold")
+    assert fitted["train_robots"] == [3] and len(fitted["rows"]) == 2
+    best = min(fitted["rows"], key=lambda r: r["all_mean_error"])["point"]
+    assert fitted["chosen"] == best
+    config = load(path)
+    for name, value in best.items():
+        section, field = name.split(".")
+        assert getattr(getattr(config, section), field) == value
+    monkeypatch.setattr(realdata_loro, "fit", None)  # a second call must not fit again
+    assert realdata_loro._filter_for(excerpt, [3], tmp_path / "fold") == (path, fitted)
+    del sys.modules["realdata_loro"]
