@@ -64,6 +64,7 @@ import importlib
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from functools import cache
 
 import numpy as np
 
@@ -169,6 +170,7 @@ class Feature:
         return value(sighting)
 
 
+@cache
 def _imported(path: str) -> Callable[[Sighting], float]:
     module, _, name = path.partition(":")
     return getattr(importlib.import_module(module), name)

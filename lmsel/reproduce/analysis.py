@@ -401,10 +401,9 @@ def _baselines(plan: Plan, store: Store) -> tuple[dict, list[dict]]:
             "paired": tests,
             "order": "learned - other, paired over test episodes",
         }
-        if PLANNER in policies:  # against its own base, not the runs' mean of the network
-            base = _group(store, policies[NETWORK][:1])["_errors"][0]
+        if PLANNER in policies:  # against its own base (network run 0), not the runs' mean
             section[label]["planner_vs_base"] = paired_test(
-                groups[PLANNER]["_errors"][0], base
+                groups[PLANNER]["_errors"][0], groups[NETWORK]["_errors"][0]
             ).to_dict()
         slug = label.replace(", ", "-").replace("=", "").lower()
         for mine in learned:
