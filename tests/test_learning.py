@@ -1,3 +1,4 @@
+import json
 import os
 import signal
 import subprocess
@@ -243,3 +244,54 @@ def test_progress_bar_shows_rate_and_running_error_on_a_terminal(tmp_path):
     assert process.returncode == 0
     text = seen.decode(errors="replace")
     assert "ep/s" in text and "mean_error=" in text
+
+
+def test_a_training_started_from_a_policy_begins_with_its_points(tmp_path):
+    from lmsel.learning.training import starting_policy
+
+    config = small_config(**{"learning.episodes": 6})
+    first = TrainingSpec(config, "single-goal", 3, 1, tmp_path / "first")
+    train(first, quiet=True)
+    start = tmp_path / "first" / "run-00"
+    begun = TrainingSpec(config, "single-goal", 4, 1, tmp_path / "second",
+                         start=starting_policy(start, config))  # fmt: skip
+    train(begun, quiet=True)
+    before, after = arrays_of(start / "policy.npz"), arrays_of(tmp_path / "second" / "run-00" /
+                                                               "policy.npz")  # fmt: skip
+    n = before["points"].shape[0]
+    assert n > 0 and after["points"].shape[0] > n  # it learned on from there
+    for name in ("points", "actions", "returns"):
+        assert np.array_equal(after[name][:n], before[name]), name
+    manifest = json.loads((tmp_path / "second" / "run-00" / "policy.json").read_text())
+    assert manifest["start_from"] == begun.start
+    # the same seed without the start is another training, and resuming it says so
+    other = TrainingSpec(config, "single-goal", 4, 1, tmp_path / "second")
+    with pytest.raises(UserError, match="another config"):
+        train(other, resume=True, quiet=True)
+
+
+@pytest.mark.parametrize(
+    "start, problem",
+    [
+        ("lmsel/data/reference_policy.json", "not an lmsel k-NN policy"),
+        ("trained-2d", "learned over the features d_est, m, this training over d_est, m, phi, d_l"),
+    ],
+)
+def test_a_starting_policy_that_does_not_fit_is_one_line(tmp_path, capsys, start, problem):
+    from lmsel.cli import main
+
+    config = small_config(**{"learning.episodes": 4})
+    toml = tmp_path / "c.toml"
+    toml.write_text(to_toml(config))
+    argv = ["train", "--config", str(toml), "--runs", "1", "--quiet"]
+    if start == "trained-2d":
+        assert main([*argv, "--features", "2", "--out", str(tmp_path / "2d")]) == 0
+        start = str(tmp_path / "2d" / "run-00" / "policy.json")
+    else:
+        start = str(Path(__file__).parent.parent / start)
+    capsys.readouterr()
+    code = main([*argv, "--features", "4", "--start-from", start, "--out", str(tmp_path / "t")])
+    err = capsys.readouterr().err
+    assert code == 2 and not (tmp_path / "t").exists()
+    assert len(err.strip().splitlines()) == 1 and err.startswith("lmsel: error: --start-from: ")
+    assert problem in err

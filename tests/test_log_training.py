@@ -6,8 +6,7 @@ from pathlib import Path
 import numpy as np
 
 from lmsel.cli import main
-from lmsel.learning.log_training import window_returns
-from lmsel.tasks.replay import ReplayResult
+from lmsel.seeding import Purpose, episode_seed
 from lmsel.tasks.tasks import Task
 
 ROOT = Path(__file__).parent.parent
@@ -16,15 +15,27 @@ TRAIN = ["train", "--data", str(EXCERPT), "--robots", "3", "--horizon", "10", "-
          "--capacity", "3", "--episodes", "12", "--runs", "1", "--quiet"]  # fmt: skip
 
 
-def test_a_decision_s_return_is_eq_7_from_its_period_on():
-    rng = np.random.default_rng(0)
-    true_xy, est_xy = rng.random((20, 2)), rng.random((20, 2))
-    result = ReplayResult(3, 0, 0.0, 0, 0, 0, est_xy, true_xy)
-    steps = np.array([0, 3, 3, 19])
-    round_trip = Task("round-trip", ((1.0, 0.0),), selection_legs=1, start=(0.0, 0.0))
-    assert np.array_equal(
-        window_returns(result, steps), round_trip.decision_returns(steps, true_xy, est_xy)
-    )
+def test_a_decision_s_return_is_minus_the_mean_error_from_its_period_on():
+    from lmsel.config import load
+    from lmsel.learning.log_training import log_training, window_coins_of
+    from lmsel.seeding import Stream, stream
+    from lmsel.selectors.heuristics import RandomSelector
+    from lmsel.tasks.replay import run_replay
+
+    config = load(ROOT / "lmsel" / "data" / "mrclam.toml").with_overrides(**{"filter.capacity": 3})
+    spec = log_training(config, EXCERPT, [3], 10.0, 2.5, 0, 1, ROOT / "unused")
+    runner = spec.runner
+    task = Task("round-trip", ((1.0, 0.0),), selection_legs=1, start=(0.0, 0.0))
+    seed = episode_seed(4, Purpose.TRAINING, 2)
+    result = runner(config, task, RandomSelector(2.0))(seed)
+    # the same window and coins by hand: the episode's LANDMARKS and DECISIONS streams
+    window = runner.windows[int(stream(seed, Stream.LANDMARKS).integers(len(runner.windows)))]
+    replay = run_replay(config, window, RandomSelector(2.0), window_coins_of(seed, config))
+    errors = np.hypot(*(replay.true_xy - replay.est_xy).T)
+    assert result.returns.size == replay.decisions > 0
+    expected = [-np.mean(errors[k:]) for k in replay.decision_steps]
+    np.testing.assert_allclose(result.returns, expected, rtol=1e-12)
+    assert result.error == replay.error
 
 
 def test_training_on_a_log_is_reproducible_and_its_policy_replays(tmp_path, capsys):
@@ -103,3 +114,72 @@ def test_a_log_trained_policy_compresses_on_its_training_windows_reproducibly(tm
     assert training["search"] == "not run on logs"
     network = load_compressed(outs[0] / "run-00.json")
     assert network.features.names == ("d_est", "m", "phi", "d_l")
+
+
+def _policy_arrays(run_dir: Path) -> dict:
+    with np.load(run_dir / "policy.npz") as data:
+        return {name: np.array(data[name]) for name in data.files}
+
+
+def _same_policy(a: Path, b: Path) -> bool:
+    first, second = _policy_arrays(a), _policy_arrays(b)
+    return (
+        first.keys() == second.keys()
+        and all(np.array_equal(first[k], second[k]) for k in first)
+        and (a / "training_errors.npy").read_bytes() == (b / "training_errors.npy").read_bytes()
+    )
+
+
+def test_runs_on_logs_in_parallel_equal_runs_one_after_another(tmp_path):
+    argv = [*TRAIN, "--runs", "2", "--episodes", "8"]
+    assert main([*argv, "--out", str(tmp_path / "one")]) == 0
+    assert main([*argv, "--jobs", "2", "--out", str(tmp_path / "two")]) == 0
+    for run in ("run-00", "run-01"):
+        assert _same_policy(tmp_path / "one" / run, tmp_path / "two" / run)
+    record = json.loads((tmp_path / "two" / "run-01" / "policy.json").read_text())
+    assert record["robots"] == [3] and record["windows"] >= 1  # what it was trained on
+
+
+def test_a_log_training_killed_with_sigkill_resumes_bit_identically(tmp_path):
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    argv = [*TRAIN, "--episodes", "3000", "--checkpoint-every", "5"]
+    argv.remove("--quiet")
+    reference = tmp_path / "reference"
+    assert main([*argv, "--quiet", "--out", str(reference)]) == 0
+    killed = tmp_path / "killed"
+    command = [sys.executable, "-m", "lmsel", *argv, "--quiet", "--out", str(killed)]
+    process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    checkpoint = killed / "run-00" / "checkpoint.npz"
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and process.poll() is None:
+        if checkpoint.exists():
+            try:
+                with np.load(checkpoint) as data:
+                    if len(data["errors"]) >= 15:
+                        break
+            except (OSError, ValueError, KeyError):
+                pass  # caught while the file is replaced: look again
+        time.sleep(0.005)
+    assert process.poll() is None, "training finished before it could be killed"
+    os.kill(process.pid, signal.SIGKILL)
+    process.wait()
+    assert not (killed / "run-00" / "policy.json").exists()
+    resumed = subprocess.run([*command, "--resume"], capture_output=True, text=True, timeout=600)
+    assert resumed.returncode == 0, resumed.stderr
+    assert not checkpoint.exists()
+    assert _same_policy(reference / "run-00", killed / "run-00")
+    # other windows are another training: refused in one line, nothing replaced
+    other = [*command, "--resume"]
+    other[other.index("--stride") + 1] = "5"
+    refused = subprocess.run(other, capture_output=True, text=True, timeout=600)
+    assert refused.returncode == 2
+    assert refused.stderr.strip().splitlines() == [
+        f"lmsel: error: {killed}: holds a training with another config, task, seed, engine "
+        "or windows"
+    ]
+    assert _same_policy(reference / "run-00", killed / "run-00")

@@ -47,6 +47,12 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         "farthest behind on the route, a second k-NN learns whether it goes (numpy engine; "
         f"default {learning.replacement})",
     )
+    parser.add_argument(
+        "--start-from",
+        metavar="POLICY",
+        help="a k-NN policy file (or run directory) whose points every run begins with, e.g. "
+        "a simulation-trained policy for a training on logs (default: empty)",
+    )
     parser.add_argument("--runs", type=runs, default=10, help="independent runs (default 10)")
     parser.add_argument("--out", required=True, metavar="DIR", help="training directory")
     add_engine(parser)
@@ -60,7 +66,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     parser.add_argument("--resume", action="store_true", help="continue an interrupted training")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     logs = parser.add_argument_group(
-        "learning from logs (an MRCLAM run folder; numpy engine, runs one after another)"
+        "learning from logs (an MRCLAM run folder; numpy engine; --jobs, --resume and "
+        "--checkpoint-every as in simulation)"
     )
     logs.add_argument(
         "--data", metavar="DIR", help="train on windows of this run's logs (config default: "
@@ -108,6 +115,7 @@ def run(args: argparse.Namespace) -> int:
         runs=args.runs,
         out=Path(args.out),
         runner=_runner(args.engine, args.scalar),
+        start=_start(args, config),
     )
     paths = train(spec, jobs=args.jobs, resume=args.resume, quiet=args.quiet)
     if not args.quiet:
@@ -120,22 +128,19 @@ LOG_HORIZON = 300.0  # s: the horizon at which selection matters on MRCLAM (issu
 
 def _train_on_logs(args: argparse.Namespace) -> int:
     """Train the k-NN policy on windows of --data's robots (--robots)."""
-    from pathlib import Path
-
     from lmsel.cli.common import input_file, shipped
     from lmsel.config import load
     from lmsel.errors import UserError
-    from lmsel.learning.log_training import LogTrainingSpec, train_on_logs
-    from lmsel.tasks.replay import SELECTION_FRACTION, cut_windows
-    from lmsel.world.mrclam import load_run
+    from lmsel.learning.log_training import log_training
+    from lmsel.learning.training import train
+    from lmsel.tasks.replay import one_blas_thread
 
     for flag, given in (("--task", args.task), ("--landmarks", args.landmarks)):
         if given is not None:
             raise UserError(f"{flag}: not with --data (the logs are the task and the world)")
-    if args.engine != "numpy" or args.resume or args.jobs not in (None, 1):
+    if args.engine != "numpy":
         raise UserError(
-            "--data: trains on the numpy engine, one run after another, without --resume "
-            "(--engine, --jobs and --resume are not built for logs yet)"
+            f"--engine {args.engine}: not with --data (the logs are replayed on the numpy engine)"
         )
     if args.data.strip() == "":
         raise UserError("--data: the path is empty")
@@ -146,28 +151,37 @@ def _train_on_logs(args: argparse.Namespace) -> int:
             "filter.capacity": args.capacity,
             "learning.features": args.features,
             "learning.episodes": args.episodes,
+            "learning.checkpoint_every": args.checkpoint_every,
         }
     )
     horizon = args.horizon if args.horizon is not None else LOG_HORIZON
     stride = args.stride if args.stride is not None else horizon
-    logs = load_run(args.data, args.robots)
-    windows = cut_windows(logs, config, horizon, stride, SELECTION_FRACTION, args.data)
-    describe = {
-        "data": str(args.data),
-        "robots": [log.robot for log in logs],
-        "horizon_seconds": horizon,
-        "stride_seconds": stride,
-    }
-    spec = LogTrainingSpec(
-        config, tuple(windows.windows), args.seed, args.runs, Path(args.out), describe
-    )
-    paths = train_on_logs(spec)
+    spec = log_training(config, args.data, args.robots, horizon, stride, args.seed, args.runs,
+                        args.out, _start(args, config))  # fmt: skip
+    with one_blas_thread():
+        paths = train(spec, jobs=args.jobs, resume=args.resume, quiet=args.quiet)
     if not args.quiet:
+        source = spec.source
         print(
             f"trained {len(paths)} runs of {spec.episodes} windows of {horizon:g} s (robots "
-            f"{describe['robots']}, {len(windows.windows)} windows) into {spec.out}"
+            f"{source['robots']}, {source['windows']} windows) into {spec.out}"
         )
     return 0
+
+
+def _start(args: argparse.Namespace, config: Config) -> dict | None:
+    """--start-from's record (checked against the training's config), or None."""
+    if args.start_from is None:
+        return None
+    from pathlib import Path
+
+    from lmsel.cli.common import input_file
+    from lmsel.learning.training import starting_policy
+
+    path = args.start_from
+    if not Path(path).is_dir():  # a run directory holds its policy.json
+        path = input_file(path, "--start-from")
+    return starting_policy(path, config)
 
 
 def _runner(engine: str, scalar: str):

@@ -15,108 +15,108 @@ mean return of a decision of the random policy) replays up to
 ``learning.calibration_episodes`` windows of the training robots drawn from
 ``episode_seed(S, CALIBRATION, i)``: nothing is fitted on a robot that is not trained on.
 
-Runs one process, numpy engine, BLAS held to one thread
-(:func:`lmsel.tasks.replay.one_blas_thread`). Not built
-yet: checkpoints and --resume, parallel runs.
+Training runs through :func:`lmsel.learning.training.train`, as in simulation: runs in
+parallel (``jobs``), checkpoints and ``resume``, the same identity checks. What makes the
+episodes windows is the runner, :class:`LogEpisodes`; numpy engine, BLAS held to one thread
+(:func:`lmsel.tasks.replay.one_blas_thread`) in the calling process and in every worker.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from lmsel import __version__
 from lmsel.config import Config
 from lmsel.errors import UserError
-from lmsel.features import FEATURE_SETS, FeatureSpec
-from lmsel.io import make_dir, write_json
-from lmsel.learning.knn_policy import KnnPolicy
-from lmsel.learning.policy_file import save_policy
-from lmsel.learning.qfunction import KnnQ
-from lmsel.learning.training import _save_errors, run_manifest
+from lmsel.learning.training import LOG_FORMAT, TrainingSpec
 from lmsel.seeding import Purpose, Stream, episode_seed, stream
-from lmsel.selectors.heuristics import NoneSelector, RandomSelector
-from lmsel.tasks.replay import Segment, one_blas_thread, rescale_features, run_replay
-from lmsel.tasks.tasks import Task
+from lmsel.tasks.episode import EpisodeResult
+from lmsel.tasks.replay import (
+    SELECTION_FRACTION,
+    Segment,
+    cut_windows,
+    one_blas_thread,
+    rescale_features,
+    run_replay,
+)
+from lmsel.world.mrclam import load_run
 
 # The policy manifest's task: the task whose return (eq. 7, a trajectory-mean error) the
 # windows' returns are; training.json says that the episodes were windows of a log.
 TASK = "round-trip"
-FORMAT = "lmsel-log-training"  # training.json's format: episodes were windows of a log
+FORMAT = LOG_FORMAT  # training.json's format: the episodes were windows of a log
 
 
-@dataclass(frozen=True)
-class LogTrainingSpec:
-    config: Config
-    windows: tuple[Segment, ...]  # the training robots' windows
-    seed: int
-    runs: int
-    out: Path
-    describe: dict  # what the windows are (data, robots, horizon, stride), for the records
+class LogEpisodes:
+    """The runner of a training on logs: ``runner(config, task, selector)`` gives
+    ``seed -> EpisodeResult`` where the episode is a window of ``windows`` drawn by the seed's
+    LANDMARKS stream and replayed with its DECISIONS stream's coins (see the module's doc).
 
-    @property
-    def episodes(self) -> int:
-        return self.config.learning.episodes
+    Picklable (the windows travel to the workers of parallel runs). ``name`` is the engine the
+    windows are replayed on, the numpy one. ``source`` describes the windows (data, robots,
+    horizon and stride) for the training's identity and records."""
+
+    name = "numpy"
+
+    def __init__(self, windows: tuple[Segment, ...], source: dict):
+        if not windows:
+            raise UserError("--data: no window to train on")
+        self.windows = tuple(windows)
+        self.source = dict(source)
+
+    def calibration_episodes(self, requested: int) -> int:
+        """Calibration replays at most every window once on average: a log holds only so
+        many, and drawing more repeats them."""
+        return min(requested, len(self.windows))
+
+    def __call__(self, config: Config, task, selector):
+        windows = self.windows
+        # a learned policy's bounds are those of the first training window (what its file
+        # records); every replay rescales d_est to the window at hand, then puts them back
+        rescale_features(selector, config, windows[0])
+        recorded = getattr(selector, "features", None)
+
+        def episode(seed) -> EpisodeResult:
+            window = windows[int(stream(seed, Stream.LANDMARKS).integers(len(windows)))]
+            coins = window_coins_of(seed, config)
+            rescale_features(selector, config, window)
+            with one_blas_thread():
+                result = run_replay(config, window, selector, coins)
+            if recorded is not None:
+                selector.features = recorded
+            # eq. 7's analogue: minus the mean error from each decision's period on
+            returns = task.decision_returns(result.decision_steps, result.true_xy, result.est_xy)
+            return EpisodeResult(
+                task=task.name,
+                error=result.error,
+                success=True,
+                steps=window.periods,
+                decision_steps=result.decision_steps,
+                decision_ids=result.decision_ids,
+                accepted=result.accepted,
+                returns=returns,
+                n_integrated=result.integrated,
+            )
+
+        return episode
 
 
-class _StepRecorder:
-    """The k-NN policy, recording the period of each decision it makes (for its return)."""
-
-    def __init__(self, policy):
-        self.policy = policy
-        self.name = policy.name
-        self.steps: list[int] = []
-
-    @property
-    def features(self):
-        return self.policy.features
-
-    @features.setter
-    def features(self, value) -> None:
-        self.policy.features = value
-
-    def reset(self, info) -> None:
-        self.policy.reset(info)
-        self.steps = []
-
-    def decide(self, context) -> bool:
-        self.steps.append(context.step)
-        return self.policy.decide(context)
-
-
-def window_returns(result, steps) -> np.ndarray:
-    """Eq. 7's analogue: minus the mean error from each decision's period to the end."""
-    errors = np.hypot(*(result.true_xy - result.est_xy).T)
-    tail_sums = np.cumsum(errors[::-1])[::-1]
-    tail_counts = np.arange(errors.size, 0, -1)
-    return -(tail_sums / tail_counts)[np.asarray(steps, dtype=int)]
-
-
-def _episode(spec: LogTrainingSpec, purpose: Purpose, index: int, run: int = 0):
-    """(window, coins) of one episode."""
-    sequence = episode_seed(spec.seed, purpose, index, run=run)
-    window = spec.windows[int(stream(sequence, Stream.LANDMARKS).integers(len(spec.windows)))]
-    return window, _coins(sequence, spec.config)
-
-
-def _coins(sequence, config: Config) -> np.ndarray:
+def window_coins_of(sequence: np.random.SeedSequence, config: Config) -> np.ndarray:
+    """The selector's coins (N, 3) of an episode: its DECISIONS stream."""
     return stream(sequence, Stream.DECISIONS).random((config.world.n_landmarks, 3))
 
 
 def window_coins(seed: int, purpose: Purpose, index: int, run: int, config: Config) -> np.ndarray:
     """The selector's coins (N, 3) of episode ``index`` of ``purpose``: those a training
     episode's window is replayed with, or (``Purpose.DECISION_LOG``) a compression's."""
-    return _coins(episode_seed(seed, purpose, index, run=run), config)
+    return window_coins_of(episode_seed(seed, purpose, index, run=run), config)
 
 
 def training_windows(training_dir: Path, config: Config) -> tuple[Segment, ...]:
     """The windows a log training in ``training_dir`` drew its episodes from, cut again from
     the data, robots, horizon and stride its ``training.json`` records."""
     from lmsel.io import read_json
-    from lmsel.tasks.replay import SELECTION_FRACTION, cut_windows
-    from lmsel.world.mrclam import load_run
 
     path = Path(training_dir) / "training.json"
     record = read_json(path)
@@ -127,81 +127,29 @@ def training_windows(training_dir: Path, config: Config) -> tuple[Segment, ...]:
         horizon, stride = float(record["horizon_seconds"]), float(record["stride_seconds"])
     except (KeyError, TypeError, ValueError) as exc:
         raise UserError(f"{path}: lacks the windows' description ({exc})") from None
-    cut = cut_windows(load_run(data, robots), config, horizon, stride, SELECTION_FRACTION, data)
-    return tuple(cut.windows)
+    return tuple(_cut(load_run(data, robots), config, horizon, stride, data).windows)
 
 
-def calibrate_on_logs(spec: LogTrainingSpec) -> tuple[float, float]:
-    """(N_visible, R_prior) on calibration windows of the training robots."""
-    count = min(spec.config.learning.calibration_episodes, max(len(spec.windows), 1))
-    episodes = [_episode(spec, Purpose.CALIBRATION, i) for i in range(count)]
-    sightings = [
-        run_replay(spec.config, window, NoneSelector(), coins).decisions
-        for window, coins in episodes
-    ]
-    n_visible = max(float(np.mean(sightings)), 1.0)
-    returns = []
-    for window, coins in episodes:
-        recorder = _StepRecorder(RandomSelector(n_visible))
-        result = run_replay(spec.config, window, recorder, coins)
-        returns.append(window_returns(result, recorder.steps))
-    returns = np.concatenate(returns) if returns else np.empty(0)
-    if returns.size == 0:
-        raise UserError("--data: no landmark is offered to the selector in any training window")
-    return n_visible, float(returns.mean())
+def _cut(logs, config: Config, horizon: float, stride: float, data):
+    """The windows of ``horizon`` s every ``stride`` s of ``logs``, selection in their
+    first third: a training's episodes."""
+    return cut_windows(logs, config, horizon, stride, SELECTION_FRACTION, data)
 
 
-def _features(config: Config, window: Segment) -> FeatureSpec:
-    start = window.initial_pose[:2]
-    task = Task(TASK, (window.subgoal,), selection_legs=1, start=start)
-    return FeatureSpec.for_scenario(config.learning.features, config, task)
-
-
-def train_run_on_logs(spec: LogTrainingSpec, run: int, n_visible: float, r_prior: float) -> Path:
-    """Run ``run``: ``spec.episodes`` windows, eq. 14 exploration; returns its policy.json."""
-    config, lc = spec.config, spec.config.learning
-    dim = len(FEATURE_SETS[lc.features])  # the set's key is its name, not its size
-    q = KnnQ(dim, k=lc.k, k_min=lc.k_min, radius=lc.radius, r_prior=r_prior,
-             rebuild_fraction=lc.rebuild_fraction)  # fmt: skip
-    features = _features(config, spec.windows[0])
-    policy = KnnPolicy(f"run-{run:02d}", q, features, n_visible, epsilon=lc.epsilon, record=True)
-    recorder = _StepRecorder(policy)
-    errors = []
-    for index in range(spec.episodes):
-        window, coins = _episode(spec, Purpose.TRAINING, index, run)
-        rescale_features(recorder, config, window)
-        result = run_replay(config, window, recorder, coins)
-        if policy.states:
-            returns = window_returns(result, recorder.steps)
-            q.insert(np.array(policy.states), np.array(policy.actions), returns)
-        errors.append(result.error)
-    directory = make_dir(spec.out / f"run-{run:02d}", "--out")
-    manifest = run_manifest(TASK, spec.seed, run, spec.episodes, n_visible, errors, "numpy",
-                            config)  # fmt: skip
-    path = save_policy(directory, q, features, manifest)
-    _save_errors(directory, errors)
-    return path
-
-
-def train_on_logs(spec: LogTrainingSpec) -> list[Path]:
-    """Every run, one after another; ``training.json`` records the invocation."""
-    make_dir(spec.out)
-    record = spec.out / "training.json"
-    if record.exists() or record.is_symlink():
-        raise UserError(f"{spec.out}: already holds a training; choose another --out")
-    write_json(
-        record,
-        {
-            "format": FORMAT,
-            "lmsel_version": __version__,
-            "runs": spec.runs,
-            "episodes": spec.episodes,
-            "seed": spec.seed,
-            "windows": len(spec.windows),
-            **spec.describe,
-            "config": spec.config.to_dict(),
-        },
-    )
-    with one_blas_thread():
-        n_visible, r_prior = calibrate_on_logs(spec)
-        return [train_run_on_logs(spec, r, n_visible, r_prior) for r in range(spec.runs)]
+def log_training(config: Config, data, robots, horizon: float, stride: float, seed: int,
+                 runs: int, out: Path, start: dict | None = None):  # fmt: skip
+    """The :class:`lmsel.learning.training.TrainingSpec` of a training on windows of the
+    logs of ``robots`` (None: every robot) in the run folder ``data``; its runner is a
+    :class:`LogEpisodes`, its source what the windows are; ``start``: the policy the runs
+    begin with (``training.starting_policy``), e.g. a simulation-trained one."""
+    logs = load_run(data, robots)
+    cut = _cut(logs, config, horizon, stride, data)
+    source = {
+        "data": str(data),
+        "robots": [log.robot for log in logs],
+        "horizon_seconds": float(horizon),
+        "stride_seconds": float(stride),
+        "windows": len(cut.windows),
+    }
+    return TrainingSpec(config, TASK, seed, runs, Path(out), LogEpisodes(cut.windows, source),
+                        start)  # fmt: skip

@@ -44,12 +44,14 @@ REPLACING_VERSION = 3  # what a replacing policy is written as
 READS = (1, 2, 3)  # the format versions this lmsel reads
 ARRAYS = ("points", "actions", "returns", "static_count")
 INTEGRITY = "manifest_sha256"
+# What a policy trained on logs records of its windows (lmsel.learning.log_training)
+LOG_FIELDS = ("data", "robots", "horizon_seconds", "stride_seconds", "windows")
 # Every field a manifest may hold: what save_policy writes and what training adds to it.
 FIELDS = {
     "format", "format_version", "lmsel_version", "features", "k", "k_min", "radius",
     "r_prior", "rebuild_fraction", "points", "arrays_layout", "arrays", INTEGRITY,
     "task", "seed", "run", "episodes", "epsilon", "n_visible", "training_error_last_100",
-    "engine", "training_config", "replacement",
+    "engine", "training_config", "replacement", "start_from", *LOG_FIELDS,
 }  # fmt: skip
 REPLACE_PREFIX = "replace_"  # the replacement decision's arrays in policy.npz
 REPLACEMENT_FIELDS = {"proposer", "features", "points"}
@@ -208,6 +210,16 @@ def check_manifest(path: Path, manifest: dict, spec: FeatureSpec):
     for key, minimum in (("seed", 0), ("run", 0), ("episodes", 1)):
         if key in manifest:
             _integer(path, manifest, key, minimum)
+    _check_log_fields(path, manifest)
+    start = manifest.get("start_from", {"file": "", "sha256": "0" * 64})
+    if (
+        not isinstance(start, dict)
+        or set(start) != {"file", "sha256"}
+        or not isinstance(start["file"], str)
+        or not isinstance(start["sha256"], str)
+        or len(start["sha256"]) != 64
+    ):
+        _fail(path, "manifest field 'start_from' must be a table of file and sha256")
     for key in ("epsilon", "n_visible", "training_error_last_100"):
         if key in manifest:
             _number(path, manifest, key, positive=key == "n_visible")
@@ -245,6 +257,30 @@ def check_manifest(path: Path, manifest: dict, spec: FeatureSpec):
             _fail(path, "manifest field 'features' does not match its training_config")
         return config
     return None
+
+
+def _check_log_fields(path: Path, manifest: dict) -> None:
+    """The windows of a policy trained on logs: all of LOG_FIELDS or none, each in its
+    domain."""
+    present = [key for key in LOG_FIELDS if key in manifest]
+    if not present:
+        return
+    if len(present) != len(LOG_FIELDS):
+        missing = next(key for key in LOG_FIELDS if key not in manifest)
+        _fail(path, f"manifest field {missing!r} is missing (a policy trained on logs records "
+              f"{', '.join(LOG_FIELDS)})")  # fmt: skip
+    if not isinstance(manifest["data"], str):
+        _fail(path, "manifest field 'data' must be a string (the run folder of the logs)")
+    robots = manifest["robots"]
+    if (
+        not isinstance(robots, list)
+        or not robots
+        or not all(isinstance(r, int) and not isinstance(r, bool) and r >= 1 for r in robots)
+    ):
+        _fail(path, "manifest field 'robots' must be a list of robot numbers >= 1")
+    for key in ("horizon_seconds", "stride_seconds"):
+        _number(path, manifest, key, positive=True)
+    _integer(path, manifest, "windows", 1)
 
 
 def load_policy(path: str | Path) -> LoadedPolicy:

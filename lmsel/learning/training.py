@@ -13,7 +13,8 @@ episodes live under ``spawn(4)[EVALUATION]``: disjoint by construction. Calibrat
 Runs are independent processes (joblib, loky by default), so results do not depend on the
 number of workers. Each run checkpoints atomically every ``learning.checkpoint_every``
 episodes into one file, ``run-XX/checkpoint.npz``; ``resume=True`` continues from it and ends
-bit-identical to an uninterrupted run.
+bit-identical to an uninterrupted run. A training on logs (:mod:`lmsel.learning.log_training`)
+is this same training with a runner whose episodes are windows of the logs.
 """
 
 from __future__ import annotations
@@ -34,7 +35,7 @@ from lmsel.errors import UserError
 from lmsel.features import FEATURE_SETS, REPLACEMENT_FEATURES, FeatureSpec
 from lmsel.io import atomic_write, make_dir, write_json
 from lmsel.learning.knn_policy import KnnPolicy
-from lmsel.learning.policy_file import ARRAYS, REPLACE_PREFIX, save_policy
+from lmsel.learning.policy_file import ARRAYS, LOG_FIELDS, REPLACE_PREFIX, save_policy
 from lmsel.learning.qfunction import KnnQ
 from lmsel.learning.replacing_policy import knn_selector
 from lmsel.seeding import Purpose, episode_seed
@@ -42,6 +43,10 @@ from lmsel.selectors.calibration import expected_visible, prior_return
 from lmsel.tasks import episode_function, make_task
 
 CHECKPOINT = "checkpoint.npz"
+FORMAT = "lmsel-training"  # training.json's format
+LOG_FORMAT = "lmsel-log-training"  # the same, when the episodes were windows of a log
+# The keys of TrainingSpec.provenance: a starting policy, and (LOG_FIELDS) a log's windows
+PROVENANCE = {"start_from", *LOG_FIELDS}
 
 
 @dataclass(frozen=True)
@@ -55,6 +60,9 @@ class TrainingSpec:
     # runner(config, task, policy) -> (seed -> EpisodeResult) with a ``name`` (the exact and c
     # engines of lmsel.native.engine, injected from above so that learning never imports them).
     runner: object = None
+    # The policy file every run's Q-functions start from ({"file", "sha256"} of its manifest,
+    # from starting_policy), or None: they start empty.
+    start: dict | None = None
 
     @property
     def engine(self) -> str:
@@ -64,13 +72,32 @@ class TrainingSpec:
     def episodes(self) -> int:
         return self.config.learning.episodes
 
+    @property
+    def source(self) -> dict:
+        """What a training on logs draws its windows from (its runner's ``source``: data,
+        robots, horizon, stride, window count); empty in simulation."""
+        return dict(getattr(self.runner, "source", {}))
+
+    @property
+    def provenance(self) -> dict:
+        """What identifies the training besides task, seed, config and engine, and what its
+        policy files record of it: the policy it started from, and on logs the windows."""
+        return {**({"start_from": self.start} if self.start is not None else {}), **self.source}
+
+    @property
+    def record_format(self) -> str:
+        return LOG_FORMAT if self.source else FORMAT
+
     def matches(self, record: dict, config_field: str = "config") -> bool:
         """Whether a saved record (training.json, or a policy manifest, whose config is in
-        ``training_config``) is of this training: same task, seed, config and engine. A
-        record without an engine is of the numpy engine (its identity leaves it out)."""
+        ``training_config``) is of this training: same task, seed, config, engine and, on
+        logs, windows, and the same starting policy or none. A record without an engine is
+        of the numpy engine (its identity leaves it out)."""
         identity = self.identity()
-        saved = {key: record.get(config_field if key == "config" else key) for key in identity}
-        return saved == identity and record.get("engine", "numpy") == self.engine
+        keys = set(identity) | (PROVENANCE & set(record))  # a start this spec lacks differs
+        saved = {key: record.get(config_field if key == "config" else key) for key in keys}
+        wanted = {key: identity.get(key) for key in keys}
+        return saved == wanted and record.get("engine", "numpy") == self.engine
 
     def identity(self) -> dict:
         """What a checkpoint or a finished run must match to be resumed or kept, in its JSON
@@ -82,6 +109,7 @@ class TrainingSpec:
                     "seed": self.seed,
                     "config": self.config.to_dict(),
                     **({"engine": self.engine} if self.runner is not None else {}),
+                    **self.provenance,
                 }
             )
         )
@@ -96,6 +124,8 @@ def calibrate(spec: TrainingSpec) -> tuple[float, float]:
     runs."""
     config, task, seed = spec.config, spec.task, spec.seed
     episodes = config.learning.calibration_episodes
+    cap = getattr(spec.runner, "calibration_episodes", None)  # a log holds so many windows
+    episodes = cap(episodes) if cap is not None else episodes
     n_visible = expected_visible(config, task, seed, episodes, spec.runner)
     return n_visible, prior_return(config, task, seed, n_visible, episodes, spec.runner)
 
@@ -118,6 +148,66 @@ def new_q(spec: TrainingSpec, r_prior: float, dim: int | None = None) -> KnnQ:
         r_prior=r_prior,
         rebuild_fraction=lc.rebuild_fraction,
     )
+
+
+def _q_of_arrays(spec: TrainingSpec, arrays: dict, dim: int, r_prior: float) -> KnnQ:
+    """A Q-function of the learning config holding ``arrays`` (points, actions, returns,
+    static_count), valued with this training's ``r_prior`` where it knows too little."""
+    lc = spec.config.learning
+    return qfunction_class(spec).from_arrays(
+        arrays,
+        dim=dim,
+        k=lc.k,
+        k_min=lc.k_min,
+        radius=lc.radius,
+        r_prior=r_prior,
+        rebuild_fraction=lc.rebuild_fraction,
+    )
+
+
+def starting_policy(path, config: Config) -> dict:
+    """``--start-from FILE``: the k-NN policy file whose points every run begins with, checked
+    against the training's config (one line naming the flag if it does not fit); its record
+    for the training's identity."""
+    from lmsel.learning.policy_file import load_policy, sha256_of
+
+    try:
+        loaded = load_policy(path)  # every defect of the file: one line naming it
+    except UserError as exc:
+        raise UserError(f"--start-from: {exc}") from None
+    manifest = Path(path) / "policy.json" if Path(path).is_dir() else Path(path)
+    wanted = tuple(FEATURE_SETS[config.learning.features])
+    if tuple(loaded.features.names) != wanted:
+        raise UserError(
+            f"--start-from: {path} learned over the features {', '.join(loaded.features.names)}, "
+            f"this training over {', '.join(wanted)}"
+        )
+    if loaded.replacement is not None and config.learning.replacement == "none":
+        raise UserError(f"--start-from: {path} replaces landmarks, this training does not")
+    return {"file": str(path), "sha256": sha256_of(manifest)}
+
+
+def initial_qs(spec: TrainingSpec, r_prior: float) -> dict:
+    """A new run's Q-functions by prefix (``q_dims``): empty, or with ``spec.start`` the
+    starting policy's points, actions and returns (its accept decision; and its replacement
+    decision, when it has one, for a training that replaces). Their k, radius and prior are
+    this training's; so the start changes only which experience the runs begin with."""
+    qs = {prefix: new_q(spec, r_prior, dim) for prefix, dim in q_dims(spec.config).items()}
+    if spec.start is None:
+        return qs
+    from lmsel.learning.policy_file import load_policy, sha256_of
+
+    path = Path(spec.start["file"])
+    manifest = path / "policy.json" if path.is_dir() else path
+    if sha256_of(manifest) != spec.start["sha256"]:
+        raise UserError(f"--start-from: {path} changed since the training began")
+    loaded = load_policy(path)
+    starts = {"": loaded.q}
+    if loaded.replacement is not None:
+        starts[REPLACE_PREFIX] = loaded.replacement.q
+    for prefix, q in starts.items():
+        qs[prefix] = _q_of_arrays(spec, q.to_arrays(), q_dims(spec.config)[prefix], r_prior)
+    return qs
 
 
 def q_dims(config: Config) -> dict[str, int]:
@@ -179,7 +269,6 @@ def _load_checkpoint(path: Path, spec: TrainingSpec, run: int):
             raise UserError(f"{path}: checkpoint field {key!r} must be a number, got {value!r}")
         if not math.isfinite(value):
             raise UserError(f"{path}: checkpoint field {key!r} must be finite, got {value!r}")
-    lc = spec.config.learning
     try:
         errors = arrays.pop("errors")
         if errors.ndim != 1 or errors.dtype.kind != "f" or not 0 < errors.size < spec.episodes:
@@ -199,15 +288,7 @@ def _load_checkpoint(path: Path, spec: TrainingSpec, run: int):
                 or not 0 <= int(own["static_count"]) <= n
             ):
                 raise ValueError(f"{prefix}arrays do not fit together")
-            qs[prefix] = qfunction_class(spec).from_arrays(
-                own,
-                dim=dim,
-                k=lc.k,
-                k_min=lc.k_min,
-                radius=lc.radius,
-                r_prior=meta["r_prior"],
-                rebuild_fraction=lc.rebuild_fraction,
-            )
+            qs[prefix] = _q_of_arrays(spec, own, dim, meta["r_prior"])
     except (KeyError, ValueError, TypeError, IndexError, AttributeError) as exc:
         raise UserError(f"{path}: damaged checkpoint ({str(exc)[:80]})") from None
     return qs, list(errors), meta
@@ -231,7 +312,7 @@ def train_run(
         qs, errors, meta = _load_checkpoint(checkpoint, spec, run)
         n_visible, r_prior = meta["n_visible"], meta["r_prior"]
     else:
-        qs = {prefix: new_q(spec, r_prior, dim) for prefix, dim in q_dims(config).items()}
+        qs = initial_qs(spec, r_prior)
         errors = []
     meta = {"identity": spec.identity(), "run": run, "n_visible": n_visible, "r_prior": r_prior}
     policy = make_policy(f"run-{run:02d}", qs, config, task, n_visible, lc.epsilon, record=True)
@@ -246,7 +327,7 @@ def train_run(
         if (index + 1) % lc.checkpoint_every == 0 and index + 1 < spec.episodes:
             _save_checkpoint(checkpoint, qs, errors, meta)
     manifest = run_manifest(spec.task, spec.seed, run, spec.episodes, n_visible, errors,
-                            spec.engine, config)  # fmt: skip
+                            spec.engine, config, spec.provenance)  # fmt: skip
     replacement = None
     if REPLACE_PREFIX in qs:
         replacement = (lc.replacement, qs[REPLACE_PREFIX], policy.replace_features)
@@ -257,8 +338,9 @@ def train_run(
 
 
 def run_manifest(task: str, seed: int, run: int, episodes: int, n_visible: float,
-                 errors: list[float], engine: str, config) -> dict:  # fmt: skip
-    """What a trained run's policy file records of how it was trained (simulation or logs)."""
+                 errors: list[float], engine: str, config, provenance: dict) -> dict:  # fmt: skip
+    """What a trained run's policy file records of how it was trained; ``provenance``: the
+    policy it started from, and on logs the windows (``TrainingSpec.provenance``)."""
     return {
         "task": task,
         "seed": seed,
@@ -269,6 +351,7 @@ def run_manifest(task: str, seed: int, run: int, episodes: int, n_visible: float
         "training_error_last_100": float(np.mean(errors[-100:])),
         "engine": engine,
         "training_config": config.to_dict(),
+        **provenance,
     }
 
 
@@ -302,7 +385,7 @@ def train(
     make_dir(spec.out)
     invocation = spec.out / "training.json"
     record = {
-        "format": "lmsel-training",
+        "format": spec.record_format,
         "lmsel_version": __version__,
         "runs": spec.runs,
         "episodes": spec.episodes,
@@ -317,11 +400,12 @@ def train(
                 "or choose another --out"
             )
         previous = read_json(invocation, "training record (JSON)")
-        if not isinstance(previous, dict) or previous.get("format") != "lmsel-training":
-            raise UserError(f"{invocation}: not an lmsel training record")
+        if not isinstance(previous, dict) or previous.get("format") != spec.record_format:
+            raise UserError(f"{invocation}: not the record of an lmsel training "
+                            f"{'on logs' if spec.source else 'in simulation'}")  # fmt: skip
         if not spec.matches(previous):
             raise UserError(
-                f"{spec.out}: holds a training with another config, task, seed or engine"
+                f"{spec.out}: holds a training with another config, task, seed, engine or windows"
             )
     todo = [r for r in range(spec.runs) if not (resume and _finished(spec, r))]
     if resume:  # every checkpoint is read before anything is written
@@ -334,7 +418,7 @@ def train(
     bar = tqdm(
         total=len(todo) * spec.episodes,
         unit="ep",
-        desc=f"train {spec.task}",
+        desc="train on logs" if spec.source else f"train {spec.task}",
         disable=quiet or not sys.stderr.isatty(),
         smoothing=0.05,
     )

@@ -9,6 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from lmsel.config import Config
+from lmsel.errors import UserError
 from lmsel.seeding import Purpose, episode_seed
 from lmsel.selectors.heuristics import NoneSelector, RandomSelector
 from lmsel.selectors.information_gain import InformationGainSelector
@@ -60,8 +61,13 @@ def prior_return(
     the behaviour that an unexplored state falls back to. Neither optimistic nor pessimistic.
     """
     results = _rollouts(config, task_name, RandomSelector(n_visible), seed, episodes, runner)
-    returns = np.concatenate([r.returns for r in results if r.returns.size])
-    return float(returns.mean())
+    returns = [r.returns for r in results if r.returns.size]
+    if not returns:
+        raise UserError(
+            f"calibration: no landmark was offered to the selector in {episodes} calibration "
+            "episodes, so a decision's return is unknown (are landmarks within sensor range?)"
+        )
+    return float(np.concatenate(returns).mean())
 
 
 def information_gain_threshold(

@@ -333,6 +333,10 @@ class ReplayResult:
     est_heading: np.ndarray | None = None  # (K,) rad, at each period's end
     position_cov: np.ndarray | None = None  # (K, 2, 2): the estimate's, at each period's end
     inflated: int = 0  # observations the robust update fused with inflated noise
+    # every decision, in the order made: its period, landmark and the selector's answer
+    decision_steps: np.ndarray | None = None
+    decision_ids: np.ndarray | None = None
+    accepted: np.ndarray | None = None
 
 
 def one_blas_thread():
@@ -376,10 +380,12 @@ def run_replay(
     est_xy = np.empty((segment.periods, 2))
     est_heading = np.empty(segment.periods)
     position_cov = np.empty((segment.periods, 2, 2))
+    decisions: list[tuple[int, int, bool]] = []
     try:
-        decisions = _replay_periods(
-            estimator, status, segment, selector, uniforms, est_xy, est_heading, position_cov
-        )
+        _replay_periods(
+            estimator, status, segment, selector, uniforms, est_xy, est_heading, position_cov,
+            decisions,
+        )  # fmt: skip
     except InputError as exc:  # a log the filter cannot take: say where it is
         source = f"{segment.source}: " if segment.source else ""
         raise type(exc)(
@@ -392,7 +398,7 @@ def run_replay(
         robot=segment.robot,
         segment=segment.index,
         error=error if math.isfinite(error) else math.inf,
-        decisions=decisions,
+        decisions=len(decisions),
         integrated=estimator.n_landmarks,
         gated=estimator.n_gated,
         est_xy=est_xy,
@@ -400,17 +406,19 @@ def run_replay(
         est_heading=est_heading,
         position_cov=position_cov,
         inflated=estimator.n_inflated,
+        decision_steps=np.array([k for k, _, _ in decisions], dtype=np.int64),
+        decision_ids=np.array([j for _, j, _ in decisions], dtype=np.int64),
+        accepted=np.array([bool(a) for _, _, a in decisions], dtype=bool),
     )
 
 
 def _replay_periods(
-    estimator, status, segment, selector, uniforms, est_xy, est_heading, position_cov
-) -> int:
-    """The per-period loop of run_replay (fills ``est_xy``, ``est_heading`` and
-    ``position_cov``); returns the
-    decisions made."""
+    estimator, status, segment, selector, uniforms, est_xy, est_heading, position_cov, decisions
+) -> None:
+    """The per-period loop of run_replay: fills ``est_xy``, ``est_heading`` and
+    ``position_cov``, and appends (period, landmark, answer) of each decision to
+    ``decisions``."""
     travelled = 0.0
-    decisions = 0
     length = track_length(selector)
     streaks = SightingStreaks(status.size, length) if length > 1 else None
     for k in range(segment.periods):
@@ -441,8 +449,7 @@ def _replay_periods(
                 estimator, status, frame.ids, frame.ranges, frame.bearings, selector, allow,
                 context_of, streaks, k,
             )  # fmt: skip
-            decisions += len(made)
+            decisions.extend((k, landmark, answer) for landmark, answer in made)
         est_xy[k] = estimator.mean[:2]
         est_heading[k] = estimator.mean[2]
         position_cov[k] = estimator.cov[:2, :2]
-    return decisions
