@@ -15,7 +15,10 @@ the folds that hold out robots 1-4 it has seen the test robot, unless ``--refit-
 then each fold fits the filter again on its own training robots, with the fit that chose
 4.0 (scripts/diagnose_realdata.py's ``fit``: its grid of observation noise scale,
 initialisation noise scale and robust update, lowest mean error with every landmark at
-180 and 300 s), and trains, compresses and tests with that filter.
+180 and 300 s), and trains, compresses and tests with that filter. ``--start-from POLICY``
+trains a second policy per fold that begins with a (simulation-trained) k-NN policy's points
+(``lmsel train --start-from``), tested beside the first; ``--baselines`` adds issue 15's
+strong baselines (spread, track-length, anticipatory; tuned in the matched simulation).
 
     python scripts/realdata_loro.py --data ../shared/data/mrclam/Dataset7 \
         --out results/realdata-loro --episodes 1000 --ship
@@ -43,9 +46,18 @@ from lmsel.world.mrclam import load_run
 
 SIM_POLICY = "mrclam_policy.json"
 HEURISTICS = ["none", "all", "m-first", "equidistant", "random"]
+BASELINES = ["spread", "track-length", "anticipatory"]
+SIM = "sim-trained (mrclam_policy.json)"
 LEARNED = "log-trained (LORO)"
 COMPRESSED = "log-trained 4-3-1 (LORO)"
-LABELS = [*HEURISTICS, "sim-trained (mrclam_policy.json)", LEARNED, COMPRESSED]
+STARTED = "log-trained from sim k-NN (LORO)"
+STARTED_COMPRESSED = "from sim k-NN, 4-3-1 (LORO)"
+
+
+def labels(baselines: bool, started: bool) -> list[str]:
+    """The table's rows, in the order _evaluate runs their policies."""
+    rows = [*HEURISTICS, *(BASELINES if baselines else []), SIM, LEARNED, COMPRESSED]
+    return rows + ([STARTED, STARTED_COMPRESSED] if started else [])
 
 
 REFIT_HORIZONS = [180.0, 300.0]  # the horizons of the fit that chose the shipped filter
@@ -68,7 +80,7 @@ def _filter_for(data: str, robots: list[int], out: Path) -> tuple[Path, dict]:
 
 
 def _train(
-    data: str, robots: list[int], out: Path, args, config: Path | None
+    data: str, robots: list[int], out: Path, args, config: Path | None, begin: str | None = None
 ) -> tuple[Path, float]:
     """One training into ``out`` (kept if it is already complete); its policy and seconds."""
     policy = out / "run-00" / "policy.json"
@@ -81,6 +93,8 @@ def _train(
             "--runs", "1", "--seed", str(args.seed), "--out", str(out), "--quiet"]  # fmt: skip
     if config is not None:
         argv += ["--config", str(config)]
+    if begin is not None:  # the policy the run begins with
+        argv += ["--start-from", begin]
     if lmsel_main(argv) != 0:
         raise SystemExit(f"training {out} failed")
     return policy, time.perf_counter() - start
@@ -95,13 +109,14 @@ def _compress(policy: Path) -> Path:
 
 
 def _evaluate(
-    data: str, robot: int, capacity: int, learned: tuple[Path, Path], args, config: Path | None
+    data: str, robot: int, capacity: int, learned: tuple[Path, ...], args, config: Path | None
 ):
     """Every policy on the held-out robot's test windows at one capacity, with the fold's
     filter (``config``; None: the shipped one)."""
     base = load(config if config is not None else shipped("mrclam.toml"))
     config = base.with_overrides(**{"filter.capacity": capacity})
-    policies = [*HEURISTICS, str(shipped(SIM_POLICY)), *map(str, learned)]
+    baselines = BASELINES if args.baselines else []
+    policies = [*HEURISTICS, *baselines, str(shipped(SIM_POLICY)), *map(str, learned)]
     with one_blas_thread():
         report, (windows, results) = evaluate_horizon(
             config, load_run(data, [robot]), policies, args.horizon, args.test_stride,
@@ -125,7 +140,7 @@ def _table(pooled: dict, capacity: int) -> str:
             f"{row['gap_closed']:>12.2f}  {robots}"
         )
     lines.append("block t-tests (first - second):")
-    for test in pooled["tests"]:
+    for test in pooled["tests"] + pooled.get("tests_started", []):
         lines.append(
             f"  {test['first']} - {test['second']}: {test['mean_difference']:+.3f} m, "
             f"p = {test['p_value']:.2g}"
@@ -147,6 +162,14 @@ def main(argv=None) -> int:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--ship", action="store_true", help="also train on every robot")
+    parser.add_argument(
+        "--start-from",
+        metavar="POLICY",
+        help="also train, per fold, a policy that begins with this k-NN policy's points",
+    )
+    parser.add_argument(
+        "--baselines", action="store_true", help="also test spread, track-length, anticipatory"
+    )
     parser.add_argument(
         "--refit-noise",
         action="store_true",
@@ -174,16 +197,29 @@ def main(argv=None) -> int:
         filters = [path for path, _ in fitted]
         fits = {str(out): f["chosen"] for (_, out), (_, f) in zip(jobs, fitted, strict=True)}
         print(f"fitted {len(jobs)} filters ({time.perf_counter() - started:.0f} s): {fits}")
+    # (training robots, out, filter, start): from scratch, and with --start-from per fold
+    trainings = [
+        (train, out, config, None) for (train, out), config in zip(jobs, filters, strict=True)
+    ]
+    if args.start_from is not None:
+        trainings += [
+            (train, out.with_name(out.name + "-start"), config, args.start_from)
+            for (train, out), config in zip(jobs[: len(robots)], filters, strict=False)
+        ]
     trained = Parallel(n_jobs=args.jobs)(
-        delayed(_train)(args.data, train, out, args, config)
-        for (train, out), config in zip(jobs, filters, strict=True)
+        delayed(_train)(args.data, train, out, args, config, start)
+        for train, out, config, start in trainings
     )
     training_seconds = {
-        str(out): seconds for (_, out), (_, seconds) in zip(jobs, trained, strict=True)
+        str(out): seconds for (_, out, _, _), (_, seconds) in zip(trainings, trained, strict=True)
     }
-    print(f"trained {len(jobs)} policies ({time.perf_counter() - started:.0f} s)", flush=True)
+    print(f"trained {len(trainings)} policies ({time.perf_counter() - started:.0f} s)", flush=True)
     compressed = Parallel(n_jobs=args.jobs)(delayed(_compress)(policy) for policy, _ in trained)
     policies = {r: (trained[i][0], compressed[i]) for i, r in enumerate(robots)}
+    if args.start_from is not None:
+        first = len(jobs)  # the started trainings follow every scratch one (and --ship's)
+        for i, r in enumerate(robots):
+            policies[r] += (trained[first + i][0], compressed[first + i])
     print(f"compressed them ({time.perf_counter() - started:.0f} s)", flush=True)
 
     evaluated = Parallel(n_jobs=args.jobs)(
@@ -196,13 +232,17 @@ def main(argv=None) -> int:
         "lmsel_version": __version__,
         "argv": sys.argv[1:] if argv is None else argv,
         "filters": fits or "the shipped lmsel/data/mrclam.toml",
+        "start_from": args.start_from,
         "training_seconds": training_seconds,
         "capacities": {},
     }
     text = []
     for m in capacities:
         folds = [fold for capacity, fold, _ in evaluated if capacity == m]
-        pooled = pool_folds(folds, LABELS, LEARNED, "none", "all")
+        rows = labels(args.baselines, args.start_from is not None)
+        pooled = pool_folds(folds, rows, LEARNED, "none", "all")
+        if args.start_from is not None:
+            pooled["tests_started"] = pool_folds(folds, rows, STARTED, "none", "all")["tests"]
         pooled["fold_reports"] = [report for capacity, _, report in evaluated if capacity == m]
         record["capacities"][str(m)] = pooled
         text.append(_table(pooled, m))

@@ -81,7 +81,7 @@ class LogEpisodes:
             window = windows[int(stream(seed, Stream.LANDMARKS).integers(len(windows)))]
             coins = window_coins_of(seed, config)
             rescale_features(selector, config, window)
-            with one_blas_thread():
+            with one_blas_thread():  # ~0.8 ms, against 50-250 ms for a 300 s window
                 result = run_replay(config, window, selector, coins)
             if recorded is not None:
                 selector.features = recorded
