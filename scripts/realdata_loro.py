@@ -17,8 +17,10 @@ then each fold fits the filter again on its own training robots, with the fit th
 initialisation noise scale and robust update, lowest mean error with every landmark at
 180 and 300 s), and trains, compresses and tests with that filter. ``--start-from POLICY``
 trains a second policy per fold that begins with a (simulation-trained) k-NN policy's points
-(``lmsel train --start-from``), tested beside the first; ``--baselines`` adds issue 15's
-strong baselines (spread, track-length, anticipatory; tuned in the matched simulation).
+(``lmsel train --start-from``), tested beside the first; ``--replacement RULE`` one that
+learns to replace landmarks (``lmsel train --replacement``; not compressed); ``--baselines``
+adds issue 15's strong baselines (spread, track-length, anticipatory; tuned in the matched
+simulation).
 
     python scripts/realdata_loro.py --data ../shared/data/mrclam/Dataset7 \
         --out results/realdata-loro --episodes 1000 --ship
@@ -30,6 +32,7 @@ import argparse
 import json
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 from diagnose_realdata import GRID, GRID_FIELDS, fit
@@ -52,12 +55,37 @@ LEARNED = "log-trained (LORO)"
 COMPRESSED = "log-trained 4-3-1 (LORO)"
 STARTED = "log-trained from sim k-NN (LORO)"
 STARTED_COMPRESSED = "from sim k-NN, 4-3-1 (LORO)"
+REPLACING = "log-trained replacing (LORO)"
 
 
-def labels(baselines: bool, started: bool) -> list[str]:
+@dataclass(frozen=True)
+class Variant:
+    """A log training per fold besides the one from scratch: its directory suffix, extra
+    ``lmsel train`` arguments and table labels (the k-NN's, then its 4-3-1's or None)."""
+
+    suffix: str
+    argv: tuple[str, ...]
+    label: str
+    compressed: str | None
+
+
+def variants(args) -> list[Variant]:
+    """The trainings of each fold: from scratch, and those the flags ask for."""
+    out = [Variant("", (), LEARNED, COMPRESSED)]
+    if args.start_from is not None:
+        out.append(Variant("-start", ("--start-from", args.start_from), STARTED,
+                           STARTED_COMPRESSED))  # fmt: skip
+    if args.replacement is not None:  # its compression from logs is not built
+        out.append(Variant("-replacing", ("--replacement", args.replacement), REPLACING, None))
+    return out
+
+
+def labels(baselines: bool, kinds: list[Variant]) -> list[str]:
     """The table's rows, in the order _evaluate runs their policies."""
-    rows = [*HEURISTICS, *(BASELINES if baselines else []), SIM, LEARNED, COMPRESSED]
-    return rows + ([STARTED, STARTED_COMPRESSED] if started else [])
+    rows = [*HEURISTICS, *(BASELINES if baselines else []), SIM]
+    for kind in kinds:
+        rows += [kind.label] + ([kind.compressed] if kind.compressed else [])
+    return rows
 
 
 REFIT_HORIZONS = [180.0, 300.0]  # the horizons of the fit that chose the shipped filter
@@ -80,7 +108,7 @@ def _filter_for(data: str, robots: list[int], out: Path) -> tuple[Path, dict]:
 
 
 def _train(
-    data: str, robots: list[int], out: Path, args, config: Path | None, begin: str | None = None
+    data: str, robots: list[int], out: Path, args, config: Path | None, extra: tuple = ()
 ) -> tuple[Path, float]:
     """One training into ``out`` (kept if it is already complete); its policy and seconds."""
     policy = out / "run-00" / "policy.json"
@@ -93,8 +121,7 @@ def _train(
             "--runs", "1", "--seed", str(args.seed), "--out", str(out), "--quiet"]  # fmt: skip
     if config is not None:
         argv += ["--config", str(config)]
-    if begin is not None:  # the policy the run begins with
-        argv += ["--start-from", begin]
+    argv += list(extra)
     if lmsel_main(argv) != 0:
         raise SystemExit(f"training {out} failed")
     return policy, time.perf_counter() - start
@@ -140,7 +167,7 @@ def _table(pooled: dict, capacity: int) -> str:
             f"{row['gap_closed']:>12.2f}  {robots}"
         )
     lines.append("block t-tests (first - second):")
-    for test in pooled["tests"] + pooled.get("tests_started", []):
+    for test in pooled["tests"] + pooled["tests_variants"]:
         lines.append(
             f"  {test['first']} - {test['second']}: {test['mean_difference']:+.3f} m, "
             f"p = {test['p_value']:.2g}"
@@ -166,6 +193,11 @@ def main(argv=None) -> int:
         "--start-from",
         metavar="POLICY",
         help="also train, per fold, a policy that begins with this k-NN policy's points",
+    )
+    parser.add_argument(
+        "--replacement",
+        metavar="RULE",
+        help="also train, per fold, a policy that learns to replace (lmsel train --replacement)",
     )
     parser.add_argument(
         "--baselines", action="store_true", help="also test spread, track-length, anticipatory"
@@ -197,29 +229,30 @@ def main(argv=None) -> int:
         filters = [path for path, _ in fitted]
         fits = {str(out): f["chosen"] for (_, out), (_, f) in zip(jobs, fitted, strict=True)}
         print(f"fitted {len(jobs)} filters ({time.perf_counter() - started:.0f} s): {fits}")
-    # (training robots, out, filter, start): from scratch, and with --start-from per fold
+    # (variant, fold robot or None for --ship's, training robots, out, filter)
+    kinds = variants(args)
     trainings = [
-        (train, out, config, None) for (train, out), config in zip(jobs, filters, strict=True)
-    ]
-    if args.start_from is not None:
-        trainings += [
-            (train, out.with_name(out.name + "-start"), config, args.start_from)
-            for (train, out), config in zip(jobs[: len(robots)], filters, strict=False)
-        ]
+        (kind, robots[i] if i < len(robots) else None, train,
+         out.with_name(out.name + kind.suffix), config)
+        for kind in kinds
+        for i, ((train, out), config) in enumerate(zip(jobs, filters, strict=True))
+        if kind.suffix == "" or i < len(robots)  # --ship trains from scratch only
+    ]  # fmt: skip
     trained = Parallel(n_jobs=args.jobs)(
-        delayed(_train)(args.data, train, out, args, config, start)
-        for train, out, config, start in trainings
+        delayed(_train)(args.data, train, out, args, config, kind.argv)
+        for kind, _, train, out, config in trainings
     )
     training_seconds = {
-        str(out): seconds for (_, out, _, _), (_, seconds) in zip(trainings, trained, strict=True)
+        str(t[3]): seconds for t, (_, seconds) in zip(trainings, trained, strict=True)
     }
     print(f"trained {len(trainings)} policies ({time.perf_counter() - started:.0f} s)", flush=True)
-    compressed = Parallel(n_jobs=args.jobs)(delayed(_compress)(policy) for policy, _ in trained)
-    policies = {r: (trained[i][0], compressed[i]) for i, r in enumerate(robots)}
-    if args.start_from is not None:
-        first = len(jobs)  # the started trainings follow every scratch one (and --ship's)
-        for i, r in enumerate(robots):
-            policies[r] += (trained[first + i][0], compressed[first + i])
+    to_compress = [i for i, t in enumerate(trainings) if t[0].compressed is not None]
+    compressed = dict(zip(to_compress, Parallel(n_jobs=args.jobs)(
+        delayed(_compress)(trained[i][0]) for i in to_compress), strict=True))  # fmt: skip
+    policies: dict[int, tuple] = {r: () for r in robots}
+    for i, (_, robot, *_) in enumerate(trainings):  # in variant order, as labels() rows
+        if robot is not None:
+            policies[robot] += (trained[i][0],) + ((compressed[i],) if i in compressed else ())
     print(f"compressed them ({time.perf_counter() - started:.0f} s)", flush=True)
 
     evaluated = Parallel(n_jobs=args.jobs)(
@@ -232,17 +265,20 @@ def main(argv=None) -> int:
         "lmsel_version": __version__,
         "argv": sys.argv[1:] if argv is None else argv,
         "filters": fits or "the shipped lmsel/data/mrclam.toml",
-        "start_from": args.start_from,
+        "variants": [kind.label for kind in kinds],
         "training_seconds": training_seconds,
         "capacities": {},
     }
     text = []
     for m in capacities:
         folds = [fold for capacity, fold, _ in evaluated if capacity == m]
-        rows = labels(args.baselines, args.start_from is not None)
+        rows = labels(args.baselines, kinds)
         pooled = pool_folds(folds, rows, LEARNED, "none", "all")
-        if args.start_from is not None:
-            pooled["tests_started"] = pool_folds(folds, rows, STARTED, "none", "all")["tests"]
+        pooled["tests_variants"] = [
+            test
+            for kind in kinds[1:]
+            for test in pool_folds(folds, rows, kind.label, "none", "all")["tests"]
+        ]
         pooled["fold_reports"] = [report for capacity, _, report in evaluated if capacity == m]
         record["capacities"][str(m)] = pooled
         text.append(_table(pooled, m))

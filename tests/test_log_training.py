@@ -183,3 +183,35 @@ def test_a_log_training_killed_with_sigkill_resumes_bit_identically(tmp_path):
         "or windows"
     ]
     assert _same_policy(reference / "run-00", killed / "run-00")
+
+
+def test_a_replacing_policy_learns_on_logs_and_its_replacement_features_follow_the_window(
+    tmp_path, capsys
+):
+    from lmsel.config import load
+    from lmsel.learning.log_training import log_training
+    from lmsel.learning.policy_file import load_policy
+    from lmsel.learning.replacing_policy import knn_selector
+    from lmsel.tasks.replay import rescale_features
+
+    out = tmp_path / "replacing"
+    argv = [*TRAIN, "--capacity", "2", "--episodes", "20", "--replacement", "behind"]
+    assert main([*argv, "--out", str(out)]) == 0
+    loaded = load_policy(out / "run-00")
+    assert loaded.replacement is not None and loaded.replacement.proposer == "behind"
+    assert loaded.replacement.q.to_arrays()["points"].shape[0] > 0  # it decided evictions
+    # both feature sets are bound to a window's selection distance, not the scenario's
+    config = load(ROOT / "lmsel" / "data" / "mrclam.toml")
+    window = log_training(config, EXCERPT, [3], 10.0, 2.5, 0, 1, tmp_path).runner.windows[1]
+    selector = knn_selector("r", loaded.q, loaded.features, 2.0,
+                            (loaded.replacement.q, loaded.replacement.features))  # fmt: skip
+    rescale_features(selector, config, window)
+    start, goal = np.array(window.initial_pose[:2]), np.array(window.subgoal)
+    distance = float(np.hypot(*(goal - start)))
+    assert selector.features.high[0] == selector.replace_features.high[0] == distance
+    # its compression from logs is not built: one line, nothing written
+    capsys.readouterr()
+    assert main(["compress", str(out), "--out", str(tmp_path / "net")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "replaces landmarks" in err
+    assert not (tmp_path / "net").exists()

@@ -148,13 +148,15 @@ def _compress_log_runs(args: argparse.Namespace) -> int:
     guard do not apply."""
     from pathlib import Path
 
-    from lmsel.compression.from_logs import compress_log_run
+    from lmsel.compression.from_logs import compress_log_run, compressible
     from lmsel.learning.policy_file import run_dirs
 
     policy_dir, out = Path(args.policy_dir), Path(args.out)
     runs = [policy_dir] if (policy_dir / "policy.json").exists() else run_dirs(policy_dir)
     if not runs:
         raise UserError(f"{policy_dir}: no trained runs (run-XX/policy.json) inside")
+    for run in runs:  # every refusal before anything is written
+        compressible(run)
     out.mkdir(parents=True, exist_ok=True)
     for run in runs:
         path = compress_log_run(run, out / f"{run.name}.json", args.weighting)

@@ -90,10 +90,6 @@ def run(args: argparse.Namespace) -> int:
 
     output_dir(args.out, "--out")
     if args.data is not None:
-        if args.replacement not in (None, "none"):
-            from lmsel.errors import UserError
-
-            raise UserError("--replacement: not with --data (learning from logs does not replace)")
         return _train_on_logs(args)
     for flag in ("robots", "horizon", "stride"):
         if getattr(args, flag) is not None:
@@ -152,6 +148,7 @@ def _train_on_logs(args: argparse.Namespace) -> int:
             "learning.features": args.features,
             "learning.episodes": args.episodes,
             "learning.checkpoint_every": args.checkpoint_every,
+            "learning.replacement": args.replacement,
         }
     )
     horizon = args.horizon if args.horizon is not None else LOG_HORIZON

@@ -46,12 +46,24 @@ def _replay_all(config, windows, selector, seed: int, run: int) -> tuple[np.ndar
     return np.array(errors), logged
 
 
+def compressible(run_dir: Path):
+    """The loaded policy of a log-trained run, or one line saying why it cannot be
+    compressed here: a replacing policy (its network would silently drop the evictions)."""
+    loaded = load_policy(run_dir)
+    if loaded.replacement is not None:
+        raise UserError(
+            f"{run_dir}: replaces landmarks; compressing a replacing policy trained on logs is "
+            "not built (use its k-NN form, or compress a replacing policy trained in simulation)"
+        )
+    return loaded
+
+
 def compress_log_run(run_dir: Path, out_path: Path, weighting: str = DEFAULT_WEIGHTING) -> Path:
     """Distil the log-trained run in ``run_dir`` into the d-3-1 network file ``out_path``."""
     if weighting not in WEIGHTINGS:
         raise UserError(f"--weighting: must be one of {', '.join(WEIGHTINGS)}, got {weighting!r}")
     run_dir = Path(run_dir)
-    loaded = load_policy(run_dir)
+    loaded = compressible(run_dir)
     manifest = loaded.manifest
     try:
         config = from_mapping(manifest["training_config"])

@@ -33,6 +33,7 @@ from lmsel.learning.training import LOG_FORMAT, TrainingSpec
 from lmsel.seeding import Purpose, Stream, episode_seed, stream
 from lmsel.tasks.episode import EpisodeResult
 from lmsel.tasks.replay import (
+    FEATURE_ATTRIBUTES,
     SELECTION_FRACTION,
     Segment,
     cut_windows,
@@ -75,7 +76,7 @@ class LogEpisodes:
         # a learned policy's bounds are those of the first training window (what its file
         # records); every replay rescales d_est to the window at hand, then puts them back
         rescale_features(selector, config, windows[0])
-        recorded = getattr(selector, "features", None)
+        recorded = {name: getattr(selector, name, None) for name in FEATURE_ATTRIBUTES}
 
         def episode(seed) -> EpisodeResult:
             window = windows[int(stream(seed, Stream.LANDMARKS).integers(len(windows)))]
@@ -83,8 +84,9 @@ class LogEpisodes:
             rescale_features(selector, config, window)
             with one_blas_thread():  # ~0.8 ms, against 50-250 ms for a 300 s window
                 result = run_replay(config, window, selector, coins)
-            if recorded is not None:
-                selector.features = recorded
+            for name, features in recorded.items():
+                if features is not None:
+                    setattr(selector, name, features)
             # eq. 7's analogue: minus the mean error from each decision's period on
             returns = task.decision_returns(result.decision_steps, result.true_xy, result.est_xy)
             return EpisodeResult(

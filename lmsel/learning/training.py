@@ -377,7 +377,7 @@ def train(
     """Train ``spec.runs`` independent runs; returns their policy.json paths in run order."""
     from tqdm import tqdm
 
-    if spec.config.learning.replacement != "none" and spec.runner is not None:
+    if spec.config.learning.replacement != "none" and spec.engine != "numpy":
         raise UserError(
             f"--replacement {spec.config.learning.replacement}: learns on the numpy engine only "
             f"(the firmware's engines do not replace landmarks yet), not --engine {spec.engine}"

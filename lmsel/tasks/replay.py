@@ -307,17 +307,24 @@ def segments(
     return out
 
 
+# The feature sets a learned selector may carry: the accept decision's, and a replacing
+# policy's replacement decision's
+FEATURE_ATTRIBUTES = ("features", "replace_features")
+
+
 def rescale_features(selector, config: Config, segment: Segment) -> None:
     """Rescale a learned policy's d_est bound to this segment's selection distance (the
-    bound that scales with the scenario); a selector without features is left alone."""
-    features = getattr(selector, "features", None)
-    if not isinstance(features, FeatureSpec):
-        return
+    bound that scales with the scenario), in each of its feature sets (FEATURE_ATTRIBUTES:
+    a replacing policy's replacement decision too, as ``scenario_selector`` does in a
+    simulated scenario); a selector without features is left alone."""
     start = segment.initial_pose[:2]
     task = Task("replay", (segment.subgoal,), selection_legs=1, start=start)
     if task.first_leg_length <= 0:
         task = Task("replay", ((start[0] + 1e-3, start[1]),), selection_legs=1, start=start)
-    selector.features = FeatureSpec.for_scenario(features.names, config, task)
+    for attribute in FEATURE_ATTRIBUTES:
+        features = getattr(selector, attribute, None)
+        if isinstance(features, FeatureSpec):
+            setattr(selector, attribute, FeatureSpec.for_scenario(features.names, config, task))
 
 
 @dataclass
