@@ -223,6 +223,26 @@ def test_tuning_runs_calibration_episodes_only_and_keeps_the_best(config, small_
     assert min(record.mean_errors) == float(np.mean(errors))
 
 
+def test_a_tuned_baseline_on_real_logs_reports_what_tuning_chose(tmp_path, capsys, small_tuning):
+    import json
+    from pathlib import Path
+
+    from lmsel.selectors.tuning import Tuning
+
+    excerpt = Path(__file__).parent / "data" / "mrclam-excerpt"
+    out = tmp_path / "real.json"
+    argv = ["realdata", "--data", str(excerpt), "--capacity", "3", "--horizon", "10",
+            "--stride", "5", "--policy", "m-first,spread", "--out", str(out)]  # fmt: skip
+    assert main(argv) == 0
+    printed = capsys.readouterr().out
+    rows = json.loads(out.read_text())["horizons"][0]["results"]
+    assert "tuning" not in rows[0]  # m-first has nothing to tune
+    record = Tuning.from_dict(rows[1]["tuning"])
+    assert set(small_tuning) == {Purpose.CALIBRATION} and record.episodes == 3
+    assert record.chosen == record.grid[int(np.argmin(record.mean_errors))]
+    assert record.describe() in printed  # the same line the table prints
+
+
 def test_anticipatory_tunes_horizon_and_threshold_on_calibration_episodes(config, small_tuning):
     config = config.with_overrides(**{"filter.capacity": 5})
     selector = build_selector("anticipatory:horizon=4", config, "single-goal", 1)

@@ -221,7 +221,9 @@ def _plot(args: argparse.Namespace, config, logs, policies: list[str], length: f
 
 
 def _print_table(report: dict) -> None:
-    """The table of policies and the gated observations per robot."""
+    """The table of policies, the gated observations per robot, and what tuning chose."""
+    from lmsel.selectors.tuning import Tuning
+
     print(header(COLUMNS))
     for result in report["results"]:
         values = (
@@ -238,6 +240,11 @@ def _print_table(report: dict) -> None:
             f"{robot}: {n}" for robot, n in sorted(result["gated_per_robot"].items())
         )
         print(f"  {result['policy']:<22} {per_robot}")
+    tuned = [result for result in report["results"] if "tuning" in result]
+    if tuned:
+        print("tuned in the matched simulation, on calibration episodes:")
+    for result in tuned:
+        print(f"  {Tuning.from_dict(result['tuning']).describe()}")
 
 
 def _print_report(args: argparse.Namespace, report: dict, length: float) -> None:

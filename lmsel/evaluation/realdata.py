@@ -59,6 +59,7 @@ class PolicyOnRealData:
     gated: np.ndarray
     per_robot_gated: dict[int, int] = field(default_factory=dict)
     replays: list[ReplayResult] = field(default_factory=list, repr=False)  # per segment
+    tuning: object = None  # a tuned baseline's lmsel.selectors.tuning.Tuning (in simulation)
 
     def to_dict(self, blocks=None) -> dict:
         """The row of the table; ``blocks``: the time block of each segment, for a CI that
@@ -70,6 +71,7 @@ class PolicyOnRealData:
             "mean_integrated": float(np.mean(self.integrated)),
             "gated": int(self.gated.sum()),
             "gated_per_robot": self.per_robot_gated,
+            **({"tuning": self.tuning.to_dict()} if self.tuning is not None else {}),
         }
 
 
@@ -115,7 +117,13 @@ def evaluate_policy_on(
         label = group.label if len(group.members) == 1 else f"{group.label}/{name}"
         out.append(
             PolicyOnRealData(
-                label, np.array(errors), np.array(integrated), np.array(gated), per_robot, replays
+                label,
+                np.array(errors),
+                np.array(integrated),
+                np.array(gated),
+                per_robot,
+                replays,
+                getattr(selector, "tuning", None),
             )
         )
     return out

@@ -76,6 +76,14 @@ class Tuning:
             ],
         }
 
+    @classmethod
+    def from_dict(cls, data: dict) -> Tuning:
+        """The inverse of :meth:`to_dict` (for a report's rows, which hold its JSON form)."""
+        grid = [{k: v for k, v in point.items() if k != "mean_error"} for point in data["grid"]]
+        errors = [point["mean_error"] for point in data["grid"] if "mean_error" in point]
+        return cls(data["policy"], dict(data["chosen"]), tuple(grid), tuple(errors),
+                   data["episodes"], data["seed"])  # fmt: skip
+
     def describe(self) -> str:
         """One line: the chosen values and how they were found."""
         values = ", ".join(f"{k}={v:g}" for k, v in self.chosen.items())
