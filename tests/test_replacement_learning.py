@@ -279,14 +279,12 @@ def test_a_damaged_compressed_replacing_policy_is_one_line(compressed, tmp_path,
         load_compressed(path)
 
 
-def test_train_refuses_replacement_on_the_firmwares_engines_and_on_logs(tmp_path, capsys):
+def test_train_refuses_replacement_on_the_firmwares_engines(tmp_path, capsys):
+    # (on logs it learns on the numpy engine: tests/test_log_training.py)
     assert main(["train", "--replacement", "behind", "--engine", "c", "--episodes", "1",
                  "--runs", "1", "--out", str(tmp_path / "t")]) == 2  # fmt: skip
     assert "numpy engine only" in capsys.readouterr().err
     assert not (tmp_path / "t").exists()
-    assert main(["train", "--replacement", "behind", "--data", str(tmp_path), "--out",
-                 str(tmp_path / "u")]) == 2  # fmt: skip
-    assert "not with --data" in capsys.readouterr().err
 
 
 def _copy(trained: Path, tmp_path: Path) -> Path:
