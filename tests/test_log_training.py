@@ -179,8 +179,8 @@ def test_a_log_training_killed_with_sigkill_resumes_bit_identically(tmp_path):
     refused = subprocess.run(other, capture_output=True, text=True, timeout=600)
     assert refused.returncode == 2
     assert refused.stderr.strip().splitlines() == [
-        f"lmsel: error: {killed}: holds a training with another config, task, seed, engine "
-        "or windows"
+        f"lmsel: error: {killed}: holds a training with another config, task, seed, engine, "
+        "windows or starting policy"
     ]
     assert _same_policy(reference / "run-00", killed / "run-00")
 

@@ -165,6 +165,12 @@ def _q_of_arrays(spec: TrainingSpec, arrays: dict, dim: int, r_prior: float) -> 
     )
 
 
+def _manifest_of(path) -> Path:
+    """A policy's manifest: the file, or a run directory's policy.json."""
+    path = Path(path)
+    return path / "policy.json" if path.is_dir() else path
+
+
 def starting_policy(path, config: Config) -> dict:
     """``--start-from FILE``: the k-NN policy file whose points every run begins with, checked
     against the training's config (one line naming the flag if it does not fit); its record
@@ -175,16 +181,22 @@ def starting_policy(path, config: Config) -> dict:
         loaded = load_policy(path)  # every defect of the file: one line naming it
     except UserError as exc:
         raise UserError(f"--start-from: {exc}") from None
-    manifest = Path(path) / "policy.json" if Path(path).is_dir() else Path(path)
     wanted = tuple(FEATURE_SETS[config.learning.features])
     if tuple(loaded.features.names) != wanted:
         raise UserError(
             f"--start-from: {path} learned over the features {', '.join(loaded.features.names)}, "
             f"this training over {', '.join(wanted)}"
         )
-    if loaded.replacement is not None and config.learning.replacement == "none":
-        raise UserError(f"--start-from: {path} replaces landmarks, this training does not")
-    return {"file": str(path), "sha256": sha256_of(manifest)}
+    if loaded.replacement is not None:
+        if config.learning.replacement == "none":
+            raise UserError(f"--start-from: {path} replaces landmarks, this training does not")
+        if tuple(loaded.replacement.features.names) != REPLACEMENT_FEATURES:
+            raise UserError(
+                f"--start-from: {path}'s replacement decision learned over the features "
+                f"{', '.join(loaded.replacement.features.names)}, this training's over "
+                f"{', '.join(REPLACEMENT_FEATURES)}"
+            )
+    return {"file": str(path), "sha256": sha256_of(_manifest_of(path))}
 
 
 def initial_qs(spec: TrainingSpec, r_prior: float) -> dict:
@@ -198,8 +210,7 @@ def initial_qs(spec: TrainingSpec, r_prior: float) -> dict:
     from lmsel.learning.policy_file import load_policy, sha256_of
 
     path = Path(spec.start["file"])
-    manifest = path / "policy.json" if path.is_dir() else path
-    if sha256_of(manifest) != spec.start["sha256"]:
+    if sha256_of(_manifest_of(path)) != spec.start["sha256"]:
         raise UserError(f"--start-from: {path} changed since the training began")
     loaded = load_policy(path)
     starts = {"": loaded.q}
@@ -405,7 +416,8 @@ def train(
                             f"{'on logs' if spec.source else 'in simulation'}")  # fmt: skip
         if not spec.matches(previous):
             raise UserError(
-                f"{spec.out}: holds a training with another config, task, seed, engine or windows"
+                f"{spec.out}: holds a training with another config, task, seed, engine, windows "
+                "or starting policy"
             )
     todo = [r for r in range(spec.runs) if not (resume and _finished(spec, r))]
     if resume:  # every checkpoint is read before anything is written
