@@ -211,8 +211,8 @@ def check_manifest(path: Path, manifest: dict, spec: FeatureSpec):
         if key in manifest:
             _integer(path, manifest, key, minimum)
     _check_log_fields(path, manifest)
-    start = manifest.get("start_from", {"file": "", "sha256": "0" * 64})
-    if (
+    start = manifest.get("start_from")
+    if "start_from" in manifest and (
         not isinstance(start, dict)
         or set(start) != {"file", "sha256"}
         or not isinstance(start["file"], str)
