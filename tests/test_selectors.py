@@ -73,6 +73,14 @@ def test_random_accepts_at_rate_m_over_n_visible(config):
     assert rate == 1.0  # M / N_visible > 1 is capped at certainty
 
 
+def test_a_prior_return_without_any_decision_is_one_line_not_a_crash(config):
+    from lmsel.selectors.calibration import prior_return
+
+    blind = config.with_overrides(**{"sensor.max_range": 0.02, "sensor.min_range": 0.01})
+    with pytest.raises(UserError, match="no landmark was offered to the selector in 3"):
+        prior_return(blind, "single-goal", 0, 1.0, episodes=3)
+
+
 def test_expected_visible_counts_first_sightings(config):
     n_visible = expected_visible(config, "single-goal", seed=0, episodes=10)
     assert 10 < n_visible <= config.world.n_landmarks
