@@ -521,6 +521,13 @@ add(CLI, "train --data --horizon longer than the log", lambda c: [*LOG_TRAIN, "-
     c.path("t"), "--horizon", "1e9"], "--horizon")  # fmt: skip
 add(CLI, "train --data ''", lambda c: ["train", "--data", "", "--capacity", "3", "--out",
     c.path("t")], "--data")  # fmt: skip
+SHIPPED_NETWORK = str(Path(__file__).parent.parent / "lmsel" / "data" / "reference_policy.json")
+for start, why in (("", "empty"), (SHIPPED_NETWORK, "a compressed network"),
+                   (str(EXCERPT), "a folder without policy.json")):  # fmt: skip
+    add(CLI, f"train --start-from {why}", lambda c, s=start: ["train", "--episodes", "2",
+        "--runs", "1", "--start-from", s, "--out", c.path("t")], "--start-from")  # fmt: skip
+    add(CLI, f"train --data --start-from {why}", lambda c, s=start: [*LOG_TRAIN, "--start-from",
+        s, "--out", c.path("t")], "--start-from")  # fmt: skip
 add(CLI, "realdata without --data", ["realdata", "--capacity", "3"], "--data")
 add(CLI, "realdata --data ''", ["realdata", "--data", "", "--capacity", "3"], "--data")
 add(CLI, "realdata --seed -1", realdata(str(EXCERPT), "--seed", "-1"), "--seed")

@@ -176,7 +176,7 @@ def _start(args: argparse.Namespace, config: Config) -> dict | None:
     from lmsel.learning.training import starting_policy
 
     path = args.start_from
-    if not Path(path).is_dir():  # a run directory holds its policy.json
+    if path.strip() == "" or not Path(path).is_dir():  # a run directory holds its policy.json
         path = input_file(path, "--start-from")
     return starting_policy(path, config)
 
