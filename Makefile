@@ -183,7 +183,7 @@ mrclam-policy:  ## the reference policy for the MRCLAM-matched simulation (round
 	cp build/mrclam/mlp/run-00.json lmsel/data/mrclam_policy.json
 
 MRCLAM ?= ../shared/data/mrclam/Dataset7
-REALDATA_POLICIES := none,all,m-first,equidistant,random,information-gain,build/mrclam/knn,lmsel/data/mrclam_policy.json
+REALDATA_POLICIES := none,all,m-first,equidistant,random,information-gain,spread,track-length,anticipatory,build/mrclam/knn,lmsel/data/mrclam_policy.json
 
 HORIZON_POLICIES := none,all,m-first,equidistant,random,lmsel/data/mrclam_policy.json
 realdata-horizons:  ## the README's horizon table: overlapping windows of 60-600 s, block tests, M = 3, 5 (~30 min per M on a loaded machine)
