@@ -4,6 +4,7 @@ import json
 from pathlib import Path
 
 import numpy as np
+from test_learning import assert_same_policy
 
 from lmsel.cli import main
 from lmsel.seeding import Purpose, episode_seed
@@ -116,26 +117,12 @@ def test_a_log_trained_policy_compresses_on_its_training_windows_reproducibly(tm
     assert network.features.names == ("d_est", "m", "phi", "d_l")
 
 
-def _policy_arrays(run_dir: Path) -> dict:
-    with np.load(run_dir / "policy.npz") as data:
-        return {name: np.array(data[name]) for name in data.files}
-
-
-def _same_policy(a: Path, b: Path) -> bool:
-    first, second = _policy_arrays(a), _policy_arrays(b)
-    return (
-        first.keys() == second.keys()
-        and all(np.array_equal(first[k], second[k]) for k in first)
-        and (a / "training_errors.npy").read_bytes() == (b / "training_errors.npy").read_bytes()
-    )
-
-
 def test_runs_on_logs_in_parallel_equal_runs_one_after_another(tmp_path):
     argv = [*TRAIN, "--runs", "2", "--episodes", "8"]
     assert main([*argv, "--out", str(tmp_path / "one")]) == 0
     assert main([*argv, "--jobs", "2", "--out", str(tmp_path / "two")]) == 0
     for run in ("run-00", "run-01"):
-        assert _same_policy(tmp_path / "one" / run, tmp_path / "two" / run)
+        assert_same_policy(tmp_path / "one" / run, tmp_path / "two" / run)
     record = json.loads((tmp_path / "two" / "run-01" / "policy.json").read_text())
     assert record["robots"] == [3] and record["windows"] >= 1  # what it was trained on
 
@@ -172,7 +159,7 @@ def test_a_log_training_killed_with_sigkill_resumes_bit_identically(tmp_path):
     resumed = subprocess.run([*command, "--resume"], capture_output=True, text=True, timeout=600)
     assert resumed.returncode == 0, resumed.stderr
     assert not checkpoint.exists()
-    assert _same_policy(reference / "run-00", killed / "run-00")
+    assert_same_policy(reference / "run-00", killed / "run-00")
     # other windows are another training: refused in one line, nothing replaced
     other = [*command, "--resume"]
     other[other.index("--stride") + 1] = "5"
@@ -182,7 +169,7 @@ def test_a_log_training_killed_with_sigkill_resumes_bit_identically(tmp_path):
         f"lmsel: error: {killed}: holds a training with another config, task, seed, engine, "
         "windows or starting policy"
     ]
-    assert _same_policy(reference / "run-00", killed / "run-00")
+    assert_same_policy(reference / "run-00", killed / "run-00")
 
 
 def test_a_replacing_policy_learns_on_logs_and_its_replacement_features_follow_the_window(
