@@ -31,6 +31,7 @@ except ModuleNotFoundError:  # pragma: no cover - exercised only on 3.10
 
 from lmsel.errors import ConfigError
 from lmsel.features import FEATURE_SETS
+from lmsel.io import finite_number
 
 TASKS = ("single-goal", "round-trip")
 
@@ -255,7 +256,7 @@ def _check(ok: bool, name: str, message: str, value: Any) -> None:
 
 def _finite(name: str, value: Any) -> None:
     _check(
-        isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value),
+        finite_number(value),
         name,
         "must be a finite number",
         value,
@@ -449,6 +450,9 @@ def _coerce(name: str, default: Any, value: Any) -> Any:
             "must be a number",
             value,
         )
+        # TOML reads 9999...9 as an int of any size; inf and NaN are refused later, by name
+        _check(isinstance(value, float) or finite_number(value), name,
+               "must be a number within the range of a float", str(value)[:40])  # fmt: skip
         return float(value)
     if isinstance(default, tuple):
         _check(

@@ -69,7 +69,12 @@ from functools import cache
 import numpy as np
 
 from lmsel.errors import ConfigError
+from lmsel.io import finite_number
 
+# Feature bounds a file may hold (FeatureSpec.from_dict): half the largest float32, so that a
+# span is a float32 too, and spans of at least the smallest normal float32
+BOUND_LIMIT = float(np.finfo(np.float32).max) / 2
+SPAN_MINIMUM = float(np.finfo(np.float32).tiny)
 HALF_LOG_2PI_E_CUBED = 1.5 * math.log(2.0 * math.pi * math.e)
 
 
@@ -325,10 +330,19 @@ class FeatureSpec:
             or not isinstance(high, list)
             or len(low) != count
             or len(high) != count
-            or not all(isinstance(v, (int, float)) and math.isfinite(v) for v in low + high)
+            or not all(finite_number(v) for v in low + high)
         ):
             raise ValueError(f"feature bounds must be {count} finite low and high values")
-        return cls(tuple(names), tuple(map(float, low)), tuple(map(float, high)))
+        low, high = tuple(map(float, low)), tuple(map(float, high))
+        for name, lo, hi in zip(names, low, high, strict=True):
+            # the firmware normalises in float too: bounds and spans it can hold, whose
+            # reciprocal is finite
+            if not (max(abs(lo), abs(hi)) <= BOUND_LIMIT and hi - lo >= SPAN_MINIMUM):
+                raise ValueError(
+                    f"feature bounds of {name!r} must be within +-{BOUND_LIMIT:.3g} and "
+                    f"high - low >= {SPAN_MINIMUM:.3g}, got [{lo!r}, {hi!r}]"
+                )
+        return cls(tuple(names), low, high)
 
     def to_dict(self) -> dict:
         return {

@@ -15,7 +15,7 @@ import math
 import os
 import stat
 import tempfile
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
 
@@ -43,9 +43,13 @@ def _describe(mode: int) -> str:
     return "is not a regular file"
 
 
-def output_file(path: str | os.PathLike | None, flag: str) -> Path | None:
+def output_file(
+    path: str | os.PathLike | None, flag: str, inputs: Iterable[str | os.PathLike] = ()
+) -> Path | None:
     """Check that ``path`` can become a file: not empty, not an existing directory or other
-    non-regular file, its folder an existing directory. None (no such option) passes."""
+    non-regular file, its folder an existing directory, and none of the command's
+    ``inputs`` (files, or folders of files: a result written over the policy it evaluated
+    would lose the policy). None (no such option) passes."""
     if path is None:
         return None
     if str(path).strip() == "":
@@ -59,12 +63,25 @@ def output_file(path: str | os.PathLike | None, flag: str) -> Path | None:
         raise UserError(f"{flag} {path}: cannot use it ({exc.strerror})") from None
     if mode is not None and not stat.S_ISREG(mode):
         raise UserError(f"{flag} {path}: {_describe(mode)}, expected a file")
+    if mode is not None:
+        for source in _files_of(inputs):
+            if os.path.samefile(path, source):
+                raise UserError(f"{flag} {path}: is an input of this command ({source})")
     directory = path.parent if str(path.parent) else Path(".")
     if not directory.is_dir():
         raise UserError(f"{flag} {path}: directory {directory} does not exist")
     if not os.access(directory, os.W_OK):
         raise UserError(f"{flag} {path}: directory {directory} is not writable")
     return path
+
+
+def _files_of(inputs: Iterable[str | os.PathLike]):
+    """The regular files among ``inputs`` and inside the folders among them."""
+    for source in map(Path, inputs):
+        if source.is_dir():
+            yield from (p for p in sorted(source.rglob("*")) if p.is_file())
+        elif source.is_file():
+            yield source
 
 
 def output_dir(path: str | os.PathLike | None, flag: str) -> Path | None:
@@ -149,6 +166,33 @@ def write_json(path: str | Path, data: Any) -> Path:
     return write_text(path, json.dumps(data, indent=2, sort_keys=False) + "\n")
 
 
+# The largest file lmsel reads whole (manifests, compressed policies, id maps: kilobytes)
+INPUT_LIMIT = 1 << 28
+
+
+def read_input(path: str | Path, what: str, error=UserError) -> bytes:
+    """The bytes of a small file a user hands in; a missing, non-regular (a FIFO would block
+    the read for ever, /dev/zero would fill the memory) or oversized file is
+    ``error("PATH: ...")`` on one line."""
+    path = Path(path)
+    try:
+        status = os.stat(path)
+    except FileNotFoundError:
+        raise error(f"{path}: no such file") from None
+    except OSError as exc:
+        raise error(f"{path}: cannot read ({exc.strerror})") from None
+    if not stat.S_ISREG(status.st_mode):
+        raise error(f"{path}: {_describe(status.st_mode)}, expected a {what}")
+    if status.st_size > INPUT_LIMIT:
+        raise error(
+            f"{path}: {status.st_size:,} bytes, more than a {what} can be ({INPUT_LIMIT:,})"
+        )
+    try:
+        return path.read_bytes()
+    except OSError as exc:
+        raise error(f"{path}: cannot read ({exc.strerror})") from None
+
+
 def read_json(path: str | Path, what: str = "JSON file", error=UserError) -> Any:
     """The parsed content of a JSON file; any problem is ``error("PATH: ...")`` on one line.
 
@@ -156,14 +200,7 @@ def read_json(path: str | Path, what: str = "JSON file", error=UserError) -> Any
     (:func:`finite_json`).
     """
     path = Path(path)
-    try:
-        raw = path.read_bytes()
-    except FileNotFoundError:
-        raise error(f"{path}: no such file") from None
-    except IsADirectoryError:
-        raise error(f"{path}: is a directory, expected a {what}") from None
-    except OSError as exc:
-        raise error(f"{path}: cannot read ({exc.strerror})") from None
+    raw = read_input(path, what, error)
     try:
         text = raw.decode("utf-8")
     except UnicodeDecodeError as exc:
@@ -176,10 +213,22 @@ def read_json(path: str | Path, what: str = "JSON file", error=UserError) -> Any
         raise error(f"{path}: not valid JSON ({str(exc)[:80]})") from None
 
 
-def finite_json(value: Any) -> bool:
-    """Whether every number in a parsed JSON value is finite (json reads 1e999 as inf)."""
-    if isinstance(value, float):
+def finite_number(value: Any) -> bool:
+    """Whether ``value`` is a number (not a bool) with a finite float value. JSON and TOML
+    read 1e999 as inf, and 9999...9 as an int of any size, which no float holds (math and
+    numpy raise OverflowError on it)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return False
+    try:
         return math.isfinite(value)
+    except OverflowError:
+        return False
+
+
+def finite_json(value: Any) -> bool:
+    """Whether every number in a parsed JSON value is finite (see :func:`finite_number`)."""
+    if isinstance(value, (int, float)) and not isinstance(value, bool):
+        return finite_number(value)
     if isinstance(value, dict):
         return all(finite_json(v) for v in value.values())
     if isinstance(value, list):

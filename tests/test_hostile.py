@@ -1297,6 +1297,192 @@ def _gz_garbage(c) -> str:
 
 
 # ============================================================================================
+# Found by a hostile-input hunt (2026-12-24): numbers beyond a float, dtypes that are not
+# numbers, diverging filters on the firmware's engines, inputs that are not regular files,
+# an output that is one of the command's inputs
+HUGE = "9" * 400  # an integer no float holds: JSON and TOML read it as a Python int
+
+
+def _manifest_fields(c, **changes) -> str:
+    """The tiny run with manifest fields changed and its digest fixed."""
+    from test_policy_files import rewrite_manifest
+
+    run = c.training() / "run-00"
+    rewrite_manifest(run, **changes)
+    return str(run)
+
+
+def _manifest_bounds(c, low0) -> str:
+    from test_policy_files import rewrite_manifest
+
+    run = c.training() / "run-00"
+    features = json.loads((run / "policy.json").read_text())["features"]
+    features["low"][0] = low0
+    rewrite_manifest(run, features=features)
+    return str(run)
+
+
+def _fifo(c, name: str) -> str:
+    path = c.tmp / name
+    os.mkfifo(path)
+    return str(path)
+
+
+for name in ("anticipatory:horizon", "track-length:k", "evict-oldest:stale", "planner:samples"):
+    add(
+        CLI,
+        f"evaluate --policy {name}=<400 digits>",
+        ["evaluate", "--policy", f"{name}={HUGE}", "--episodes", "2"],
+        name.split(":")[1],
+    )
+add(
+    CLI,
+    "evaluate --engine c --landmarks 0",
+    ["evaluate", "--policy", "m-first", "--landmarks", "0", "--capacity", "1", "--engine", "c"],
+    "n_landmarks",
+)
+add(
+    CLI,
+    "verify --landmarks 0",
+    ["verify", "--landmarks", "0", "--capacity", "1", "--episodes", "1"],
+    "n_landmarks",
+)
+add(CLI, "evaluate --policy a FIFO", lambda c: ["evaluate", "--policy", _fifo(c, "p.json")], "FIFO")
+add(CLI, "evaluate --policy /dev/zero", ["evaluate", "--policy", "/dev/zero"], "device")
+add(
+    CLI,
+    "export --id-map a FIFO",
+    lambda c: ["export", "--id-map", _fifo(c, "ids.txt"), "--out", c.path("fw")],
+    "--id-map",
+)
+add(
+    OUT,
+    "evaluate --out is its --policy",
+    lambda c: [
+        "evaluate",
+        "--policy",
+        c.compressed(),
+        "--episodes",
+        "2",
+        "--out",
+        c.path("run-00.json"),
+    ],
+    "input",
+)
+add(
+    OUT,
+    "evaluate --out inside its --policy's training",
+    lambda c: [
+        "evaluate",
+        "--policy",
+        str(c.training()),
+        "--episodes",
+        "2",
+        "--out",
+        str(c.tmp / "training" / "run-00" / "policy.json"),
+    ],
+    "input",
+)
+add(
+    OUT,
+    "config --out is its --config",
+    lambda c: ["config", "--config", c.toml("[world]\nheight = 40.0\n"), "--out", c.path("c.toml")],
+    "input",
+)
+add(TOML, "world.width <400 digits>", lambda c: ["config", "--config", c.toml(
+    f"[world]\nwidth = {HUGE}\n")], "world.width")  # fmt: skip
+add(TOML, "world.start [<400 digits>, 1.0]", lambda c: ["config", "--config", c.toml(
+    f"[world]\nstart = [{HUGE}, 1.0]\n")], "world.start")  # fmt: skip
+for engine in ("exact", "c"):
+    add(
+        TOML,
+        f"filter diverging on the {engine} engine",
+        lambda c, e=engine: [
+            "evaluate",
+            "--config",
+            c.toml("[filter]\nprocess_noise_scale = 1e6\n"),
+            "--policy",
+            "m-first",
+            "--episodes",
+            "2",
+            "--engine",
+            e,
+        ],
+        "diverged",
+    )
+add(
+    TOML,
+    "filter diverging in verify",
+    lambda c: [
+        "verify",
+        "--config",
+        c.toml("[filter]\nprocess_noise_scale = 1e6\n"),
+        "--episodes",
+        "1",
+    ],
+    "diverged",
+)
+for key in ("r_prior", "epsilon", "n_visible"):
+    add(
+        KNN,
+        f"manifest {key} <400 digits>",
+        evaluate_run(lambda c, k=key: _manifest_fields(c, **{k: int(HUGE)})),
+        key,
+    )
+add(KNN, "bound <400 digits>", evaluate_run(lambda c: _manifest_bounds(c, -int(HUGE))), "bounds")
+add(KNN, "bounds +-1e308", evaluate_run(lambda c: _manifest_bounds(c, -1e308)), "bounds")
+for label, build, expect in [
+    ("points as text", lambda c: c.arrays(points=np.full((2, 4), "x")), "points"),
+    ("returns as text", lambda c: c.arrays(returns=np.full(2, "x")), "returns"),
+    ("points complex", lambda c: c.arrays(points=np.zeros((2, 4)) + 0j), "points"),
+    ("points datetimes", lambda c: c.arrays(points=np.zeros((2, 4), "datetime64[s]")), "points"),
+    ("static_count text", lambda c: c.arrays(static_count=np.array("x")), "static_count"),
+    ("static_count 2.5", lambda c: c.arrays(static_count=np.array(2.5)), "static_count"),
+]:
+    add(KNN, label, evaluate_run(build), expect)
+for label, edit, expect in [
+    ("bound <400 digits>", lambda r: r["features"]["low"].__setitem__(0, -int(HUGE)), "bounds"),
+    (
+        "bounds [0, 5e-324]",
+        lambda r: r["features"].update(low=[0.0] * 4, high=[5e-324] * 4),
+        "bounds",
+    ),
+    ("weight 1e200", w1((1e200).hex()), "w1"),
+    ("weight 2^101", w1((2.0**101).hex()), "w1"),
+]:
+    add(
+        MLP,
+        label,
+        lambda c, e=edit: ["evaluate", "--policy", c.compressed(e), "--episodes", "2"],
+        expect,
+    )
+add(
+    MLP,
+    "export a weight beyond float32",
+    lambda c: ["export", "--policy", c.compressed(w1((1e200).hex())), "--out", c.path("fw")],
+    "w1",
+)
+for label, meta, arrays, expect in [
+    ("n_visible <400 digits>", {"n_visible": int(HUGE), "r_prior": 0.0}, {}, "n_visible"),
+    ("n_visible -5", {"n_visible": -5.0, "r_prior": 0.0}, {}, "n_visible"),
+    (
+        "complex points",
+        {"n_visible": 1.0, "r_prior": 0.0},
+        {"points": np.zeros((2, 4)) + 0j},
+        "points",
+    ),
+]:
+    add(
+        TRAIN,
+        f"--resume with a checkpoint of {label}",
+        lambda c, m=meta, a=arrays: resume(
+            c, lambda o: _checkpoint_of(o, {"identity": _identity(o), "run": 0, **m}, **a)
+        ),
+        expect,
+    )
+
+
+# ============================================================================================
 # The runner
 
 

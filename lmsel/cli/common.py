@@ -283,6 +283,20 @@ def scenario_config(args: argparse.Namespace) -> Config:
     return make_config(args.config, args.task, args.landmarks, args.capacity)
 
 
+def command_inputs(args: argparse.Namespace) -> list[str]:
+    """The paths a command reads: --config, --data, and the policy paths of --policy (a
+    policy spec itself, or a ``base=PATH`` inside one), for ``io.output_file``'s check that
+    no output replaces one of them."""
+    policies = getattr(args, "policy", None) or []
+    specs = [name for value in ([policies] if isinstance(policies, str) else policies)
+             for name in value.split(",")]  # fmt: skip
+    candidates = [getattr(args, "config", None), getattr(args, "data", None)]
+    for spec in specs:
+        candidates.append(spec)
+        candidates += [part[len("base=") :] for part in spec.split(":") if part.startswith("base=")]
+    return [path for path in candidates if path and path.strip()]
+
+
 def split_policies(values: list[str]) -> list[str]:
     """Policy names from repeated and comma-separated --policy values, blanks dropped."""
     policies = [name.strip() for value in values for name in value.split(",") if name.strip()]

@@ -18,11 +18,11 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
 def run(args: argparse.Namespace) -> int:
     """The defaults with --config applied, as TOML on stdout or in --out."""
-    from lmsel.cli.common import input_file
+    from lmsel.cli.common import command_inputs, input_file
     from lmsel.config import Config, load, to_toml
     from lmsel.io import output_file, write_text
 
-    output_file(args.out, "--out")
+    output_file(args.out, "--out", command_inputs(args))
     config_file = input_file(args.config, "--config")
     text = to_toml(load(config_file) if config_file is not None else Config())
     if args.out is not None:

@@ -10,6 +10,7 @@ from lmsel.cli.common import (
     add_engine,
     add_jobs,
     add_scenario,
+    command_inputs,
     episodes,
     scenario_config,
     split_policies,
@@ -60,7 +61,8 @@ def run(args: argparse.Namespace) -> int:
     from lmsel.evaluation.evaluate import compare, evaluate
     from lmsel.io import output_file
 
-    output_file(args.out, "--out")  # before any work: a bad path is refused at once
+    # before any work: a bad path is refused at once
+    output_file(args.out, "--out", command_inputs(args))
     config = scenario_config(args)
     task = config.task.name
     policies = split_policies(args.policy)

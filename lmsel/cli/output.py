@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
@@ -54,14 +55,26 @@ def print_tests(title: str, tests: Iterable[dict], first_width: int, named: bool
         )
 
 
+def standard_json(value):
+    """``value`` with every NaN and infinity replaced by None: standard JSON has neither, so
+    a statistic that is undefined (the spread of a single episode) or infinite is null."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {key: standard_json(item) for key, item in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [standard_json(item) for item in value]
+    return value
+
+
 def print_json(payload: dict) -> None:
-    """The whole result as one JSON object on stdout."""
-    print(json.dumps(payload))
+    """The whole result as one standard JSON object on stdout."""
+    print(json.dumps(standard_json(payload), allow_nan=False))
 
 
 def save_json(path: str | None, payload: dict) -> None:
-    """Write the result as JSON to ``path`` (atomically), if one was given."""
+    """Write the result as standard JSON to ``path`` (atomically), if one was given."""
     if path:
         from lmsel.io import write_json
 
-        write_json(path, payload)
+        write_json(path, standard_json(payload))

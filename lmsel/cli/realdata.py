@@ -7,6 +7,7 @@ import argparse
 from lmsel import __version__
 from lmsel.cli.common import (
     HEURISTIC_NAMES,
+    command_inputs,
     input_file,
     positive_int,
     robot_list,
@@ -118,7 +119,7 @@ def run(args: argparse.Namespace) -> int:
     from lmsel.tasks.replay import one_blas_thread
     from lmsel.world.mrclam import load_run
 
-    output_file(args.out, "--out")
+    output_file(args.out, "--out", command_inputs(args))
     output_dir(args.plot, "--plot")
     output_dir(args.trajectories, "--trajectories")
     if args.data.strip() == "":

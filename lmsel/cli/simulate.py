@@ -5,7 +5,13 @@ from __future__ import annotations
 import argparse
 
 from lmsel import __version__
-from lmsel.cli.common import HEURISTIC_NAMES, add_scenario, scenario_config, split_policies
+from lmsel.cli.common import (
+    HEURISTIC_NAMES,
+    add_scenario,
+    command_inputs,
+    scenario_config,
+    split_policies,
+)
 from lmsel.cli.output import print_json
 from lmsel.errors import UserError
 
@@ -32,7 +38,7 @@ def run(args: argparse.Namespace) -> int:
     from lmsel.evaluation.plots import plot_episode
     from lmsel.io import output_file
 
-    output_file(args.plot, "--plot")
+    output_file(args.plot, "--plot", command_inputs(args))
     config, policy, result = _episode(args)
     summary = {
         "task": config.task.name,

@@ -4,7 +4,14 @@ from __future__ import annotations
 
 import argparse
 
-from lmsel.cli.common import add_firmware, episode_count, episodes, firmware_spec, seconds
+from lmsel.cli.common import (
+    add_firmware,
+    command_inputs,
+    episode_count,
+    episodes,
+    firmware_spec,
+    seconds,
+)
 
 NAME = "verify"
 
@@ -45,7 +52,7 @@ def run(args: argparse.Namespace) -> int:
     from lmsel.native.golden import GoldenRecorder
     from lmsel.native.verify import DivergenceError
 
-    output_file(args.golden, "--golden")
+    output_file(args.golden, "--golden", command_inputs(args))
     if args.data is None and args.segment_seconds is not None:
         raise UserError("--segment-seconds: only applies with --data (real segments)")
     if args.data is not None and args.data.strip() == "":

@@ -37,6 +37,9 @@ FORMAT = "lmsel-mlp-policy"
 FORMAT_VERSION = 1
 REPLACING_VERSION = 2  # a compressed replacing policy
 THRESHOLD = 0.5
+# The largest parameter magnitude a file may hold: the features are clipped to [0, 1], so
+# every sum of the network stays far inside float32 (a fit gives parameters below ~10^3)
+PARAMETER_LIMIT = 2.0**100
 FIELDS = (
     "format", "format_version", "lmsel_version", "architecture", "threshold", "features",
     "parameters", "training", "source", "replacement",
@@ -200,6 +203,8 @@ def _hex_values(path: Path, values, where: str) -> list[float]:
             _fail(path, f"{where}: {value[:40]!r} is not a float.hex number")
         if not math.isfinite(number):
             _fail(path, f"{where}: parameter is {value[:40]} (NaN or Inf)")
+        if abs(number) > PARAMETER_LIMIT:
+            _fail(path, f"{where}: parameter {number:.3g} is beyond +-2^100 (lmsel's limit)")
         if number.hex() != value:
             _fail(
                 path,

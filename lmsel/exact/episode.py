@@ -53,7 +53,7 @@ def run_firmware_episode(
         if on_step is not None:
             on_step(step, inputs, out)
         if out.status != Status.OK:
-            raise FirmwareFault(Status(out.status), f"step {step}")
+            raise FirmwareFault.of(out.status, f"step {step}")
         decision_steps += [step] * len(out.decision_ids)
         decision_ids += out.decision_ids
         accepted += out.accepted

@@ -40,6 +40,7 @@ from lmsel.exact.features import ExactSighting
 from lmsel.exact.selectors import SelectorKind, heuristic_accept
 from lmsel.exact.spec import FirmwareSpec
 from lmsel.exact.status import Status
+from lmsel.slam.linalg import FilterDivergedError
 
 
 class FirmwareFault(Exception):
@@ -47,6 +48,23 @@ class FirmwareFault(Exception):
 
     def __init__(self, status: Status, where: str):
         super().__init__(f"{where}: {status.name}")
+        self.status = status
+
+    @staticmethod
+    def of(status: Status, where: str) -> FirmwareFault:
+        """The fault of an episode's call: a divergence is the user's, as on the numpy
+        engine (:class:`FilterDivergedFault`); any other status is a fault of lmsel's."""
+        status = Status(status)
+        if status == Status.ERR_DIVERGED:
+            return FilterDivergedFault(status, where)
+        return FirmwareFault(status, where)
+
+
+class FilterDivergedFault(FirmwareFault, FilterDivergedError):
+    """ERR_DIVERGED: the firmware's covariance lost positive definiteness."""
+
+    def __init__(self, status: Status, where: str):
+        FilterDivergedError.__init__(self, f"the firmware's ERR_DIVERGED at {where}")
         self.status = status
 
 

@@ -29,7 +29,7 @@ def run_replay_firmware(segment: Segment, firmware, on_call=None) -> dict:
                 if on_call is not None:
                     on_call("predict", status)
                 if status != Status.OK:
-                    raise FirmwareFault(Status(status), f"segment {segment.index} period {k}")
+                    raise FirmwareFault.of(status, f"segment {segment.index} period {k}")
             if motion.frame is None:
                 continue
             frame = motion.frame
@@ -40,7 +40,7 @@ def run_replay_firmware(segment: Segment, firmware, on_call=None) -> dict:
             if on_call is not None:
                 on_call("observe", out)
             if out.status != Status.OK:
-                raise FirmwareFault(Status(out.status), f"segment {segment.index} period {k}")
+                raise FirmwareFault.of(out.status, f"segment {segment.index} period {k}")
         est_xy[k] = [float(v) for v in firmware.mean_xy()]
     after = slice(segment.selection_periods, None)
     error = float(np.mean(np.hypot(*(segment.true_xy[after] - est_xy[after]).T)))

@@ -347,6 +347,10 @@ def firmware_spec(
         raise ExportError(f"scalar must be one of {SCALARS}, got {scalar!r}")
     # What the generated types hold: identities are reported as int16_t, slots as int16_t at
     # most, and the packed covariance is indexed in 32 bits (i (i + 1) for i < 3 + 2M).
+    if config.world.n_landmarks < 1:  # C has no arrays of length zero
+        raise ExportError(
+            "world.n_landmarks (--landmarks) = 0: the firmware needs at least one landmark"
+        )
     if config.world.n_landmarks > MAX_IDS:
         raise ExportError(
             f"world.n_landmarks (--landmarks) = {config.world.n_landmarks}: the firmware's "

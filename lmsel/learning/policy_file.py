@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import math
 import zipfile
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -35,7 +34,7 @@ import numpy as np
 from lmsel import __version__
 from lmsel.errors import UserError
 from lmsel.features import FeatureSpec
-from lmsel.io import atomic_write, write_json
+from lmsel.io import atomic_write, finite_number, write_json
 from lmsel.learning.qfunction import KnnQ
 
 FORMAT = "lmsel-knn-policy"
@@ -154,8 +153,8 @@ def _fail(path: Path, problem: str):
 
 def _number(path: Path, manifest: dict, key: str, positive: bool = False) -> float:
     value = manifest.get(key)
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        _fail(path, f"manifest field '{key}' must be a finite number, got {value!r}")
+    if not finite_number(value):
+        _fail(path, f"manifest field '{key}' must be a finite number, got {str(value)[:40]}")
     if positive and value <= 0:
         _fail(path, f"manifest field '{key}' must be > 0, got {value!r}")
     return value
@@ -381,24 +380,41 @@ def _knn_of(path: Path, npz: Path, arrays: dict, prefix: str, count: int, points
             params: dict) -> KnnQ:  # fmt: skip
     """The Q-function of the arrays named ``prefix`` + ARRAYS, every defect one line."""
     own = {name: arrays[prefix + name] for name in ARRAYS}
-    points_, actions, returns = own["points"], own["actions"], own["returns"]
-    if points_.ndim != 2 or points_.shape[1] != count:
-        _fail(npz, f"{prefix}points has shape {points_.shape}, expected (n, {count})")
-    n = points_.shape[0]
-    if returns.shape != (n,) or actions.shape != (n,):
-        _fail(npz, f"{prefix}returns {returns.shape} and {prefix}actions {actions.shape} "
-              f"must both be ({n},)")  # fmt: skip
-    if not (np.isfinite(points_).all() and np.isfinite(returns).all()):
-        _fail(npz, f"{prefix}points or {prefix}returns hold NaN or Inf")
-    if not np.isin(actions, (0, 1)).all():
-        _fail(npz, f"{prefix}actions must be 0 (reject) or 1 (accept)")
-    if own["static_count"].shape != () or not 0 <= int(own["static_count"]) <= n:
-        _fail(npz, f"{prefix}static_count is inconsistent with the arrays")
-    counts = _point_counts(actions)
+    problem = q_arrays_problem(own, count, prefix)
+    if problem is not None:
+        _fail(npz, problem)
+    counts = _point_counts(own["actions"])
     if points is not None and points != counts:
         field = "replacement.points" if prefix else "points"
         _fail(path, f"manifest field '{field}' is {points!r}, the arrays hold {counts}")
     return KnnQ.from_arrays(own, dim=count, **params)
+
+
+def q_arrays_problem(own: dict, dim: int, prefix: str = "") -> str | None:
+    """What is wrong with a Q-function's ARRAYS (``own``, as read from a file) for states of
+    ``dim`` dimensions, or None: the one check of policy files and checkpoints alike."""
+    points, actions, returns = own["points"], own["actions"], own["returns"]
+    static = own["static_count"]
+    # real numbers only: numpy would compare strings, cast complex with a warning, and take
+    # datetimes for numbers
+    kinds_of = {"points": "biuf", "returns": "biuf", "actions": "biu", "static_count": "iu"}
+    for name, kinds in kinds_of.items():
+        array = own[name]
+        if array.dtype.kind not in kinds:
+            return f"{prefix}{name} has dtype {array.dtype}, not numbers of kind {kinds!r}"
+    if points.ndim != 2 or points.shape[1] != dim:
+        return f"{prefix}points has shape {points.shape}, expected (n, {dim})"
+    n = points.shape[0]
+    if returns.shape != (n,) or actions.shape != (n,):
+        return (f"{prefix}returns {returns.shape} and {prefix}actions {actions.shape} "
+                f"must both be ({n},)")  # fmt: skip
+    if not (np.isfinite(points).all() and np.isfinite(returns).all()):
+        return f"{prefix}points or {prefix}returns hold NaN or Inf"
+    if not np.isin(actions, (0, 1)).all():
+        return f"{prefix}actions must be 0 (reject) or 1 (accept)"
+    if static.shape != () or not 0 <= int(static) <= n:
+        return f"{prefix}static_count is inconsistent with the arrays"
+    return None
 
 
 def run_dirs(training_dir: Path) -> list[Path]:

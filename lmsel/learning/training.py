@@ -33,9 +33,15 @@ from lmsel import __version__
 from lmsel.config import Config
 from lmsel.errors import UserError
 from lmsel.features import FEATURE_SETS, REPLACEMENT_FEATURES, FeatureSpec
-from lmsel.io import atomic_write, make_dir, write_json
+from lmsel.io import atomic_write, finite_number, make_dir, write_json
 from lmsel.learning.knn_policy import KnnPolicy
-from lmsel.learning.policy_file import ARRAYS, LOG_FIELDS, REPLACE_PREFIX, save_policy
+from lmsel.learning.policy_file import (
+    ARRAYS,
+    LOG_FIELDS,
+    REPLACE_PREFIX,
+    q_arrays_problem,
+    save_policy,
+)
 from lmsel.learning.qfunction import KnnQ
 from lmsel.learning.replacing_policy import knn_selector
 from lmsel.seeding import Purpose, episode_seed
@@ -262,7 +268,6 @@ def _load_checkpoint(path: Path, spec: TrainingSpec, run: int):
     """(Q-functions by prefix, errors so far, meta) of a run's checkpoint; every defect
     (unreadable, another training's, arrays that do not fit together) is one UserError
     naming the file."""
-    import math
 
     try:
         with np.load(path, allow_pickle=False) as data:
@@ -278,8 +283,13 @@ def _load_checkpoint(path: Path, spec: TrainingSpec, run: int):
         value = meta.get(key)
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise UserError(f"{path}: checkpoint field {key!r} must be a number, got {value!r}")
-        if not math.isfinite(value):
-            raise UserError(f"{path}: checkpoint field {key!r} must be finite, got {value!r}")
+        if not finite_number(value):
+            shown = str(value)[:40]
+            raise UserError(f"{path}: checkpoint field {key!r} must be finite, got {shown}")
+    if not meta["n_visible"] > 0:  # as a policy file's manifest requires
+        raise UserError(
+            f"{path}: checkpoint field 'n_visible' must be > 0, got {meta['n_visible']!r}"
+        )
     try:
         errors = arrays.pop("errors")
         if errors.ndim != 1 or errors.dtype.kind != "f" or not 0 < errors.size < spec.episodes:
@@ -287,18 +297,9 @@ def _load_checkpoint(path: Path, spec: TrainingSpec, run: int):
         qs = {}
         for prefix, dim in q_dims(spec.config).items():
             own = {name: arrays[prefix + name] for name in ARRAYS}
-            points, actions, returns = own["points"], own["actions"], own["returns"]
-            n = points.shape[0]
-            if (
-                points.shape != (n, dim)
-                or actions.shape != (n,)
-                or returns.shape != (n,)
-                or not np.isin(actions, (0, 1)).all()
-                or not (np.isfinite(points).all() and np.isfinite(returns).all())
-                or own["static_count"].shape != ()
-                or not 0 <= int(own["static_count"]) <= n
-            ):
-                raise ValueError(f"{prefix}arrays do not fit together")
+            problem = q_arrays_problem(own, dim, prefix)
+            if problem is not None:
+                raise ValueError(problem)
             qs[prefix] = _q_of_arrays(spec, own, dim, meta["r_prior"])
     except (KeyError, ValueError, TypeError, IndexError, AttributeError) as exc:
         raise UserError(f"{path}: damaged checkpoint ({str(exc)[:80]})") from None

@@ -138,7 +138,7 @@ class FusedEngine:
         self._place(world.pose, 0)
         code = self._loop(world, hashes)
         if code == SIM_FAULT:
-            raise FirmwareFault(Status(self.sim.status), f"step {self.sim.step}")
+            raise FirmwareFault.of(self.sim.status, f"step {self.sim.step}")
         steps, decisions = self.sim.step, self.sim.n_decisions
         result = episode_result(
             self.task,
@@ -175,7 +175,7 @@ class FusedEngine:
             self.firmware.state, 0, null, null, null, decide, user, out
         )
         if status != Status.OK:
-            raise FirmwareFault(Status(status), f"rollout at step {t}")
+            raise FirmwareFault.of(status, f"rollout at step {t}")
         self.true_xy[t] = start.pose[:2]
         self.est_xy[t] = out.x, out.y
         if out.done:
@@ -185,7 +185,7 @@ class FusedEngine:
         v_true, w_true = true_velocities(robot, out.v, out.w, float(n_speed), float(n_turn))
         self._place(advance(*start.pose, v_true, w_true, robot.dt), t + 1)
         if self._loop(world, hashes=False) == SIM_FAULT:
-            raise FirmwareFault(Status(sim.status), f"rollout step {sim.step}")
+            raise FirmwareFault.of(sim.status, f"rollout step {sim.step}")
         end = sim.step
         return self.true_xy[t:end].copy(), self.est_xy[t:end].copy(), bool(sim.done)
 

@@ -9,6 +9,7 @@ from lmsel.compression.mlp_policy import load_compressed
 from lmsel.config import Config
 from lmsel.exact.spec import ExportError, FirmwareReplacement, FirmwareSpec, firmware_spec
 from lmsel.features import FEATURE_SETS, FeatureSpec
+from lmsel.io import read_input
 from lmsel.tasks import make_task
 
 REFERENCE_POLICY = "reference_policy.json"
@@ -139,10 +140,13 @@ def with_id_map(spec: FirmwareSpec, path: str | None) -> FirmwareSpec:
     space, is the sensor id of landmark i); None keeps 0..N-1."""
     if path is None:
         return spec
+    raw = read_input(
+        Path(path), "sensor-id map (text)", lambda problem: ExportError(f"--id-map {problem}")
+    )
     try:
-        text = Path(path).read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ExportError(f"--id-map {path}: cannot read ({exc.__class__.__name__})") from None
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError:
+        raise ExportError(f"--id-map {path}: not UTF-8 text") from None
     try:
         ids = [int(v) for v in text.replace(",", " ").split()]
     except ValueError:

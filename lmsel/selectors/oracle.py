@@ -105,8 +105,9 @@ class HindsightOracle:
 
     def decide(self, context: DecisionContext) -> bool:
         raise UserError(
-            "--policy oracle reruns simulated episodes on their own seed; it cannot be asked "
-            "at a first sighting of a replayed log"
+            "--policy oracle reruns whole simulated episodes on their own seed (lmsel "
+            "evaluate); it cannot decide one sighting at a time, as lmsel simulate and a "
+            "replayed log ask"
         )
 
     def own_episodes(self, config, task, runner=None) -> OracleEpisodes:

@@ -14,13 +14,13 @@ reproduction report print.
 from __future__ import annotations
 
 import itertools
-import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from lmsel.config import Config
 from lmsel.errors import UserError
+from lmsel.io import finite_number
 from lmsel.seeding import Purpose, episode_seed
 from lmsel.tasks import make_task, run_episode
 
@@ -43,7 +43,7 @@ class Parameter:
             value = self.kind(text)
         except ValueError:
             value = None
-        if value is None or not math.isfinite(value) or not self.minimum <= value <= self.maximum:
+        if not finite_number(value) or not self.minimum <= value <= self.maximum:
             kind = "an integer" if self.kind is int else "a number"
             raise UserError(
                 f"--policy {policy}: {self.name} must be {kind} in "

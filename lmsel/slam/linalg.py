@@ -24,7 +24,14 @@ def _lapack():
 
 
 class FilterDivergedError(InputError):
-    """A covariance stopped being positive definite (Cholesky failed)."""
+    """A covariance stopped being positive definite (Cholesky failed). With a sound filter
+    that is the config's doing: noise far beyond what the filter's arithmetic holds."""
+
+    def __init__(self, problem: str):
+        super().__init__(
+            f"the filter diverged ({problem}); the config's noise settings ([filter], "
+            "[sensor] and [robot]) are beyond what it can track"
+        )
 
 
 def cholesky_lower(matrix: np.ndarray, what: str) -> np.ndarray:

@@ -77,7 +77,8 @@ def read_table(path: Path, columns: int) -> np.ndarray:
     try:
         table = np.loadtxt(io.StringIO(text), comments="#", ndmin=2)
     except ValueError as exc:
-        raise DataError(f"{path}: malformed ({str(exc).splitlines()[0]})") from None
+        where = _malformed(text, columns) or str(exc).splitlines()[0]
+        raise DataError(f"{path}: malformed, {where}") from None
     if table.size == 0:
         return np.empty((0, columns))
     if table.shape[1] != columns:
@@ -86,6 +87,26 @@ def read_table(path: Path, columns: int) -> np.ndarray:
         row = int(np.flatnonzero(~np.isfinite(table).all(axis=1))[0])
         raise DataError(f"{path}: non-finite value in data row {row + 1}")
     return table
+
+
+def _malformed(text: str, columns: int) -> str | None:
+    """Where a table numpy refused goes wrong, in this module's terms (data rows counted
+    from 1, comments and blank lines skipped, and the file's line), or None."""
+    row = 0
+    for line_number, line in enumerate(text.splitlines(), start=1):
+        fields = line.split("#", 1)[0].split()
+        if not fields:
+            continue
+        row += 1
+        where = f"data row {row} (line {line_number})"
+        if len(fields) != columns:
+            return f"{where}: {len(fields)} values, expected {columns}"
+        for value in fields:
+            try:
+                float(value)
+            except ValueError:
+                return f"{where}: {value[:20]!r} is not a number"
+    return None
 
 
 def _need_rows(path: Path, table: np.ndarray, what: str, minimum: int = 1) -> None:
