@@ -1,6 +1,8 @@
 """lmsel export against its target: the policy's training config, the generated types' sizes,
 the sensor-id map."""
 
+from dataclasses import replace
+
 import pytest
 from replay_check import run_replay
 
@@ -112,6 +114,25 @@ def test_the_id_map_maps_sensor_ids_to_landmark_indices_in_c_and_model(tmp_path,
         path.write_text(bad)
         status, err, _ = _export(tmp_path, capsys, "--id-map", str(path))
         assert status == 2 and err.count("\n") == 0 and words in err, err
+
+
+def test_an_id_map_keeps_the_replacement_network(tmp_path):
+    """with_id_map rebuilds the spec: everything but the map must be the request's."""
+    from importlib import resources
+
+    policy = str(resources.files("lmsel.data") / "replacing_policy.json")
+    config = replace(Config(), filter=replace(Config().filter, capacity=5))
+    spec = spec_from_request(config, policy, "float")
+    path = tmp_path / "ids.txt"
+    path.write_text(" ".join(str(1000 + i) for i in range(config.world.n_landmarks)))
+    mapped = with_id_map(spec, str(path))
+    assert spec.replacement is not None and mapped.replacement == spec.replacement
+    assert (mapped.theta, mapped.features, mapped.heuristic) == (
+        spec.theta,
+        spec.features,
+        spec.heuristic,
+    )
+    assert mapped.id_map == tuple(range(1000, 1000 + config.world.n_landmarks))
 
 
 def test_with_check_adds_a_replay_that_runs_bit_identical_on_the_host(tmp_path, capsys):

@@ -153,5 +153,5 @@ def with_id_map(spec: FirmwareSpec, path: str | None) -> FirmwareSpec:
         raise ExportError(f"--id-map {path}: not a list of integers") from None
     return firmware_spec(
         spec.config, spec.task, spec.features, spec.theta, spec.scalar, spec.policy_name, ids,
-        spec.heuristic,
+        spec.heuristic, spec.replacement,
     )  # fmt: skip
