@@ -252,12 +252,25 @@ PREFIX = re.compile(r"[a-z][a-z0-9]*(_[a-z0-9]+)*")
 FILE_NAME = re.compile(r"^lmsel(\.[ch]|_config\.h)$")  # the firmware's files, under --prefix
 
 
+# The headers of the C standard library (C11): an export's PREFIX.h must not be one of them
+C_STANDARD_HEADERS = frozenset(
+    "assert complex ctype errno fenv float inttypes iso646 limits locale math setjmp signal "
+    "stdalign stdarg stdatomic stdbool stddef stdint stdio stdlib stdnoreturn string tgmath "
+    "threads time uchar wchar wctype".split()
+)
+
+
 def check_prefix(prefix: str) -> str:
     """A symbol prefix for --prefix: a lower-case C identifier; UserError otherwise."""
     if not (isinstance(prefix, str) and PREFIX.fullmatch(prefix) and len(prefix) <= 24):
         raise UserError(
             f"--prefix: {prefix!r} is not a lower-case C identifier of at most 24 characters "
             "(letters, digits, single underscores; e.g. left_wheel)"
+        )
+    if prefix in C_STANDARD_HEADERS:
+        raise UserError(
+            f"--prefix: {prefix!r} would name the export's header {prefix}.h, which hides the "
+            f"C standard library's <{prefix}.h> from every file built beside it"
         )
     return prefix
 

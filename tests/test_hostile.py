@@ -614,6 +614,17 @@ add(
 )
 add(
     OUT,
+    "reproduce --out a folder of other files",
+    lambda c: [
+        "reproduce",
+        "--quick",
+        "--out",
+        str(Path(c.write("mine/report.md", "notes")).parent),
+    ],
+    "no reproduction",
+)
+add(
+    OUT,
     "train --out already holds a training",
     lambda c: ["train", "--config", c.toml(TINY_TOML), *TRAIN_ARGS, "--out", str(c.training())],
     "already holds",
@@ -1410,6 +1421,25 @@ for engine in ("exact", "c"):
         ],
         "diverged",
     )
+for engine in ("numpy", "c"):
+    add(
+        TOML,
+        f"filter diverging in a worker process ({engine} engine, --jobs 2)",
+        lambda c, e=engine: [
+            "evaluate",
+            "--config",
+            c.toml("[filter]\nprocess_noise_scale = 1e6\n"),
+            "--policy",
+            "m-first",
+            "--episodes",
+            "4",
+            "--engine",
+            e,
+            "--jobs",
+            "2",
+        ],
+        "diverged",
+    )
 add(
     TOML,
     "filter diverging in verify",
@@ -1482,6 +1512,55 @@ for label, meta, arrays, expect in [
     )
 
 
+# A second hunt (2026-12-24): finite floats whose periods are not, damaged gzip streams,
+# identities beyond int32, logs whose measurements lie outside their span, prefixes that hide
+# a C standard header
+for label, argv in [
+    ("realdata --horizon 1e308", lambda c: windows(str(EXCERPT), "--horizon", "1e308")),
+    ("realdata --stride 1e308", lambda c: windows(str(EXCERPT), "--horizon", "10", "--stride",
+                                                  "1e308")),
+    ("realdata --segment-seconds 1e308", lambda c: [*realdata(str(EXCERPT))[:-1], "1e308"]),
+    ("train --data --horizon 1e308", lambda c: [*LOG_TRAIN, "--out", c.path("t"), "--horizon",
+                                                "1e308"]),
+    ("verify --data --segment-seconds 1e308", lambda c: ["verify", "--data", str(EXCERPT),
+                                                         "--segment-seconds", "1e308"]),
+]:  # fmt: skip
+    add(CLI, label, argv, label.split()[-2])
+for prefix in ("math", "string", "stdint"):
+    add(
+        CLI,
+        f"export --prefix {prefix}",
+        lambda c, p=prefix: ["export", "--prefix", p, "--out", c.path("fw")],
+        "--prefix",
+    )
+
+
+def _gzip_corrupt(c) -> str:
+    """The odometry as a .gz whose header is sound and whose deflate stream is not."""
+    folder = Path(c.mrclam(Robot3__Odometry=None))
+    data = bytearray(gzip.compress((EXCERPT / "Robot3_Odometry.dat.gz").read_bytes()))
+    data[40:120] = bytes(b ^ 0xFF for b in data[40:120])
+    (folder / "Robot3_Odometry.dat.gz").write_bytes(bytes(data))
+    return str(folder)
+
+
+add(DATA, "odometry .gz with a corrupt deflate stream", lambda c: realdata(_gzip_corrupt(c)),
+    "Robot3_Odometry.dat.gz")  # fmt: skip
+add(DATA, "a subject of 1e20 in Barcodes.dat",
+    lambda c: realdata(c.mrclam(Barcodes=set_row(0, 0, "1e20"))), "Barcodes.dat")  # fmt: skip
+add(DATA, "a barcode of 1e20 in Barcodes.dat",
+    lambda c: realdata(c.mrclam(Barcodes=set_row(0, 1, "1e20"))), "Barcodes.dat")  # fmt: skip
+add(DATA, "odometry value 0_1", lambda c: realdata(c.mrclam(Robot3__Odometry=set_row(4, 1, "0_1"))),
+    "data row 5")  # fmt: skip
+add(
+    DATA,
+    "windows of a log whose measurements all precede its odometry",
+    lambda c: windows(c.mrclam(Robot3__Measurement=lambda r: [
+        [f"{float(x[0]) - 1e5:.3f}", *x[1:]] for x in r])),
+    "robot 3",
+)  # fmt: skip
+
+
 # ============================================================================================
 # The runner
 
@@ -1533,6 +1612,36 @@ def test_a_hostile_input_is_one_line_and_harms_nothing(case, tmp_path, trained, 
     assert stat.S_ISCHR(os.stat("/dev/full").st_mode) and os.stat("/dev/full").st_mode == device
 
 
+def test_a_divergence_crosses_a_process_boundary_unchanged():
+    """A worker's exception is pickled back to the parent: the firmware's faults and the
+    filter's divergence must come back as themselves, their one line said once."""
+    import pickle
+
+    from lmsel.exact.firmware import FilterDivergedFault, FirmwareFault
+    from lmsel.slam.linalg import FilterDivergedError
+
+    for error in (FirmwareFault.of(11, "step 1"), FirmwareFault.of(3, "step 2"),
+                  FilterDivergedError("pose covariance is not positive definite")):  # fmt: skip
+        back = pickle.loads(pickle.dumps(error))
+        assert type(back) is type(error) and str(back) == str(error)
+        assert str(back).count("diverged") <= 1
+    assert isinstance(FirmwareFault.of(11, "step 1"), FilterDivergedFault)
+
+
+def test_an_unusable_compile_cache_is_one_line(tmp_path, monkeypatch, capfd):
+    """LMSEL_CACHE (or HOME) naming a file: the first compile says so, in one line. The
+    scenario (N = 13, M = 2) is built by no other test, so no module of this process hides
+    the compile."""
+    blocker = tmp_path / "cache-is-a-file"
+    blocker.write_text("not a folder")
+    monkeypatch.setenv("LMSEL_CACHE", str(blocker))
+    code = run_main(["evaluate", "--engine", "c", "--policy", "m-first", "--episodes", "2",
+                     "--landmarks", "13", "--capacity", "2"])  # fmt: skip
+    err = capfd.readouterr().err
+    assert code == 2 and len(err.splitlines()) == 1 and "LMSEL_CACHE" in err, err
+    assert blocker.read_text() == "not a folder"
+
+
 def test_the_suite_is_large_enough():
     """At least 250 cases, over every category; the README's table is these counts."""
     counts = Counter(c.category for c in CASES)
@@ -1555,7 +1664,15 @@ PIECE_DAMAGE = {
     "piece.json files a list": lambda f: (f / "piece.json").write_text('{"files": []}'),
     "piece.json is a directory": lambda f: (_delete(f / "piece.json"), (f / "piece.json").mkdir()),
     "piece folder is a file": lambda f: (shutil.rmtree(f), f.write_text("x")),
+    "piece.json without seconds": lambda f: _edit_json_drop(f / "piece.json", "seconds"),
+    "piece.json seconds text": lambda f: _edit_json(f / "piece.json", seconds="x"),
 }
+
+
+def _edit_json_drop(path: Path, key: str) -> None:
+    record = json.loads(path.read_text())
+    record.pop(key)
+    path.write_text(json.dumps(record))
 
 
 @pytest.mark.parametrize("damage", PIECE_DAMAGE, ids=list(PIECE_DAMAGE))

@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 from lmsel.cli.common import add_engine, add_jobs, firmware_engines_flag, seed
+from lmsel.errors import UserError
 
 NAME = "reproduce"
 BACKENDS = ("loky", "dask")  # as lmsel.reproduce.backends.BACKENDS, which would import joblib
@@ -65,6 +66,13 @@ def run(args: argparse.Namespace) -> int:
     from lmsel.reproduce.run import command_line, reproduce
 
     output_dir(args.out, "--out")
+    out = Path(args.out)
+    if out.is_dir() and any(out.iterdir()) and not (out / "cache").is_dir():
+        raise UserError(
+            f"--out {out}: holds files but no reproduction (no cache/ folder), and lmsel "
+            "reproduce would replace its report.md, results.json and figures/; choose a new "
+            "or empty folder"
+        )
     input_file(args.config, "--config")
     stored = []
     try:

@@ -47,8 +47,13 @@ class FirmwareFault(Exception):
     """A firmware call returned an error status (carried as ``status``)."""
 
     def __init__(self, status: Status, where: str):
-        super().__init__(f"{where}: {status.name}")
-        self.status = status
+        super().__init__(f"{where}: {Status(status).name}")
+        self.status, self.where = status, where
+
+    def __reduce__(self):
+        # rebuilt from its arguments when a worker process sends it back (the default would
+        # call __init__ with the message alone)
+        return type(self), (self.status, self.where)
 
     @staticmethod
     def of(status: Status, where: str) -> FirmwareFault:
@@ -65,7 +70,9 @@ class FilterDivergedFault(FirmwareFault, FilterDivergedError):
 
     def __init__(self, status: Status, where: str):
         FilterDivergedError.__init__(self, f"the firmware's ERR_DIVERGED at {where}")
-        self.status = status
+        self.status, self.where = status, where
+
+    __reduce__ = FirmwareFault.__reduce__
 
 
 @dataclass

@@ -208,8 +208,14 @@ def compile_cached(prefix: str, files: dict[str, str], declarations: str, header
     target = root / key
     library = target / f"{name}{sysconfig.get_config_var('EXT_SUFFIX')}"
     if not library.exists():
-        root.mkdir(parents=True, exist_ok=True)
-        work = Path(tempfile.mkdtemp(prefix=f"{key}-", dir=root))
+        try:
+            root.mkdir(parents=True, exist_ok=True)
+            work = Path(tempfile.mkdtemp(prefix=f"{key}-", dir=root))
+        except OSError as exc:  # HOME a file, read-only, /dev/null, ...
+            raise BuildError(
+                f"cannot compile {what}: its cache {root} cannot be made ({exc.strerror}); "
+                "set LMSEL_CACHE to a writable folder"
+            ) from None
         try:
             for file_name, text in files.items():
                 (work / file_name).write_text(text)

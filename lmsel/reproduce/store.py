@@ -24,6 +24,7 @@ from functools import lru_cache
 from pathlib import Path
 
 from lmsel import __version__
+from lmsel.io import finite_number
 
 # What computes pieces. Evaluation, reproduce and cli only arrange and report them.
 _CODE = (
@@ -87,8 +88,11 @@ class Store:
         """Whether the piece is stored whole: its record, and files matching the record."""
         folder = self.folder(kind, key)
         try:
-            recorded = json.loads((folder / "piece.json").read_text())["files"]
+            meta = json.loads((folder / "piece.json").read_text())
+            recorded, seconds = meta["files"], meta["seconds"]
         except (OSError, ValueError, KeyError, TypeError):
+            return False
+        if not finite_number(seconds):  # the time tables add every piece's seconds
             return False
         try:
             if not isinstance(recorded, dict):

@@ -32,6 +32,11 @@ class FilterDivergedError(InputError):
             f"the filter diverged ({problem}); the config's noise settings ([filter], "
             "[sensor] and [robot]) are beyond what it can track"
         )
+        self.problem = problem
+
+    def __reduce__(self):
+        # rebuilt from its problem, not its message, when a worker process sends it back
+        return type(self), (self.problem,)
 
 
 def cholesky_lower(matrix: np.ndarray, what: str) -> np.ndarray:

@@ -118,6 +118,7 @@ def mean_controls(odometry: np.ndarray, edges: np.ndarray) -> np.ndarray:
 SELECTION_FRACTION = 1.0 / 3.0
 
 MIN_PERIODS = 3  # a segment: at least one period of selection and one after it
+MAX_PERIODS = 1e12  # periods of a segment, window or stride: ~10^4 years at robot.dt = 0.5 s
 
 
 def segment_periods(length: float, dt: float, flag: str = "--segment-seconds") -> int:
@@ -125,7 +126,7 @@ def segment_periods(length: float, dt: float, flag: str = "--segment-seconds") -
     that is not a finite number of at least MIN_PERIODS periods."""
     if not (isinstance(length, (int, float)) and math.isfinite(length) and length > 0):
         raise InputError(f"{flag}: must be a finite number > 0, got {length!r}")
-    periods = round(length / dt)
+    periods = _periods(length, dt, flag)
     if periods < MIN_PERIODS:
         raise InputError(
             f"{flag}: {length:g} s is {periods} control periods of robot.dt = "
@@ -134,13 +135,25 @@ def segment_periods(length: float, dt: float, flag: str = "--segment-seconds") -
     return periods
 
 
+def _periods(seconds: float, dt: float, flag: str) -> int:
+    """round(seconds / dt), or an InputError naming ``flag`` when that is beyond any log
+    (1e308 s is a finite float whose quotient is not)."""
+    ratio = seconds / dt
+    if not ratio <= MAX_PERIODS:
+        raise InputError(
+            f"{flag}: {seconds:g} s is more than {MAX_PERIODS:g} control periods of "
+            f"robot.dt = {dt:g} s, longer than any log"
+        )
+    return round(ratio)
+
+
 def stride_periods(stride: float, dt: float) -> int:
     """Control periods between the starts of consecutive windows (windows start on the
     control grid, so overlapping windows share their periods); an InputError naming
     --stride if that is not a whole number >= 1 of periods."""
     if not (isinstance(stride, (int, float)) and math.isfinite(stride) and stride > 0):
         raise InputError(f"--stride: must be a finite number of seconds > 0, got {stride!r}")
-    periods = round(stride / dt)
+    periods = _periods(stride, dt, "--stride")
     if periods < 1:
         raise InputError(
             f"--stride: {stride:g} s is less than one control period (robot.dt = {dt:g} s)"
@@ -211,8 +224,10 @@ def cut_windows(
     order, without those that observe no landmark while selection is allowed (robot 4 of
     MRCLAM Dataset 7 sees nothing for 170 s: an error there would rule out every horizon
     below that). A robot keeps at least its first window, which starts at its first
-    landmark observation (:func:`log_span`). An InputError naming --horizon if a robot's
-    log is shorter than one window: a robot asked for and silently left out is no result."""
+    landmark observation (:func:`log_span`), unless its measurements lie outside that span.
+    An InputError naming --horizon if a robot's log is shorter than one window, and naming
+    --data if none of its windows observes: a robot asked for and silently left out is no
+    result."""
     _check_identities(logs, config)
     where = data if data is not None else (logs[0].source if logs else "the run")
     kept: list[Segment] = []
@@ -226,7 +241,12 @@ def cut_windows(
                 f"({max(stop - start, 0.0):.1f} s covered by odometry, measurements and "
                 "ground truth)"
             )
-        useful = [s for s in cut if observes_in_selection(s)]  # never empty: see below
+        useful = [s for s in cut if observes_in_selection(s)]
+        if not useful:  # its measurements lie outside the span odometry and truth cover
+            raise InputError(
+                f"--data: robot {log.robot}'s log in {where} has no {horizon:g} s window "
+                "that observes a landmark while selection is allowed"
+            )
         kept += useful
         skipped[log.robot] = len(cut) - len(useful)
     step = stride_periods(stride, config.robot.dt) * config.robot.dt  # on the control grid

@@ -30,6 +30,7 @@ from __future__ import annotations
 import gzip
 import io
 import math
+import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -49,6 +50,7 @@ BOUNDS = {
     "bearing": math.pi,  # |bearing| rad
     "position": 1e4,  # |x|, |y| m, ground truth and landmarks
     "heading": 4.0 * math.pi,  # |theta| rad
+    "identity": 2**31 - 1,  # subjects and barcodes: int32, as the firmware's id map
 }
 
 
@@ -70,8 +72,10 @@ def read_table(path: Path, columns: int) -> np.ndarray:
         if path.suffix == ".gz":
             raw = gzip.decompress(raw)
         text = raw.decode("ascii")
-    except (OSError, EOFError, gzip.BadGzipFile, UnicodeDecodeError) as exc:
+    except (OSError, EOFError, zlib.error, UnicodeDecodeError) as exc:  # BadGzipFile: OSError
         raise DataError(f"{path}: cannot read ({exc})") from None
+    except MemoryError:  # a gzip bomb
+        raise DataError(f"{path}: too large to decompress into memory") from None
     if not any(line.split("#", 1)[0].strip() for line in text.splitlines()):
         return np.empty((0, columns))  # header only (np.loadtxt would warn)
     try:
@@ -103,7 +107,7 @@ def _malformed(text: str, columns: int) -> str | None:
             return f"{where}: {len(fields)} values, expected {columns}"
         for value in fields:
             try:
-                float(value)
+                float(value.replace("_", "x"))  # Python reads 0_1 as 1.0; numpy does not
             except ValueError:
                 return f"{where}: {value[:20]!r} is not a number"
     return None
@@ -184,7 +188,8 @@ def load_landmarks(folder: Path) -> tuple[dict[int, int], np.ndarray, np.ndarray
     _need_rows(barcodes_path, barcodes, "barcode")
     _check_whole(barcodes_path, barcodes[:, 0], "the subject")
     _check_whole(barcodes_path, barcodes[:, 1], "the barcode")
-    _check_bound(barcodes_path, barcodes[:, 0], "the subject", math.inf, low=0.0)
+    _check_bound(barcodes_path, barcodes[:, 0], "the subject", BOUNDS["identity"], low=0.0)
+    _check_bound(barcodes_path, barcodes[:, 1], "the barcode", BOUNDS["identity"])
     to_subject = {int(b): int(s) for s, b in barcodes}
     if len(to_subject) != len(barcodes):
         raise DataError(f"{barcodes_path}: a barcode is listed twice")
@@ -192,6 +197,7 @@ def load_landmarks(folder: Path) -> tuple[dict[int, int], np.ndarray, np.ndarray
     truth = read_table(truth_path, 5)
     _need_rows(truth_path, truth, "landmark")
     _check_whole(truth_path, truth[:, 0], "the subject")
+    _check_bound(truth_path, truth[:, 0], "the subject", BOUNDS["identity"])
     _check_bound(truth_path, truth[:, 1:3], "a landmark position [m]", BOUNDS["position"])
     order = np.argsort(truth[:, 0], kind="stable")
     truth = truth[order]
