@@ -268,7 +268,6 @@ def _load_checkpoint(path: Path, spec: TrainingSpec, run: int):
     """(Q-functions by prefix, errors so far, meta) of a run's checkpoint; every defect
     (unreadable, another training's, arrays that do not fit together) is one UserError
     naming the file."""
-
     try:
         with np.load(path, allow_pickle=False) as data:
             arrays = {name: np.array(data[name]) for name in data.files}
