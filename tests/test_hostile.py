@@ -1404,39 +1404,25 @@ add(TOML, "world.width <400 digits>", lambda c: ["config", "--config", c.toml(
     f"[world]\nwidth = {HUGE}\n")], "world.width")  # fmt: skip
 add(TOML, "world.start [<400 digits>, 1.0]", lambda c: ["config", "--config", c.toml(
     f"[world]\nstart = [{HUGE}, 1.0]\n")], "world.start")  # fmt: skip
-for engine in ("exact", "c"):
+DIVERGING = "[filter]\nprocess_noise_scale = 1e6\n"  # noise no filter's arithmetic holds
+for label, engine, extra in [
+    ("on the exact engine", "exact", ["--episodes", "2"]),
+    ("on the c engine", "c", ["--episodes", "2"]),
+    ("in a worker process (numpy engine, --jobs 2)", "numpy", ["--episodes", "4", "--jobs", "2"]),
+    ("in a worker process (c engine, --jobs 2)", "c", ["--episodes", "4", "--jobs", "2"]),
+]:
     add(
         TOML,
-        f"filter diverging on the {engine} engine",
-        lambda c, e=engine: [
+        f"filter diverging {label}",
+        lambda c, e=engine, x=extra: [
             "evaluate",
             "--config",
-            c.toml("[filter]\nprocess_noise_scale = 1e6\n"),
+            c.toml(DIVERGING),
             "--policy",
             "m-first",
-            "--episodes",
-            "2",
             "--engine",
             e,
-        ],
-        "diverged",
-    )
-for engine in ("numpy", "c"):
-    add(
-        TOML,
-        f"filter diverging in a worker process ({engine} engine, --jobs 2)",
-        lambda c, e=engine: [
-            "evaluate",
-            "--config",
-            c.toml("[filter]\nprocess_noise_scale = 1e6\n"),
-            "--policy",
-            "m-first",
-            "--episodes",
-            "4",
-            "--engine",
-            e,
-            "--jobs",
-            "2",
+            *x,
         ],
         "diverged",
     )
@@ -1446,7 +1432,7 @@ add(
     lambda c: [
         "verify",
         "--config",
-        c.toml("[filter]\nprocess_noise_scale = 1e6\n"),
+        c.toml(DIVERGING),
         "--episodes",
         "1",
     ],
