@@ -623,6 +623,31 @@ add(
     ],
     "no reproduction",
 )
+
+
+def _reproduction_with(c, files: list[str]) -> str:
+    """A reproduction folder (it has cache/) that also holds ``files``."""
+    c.dir("rep/cache")
+    for name in files:
+        c.write(f"rep/{name}", "x")
+    return c.path("rep")
+
+
+# a reproduction folder where one of the run's outputs is in the way: refused before the
+# computing, not at the writing after it
+for label, files, expected in [
+    ("report.md a folder", ["report.md/x"], "report.md"),
+    ("results.json a folder", ["results.json/x"], "results.json"),
+    ("figures a file", ["figures"], "figures"),
+    ("policies a file", ["policies"], "policies"),
+    ("a figure a folder", ["figures/fig3.png/x"], "fig3.png"),
+]:
+    add(
+        OUT,
+        f"reproduce --out a reproduction whose {label}",
+        lambda c, files=files: ["reproduce", "--quick", "--out", _reproduction_with(c, files)],
+        expected,
+    )
 add(
     OUT,
     "train --out already holds a training",

@@ -8,7 +8,6 @@ import sys
 from pathlib import Path
 
 from lmsel.cli.common import add_engine, add_jobs, firmware_engines_flag, seed
-from lmsel.errors import UserError
 
 NAME = "reproduce"
 BACKENDS = ("loky", "dask")  # as lmsel.reproduce.backends.BACKENDS, which would import joblib
@@ -60,19 +59,10 @@ def run(args: argparse.Namespace) -> int:
     ``args.argv``, the command's words as main() received them, goes into the record.
     """
     from lmsel.cli.common import input_file
-    from lmsel.io import output_dir
     from lmsel.native.build import BuildError
     from lmsel.reproduce.plan import FULL, QUICK, load_base
     from lmsel.reproduce.run import command_line, reproduce
 
-    output_dir(args.out, "--out")
-    out = Path(args.out)
-    if out.is_dir() and any(out.iterdir()) and not (out / "cache").is_dir():
-        raise UserError(
-            f"--out {out}: holds files but no reproduction (no cache/ folder), and lmsel "
-            "reproduce would replace its report.md, results.json and figures/; choose a new "
-            "or empty folder"
-        )
     input_file(args.config, "--config")
     stored = []
     try:

@@ -22,7 +22,8 @@ from pathlib import Path
 
 from lmsel import __version__
 from lmsel.config import Config
-from lmsel.io import write_json, write_text
+from lmsel.errors import UserError
+from lmsel.io import output_dir, output_file, write_json, write_text
 from lmsel.reproduce.analysis import analyse
 from lmsel.reproduce.backends import make_backend
 from lmsel.reproduce.figures import draw
@@ -30,6 +31,33 @@ from lmsel.reproduce.plan import COMPRESSED_SCENARIO, FULL, QUICK, Sizes, build_
 from lmsel.reproduce.report import render
 from lmsel.reproduce.scheduler import PHASES, execute
 from lmsel.reproduce.store import Store, code_fingerprint
+
+# what a reproduction writes into its folder: files, and folders (the store is cache/)
+OUTPUT_FILES = ("report.md", "results.json", "runs.jsonl")
+OUTPUT_FOLDERS = ("cache", "figures", "policies")
+
+
+def check_out(out: str | Path) -> None:
+    """Refuse, before any work, a folder the run could not finish in: one that holds other
+    files (no cache/: its report.md would be replaced), or where one of the run's outputs is
+    in the way (a folder named report.md, a file named figures), which would fail only after
+    the computing, at the writing."""
+    out = output_dir(out, "--out")
+    if not out.is_dir():
+        return
+    if any(out.iterdir()) and not (out / "cache").is_dir():
+        raise UserError(
+            f"--out {out}: holds files but no reproduction (no cache/ folder), and lmsel "
+            "reproduce would replace its report.md, results.json and figures/; choose a new "
+            "or empty folder"
+        )
+    for name in OUTPUT_FOLDERS:
+        output_dir(out / name, "--out")
+    for name in OUTPUT_FILES:
+        output_file(out / name, "--out")
+    figures = out / "figures"
+    for figure in sorted(figures.glob("*.png")) if figures.is_dir() else ():
+        output_file(figure, "--out")
 
 
 def reproduce(
@@ -49,6 +77,7 @@ def reproduce(
     """Run (or resume) the whole reproduction into ``out``; returns the results.json record."""
     from lmsel.io import make_dir
 
+    check_out(out)
     out = make_dir(Path(out), "--out")
     plan = build_plan(sizes, seed, engine, scalar, base)
     store = Store(out)
