@@ -429,6 +429,13 @@ add(
     "--segment-seconds",
 )
 add(CLI, "verify --data ''", ["verify", "--data", ""], "--data")
+for flag in ("--episodes", "--forget-episodes"):  # a replay has no simulated episodes
+    add(
+        CLI,
+        f"verify --data with {flag}",
+        lambda c, f=flag: ["verify", "--data", str(EXCERPT), f, "3"],
+        flag,
+    )
 add(CLI, "verify --data missing", lambda c: ["verify", "--data", c.path("none")], "none")
 for value in ("0", "-1", "nan", "inf", "0.001", "x"):
     add(
@@ -648,6 +655,18 @@ for label, files, expected in [
         lambda c, files=files: ["reproduce", "--quick", "--out", _reproduction_with(c, files)],
         expected,
     )
+add(
+    OUT,
+    "verify --golden replay.c",
+    lambda c: ["verify", "--golden", c.path("replay.c")],
+    "harness",
+)
+add(
+    OUT,
+    "verify --golden beside a folder golden_vectors.h",
+    lambda c: ["verify", "--golden", c.dir("g/golden_vectors.h") and c.path("g/golden.c")],
+    "golden_vectors.h",
+)
 add(
     OUT,
     "train --out already holds a training",

@@ -14,6 +14,9 @@ from lmsel.cli.common import (
 )
 
 NAME = "verify"
+# simulated episodes, and then episodes with forget calls (no default with --data, which
+# replays every segment of its run)
+EPISODES, FORGET_EPISODES = 10, 2
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
@@ -22,16 +25,21 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         NAME, help="check the compiled C against the exact engine, bit for bit"
     )
     add_firmware(parser)
-    parser.add_argument("--episodes", type=episodes, default=10, metavar="E")
+    parser.add_argument(
+        "--episodes", type=episodes, metavar="E", help=f"simulated episodes (default {EPISODES})"
+    )
     parser.add_argument(
         "--forget-episodes",
         type=episode_count,
-        default=2,
         metavar="F",
-        help="then F episodes with an lmsel_forget call after every 9th step (default 2)",
+        help="then F episodes with an lmsel_forget call after every 9th step "
+        f"(default {FORGET_EPISODES})",
     )
     parser.add_argument(
-        "--golden", metavar="FILE.c", help="also write golden vectors for the harness"
+        "--golden",
+        metavar="FILE.c",
+        help="also write golden vectors, and beside them their harness (replay.c, "
+        "golden_vectors.h)",
     )
     parser.add_argument(
         "--data",
@@ -49,16 +57,32 @@ def run(args: argparse.Namespace) -> int:
     """Lock-step the C and the exact engine; exit 1 on the first difference."""
     from lmsel.errors import UserError
     from lmsel.io import output_file
-    from lmsel.native.golden import GoldenRecorder
+    from lmsel.native.golden import GoldenRecorder, harness_files
     from lmsel.native.verify import DivergenceError
 
-    output_file(args.golden, "--golden", command_inputs(args))
+    golden = output_file(args.golden, "--golden", command_inputs(args))
+    if golden is not None:
+        if golden.name in harness_files():
+            raise UserError(
+                f"--golden {golden}: {golden.name} is the harness's own file, written beside "
+                "the vectors; name them otherwise (golden.c)"
+            )
+        for name in harness_files():  # written beside FILE
+            output_file(golden.parent / name, "--golden", command_inputs(args))
     if args.data is None and args.segment_seconds is not None:
         raise UserError("--segment-seconds: only applies with --data (real segments)")
+    for flag, value in (("--episodes", args.episodes), ("--forget-episodes", args.forget_episodes)):
+        if args.data is not None and value is not None:
+            raise UserError(
+                f"{flag}: only applies to simulated episodes; --data replays every segment of "
+                "the run"
+            )
     if args.data is not None and args.data.strip() == "":
         raise UserError("--data: the path is empty")
     if args.segment_seconds is None:
         args.segment_seconds = 60.0
+    args.episodes = EPISODES if args.episodes is None else args.episodes
+    args.forget_episodes = FORGET_EPISODES if args.forget_episodes is None else args.forget_episodes
     spec = firmware_spec(args, real_data=bool(args.data))
     recorder = GoldenRecorder(spec.scalar) if args.golden else None
     try:
@@ -70,7 +94,10 @@ def run(args: argparse.Namespace) -> int:
         recorder.write(args.golden)
     _print_report(args, spec, report)
     if recorder is not None:
-        print(f"wrote golden vectors to {args.golden}")
+        print(
+            f"wrote golden vectors to {args.golden}, and beside it their harness "
+            f"{', '.join(harness_files())}"
+        )
     return 0
 
 

@@ -31,6 +31,13 @@ def fnv1a64(data: bytes) -> int:
     return h
 
 
+def harness_files() -> tuple[str, ...]:
+    """The files :meth:`GoldenRecorder.write` puts beside the vectors (replay.c, ...)."""
+    from lmsel.codegen.backends import C_BACKEND
+
+    return tuple(C_BACKEND.check_files)
+
+
 class GoldenRecorder:
     def __init__(self, scalar: str):
         self.scalar = scalar
