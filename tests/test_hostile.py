@@ -429,6 +429,27 @@ add(
     "--segment-seconds",
 )
 add(CLI, "verify --data ''", ["verify", "--data", ""], "--data")
+
+
+def _link_loop(c) -> str:
+    """Two links that lead to each other."""
+    (c.tmp / "loop-a").symlink_to("loop-b")
+    (c.tmp / "loop-b").symlink_to("loop-a")
+    return c.path("loop-a")
+
+
+add(
+    CLI,
+    "evaluate --policy a loop of links",
+    lambda c: ["evaluate", "--policy", _link_loop(c)],
+    "--policy",
+)
+add(
+    CLI,
+    "evaluate --policy a broken link",
+    lambda c: ["evaluate", "--policy", (c.tmp / "gone").symlink_to("nothing") or c.path("gone")],
+    "broken link",
+)
 for flag in ("--episodes", "--forget-episodes"):  # a replay has no simulated episodes
     add(
         CLI,

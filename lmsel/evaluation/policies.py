@@ -49,6 +49,13 @@ def resolve(
     if is_heuristic(spec):
         return PolicyGroup(spec, [(spec, build_selector(spec, config, task_name, seed))], False)
     path = Path(spec)
+    try:
+        path.stat()
+    except FileNotFoundError:
+        if path.is_symlink():
+            raise UserError(f"--policy {spec}: a broken link") from None
+    except OSError as exc:  # a loop of links, a folder on the way one may not enter
+        raise UserError(f"--policy {spec}: cannot read it ({exc.strerror})") from None
     if not path.exists():
         raise UserError(
             f"unknown policy {spec!r}: neither a heuristic ({', '.join(HEURISTICS)}) nor a path"
