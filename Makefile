@@ -28,7 +28,7 @@ format:
 	$(VENV)/bin/ruff check --fix lmsel codegen tests benchmarks scripts
 	$(VENV)/bin/ruff format lmsel codegen tests benchmarks scripts
 
-run:  ## the main job on built-in defaults: the paper's single-goal experiments, quick (~75 s)
+run:  ## the main job on built-in defaults: the paper's single-goal experiments, quick (~70 s)
 	$(LMSEL) reproduce --quick --out reproduce-quick --jobs $(JOBS)
 
 reproduce:  ## the full reproduction, the reference result in results/reproduce (not retimed since issue 14)
@@ -44,7 +44,7 @@ baselines:  ## the README's baseline tables: 1000 episodes per task, N=50, M=10
 bench: bench-episode bench-update bench-qfunction bench-training
 
 bench-episode:  ## median wall time of one single-goal episode, one core
-	$(PY) benchmarks/bench_episode.py
+	$(PY) benchmarks/bench_episode.py --episodes 300
 
 bench-update:  ## observation-update cost against capacity, and filterpy's full-state UKF
 	$(PY) benchmarks/bench_update.py
@@ -176,7 +176,7 @@ size-report: arm-toolchain  ## flash, RAM and QEMU stack high-water on the M4, f
 instruction-counts:  ## callgrind instructions per step and per decision, M = 5 ... 160
 	$(PY) scripts/instruction_counts.py --json results/instruction-counts.json
 
-mrclam-policy:  ## the reference policy for the MRCLAM-matched simulation (round-trip, M=5, ~3 min)
+mrclam-policy:  ## the reference policy for the MRCLAM-matched simulation (round-trip, M=5, ~4 min)
 	$(LMSEL) train --config configs/mrclam.toml --task round-trip --capacity 5 --features 4 \
 		--episodes 1000 --runs 1 --seed 0 --out build/mrclam/knn --jobs 1 --quiet
 	$(LMSEL) compress build/mrclam/knn --out build/mrclam/mlp --jobs 1
@@ -186,7 +186,7 @@ MRCLAM ?= ../shared/data/mrclam/Dataset7
 REALDATA_POLICIES := none,all,m-first,equidistant,random,information-gain,spread,track-length,anticipatory,build/mrclam/knn,lmsel/data/mrclam_policy.json
 
 HORIZON_POLICIES := none,all,m-first,equidistant,random,lmsel/data/mrclam_policy.json
-realdata-horizons:  ## the README's horizon table: overlapping windows of 60-600 s, block tests, M = 3, 5 (~30 min per M on a loaded machine)
+realdata-horizons:  ## the README's horizon table: overlapping windows of 60-600 s, block tests, M = 3, 5 (M = 3 alone took 78 min on 2026-12-16)
 	@mkdir -p results/realdata-horizons
 	for m in 3 5; do \
 		$(LMSEL) realdata --data $(MRCLAM) --capacity $$m --policy $(HORIZON_POLICIES) \
@@ -195,7 +195,7 @@ realdata-horizons:  ## the README's horizon table: overlapping windows of 60-600
 			| tee results/realdata-horizons/M$$m.txt; \
 	done
 
-realdata-loro:  ## leave-one-robot-out: k-NN trained on four robots' logs, tested on the fifth, M = 3, 5; and the policy of all five (~35 min under load)
+realdata-loro:  ## leave-one-robot-out: k-NN trained on four robots' logs, tested on the fifth, M = 3, 5; and the policy of all five (~33 min)
 	$(PY) scripts/realdata_loro.py --data $(MRCLAM) --out results/realdata-loro --episodes 1000 --ship --jobs $(JOBS)
 
 realdata-diagnosis:  ## why every landmark hurt on MRCLAM, against Vicon, and the filter's fit on robots 1-4 (~15 min alone)
