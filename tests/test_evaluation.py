@@ -1,3 +1,5 @@
+import warnings
+
 import numpy as np
 import pytest
 from scipy import stats
@@ -41,6 +43,26 @@ def test_tests_are_scipys():
     assert two_sample_test(a, b).p_value == pytest.approx(
         stats.ttest_ind(a, b, equal_var=False).pvalue
     )
+
+
+@pytest.mark.parametrize("test", ["paired", "one-sample", "welch"])
+def test_samples_without_spread_give_a_defined_result_and_no_warning(test):
+    """Constant samples (two policies that took the same decisions; runs that all gave one
+    error) leave t undefined: t = 0, p = 1 for no difference, p = 0 for one; nearly constant
+    ones make scipy warn of precision loss, which lmsel's output must not carry."""
+    run = {
+        "paired": lambda a, b: paired_test(a, b),
+        "one-sample": lambda a, b: one_sample_test(a, float(b[0])),
+        "welch": lambda a, b: two_sample_test(a, b),
+    }[test]
+    same = np.full(5, 0.3)
+    assert (run(same, same).statistic, run(same, same).p_value) == (0.0, 1.0)
+    assert run(same, same + 0.25).p_value == 0.0
+    nearly = same + np.array([0.0, 0.0, 0.0, 0.0, 1e-16])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        result = run(nearly, same)
+    assert 0.0 <= result.p_value <= 1.0
 
 
 def test_evaluation_record_has_the_documented_keys():

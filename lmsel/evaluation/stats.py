@@ -54,46 +54,57 @@ class TestResult:
 
 
 def paired_test(first, second) -> TestResult:
-    """Paired t-test on the same episodes (common random numbers).
-
-    Two policies that differ by the same amount in every episode (most often: they took the
-    same decisions, difference 0) leave t undefined; then a zero difference is no evidence
-    (t = 0, p = 1) and any other is certain (t = 0, p = 0), rather than NaN."""
+    """Paired t-test on the same episodes (common random numbers)."""
     first, second = np.asarray(first, float), np.asarray(second, float)
     difference = first - second
-    mean = float(np.mean(difference))
-    if difference.size >= 2 and np.ptp(difference) == 0.0:
-        return TestResult("paired t-test", 0.0, 1.0 if mean == 0.0 else 0.0, mean)
-    with warnings.catch_warnings():
-        # scipy warns of precision loss when the differences are nearly all equal; t and p
-        # stay finite and are what they are
-        warnings.simplefilter("ignore", RuntimeWarning)
-        result = stats.ttest_rel(first, second)
-    return TestResult("paired t-test", float(result.statistic), float(result.pvalue), mean)
+    return _t_test(
+        "paired t-test",
+        float(np.mean(difference)),
+        _constant(difference),
+        lambda: stats.ttest_rel(first, second),
+    )
 
 
 def one_sample_test(values, reference: float) -> TestResult:
     """One-sample t-test of ``values`` against a fixed ``reference`` (e.g. runs vs a heuristic)."""
     values = np.asarray(values, float)
-    result = stats.ttest_1samp(values, reference)
-    return TestResult(
+    return _t_test(
         "one-sample t-test",
-        float(result.statistic),
-        float(result.pvalue),
         float(values.mean() - reference),
+        _constant(values),
+        lambda: stats.ttest_1samp(values, reference),
     )
 
 
 def two_sample_test(first, second) -> TestResult:
     """Welch's two-sample t-test (independent samples, unequal variances)."""
     first, second = np.asarray(first, float), np.asarray(second, float)
-    result = stats.ttest_ind(first, second, equal_var=False)
-    return TestResult(
+    return _t_test(
         "Welch two-sample t-test",
-        float(result.statistic),
-        float(result.pvalue),
         float(first.mean() - second.mean()),
+        _constant(first) and _constant(second),
+        lambda: stats.ttest_ind(first, second, equal_var=False),
     )
+
+
+def _constant(values: np.ndarray) -> bool:
+    """At least two values, all equal: no spread to test against."""
+    return values.size >= 2 and np.ptp(values) == 0.0
+
+
+def _t_test(name: str, mean_difference: float, constant: bool, test) -> TestResult:
+    """``test()``'s t and p, or, where the samples have no spread (most often: two policies
+    that took the same decisions, difference 0 in every episode) and t is undefined, t = 0
+    and p = 1 for a zero difference (no evidence) or p = 0 for any other (certain), rather
+    than NaN."""
+    if constant:
+        return TestResult(name, 0.0, 1.0 if mean_difference == 0.0 else 0.0, mean_difference)
+    with warnings.catch_warnings():
+        # scipy warns of precision loss when the values are nearly all equal; t and p stay
+        # finite and are what they are
+        warnings.simplefilter("ignore", RuntimeWarning)
+        result = test()
+    return TestResult(name, float(result.statistic), float(result.pvalue), mean_difference)
 
 
 # Overlapping windows of one log are not independent: two windows of S seconds that start a
