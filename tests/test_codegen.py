@@ -115,6 +115,19 @@ def test_compiles_warning_free_with_gcc_and_clang_and_allocates_nothing(scalar, 
             assert "sqrt" not in undefined
 
 
+@pytest.mark.parametrize("capacity", [1, 2])
+def test_the_smallest_capacities_compile_warning_free_at_every_level(capacity, tmp_path):
+    """At M = 1 lmsel_forget's copy loops never run; gcc 12 -Wall warned of them at -O2 and
+    above (-Warray-bounds), through cffi on stderr too, until their bounds said so."""
+    write_c(reference_spec("float", **{"filter.capacity": capacity}), tmp_path)
+    for cc in _compilers():
+        for level in OPT_LEVELS:
+            obj = tmp_path / f"lmsel-{cc}{level}.o"
+            subprocess.run(
+                [cc, *WARNINGS, level, "-c", str(tmp_path / "lmsel.c"), "-o", str(obj)], check=True
+            )
+
+
 @pytest.fixture(scope="module")
 def golden_build(tmp_path_factory):
     """A small export with one episode of golden vectors, for builds under other flags."""

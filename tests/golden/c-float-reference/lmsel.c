@@ -984,7 +984,10 @@ lmsel_status lmsel_forget(lmsel_state *st, int32_t id)
     m = st->n_landmarks;
     n = 3 + 2 * m;
     first = 3 + 2 * slot;
-    for (i = first; i < n - 2; ++i) {
+    /* The second bound of each copy loop always holds (n <= LMSEL_STATE_DIM, m <=
+     * LMSEL_CAPACITY); it tells the compiler so, which otherwise warns of copies past the
+     * arrays' ends that never run (gcc -Warray-bounds at M = 1). */
+    for (i = first; i < n - 2 && i < LMSEL_STATE_DIM - 2; ++i) {
         st->mean[i] = st->mean[i + 2];
         for (j = 0; j <= i; ++j) {
             st->cov[PIDX(i, j)] = st->cov[PIDX(i + 2, j < first ? j : j + 2)];
@@ -995,7 +998,7 @@ lmsel_status lmsel_forget(lmsel_state *st, int32_t id)
     for (i = (n - 2) * (n - 1) / 2; i < n * (n + 1) / 2; ++i) {
         st->cov[i] = ZERO;
     }
-    for (i = slot; i < m - 1; ++i) {
+    for (i = slot; i < m - 1 && i < LMSEL_CAPACITY - 1; ++i) {
         st->slot_id[i] = st->slot_id[i + 1];
         st->status[st->slot_id[i]] = (lmsel_slot)i;
     }
