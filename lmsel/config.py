@@ -401,12 +401,18 @@ def _check_episode_size(config: Config) -> None:
     pre-draws, against LIMITS; the message names the fields that set them."""
     legs = 4 if config.task.name == "round-trip" else 1
     route = legs * math.dist(config.world.start, config.world.goal)
-    nominal = route / (config.robot.max_speed * config.robot.dt)
-    steps = math.ceil(config.task.step_cap_factor * nominal) + 40
+    pace = config.robot.max_speed * config.robot.dt  # metres per control period
+    # a pace of 5e-324 m, or one that underflows to 0, makes the cap infinite: no int holds it
+    capped = config.task.step_cap_factor * route / pace if pace > 0.0 else math.inf
+    steps = math.ceil(capped) + 40 if math.isfinite(capped) else math.inf
     fields_ = "task.step_cap_factor x route / (robot.max_speed x robot.dt)"
     if steps > LIMITS["episode steps"]:
+        count = (
+            f"{steps:,}" if steps < 1e15 else f"{float(steps):.3g}" if math.isfinite(steps)
+            else "more than 1e308"
+        )  # fmt: skip
         raise ConfigError(
-            f"{fields_}: an episode of {steps:,} steps is above lmsel's limit of "
+            f"{fields_}: an episode of {count} steps is above lmsel's limit of "
             f"{LIMITS['episode steps']:,}"
         )
     cells = steps * config.world.n_landmarks
