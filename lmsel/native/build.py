@@ -62,7 +62,9 @@ class NativeModule:
 
 
 def cache_dir() -> Path:
-    return Path(os.environ.get("LMSEL_CACHE", Path.home() / ".cache" / "lmsel"))
+    """$LMSEL_CACHE, or ~/.cache/lmsel if it is unset or empty; absolute, as cffi compiles
+    from a folder of its own, where a relative path would name another place."""
+    return Path(os.environ.get("LMSEL_CACHE") or Path.home() / ".cache" / "lmsel").absolute()
 
 
 # The generated headers cffi reads its declarations from, in include order, and the one that
@@ -207,6 +209,11 @@ def compile_cached(prefix: str, files: dict[str, str], declarations: str, header
     root = cache_dir() / "ffi"
     target = root / key
     library = target / f"{name}{sysconfig.get_config_var('EXT_SUFFIX')}"
+    if library.exists():
+        try:
+            return _load(name, library), target
+        except (ImportError, OSError):  # a damaged build (cut short, emptied): built again
+            shutil.rmtree(target, ignore_errors=True)
     if not library.exists():
         try:
             root.mkdir(parents=True, exist_ok=True)
@@ -234,10 +241,12 @@ def compile_cached(prefix: str, files: dict[str, str], declarations: str, header
             except Exception as exc:  # no compiler, or one that refuses the flags
                 detail = str(exc).strip().splitlines()[-1] if str(exc).strip() else type(exc)
                 raise BuildError(f"cannot compile {what} with cffi: {detail}") from None
+            if target.exists() and not library.exists():  # a damaged build's folder
+                shutil.rmtree(target, ignore_errors=True)
             try:
                 os.rename(work, target)
             except OSError:
-                pass
+                pass  # another process's build won the race: it is the same build
             else:
                 work = None
         finally:
