@@ -717,6 +717,10 @@ BAD_FIELDS = [
     ("robot", "dt", "-0.5", "robot.dt"),
     ("robot", "dt", "inf", "robot.dt"),
     ("robot", "dt", "1e-6", "task.step_cap_factor"),
+    # a pace (max_speed x dt) so small that the step cap is no finite number, or is 0
+    ("robot", "dt", "5e-324", "task.step_cap_factor"),
+    ("robot", "max_speed", "1e-310", "task.step_cap_factor"),
+    ("robot", "max_speed", "5e-324", "task.step_cap_factor"),
     ("robot", "max_speed", "1e308", "robot.max_speed"),
     ("robot", "drift", "1e308", "robot.drift"),
     ("robot", "drift", "5.0", "robot.drift"),
@@ -1447,6 +1451,20 @@ add(
 )
 add(
     OUT,
+    "evaluate --out is its --policy, after a comma and a space",
+    lambda c: [
+        "evaluate",
+        "--policy",
+        f"m-first, {c.compressed()}",
+        "--episodes",
+        "2",
+        "--out",
+        c.path("run-00.json"),
+    ],  # fmt: skip
+    "input",
+)
+add(
+    OUT,
     "evaluate --out inside its --policy's training",
     lambda c: [
         "evaluate",
@@ -1691,6 +1709,44 @@ def test_an_unusable_compile_cache_is_one_line(tmp_path, monkeypatch, capfd):
     err = capfd.readouterr().err
     assert code == 2 and len(err.splitlines()) == 1 and "LMSEL_CACHE" in err, err
     assert blocker.read_text() == "not a folder"
+
+
+def test_a_relative_compile_cache_is_made_absolute(tmp_path, monkeypatch, capfd):
+    """cffi compiles from a folder of its own: LMSEL_CACHE=relcache (or an empty LMSEL_CACHE
+    with a relative HOME) named another place there, and every compile failed in 3 lines."""
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv("LMSEL_CACHE", "relcache")
+    code = run_main(["evaluate", "--engine", "c", "--policy", "m-first", "--episodes", "2",
+                     "--landmarks", "14", "--capacity", "2", "--out", "e.json"])  # fmt: skip
+    assert code == 0 and capfd.readouterr().err == ""
+    assert list((tmp_path / "relcache" / "ffi").glob("*/*.so"))
+
+
+def test_a_damaged_compile_cache_is_built_again(tmp_path):
+    """A cached library cut short, or its folder left without it: the next command builds it
+    again (it gave a 44-line ImportError traceback on every later run). Subprocesses: a
+    module loaded once stays loaded in its process."""
+    import os
+    import subprocess
+    import sys
+
+    env = {**os.environ, "LMSEL_CACHE": str(tmp_path / "cache"), "OPENBLAS_NUM_THREADS": "1"}
+    argv = [sys.executable, "-m", "lmsel", "evaluate", "--engine", "c", "--policy", "m-first",
+            "--episodes", "2", "--landmarks", "15", "--capacity", "2"]  # fmt: skip
+
+    def run(name: str) -> None:
+        done = subprocess.run([*argv, "--out", str(tmp_path / name)], env=env,
+                              capture_output=True, text=True)  # fmt: skip
+        assert done.returncode == 0 and done.stderr == "", done.stderr
+
+    run("first.json")
+    (library,) = (tmp_path / "cache" / "ffi").glob("*/*.so")
+    library.write_bytes(library.read_bytes()[:100])
+    run("cut.json")
+    library.unlink()
+    run("missing.json")
+    assert library.stat().st_size > 100
+    assert (tmp_path / "first.json").read_text().count("mean_error") >= 1
 
 
 def test_the_suite_is_large_enough():

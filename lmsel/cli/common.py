@@ -288,7 +288,7 @@ def command_inputs(args: argparse.Namespace) -> list[str]:
     policy spec itself, or a ``base=PATH`` inside one), for ``io.output_file``'s check that
     no output replaces one of them."""
     policies = getattr(args, "policy", None) or []
-    specs = [name for value in ([policies] if isinstance(policies, str) else policies)
+    specs = [name.strip() for value in ([policies] if isinstance(policies, str) else policies)
              for name in value.split(",")]  # fmt: skip
     candidates = [getattr(args, "config", None), getattr(args, "data", None)]
     for spec in specs:
