@@ -260,6 +260,18 @@ C_STANDARD_HEADERS = frozenset(
 )
 
 
+# Prefixes whose names (NAME_status, NAME_init, NAME_OK, ...) are already the C library's or
+# POSIX's, or the on-target check's: the export would not compile beside them (found by trying
+# each; a hostile-input hunt of 2026-12-24).
+PREFIX_CLASHES = {
+    **dict.fromkeys(("f", "r", "w", "x"), "<unistd.h>'s F_OK, R_OK, W_OK and X_OK"),
+    **dict.fromkeys(("cnd", "mtx", "thrd", "tss"), "C11 <threads.h>'s cnd_init, mtx_init, ..."),
+    "sem": "POSIX <semaphore.h>'s sem_init",
+    "si": "<signal.h>'s si_status macro",
+    **dict.fromkeys(("golden", "golden_vectors"), "the names of --with-check's golden vectors"),
+}
+
+
 def check_prefix(prefix: str) -> str:
     """A symbol prefix for --prefix: a lower-case C identifier; UserError otherwise."""
     if not (isinstance(prefix, str) and PREFIX.fullmatch(prefix) and len(prefix) <= 24):
@@ -271,6 +283,11 @@ def check_prefix(prefix: str) -> str:
         raise UserError(
             f"--prefix: {prefix!r} would name the export's header {prefix}.h, which hides the "
             f"C standard library's <{prefix}.h> from every file built beside it"
+        )
+    if prefix in PREFIX_CLASHES:
+        raise UserError(
+            f"--prefix: {prefix!r} gives names that clash with {PREFIX_CLASHES[prefix]}; "
+            "choose a longer prefix (e.g. left_wheel)"
         )
     return prefix
 
@@ -358,21 +375,66 @@ def write(
     package: bool = False,
     check_steps: int = 0,
     prefix: str = "lmsel",
+    extra: dict[str, str] | None = None,
+    inputs=(),
 ) -> list[Path]:
     """Write the firmware files of ``backend`` into ``out`` (created if needed), with the
-    example and build packages when ``package``; the paths."""
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    written = []
+    example and build packages when ``package`` and the files ``extra`` (name -> text, e.g.
+    the on-target check); the paths. See :func:`write_export`."""
     if package:
         files = render_package(spec, backend, check_steps, prefix)
     else:
         files = render(spec, backend)
-    files = with_prefix(files, prefix)
+    return write_export(Path(out), with_prefix(files, prefix) | (extra or {}), inputs)
+
+
+# An export folder's record of the files the export wrote (JSON), so that the next export
+# into it can remove those it no longer writes.
+EXPORT_MANIFEST = ".lmsel-export.json"
+
+
+def write_export(out: Path, files: dict[str, str], inputs=()) -> list[Path]:
+    """Write ``files`` (relative name -> text) into ``out``, every path checked before the
+    first is written (``io.output_tree``: a folder in the way, an input of the command). The
+    files an earlier export into ``out`` wrote (its manifest) and this one does not are
+    removed, with the folders that leaves empty: a second export with another prefix, or
+    without --with-check, would otherwise leave the first one's sources, which the new
+    CMakeLists.txt builds against the new ones. Nothing else in ``out`` is touched."""
+    import json
+
+    from lmsel.io import make_dir, output_tree, read_json
+
+    output_tree(out, [*files, EXPORT_MANIFEST], "--out", inputs)
+    manifest = out / EXPORT_MANIFEST
+    try:
+        earlier = read_json(manifest, "export manifest") if manifest.is_file() else {}
+    except UserError:  # damaged: the earlier files stay, as before manifests
+        earlier = {}
+    stale = [
+        name
+        for name in (earlier.get("files", []) if isinstance(earlier, dict) else [])
+        if isinstance(name, str) and name not in files and _inside(out, name)
+    ]
+    make_dir(out)
+    written = []
     for name, text in files.items():
         (out / name).parent.mkdir(parents=True, exist_ok=True)
         written.append(write_text(out / name, text))
+    for name in stale:
+        path = out / name
+        if path.is_file() and not path.is_symlink():
+            path.unlink()
+        for folder in path.parents[: len(Path(name).parts) - 1]:
+            if folder.is_dir() and not any(folder.iterdir()):
+                folder.rmdir()
+    write_text(manifest, json.dumps({"files": sorted(files)}, indent=1) + "\n")
     return written
+
+
+def _inside(out: Path, name: str) -> bool:
+    """A manifest's name that stays inside ``out`` (an edited manifest may say ../x)."""
+    path = Path(name)
+    return not path.is_absolute() and ".." not in path.parts
 
 
 def write_c(spec: FirmwareSpec, out: Path) -> list[Path]:

@@ -75,6 +75,32 @@ def output_file(
     return path
 
 
+def output_tree(
+    root: Path, names: Iterable[str], flag: str, inputs: Iterable[str | os.PathLike] = ()
+) -> None:
+    """Check, before any of them is written, that the files ``names`` (relative paths) can be
+    written under ``root``: no folder on their way is a file, none of them is a directory or
+    another non-regular file, and none is one of the command's ``inputs``. A command that
+    writes a tree of files then fails before its first file, not halfway."""
+    sources = list(_files_of(inputs))
+    for name in names:
+        path = root / name
+        for folder in reversed(path.parents[: len(Path(name).parts) - 1]):
+            if (folder.exists() or folder.is_symlink()) and not folder.is_dir():
+                raise UserError(f"{flag} {root}: {folder} is a file, where a folder goes")
+        try:
+            mode = os.stat(path).st_mode
+        except FileNotFoundError:
+            continue
+        except OSError as exc:
+            raise UserError(f"{flag} {root}: {path}: cannot use it ({exc.strerror})") from None
+        if not stat.S_ISREG(mode):
+            raise UserError(f"{flag} {root}: {path} {_describe(mode)}, expected a file")
+        for source in sources:
+            if os.path.samefile(path, source):
+                raise UserError(f"{flag} {root}: {path} is an input of this command ({source})")
+
+
 def _files_of(inputs: Iterable[str | os.PathLike]):
     """The regular files among ``inputs`` and inside the folders among them."""
     for source in map(Path, inputs):

@@ -135,6 +135,25 @@ def test_an_id_map_keeps_the_replacement_network(tmp_path):
     assert mapped.id_map == tuple(range(1000, 1000 + config.world.n_landmarks))
 
 
+def test_a_second_export_removes_what_the_first_wrote_and_it_does_not(tmp_path, capsys):
+    """Exported with --with-check, then again with another prefix and no check: the first
+    one's lmsel.* sources and check/ would stay beside the new ones, and the new
+    CMakeLists.txt built the stale check against the new prefix (the link failed). Only the
+    files the earlier export's manifest names go; a file of the user's stays."""
+    status, err, out = _export(tmp_path, capsys, "--with-check", "--selector", "m-first")
+    assert status == 0, err
+    (out / "notes.txt").write_text("mine")
+    (out / "examples" / "mine.c").write_text("/* mine */")
+    status, err, _ = _export(tmp_path, capsys, "--selector", "m-first", "--prefix", "left_wheel")
+    assert status == 0, err
+    names = {str(p.relative_to(out)) for p in out.rglob("*") if p.is_file()}
+    assert "left_wheel.h" in names and "CMakeLists.txt" in names
+    assert not any(name.startswith(("lmsel", "check/", "arduino/lmsel/")) for name in names)
+    assert not (out / "check").exists()
+    assert (out / "notes.txt").read_text() == "mine"
+    assert (out / "examples" / "mine.c").read_text() == "/* mine */"
+
+
 def test_with_check_adds_a_replay_that_runs_bit_identical_on_the_host(tmp_path, capsys):
     status, err, out = _export(tmp_path, capsys, "--with-check", "--capacity", "10")
     assert status == 0, err

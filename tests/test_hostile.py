@@ -1460,7 +1460,7 @@ add(
         "2",
         "--out",
         c.path("run-00.json"),
-    ],  # fmt: skip
+    ],
     "input",
 )
 add(
@@ -1595,13 +1595,59 @@ for label, argv in [
                                                          "--segment-seconds", "1e308"]),
 ]:  # fmt: skip
     add(CLI, label, argv, label.split()[-2])
-for prefix in ("math", "string", "stdint"):
+for prefix in ("math", "string", "stdint", "f", "x", "mtx", "sem", "si", "golden"):
     add(
         CLI,
         f"export --prefix {prefix}",
         lambda c, p=prefix: ["export", "--prefix", p, "--out", c.path("fw")],
         "--prefix",
     )
+
+
+def _export_with(c, blocker: str, folder: bool) -> str:
+    """An export folder of an earlier export, with ``blocker`` a folder (or a file) where the
+    export puts a file (or a folder)."""
+    out = c.path("fw")
+    assert run_main(["export", "--out", out, "--selector", "m-first"]) == 0
+    path = Path(out) / blocker
+    if path.is_dir():
+        shutil.rmtree(path)
+    elif path.is_file():
+        path.unlink()
+    if folder:
+        path.mkdir(parents=True)
+    else:
+        path.write_text("x")
+    return out
+
+
+M_FIRST_5 = ["--selector", "m-first", "--capacity", "5"]  # another export than the earlier one
+# every path an export writes is checked before its first file: it failed halfway before,
+# with 10 files of the earlier export already replaced (or a FileExistsError traceback)
+add(
+    OUT,
+    "export over an earlier one whose zephyr/module.yml is a folder",
+    lambda c: ["export", "--out", _export_with(c, "zephyr/module.yml", True), *M_FIRST_5],
+    "module.yml",
+)
+add(
+    OUT,
+    "export where examples is a file",
+    lambda c: ["export", "--out", _export_with(c, "examples", False), *M_FIRST_5],
+    "examples",
+)
+add(
+    OUT,
+    "export --out holding its --policy as library.json",
+    lambda c: [
+        "export",
+        "--policy",
+        c.write("fq/library.json", REFERENCE.read_text()),
+        "--out",
+        c.path("fq"),
+    ],
+    "input",
+)
 
 
 def _gzip_corrupt(c) -> str:

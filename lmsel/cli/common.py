@@ -284,13 +284,13 @@ def scenario_config(args: argparse.Namespace) -> Config:
 
 
 def command_inputs(args: argparse.Namespace) -> list[str]:
-    """The paths a command reads: --config, --data, and the policy paths of --policy (a
-    policy spec itself, or a ``base=PATH`` inside one), for ``io.output_file``'s check that
-    no output replaces one of them."""
+    """The paths a command reads: --config, --data, --id-map, and the policy paths of
+    --policy (a policy spec itself, or a ``base=PATH`` inside one), for ``io.output_file``'s
+    check that no output replaces one of them."""
     policies = getattr(args, "policy", None) or []
     specs = [name.strip() for value in ([policies] if isinstance(policies, str) else policies)
              for name in value.split(",")]  # fmt: skip
-    candidates = [getattr(args, "config", None), getattr(args, "data", None)]
+    candidates = [getattr(args, name, None) for name in ("config", "data", "id_map")]
     for spec in specs:
         candidates.append(spec)
         candidates += [part[len("base=") :] for part in spec.split(":") if part.startswith("base=")]

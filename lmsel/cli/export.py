@@ -5,12 +5,12 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from lmsel.cli.common import add_firmware, firmware_spec
+from lmsel.cli.common import add_firmware, command_inputs, firmware_spec
 
 NAME = "export"
 CHECK_EPISODES = 2  # golden episodes in --with-check's check/golden_vectors.c
 CHECK_FORGET_EPISODES = 1  # and after them, episodes with lmsel_forget calls interleaved
-CHECK_FILES = ("replay.c", "golden_vectors.h", "golden_vectors.c")
+CHECK_VECTORS = "golden_vectors.c"  # in check/, beside the harness (golden.harness_files)
 
 
 def add_target(parser: argparse.ArgumentParser) -> None:
@@ -88,10 +88,12 @@ def run(args: argparse.Namespace) -> int:
             forget_episodes=CHECK_FORGET_EPISODES,
         )  # fmt: skip
     steps = len(recorder.steps) if recorder else 0
-    paths = write(spec, args.out, backend, package=True, check_steps=steps, prefix=args.prefix)
+    check = {}
     if recorder:
-        recorder.write(Path(args.out) / "check" / "golden_vectors.c", prefix=args.prefix)
-        paths += [Path(args.out) / "check" / name for name in CHECK_FILES]
+        vectors = recorder.files(CHECK_VECTORS, prefix=args.prefix)
+        check = {f"check/{name}": text for name, text in vectors.items()}
+    paths = write(spec, Path(args.out), backend, package=True, check_steps=steps,
+                  prefix=args.prefix, extra=check, inputs=command_inputs(args))  # fmt: skip
     info = spec.describe()
     print(
         f"wrote {len(paths)} files to {args.out}: {info['scalar']}, M={info['capacity']}, "

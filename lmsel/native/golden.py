@@ -164,14 +164,18 @@ const int16_t golden_evicted[] = {{
 }};
 """
 
-    def write(self, path: Path, prefix: str = "lmsel") -> Path:
-        """Write the vectors to ``path`` and the harness that replays them beside it
-        (replay.c, golden_vectors.h; for an export of that symbol ``prefix``): that folder and
-        the firmware's build one binary."""
+    def files(self, name: str, prefix: str = "lmsel") -> dict[str, str]:
+        """The vectors as file ``name`` and the harness that replays them (replay.c,
+        golden_vectors.h; for an export of that symbol ``prefix``), file name -> text: one
+        folder of them and the firmware's build one binary."""
         from lmsel.codegen.generate import render_check, with_prefix
 
+        return with_prefix(render_check(), prefix) | {name: self.c_source()}
+
+    def write(self, path: Path, prefix: str = "lmsel") -> Path:
+        """Write the vectors to ``path`` and their harness beside it (:meth:`files`)."""
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
-        for name, text in with_prefix(render_check(), prefix).items():
+        for name, text in self.files(path.name, prefix).items():
             write_text(path.parent / name, text)
-        return write_text(path, self.c_source())
+        return path
