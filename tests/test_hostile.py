@@ -1603,6 +1603,31 @@ for prefix in ("math", "string", "stdint", "f", "x", "mtx", "sem", "si", "golden
         "--prefix",
     )
 
+# realdata's report is written last, and never inside the folders of its other outputs: a
+# trajectory path in the way replaced --out before failing, and --out inside --trajectories
+# was replaced by the index
+add(
+    OUT,
+    "realdata --trajectories with index.json a folder, beside an existing --out",
+    lambda c: realdata(
+        str(EXCERPT),
+        "--out",
+        c.write("keep.json", "{}"),
+        "--trajectories",
+        str(Path(c.dir("tj/index.json")).parent),
+    ),
+    "index.json",
+)
+for flag in ("--trajectories", "--plot"):
+    add(
+        OUT,
+        f"realdata --out inside its {flag} folder",
+        lambda c, f=flag: realdata(
+            str(EXCERPT), "--out", str(Path(c.dir("o")) / "index.json"), f, c.path("o")
+        ),
+        "inside",
+    )
+
 
 def _export_with(c, blocker: str, folder: bool) -> str:
     """An export folder of an earlier export, with ``blocker`` a folder (or a file) where the

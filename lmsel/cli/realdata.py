@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 from lmsel import __version__
 from lmsel.cli.common import (
@@ -122,6 +123,9 @@ def run(args: argparse.Namespace) -> int:
     output_file(args.out, "--out", command_inputs(args))
     output_dir(args.plot, "--plot")
     output_dir(args.trajectories, "--trajectories")
+    for flag, folder in (("--trajectories", args.trajectories), ("--plot", args.plot)):
+        if args.out and folder and Path(folder).absolute() in Path(args.out).absolute().parents:
+            raise UserError(f"--out {args.out}: inside {flag} {folder}, whose files lmsel writes")
     if args.data.strip() == "":
         raise UserError("--data: the path is empty")
     protocol = _protocol(args)
@@ -148,11 +152,11 @@ def _run_segments(args: argparse.Namespace, config, logs, policies: list[str]) -
         config, logs, policies, seed=args.seed, length=length
     )
     report.update(version=__version__, data=str(args.data), config=config.to_dict())
-    save_json(args.out, report)
     if args.trajectories:
         _write_trajectories(args, [(Windows(length, length, cut, {}), results)])
     if args.plot:
         _plot(args, config, logs, policies, length)
+    save_json(args.out, report)  # last: a failure above leaves an earlier --out as it was
     if args.json:
         print_json(report)
         return 0
@@ -163,8 +167,6 @@ def _run_segments(args: argparse.Namespace, config, logs, policies: list[str]) -
 def _run_horizons(args, config, logs, policies: list[str], protocol) -> int:
     """Windows of each --horizon every --stride seconds, block t-tests; with several
     horizons, --plot also draws the error against the horizon."""
-    from pathlib import Path
-
     from lmsel.evaluation.realdata import evaluate_horizon
 
     reports, replayed = [], []
@@ -180,7 +182,6 @@ def _run_horizons(args, config, logs, policies: list[str], protocol) -> int:
         "data": str(args.data),
         "config": config.to_dict(),
     }
-    save_json(args.out, payload)
     if args.trajectories:
         _write_trajectories(args, replayed)
     if args.plot:
@@ -195,6 +196,7 @@ def _run_horizons(args, config, logs, policies: list[str], protocol) -> int:
                 {"seed": args.seed, "version": __version__, "data": str(args.data)},
             )
             print(f"wrote {path}")
+    save_json(args.out, payload)  # last: a failure above leaves an earlier --out as it was
     if args.json:
         print_json(payload)
         return 0
@@ -212,8 +214,6 @@ def _write_trajectories(args: argparse.Namespace, replayed) -> None:
 
 def _plot(args: argparse.Namespace, config, logs, policies: list[str], length: float) -> None:
     """Plot one segment's trajectories, every policy, into --plot."""
-    from pathlib import Path
-
     from lmsel.evaluation.realdata import plot_segment
 
     paths = plot_segment(config, logs, policies, args.seed, Path(args.plot), length=length)

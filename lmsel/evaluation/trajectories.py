@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from lmsel.io import make_dir, write_json, write_text
+from lmsel.io import make_dir, output_tree, write_json, write_text
 
 HEADER = "# timestamp x y z qx qy qz qw\n"
 
@@ -42,9 +42,12 @@ def file_name(label: str) -> str:
 
 def write_trajectories(directory, horizons) -> list[dict]:
     """Write every window's truth and each policy's estimate under ``directory``;
-    ``horizons``: [(Windows, [PolicyOnRealData, ...]), ...]. Returns index.json's entries."""
-    root = make_dir(Path(directory), "--trajectories")
+    ``horizons``: [(Windows, [PolicyOnRealData, ...]), ...]. Returns index.json's entries.
+    Every path is checked against what is in the way (``io.output_tree``) before the first
+    file is written; the texts are made one at a time, as they are written."""
+    root = Path(directory)
     names: dict[str, str] = {}
+    files: dict[str, tuple] = {}  # name -> (times, xy, heading), made into text when written
     entries = []
     for windows, results in horizons:
         for label in (r.label for r in results):
@@ -55,23 +58,19 @@ def write_trajectories(directory, horizons) -> list[dict]:
                 name = f"{name[:-4]}-{len(names)}.tum"  # two labels, one safe name
             names[label] = name
         for position, segment in enumerate(windows.windows):
-            folder = make_dir(
-                root / f"h{windows.horizon:g}s" / f"robot{segment.robot}-window{segment.index:03d}",
-                "--trajectories",
-            )
+            folder = f"h{windows.horizon:g}s/robot{segment.robot}-window{segment.index:03d}"
             after = slice(segment.selection_periods, None)
             times = segment.period_ends[after]
-            write_text(
-                folder / "truth.tum",
-                tum_text(times, segment.true_xy[after], segment.true_heading[after]),
+            files[f"{folder}/truth.tum"] = (
+                times,
+                segment.true_xy[after],
+                segment.true_heading[after],
             )
             errors = {}
             for result in results:
                 replay = result.replays[position]
-                write_text(
-                    folder / names[result.label],
-                    tum_text(times, replay.est_xy[after], replay.est_heading[after]),
-                )
+                estimate = (times, replay.est_xy[after], replay.est_heading[after])
+                files[f"{folder}/{names[result.label]}"] = estimate
                 errors[result.label] = replay.error
             entries.append(
                 {
@@ -79,11 +78,16 @@ def write_trajectories(directory, horizons) -> list[dict]:
                     "robot": segment.robot,
                     "window": segment.index,
                     "start": segment.start,
-                    "folder": str(folder.relative_to(root)),
+                    "folder": folder,
                     "truth": "truth.tum",
                     "estimates": {r.label: names[r.label] for r in results},
                     "error": errors,
                 }
             )
+    output_tree(root, [*files, "index.json"], "--trajectories")
+    make_dir(root, "--trajectories")
+    for name, poses in files.items():
+        (root / name).parent.mkdir(parents=True, exist_ok=True)
+        write_text(root / name, tum_text(*poses))
     write_json(root / "index.json", {"windows": entries})
     return entries
