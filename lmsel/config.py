@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
@@ -496,12 +497,36 @@ def from_mapping(data: dict[str, Any], base: Config | None = None) -> Config:
     return config
 
 
+# A dotted key of more parts than this is no config's: tomllib's time and memory grow with the
+# square of a key's parts (a 20 KB key of 10^4 parts took 7 s and 423 MB, 10^5 parts were
+# killed), so such a chain is refused before tomllib reads the file (bare or quoted parts, on
+# one line). The search costs up to ~2 s per MB of adversarial text, so a config, a few KB,
+# may be at most CONFIG_BYTES.
+KEY_PARTS_LIMIT = 64
+CONFIG_BYTES = 1 << 20
+_DEEP_KEY = re.compile(
+    r"(?<![A-Za-z0-9_-])(?:(?:[A-Za-z0-9_-]+|\"[^\"\n]*\"|'[^'\n]*')[ \t]*\.[ \t]*)"
+    + f"{{{KEY_PARTS_LIMIT}}}"
+)
+
+
 def load(path: str | Path) -> Config:
     """Read a TOML config file; any problem becomes a one-line ConfigError naming the file."""
     path = Path(path)
     try:
-        with path.open("rb") as handle:
-            data = tomllib.load(handle)
+        if path.stat().st_size > CONFIG_BYTES:
+            raise ConfigError(
+                f"{path}: {path.stat().st_size:,} bytes, more than a config can be "
+                f"({CONFIG_BYTES:,})"
+            )
+        text = path.read_bytes().decode("utf-8")
+        deep = _DEEP_KEY.search(text)
+        if deep:
+            line = text.count("\n", 0, deep.start()) + 1
+            raise ConfigError(
+                f"{path}: line {line}: a dotted key of more than {KEY_PARTS_LIMIT} parts"
+            )
+        data = tomllib.loads(text)
     except FileNotFoundError:
         raise ConfigError(f"{path}: no such config file") from None
     except OSError as exc:

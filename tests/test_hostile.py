@@ -1487,6 +1487,14 @@ add(TOML, "world.width <400 digits>", lambda c: ["config", "--config", c.toml(
     f"[world]\nwidth = {HUGE}\n")], "world.width")  # fmt: skip
 add(TOML, "world.start [<400 digits>, 1.0]", lambda c: ["config", "--config", c.toml(
     f"[world]\nstart = [{HUGE}, 1.0]\n")], "world.start")  # fmt: skip
+# tomllib's cost grows with the square of a dotted key's parts: 10^4 parts in 20 KB took 7 s
+# and 423 MB, 10^5 were killed; refused before tomllib reads them, as is a config over 1 MiB
+add(TOML, "a dotted key of 10^4 parts", lambda c: ["config", "--config", c.toml(
+    "a" + ".a" * 10_000 + " = 1\n")], "dotted key")  # fmt: skip
+add(TOML, "a dotted key of quoted parts", lambda c: ["config", "--config", c.toml(
+    '"a" . ' * 100 + "b = 1\n")], "dotted key")  # fmt: skip
+add(TOML, "a config of 2 MB", lambda c: ["config", "--config", c.toml(
+    "# padding\n" * 200_000)], "more than a config")  # fmt: skip
 DIVERGING = "[filter]\nprocess_noise_scale = 1e6\n"  # noise no filter's arithmetic holds
 for label, engine, extra in [
     ("on the exact engine", "exact", ["--episodes", "2"]),
