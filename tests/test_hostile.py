@@ -1828,6 +1828,66 @@ def test_a_damaged_compile_cache_is_built_again(tmp_path):
     assert (tmp_path / "first.json").read_text().count("mean_error") >= 1
 
 
+@pytest.mark.parametrize(
+    ("label", "argv", "env", "stdout_path", "expected"),
+    [
+        ("config > /dev/full", ["config"], {}, "/dev/full", "standard output"),
+        (
+            "simulate --json > /dev/full",
+            ["simulate", "--landmarks", "8", "--capacity", "2", "--json"],
+            {},
+            "/dev/full",
+            "standard output",
+        ),
+        (
+            "simulate --landmarks 0, HOME a file",
+            ["simulate", "--landmarks", "0"],
+            {"HOME": "FILE"},
+            None,
+            "filter.capacity",
+        ),
+    ],
+)
+def test_the_process_environment_adds_no_line(tmp_path, label, argv, env, stdout_path,
+                                               expected):  # fmt: skip
+    """What only a real process shows: stdout on a full device (a traceback from print, and a
+    second one from the interpreter's flush at exit), HOME a file (matplotlib's two warnings
+    beside a user error: simulate imported it without --plot)."""
+    import os
+    import subprocess
+    import sys
+
+    blocker = tmp_path / "home-is-a-file"
+    blocker.write_text("x")
+    environment = {**os.environ, "OPENBLAS_NUM_THREADS": "1"}
+    environment |= {k: str(blocker) if v == "FILE" else v for k, v in env.items()}
+    environment.pop("MPLCONFIGDIR", None)
+    with open(stdout_path or os.devnull, "w") as stdout:
+        done = subprocess.run([sys.executable, "-m", "lmsel", *argv], env=environment,
+                              stdout=stdout, stderr=subprocess.PIPE, text=True)  # fmt: skip
+    lines = done.stderr.splitlines()
+    assert done.returncode == 2 and len(lines) == 1, (label, done.stderr)
+    assert lines[0].startswith("lmsel: error: ") and expected in lines[0], lines[0]
+
+
+def test_output_lines_survive_a_strict_encoding_and_a_bad_backend(tmp_path):
+    """A plot path of non-UTF-8 bytes under a strict UTF-8 stdout (a real en_US.UTF-8 locale)
+    failed after the plot was written, on the line that names it; MPLBACKEND=bogus made the
+    matplotlib import raise. The name is now written escaped, and lmsel draws with Agg."""
+    import os
+    import subprocess
+    import sys
+
+    plot = os.fsencode(tmp_path) + b"/p\xff.png"
+    environment = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "PYTHONIOENCODING": "utf-8",
+                   "MPLBACKEND": "bogus"}  # fmt: skip
+    done = subprocess.run([sys.executable, "-m", "lmsel", "simulate", "--landmarks", "6",
+                           "--capacity", "2", "--plot", plot], env=environment,
+                          capture_output=True)  # fmt: skip
+    assert done.returncode == 0 and done.stderr == b"", done.stderr
+    assert b"p\\udcff.png" in done.stdout and os.path.exists(plot)
+
+
 def test_the_suite_is_large_enough():
     """At least 250 cases, over every category; the README's table is these counts."""
     counts = Counter(c.category for c in CASES)

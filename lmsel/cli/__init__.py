@@ -47,6 +47,56 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+class _Stdout:
+    """sys.stdout while a command runs: a failed write (stdout on a full disk, /dev/full) is
+    a UserError naming standard output, not a traceback; a character the stream's encoding
+    cannot hold (a path of non-UTF-8 bytes, under a strict UTF-8 locale) is written escaped
+    rather than failing after the work is done."""
+
+    def __init__(self, stream):
+        self._stream = stream
+
+    def write(self, text: str) -> int:
+        try:
+            try:
+                return self._stream.write(text)
+            except UnicodeEncodeError:
+                encoding = getattr(self._stream, "encoding", None) or "utf-8"
+                safe = text.encode(encoding, "backslashreplace").decode(encoding)
+                return self._stream.write(safe)
+        except OSError as exc:
+            raise StdoutError(exc) from None
+
+    def flush(self) -> None:
+        try:
+            self._stream.flush()
+        except OSError as exc:
+            raise StdoutError(exc) from None
+
+    def __getattr__(self, name):
+        return getattr(self._stream, name)
+
+
+class StdoutError(UserError):
+    def __init__(self, exc: OSError):
+        super().__init__(f"standard output: cannot write ({exc.strerror or exc})")
+
+
+def _discard_stdout() -> None:
+    """After a failed write to the process's stdout, what is still buffered goes nowhere, so
+    that the interpreter's flush at exit adds no second error line."""
+    import os
+
+    stream = sys.__stdout__
+    try:
+        fd = stream.fileno()
+    except (AttributeError, OSError, ValueError):
+        return
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(devnull, fd)
+    os.close(devnull)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run one command; its exit status: 2 for a user error, 130 when interrupted (Ctrl-C),
     143 when terminated (SIGTERM, handled like Ctrl-C: outputs stay whole, pieces are kept).
@@ -62,11 +112,15 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(words, namespace=argparse.Namespace(argv=words))
     handlers = {command.NAME: command.run for command in COMMANDS}
     previous = _handle_sigterm()
+    stdout, sys.stdout = sys.stdout, _Stdout(sys.stdout)
     try:
         with warnings.catch_warnings(record=True) as held:
             try:
                 code = handlers[args.command](args)
+                sys.stdout.flush()
             except UserError as exc:
+                if isinstance(exc, StdoutError) and stdout is sys.__stdout__:
+                    _discard_stdout()
                 message = " ".join(str(exc).split()) or type(exc).__name__
                 print(f"lmsel: error: {message}", file=sys.stderr)
                 return 2
@@ -82,6 +136,7 @@ def main(argv: list[str] | None = None) -> int:
         print("lmsel: interrupted", file=sys.stderr)
         return 130
     finally:
+        sys.stdout = stdout
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
 

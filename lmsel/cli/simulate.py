@@ -35,7 +35,6 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
 def run(args: argparse.Namespace) -> int:
     """Run evaluation episode 0 of --seed with --policy; print it, plot it to --plot."""
-    from lmsel.evaluation.plots import plot_episode
     from lmsel.io import output_file
 
     output_file(args.plot, "--plot", command_inputs(args))
@@ -53,6 +52,8 @@ def run(args: argparse.Namespace) -> int:
     }
     record = {**summary, "config": config.to_dict()}
     if args.plot:
+        from lmsel.evaluation.plots import plot_episode  # matplotlib only when it draws
+
         plot_episode(result, config, args.plot, f"{config.task.name}, {policy}", record)
     if args.json:
         print_json(record)

@@ -3,17 +3,36 @@
 from __future__ import annotations
 
 import json
+import os
+import tempfile
 from pathlib import Path
 
-import matplotlib
+
+def _quiet_matplotlib_setup() -> None:
+    """Before matplotlib is imported: lmsel draws with Agg whatever MPLBACKEND says (a bad
+    one made the import raise), and where matplotlib's config folder cannot be made (HOME a
+    file, /nonexistent in a service) it gets a temporary one, rather than printing two
+    warnings beside lmsel's output."""
+    os.environ.pop("MPLBACKEND", None)
+    if "MPLCONFIGDIR" in os.environ:
+        return
+    base = os.environ.get("XDG_CONFIG_HOME") or os.path.join(os.path.expanduser("~"), ".config")
+    try:
+        os.makedirs(os.path.join(base, "matplotlib"), exist_ok=True)
+    except OSError:
+        os.environ["MPLCONFIGDIR"] = tempfile.mkdtemp(prefix="lmsel-matplotlib-")
+
+
+_quiet_matplotlib_setup()
+import matplotlib  # noqa: E402
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt
-import numpy as np
-from matplotlib.patches import Ellipse
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from matplotlib.patches import Ellipse  # noqa: E402
 
-from lmsel.io import atomic_write
-from lmsel.tasks import EpisodeResult
+from lmsel.io import atomic_write  # noqa: E402
+from lmsel.tasks import EpisodeResult  # noqa: E402
 
 
 def _ellipse(mean_xy, cov_xy, sigmas: float = 2.0, **style) -> Ellipse:
