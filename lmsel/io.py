@@ -54,6 +54,8 @@ def output_file(
         return None
     if str(path).strip() == "":
         raise UserError(f"{flag}: the path is empty")
+    if str(path).endswith(("/", os.sep)):  # Path() would drop the slash and write a file
+        raise UserError(f"{flag} {path}: ends with a slash, so names a folder; a file goes here")
     path = Path(path)
     try:
         mode = os.stat(path).st_mode

@@ -429,6 +429,13 @@ add(
     "--segment-seconds",
 )
 add(CLI, "verify --data ''", ["verify", "--data", ""], "--data")
+add(CLI, "evaluate --policy named twice", ["evaluate", "--policy", "m-first, m-first"], "twice")
+add(
+    CLI,
+    "simulate --plot a .pdf (lmsel writes PNG)",
+    lambda c: ["simulate", "--plot", c.path("a.pdf")],
+    "PNG",
+)
 
 
 def _link_loop(c) -> str:
@@ -618,6 +625,7 @@ DIR_OUTPUTS = {
 }
 for label, argv in FILE_OUTPUTS.items():
     flag = label.split()[1]
+    add(OUT, f"{label} ends with a slash", lambda c, a=argv: a(c.path("new.png") + "/"), flag)
     add(OUT, f"{label} is a directory", lambda c, a=argv: a(c.dir("existing")), flag)
     add(OUT, f"{label} is /dev/full", lambda c, a=argv: a("/dev/full"), "/dev/full")
     add(OUT, f"{label} is ''", lambda c, a=argv: a(""), flag)

@@ -302,6 +302,9 @@ def split_policies(values: list[str]) -> list[str]:
     policies = [name.strip() for value in values for name in value.split(",") if name.strip()]
     if not policies:
         raise UserError("--policy: no policy given")
+    for position, name in enumerate(policies):
+        if name in policies[:position]:  # it would be tested against itself
+            raise UserError(f"--policy: {name} is named twice")
     return policies
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 from lmsel import __version__
 from lmsel.cli.common import (
@@ -38,6 +39,8 @@ def run(args: argparse.Namespace) -> int:
     from lmsel.io import output_file
 
     output_file(args.plot, "--plot", command_inputs(args))
+    if args.plot is not None and Path(args.plot).suffix.lower() != ".png":
+        raise UserError(f"--plot {args.plot}: lmsel draws PNG; name the file .png")
     config, policy, result = _episode(args)
     summary = {
         "task": config.task.name,
