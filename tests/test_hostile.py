@@ -230,6 +230,12 @@ add(
     ["evaluate", "--policy", "information-gain", "--engine", "c"],
     "information-gain",
 )
+add(  # refused before the first policy's episodes (it ran them, then refused the second)
+    CLI,
+    "evaluate equidistant, then information gain, on the c engine",
+    ["evaluate", "--policy", "equidistant,information-gain", "--engine", "c"],
+    "information-gain",
+)
 add(
     CLI,
     "export --selector information-gain",

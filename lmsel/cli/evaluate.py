@@ -59,6 +59,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 def run(args: argparse.Namespace) -> int:
     """Evaluate every --policy on the same episodes; print a table or JSON, write --out."""
     from lmsel.evaluation.evaluate import compare, evaluate
+    from lmsel.evaluation.policies import check_engine
     from lmsel.io import output_file
 
     # before any work: a bad path is refused at once
@@ -66,6 +67,8 @@ def run(args: argparse.Namespace) -> int:
     config = scenario_config(args)
     task = config.task.name
     policies = split_policies(args.policy)
+    for name in policies:
+        check_engine(name, args.engine)
     if len(policies) > 1 and args.episodes < 2:
         raise UserError(
             f"--episodes: comparing {len(policies)} policies needs at least 2 episodes "

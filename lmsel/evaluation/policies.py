@@ -12,7 +12,7 @@ from pathlib import Path
 from lmsel.compression.mlp_policy import compressed_files, load_compressed, selector_of
 from lmsel.config import Config
 from lmsel.errors import UserError
-from lmsel.exact.selectors import FIRMWARE_HEURISTICS
+from lmsel.exact.selectors import FIRMWARE_HEURISTICS, not_on_firmware
 from lmsel.learning.policy_file import load_policy, run_dirs
 from lmsel.learning.replacing_policy import scenario_selector
 from lmsel.native.planner import PLANNER, PLANNER_PARAMETERS, tuned_planner
@@ -30,6 +30,16 @@ class PolicyGroup:
     label: str
     members: list  # (member name, selector)
     learned: bool
+
+
+def check_engine(spec: str, engine: str) -> None:
+    """Before any episode of any policy: a heuristic the firmware's engines do not ship,
+    refused as the engine itself would refuse it, but without first building it
+    (information gain calibrated its threshold for 15 s, and an earlier policy of the same
+    command was evaluated, before the refusal)."""
+    name = spec.partition(":")[0]
+    if engine != "numpy" and is_heuristic(spec) and name not in FIRMWARE_HEURISTICS:
+        raise UserError(not_on_firmware(engine, name))
 
 
 def resolve(

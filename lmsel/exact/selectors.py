@@ -55,6 +55,17 @@ FIRMWARE_HEURISTICS = {
     "equidistant": SelectorKind.EQUIDISTANT,
     "random": SelectorKind.RANDOM,
 }
+
+
+def not_on_firmware(engine: str, name: str) -> str:
+    """The refusal of a selector ``name`` that --engine exact|c cannot run."""
+    return (
+        f"--engine {engine} runs the firmware, which takes a compressed or a k-NN policy or "
+        f"the heuristics {', '.join(FIRMWARE_HEURISTICS)}; {name!r} is not among them (use "
+        "--engine numpy)"
+    )
+
+
 HEURISTIC_KINDS = (
     SelectorKind.NONE,
     SelectorKind.M_FIRST,

@@ -29,10 +29,10 @@ from lmsel.errors import UserError
 from lmsel.exact.episode import episode_result, run_firmware_episode
 from lmsel.exact.firmware import FirmwareFault, FirmwareModel
 from lmsel.exact.selectors import (
-    FIRMWARE_HEURISTICS,
     FirmwareHeuristic,
     HeuristicSelector,
     heuristic_of,
+    not_on_firmware,
 )
 from lmsel.exact.spec import FirmwareSpec, firmware_replacement, firmware_spec, heuristic_spec
 from lmsel.exact.status import Status
@@ -334,11 +334,7 @@ class FirmwareRunner:
                 return selector.decide_state(features, uniforms)
 
             return spec, decide
-        raise UserError(
-            f"--engine {self.engine} runs the firmware, which takes a compressed or a k-NN "
-            f"policy or the heuristics {', '.join(FIRMWARE_HEURISTICS)}; "
-            f"{getattr(selector, 'name', selector)!r} is not among them (use --engine numpy)"
-        )
+        raise UserError(not_on_firmware(self.engine, getattr(selector, "name", selector)))
 
 
 class _FusedEpisodes:
