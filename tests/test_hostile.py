@@ -436,6 +436,10 @@ add(
 )
 add(CLI, "verify --data ''", ["verify", "--data", ""], "--data")
 add(CLI, "evaluate --policy named twice", ["evaluate", "--policy", "m-first, m-first"], "twice")
+add(CLI, "an unknown option before the command", ["--verison"], "--verison")
+for base in ("planner", "oracle"):  # the planner finishes its futures on the c engine
+    add(CLI, f"a planner over the {base}", ["simulate", "--policy", f"planner:base={base}"],
+        "planner's base")  # fmt: skip
 add(
     CLI,
     "simulate --plot a .pdf (lmsel writes PNG)",

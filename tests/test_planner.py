@@ -144,7 +144,8 @@ def test_the_planner_beats_its_base():
         ("planner:base=spread", "whose base is a compressed or a k-NN policy"),
         ("planner:base=all", "a base that accepts or rejects"),
         ("planner:base=", "base= names no policy"),
-        ("planner:base=oracle", "cannot own its episodes"),
+        ("planner:base=oracle", "not the oracle"),
+        ("planner:base=planner", "not the planner"),
     ],
 )
 def test_bad_planner_parameters_are_one_line_errors(spec, message):

@@ -109,7 +109,11 @@ def main(argv: list[str] | None = None) -> int:
     and shown at the end if it succeeds.
     """
     words = list(sys.argv[1:] if argv is None else argv)
-    args = build_parser().parse_args(words, namespace=argparse.Namespace(argv=words))
+    parser = build_parser()
+    if words and words[0].startswith("-") and words[0] not in ("-h", "--help", "--version"):
+        # argparse would say a command is missing, not which option it did not know
+        parser.error(f"unrecognized option {words[0]} (options come after the command)")
+    args = parser.parse_args(words, namespace=argparse.Namespace(argv=words))
     handlers = {command.NAME: command.run for command in COMMANDS}
     previous = _handle_sigterm()
     stdout, sys.stdout = sys.stdout, _Stdout(sys.stdout)

@@ -135,6 +135,11 @@ def _planner(spec: str, config: Config, task_name: str, seed: int) -> PolicyGrou
         item, _, rest = rest.partition(":")
         pairs.append(item)
     given = parse_given(spec, PLANNER_PARAMETERS, pairs)
+    if base_spec.partition(":")[0] in (PLANNER, ORACLE):
+        raise UserError(
+            f"--policy {spec}: the planner's base is a policy it finishes its futures with on "
+            f"the c engine, not the {base_spec.partition(':')[0]}"
+        )
     if is_heuristic(base_spec) and base_spec not in FIRMWARE_HEURISTICS:
         raise UserError(
             f"--policy {spec}: the planner finishes its futures on the c engine, whose base "
