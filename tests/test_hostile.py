@@ -560,6 +560,22 @@ add(CLI, "train --data with --task", lambda c: [*LOG_TRAIN, "--out", c.path("t")
     "single-goal"], "--task")  # fmt: skip
 add(CLI, "train --data on the c engine", lambda c: [*LOG_TRAIN, "--out", c.path("t"), "--engine",
     "c"], "--data")  # fmt: skip
+
+
+def _log_training(c) -> str:
+    """A tiny training on the excerpt's logs (2 episodes of its windows)."""
+    argv = [*LOG_TRAIN, "--horizon", "10", "--stride", "5", "--out", c.path("logs"), "--quiet"]
+    assert run_main(argv) == 0
+    return c.path("logs")
+
+
+for flag in ("--rollouts", "--search-generations", "--search-episodes", "--guard-episodes"):
+    add(  # a log-trained policy is distilled on its windows: these were silently ignored
+        CLI,
+        f"compress a log-trained policy with {flag}",
+        lambda c, f=flag: ["compress", _log_training(c), "--out", c.path("o"), f, "3"],
+        flag,
+    )
 add(CLI, "train --data --robots not in the folder", lambda c: [*LOG_TRAIN, "--out", c.path("t"),
     "--robots", "4"], "--robots")  # fmt: skip
 add(CLI, "train --data --horizon longer than the log", lambda c: [*LOG_TRAIN, "--out",

@@ -11,6 +11,7 @@ from lmsel.cli.output import Column, header, interval, row
 from lmsel.errors import UserError
 
 NAME = "compress"
+ROLLOUTS = 1000  # greedy rollouts whose decisions are logged, by default
 
 GUARD_COLUMNS = (
     Column("run", "<8"),
@@ -34,8 +35,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     parser.add_argument(
         "--rollouts",
         type=rollouts,
-        default=1000,
-        help="greedy rollouts whose decisions are logged (default 1000)",
+        help=f"greedy rollouts whose decisions are logged (default {ROLLOUTS})",
     )
     parser.add_argument(
         "--weighting",
@@ -47,24 +47,22 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     parser.add_argument(
         "--search-generations",
         type=generations,
-        default=budget.generations,
         metavar="G",
         help=f"CMA-ES generations of {budget.population} candidates from the distilled "
-        "network (0: no search)",
+        f"network (default {budget.generations}; 0: no search)",
     )
     parser.add_argument(
         "--search-episodes",
         type=episode_count,
-        default=budget.episodes,
         metavar="E",
-        help="decision-log episodes per search evaluation",
+        help=f"decision-log episodes per search evaluation (default {budget.episodes})",
     )
     parser.add_argument(
         "--guard-episodes",
         type=episode_count,
-        default=GUARD_EPISODES,
         metavar="E",
-        help="decision-log episodes on which network and k-NN are compared (0: no guard)",
+        help="decision-log episodes on which network and k-NN are compared (default "
+        f"{GUARD_EPISODES}; 0: no guard)",
     )
     add_engine(parser, engine="c", scalar="float")
     add_jobs(parser)
@@ -82,9 +80,11 @@ def run(args: argparse.Namespace) -> int:
 
     output_dir(args.out, "--out")
     _refuse_overwrite(args.policy_dir, Path(args.out))
+    on_logs = _trained_on_logs(Path(args.policy_dir))
+    _simulation_defaults(args, on_logs)
     if args.search_generations > 0 and args.search_episodes == 0:
         raise UserError("--search-episodes: the search needs at least 1 episode per evaluation")
-    if _trained_on_logs(Path(args.policy_dir)):
+    if on_logs:
         return _compress_log_runs(args)
     search = SearchSettings(generations=args.search_generations, episodes=args.search_episodes)
     runner, search_runner = _runners(args.engine, args.scalar)
@@ -126,6 +126,25 @@ def run(args: argparse.Namespace) -> int:
     if args.guard_episodes > 0:
         _print_guard(paths, records)
     return 0
+
+
+def _simulation_defaults(args: argparse.Namespace, on_logs: bool) -> None:
+    """Fill in the simulated compression's defaults; for a policy trained on logs, which is
+    distilled on its own windows, refuse them if given (they were silently ignored)."""
+    from lmsel.compression.search import GUARD_EPISODES, SearchSettings
+
+    budget = SearchSettings()
+    defaults = {"rollouts": ROLLOUTS, "search_generations": budget.generations,
+                "search_episodes": budget.episodes, "guard_episodes": GUARD_EPISODES}  # fmt: skip
+    for name, default in defaults.items():
+        if getattr(args, name) is None:
+            setattr(args, name, default)
+        elif on_logs:
+            flag = "--" + name.replace("_", "-")
+            raise UserError(
+                f"{flag}: {args.policy_dir} was trained on logs and is distilled on its own "
+                "training windows; the option applies to simulated episodes"
+            )
 
 
 def _trained_on_logs(policy_dir) -> bool:
