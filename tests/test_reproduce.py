@@ -101,15 +101,18 @@ def local_run(tmp_path_factory):
 
 
 # The tests that compute a whole reproduction again (on Dask, after an interruption) leave
-# issue 17's section out: it is most of the tiny run's time, and its pieces are pieces like
-# the others (the same store, keys and scheduling).
-CORE = dataclasses.replace(TINY, replacement=False)
+# issue 17's section (replacement) and issue 15's (strong baselines, planner) out: they are
+# 416 of the tiny run's 474 worker-seconds (measured on 2026-12-24; the rest, 409 pieces,
+# takes 31), and their pieces are pieces like the others (the same store, keys and
+# scheduling). The local run above computes every section once.
+CORE = dataclasses.replace(TINY, replacement=False, strong_baselines=False, planner=False)
 
 
 @pytest.fixture(scope="module")
 def core_run(local_run, tmp_path_factory):
-    """The reproduction without issue 17's section, read from the local run's store: every
-    one of its pieces is in there, so nothing is computed; then only its pieces are kept."""
+    """The reproduction without issues 15's and 17's sections, read from the local run's
+    store: every one of its pieces is in there, so nothing is computed; then only its pieces
+    are kept."""
     out = tmp_path_factory.mktemp("reproduce-core")
     shutil.copytree(local_run[0] / "cache", out / "cache")
     record = reproduce(out, CORE, jobs=2, backend="loky", engine="c", quiet=True)
