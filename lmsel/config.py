@@ -514,10 +514,10 @@ def load(path: str | Path) -> Config:
     """Read a TOML config file; any problem becomes a one-line ConfigError naming the file."""
     path = Path(path)
     try:
-        if path.stat().st_size > CONFIG_BYTES:
+        size = path.stat().st_size
+        if size > CONFIG_BYTES:
             raise ConfigError(
-                f"{path}: {path.stat().st_size:,} bytes, more than a config can be "
-                f"({CONFIG_BYTES:,})"
+                f"{path}: {size:,} bytes, more than a config can be ({CONFIG_BYTES:,})"
             )
         text = path.read_bytes().decode("utf-8")
         deep = _DEEP_KEY.search(text)

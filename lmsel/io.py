@@ -57,18 +57,7 @@ def output_file(
     if str(path).endswith(("/", os.sep)):  # Path() would drop the slash and write a file
         raise UserError(f"{flag} {path}: ends with a slash, so names a folder; a file goes here")
     path = Path(path)
-    try:
-        mode = os.stat(path).st_mode
-    except FileNotFoundError:
-        mode = None
-    except OSError as exc:
-        raise UserError(f"{flag} {path}: cannot use it ({exc.strerror})") from None
-    if mode is not None and not stat.S_ISREG(mode):
-        raise UserError(f"{flag} {path}: {_describe(mode)}, expected a file")
-    if mode is not None:
-        for source in _files_of(inputs):
-            if os.path.samefile(path, source):
-                raise UserError(f"{flag} {path}: is an input of this command ({source})")
+    _check_existing_output(path, f"{flag} {path}", _files_of(inputs))
     directory = path.parent if str(path.parent) else Path(".")
     if not directory.is_dir():
         raise UserError(f"{flag} {path}: directory {directory} does not exist")
@@ -90,17 +79,23 @@ def output_tree(
         for folder in reversed(path.parents[: len(Path(name).parts) - 1]):
             if (folder.exists() or folder.is_symlink()) and not folder.is_dir():
                 raise UserError(f"{flag} {root}: {folder} is a file, where a folder goes")
-        try:
-            mode = os.stat(path).st_mode
-        except FileNotFoundError:
-            continue
-        except OSError as exc:
-            raise UserError(f"{flag} {root}: {path}: cannot use it ({exc.strerror})") from None
-        if not stat.S_ISREG(mode):
-            raise UserError(f"{flag} {root}: {path} {_describe(mode)}, expected a file")
-        for source in sources:
-            if os.path.samefile(path, source):
-                raise UserError(f"{flag} {root}: {path} is an input of this command ({source})")
+        _check_existing_output(path, f"{flag} {root}: {path}", sources)
+
+
+def _check_existing_output(path: Path, where: str, sources: Iterable[Path]) -> None:
+    """An output ``path`` that exists must be a regular file and none of ``sources`` (the
+    command's input files); ``where`` begins each message."""
+    try:
+        mode = os.stat(path).st_mode
+    except FileNotFoundError:
+        return
+    except OSError as exc:
+        raise UserError(f"{where}: cannot use it ({exc.strerror})") from None
+    if not stat.S_ISREG(mode):
+        raise UserError(f"{where}: {_describe(mode)}, expected a file")
+    for source in sources:
+        if os.path.samefile(path, source):
+            raise UserError(f"{where}: is an input of this command ({source})")
 
 
 def _files_of(inputs: Iterable[str | os.PathLike]):

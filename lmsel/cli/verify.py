@@ -60,7 +60,8 @@ def run(args: argparse.Namespace) -> int:
     from lmsel.native.golden import GoldenRecorder, harness_files
     from lmsel.native.verify import DivergenceError
 
-    golden = output_file(args.golden, "--golden", command_inputs(args))
+    inputs = command_inputs(args)
+    golden = output_file(args.golden, "--golden", inputs)
     if golden is not None:
         if golden.name in harness_files():
             raise UserError(
@@ -68,7 +69,7 @@ def run(args: argparse.Namespace) -> int:
                 "the vectors; name them otherwise (golden.c)"
             )
         for name in harness_files():  # written beside FILE
-            output_file(golden.parent / name, "--golden", command_inputs(args))
+            output_file(golden.parent / name, "--golden", inputs)
     if args.data is None and args.segment_seconds is not None:
         raise UserError("--segment-seconds: only applies with --data (real segments)")
     for flag, value in (("--episodes", args.episodes), ("--forget-episodes", args.forget_episodes)):
