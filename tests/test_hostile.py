@@ -1880,13 +1880,22 @@ def test_a_damaged_compile_cache_is_built_again(tmp_path):
             None,
             "filter.capacity",
         ),
+        (
+            "LOKY_MAX_CPU_COUNT not a whole number, --jobs 2",
+            ["evaluate", "--task", "single-goal", "--policy", "m-first", "--episodes", "2",
+             "--jobs", "2"],
+            {"LOKY_MAX_CPU_COUNT": "1.5"},
+            None,
+            "LOKY_MAX_CPU_COUNT",
+        ),
     ],
 )
 def test_the_process_environment_adds_no_line(tmp_path, label, argv, env, stdout_path,
                                                expected):  # fmt: skip
     """What only a real process shows: stdout on a full device (a traceback from print, and a
     second one from the interpreter's flush at exit), HOME a file (matplotlib's two warnings
-    beside a user error: simulate imported it without --plot)."""
+    beside a user error: simulate imported it without --plot), LOKY_MAX_CPU_COUNT=1.5 (loky's
+    traceback from int() at the first parallel call)."""
     import os
     import subprocess
     import sys

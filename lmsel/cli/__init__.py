@@ -11,6 +11,7 @@ A user's mistake (a bad value, a missing or malformed file) is reported on one l
 from __future__ import annotations
 
 import argparse
+import os
 import signal
 import sys
 import warnings
@@ -28,7 +29,7 @@ from lmsel.cli import (  # _threads first: it must run before anything loads num
     train,
     verify,
 )
-from lmsel.cli.common import Parser, Terminated
+from lmsel.cli.common import Parser, Terminated, check_worker_environment
 from lmsel.errors import UserError
 
 # The commands in the order `lmsel --help` lists them.
@@ -85,8 +86,6 @@ class StdoutError(UserError):
 def _discard_stdout() -> None:
     """After a failed write to the process's stdout, what is still buffered goes nowhere, so
     that the interpreter's flush at exit adds no second error line."""
-    import os
-
     stream = sys.__stdout__
     try:
         fd = stream.fileno()
@@ -120,6 +119,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         with warnings.catch_warnings(record=True) as held:
             try:
+                if getattr(args, "jobs", 1) > 1:
+                    check_worker_environment(os.environ)
                 code = handlers[args.command](args)
                 sys.stdout.flush()
             except UserError as exc:

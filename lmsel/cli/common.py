@@ -211,6 +211,21 @@ def add_jobs(
     parser.add_argument("--jobs", type=jobs, default=default, metavar="J", help=help_text)
 
 
+def check_worker_environment(environ) -> None:
+    """loky, which starts --jobs' worker processes, reads LOKY_MAX_CPU_COUNT with int() and
+    raises deep inside the first parallel call: refuse a value it cannot read, up front."""
+    value = environ.get("LOKY_MAX_CPU_COUNT")
+    if value is None:
+        return
+    try:
+        int(value)
+    except ValueError:
+        raise UserError(
+            f"environment variable LOKY_MAX_CPU_COUNT: must be a whole number (loky reads it "
+            f"to start --jobs' workers), not {value!r}"
+        ) from None
+
+
 def add_firmware(parser: argparse.ArgumentParser) -> None:
     """The scenario, the built-in selector (--policy, a compressed policy file, or --selector,
     a heuristic) and --scalar of the firmware."""
