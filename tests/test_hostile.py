@@ -1882,8 +1882,7 @@ def test_a_damaged_compile_cache_is_built_again(tmp_path):
         ),
         (
             "LOKY_MAX_CPU_COUNT not a whole number, --jobs 2",
-            ["evaluate", "--task", "single-goal", "--policy", "m-first", "--episodes", "2",
-             "--jobs", "2"],
+            ["evaluate", "--policy", "m-first", "--episodes", "2", "--jobs", "2"],
             {"LOKY_MAX_CPU_COUNT": "1.5"},
             None,
             "LOKY_MAX_CPU_COUNT",
