@@ -4,6 +4,7 @@ import sys
 
 import numpy as np
 import pytest
+from terminal import stderr_on_a_terminal
 
 from lmsel.cli import main
 from lmsel.compression.compress import compress
@@ -46,6 +47,23 @@ def test_compress_writes_one_exact_file_per_run(compressed):
     assert training["algorithm"] == "iRprop+" and training["decisions"] > 0
     assert 0.0 <= training["train_accuracy"] <= 1.0
     assert "agreement_with_ours" in training["cross_check"] or "skipped" in training["cross_check"]
+
+
+def test_compress_shows_its_episodes_on_a_terminal_and_writes_the_same(compressed, tmp_path):
+    """The bar counts every episode compress runs (decision logs, search candidates, the
+    guard's three policies), from both workers; the files equal a quiet compression's."""
+    root, _ = compressed
+    budget = ("--rollouts", "4", "--search-generations", "1", "--search-episodes", "2")
+    command = [sys.executable, "-m", "lmsel", "compress", str(root / "knn"), *budget]
+    command += ["--guard-episodes", "3"]
+    status, text = stderr_on_a_terminal([*command, "--out", str(tmp_path / "a"), "--jobs", "2"])
+    assert status == 0, text
+    total = 2 * (4 + (1 + SearchSettings().population) * 2 + 3 * 3)
+    assert "compress: 100%" in text and f"{total}/{total}" in text, text
+    done = subprocess.run([*command, "--out", str(tmp_path / "b"), "--quiet"], capture_output=True)
+    assert done.returncode == 0 and done.stderr == b""
+    for name in ("run-00.json", "run-01.json"):
+        assert (tmp_path / "a" / name).read_bytes() == (tmp_path / "b" / name).read_bytes()
 
 
 def test_compression_is_deterministic(compressed, tmp_path):

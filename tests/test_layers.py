@@ -13,6 +13,7 @@ LAYERS = {
     "lmsel.config": 0,
     "lmsel.seeding": 0,
     "lmsel.io": 0,
+    "lmsel.progress": 0,
     "lmsel.world": 1,
     "lmsel.slam": 2,
     "lmsel.tasks": 3,

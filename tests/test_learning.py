@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from terminal import stderr_on_a_terminal
 
 from lmsel.config import Config, to_toml
 from lmsel.errors import UserError
@@ -216,33 +217,8 @@ def test_progress_is_quiet_when_stderr_is_not_a_terminal(tmp_path):
 
 
 def test_progress_bar_shows_rate_and_running_error_on_a_terminal(tmp_path):
-    import fcntl
-    import pty
-    import struct
-    import termios
-
-    leader, follower = pty.openpty()
-    fcntl.ioctl(follower, termios.TIOCSWINSZ, struct.pack("HHHH", 24, 120, 0, 0))
-    process = subprocess.Popen(
-        _train_command(tmp_path),
-        stdin=subprocess.DEVNULL,
-        stdout=subprocess.DEVNULL,
-        stderr=follower,
-    )
-    os.close(follower)
-    seen = b""
-    while True:
-        try:
-            chunk = os.read(leader, 4096)
-        except OSError:  # the child closed the terminal
-            break
-        if not chunk:
-            break
-        seen += chunk
-    process.wait(timeout=300)
-    os.close(leader)
-    assert process.returncode == 0
-    text = seen.decode(errors="replace")
+    status, text = stderr_on_a_terminal(_train_command(tmp_path))
+    assert status == 0
     assert "ep/s" in text and "mean_error=" in text
 
 

@@ -66,6 +66,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     )
     add_engine(parser, engine="c", scalar="float")
     add_jobs(parser)
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
     return parser
 
 
@@ -99,6 +100,7 @@ def run(args: argparse.Namespace) -> int:
         search=search,
         guard_episodes=args.guard_episodes,
         search_runner=search_runner,
+        quiet=args.quiet,
     )
     seconds = time.perf_counter() - start
     records = [json.loads(path.read_text())["training"] for path in paths]

@@ -25,7 +25,6 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-from joblib import Parallel, delayed
 
 from lmsel.compression.mlp_policy import (
     CompressedReplacement,
@@ -44,6 +43,7 @@ from lmsel.io import atomic_write
 from lmsel.learning.knn_policy import KnnPolicy
 from lmsel.learning.policy_file import load_policy, run_dirs, sha256_of
 from lmsel.learning.replacing_policy import knn_selector
+from lmsel.progress import parallel, progress_bar
 from lmsel.seeding import Purpose, episode_seed
 from lmsel.tasks import episode_function, make_task
 from lmsel.tasks.selection import replaces
@@ -222,13 +222,23 @@ def verdict(difference: dict) -> str:
     return "lost" if low > 0.0 else "better" if high < 0.0 else "tie"
 
 
-def guard(config, task, knn, networks: dict, runner, seed: int, run: int, episodes: int) -> dict:
+def _no_progress(episodes: int) -> None:
+    pass
+
+
+def guard(
+    config, task, knn, networks: dict, runner, seed: int, run: int, episodes: int,
+    progress=_no_progress,
+) -> dict:  # fmt: skip
     """The k-NN and each network (``{label: MlpPolicy}``) on the same ``episodes``
-    decision-log episodes, paired: mean errors, network - k-NN with its 95% CI, verdict."""
+    decision-log episodes, paired: mean errors, network - k-NN with its 95% CI, verdict.
+    ``progress(episodes)`` follows each policy's episodes."""
     knn_errors = episode_errors(config, task, knn, runner, seed, run, GUARD_FIRST, episodes)
+    progress(episodes)
     record = {"episodes": episodes, "first_index": GUARD_FIRST, "knn_mean": knn_errors.mean()}
     for label, network in networks.items():
         errors = episode_errors(config, task, network, runner, seed, run, GUARD_FIRST, episodes)
+        progress(episodes)
         difference = paired_difference(errors, knn_errors)
         record[label] = {
             "mean": float(errors.mean()),
@@ -240,18 +250,20 @@ def guard(config, task, knn, networks: dict, runner, seed: int, run: int, episod
 
 
 def search_network(
-    config, task, make_network, theta, search_runner, seed: int, run: int, settings: SearchSettings
-):
+    config, task, make_network, theta, search_runner, seed: int, run: int,
+    settings: SearchSettings, progress=_no_progress,
+):  # fmt: skip
     """CMA-ES from ``theta`` on the mean error of the search's decision-log episodes;
-    ``make_network(name, theta)`` is the candidate selector of a parameter vector."""
+    ``make_network(name, theta)`` is the candidate selector of a parameter vector.
+    ``progress(episodes)`` follows each candidate's episodes."""
 
     def objective(candidate: np.ndarray) -> float:
         network = make_network("candidate", candidate)
-        return float(
-            episode_errors(
-                config, task, network, search_runner, seed, run, SEARCH_FIRST, settings.episodes
-            ).mean()
+        errors = episode_errors(
+            config, task, network, search_runner, seed, run, SEARCH_FIRST, settings.episodes
         )
+        progress(settings.episodes)
+        return float(errors.mean())
 
     key = np.random.SeedSequence(seed, spawn_key=(int(Purpose.DECISION_LOG), run, SEARCH_SEED_KEY))
     result = cma_search(objective, theta, settings, key)
@@ -285,10 +297,12 @@ def compress_run(
     search: SearchSettings | None = None,
     guard_episodes: int = GUARD_EPISODES,
     search_runner=None,
+    progress=None,
 ) -> Path:
     """Compress one run into ``out_path``; the logged decisions (the network's training data,
     Fig. 6) also go to ``decisions_path`` as an .npz of states, actions and k-NN values when
     given. ``source_name`` is what the file records as its source run (default: the path).
+    ``progress(episodes)`` follows the episodes it runs (:func:`episodes_of_run` in all).
 
     ``runner`` runs the logging and the guard (None: the numpy engine), ``search_runner`` the
     search's candidates (default ``runner``; lmsel.native.search_runner.SearchRunner spares a
@@ -297,6 +311,7 @@ def compress_run(
         raise UserError(f"--weighting: must be one of {', '.join(WEIGHTINGS)}, got {weighting!r}")
     search = SearchSettings() if search is None else search
     search_runner = runner if search_runner is None else search_runner
+    progress = _no_progress if progress is None else progress
     loaded = load_policy(run_dir)
     replacement = loaded.replacement
     if replacement is not None and (runner is not None or search_runner is not None):
@@ -315,6 +330,7 @@ def compress_run(
     pair = None if replacement is None else (replacement.q, replacement.features)
     greedy = knn_selector(name, loaded.q, loaded.features, n_visible, pair, record=True)
     logged = log_all_decisions(config, task_name, greedy, seed, run, rollouts, runner)
+    progress(rollouts)
     states, actions = logged[ACCEPT]
     if not len(states):
         raise UserError(f"{run_dir}: the policy made no decision in {rollouts} rollouts")
@@ -344,7 +360,7 @@ def compress_run(
 
     start = distilled if replacement is None else np.concatenate([distilled, replace_distilled])
     theta, found = search_network(config, task, make_network, start, search_runner, seed, run,
-                                  search)  # fmt: skip
+                                  search, progress)  # fmt: skip
     training["distilled_parameters"] = parameters_to_json(distilled, count)
     if replacement is not None:
         training["replacement"]["distilled_parameters"] = parameters_to_json(
@@ -362,6 +378,7 @@ def compress_run(
             seed,
             run,
             guard_episodes,
+            progress,
         )  # fmt: skip
     source = {
         "run": source_name or str(run_dir),
@@ -418,9 +435,11 @@ def compress(
     search: SearchSettings | None = None,
     guard_episodes: int = GUARD_EPISODES,
     search_runner=None,
+    quiet: bool = True,
 ) -> list[Path]:
     """Compress every run of a training directory (or one run) into OUT/run-XX.json. Each run
-    is one sequential job, so the files do not depend on ``jobs``."""
+    is one sequential job, so the files do not depend on ``jobs``. Unless ``quiet``, a bar on
+    a terminal's stderr counts the episodes run (decision logs, search, guard)."""
     policy_dir, out_dir = Path(policy_dir), Path(out_dir)
     runs = [policy_dir] if (policy_dir / "policy.json").exists() else run_dirs(policy_dir)
     if not runs:
@@ -434,8 +453,20 @@ def compress(
         "guard_episodes": guard_episodes,
         "search_runner": search_runner,
     }
-    if jobs <= 1 or len(tasks) == 1:
-        return [compress_run(run, out, rollouts, **options) for run, out in tasks]
-    return Parallel(n_jobs=jobs, backend="loky")(
-        delayed(compress_run)(run, out, rollouts, **options) for run, out in tasks
-    )
+    total = len(tasks) * episodes_of_run(rollouts, search or SearchSettings(), guard_episodes)
+    bar = progress_bar(total, "compress", quiet)
+    show = None if bar.disable else bar.update
+    try:
+        if jobs <= 1 or len(tasks) == 1:
+            return [compress_run(run, out, rollouts, **options, progress=show)
+                    for run, out in tasks]  # fmt: skip
+        return parallel(jobs, compress_run, [(run, out, rollouts) for run, out in tasks], show,
+                        options)  # fmt: skip
+    finally:
+        bar.close()
+
+
+def episodes_of_run(rollouts: int, search: SearchSettings, guard_episodes: int) -> int:
+    """The episodes compress_run runs: the decision log, every search candidate's, and the
+    guard's for the k-NN and both networks."""
+    return rollouts + search.evaluations * search.episodes + 3 * guard_episodes

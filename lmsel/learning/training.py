@@ -21,8 +21,6 @@ from __future__ import annotations
 
 import io
 import json
-import sys
-import threading
 from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
@@ -44,6 +42,7 @@ from lmsel.learning.policy_file import (
 )
 from lmsel.learning.qfunction import KnnQ
 from lmsel.learning.replacing_policy import knn_selector
+from lmsel.progress import parallel, progress_bar
 from lmsel.seeding import Purpose, episode_seed
 from lmsel.selectors.calibration import expected_visible, prior_return
 from lmsel.tasks import episode_function, make_task
@@ -372,22 +371,10 @@ def _save_errors(directory: Path, errors: list[float]) -> None:
     atomic_write(directory / "training_errors.npy", lambda tmp: tmp.write_bytes(buffer.getvalue()))
 
 
-class _QueueProgress:
-    """Picklable progress callback for worker processes."""
-
-    def __init__(self, queue):
-        self.queue = queue
-
-    def __call__(self, run: int, error: float) -> None:
-        self.queue.put((run, error))
-
-
 def train(
     spec: TrainingSpec, jobs: int = 1, resume: bool = False, quiet: bool = False
 ) -> list[Path]:
     """Train ``spec.runs`` independent runs; returns their policy.json paths in run order."""
-    from tqdm import tqdm
-
     if spec.config.learning.replacement != "none" and spec.engine != "numpy":
         raise UserError(
             f"--replacement {spec.config.learning.replacement}: learns on the numpy engine only "
@@ -427,13 +414,8 @@ def train(
                 _load_checkpoint(checkpoint, spec, r)
     write_json(invocation, record)
     n_visible, r_prior = calibrate(spec)
-    bar = tqdm(
-        total=len(todo) * spec.episodes,
-        unit="ep",
-        desc="train on logs" if spec.source else f"train {spec.task}",
-        disable=quiet or not sys.stderr.isatty(),
-        smoothing=0.05,
-    )
+    bar = progress_bar(len(todo) * spec.episodes,
+                       "train on logs" if spec.source else f"train {spec.task}", quiet)  # fmt: skip
     recent: deque[float] = deque(maxlen=100)
 
     def advance(run: int, error: float) -> None:
@@ -441,12 +423,14 @@ def train(
         bar.update(1)
         bar.set_postfix(mean_error=f"{np.mean(recent):.3f} m", refresh=False)
 
+    show = None if bar.disable else advance
     try:
         if jobs <= 1 or len(todo) <= 1:
             for r in todo:
-                train_run(spec, r, n_visible, r_prior, resume, advance if not bar.disable else None)
+                train_run(spec, r, n_visible, r_prior, resume, progress=show)
         else:
-            _train_parallel(spec, todo, jobs, n_visible, r_prior, resume, bar, advance)
+            arguments = [(spec, r, n_visible, r_prior, resume) for r in todo]
+            parallel(jobs, train_run, arguments, show)
     finally:
         bar.close()
     return [run_dir(spec, r) / "policy.json" for r in range(spec.runs)]
@@ -465,32 +449,3 @@ def _finished(spec: TrainingSpec, run: int) -> bool:
     if done:
         load_policy(path)  # the whole check: digest, arrays and their SHA-256
     return done
-
-
-def _train_parallel(spec, todo, jobs, n_visible, r_prior, resume, bar, advance) -> None:
-    from joblib import Parallel, delayed  # here: a one-process training does not import it
-
-    if bar.disable:
-        Parallel(n_jobs=jobs, backend="loky")(
-            delayed(train_run)(spec, r, n_visible, r_prior, resume) for r in todo
-        )
-        return
-    import multiprocessing
-
-    with multiprocessing.Manager() as manager:
-        queue = manager.Queue()
-
-        def consume() -> None:
-            while (message := queue.get()) is not None:
-                advance(*message)
-
-        reader = threading.Thread(target=consume, daemon=True)
-        reader.start()
-        try:
-            Parallel(n_jobs=jobs, backend="loky")(
-                delayed(train_run)(spec, r, n_visible, r_prior, resume, _QueueProgress(queue))
-                for r in todo
-            )
-        finally:
-            queue.put(None)
-            reader.join()
