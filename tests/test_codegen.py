@@ -329,6 +329,7 @@ def test_export_refuses_an_inconsistent_request_in_one_line(tmp_path, capsys):
     assert main(["export", "--target", "c", "--config", str(config), "--out", str(out)]) == 2
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and "policy uses 4 features" in err and "features = 2" in err
+    assert "(its set: learning.features = 4, by --config)" in err
     assert not out.exists()  # nothing half-written
     reach = tmp_path / "reach.toml"
     reach.write_text("[sensor]\nmax_range = 6.0\n")

@@ -1156,6 +1156,29 @@ add(
     "run-00.json",
 )
 
+
+def _anticipatory_network(record: dict) -> None:
+    """The reference network as one over the 4g set (its g_ant runs on numpy only), as a log
+    training of --features 4g compresses to."""
+    from lmsel.compression.mlp_policy import architecture, parameters_to_json
+    from lmsel.config import Config
+    from lmsel.features import FEATURE_SETS, FeatureSpec
+    from lmsel.tasks import make_task
+
+    config = Config()
+    features = FeatureSpec.for_scenario(FEATURE_SETS["4g"], config, make_task(config))
+    record["features"] = features.to_dict()
+    record["architecture"] = architecture(features.count)
+    record["parameters"] = parameters_to_json(np.full(22, 0.125), features.count)
+
+
+add(
+    MLP,
+    "export of a 4g network, without --config",
+    lambda c: ["export", "--policy", c.compressed(_anticipatory_network), "--out", c.path("fw")],
+    "'g_ant' is computed on the numpy engine only",
+)
+
 # ============================================================================================
 # Training directories, checkpoints and --resume
 TRAIN = "training dirs and checkpoints"

@@ -403,15 +403,20 @@ def _checked_theta(theta, features: FeatureSpec, what: str) -> tuple[float, ...]
     return theta
 
 
-def _check_features(features: FeatureSpec, config: Config, task: Task, what: str) -> None:
-    """Every feature computed by the firmware, and the bounds that come from the scenario
-    equal to the scenario's (they depend on the sensor or are constants: a policy normalised
-    otherwise would see shifted features; the other bounds are the policy's own choice)."""
+def check_firmware_features(features: FeatureSpec) -> None:
+    """Every feature of ``features`` computed by the firmware."""
     outside = [name for name in features.names if not in_firmware(name)]
     if outside:
         raise ExportError(
             f"feature {outside[0]!r} is computed on the numpy engine only, not by the firmware"
         )
+
+
+def _check_features(features: FeatureSpec, config: Config, task: Task, what: str) -> None:
+    """Every feature computed by the firmware, and the bounds that come from the scenario
+    equal to the scenario's (they depend on the sensor or are constants: a policy normalised
+    otherwise would see shifted features; the other bounds are the policy's own choice)."""
+    check_firmware_features(features)
     expected = FeatureSpec.for_scenario(features.names, config, task)
     for i, feature in enumerate(features.features):
         ours, theirs = (features.low[i], features.high[i]), (expected.low[i], expected.high[i])

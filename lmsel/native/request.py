@@ -7,7 +7,13 @@ from pathlib import Path
 
 from lmsel.compression.mlp_policy import load_compressed
 from lmsel.config import Config
-from lmsel.exact.spec import ExportError, FirmwareReplacement, FirmwareSpec, firmware_spec
+from lmsel.exact.spec import (
+    ExportError,
+    FirmwareReplacement,
+    FirmwareSpec,
+    check_firmware_features,
+    firmware_spec,
+)
 from lmsel.features import FEATURE_SETS, FeatureSpec
 from lmsel.io import read_input
 from lmsel.tasks import make_task
@@ -28,11 +34,17 @@ def spec_from_request(config: Config, policy: str | None, scalar: str) -> Firmwa
     if compressed.replacement is not None:
         table = compressed.replacement
         replacement = FirmwareReplacement(table.proposer, table.features, tuple(table.theta))
-    count = compressed.features.count
-    if compressed.features.names != FEATURE_SETS[config.learning.features]:
+    names = compressed.features.names
+    try:  # a feature the firmware lacks is the reason, whatever the configuration says
+        check_firmware_features(compressed.features)
+    except ExportError as exc:
+        raise ExportError(f"{path}: {exc}") from None
+    if names != FEATURE_SETS[config.learning.features]:
+        sets = [key for key, value in FEATURE_SETS.items() if value == names]
+        hint = f" (its set: learning.features = {sets[0]!r}, by --config)" if sets else ""
         raise ExportError(
-            f"{path}: policy uses {count} features ({', '.join(compressed.features.names)}) "
-            f"but the configuration provides learning.features = {config.learning.features}"
+            f"{path}: policy uses {len(names)} features ({', '.join(names)}){hint} "
+            f"but the configuration provides learning.features = {config.learning.features!r}"
         )
     task = make_task(config)
     try:
