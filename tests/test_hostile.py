@@ -543,6 +543,8 @@ add(CLI, "realdata --horizon 33 values", windows(str(EXCERPT), "--horizon", ",".
     "--horizon")  # fmt: skip
 add(CLI, "realdata --stride below a period",
     windows(str(EXCERPT), "--horizon", "10", "--stride", "0.1"), "--stride")  # fmt: skip
+add(CLI, "realdata --horizon twice with one stride",
+    windows(str(EXCERPT), "--horizon", "10,20,10", "--stride", "5"), "--horizon")  # fmt: skip
 add(CLI, "realdata --stride without --horizon", windows(str(EXCERPT), "--stride", "5"), "--stride")
 add(CLI, "realdata --stride 3 values for 2 horizons",
     windows(str(EXCERPT), "--horizon", "10,20", "--stride", "5,5,5"), "--stride")  # fmt: skip

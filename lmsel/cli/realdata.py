@@ -108,7 +108,11 @@ def _protocol(args: argparse.Namespace) -> list[tuple[float, float]] | None:
             f"--stride: give one value or one per --horizon ({len(args.horizon)}), "
             f"got {len(strides)}"
         )
-    return list(zip(args.horizon, strides, strict=True))
+    protocol = list(zip(args.horizon, strides, strict=True))
+    for i, pair in enumerate(protocol):
+        if pair in protocol[:i]:  # the same windows twice: the same table twice
+            raise UserError(f"--horizon: {pair[0]:g} s with --stride {pair[1]:g} s is given twice")
+    return protocol
 
 
 def run(args: argparse.Namespace) -> int:
