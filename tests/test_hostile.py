@@ -571,13 +571,29 @@ def _log_training(c) -> str:
     return c.path("logs")
 
 
-for flag in ("--rollouts", "--search-generations", "--search-episodes", "--guard-episodes"):
+for flag, value in (("--rollouts", "3"), ("--search-generations", "3"),
+                    ("--search-episodes", "3"), ("--guard-episodes", "3"), ("--engine", "c"),
+                    ("--scalar", "double")):  # fmt: skip
     add(  # a log-trained policy is distilled on its windows: these were silently ignored
         CLI,
         f"compress a log-trained policy with {flag}",
-        lambda c, f=flag: ["compress", _log_training(c), "--out", c.path("o"), f, "3"],
+        lambda c, f=flag, v=value: ["compress", _log_training(c), "--out", c.path("o"), f, v],
         flag,
     )
+NUMPY_SCALAR_SMALL = {  # small runs, should the refusal ever go
+    "evaluate": lambda c: ["--policy", "m-first", "--episodes", "2"],
+    "train": lambda c: ["--episodes", "2", "--runs", "1"],
+    "compress": lambda c: [str(c.training()), "--rollouts", "2", "--search-generations", "0",
+                           "--guard-episodes", "0"],
+}  # fmt: skip
+for command in NUMPY_SCALAR_SMALL:
+    add(  # numpy has no scalar type: the flag was silently ignored
+        CLI,
+        f"{command} --engine numpy --scalar double",
+        lambda c, m=command: [m, *NUMPY_SCALAR_SMALL[m](c), "--engine", "numpy", "--scalar",
+                              "double", "--out", c.path("o")],
+        "--scalar",
+    )  # fmt: skip
 add(CLI, "train --data --robots not in the folder", lambda c: [*LOG_TRAIN, "--out", c.path("t"),
     "--robots", "4"], "--robots")  # fmt: skip
 add(CLI, "train --data --horizon longer than the log", lambda c: [*LOG_TRAIN, "--out",

@@ -29,7 +29,7 @@ from lmsel.cli import (  # _threads first: it must run before anything loads num
     train,
     verify,
 )
-from lmsel.cli.common import Parser, Terminated, check_worker_environment
+from lmsel.cli.common import Parser, Terminated, check_worker_environment, resolve_engine
 from lmsel.errors import UserError
 
 # The commands in the order `lmsel --help` lists them.
@@ -119,6 +119,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         with warnings.catch_warnings(record=True) as held:
             try:
+                resolve_engine(args)
                 if getattr(args, "jobs", 1) > 1:
                     check_worker_environment(os.environ)
                 code = handlers[args.command](args)

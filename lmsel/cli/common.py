@@ -190,16 +190,37 @@ def add_engine(
     engine_help_text: str | None = None,
     scalar_help_text: str | None = None,
 ) -> None:
-    """--engine and --scalar, with their defaults and (optionally) the command's own help."""
+    """--engine and --scalar, with their defaults and (optionally) the command's own help.
+    Both parse to None when not given; :func:`resolve_engine` fills in the defaults."""
     parser.add_argument(
-        "--engine", choices=ENGINES, default=engine, help=engine_help_text or engine_help()
+        "--engine", choices=ENGINES, help=engine_help_text or f"{engine_help()} (default {engine})"
     )
     parser.add_argument(
         "--scalar",
         choices=SCALARS,
-        default=scalar,
-        help=scalar_help_text or f"firmware scalar type for {firmware_engines_flag()}",
+        help=scalar_help_text
+        or f"firmware scalar type for {firmware_engines_flag()} (default {scalar})",
     )
+    parser.set_defaults(engine_defaults=(engine, scalar))
+
+
+def resolve_engine(args: argparse.Namespace) -> None:
+    """The command's --engine and --scalar defaults where not given (``args.given_engine``
+    names the flags that were). --scalar with the numpy engine is refused: numpy computes in
+    double and has no scalar type, so the flag would be silently ignored."""
+    defaults = getattr(args, "engine_defaults", None)
+    if defaults is None:
+        return
+    args.given_engine = [f"--{name}" for name in ("engine", "scalar") if getattr(args, name)]
+    if args.engine is None:
+        args.engine = defaults[0]
+    if args.scalar is None:
+        args.scalar = defaults[1]
+    elif args.engine == "numpy":
+        raise UserError(
+            f"--scalar: applies to {firmware_engines_flag()}; the numpy engine computes in "
+            "double and has no scalar type"
+        )
 
 
 def add_jobs(

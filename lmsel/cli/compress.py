@@ -138,15 +138,17 @@ def _simulation_defaults(args: argparse.Namespace, on_logs: bool) -> None:
     budget = SearchSettings()
     defaults = {"rollouts": ROLLOUTS, "search_generations": budget.generations,
                 "search_episodes": budget.episodes, "guard_episodes": GUARD_EPISODES}  # fmt: skip
+    given = list(args.given_engine) if on_logs else []
     for name, default in defaults.items():
         if getattr(args, name) is None:
             setattr(args, name, default)
         elif on_logs:
-            flag = "--" + name.replace("_", "-")
-            raise UserError(
-                f"{flag}: {args.policy_dir} was trained on logs and is distilled on its own "
-                "training windows; the option applies to simulated episodes"
-            )
+            given.append("--" + name.replace("_", "-"))
+    if given:
+        raise UserError(
+            f"{given[0]}: {args.policy_dir} was trained on logs and is distilled on its own "
+            "training windows; the option applies to simulated episodes"
+        )
 
 
 def _trained_on_logs(policy_dir) -> bool:
