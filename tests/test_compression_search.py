@@ -151,24 +151,38 @@ def test_a_compressed_file_from_before_the_search_loads_and_evaluates_the_same()
             assert np.allclose(errors, expected, rtol=1e-9, atol=0.0), name
 
 
-def test_the_search_runner_gives_the_compiled_networks_episodes():
-    """The search decides in the callback with the firmware's network arithmetic; its
-    episodes must be those of the network compiled in (the same built firmware as above)."""
+@pytest.mark.parametrize("scalar", ["float", "double"])
+def test_the_search_runner_gives_the_compiled_networks_episodes(scalar):
+    """The search runs every candidate on one build whose network tables are set at run
+    time, or (a recording network) decides in the callback with the firmware's network
+    arithmetic; both must give the episodes of the network compiled in, bit for bit (step
+    hashes included), candidates interleaved on the one build."""
     policy, config, task, features = old_policy()
-    theta = policy.theta + np.random.default_rng(2).normal(scale=0.3, size=19)
-    for candidate in (policy.theta, theta):
-        compiled = FirmwareRunner("c", "float")(config, task, MlpPolicy("n", candidate, features))
-        recording = MlpPolicy("n", candidate, features, record=True)
-        searched = SearchRunner("c", "float")(config, task, recording)
-        for i in range(3):
-            seed = episode_seed(0, Purpose.DECISION_LOG, i)
-            a, b = compiled(seed), searched(seed)
-            assert a.error == b.error and a.steps == b.steps
-            assert np.array_equal(a.accepted, b.accepted)
-            assert np.array_equal(a.decision_ids, b.decision_ids)
+    rng = np.random.default_rng(2)
+    candidates = [policy.theta, *(policy.theta + rng.normal(scale=0.3, size=19) for _ in "ab")]
+    fast = [SearchRunner("c", scalar)(config, task, MlpPolicy("n", c, features))
+            for c in candidates]  # fmt: skip
+    assert all(type(f).__name__ == "_SearchEpisodes" for f in fast)
+    assert len({id(f.engine.lib) for f in fast}) == 1  # one build for every candidate
+    for i in range(3):
+        seed = episode_seed(0, Purpose.DECISION_LOG, i)
+        for candidate, searched in zip(candidates, fast, strict=True):
+            network = MlpPolicy("n", candidate, features)
+            expected, expected_hashes = FirmwareRunner("c", scalar)(
+                config, task, network
+            ).engine.run(seed, hashes=True)
+            recording = MlpPolicy("n", candidate, features, record=True)
+            results = [searched(seed), SearchRunner("c", scalar)(config, task, recording)(seed)]
+            # the tables stay this candidate's until the next one's episode: its step hashes
+            _, hashes = searched.engine.run(seed, hashes=True)
+            assert np.array_equal(hashes, expected_hashes)
+            for result in results:
+                assert result.error == expected.error and result.steps == expected.steps
+                assert np.array_equal(result.accepted, expected.accepted)
+                assert np.array_equal(result.decision_ids, expected.decision_ids)
             # a recording network logs every decision the firmware made, on its features
-            assert recording.actions == list(b.accepted)
-            assert len(recording.states) == b.accepted.size
+            assert recording.actions == list(expected.accepted)
+            assert len(recording.states) == expected.accepted.size
 
 
 @pytest.fixture(scope="module")

@@ -74,6 +74,10 @@ class FirmwareSpec:
     heuristic: FirmwareHeuristic | None = None
     # The built-in replacement decision beside the network, or None (accept-only).
     replacement: FirmwareReplacement | None = None
+    # Host builds of the parameter search only (lmsel.native.search_runner), never exported:
+    # the network's tables are variables set at run time, so one build serves every
+    # candidate. theta is then a placeholder.
+    runtime_network: bool = False
 
     # -- sizes -----------------------------------------------------------------------------
 
@@ -307,6 +311,8 @@ class FirmwareSpec:
             record["heuristic"] = [h.name, h.spacing.hex(), h.probability.hex(), h.seed]
         if self.replacement is not None:  # describe() holds its proposer and features
             record["replace_theta"] = [float(v).hex() for v in self.replacement.theta]
+        if self.runtime_network:
+            record["runtime_network"] = True
         text = json.dumps(record, sort_keys=True)
         return hashlib.sha256(text.encode()).hexdigest()[:16]
 

@@ -251,7 +251,7 @@ class RolloutStart:
     world: object
 
 
-def _episode_info(config: Config, task) -> EpisodeInfo:
+def episode_info(config: Config, task) -> EpisodeInfo:
     return EpisodeInfo(
         capacity=config.filter.capacity,
         n_landmarks=config.world.n_landmarks,
@@ -302,7 +302,7 @@ class FirmwareRunner:
             spec = heuristic_spec(config, task, heuristic, self.scalar, built_in=False)
         else:
             spec, decide = self._firmware(config, task, selector)
-        info = _episode_info(config, task)
+        info = episode_info(config, task)
         if self.engine == "c" and isinstance(selector, KnnPolicy):
             decisions = EpisodeDecisions(
                 CKnnQ.twin_of(selector.q), spec.n_ids, self.scalar, selector.record
@@ -310,8 +310,8 @@ class FirmwareRunner:
             return _FusedKnnEpisodes(FusedEngine(spec, knn=decisions), selector, info)
         if self.engine == "c":
             if heuristic is not None:
-                return _FusedEpisodes(FusedEngine(spec, heuristic=heuristic), selector, info)
-            return _FusedEpisodes(FusedEngine(spec, decide=decide), selector, info)
+                return FusedEpisodes(FusedEngine(spec, heuristic=heuristic), selector, info)
+            return FusedEpisodes(FusedEngine(spec, decide=decide), selector, info)
         if heuristic is not None:
             return _HeuristicModelEpisodes(config, task, spec, heuristic, selector, info)
         return _ModelEpisodes(config, task, spec, decide, selector, info)
@@ -337,7 +337,7 @@ class FirmwareRunner:
         raise UserError(not_on_firmware(self.engine, getattr(selector, "name", selector)))
 
 
-class _FusedEpisodes:
+class FusedEpisodes:
     """``seed -> EpisodeResult`` on the c engine: the selector reset, then the episode in C."""
 
     def __init__(self, engine: FusedEngine, selector, info: EpisodeInfo):

@@ -2,23 +2,34 @@
 
 A compressed policy on the firmware's engines is compiled with its parameters as constants
 (:class:`lmsel.native.engine.FirmwareRunner`): about 2 s per network, while an episode takes
-about 1 ms. CMA-ES evaluates hundreds of parameter vectors, so here the firmware is built
-once without a network and the decision is made in the callback by the firmware's own
-network arithmetic, :meth:`lmsel.exact.firmware.FirmwareModel.select` (the twin of the C's
-``lmsel_select``: the same rounded parameters, the same operations in the same order), on
-the features the C computed. The episodes are therefore those of the compiled network, bit
-for bit (``tests/test_compression_search.py`` compares them).
+about 1 ms. CMA-ES evaluates hundreds of parameter vectors, so here the firmware is built once
+for all of them:
+
+- on the c engine, with the network's tables as variables (``FirmwareSpec.runtime_network``,
+  a host build that is never exported), which ``lmsel_search_set_network`` sets to the
+  candidate's parameters, rounded to the scalar type as the spec rounds a compiled network's
+  constants. The C's network arithmetic is unchanged, so the episodes are those of the
+  compiled network, bit for bit, and never leave C;
+- on the exact engine, and for a recording network (its decisions logged in Python), without
+  a network: the decision is made in the callback by the firmware's own network arithmetic,
+  :meth:`lmsel.exact.firmware.FirmwareModel.select` (the twin of the C's ``lmsel_select``), on
+  the features the firmware computed.
+
+``tests/test_compression_search.py`` compares both with the compiled network's episodes.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
+from functools import cache
 
 import numpy as np
 
 from lmsel.exact.firmware import FirmwareModel
-from lmsel.exact.spec import firmware_spec
-from lmsel.native.engine import FirmwareRunner
+from lmsel.exact.spec import FirmwareSpec, firmware_spec
+from lmsel.native.build import NativeModule, build
+from lmsel.native.engine import FirmwareRunner, FusedEngine, FusedEpisodes, episode_info
 
 
 class _FirmwareNetworkSelector:
@@ -41,10 +52,44 @@ class _FirmwareNetworkSelector:
         return accept
 
 
+@cache
+def _search_build(spec: FirmwareSpec) -> NativeModule:
+    """The one build of a scenario's firmware with the network's tables as variables."""
+    return build(spec)
+
+
+class _SearchEpisodes(FusedEpisodes):
+    """``seed -> EpisodeResult`` of one candidate network on the c engine: the search build's
+    tables are set to its parameters before each episode (the build, and so the tables, are
+    shared by every candidate of the scenario)."""
+
+    def __init__(self, spec: FirmwareSpec, selector):
+        placeholder = dataclasses.replace(
+            spec, theta=(0.0,) * len(spec.theta), policy_name="search", runtime_network=True
+        )
+        engine = FusedEngine(placeholder, _search_build(placeholder))
+        tables = spec.network()  # the candidate's parameters, rounded to the scalar type
+        flat = [v for row in tables["w1"] for v in row] + tables["b1"] + tables["w2"]
+        self._theta = np.array([*flat, tables["b2"]], dtype=spec.numerics.T)
+        self._pointer = engine.ffi.cast("lmsel_scalar *", engine.ffi.from_buffer(self._theta))
+        super().__init__(engine, selector, episode_info(spec.config, spec.task))
+
+    def _set(self) -> None:
+        self.engine.lib.lmsel_search_set_network(self._pointer)
+
+    def __call__(self, seed: np.random.SeedSequence):
+        self._set()
+        return super().__call__(seed)
+
+    def rollout(self, start):
+        self._set()
+        return super().rollout(start)
+
+
 @dataclass(frozen=True)
 class SearchRunner:
     """``runner(config, task, selector)`` like :class:`FirmwareRunner`, but a compressed
-    policy is decided in the callback (one build for every candidate); any other selector
+    policy runs on one build for every candidate (see the module's text); any other selector
     goes to FirmwareRunner unchanged."""
 
     engine: str = "c"
@@ -62,5 +107,7 @@ class SearchRunner:
         spec = firmware_spec(
             config, task, selector.features, selector.theta, self.scalar, selector.name
         )
+        if self.engine == "c" and not selector.record:
+            return _SearchEpisodes(spec, selector)
         model = FirmwareModel(spec)
         return self.firmware(config, task, _FirmwareNetworkSelector(selector, model))
