@@ -1423,6 +1423,37 @@ add(
     "--horizon",
 )
 add(DATA, "garbage .gz", lambda c: realdata(_gz_garbage(c)), "Robot3_Odometry.dat.gz")
+
+
+def _nanoseconds(rows):
+    return [[f"{round(float(x[0]) * 1e9):d}", *x[1:]] for x in rows]
+
+
+def _gap(rows, seconds=1e5):
+    half = len(rows) // 2
+    return rows[:half] + [[f"{float(x[0]) + seconds:.3f}", *x[1:]] for x in rows[half:]]
+
+
+# Times in ns made every command cutting segments loop for ever (at 1e18 a 20 s step does not
+# move a double); a gap of 1e5 s gave 5001 segments, nearly all of them inside the gap.
+def _train_on(c, data: str) -> list[str]:
+    return ["train", "--data", data, "--capacity", "3", "--horizon", "20", "--out", c.path("t")]
+
+
+for label, command, edit, blamed in [
+    ("realdata of odometry times in ns", lambda c, d: realdata(d),
+     {"Robot3__Odometry": _nanoseconds}, "Robot3_Odometry.dat"),
+    ("verify --data of measurement times in ns", lambda c, d: ["verify", "--data", d],
+     {"Robot3__Measurement": _nanoseconds}, "Robot3_Measurement.dat"),
+    ("train --data of ground-truth times in ns", _train_on,
+     {"Robot3__Groundtruth": _nanoseconds}, "Robot3_Groundtruth.dat"),
+    ("realdata of a 1e5 s gap in the odometry", lambda c, d: realdata(d),
+     {"Robot3__Odometry": _gap}, "Robot3_Odometry.dat"),
+    ("windows of a 1e5 s gap in the ground truth", lambda c, d: windows(d),
+     {"Robot3__Groundtruth": _gap}, "Robot3_Groundtruth.dat"),
+]:  # fmt: skip
+    add(DATA, label, lambda c, m=command, e=edit: m(c, c.mrclam(**e)), blamed)
+
 add(DATA, "data folder is a file", lambda c: realdata(c.write("run", "x")), "run")
 add(DATA, "empty data folder", lambda c: realdata(c.dir("run")), "run")
 add(

@@ -21,7 +21,8 @@ A missing, unreadable or malformed file raises :class:`DataError` naming the fil
 one is to blame, the data row (one line, exit 2 in the CLI). Beyond the format, values are
 held to what a log of this kind can hold (:data:`BOUNDS`): identities and barcodes are whole
 numbers; ranges are > 0; bearings lie in [-pi, pi]; odometry speeds and ground-truth
-coordinates are within physical bounds; a file with no data row (header only, or empty) is
+coordinates are within physical bounds; times are seconds (not ns or us) and odometry and
+ground truth have no gap of more than a minute; a file with no data row (header only, or empty) is
 refused, since a run without odometry, landmarks or measurements has nothing to replay.
 """
 
@@ -51,6 +52,14 @@ BOUNDS = {
     "position": 1e4,  # |x|, |y| m, ground truth and landmarks
     "heading": 4.0 * math.pi,  # |theta| rad
     "identity": 2**31 - 1,  # subjects and barcodes: int32, as the firmware's id map
+    # |t| s: Unix seconds until the year 5138. Beyond it a double's step exceeds 15 us, and
+    # times in ns or us (1e15-1e18) are the wrong unit; at 1e18 a 20 s step no longer moves
+    # the clock, so a replay cut into segments never ended.
+    "time": 1e11,
+    # s without odometry or ground truth (Dataset 7: at most 1.4 s and 0.32 s): the robot's
+    # motion, or the truth the error is measured against, is unknown in between. Measurements
+    # may pause longer (170 s there): nothing is in view.
+    "gap": 60.0,
 }
 
 
@@ -143,10 +152,21 @@ def _check_bound(path: Path, values: np.ndarray, what: str, bound: float, low=No
         raise DataError(f"{path}: data row {int(rows[0]) + 1}: {what} must be {domain}, got {got}")
 
 
-def _check_time_order(path: Path, times: np.ndarray) -> None:
-    backwards = np.flatnonzero(np.diff(times) < 0)
+def _check_times(path: Path, times: np.ndarray, gaps: bool = False) -> None:
+    """Times within BOUNDS["time"], never going backwards, and (``gaps``) never more than
+    BOUNDS["gap"] apart."""
+    _check_bound(path, times, "the time [s]", BOUNDS["time"])
+    steps = np.diff(times)
+    backwards = np.flatnonzero(steps < 0)
     if backwards.size:
         raise DataError(f"{path}: time goes backwards at data row {int(backwards[0]) + 2}")
+    wide = np.flatnonzero(steps > BOUNDS["gap"]) if gaps else ()
+    if len(wide):
+        row = int(wide[0]) + 2
+        raise DataError(
+            f"{path}: data row {row}: {float(steps[wide[0]]):g} s after the row before, more "
+            f"than {BOUNDS['gap']:g} s in which the log says nothing"
+        )
 
 
 @dataclass
@@ -223,7 +243,7 @@ def load_robot(folder: str | Path, robot: int) -> RobotLog:
     odometry_path = _find(folder, f"Robot{robot}_Odometry.dat")
     odometry = read_table(odometry_path, 3)
     _need_rows(odometry_path, odometry, "odometry readings", 2)
-    _check_time_order(odometry_path, odometry[:, 0])
+    _check_times(odometry_path, odometry[:, 0], gaps=True)
     _check_bound(odometry_path, odometry[:, 1], "the speed [m/s]", BOUNDS["speed"])
     _check_bound(odometry_path, odometry[:, 2], "the turn rate [rad/s]", BOUNDS["turn_rate"])
     keep = np.concatenate(([True], np.diff(odometry[:, 0]) > 0))
@@ -233,7 +253,7 @@ def load_robot(folder: str | Path, robot: int) -> RobotLog:
     measurement_path = _find(folder, f"Robot{robot}_Measurement.dat")
     measurements = read_table(measurement_path, 4)
     _need_rows(measurement_path, measurements, "measurement")
-    _check_time_order(measurement_path, measurements[:, 0])
+    _check_times(measurement_path, measurements[:, 0])
     _check_whole(measurement_path, measurements[:, 1], "the barcode")
     _check_bound(measurement_path, measurements[:, 2], "the range [m]", BOUNDS["range"], low=0.0)
     _check_bound(measurement_path, measurements[:, 3], "the bearing [rad]", BOUNDS["bearing"])
@@ -260,7 +280,7 @@ def load_robot(folder: str | Path, robot: int) -> RobotLog:
     groundtruth = read_table(truth_path, 4)
     if groundtruth.shape[0] < 2:
         raise DataError(f"{truth_path}: fewer than two ground-truth samples")
-    _check_time_order(truth_path, groundtruth[:, 0])
+    _check_times(truth_path, groundtruth[:, 0], gaps=True)
     _check_bound(truth_path, groundtruth[:, 1:3], "a position [m]", BOUNDS["position"])
     _check_bound(truth_path, groundtruth[:, 3], "the heading [rad]", BOUNDS["heading"])
     return RobotLog(
