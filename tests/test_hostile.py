@@ -1317,6 +1317,26 @@ add(
     ],
     "policy.json",
 )
+
+
+def _second_run_damaged(c) -> str:
+    """The tiny training with a second run whose arrays are cut short."""
+    training = c.training()
+    shutil.copytree(training / "run-00", training / "run-01")
+    npz = training / "run-01" / "policy.npz"
+    npz.write_bytes(npz.read_bytes()[:100])
+    return str(training)
+
+
+# compress wrote run-00.json, then failed on run-01, and the corrected rerun was refused
+add(TRAIN, "compress of two runs, the second damaged",
+    lambda c: ["compress", _second_run_damaged(c), "--out", c.path("o"), "--rollouts", "2",
+               "--search-generations", "0", "--guard-episodes", "0"],
+    "run-01/policy.npz")  # fmt: skip
+add(TRAIN, "compress into its own training",
+    lambda c: ["compress", str(c.training()), "--out", str(c.tmp / "training"), "--rollouts",
+               "2", "--search-generations", "0", "--guard-episodes", "0"],
+    "inside the training")  # fmt: skip
 add(
     TRAIN,
     "compress a damaged run",
@@ -1863,6 +1883,8 @@ def test_a_hostile_input_is_one_line_and_harms_nothing(case, tmp_path, trained, 
     for path, data in before.items():
         assert after.get(path) == data, f"{path} changed or vanished"
     assert not [p for p in after if p.endswith(".tmp")], "temporary file left behind"
+    new = sorted(set(after) - set(before))
+    assert not new, f"a failed command left new files: {new[:3]}"
     assert stat.S_ISCHR(os.stat("/dev/full").st_mode) and os.stat("/dev/full").st_mode == device
 
 

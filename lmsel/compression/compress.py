@@ -444,6 +444,8 @@ def compress(
     runs = [policy_dir] if (policy_dir / "policy.json").exists() else run_dirs(policy_dir)
     if not runs:
         raise UserError(f"{policy_dir}: no trained runs (run-XX/policy.json) inside")
+    for run in runs:  # every run whole before the first network is written
+        load_policy(run)
     out_dir.mkdir(parents=True, exist_ok=True)
     tasks = [(run, out_dir / f"{run.name}.json") for run in runs]
     options = {

@@ -31,7 +31,7 @@ from lmsel import __version__
 from lmsel.config import Config
 from lmsel.errors import UserError
 from lmsel.features import FEATURE_SETS, REPLACEMENT_FEATURES, FeatureSpec
-from lmsel.io import atomic_write, finite_number, make_dir, write_json
+from lmsel.io import atomic_write, finite_number, make_dir, output_dir, write_json
 from lmsel.learning.knn_policy import KnnPolicy
 from lmsel.learning.policy_file import (
     ARRAYS,
@@ -380,7 +380,7 @@ def train(
             f"--replacement {spec.config.learning.replacement}: learns on the numpy engine only "
             f"(the firmware's engines do not replace landmarks yet), not --engine {spec.engine}"
         )
-    make_dir(spec.out)
+    output_dir(spec.out, "--out")  # checked now, made once the calibration has run
     invocation = spec.out / "training.json"
     record = {
         "format": spec.record_format,
@@ -412,8 +412,11 @@ def train(
             checkpoint = run_dir(spec, r) / CHECKPOINT
             if checkpoint.exists() or checkpoint.is_symlink():
                 _load_checkpoint(checkpoint, spec, r)
-    write_json(invocation, record)
+    # The calibration runs the first episodes: a scenario or an engine that cannot run them
+    # fails here, before --out and its record exist (a record would block the rerun).
     n_visible, r_prior = calibrate(spec)
+    make_dir(spec.out)
+    write_json(invocation, record)
     bar = progress_bar(len(todo) * spec.episodes,
                        "train on logs" if spec.source else f"train {spec.task}", quiet)  # fmt: skip
     recent: deque[float] = deque(maxlen=100)
