@@ -1960,6 +1960,14 @@ def test_a_damaged_compile_cache_is_built_again(tmp_path):
     ("label", "argv", "env", "stdout_path", "expected"),
     [
         ("config > /dev/full", ["config"], {}, "/dev/full", "standard output"),
+        ("config >&- (stdout closed)", ["config"], {}, "CLOSED", "standard output"),
+        (
+            "evaluate --out >&-: refused before the work",
+            ["evaluate", "--policy", "m-first", "--episodes", "2", "--out", "OUT"],
+            {},
+            "CLOSED",
+            "standard output",
+        ),
         (
             "simulate --json > /dev/full",
             ["simulate", "--landmarks", "8", "--capacity", "2", "--json"],
@@ -1986,7 +1994,8 @@ def test_a_damaged_compile_cache_is_built_again(tmp_path):
 def test_the_process_environment_adds_no_line(tmp_path, label, argv, env, stdout_path,
                                                expected):  # fmt: skip
     """What only a real process shows: stdout on a full device (a traceback from print, and a
-    second one from the interpreter's flush at exit), HOME a file (matplotlib's two warnings
+    second one from the interpreter's flush at exit) or closed (a traceback; evaluate wrote
+    its --out first), HOME a file (matplotlib's two warnings
     beside a user error: simulate imported it without --plot), LOKY_MAX_CPU_COUNT=1.5 (loky's
     traceback from int() at the first parallel call)."""
     import os
@@ -1998,9 +2007,13 @@ def test_the_process_environment_adds_no_line(tmp_path, label, argv, env, stdout
     environment = {**os.environ, "OPENBLAS_NUM_THREADS": "1"}
     environment |= {k: str(blocker) if v == "FILE" else v for k, v in env.items()}
     environment.pop("MPLCONFIGDIR", None)
-    with open(stdout_path or os.devnull, "w") as stdout:
+    argv = [str(tmp_path / "out.json") if word == "OUT" else word for word in argv]
+    closed = stdout_path == "CLOSED"
+    with open(os.devnull if closed else stdout_path or os.devnull, "w") as stdout:
         done = subprocess.run([sys.executable, "-m", "lmsel", *argv], env=environment,
-                              stdout=stdout, stderr=subprocess.PIPE, text=True)  # fmt: skip
+                              stdout=stdout, stderr=subprocess.PIPE, text=True,
+                              preexec_fn=(lambda: os.close(1)) if closed else None)  # fmt: skip
+    assert not (tmp_path / "out.json").exists()
     lines = done.stderr.splitlines()
     assert done.returncode == 2 and len(lines) == 1, (label, done.stderr)
     assert lines[0].startswith("lmsel: error: ") and expected in lines[0], lines[0]
@@ -2022,6 +2035,25 @@ def test_output_lines_survive_a_strict_encoding_and_a_bad_backend(tmp_path):
                           capture_output=True)  # fmt: skip
     assert done.returncode == 0 and done.stderr == b"", done.stderr
     assert b"p\\udcff.png" in done.stdout and os.path.exists(plot)
+
+
+@pytest.mark.parametrize("config_dir", ["a file", "/dev/null"])
+def test_a_matplotlib_folder_that_is_no_folder_adds_no_warning(tmp_path, config_dir):
+    """MPLCONFIGDIR a file (or /dev/null): matplotlib printed two warnings on a success."""
+    import os
+    import subprocess
+    import sys
+
+    blocker = tmp_path / "f"
+    blocker.write_text("x")
+    folder = str(blocker) if config_dir == "a file" else config_dir
+    environment = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "MPLCONFIGDIR": folder}
+    plot = tmp_path / "p.png"
+    done = subprocess.run([sys.executable, "-m", "lmsel", "simulate", "--landmarks", "6",
+                           "--capacity", "2", "--plot", str(plot)], env=environment,
+                          capture_output=True, text=True)  # fmt: skip
+    assert done.returncode == 0 and done.stderr == "", done.stderr
+    assert plot.stat().st_size > 0 and blocker.read_text() == "x"
 
 
 def test_the_suite_is_large_enough():

@@ -11,6 +11,7 @@ A user's mistake (a bad value, a missing or malformed file) is reported on one l
 from __future__ import annotations
 
 import argparse
+import errno
 import os
 import signal
 import sys
@@ -58,6 +59,8 @@ class _Stdout:
         self._stream = stream
 
     def write(self, text: str) -> int:
+        if self._stream is None:  # started with stdout closed (`lmsel config >&-`)
+            raise StdoutError(OSError(errno.EBADF, "it is closed"))
         try:
             try:
                 return self._stream.write(text)
@@ -69,6 +72,8 @@ class _Stdout:
             raise StdoutError(exc) from None
 
     def flush(self) -> None:
+        if self._stream is None:
+            return
         try:
             self._stream.flush()
         except OSError as exc:
@@ -119,6 +124,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         with warnings.catch_warnings(record=True) as held:
             try:
+                if stdout is None:  # every command prints: refuse before any work
+                    raise StdoutError(OSError(errno.EBADF, "it is closed"))
                 resolve_engine(args)
                 if getattr(args, "jobs", 1) > 1:
                     check_worker_environment(os.environ)

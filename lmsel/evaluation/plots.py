@@ -10,16 +10,20 @@ from pathlib import Path
 
 def _quiet_matplotlib_setup() -> None:
     """Before matplotlib is imported: lmsel draws with Agg whatever MPLBACKEND says (a bad
-    one made the import raise), and where matplotlib's config folder cannot be made (HOME a
-    file, /nonexistent in a service) it gets a temporary one, rather than printing two
-    warnings beside lmsel's output."""
+    one made the import raise), and where matplotlib's config folder cannot be made or
+    written (HOME or MPLCONFIGDIR a file, /nonexistent in a service) it gets a temporary
+    one, rather than printing two warnings beside lmsel's output."""
     os.environ.pop("MPLBACKEND", None)
-    if "MPLCONFIGDIR" in os.environ:
-        return
-    base = os.environ.get("XDG_CONFIG_HOME") or os.path.join(os.path.expanduser("~"), ".config")
+    folder = os.environ.get("MPLCONFIGDIR")  # a file or /dev/null there made the same warnings
+    if not folder:
+        base = os.environ.get("XDG_CONFIG_HOME") or os.path.join(os.path.expanduser("~"), ".config")
+        folder = os.path.join(base, "matplotlib")
     try:
-        os.makedirs(os.path.join(base, "matplotlib"), exist_ok=True)
+        os.makedirs(folder, exist_ok=True)
+        usable = os.path.isdir(folder) and os.access(folder, os.W_OK | os.X_OK)
     except OSError:
+        usable = False
+    if not usable:
         os.environ["MPLCONFIGDIR"] = tempfile.mkdtemp(prefix="lmsel-matplotlib-")
 
 
