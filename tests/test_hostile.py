@@ -1555,6 +1555,12 @@ add(
 )
 add(CLI, "evaluate --policy a FIFO", lambda c: ["evaluate", "--policy", _fifo(c, "p.json")], "FIFO")
 add(CLI, "evaluate --policy /dev/zero", ["evaluate", "--policy", "/dev/zero"], "device")
+# int() read these: 1_00 as 100, U+0661 U+0660 as 10
+for label, ids in (("underscores", "1_00"), ("Arabic-Indic digits", "\u0661\u0660")):
+    add(CLI, f"export --id-map with {label}",
+        lambda c, i=ids: ["export", "--id-map", c.write("ids.txt", ",".join([i] * 50)), "--out",
+                          c.path("fw")],
+        "is not an integer")  # fmt: skip
 add(
     CLI,
     "export --id-map a FIFO",

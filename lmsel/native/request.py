@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from importlib import resources
 from pathlib import Path
 
@@ -159,10 +160,13 @@ def with_id_map(spec: FirmwareSpec, path: str | None) -> FirmwareSpec:
         text = raw.decode("utf-8")
     except UnicodeDecodeError:
         raise ExportError(f"--id-map {path}: not UTF-8 text") from None
-    try:
-        ids = [int(v) for v in text.replace(",", " ").split()]
-    except ValueError:
-        raise ExportError(f"--id-map {path}: not a list of integers") from None
+    words = text.replace(",", " ").split()
+    # int() also reads 1_00 (100) and other scripts' digits (U+0661 as 1): a sensor id is
+    # written in ASCII digits, with an optional sign
+    odd = next((w for w in words if not re.fullmatch(r"[+-]?[0-9]+", w)), None)
+    if odd is not None:
+        raise ExportError(f"--id-map {path}: {odd!r} is not an integer (ASCII digits)")
+    ids = [int(v) for v in words]
     return firmware_spec(
         spec.config, spec.task, spec.features, spec.theta, spec.scalar, spec.policy_name, ids,
         spec.heuristic, spec.replacement,
