@@ -110,7 +110,11 @@ def test_the_id_map_maps_sensor_ids_to_landmark_indices_in_c_and_model(tmp_path,
     plain = spec_from_request(Config(), None, "float")
     assert CFirmware(plain).lib.lmsel_landmark_index(49) == 49
     assert CFirmware(plain).lib.lmsel_landmark_index(50) == -1
-    for bad, words in [("1 2 3", "3 sensor ids"), ("1 x", "'x' is not an integer"), ("1 " * 50, "distinct")]:
+    for bad, words in [
+        ("1 2 3", "3 sensor ids"),
+        ("1 x", "'x' is not an integer"),
+        ("1 " * 50, "distinct"),
+    ]:
         path.write_text(bad)
         status, err, _ = _export(tmp_path, capsys, "--id-map", str(path))
         assert status == 2 and err.count("\n") == 0 and words in err, err

@@ -978,12 +978,15 @@ for label, edit, expect in [
     )
 
 
-def _poisoned(c, name):
+def _poisoned(c, name, value=np.nan, every=False):
     run = Path(c.training()) / "run-00"
     with np.load(run / "policy.npz") as data:
         array = np.array(data[name], dtype=float)
     shutil.rmtree(c.tmp / "training")
-    array.flat[0] = np.nan
+    if every:
+        array[...] = value
+    else:
+        array.flat[0] = value
     return array
 
 
@@ -1026,6 +1029,17 @@ for label, build, expect in [
         "policy.json",
     ),
     ("points NaN", lambda c: c.arrays(points=_poisoned(c, "points")), "NaN"),
+    # passed every check, then overflowed in the query (warnings on a success, values inf)
+    (
+        "returns all 1e308",
+        lambda c: c.arrays(returns=_poisoned(c, "returns", 1e308, True)),
+        "returns hold values beyond",
+    ),
+    (
+        "a point at -1e200",
+        lambda c: c.arrays(points=_poisoned(c, "points", -1e200)),
+        "points hold values beyond",
+    ),
     ("returns wrong shape", lambda c: c.arrays(returns=np.zeros(3)), "returns"),
     ("actions of another length", lambda c: c.arrays(actions=np.full(1, 7)), "actions"),
     (

@@ -42,6 +42,10 @@ FORMAT_VERSION = 2
 REPLACING_VERSION = 3  # what a replacing policy is written as
 READS = (1, 2, 3)  # the format versions this lmsel reads
 ARRAYS = ("points", "actions", "returns", "static_count")
+# |value| of a point's coordinate or a return: far beyond any feature (normalised) or episode
+# error in metres, and small enough that squared distances and sums of returns stay finite
+# (returns of 1e308 passed every check, then overflowed in the query with warnings)
+VALUE_BOUND = 1e100
 INTEGRITY = "manifest_sha256"
 # What a policy trained on logs records of its windows (lmsel.learning.log_training)
 LOG_FIELDS = ("data", "robots", "horizon_seconds", "stride_seconds", "windows")
@@ -410,6 +414,10 @@ def q_arrays_problem(own: dict, dim: int, prefix: str = "") -> str | None:
                 f"must both be ({n},)")  # fmt: skip
     if not (np.isfinite(points).all() and np.isfinite(returns).all()):
         return f"{prefix}points or {prefix}returns hold NaN or Inf"
+    for name, array in (("points", points), ("returns", returns)):
+        if array.size and np.abs(array).max() > VALUE_BOUND:
+            return (f"{prefix}{name} hold values beyond +-{VALUE_BOUND:g} (a Q-function's "
+                    "sums and squared distances would overflow)")  # fmt: skip
     if not np.isin(actions, (0, 1)).all():
         return f"{prefix}actions must be 0 (reject) or 1 (accept)"
     if static.shape != () or not 0 <= int(static) <= n:
