@@ -402,7 +402,7 @@ def write_export(out: Path, files: dict[str, str], inputs=()) -> list[Path]:
     CMakeLists.txt builds against the new ones. Nothing else in ``out`` is touched."""
     import json
 
-    from lmsel.io import make_dir, output_tree, read_json
+    from lmsel.io import make_dir, output_tree, read_json, signals_deferred
 
     output_tree(out, [*files, EXPORT_MANIFEST], "--out", inputs)
     manifest = out / EXPORT_MANIFEST
@@ -417,17 +417,18 @@ def write_export(out: Path, files: dict[str, str], inputs=()) -> list[Path]:
     ]
     make_dir(out)
     written = []
-    for name, text in files.items():
-        (out / name).parent.mkdir(parents=True, exist_ok=True)
-        written.append(write_text(out / name, text))
-    for name in stale:
-        path = out / name
-        if path.is_file() and not path.is_symlink():
-            path.unlink()
-        for folder in path.parents[: len(Path(name).parts) - 1]:
-            if folder.is_dir() and not any(folder.iterdir()):
-                folder.rmdir()
-    write_text(manifest, json.dumps({"files": sorted(files)}, indent=1) + "\n")
+    with signals_deferred():  # a SIGTERM mid-way left half the old firmware, half the new
+        for name, text in files.items():
+            (out / name).parent.mkdir(parents=True, exist_ok=True)
+            written.append(write_text(out / name, text))
+        for name in stale:
+            path = out / name
+            if path.is_file() and not path.is_symlink():
+                path.unlink()
+            for folder in path.parents[: len(Path(name).parts) - 1]:
+                if folder.is_dir() and not any(folder.iterdir()):
+                    folder.rmdir()
+        write_text(manifest, json.dumps({"files": sorted(files)}, indent=1) + "\n")
     return written
 
 

@@ -10,9 +10,11 @@ not UTF-8, not JSON, the wrong type) into a value or one such error naming the f
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
+import signal
 import stat
 import tempfile
 from collections.abc import Callable, Iterable
@@ -140,6 +142,24 @@ def make_dir(path: Path, flag: str = "--out") -> Path:
     except OSError as exc:
         raise UserError(f"{flag} {path}: cannot create it ({exc.strerror})") from None
     return path
+
+
+@contextlib.contextmanager
+def signals_deferred():
+    """Ctrl-C and SIGTERM wait until the block is done: a tree of files written inside it
+    (an export) is all old or all new, never half of each. The block must be short (it
+    writes files already made); where signals cannot be blocked (not POSIX, not the main
+    thread) it runs as it is."""
+    held = (signal.SIGINT, signal.SIGTERM)
+    try:
+        before = signal.pthread_sigmask(signal.SIG_BLOCK, held)
+    except (AttributeError, OSError, ValueError):
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, before)  # a pending signal arrives now
 
 
 def atomic_write(path: str | Path, write: Callable[[Path], None]) -> Path:

@@ -209,3 +209,35 @@ def test_two_prefixed_exports_link_into_one_image_and_a_unity_build_sees_no_priv
     assert "bit-identical" in subprocess.run([str(replay)], capture_output=True, text=True).stdout
     status, err, _ = _export(tmp_path / "bad", capsys, "--prefix", "Bad-Name")
     assert status == 2 and err.startswith("lmsel: error: --prefix") and err.count("\n") == 0
+
+
+def test_a_sigterm_while_an_export_writes_leaves_the_new_tree_whole(tmp_path, monkeypatch):
+    """SIGTERM arriving while the files are written (here: at the third) waits until the
+    tree and its manifest are written: before, an export over an earlier one was left with
+    6 of 11 fingerprinted files the old firmware's. The command still exits 143."""
+    import json
+    import os
+    import signal
+
+    import lmsel.codegen.generate as generate
+
+    out = tmp_path / "fw"
+    assert main(["export", "--out", str(out)]) == 0
+    old = (out / "lmsel.h").read_text()
+    real, count = generate.write_text, []
+
+    def write_and_signal(path, text):
+        count.append(path)
+        if len(count) == 3:
+            os.kill(os.getpid(), signal.SIGTERM)
+        return real(path, text)
+
+    monkeypatch.setattr(generate, "write_text", write_and_signal)
+    assert main(["export", "--selector", "m-first", "--out", str(out)]) == 143
+    assert (out / "lmsel.h").read_text() != old and len(count) > 3
+    monkeypatch.setattr(generate, "write_text", real)
+    assert main(["export", "--selector", "m-first", "--out", str(tmp_path / "whole")]) == 0
+    listed = json.loads((out / ".lmsel-export.json").read_text())["files"]
+    assert len(listed) == len(count) - 1  # every file, then the manifest
+    for name in listed:
+        assert (out / name).read_bytes() == (tmp_path / "whole" / name).read_bytes(), name
