@@ -148,18 +148,27 @@ def make_dir(path: Path, flag: str = "--out") -> Path:
 def signals_deferred():
     """Ctrl-C and SIGTERM wait until the block is done: a tree of files written inside it
     (an export) is all old or all new, never half of each. The block must be short (it
-    writes files already made); where signals cannot be blocked (not POSIX, not the main
-    thread) it runs as it is."""
-    held = (signal.SIGINT, signal.SIGTERM)
+    writes files already made). The handlers are swapped for ones that note the signal,
+    which is raised again, to the restored handlers, at the end (a blocked signal mask would
+    not do: another thread of the process may take the signal). Outside the main thread,
+    where handlers cannot be set, the block runs as it is."""
+    received: list[int] = []
+
+    def note(signum, frame) -> None:
+        received.append(signum)
+
     try:
-        before = signal.pthread_sigmask(signal.SIG_BLOCK, held)
-    except (AttributeError, OSError, ValueError):
+        previous = {s: signal.signal(s, note) for s in (signal.SIGINT, signal.SIGTERM)}
+    except ValueError:  # not the main thread
         yield
         return
     try:
         yield
     finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, before)  # a pending signal arrives now
+        for number, handler in previous.items():  # None: a handler set outside Python
+            signal.signal(number, signal.SIG_DFL if handler is None else handler)
+        for number in dict.fromkeys(received):
+            signal.raise_signal(number)
 
 
 def atomic_write(path: str | Path, write: Callable[[Path], None]) -> Path:

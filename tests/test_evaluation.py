@@ -87,3 +87,26 @@ def test_evaluation_record_has_the_documented_keys():
     assert record["config"]["filter"]["capacity"] == 10
     pair = compare([evaluation, evaluate_policy(Config(), "round-trip", "none", 2, seed=1)])
     assert pair[0]["first"] == "equidistant" and pair[0]["second"] == "none"
+
+
+def test_an_episode_plot_frames_the_whole_trajectory():
+    """The frame holds the world and every path (a true path that drifted out of a 100 x 2 m
+    world was cut off at its edge), with equal axes unless the frame is long and thin."""
+    import matplotlib.pyplot as plt
+
+    from lmsel.config import Config
+    from lmsel.evaluation.plots import MAX_EQUAL_ASPECT, _frame
+
+    world = {"world.width": 100.0, "world.height": 2.0, "world.start": (2.0, 1.0),
+             "world.goal": (98.0, 1.0)}  # fmt: skip
+    thin = Config().with_overrides(**world)
+    drifted = np.column_stack([np.linspace(2, 90, 50), np.linspace(1, 33, 50)])
+    straight = np.column_stack([np.linspace(2, 98, 50), np.full(50, 1.0)])
+    for path, equal in ((drifted, True), (straight, False)):
+        fig, ax = plt.subplots()
+        _frame(ax, thin.world, path, np.array([[np.nan, np.nan]]))
+        (x0, x1), (y0, y1) = ax.get_xlim(), ax.get_ylim()
+        assert x0 <= -1 and x1 >= 101 and y0 <= min(path[:, 1]) - 1 and y1 >= path[:, 1].max() + 1
+        assert (ax.get_aspect() == 1.0) == equal, ax.get_aspect()
+        assert equal == (max((x1 - x0) / (y1 - y0), (y1 - y0) / (x1 - x0)) <= MAX_EQUAL_ASPECT)
+        plt.close(fig)

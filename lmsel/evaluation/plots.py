@@ -69,9 +69,7 @@ def plot_episode(
         raise ValueError("the episode was run without record=True")
     world = config.world
     fig, ax = plt.subplots(figsize=(11, 6.2), constrained_layout=True)
-    ax.set_xlim(-1, world.width + 1)
-    ax.set_ylim(-1, world.height + 1)
-    ax.set_aspect("equal")
+    _frame(ax, world, trace.true_pose[:, :2], trace.est_pose[:, :2])
     ax.add_patch(plt.Rectangle((0, 0), world.width, world.height, fill=False, lw=0.8, color="0.6"))
     lm = trace.landmarks
     ax.scatter(lm[:, 0], lm[:, 1], s=18, c="0.65", marker="^", label=f"landmarks (N={len(lm)})")
@@ -108,8 +106,26 @@ def plot_episode(
     ax.set_ylabel("y [m]")
     outcome = "reached" if result.success else "FAILED (step cap)"
     ax.set_title(f"{title}: error {result.error:.2f} m, {result.steps} steps, {outcome}")
-    ax.legend(loc="upper left", fontsize=8, framealpha=0.9)
+    ax.legend(loc="best", fontsize=8, framealpha=0.9)
     return _save_png(fig, path, 110, metadata)
+
+
+# Beyond this ratio of width to height (or the reverse) equal axes leave a strip of pixels.
+MAX_EQUAL_ASPECT = 6.0
+
+
+def _frame(ax, world, *paths: np.ndarray) -> None:
+    """Limits holding the world and every path (a trajectory may leave the world: it used
+    to be clipped at its edge), 1 m around; equal axes unless the frame is so long and thin
+    that they would leave a strip (a 100 x 2 m world)."""
+    points = np.vstack([[[0.0, 0.0], [world.width, world.height]], *paths])
+    points = points[np.isfinite(points).all(axis=1)]
+    low, high = points.min(axis=0) - 1.0, points.max(axis=0) + 1.0
+    ax.set_xlim(low[0], high[0])
+    ax.set_ylim(low[1], high[1])
+    width, height = high - low
+    if max(width / height, height / width) <= MAX_EQUAL_ASPECT:
+        ax.set_aspect("equal")
 
 
 # Fig. 6/8: the feature pairs a decision log is projected onto, by name.
