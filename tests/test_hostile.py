@@ -436,6 +436,23 @@ add(
 )
 add(CLI, "verify --data ''", ["verify", "--data", ""], "--data")
 add(CLI, "evaluate --policy named twice", ["evaluate", "--policy", "m-first, m-first"], "twice")
+# tm and ./tm compared a policy with itself; two run-00 of different trainings gave two rows
+# of one name
+add(CLI, "evaluate --policy one training by two paths",
+    lambda c: ["evaluate", "--policy", f"{c.training()},{c.tmp}/./training"],
+    "are one policy, named twice")  # fmt: skip
+add(CLI, "evaluate --policy two runs of one label",
+    lambda c: ["evaluate", "--policy", f"{c.training()}/run-00,{_copy_of_run(c)}"],
+    "would both be labelled 'run-00'")  # fmt: skip
+
+
+def _copy_of_run(c) -> str:
+    """run-00 of another training (a copy of the tiny one's)."""
+    other = c.tmp / "other" / "run-00"
+    shutil.copytree(c._trained / "run-00", other)
+    return str(other)
+
+
 add(CLI, "an unknown option before the command", ["--verison"], "--verison")
 for base in ("planner", "oracle"):  # the planner finishes its futures on the c engine
     add(CLI, f"a planner over the {base}", ["simulate", "--policy", f"planner:base={base}"],

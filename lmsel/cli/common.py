@@ -8,7 +8,9 @@ in every command's help by itself.
 from __future__ import annotations
 
 import argparse
+import os
 from collections.abc import Iterable
+from pathlib import Path
 
 from lmsel.config import LIMITS, TASKS, Config, load
 from lmsel.engines import ENGINES, SCALARS
@@ -338,9 +340,26 @@ def split_policies(values: list[str]) -> list[str]:
     policies = [name.strip() for value in values for name in value.split(",") if name.strip()]
     if not policies:
         raise UserError("--policy: no policy given")
-    for position, name in enumerate(policies):
-        if name in policies[:position]:  # it would be tested against itself
-            raise UserError(f"--policy: {name} is named twice")
+    from lmsel.evaluation.policies import path_label
+
+    seen: dict[str, str] = {}  # the file a policy is (or its name) -> its --policy name
+    labels: dict[str, str] = {}  # a path's label in the results -> its --policy name
+    for name in policies:
+        on_disk = os.path.exists(name)
+        same = os.path.realpath(name) if on_disk else name
+        if same in seen:  # it would be tested against itself
+            if seen[same] == name:
+                raise UserError(f"--policy: {name} is named twice")
+            raise UserError(f"--policy: {seen[same]} and {name} are one policy, named twice")
+        seen[same] = name
+        if on_disk:
+            label = path_label(Path(name))
+            if label in labels:  # two rows of one name in every table and in the JSON
+                raise UserError(
+                    f"--policy: {labels[label]} and {name} would both be labelled {label!r} "
+                    "in the results (give one of them another name, e.g. by a link)"
+                )
+            labels[label] = name
     return policies
 
 

@@ -42,6 +42,13 @@ def check_engine(spec: str, engine: str) -> None:
         raise UserError(not_on_firmware(engine, name))
 
 
+def path_label(path: Path) -> str:
+    """The label of a policy given by path in tables and JSON: its folder's or file's name
+    (a run's, for .../run-00/policy.json)."""
+    path = Path(path)
+    return path.name if path.name not in ("policy.json", "") else path.resolve().parent.name
+
+
 def resolve(
     spec: str, config: Config, task_name: str, seed: int, engine: str = "numpy"
 ) -> PolicyGroup:
@@ -71,7 +78,7 @@ def resolve(
             f"unknown policy {spec!r}: neither a heuristic ({', '.join(HEURISTICS)}) nor a path"
         )
     task = make_task(config, task_name)
-    label = path.name if path.name not in ("policy.json", "") else path.parent.name
+    label = path_label(path)
     compressed = _compressed_members(path)
     if compressed is not None:
         members = []
