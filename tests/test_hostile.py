@@ -446,6 +446,19 @@ add(CLI, "evaluate --policy two runs of one label",
     "would both be labelled 'run-00'")  # fmt: skip
 
 
+def _training_with_a_stray_run(c) -> str:
+    """The tiny training with its run-00 copied in as run-05 (a training of 1 run)."""
+    training = c.training()
+    shutil.copytree(training / "run-00", training / "run-05")
+    return str(training)
+
+
+# evaluated as "(2 runs; CI across runs)": a duplicate, or another training's run, was one more
+add(CLI, "evaluate a training with a run copied in under another name",
+    lambda c: ["evaluate", "--policy", _training_with_a_stray_run(c)],
+    "run-05: holds run 0")  # fmt: skip
+
+
 def _copy_of_run(c) -> str:
     """run-00 of another training (a copy of the tiny one's)."""
     other = c.tmp / "other" / "run-00"
@@ -1367,7 +1380,7 @@ add(TRAIN, "compress of two runs, the second damaged",
 add(TRAIN, "compress into its own training",
     lambda c: ["compress", str(c.training()), "--out", str(c.tmp / "training"), "--rollouts",
                "2", "--search-generations", "0", "--guard-episodes", "0"],
-    "inside the training")  # fmt: skip
+    "is the training")  # fmt: skip
 add(
     TRAIN,
     "compress a damaged run",

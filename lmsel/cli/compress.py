@@ -249,10 +249,10 @@ def _refuse_overwrite(policy_dir, out) -> None:
     single = (policy_dir / "policy.json").exists()
     runs = [policy_dir] if single else run_dirs(policy_dir)
     training = (policy_dir.parent if single else policy_dir).resolve()
-    if out.resolve() == training or training in out.resolve().parents:
+    if out.resolve() == training:
         # its run-XX.json files would stand beside the runs, and a later --policy of the
         # training would read them as the policy
-        raise UserError(f"--out {out}: inside the training {training}; choose another --out")
+        raise UserError(f"--out {out}: is the training {training}; choose another --out")
     for run in runs:
         target = out / f"{run.name}.json"
         if target.exists() or target.is_symlink():

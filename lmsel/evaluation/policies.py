@@ -13,7 +13,7 @@ from lmsel.compression.mlp_policy import compressed_files, load_compressed, sele
 from lmsel.config import Config
 from lmsel.errors import UserError
 from lmsel.exact.selectors import FIRMWARE_HEURISTICS, not_on_firmware
-from lmsel.learning.policy_file import load_policy, run_dirs
+from lmsel.learning.policy_file import check_runs_of_training, load_policy, run_dirs
 from lmsel.learning.replacing_policy import scenario_selector
 from lmsel.native.planner import PLANNER, PLANNER_PARAMETERS, tuned_planner
 from lmsel.selectors.calibration import expected_visible
@@ -86,7 +86,8 @@ def resolve(
             policy = load_compressed(file)
             members.append((file.stem, selector_of(file.stem, policy, config, task)))
         return PolicyGroup(label, members, True)
-    if path.is_dir() and not (path / "policy.json").exists():
+    training = path.is_dir() and not (path / "policy.json").exists()
+    if training:
         runs = run_dirs(path)
         if not runs:
             raise UserError(
@@ -96,6 +97,8 @@ def resolve(
     else:
         runs = [path]
     loaded_runs = [load_policy(run) for run in runs]  # every file checked before any work
+    if training:
+        check_runs_of_training(path, runs, loaded_runs)
     n_visible = expected_visible(config, task_name, seed)
     members = []
     for loaded in loaded_runs:

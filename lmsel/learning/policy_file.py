@@ -428,3 +428,36 @@ def q_arrays_problem(own: dict, dim: int, prefix: str = "") -> str | None:
 def run_dirs(training_dir: Path) -> list[Path]:
     """The run directories of a training directory, in run order."""
     return sorted(p for p in training_dir.glob("run-*") if (p / "policy.json").exists())
+
+
+# What a run's manifest shares with its training's record (training.json), by name there.
+RUN_OF_TRAINING = {"task": "task", "seed": "seed", "training_config": "config"}
+
+
+def check_runs_of_training(training_dir: Path, runs: list[Path], loaded: list) -> None:
+    """Every loaded run (``loaded[i]`` of the folder ``runs[i]``) of ``training_dir`` one of
+    its training.json (when it has one): a run of its seed, task and config, whose folder
+    run-XX holds run XX of at most ``runs``. A run copied in from another training, or a run
+    copied to a second name, was evaluated as one more run of this one."""
+    record_path = Path(training_dir) / "training.json"
+    if not record_path.is_file():
+        return
+    from lmsel.io import read_json
+
+    record = read_json(record_path, "training record (JSON)")
+    if not isinstance(record, dict):
+        return
+    count = record.get("runs")
+    for folder, policy in zip(runs, loaded, strict=True):
+        manifest = policy.manifest
+        index = manifest.get("run")
+        if not isinstance(index, int) or folder.name != f"run-{index:02d}":
+            raise UserError(f"{folder}: holds run {index!r}, not run {folder.name[4:]}")
+        if isinstance(count, int) and index >= count:
+            raise UserError(f"{folder}: the training ({record_path}) has {count} runs")
+        for ours, theirs in RUN_OF_TRAINING.items():
+            if ours in manifest and theirs in record and manifest[ours] != record[theirs]:
+                raise UserError(
+                    f"{folder}: not a run of this training (its {ours} differs from "
+                    f"{record_path.name}'s {theirs})"
+                )
