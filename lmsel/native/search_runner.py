@@ -21,6 +21,7 @@ for all of them:
 from __future__ import annotations
 
 import dataclasses
+import threading
 from dataclasses import dataclass
 from functools import cache
 
@@ -52,6 +53,11 @@ class _FirmwareNetworkSelector:
         return accept
 
 
+# The tables are the build's statics, one set per process: two threads running candidates of
+# one scenario (a Dask worker of several threads) must not interleave setting and running.
+_TABLES = threading.Lock()
+
+
 @cache
 def _search_build(spec: FirmwareSpec) -> NativeModule:
     """The one build of a scenario's firmware with the network's tables as variables."""
@@ -78,12 +84,14 @@ class _SearchEpisodes(FusedEpisodes):
         self.engine.lib.lmsel_search_set_network(self._pointer)
 
     def __call__(self, seed: np.random.SeedSequence):
-        self._set()
-        return super().__call__(seed)
+        with _TABLES:
+            self._set()
+            return super().__call__(seed)
 
     def rollout(self, start):
-        self._set()
-        return super().rollout(start)
+        with _TABLES:
+            self._set()
+            return super().rollout(start)
 
 
 @dataclass(frozen=True)
