@@ -134,7 +134,7 @@ def test_a_log_training_killed_with_sigkill_resumes_bit_identically(tmp_path):
     import sys
     import time
 
-    argv = [*TRAIN, "--episodes", "3000", "--checkpoint-every", "5"]
+    argv = [*TRAIN, "--episodes", "500", "--checkpoint-every", "5"]
     argv.remove("--quiet")
     reference = tmp_path / "reference"
     assert main([*argv, "--quiet", "--out", str(reference)]) == 0

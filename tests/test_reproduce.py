@@ -18,11 +18,14 @@ from lmsel.reproduce.store import Store, piece_key
 pytestmark = pytest.mark.xdist_group("reproduce")
 
 # Every figure and claim, at a size that runs in seconds. The numbers mean nothing here.
+# The test episodes are few because the dearest policies pay per episode (the planner ~7 s,
+# the anticipatory look-ahead ~4 s, a round-trip replacing k-NN on numpy ~0.4 s): 8 and 5
+# of them made this run 388 s of the default test run's wall time, 4 and 3 make it 194 s.
 TINY = Sizes(
     runs=2,
     train_episodes=12,
-    test_episodes=8,
-    grid_test_episodes=5,
+    test_episodes=4,
+    grid_test_episodes=3,
     rollouts=4,
     search_generations=1,
     search_episodes=2,
@@ -102,7 +105,7 @@ def local_run(tmp_path_factory):
 
 # The tests that compute a whole reproduction again (on Dask, after an interruption) leave
 # issue 17's section (replacement) and issue 15's (strong baselines, planner) out: they are
-# 416 of the tiny run's 474 worker-seconds (measured on 2026-12-24; the rest, 409 pieces,
+# 329 of the tiny run's 360 worker-seconds (measured on 2026-12-24; the rest, 242 pieces,
 # takes 31), and their pieces are pieces like the others (the same store, keys and
 # scheduling). The local run above computes every section once.
 CORE = dataclasses.replace(TINY, replacement=False, strong_baselines=False, planner=False)
@@ -264,7 +267,10 @@ def test_dask_local_cluster_is_bit_identical_to_local_processes(core_run, tmp_pa
 def test_heuristics_run_on_the_plans_engine_and_information_gain_reads_one_threshold():
     from lmsel.exact.selectors import FIRMWARE_HEURISTICS
 
-    plan = build_plan(TINY, engine="c", scalar="double")
+    # two blocks of test episodes per policy and run: the threshold must serve both
+    plan = build_plan(
+        dataclasses.replace(TINY, test_episodes=2 * TINY.block), engine="c", scalar="double"
+    )
     blocks = [
         p for p in plan.pieces.values()
         if p.kind == "evaluate" and p.params["policy"]["kind"] == "heuristic"
