@@ -257,6 +257,26 @@ def test_compress_refuses_a_replacing_policy_on_the_firmware_engines(trained, tm
     assert main(argv) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "compressed on the numpy engine" in err
+    assert not (tmp_path / "c").exists()  # refused before --out is made
+
+
+def test_a_compress_refused_while_running_leaves_no_empty_out(trained, tmp_path, monkeypatch):
+    from lmsel.compression import compress as module
+    from lmsel.errors import UserError
+
+    def no_decision(*args, **kwargs):
+        raise UserError("the policy made no decision")
+
+    monkeypatch.setattr(module, "compress_run", no_decision)
+    out = tmp_path / "new"
+    with pytest.raises(UserError):
+        module.compress(trained.parent, out, rollouts=1)
+    assert not out.exists()
+    kept = tmp_path / "kept"  # a folder the user made is the user's, even empty
+    kept.mkdir()
+    with pytest.raises(UserError):
+        module.compress(trained.parent, kept, rollouts=1)
+    assert kept.is_dir()
 
 
 @pytest.mark.parametrize(

@@ -312,13 +312,8 @@ def compress_run(
     search = SearchSettings() if search is None else search
     search_runner = runner if search_runner is None else search_runner
     progress = _no_progress if progress is None else progress
-    loaded = load_policy(run_dir)
+    loaded = _loaded_for(run_dir, runner, search_runner)
     replacement = loaded.replacement
-    if replacement is not None and (runner is not None or search_runner is not None):
-        raise UserError(
-            f"{run_dir}: a replacing policy is compressed on the numpy engine (--engine "
-            "numpy): the firmware's engines do not replace landmarks yet"
-        )
     manifest = loaded.manifest
     try:
         config = from_mapping(manifest["training_config"])
@@ -444,8 +439,9 @@ def compress(
     runs = [policy_dir] if (policy_dir / "policy.json").exists() else run_dirs(policy_dir)
     if not runs:
         raise UserError(f"{policy_dir}: no trained runs (run-XX/policy.json) inside")
-    for run in runs:  # every run whole before the first network is written
-        load_policy(run)
+    for run in runs:  # every run whole, and compressible here, before --out is made
+        _loaded_for(run, runner, search_runner)
+    created = not out_dir.exists()
     out_dir.mkdir(parents=True, exist_ok=True)
     tasks = [(run, out_dir / f"{run.name}.json") for run in runs]
     options = {
@@ -464,8 +460,24 @@ def compress(
                     for run, out in tasks]  # fmt: skip
         return parallel(jobs, compress_run, [(run, out, rollouts) for run, out in tasks], show,
                         options)  # fmt: skip
+    except BaseException:
+        # a refusal found only by running (no decision in the rollouts) leaves no empty --out
+        if created and not any(out_dir.iterdir()):
+            out_dir.rmdir()
+        raise
     finally:
         bar.close()
+
+
+def _loaded_for(run_dir: Path, runner, search_runner):
+    """The run's policy, refused in one line where these engines cannot compress it."""
+    loaded = load_policy(run_dir)
+    if loaded.replacement is not None and (runner is not None or search_runner is not None):
+        raise UserError(
+            f"{run_dir}: a replacing policy is compressed on the numpy engine (--engine "
+            "numpy): the firmware's engines do not replace landmarks yet"
+        )
+    return loaded
 
 
 def episodes_of_run(rollouts: int, search: SearchSettings, guard_episodes: int) -> int:
