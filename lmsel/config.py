@@ -366,6 +366,14 @@ def validate(config: Config) -> None:
 
     _positive("controller.heading_gain", c.heading_gain)
     _positive("controller.goal_tolerance", c.goal_tolerance)
+    leg = math.dist(w.start, w.goal)
+    _check(
+        c.goal_tolerance < leg,
+        "controller.goal_tolerance",
+        f"must be < the distance from world.start to world.goal ({leg:g} m), or the goal is "
+        "reached before the first step",
+        c.goal_tolerance,
+    )
 
     _check(t.name in TASKS, "task.name", f"must be one of {', '.join(TASKS)}", t.name)
     _positive("task.step_cap_factor", t.step_cap_factor)

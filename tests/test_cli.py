@@ -27,6 +27,17 @@ def test_evaluate_json(capsys):
     assert len(record["ci95"]) == 2 and record["failures"] == 0
 
 
+def test_one_episode_has_no_spread_and_says_so(capsys):
+    argv = ["evaluate", "--policy", "m-first", "--episodes", "1", "--landmarks", "20"]
+    assert main([*argv, "--capacity", "3"]) == 0
+    out = capsys.readouterr().out
+    assert "1 episode," in out and "nan" not in out
+    assert out.splitlines()[-1].split()[3:5] == ["n/a", "n/a"]  # std and CI
+    assert main([*argv, "--capacity", "3", "--json"]) == 0
+    record = json.loads(capsys.readouterr().out)
+    assert record["std"] is None and record["ci95"] == [None, None]
+
+
 def test_evaluate_several_policies_gives_paired_tests(capsys, tmp_path):
     out = tmp_path / "r.json"
     code = main(
@@ -60,6 +71,19 @@ def test_simulate_writes_a_png_that_records_config_seed_and_version(tmp_path):
     info = Image.open(picture).info
     assert json.loads(info["config"])["task"]["name"] == "round-trip"
     assert info["seed"] == "2" and info["version"]
+
+
+def test_simulate_of_a_training_of_several_runs_says_which_it_plays(tmp_path, capsys):
+    toml = tmp_path / "tiny.toml"
+    toml.write_text("[learning]\nepisodes = 2\ncalibration_episodes = 2\n")
+    sizes = ["--landmarks", "12", "--capacity", "3", "--config", str(toml)]
+    out = tmp_path / "t"
+    assert main(["train", *sizes, "--runs", "2", "--quiet", "--out", str(out)]) == 0
+    capsys.readouterr()
+    assert main(["simulate", *sizes, "--policy", str(out)]) == 0
+    assert "/ run-00 (the first of 2 runs; name a run's folder" in capsys.readouterr().out
+    assert main(["simulate", *sizes, "--policy", str(out / "run-01")]) == 0
+    assert "/ run-01: error" in capsys.readouterr().out
 
 
 @pytest.mark.parametrize(
@@ -158,3 +182,11 @@ def test_help_lists_every_registered_name(capsys, command):
         listed = set(re.findall(r"[\w-]+", _option_help(text, option)))
         missing = [name for name in registry if str(name) not in listed]
         assert not missing, f"lmsel {command} --help: {option} does not list {missing}"
+
+
+def test_a_value_wider_than_its_column_keeps_a_space_before_the_next():
+    from lmsel.cli.output import Column, row
+
+    columns = (Column("policy", "<6"), Column("M", ">3"), Column("mean", ">8", ".3f"))
+    assert row(columns, ("m-first", 100, 12345678.25)) == "m-first 100 12345678.250"
+    assert row(columns, ("a", 5, 1.0)) == "a       5   1.000"  # narrow values as before

@@ -195,6 +195,14 @@ def test_bad_config_values_are_one_line_errors(options, named):
     assert "\n" not in message and message.startswith(named)
 
 
+def test_numpy_integers_are_sizes_too():
+    env = LandmarkSelectionEnv(landmarks=np.int32(20), capacity=np.int64(3), features=np.int8(2))
+    assert (env.config.world.n_landmarks, env.config.filter.capacity) == (20, 3)
+    assert env.config.learning.features == 2 and type(env.config.filter.capacity) is int
+    with pytest.raises(ConfigError, match=r"filter\.capacity"):
+        LandmarkSelectionEnv(capacity=np.bool_(True))
+
+
 def test_bad_actions_steps_and_seeds_are_one_line_errors():
     env = LandmarkSelectionEnv()
     with pytest.raises(InputError, match="call reset"):

@@ -441,6 +441,10 @@ add(CLI, "evaluate --policy named twice", ["evaluate", "--policy", "m-first, m-f
 add(CLI, "evaluate --policy one training by two paths",
     lambda c: ["evaluate", "--policy", f"{c.training()},{c.tmp}/./training"],
     "are one policy, named twice")  # fmt: skip
+# it was read as a compressed policy's JSON: "not UTF-8"
+add(CLI, "evaluate --policy run-00/policy.npz",
+    lambda c: ["evaluate", "--policy", f"{c.training()}/run-00/policy.npz"],
+    "arrays of a k-NN run, not a policy file")  # fmt: skip
 add(CLI, "evaluate --policy two runs of one label",
     lambda c: ["evaluate", "--policy", f"{c.training()}/run-00,{_copy_of_run(c)}"],
     "would both be labelled 'run-00'")  # fmt: skip
@@ -822,6 +826,8 @@ BAD_FIELDS = [
     ("filter", "init_noise_scale", "0", "filter.init_noise_scale"),
     ("filter", "init_noise_scale", "-inf", "filter.init_noise_scale"),
     ("controller", "goal_tolerance", "0", "controller.goal_tolerance"),
+    # every policy "reached" the goal at step 0
+    ("controller", "goal_tolerance", "1e6", "controller.goal_tolerance"),
     ("task", "name", '"moonwalk"', "task.name"),
     ("task", "name", "3", "task.name"),
     ("task", "step_cap_factor", "0.5", "task.step_cap_factor"),
@@ -1239,6 +1245,21 @@ add(
     "export of a 4g network, without --config",
     lambda c: ["export", "--policy", c.compressed(_anticipatory_network), "--out", c.path("fw")],
     "'g_ant' is computed on the numpy engine only",
+)
+
+
+def _swap_first_two_features(record: dict) -> None:
+    for key in ("names", "low", "high"):
+        values = record["features"][key]
+        values[0], values[1] = values[1], values[0]
+
+
+# it said "policy uses 4 features ... but the configuration provides learning.features = 4"
+add(
+    MLP,
+    "export of a network whose features are in another order",
+    lambda c: ["export", "--policy", c.compressed(_swap_first_two_features), "--out", c.path("fw")],
+    "in another order (m, d_est, phi, d_l)",
 )
 
 # ============================================================================================

@@ -165,3 +165,24 @@ def test_a_replacing_firmware_replays_real_data_byte_for_byte():
         cut = cut_run(load_run(data), spec.config, 10.0, 1.0 / 3.0, data)
         report = verify_replay(spec, cut)
         assert report.episodes >= 1 and report.evicted > 0
+
+
+def test_verify_says_when_no_episode_took_the_replacement_path(tmp_path, capsys):
+    """A bit-identical verdict covers the paths the episodes took; a replacing build whose
+    episodes never replaced did not compare its replacement path, and verify says so."""
+    import json
+    from importlib import resources
+
+    from lmsel.cli import main
+
+    shipped = resources.files("lmsel.data") / "replacing_policy.json"
+    record = json.loads(shipped.read_text())
+    record["replacement"]["parameters"]["b2"] = (-1024.0).hex()  # never evicts
+    never = tmp_path / "never.json"
+    never.write_text(json.dumps(record))
+    for path, noted in ((never, True), (shipped, False)):
+        argv = ["verify", "--policy", str(path), "--capacity", "5", "--episodes", "2"]
+        assert main([*argv, "--forget-episodes", "1"]) == 0
+        out = capsys.readouterr().out
+        assert ("0 of them replacing" in out) == noted
+        assert ("replacement path was not compared" in out) == noted

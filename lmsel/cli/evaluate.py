@@ -84,7 +84,8 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         print_json(payload)
         return 0
-    print(f"task {task}, N={config.world.n_landmarks}, {args.episodes} episodes, seed {args.seed}")
+    episodes = f"{args.episodes} episode{'s' if args.episodes != 1 else ''}"
+    print(f"task {task}, N={config.world.n_landmarks}, {episodes}, seed {args.seed}")
     _print_table(groups)
     if tests:
         print_tests("tests (first - second):", tests, first_width=18, named=True)

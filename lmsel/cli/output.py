@@ -21,8 +21,14 @@ class Column:
         return format(self.title, self.width)
 
     def cell(self, value) -> str:
-        """A value, aligned and formatted."""
+        """A value, aligned and formatted; an undefined number (the spread of one episode)
+        is "n/a", not "nan"."""
+        if self.number and isinstance(value, float) and math.isnan(value):
+            return format(UNDEFINED, self.width)
         return format(value, self.width + self.number)
+
+
+UNDEFINED = "n/a"
 
 
 def header(columns: Sequence[Column]) -> str:
@@ -31,12 +37,22 @@ def header(columns: Sequence[Column]) -> str:
 
 
 def row(columns: Sequence[Column], values: Sequence) -> str:
-    """A table's line of values, one per column."""
-    return "".join(column.cell(value) for column, value in zip(columns, values, strict=True))
+    """A table's line of values, one per column; a value wider than its column still has a
+    space before the next one (a mean error of 12345.678 m does not run into its std)."""
+    line = ""
+    for column, value in zip(columns, values, strict=True):
+        cell = column.cell(value)
+        if line and not line[-1].isspace() and not cell[:1].isspace():
+            cell = " " + cell
+        line += cell
+    return line
 
 
 def interval(ci: Sequence[float]) -> str:
-    """A 95% confidence interval as ``[low, high]`` to the millimetre."""
+    """A 95% confidence interval as ``[low, high]`` to the millimetre ("n/a" when it is
+    undefined: one sample)."""
+    if any(math.isnan(bound) for bound in ci):
+        return UNDEFINED
     return f"[{ci[0]:.3f}, {ci[1]:.3f}]"
 
 

@@ -41,7 +41,7 @@ def run(args: argparse.Namespace) -> int:
     output_file(args.plot, "--plot", command_inputs(args))
     if args.plot is not None and Path(args.plot).suffix.lower() != ".png":
         raise UserError(f"--plot {args.plot}: lmsel draws PNG; name the file .png")
-    config, policy, result = _episode(args)
+    config, policy, result, runs = _episode(args)
     summary = {
         "task": config.task.name,
         "policy": policy,
@@ -62,9 +62,10 @@ def run(args: argparse.Namespace) -> int:
         print_json(record)
         return 0
     outcome = "reached the goal" if result.success else "FAILED: hit the step cap"
+    which = f" (the first of {runs} runs; name a run's folder to play another)" if runs > 1 else ""
     print(
-        f"{config.task.name} / {policy}: error {result.error:.3f} m, {result.steps} steps, "
-        f"{result.n_integrated} landmarks integrated, {outcome}"
+        f"{config.task.name} / {policy}{which}: error {result.error:.3f} m, {result.steps} "
+        f"steps, {result.n_integrated} landmarks integrated, {outcome}"
     )
     if args.plot:
         print(f"wrote {args.plot}")
@@ -72,7 +73,8 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _episode(args: argparse.Namespace):
-    """(the config it ran under, the policy's label, the recorded episode result)."""
+    """(the config it ran under, the policy's label, the recorded episode result, and how
+    many runs the named policy holds: the first is played)."""
     from lmsel.evaluation.policies import resolve
     from lmsel.seeding import Purpose, episode_seed
     from lmsel.selectors.registry import effective_config
@@ -93,4 +95,4 @@ def _episode(args: argparse.Namespace):
     result = run_episode(
         config, task, selector, episode_seed(args.seed, Purpose.EVALUATION, 0), record=True
     )
-    return config, policy, result
+    return config, policy, result, len(group.members) if group.learned else 1

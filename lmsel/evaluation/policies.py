@@ -171,6 +171,11 @@ def _planner(spec: str, config: Config, task_name: str, seed: int) -> PolicyGrou
 def _compressed_members(path: Path) -> list[Path] | None:
     """The compressed policy files ``path`` names, or None if it names a k-NN policy."""
     if path.is_file():
+        if path.suffix in (".npz", ".npy"):  # a run's arrays (policy.npz, checkpoint.npz, ...)
+            raise UserError(
+                f"{path}: arrays of a k-NN run, not a policy file; --policy takes the run's "
+                f"folder ({path.parent}) or its policy.json"
+            )
         return None if path.name == "policy.json" else [path]
     if (path / "policy.json").exists():
         return None

@@ -75,12 +75,16 @@ def environment_config(
         config = load(config)
     elif not isinstance(config, Config):
         raise ConfigError(f"config: must be an lmsel Config or a TOML path, got {config!r}")
+
+    def plain(value):  # numpy's integers (a shape, an array element) are integers here too
+        return int(value) if isinstance(value, np.integer) else value
+
     return config.with_overrides(
         **{
             "task.name": task,
-            "world.n_landmarks": landmarks,
-            "filter.capacity": capacity,
-            "learning.features": features,
+            "world.n_landmarks": plain(landmarks),
+            "filter.capacity": plain(capacity),
+            "learning.features": plain(features),
         }
     )
 

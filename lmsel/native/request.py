@@ -40,7 +40,14 @@ def spec_from_request(config: Config, policy: str | None, scalar: str) -> Firmwa
         check_firmware_features(compressed.features)
     except ExportError as exc:
         raise ExportError(f"{path}: {exc}") from None
-    if names != FEATURE_SETS[config.learning.features]:
+    wanted = FEATURE_SETS[config.learning.features]
+    if names != wanted and sorted(names) == sorted(wanted):
+        raise ExportError(
+            f"{path}: policy lists its features in another order ({', '.join(names)}) than "
+            f"learning.features = {config.learning.features!r} gives ({', '.join(wanted)}): "
+            "the network's inputs would be swapped"
+        )
+    if names != wanted:
         sets = [key for key, value in FEATURE_SETS.items() if value == names]
         hint = f" (its set: learning.features = {sets[0]!r}, by --config)" if sets else ""
         raise ExportError(
