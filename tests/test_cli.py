@@ -190,3 +190,13 @@ def test_a_value_wider_than_its_column_keeps_a_space_before_the_next():
     columns = (Column("policy", "<6"), Column("M", ">3"), Column("mean", ">8", ".3f"))
     assert row(columns, ("m-first", 100, 12345678.25)) == "m-first 100 12345678.250"
     assert row(columns, ("a", 5, 1.0)) == "a       5   1.000"  # narrow values as before
+
+
+def test_verify_says_when_no_decision_compared_the_selector(capsys):
+    """With one landmark the episodes rarely sight it; verify's bit-identical verdict then
+    never reached the selector, and it says so exactly when that happened."""
+    argv = ["verify", "--landmarks", "1", "--capacity", "1", "--episodes", "2"]
+    assert main([*argv, "--forget-episodes", "1"]) == 0
+    out = capsys.readouterr().out
+    decisions = int(re.search(r"steps, (\d+) decisions", out).group(1))
+    assert ("the selector was not compared" in out) == (decisions == 0)

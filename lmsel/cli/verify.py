@@ -145,8 +145,13 @@ def _print_report(args: argparse.Namespace, spec, report) -> None:
             "the C stepped through cffi and its compiled episode loop (the forget episodes: "
             "call by call) vs the exact engine"
         )
-    if spec.replaces and report.evicted == 0:
-        # the comparison is only as wide as the paths it took: say which one it never took
+    # the comparison is only as wide as the paths the episodes took: say which they never took
+    if not args.data and report.decisions == 0:
+        print(
+            "note: no landmark was sighted for a decision, so the selector was not compared; "
+            "more episodes (--episodes) or a scenario with landmarks in reach would"
+        )
+    elif spec.replaces and report.evicted == 0:
         print(
             "note: no episode replaced a landmark, so the build's replacement path was not "
             "compared; more episodes (--episodes) or a scenario that fills the filter would"
