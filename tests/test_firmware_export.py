@@ -241,3 +241,26 @@ def test_a_sigterm_while_an_export_writes_leaves_the_new_tree_whole(tmp_path, mo
     assert len(listed) == len(count) - 1  # every file, then the manifest
     for name in listed:
         assert (out / name).read_bytes() == (tmp_path / "whole" / name).read_bytes(), name
+
+
+def test_the_learning_settings_make_no_other_firmware_but_the_features_do():
+    """The generated code reads no learning setting: a training's episodes, k or epsilon gave
+    every new --episodes its own fingerprint, and so its own compile (~3 s) before the first
+    episode. The feature set, which the firmware computes, still tells firmwares apart."""
+    from lmsel.exact.spec import firmware_spec
+    from lmsel.features import FeatureSpec
+    from lmsel.native.build import cdef
+    from lmsel.tasks import make_task
+
+    def spec(**overrides):
+        config = Config().with_overrides(**overrides)
+        task = make_task(config)
+        features = FeatureSpec.for_scenario(config.learning.features, config, task)
+        return firmware_spec(config, task, features, None, "float")
+
+    base = spec()
+    trained = spec(**{"learning.episodes": 23, "learning.k": 70, "learning.epsilon": 0.5})
+    assert trained.fingerprint() == base.fingerprint()
+    assert cdef(trained) == cdef(base)
+    other = spec(**{"learning.features": 2})
+    assert other.fingerprint() != base.fingerprint()

@@ -296,6 +296,11 @@ class FirmwareSpec:
     def fingerprint(self) -> str:
         """A short hash of everything that changes the generated code."""
         config = self.config.to_dict()
+        # The generated code reads no learning setting (its features are in describe()): a
+        # training's episodes, k or epsilon must not make another firmware, nor another build
+        # in the compile cache for every new --episodes. They are recorded at their defaults,
+        # so that every firmware keeps the fingerprint it had at the defaults.
+        config["learning"] = Config().to_dict()["learning"]
         # Options that came after firmwares were fingerprinted are recorded only when set, so
         # that a firmware which does not use them keeps its fingerprint (and its golden copy).
         for (section, name), default in LATER_OPTIONS.items():
