@@ -145,6 +145,22 @@ def make_dir(path: Path, flag: str = "--out") -> Path:
 
 
 @contextlib.contextmanager
+def folder_for_results(path: Path):
+    """``mkdir -p path`` for a command's results. If the block fails (a refusal found only by
+    running, Ctrl-C) and the folder was made here and is still empty, it is removed: an empty
+    folder left behind would be the user's next time. One the user made stays."""
+    path = Path(path)
+    created = not path.exists()
+    path.mkdir(parents=True, exist_ok=True)
+    try:
+        yield path
+    except BaseException:
+        if created and path.is_dir() and not any(path.iterdir()):
+            path.rmdir()
+        raise
+
+
+@contextlib.contextmanager
 def signals_deferred():
     """Ctrl-C and SIGTERM wait until the block is done: a tree of files written inside it
     (an export) is all old or all new, never half of each. The block must be short (it

@@ -245,6 +245,15 @@ def test_a_training_started_from_a_policy_begins_with_its_points(tmp_path):
     other = TrainingSpec(config, "single-goal", 4, 1, tmp_path / "second")
     with pytest.raises(UserError, match="another config"):
         train(other, resume=True, quiet=True)
+    # the same start spelt otherwise (the manifest, a link, a relative path) is the same
+    # training to --resume: it was compared as typed
+    link = tmp_path / "link"
+    link.symlink_to(start)
+    for spelling in (start / "policy.json", link, Path(os.path.relpath(start))):
+        again = TrainingSpec(config, "single-goal", 4, 1, tmp_path / "second",
+                             start=starting_policy(spelling, config))  # fmt: skip
+        assert again.start == begun.start
+        train(again, resume=True, quiet=True)
 
 
 @pytest.mark.parametrize(

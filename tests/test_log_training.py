@@ -202,3 +202,31 @@ def test_a_replacing_policy_learns_on_logs_and_its_replacement_features_follow_t
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "replaces landmarks" in err
     assert not (tmp_path / "net").exists()
+
+
+def test_a_log_training_given_a_relative_data_path_compresses_from_any_directory(
+    tmp_path, monkeypatch, capsys
+):
+    """training.json recorded --data as typed, so compress from another directory cut the
+    windows from a folder that was not there ('mrx: not a folder') and left an empty --out."""
+    import shutil
+
+    shutil.copytree(EXCERPT, tmp_path / "mrx")
+    monkeypatch.chdir(tmp_path)
+    argv = [*TRAIN, "--episodes", "2", "--out", "logt"]
+    argv[argv.index("--data") + 1] = "mrx"
+    assert main(argv) == 0
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    monkeypatch.chdir(elsewhere)
+    out = tmp_path / "compressed"
+    assert main(["compress", str(tmp_path / "logt"), "--out", str(out), "--quiet"]) == 0
+    assert (out / "run-00.json").is_file()
+    # a log that is gone: one line naming the record, and no empty --out left behind
+    shutil.rmtree(tmp_path / "mrx")
+    capsys.readouterr()
+    gone = tmp_path / "gone"
+    assert main(["compress", str(tmp_path / "logt"), "--out", str(gone), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "training.json: the log it records" in err
+    assert not gone.exists()

@@ -172,6 +172,7 @@ def _compress_log_runs(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from lmsel.compression.from_logs import compress_log_run, compressible
+    from lmsel.io import folder_for_results
     from lmsel.learning.policy_file import run_dirs
 
     policy_dir, out = Path(args.policy_dir), Path(args.out)
@@ -180,9 +181,9 @@ def _compress_log_runs(args: argparse.Namespace) -> int:
         raise UserError(f"{policy_dir}: no trained runs (run-XX/policy.json) inside")
     for run in runs:  # every refusal before anything is written
         compressible(run)
-    out.mkdir(parents=True, exist_ok=True)
-    for run in runs:
-        path = compress_log_run(run, out / f"{run.name}.json", args.weighting)
+    with folder_for_results(out):
+        paths = [compress_log_run(run, out / f"{run.name}.json", args.weighting) for run in runs]
+    for path in paths:
         training = json.loads(path.read_text())["training"]
         guard = training["guard_on_training_windows"]
         print(

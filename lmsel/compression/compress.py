@@ -39,7 +39,7 @@ from lmsel.compression.search import GUARD_EPISODES, SearchSettings, cma_search
 from lmsel.compression.weighting import DEFAULT_WEIGHTING, UNIFORM, WEIGHTINGS, decision_weights
 from lmsel.config import from_mapping
 from lmsel.errors import UserError
-from lmsel.io import atomic_write
+from lmsel.io import atomic_write, folder_for_results
 from lmsel.learning.knn_policy import KnnPolicy
 from lmsel.learning.policy_file import load_policy, run_dirs, sha256_of
 from lmsel.learning.replacing_policy import knn_selector
@@ -441,8 +441,6 @@ def compress(
         raise UserError(f"{policy_dir}: no trained runs (run-XX/policy.json) inside")
     for run in runs:  # every run whole, and compressible here, before --out is made
         _loaded_for(run, runner, search_runner)
-    created = not out_dir.exists()
-    out_dir.mkdir(parents=True, exist_ok=True)
     tasks = [(run, out_dir / f"{run.name}.json") for run in runs]
     options = {
         "runner": runner,
@@ -455,16 +453,12 @@ def compress(
     bar = progress_bar(total, "compress", quiet)
     show = None if bar.disable else bar.update
     try:
-        if jobs <= 1 or len(tasks) == 1:
-            return [compress_run(run, out, rollouts, **options, progress=show)
-                    for run, out in tasks]  # fmt: skip
-        return parallel(jobs, compress_run, [(run, out, rollouts) for run, out in tasks], show,
-                        options)  # fmt: skip
-    except BaseException:
-        # a refusal found only by running (no decision in the rollouts) leaves no empty --out
-        if created and not any(out_dir.iterdir()):
-            out_dir.rmdir()
-        raise
+        with folder_for_results(out_dir):
+            if jobs <= 1 or len(tasks) == 1:
+                return [compress_run(run, out, rollouts, **options, progress=show)
+                        for run, out in tasks]  # fmt: skip
+            return parallel(jobs, compress_run, [(run, out, rollouts) for run, out in tasks],
+                            show, options)  # fmt: skip
     finally:
         bar.close()
 

@@ -129,7 +129,11 @@ def training_windows(training_dir: Path, config: Config) -> tuple[Segment, ...]:
         horizon, stride = float(record["horizon_seconds"]), float(record["stride_seconds"])
     except (KeyError, TypeError, ValueError) as exc:
         raise UserError(f"{path}: lacks the windows' description ({exc})") from None
-    return tuple(_cut(load_run(data, robots), config, horizon, stride, data).windows)
+    try:
+        logs = load_run(data, robots)
+    except UserError as exc:  # a relative data path recorded before they were made absolute
+        raise UserError(f"{path}: the log it records: {exc}") from None
+    return tuple(_cut(logs, config, horizon, stride, data).windows)
 
 
 def _cut(logs, config: Config, horizon: float, stride: float, data):
@@ -147,7 +151,8 @@ def log_training(config: Config, data, robots, horizon: float, stride: float, se
     logs = load_run(data, robots)
     cut = _cut(logs, config, horizon, stride, data)
     source = {
-        "data": str(data),
+        # absolute: compress and --resume cut the windows again from any directory
+        "data": str(Path(data).resolve()),
         "robots": [log.robot for log in logs],
         "horizon_seconds": float(horizon),
         "stride_seconds": float(stride),

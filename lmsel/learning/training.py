@@ -201,7 +201,10 @@ def starting_policy(path, config: Config) -> dict:
                 f"{', '.join(loaded.replacement.features.names)}, this training's over "
                 f"{', '.join(REPLACEMENT_FEATURES)}"
             )
-    return {"file": str(path), "sha256": sha256_of(_manifest_of(path))}
+    # the manifest's absolute path: './base/run-00', 'base/run-00/policy.json' or a link to
+    # it are one starting policy to --resume, and it is found again from any directory
+    manifest = _manifest_of(path).resolve()
+    return {"file": str(manifest), "sha256": sha256_of(manifest)}
 
 
 def initial_qs(spec: TrainingSpec, r_prior: float) -> dict:
