@@ -272,6 +272,14 @@ PREFIX_CLASHES = {
 }
 
 
+# Target names CMake reserves (policy CMP0037; "test" once CTest is on): the export's
+# CMakeLists.txt names its library target PREFIX, and would not configure
+CMAKE_RESERVED_TARGETS = frozenset(
+    "all clean depend edit_cache help install list_install_components package "
+    "package_source rebuild_cache test".split()
+)
+
+
 def check_prefix(prefix: str) -> str:
     """A symbol prefix for --prefix: a lower-case C identifier; UserError otherwise."""
     if not (isinstance(prefix, str) and PREFIX.fullmatch(prefix) and len(prefix) <= 24):
@@ -283,6 +291,17 @@ def check_prefix(prefix: str) -> str:
         raise UserError(
             f"--prefix: {prefix!r} would name the export's header {prefix}.h, which hides the "
             f"C standard library's <{prefix}.h> from every file built beside it"
+        )
+    if prefix in CMAKE_RESERVED_TARGETS:
+        raise UserError(
+            f"--prefix: {prefix!r} would name the export's CMake library target, a name CMake "
+            "reserves; choose another (e.g. left_wheel)"
+        )
+    if prefix.endswith("_config"):
+        raise UserError(
+            f"--prefix: {prefix!r} would name the export's header {prefix}.h, which is also "
+            f"the configuration header of an export with --prefix {prefix[:-7]}; the two "
+            "could not be built together (choose another, e.g. left_wheel)"
         )
     if prefix in PREFIX_CLASHES:
         raise UserError(

@@ -1800,7 +1800,10 @@ for label, argv in [
                                                          "--segment-seconds", "1e308"]),
 ]:  # fmt: skip
     add(CLI, label, argv, label.split()[-2])
-for prefix in ("math", "string", "stdint", "f", "x", "mtx", "sem", "si", "golden"):
+# test, all, install: CMake's reserved target names (the package did not configure);
+# left_config: the configuration header of an export with --prefix left
+for prefix in ("math", "string", "stdint", "f", "x", "mtx", "sem", "si", "golden", "test",
+               "all", "install", "left_config"):  # fmt: skip
     add(
         CLI,
         f"export --prefix {prefix}",
