@@ -641,6 +641,10 @@ for start, why in (("", "empty"), (SHIPPED_NETWORK, "a compressed network"),
         "--runs", "1", "--start-from", s, "--out", c.path("t")], "--start-from")  # fmt: skip
     add(CLI, f"train --data --start-from {why}", lambda c, s=start: [*LOG_TRAIN, "--start-from",
         s, "--out", c.path("t")], "--start-from")  # fmt: skip
+# it said "--start-from: DIR/policy.json: no such file"
+add(CLI, "train --start-from a training folder", lambda c: ["train", "--episodes", "2", "--runs",
+    "1", "--start-from", str(c.training()), "--out", c.path("t")],
+    "a training folder, not a run; name the run to start from (e.g.")  # fmt: skip
 add(CLI, "realdata without --data", ["realdata", "--capacity", "3"], "--data")
 add(CLI, "realdata --data ''", ["realdata", "--data", "", "--capacity", "3"], "--data")
 add(CLI, "realdata --seed -1", realdata(str(EXCERPT), "--seed", "-1"), "--seed")

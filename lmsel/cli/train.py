@@ -173,11 +173,19 @@ def _start(args: argparse.Namespace, config: Config) -> dict | None:
     from pathlib import Path
 
     from lmsel.cli.common import input_file
+    from lmsel.errors import UserError
+    from lmsel.learning.policy_file import run_dirs
     from lmsel.learning.training import starting_policy
 
     path = args.start_from
     if path.strip() == "" or not Path(path).is_dir():  # a run directory holds its policy.json
         path = input_file(path, "--start-from")
+    elif not (Path(path) / "policy.json").exists() and run_dirs(Path(path)):
+        first = run_dirs(Path(path))[0]
+        raise UserError(
+            f"--start-from {path}: a training folder, not a run; name the run to start from "
+            f"(e.g. {first})"
+        )
     return starting_policy(path, config)
 
 
