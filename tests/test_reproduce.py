@@ -19,8 +19,8 @@ pytestmark = pytest.mark.xdist_group("reproduce")
 
 # Every figure and claim, at a size that runs in seconds. The numbers mean nothing here.
 # The test episodes are few because the dearest policies pay per episode (the planner ~7 s,
-# the anticipatory look-ahead ~4 s, a round-trip replacing k-NN on numpy ~0.4 s): 8 and 5
-# of them made this run 388 s of the default test run's wall time, 4 and 3 make it 194 s.
+# the anticipatory look-ahead ~4 s, a round-trip replacing k-NN on numpy ~0.4 s): with 8
+# and 5 this run took 388 s alone on 2 cores, with 4 and 3 it takes 194 s (2026-12-24).
 TINY = Sizes(
     runs=2,
     train_episodes=12,

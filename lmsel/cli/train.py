@@ -180,11 +180,10 @@ def _start(args: argparse.Namespace, config: Config) -> dict | None:
     path = args.start_from
     if path.strip() == "" or not Path(path).is_dir():  # a run directory holds its policy.json
         path = input_file(path, "--start-from")
-    elif not (Path(path) / "policy.json").exists() and run_dirs(Path(path)):
-        first = run_dirs(Path(path))[0]
+    elif not (Path(path) / "policy.json").exists() and (runs := run_dirs(Path(path))):
         raise UserError(
             f"--start-from {path}: a training folder, not a run; name the run to start from "
-            f"(e.g. {first})"
+            f"(e.g. {runs[0]})"
         )
     return starting_policy(path, config)
 
