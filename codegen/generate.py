@@ -298,10 +298,11 @@ def check_prefix(prefix: str) -> str:
             "reserves; choose another (e.g. left_wheel)"
         )
     if prefix.endswith("_config"):
+        other = prefix.removesuffix("_config")
         raise UserError(
             f"--prefix: {prefix!r} would name the export's header {prefix}.h, which is also "
-            f"the configuration header of an export with --prefix {prefix[:-7]}; the two "
-            "could not be built together (choose another, e.g. left_wheel)"
+            f"the configuration header of an export with --prefix {other}; the two could not "
+            "be built together (choose another, e.g. left_wheel)"
         )
     if prefix in PREFIX_CLASHES:
         raise UserError(

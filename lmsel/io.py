@@ -145,13 +145,13 @@ def make_dir(path: Path, flag: str = "--out") -> Path:
 
 
 @contextlib.contextmanager
-def folder_for_results(path: Path):
-    """``mkdir -p path`` for a command's results. If the block fails (a refusal found only by
+def folder_for_results(path: Path, flag: str = "--out"):
+    """:func:`make_dir` for a command's results. If the block fails (a refusal found only by
     running, Ctrl-C) and the folder was made here and is still empty, it is removed: an empty
     folder left behind would be the user's next time. One the user made stays."""
     path = Path(path)
     created = not path.exists()
-    path.mkdir(parents=True, exist_ok=True)
+    make_dir(path, flag)
     try:
         yield path
     except BaseException:
