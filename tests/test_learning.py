@@ -154,7 +154,7 @@ def _train_command(tmp_path, *extra):
 
 
 # The c engine trains ~20x faster: it needs more episodes to be caught mid-run (it is killed
-# after 15; 1000 took ~10 s here, 3000 made this test 65 s of the default run).
+# after 15; with 1000 this test took 17 s alone, with 3000 65 s of the default run).
 @pytest.mark.parametrize("engine, episodes", [("numpy", 60), ("c", 1000)])
 def test_a_run_killed_with_sigkill_resumes_bit_identically(tmp_path, engine, episodes):
     config = small_config(**{"learning.episodes": episodes, "learning.checkpoint_every": 5})
