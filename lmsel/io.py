@@ -33,7 +33,8 @@ def _current_umask() -> int:
 _UMASK = _current_umask()
 
 
-def _describe(mode: int) -> str:
+def describe_mode(mode: int) -> str:
+    """What a path of ``mode`` (``os.stat``'s st_mode) is, for a message: 'is a FIFO', ..."""
     if stat.S_ISDIR(mode):
         return "is a directory"
     if stat.S_ISCHR(mode) or stat.S_ISBLK(mode):
@@ -94,7 +95,7 @@ def _check_existing_output(path: Path, where: str, sources: Iterable[Path]) -> N
     except OSError as exc:
         raise UserError(f"{where}: cannot use it ({exc.strerror})") from None
     if not stat.S_ISREG(mode):
-        raise UserError(f"{where}: {_describe(mode)}, expected a file")
+        raise UserError(f"{where}: {describe_mode(mode)}, expected a file")
     for source in sources:
         if os.path.samefile(path, source):
             raise UserError(f"{where}: is an input of this command ({source})")
@@ -107,6 +108,25 @@ def _files_of(inputs: Iterable[str | os.PathLike]):
             yield from (p for p in sorted(source.rglob("*")) if p.is_file())
         elif source.is_file():
             yield source
+
+
+def input_folder(path: str | os.PathLike | None, flag: str, what: str) -> Path | None:
+    """Check that ``path`` (of option ``flag``) is an existing folder; ``what`` says what it
+    should hold, for the message. None passes."""
+    if path is None:
+        return None
+    if str(path).strip() == "":
+        raise UserError(f"{flag}: the path is empty")
+    path = Path(path)
+    try:
+        mode = os.stat(path).st_mode
+    except FileNotFoundError:
+        raise UserError(f"{flag} {path}: no such folder") from None
+    except OSError as exc:
+        raise UserError(f"{flag} {path}: cannot read it ({exc.strerror})") from None
+    if not stat.S_ISDIR(mode):
+        raise UserError(f"{flag} {path}: {describe_mode(mode)}, expected a folder of {what}")
+    return path
 
 
 def output_dir(path: str | os.PathLike | None, flag: str) -> Path | None:
@@ -201,7 +221,7 @@ def atomic_write(path: str | Path, write: Callable[[Path], None]) -> Path:
     except OSError:
         mode = None
     if mode is not None and not stat.S_ISREG(mode):
-        raise UserError(f"{path}: {_describe(mode)}, expected a file")
+        raise UserError(f"{path}: {describe_mode(mode)}, expected a file")
     directory = path.parent if str(path.parent) else Path(".")
     if not directory.is_dir():
         raise UserError(f"{path}: directory {directory} does not exist")
@@ -250,7 +270,7 @@ def read_input(path: str | Path, what: str, error=UserError) -> bytes:
     except OSError as exc:
         raise error(f"{path}: cannot read ({exc.strerror})") from None
     if not stat.S_ISREG(status.st_mode):
-        raise error(f"{path}: {_describe(status.st_mode)}, expected a {what}")
+        raise error(f"{path}: {describe_mode(status.st_mode)}, expected a {what}")
     if status.st_size > INPUT_LIMIT:
         raise error(
             f"{path}: {status.st_size:,} bytes, more than a {what} can be ({INPUT_LIMIT:,})"

@@ -1902,6 +1902,39 @@ add(DATA, "a subject of 1e20 in Barcodes.dat",
     lambda c: realdata(c.mrclam(Barcodes=set_row(0, 0, "1e20"))), "Barcodes.dat")  # fmt: skip
 add(DATA, "a barcode of 1e20 in Barcodes.dat",
     lambda c: realdata(c.mrclam(Barcodes=set_row(0, 1, "1e20"))), "Barcodes.dat")  # fmt: skip
+
+
+def _replaced(c, name: str, kind: str) -> str:
+    """The excerpt with its file ``name`` replaced by a FIFO (a read would block for ever), a
+    folder, a link to /dev/zero (a read would never end) or a broken link."""
+    folder = Path(c.mrclam())
+    target = folder / name
+    target.unlink()
+    if kind == "fifo":
+        os.mkfifo(target)
+    elif kind == "folder":
+        target.mkdir()
+    else:
+        target.symlink_to("/dev/zero" if kind == "device" else folder / "gone")
+    return str(folder)
+
+
+for _name, _kind, _expect in [
+    ("Barcodes.dat", "fifo", "Barcodes.dat: is a FIFO"),
+    ("Barcodes.dat", "device", "Barcodes.dat: is a device"),
+    ("Robot3_Odometry.dat", "folder", "Robot3_Odometry.dat: is a directory"),
+    ("Robot3_Measurement.dat", "broken", "Robot3_Measurement.dat: is a broken link"),
+]:
+    add(DATA, f"{_name} as a {_kind}",
+        lambda c, n=_name, k=_kind: realdata(_replaced(c, n, k)), _expect)  # fmt: skip
+
+
+add(DATA, "--data a FIFO", lambda c: realdata(_fifo(c, "logs")), "--data")
+add(DATA, "--data a file", lambda c: realdata(c.write("file.dat", "1 2 3\n")), "expected a folder")
+add(DATA, "train --data a missing folder",
+    lambda c: ["train", "--data", c.path("gone"), "--out", c.path("t")], "--data")  # fmt: skip
+
+
 add(DATA, "odometry value 0_1", lambda c: realdata(c.mrclam(Robot3__Odometry=set_row(4, 1, "0_1"))),
     "data row 5")  # fmt: skip
 add(

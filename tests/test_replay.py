@@ -86,7 +86,7 @@ def test_realdata_command_on_the_excerpt(tmp_path, capsys):
     assert "paired t-tests" in printed
     assert list((tmp_path / "plots").glob("*.png"))
     assert main(["realdata", "--data", str(tmp_path / "missing"), "--capacity", "3"]) == 2
-    assert "not a folder" in capsys.readouterr().err
+    assert "--data" in (err := capsys.readouterr().err) and "no such folder" in err
 
 
 @pytest.mark.parametrize("scalar", ["float", "double"])

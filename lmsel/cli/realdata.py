@@ -119,7 +119,7 @@ def run(args: argparse.Namespace) -> int:
     """Replay --data's segments with every policy; print a table or JSON, write --out."""
     from lmsel.config import load
     from lmsel.errors import UserError
-    from lmsel.io import output_dir, output_file
+    from lmsel.io import input_folder, output_dir, output_file
     from lmsel.selectors.registry import HEURISTICS
     from lmsel.tasks.replay import one_blas_thread
     from lmsel.world.mrclam import load_run
@@ -130,8 +130,7 @@ def run(args: argparse.Namespace) -> int:
     for flag, folder in (("--trajectories", args.trajectories), ("--plot", args.plot)):
         if args.out and folder and Path(folder).absolute() in Path(args.out).absolute().parents:
             raise UserError(f"--out {args.out}: inside {flag} {folder}, whose files lmsel writes")
-    if args.data.strip() == "":
-        raise UserError("--data: the path is empty")
+    input_folder(args.data, "--data", "MRCLAM logs")
     protocol = _protocol(args)
     config_file = input_file(args.config, "--config")
     config = load(config_file if config_file is not None else shipped("mrclam.toml"))

@@ -127,6 +127,7 @@ def _train_on_logs(args: argparse.Namespace) -> int:
     from lmsel.cli.common import input_file, shipped
     from lmsel.config import load
     from lmsel.errors import UserError
+    from lmsel.io import input_folder
     from lmsel.learning.log_training import log_training
     from lmsel.learning.training import train
     from lmsel.tasks.replay import one_blas_thread
@@ -138,8 +139,7 @@ def _train_on_logs(args: argparse.Namespace) -> int:
         raise UserError(
             f"--engine {args.engine}: not with --data (the logs are replayed on the numpy engine)"
         )
-    if args.data.strip() == "":
-        raise UserError("--data: the path is empty")
+    input_folder(args.data, "--data", "MRCLAM logs")
     config_file = input_file(args.config, "--config")
     config = load(config_file if config_file is not None else shipped("mrclam.toml"))
     config = config.with_overrides(

@@ -31,6 +31,8 @@ from __future__ import annotations
 import gzip
 import io
 import math
+import os
+import stat
 import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -38,6 +40,7 @@ from pathlib import Path
 import numpy as np
 
 from lmsel.errors import UserError
+from lmsel.io import describe_mode
 
 ROBOTS = range(1, 6)
 FIRST_LANDMARK_SUBJECT = 6
@@ -68,10 +71,33 @@ class DataError(UserError):
 
 
 def _find(folder: Path, stem: str) -> Path:
+    """The file ``stem`` of ``folder``, or else its ``stem.gz``. A name that is there but no
+    regular file (a folder, a FIFO, /dev/zero) is refused as what it is, not as missing."""
     for name in (stem, stem + ".gz"):
-        if (folder / name).is_file():
-            return folder / name
+        path = folder / name
+        try:
+            mode = os.stat(path).st_mode
+        except FileNotFoundError:
+            if os.path.islink(path):
+                raise DataError(f"{path}: is a broken link") from None
+            continue
+        except OSError as exc:
+            raise DataError(f"{path}: cannot read it ({exc.strerror})") from None
+        if not stat.S_ISREG(mode):
+            raise DataError(f"{path}: {describe_mode(mode)}, expected a data file")
+        return path
     raise DataError(f"{folder / stem}: no such file (nor {stem}.gz)")
+
+
+def _check_folder(folder: Path) -> None:
+    try:
+        mode = os.stat(folder).st_mode
+    except FileNotFoundError:
+        raise DataError(f"{folder}: no such folder") from None
+    except OSError as exc:
+        raise DataError(f"{folder}: cannot read it ({exc.strerror})") from None
+    if not stat.S_ISDIR(mode):
+        raise DataError(f"{folder}: {describe_mode(mode)}, expected a run folder")
 
 
 def read_table(path: Path, columns: int) -> np.ndarray:
@@ -233,8 +259,7 @@ def load_landmarks(folder: Path) -> tuple[dict[int, int], np.ndarray, np.ndarray
 def load_robot(folder: str | Path, robot: int) -> RobotLog:
     """Read one robot of a run folder."""
     folder = Path(folder)
-    if not folder.is_dir():
-        raise DataError(f"{folder}: not a folder")
+    _check_folder(folder)
     if robot not in ROBOTS:
         raise DataError(f"robot must be one of {list(ROBOTS)}, got {robot!r}")
     to_subject, positions, subjects = load_landmarks(folder)
@@ -302,15 +327,13 @@ def load_run(folder: str | Path, robots=None) -> list[RobotLog]:
     """Every robot of a run folder that has its three files (``robots``: only those, each of
     which must be there; a DataError naming --robots otherwise)."""
     folder = Path(folder)
-    if not folder.is_dir():
-        raise DataError(f"{folder}: not a folder")
+    _check_folder(folder)
     present = []
     for robot in ROBOTS:
-        try:
-            _find(folder, f"Robot{robot}_Odometry.dat")
-        except DataError:
-            continue
-        present.append(robot)
+        stem = f"Robot{robot}_Odometry.dat"
+        # there in any form: one that is no file is then refused as what it is
+        if any(os.path.lexists(folder / name) for name in (stem, stem + ".gz")):
+            present.append(robot)
     if not present:
         raise DataError(f"{folder}: no RobotN_Odometry.dat files")
     if robots is not None:
