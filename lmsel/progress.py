@@ -1,12 +1,21 @@
-"""Progress bars on stderr for the long commands (train, compress), fed from worker processes.
+"""Worker processes for ``--jobs``, and progress bars on stderr for the long commands (train,
+compress), fed from those workers.
 
 A bar is shown only on a terminal and never with ``--quiet``: it is a view, never an output,
 so nothing a command writes depends on it. With ``--jobs`` > 1 the workers send their steps
 through a manager queue to a thread of the parent that moves the bar.
+
+Ctrl-C is the parent's alone. A terminal sends SIGINT to its whole foreground process group,
+workers included, and a worker still importing printed its traceback beneath the parent's
+one line. So workers start with SIGINT ignored (:func:`children_ignore_ctrl_c`), and the
+parent, interrupted, kills them (joblib's abort).
 """
 
 from __future__ import annotations
 
+import contextlib
+import os
+import signal
 import sys
 import threading
 from collections.abc import Callable, Sequence
@@ -24,6 +33,47 @@ def progress_bar(total: int, desc: str, quiet: bool, unit: str = "ep"):
         disable=quiet or not sys.stderr.isatty(),
         smoothing=0.05,
     )
+
+
+@contextlib.contextmanager
+def children_ignore_ctrl_c():
+    """The processes started inside begin with SIGINT ignored, and stay so: an ignored signal
+    survives fork and exec, and Python keeps one it inherits ignored (it installs its
+    KeyboardInterrupt handler only over the default).
+
+    This process ignores it meanwhile too, with SIGINT blocked in this thread first: Linux
+    never discards a signal blocked where it is sent, so a Ctrl-C inside stays pending, and
+    is raised as the block ends (handler back, then unblocked). Only a thread that existed
+    before, and does not block it, could take one and drop it. Threads started inside keep
+    it blocked, so later Ctrl-Cs go to this thread. Outside the main thread (where Python
+    forbids changing handlers), or with a handler Python did not install, it does nothing.
+    """
+    previous = signal.getsignal(signal.SIGINT)
+    if threading.current_thread() is not threading.main_thread() or previous is None:
+        yield
+        return
+    mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+        signal.pthread_sigmask(signal.SIG_SETMASK, mask)
+
+
+def start_workers(jobs: int) -> None:
+    """Start the ``jobs`` loky workers every ``Parallel(n_jobs=jobs, backend="loky")`` of
+    this process reuses, ignoring Ctrl-C (:func:`children_ignore_ctrl_c`). joblib forks them
+    while it dispatches the first tasks, before ``Parallel`` returns a generator: the block
+    lasts those forks (milliseconds), not the workers' imports (most of a second)."""
+    from joblib import Parallel, delayed
+
+    with children_ignore_ctrl_c():
+        started = Parallel(n_jobs=jobs, backend="loky", return_as="generator_unordered")(
+            delayed(os.getpid)() for _ in range(jobs)
+        )
+    for _ in started:  # interruptible again
+        pass
 
 
 class QueueProgress:
@@ -48,6 +98,7 @@ def parallel(
     ``advance(*message)`` in this process; with ``advance`` None the calls get no progress."""
     from joblib import Parallel, delayed  # here: a one-process command does not import it
 
+    start_workers(jobs)
     options = dict(options or {})
     if advance is None:
         return Parallel(n_jobs=jobs, backend="loky")(

@@ -1,4 +1,5 @@
-"""lmsel reproduce's worker processes never outlive it; SIGTERM is handled like Ctrl-C."""
+"""Worker processes never outlive lmsel; SIGTERM is handled like Ctrl-C; a terminal's Ctrl-C,
+which reaches every process of the command, ends it in one line."""
 
 import os
 import signal
@@ -59,3 +60,58 @@ def test_workers_exit_with_their_parent(tmp_path, signum, code):
         if process.poll() is None:
             process.kill()
             process.wait()
+
+
+def in_group(group: int) -> list[int]:
+    """The live (not zombie) processes of process group ``group``."""
+    found = []
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                fields = (entry / "stat").read_text().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            if int(fields[2]) == group and fields[0] not in ("Z", "X"):
+                found.append(int(entry.name))
+    return found
+
+
+CTRL_C_COMMANDS = {
+    "train": ["train", "--episodes", "400", "--runs", "4", "--jobs", "2", "--quiet", "--out"],
+    "evaluate": ["evaluate", "--policy", "m-first", "--episodes", "200", "--jobs", "2", "--out"],
+    "reproduce": ["reproduce", "--quick", "--engine", "numpy", "--jobs", "2", "--quiet", "--out"],
+}
+
+
+@pytest.mark.parametrize("delay", [0.0, 1.5], ids=["as the workers start", "1.5 s later"])
+@pytest.mark.parametrize("name", CTRL_C_COMMANDS)
+def test_a_terminals_ctrl_c_ends_a_command_in_one_line(tmp_path, name, delay):
+    """A terminal sends Ctrl-C's SIGINT to the whole process group, workers included. Workers
+    still importing printed their tracebacks beneath lmsel's own line (here, as they start:
+    every command, every time); workers now ignore SIGINT and the parent kills them."""
+    out = str(tmp_path / ("out.json" if name == "evaluate" else "out"))
+    process = subprocess.Popen([sys.executable, "-m", "lmsel", *CTRL_C_COMMANDS[name], out],
+                               stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                               start_new_session=True)  # fmt: skip
+    try:
+        deadline = time.monotonic() + 90
+        while time.monotonic() < deadline and len(children(process.pid)) < 2:
+            time.sleep(0.01)
+        assert len(children(process.pid)) >= 2, "no worker processes started"
+        time.sleep(delay)
+        os.killpg(process.pid, signal.SIGINT)
+        assert process.wait(timeout=60) == 130
+        stderr = process.stderr.read()
+        assert "Traceback" not in stderr and "KeyboardInterrupt" not in stderr, stderr
+        if name == "reproduce":  # it says what it keeps, and how to resume
+            assert len(stderr.splitlines()) == 1 and "run the same command to resume" in stderr
+        else:
+            assert stderr.strip() == "lmsel: interrupted"
+        deadline = time.monotonic() + 15
+        while time.monotonic() < deadline and in_group(process.pid):
+            time.sleep(0.1)
+        assert not in_group(process.pid), "a worker outlived the interrupted command"
+    finally:
+        if in_group(process.pid):
+            os.killpg(process.pid, signal.SIGKILL)
+        process.wait()

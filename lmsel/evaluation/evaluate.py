@@ -15,7 +15,6 @@ from dataclasses import dataclass, field
 from itertools import combinations, pairwise
 
 import numpy as np
-from joblib import Parallel, delayed
 
 from lmsel import __version__
 from lmsel.config import Config
@@ -28,6 +27,7 @@ from lmsel.evaluation.stats import (
     two_sample_test,
 )
 from lmsel.native.engine import FirmwareRunner
+from lmsel.progress import parallel
 from lmsel.seeding import Purpose, episode_seed
 from lmsel.selectors.registry import effective_config
 from lmsel.tasks import episode_function, make_task
@@ -193,10 +193,9 @@ def evaluate_selector(
     if jobs == 1:
         rows = run_episodes(config, task_name, selector, seed, range(episodes), engine, scalar)
     else:
-        parts = Parallel(n_jobs=jobs, backend="loky")(
-            delayed(run_episodes)(config, task_name, selector, seed, chunk, engine, scalar)
-            for chunk in _chunks(episodes, jobs * 4)
-        )
+        chunks = _chunks(episodes, jobs * 4)
+        arguments = [(config, task_name, selector, seed, c, engine, scalar) for c in chunks]
+        parts = parallel(jobs, run_episodes, arguments, None)
         rows = [row for part in parts for row in part]
     columns = (np.array(column) for column in zip(*rows, strict=True))
     errors, success, steps, integrated, evicted = columns

@@ -14,7 +14,10 @@ results come back to this process, which alone writes the store.
 Local workers (loky's, and a LocalCluster's) never outlive this process: each runs a
 watchdog thread that ends it when its parent is gone (killed with SIGKILL, say), and an
 interrupted run (Ctrl-C, SIGTERM) kills them rather than letting them finish pieces nobody
-will store.
+will store. loky's workers ignore a terminal's Ctrl-C (lmsel.progress.children_ignore_ctrl_c):
+this process alone handles it. A LocalCluster's do not: holding Ctrl-C back for the seconds
+they take to start lost it (measured: the run went on), which is worse than the tracebacks
+such workers print when a Ctrl-C comes while they start.
 """
 
 from __future__ import annotations
@@ -25,6 +28,7 @@ import threading
 import time
 
 from lmsel.errors import UserError
+from lmsel.progress import children_ignore_ctrl_c
 from lmsel.reproduce.pieces import run_piece
 
 BACKENDS = ("loky", "dask")
@@ -61,6 +65,12 @@ class LokyBackend:
         self._executor = ProcessPoolExecutor(
             max_workers=jobs, initializer=watch_parent, initargs=(os.getpid(),)
         )
+        try:
+            with children_ignore_ctrl_c():  # the first submit forks every worker
+                self._executor.submit(os.getpid)
+        except BaseException:  # a Ctrl-C held back while they forked: none is left behind
+            self.abort()
+            raise
 
     def describe(self) -> str:
         return f"loky, {self.workers} local worker processes"
