@@ -382,7 +382,7 @@ def validate(config: Config) -> None:
     _check(
         lc.features in FEATURE_SETS,
         "learning.features",
-        f"must be one of {', '.join(map(str, FEATURE_SETS))}",
+        f"must be one of {FEATURE_SET_VALUES}",
         lc.features,
     )
     _whole("learning.episodes", lc.episodes, 1)
@@ -437,13 +437,23 @@ def _check_episode_size(config: Config) -> None:
 # TOML
 
 
+# The feature sets' keys as TOML writes them: numbers bare, names quoted (2, 4, 5, "4g").
+FEATURE_SET_VALUES = ", ".join(str(k) if isinstance(k, int) else f'"{k}"' for k in FEATURE_SETS)
+
+
 def _coerce(name: str, default: Any, value: Any) -> Any:
     """Turn a TOML value into the type of the field's default, refusing what does not fit."""
     if name == "learning.features":  # a set's key: an int (2, 4, 5) or a name (4g)
+        if isinstance(value, str) and value.strip().isdigit() and value not in FEATURE_SETS:
+            # "4g" is quoted, so "4" looks right: say that a number goes bare
+            raise ConfigError(
+                f"{name}: must be one of {FEATURE_SET_VALUES}, got the string {value!r} "
+                f"(a number is written without quotes: features = {value.strip()})"
+            )
         _check(
             isinstance(value, (int, str)) and not isinstance(value, bool),
             name,
-            f"must be one of {', '.join(map(str, FEATURE_SETS))}",
+            f"must be one of {FEATURE_SET_VALUES}",
             value,
         )
         return value

@@ -886,6 +886,9 @@ add(
     "c.toml",
 )
 add(TOML, "a directory", lambda c: ["config", "--config", c.dir("c.toml")], "c.toml")
+# "4g" is quoted, so a quoted "2" looked right; the message said "one of 2, 4, 5, 4g, got '2'"
+add(TOML, "features as the string 2",
+    lambda c: ["config", "--config", c.toml('[learning]\nfeatures = "2"\n')], "without quotes")  # fmt: skip
 add(TOML, "missing", lambda c: ["config", "--config", c.path("none.toml")], "none.toml")
 add(TOML, "empty path", ["config", "--config", ""], "--config")
 add(

@@ -36,7 +36,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         "--allow-mismatch",
         action="store_true",
         help="export a policy trained for another target (capacity, landmarks, dt, sensor "
-        "range or field of view, task, features) without refusing it",
+        "range or field of view, task, feature bounds) without refusing it; its feature set "
+        "must be the configuration's (learning.features, by --config)",
     )
     parser.add_argument(
         "--with-check",

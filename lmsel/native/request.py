@@ -48,11 +48,14 @@ def spec_from_request(config: Config, policy: str | None, scalar: str) -> Firmwa
             "the network's inputs would be swapped"
         )
     if names != wanted:
+        # no --allow-mismatch here: the firmware computes the configuration's features
         sets = [key for key, value in FEATURE_SETS.items() if value == names]
         hint = f" (its set: learning.features = {sets[0]!r}, by --config)" if sets else ""
         raise ExportError(
             f"{path}: policy uses {len(names)} features ({', '.join(names)}){hint} "
-            f"but the configuration provides learning.features = {config.learning.features!r}"
+            f"but the configuration provides learning.features = {config.learning.features!r}; "
+            "the firmware computes the configuration's features, so no option exports it "
+            "with another set"
         )
     task = make_task(config)
     try:
