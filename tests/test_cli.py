@@ -50,6 +50,20 @@ def test_evaluate_several_policies_gives_paired_tests(capsys, tmp_path):
     assert printed["tests"][0]["test"] == "paired t-test"
 
 
+def test_a_policy_path_with_a_comma_is_one_policy(capsys, tmp_path):
+    """--policy split every value at its commas, so runs/lr=0.1,k=50.json was two names."""
+    import shutil
+
+    from lmsel.cli.common import shipped
+
+    policy = tmp_path / "lr=0.1,k=50.json"
+    shutil.copy(shipped("reference_policy.json"), policy)
+    argv = ["evaluate", "--episodes", "2", "--landmarks", "20", "--capacity", "3", "--json"]
+    assert main([*argv, "--policy", str(policy), "--policy", "m-first,none"]) == 0
+    record = json.loads(capsys.readouterr().out)
+    assert [r["policy"] for r in record["results"]] == ["lr=0.1,k=50.json", "m-first", "none"]
+
+
 def test_simulate_writes_a_png_that_records_config_seed_and_version(tmp_path):
     from PIL import Image
 

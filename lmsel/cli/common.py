@@ -336,8 +336,14 @@ def command_inputs(args: argparse.Namespace) -> list[str]:
 
 
 def split_policies(values: list[str]) -> list[str]:
-    """Policy names from repeated and comma-separated --policy values, blanks dropped."""
-    policies = [name.strip() for value in values for name in value.split(",") if name.strip()]
+    """Policy names from repeated and comma-separated --policy values, blanks dropped. A value
+    that is a path as a whole is one policy, commas and all ("runs/lr=0.1,k=50/")."""
+    policies = [
+        name.strip()
+        for value in values
+        for name in ([value] if "," in value and os.path.lexists(value) else value.split(","))
+        if name.strip()
+    ]
     if not policies:
         raise UserError("--policy: no policy given")
     from lmsel.evaluation.policies import path_label
