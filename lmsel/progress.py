@@ -18,6 +18,7 @@ import os
 import signal
 import sys
 import threading
+import warnings
 from collections.abc import Callable, Sequence
 
 
@@ -26,7 +27,13 @@ def progress_bar(total: int, desc: str, quiet: bool, unit: str = "ep"):
     or when stderr is no terminal."""
     from tqdm import tqdm
 
-    return tqdm(
+    class Bar(tqdm):
+        # No monitor thread (tqdm starts one even for a disabled bar): it would not block
+        # SIGINT, so children_ignore_ctrl_c could not hold a Ctrl-C back while workers start.
+        # It only refreshes a bar left without updates for maxinterval (10 s).
+        monitor_interval = 0
+
+    return Bar(
         total=total,
         unit=unit,
         desc=desc,
@@ -43,22 +50,57 @@ def children_ignore_ctrl_c():
 
     This process ignores it meanwhile too, with SIGINT blocked in this thread first: Linux
     never discards a signal blocked where it is sent, so a Ctrl-C inside stays pending, and
-    is raised as the block ends (handler back, then unblocked). Only a thread that existed
-    before, and does not block it, could take one and drop it. Threads started inside keep
-    it blocked, so later Ctrl-Cs go to this thread. Outside the main thread (where Python
-    forbids changing handlers), or with a handler Python did not install, it does nothing.
+    is raised as the block ends (handler back, then unblocked). Threads started inside
+    inherit the block. A thread that does not block it would take a Ctrl-C and drop it:
+    - one that existed before (tqdm's monitor did): then nothing is ignored, the workers
+      take their Ctrl-C as before (they may print tracebacks, but none is lost);
+    - this one, unblocked by code inside: Python's multiprocessing resource tracker does
+      that when it starts (3.11 unblocks SIGINT, whatever the mask was; measured: the Ctrl-C
+      was lost), and spawning workers starts it, so it is started here first.
+    Outside the main thread (where Python forbids changing handlers), or with a handler
+    Python did not install, it does nothing.
     """
     previous = signal.getsignal(signal.SIGINT)
     if threading.current_thread() is not threading.main_thread() or previous is None:
         yield
         return
+    from multiprocessing import resource_tracker
+
+    resource_tracker.ensure_running()
     mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    if _another_thread_takes_sigint():  # it could drop a Ctrl-C: workers take theirs, then
+        signal.pthread_sigmask(signal.SIG_SETMASK, mask)
+        yield
+        return
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     try:
         yield
     finally:
         signal.signal(signal.SIGINT, previous)
         signal.pthread_sigmask(signal.SIG_SETMASK, mask)
+
+
+def _another_thread_takes_sigint() -> bool:
+    """Whether a thread of this process other than the calling one leaves SIGINT unblocked
+    (Linux: /proc/self/task/*/status); True where that cannot be read."""
+    bit = 1 << (signal.SIGINT - 1)
+    try:
+        tasks = [int(task) for task in os.listdir("/proc/self/task")]
+    except (OSError, ValueError):
+        return True
+    for task in tasks:
+        if task == threading.get_native_id():
+            continue
+        try:
+            with open(f"/proc/self/task/{task}/status") as status:
+                blocked = next(
+                    int(line.split()[1], 16) for line in status if line.startswith("SigBlk:")
+                )
+        except (OSError, StopIteration, ValueError, IndexError):
+            continue  # the thread has ended meanwhile
+        if not blocked & bit:
+            return True
+    return False
 
 
 def start_workers(jobs: int) -> None:
@@ -68,12 +110,20 @@ def start_workers(jobs: int) -> None:
     lasts those forks (milliseconds), not the workers' imports (most of a second)."""
     from joblib import Parallel, delayed
 
-    with children_ignore_ctrl_c():
-        started = Parallel(n_jobs=jobs, backend="loky", return_as="generator_unordered")(
-            delayed(os.getpid)() for _ in range(jobs)
-        )
-    for _ in started:  # interruptible again
-        pass
+    started = None
+    try:
+        with children_ignore_ctrl_c():
+            started = Parallel(n_jobs=jobs, backend="loky", return_as="generator_unordered")(
+                delayed(os.getpid)() for _ in range(jobs)
+            )
+        for _ in started:  # interruptible again
+            pass
+    except BaseException:  # Ctrl-C, held back or not
+        if started is not None:  # else joblib warns at exit of tasks "not used"
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                started.close()
+        raise
 
 
 class QueueProgress:

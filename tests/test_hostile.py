@@ -888,7 +888,8 @@ add(
 add(TOML, "a directory", lambda c: ["config", "--config", c.dir("c.toml")], "c.toml")
 # "4g" is quoted, so a quoted "2" looked right; the message said "one of 2, 4, 5, 4g, got '2'"
 add(TOML, "features as the string 2",
-    lambda c: ["config", "--config", c.toml('[learning]\nfeatures = "2"\n')], "without quotes")  # fmt: skip
+    lambda c: ["config", "--config", c.toml('[learning]\nfeatures = "2"\n')],
+    "without quotes")  # fmt: skip
 add(TOML, "missing", lambda c: ["config", "--config", c.path("none.toml")], "none.toml")
 add(TOML, "empty path", ["config", "--config", ""], "--config")
 add(
@@ -2018,13 +2019,16 @@ def test_a_divergence_crosses_a_process_boundary_unchanged():
     assert isinstance(FirmwareFault.of(11, "step 1"), FilterDivergedFault)
 
 
-def test_an_unusable_compile_cache_is_one_line(tmp_path, monkeypatch, capfd):
-    """LMSEL_CACHE (or HOME) naming a file: the first compile says so, in one line. The
-    scenario (N = 13, M = 2) is built by no other test, so no module of this process hides
-    the compile."""
+@pytest.mark.parametrize("kind", ["a file", "a name of 300 bytes"])
+def test_an_unusable_compile_cache_is_one_line(kind, tmp_path, monkeypatch, capfd):
+    """LMSEL_CACHE (or HOME) naming a file, or a folder whose name no file system takes
+    (its stat raised ENAMETOOLONG, a 46-line traceback): the first compile says so, in one
+    line. The scenario (N = 13, M = 2) is built by no other test, so no module of this
+    process hides the compile."""
     blocker = tmp_path / "cache-is-a-file"
     blocker.write_text("not a folder")
-    monkeypatch.setenv("LMSEL_CACHE", str(blocker))
+    cache = blocker if kind == "a file" else tmp_path / ("z" * 300)
+    monkeypatch.setenv("LMSEL_CACHE", str(cache))
     code = run_main(["evaluate", "--engine", "c", "--policy", "m-first", "--episodes", "2",
                      "--landmarks", "13", "--capacity", "2"])  # fmt: skip
     err = capfd.readouterr().err
@@ -2064,9 +2068,14 @@ def test_a_damaged_compile_cache_is_built_again(tmp_path):
     (library,) = (tmp_path / "cache" / "ffi").glob("*/*.so")
     library.write_bytes(library.read_bytes()[:100])
     run("cut.json")
+    # cut after its headers, it loaded, and the process died of SIGBUS, without a word
+    library.write_bytes(library.read_bytes()[:1000])
+    run("cut-after-headers.json")
+    library.write_bytes(library.read_bytes()[:20000])
+    run("cut-later.json")
     library.unlink()
     run("missing.json")
-    assert library.stat().st_size > 100
+    assert library.stat().st_size > 20000
     assert (tmp_path / "first.json").read_text().count("mean_error") >= 1
 
 

@@ -76,11 +76,26 @@ def in_group(group: int) -> list[int]:
     return found
 
 
+def workers_of(pid: int) -> list[int]:
+    """The children of ``pid`` that are workers (its resource trackers start before them)."""
+    found = []
+    for child in children(pid):
+        try:
+            command = Path(f"/proc/{child}/cmdline").read_bytes()
+        except OSError:
+            continue
+        if b"resource_tracker" not in command:
+            found.append(child)
+    return found
+
+
 CTRL_C_COMMANDS = {
     "train": ["train", "--episodes", "400", "--runs", "4", "--jobs", "2", "--quiet", "--out"],
     "evaluate": ["evaluate", "--policy", "m-first", "--episodes", "200", "--jobs", "2", "--out"],
     "reproduce": ["reproduce", "--quick", "--engine", "numpy", "--jobs", "2", "--quiet", "--out"],
-}
+    "reproduce on dask": ["reproduce", "--quick", "--engine", "numpy", "--jobs", "2",
+                          "--backend", "dask", "--quiet", "--out"],
+}  # fmt: skip
 
 
 @pytest.mark.parametrize("delay", [0.0, 1.5], ids=["as the workers start", "1.5 s later"])
@@ -95,15 +110,16 @@ def test_a_terminals_ctrl_c_ends_a_command_in_one_line(tmp_path, name, delay):
                                start_new_session=True)  # fmt: skip
     try:
         deadline = time.monotonic() + 90
-        while time.monotonic() < deadline and len(children(process.pid)) < 2:
+        while time.monotonic() < deadline and len(workers_of(process.pid)) < 2:
             time.sleep(0.01)
-        assert len(children(process.pid)) >= 2, "no worker processes started"
+        assert len(workers_of(process.pid)) >= 2, "no worker processes started"
         time.sleep(delay)
         os.killpg(process.pid, signal.SIGINT)
         assert process.wait(timeout=60) == 130
         stderr = process.stderr.read()
         assert "Traceback" not in stderr and "KeyboardInterrupt" not in stderr, stderr
-        if name == "reproduce":  # it says what it keeps, and how to resume
+        if name.startswith("reproduce") and "lmsel: interrupted" not in stderr:
+            # interrupted once it runs pieces, it says what it keeps and how to resume
             assert len(stderr.splitlines()) == 1 and "run the same command to resume" in stderr
         else:
             assert stderr.strip() == "lmsel: interrupted"

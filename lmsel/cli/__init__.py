@@ -15,6 +15,7 @@ import errno
 import os
 import signal
 import sys
+import threading
 import warnings
 
 from lmsel import __version__
@@ -119,7 +120,8 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"unrecognized option {words[0]} (options come after the command)")
     args = parser.parse_args(words, namespace=argparse.Namespace(argv=words))
     handlers = {command.NAME: command.run for command in COMMANDS}
-    previous = _handle_sigterm()
+    _ENDING.clear()
+    previous = _handle_signals()
     stdout, sys.stdout = sys.stdout, _Stdout(sys.stdout)
     try:
         with warnings.catch_warnings(record=True) as held:
@@ -150,21 +152,52 @@ def main(argv: list[str] | None = None) -> int:
         return 130
     finally:
         sys.stdout = stdout
-        if previous is not None:
-            signal.signal(signal.SIGTERM, previous)
+        for number, handler in previous.items():  # None: a handler set outside Python
+            signal.signal(number, signal.SIG_DFL if handler is None else handler)
+
+
+# Set from a Ctrl-C or SIGTERM until the next main(): the command is ending.
+_ENDING = threading.Event()
 
 
 def _raise_terminated(signum, frame):
+    _quiet_threads()
     raise Terminated()
 
 
-def _handle_sigterm():
-    """Install the SIGTERM handler (main thread only); the previous handler, or None."""
-    import threading
+def _raise_interrupted(signum, frame):
+    _quiet_threads()
+    raise KeyboardInterrupt
 
+
+def _quiet_threads() -> None:
+    """From a Ctrl-C or SIGTERM on, an exception in another thread prints nothing: the command
+    ends in its one line. Such a thread is tearing down with it; loky's executor manager races
+    its own shutdown (a KeyError in add_call_item_to_queue, about 1 interruption in 20 as
+    the workers start; the race of CPython issue 125886). Before, the hook passes through."""
+    _ENDING.set()
+    if getattr(threading.excepthook, "lmsel_quiet", False):
+        return
+    passed = threading.excepthook
+
+    def hook(args) -> None:
+        if not _ENDING.is_set():
+            passed(args)
+
+    hook.lmsel_quiet = True
+    threading.excepthook = hook
+
+
+def _handle_signals() -> dict:
+    """Install the SIGTERM and SIGINT handlers (main thread only); the previous handlers.
+    SIGINT's only over Python's default: one ignored (a background job's) stays ignored."""
     if threading.current_thread() is not threading.main_thread():
-        return None
+        return {}
+    previous = {}
     try:
-        return signal.signal(signal.SIGTERM, _raise_terminated)
+        previous[signal.SIGTERM] = signal.signal(signal.SIGTERM, _raise_terminated)
+        if signal.getsignal(signal.SIGINT) is signal.default_int_handler:
+            previous[signal.SIGINT] = signal.signal(signal.SIGINT, _raise_interrupted)
     except (ValueError, OSError):  # pragma: no cover - not the main interpreter
-        return None
+        pass
+    return previous

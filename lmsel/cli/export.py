@@ -36,8 +36,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         "--allow-mismatch",
         action="store_true",
         help="export a policy trained for another target (capacity, landmarks, dt, sensor "
-        "range or field of view, task, feature bounds) without refusing it; its feature set "
-        "must be the configuration's (learning.features, by --config)",
+        "range or field of view, task) without refusing it; its feature set must still be "
+        "the configuration's (learning.features, by --config), and the bounds of features "
+        "that depend on the sensor (d_l) the configuration's",
     )
     parser.add_argument(
         "--with-check",

@@ -434,7 +434,9 @@ def _check_features(features: FeatureSpec, config: Config, task: Task, what: str
         if feature.bounds_from_scenario and ours != theirs:
             raise ExportError(
                 f"{what} normalises {feature.name} to [{ours[0]}, {ours[1]}] but the "
-                f"configuration gives [{theirs[0]}, {theirs[1]}]"
+                f"configuration gives [{theirs[0]}, {theirs[1]}]; the firmware takes these "
+                "bounds from the configuration (its sensor), so no option, --allow-mismatch "
+                "included, exports the policy for it"
             )
 
 

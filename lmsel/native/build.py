@@ -209,20 +209,30 @@ def compile_cached(prefix: str, files: dict[str, str], declarations: str, header
     root = cache_dir() / "ffi"
     target = root / key
     library = target / f"{name}{sysconfig.get_config_var('EXT_SUFFIX')}"
-    if library.exists():
-        try:
-            return _load(name, library), target
-        except (ImportError, OSError):  # a damaged build (cut short, emptied): built again
-            shutil.rmtree(target, ignore_errors=True)
+
+    def unusable(exc: OSError) -> BuildError:  # HOME a file, read-only, a name too long, ...
+        return BuildError(
+            f"cannot compile {what}: its cache {root} cannot be used ({exc.strerror}); "
+            "set LMSEL_CACHE to a writable folder"
+        )
+
+    try:
+        built = library.exists()
+    except OSError as exc:
+        raise unusable(exc) from None
+    if built:
+        if name in sys.modules or _intact(library):  # loaded here already, or whole
+            try:
+                return _load(name, library), target
+            except (ImportError, OSError):  # damaged all the same: built again
+                pass
+        shutil.rmtree(target, ignore_errors=True)
     if not library.exists():
         try:
             root.mkdir(parents=True, exist_ok=True)
             work = Path(tempfile.mkdtemp(prefix=f"{key}-", dir=root))
-        except OSError as exc:  # HOME a file, read-only, /dev/null, ...
-            raise BuildError(
-                f"cannot compile {what}: its cache {root} cannot be made ({exc.strerror}); "
-                "set LMSEL_CACHE to a writable folder"
-            ) from None
+        except OSError as exc:
+            raise unusable(exc) from None
         try:
             for file_name, text in files.items():
                 (work / file_name).write_text(text)
@@ -241,7 +251,9 @@ def compile_cached(prefix: str, files: dict[str, str], declarations: str, header
             except Exception as exc:  # no compiler, or one that refuses the flags
                 detail = str(exc).strip().splitlines()[-1] if str(exc).strip() else type(exc)
                 raise BuildError(f"cannot compile {what} with cffi: {detail}") from None
-            if target.exists() and not library.exists():  # a damaged build's folder
+            built = work / library.name
+            (work / (library.name + DIGEST_SUFFIX)).write_text(_digest(built) + "\n")
+            if target.exists() and not _intact(library):  # a damaged build's folder
                 shutil.rmtree(target, ignore_errors=True)
             try:
                 os.rename(work, target)
@@ -253,6 +265,24 @@ def compile_cached(prefix: str, files: dict[str, str], declarations: str, header
             if work is not None:
                 shutil.rmtree(work, ignore_errors=True)
     return _load(name, library), target
+
+
+DIGEST_SUFFIX = ".sha256"  # beside a cached library: the SHA-256 of its bytes when built
+
+
+def _digest(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def _intact(library: Path) -> bool:
+    """Whether a cached library is whole: its bytes hash to the digest written beside it when
+    it was built. One cut short (a copy, a full disk) may load, and then crash the process
+    with SIGBUS when its missing pages are touched, which no exception would catch."""
+    try:
+        recorded = library.with_name(library.name + DIGEST_SUFFIX).read_text().strip()
+        return recorded == _digest(library)
+    except OSError:
+        return False
 
 
 def _load(name: str, path: Path):

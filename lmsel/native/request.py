@@ -151,10 +151,12 @@ def check_policy_target(config: Config, policy: str | None, config_file: str | N
         got = (compressed.features.low[i], compressed.features.high[i])
         want = (expected.low[i], expected.high[i])
         if got != want:
+            # lmsel.exact.spec._check_features refuses these whatever the flags
+            fixed = compressed.features.features[i].bounds_from_scenario
+            anyway = "" if fixed else " (--allow-mismatch exports it anyway)"
             raise ExportError(
                 f"--policy {path}: normalises feature {name} to [{got[0]}, {got[1]}], the "
-                f"target gives [{want[0]}, {want[1]}] (--allow-mismatch exports it anyway); "
-                f"a matching policy: {fix}"
+                f"target gives [{want[0]}, {want[1]}]{anyway}; a matching policy: {fix}"
             )
 
 

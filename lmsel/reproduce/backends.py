@@ -14,16 +14,16 @@ results come back to this process, which alone writes the store.
 Local workers (loky's, and a LocalCluster's) never outlive this process: each runs a
 watchdog thread that ends it when its parent is gone (killed with SIGKILL, say), and an
 interrupted run (Ctrl-C, SIGTERM) kills them rather than letting them finish pieces nobody
-will store. loky's workers ignore a terminal's Ctrl-C (lmsel.progress.children_ignore_ctrl_c):
-this process alone handles it. A LocalCluster's do not: holding Ctrl-C back for the seconds
-they take to start lost it (measured: the run went on), which is worse than the tracebacks
-such workers print when a Ctrl-C comes while they start.
+will store. They ignore a terminal's Ctrl-C (lmsel.progress.children_ignore_ctrl_c): this
+process alone handles it. One that comes while a LocalCluster starts (seconds) takes effect
+once it has started.
 """
 
 from __future__ import annotations
 
 import concurrent.futures
 import os
+import signal
 import threading
 import time
 
@@ -93,7 +93,15 @@ class LokyBackend:
         self._executor.shutdown(wait=True)
 
     def abort(self) -> None:
-        """After an interruption: kill the workers (their pieces would never be stored)."""
+        """After an interruption: kill the workers (their pieces would never be stored). Each
+        is killed here first: loky's shutdown alone left its manager thread waiting for their
+        results now and then (1 Ctrl-C in 12 as they started), and the interpreter's exit
+        joined that thread for ever."""
+        for pid in list(getattr(self._executor, "_processes", {})):
+            try:
+                os.kill(pid, signal.SIGKILL)
+            except OSError:  # gone already
+                pass
         self._executor.shutdown(wait=False, kill_workers=True)
 
 
@@ -109,16 +117,23 @@ class DaskBackend:
             ) from None
         self._cluster = None
         if scheduler is None:
-            self._cluster = LocalCluster(
-                n_workers=jobs,
-                threads_per_worker=1,
-                processes=True,
-                dashboard_address=":0",
-                silence_logs=40,
-            )
-            self._client = Client(self._cluster)
-            # the worker processes are this process's children: end them with it
-            self._client.run(watch_parent, os.getpid())
+            try:
+                # a Ctrl-C while the workers start (seconds) waits until they have
+                with children_ignore_ctrl_c():
+                    self._cluster = LocalCluster(
+                        n_workers=jobs,
+                        threads_per_worker=1,
+                        processes=True,
+                        dashboard_address=":0",
+                        silence_logs=40,
+                    )
+                self._client = Client(self._cluster)
+                # the worker processes are this process's children: end them with it
+                self._client.run(watch_parent, os.getpid())
+            except BaseException:  # that Ctrl-C, say: no worker is left behind
+                if self._cluster is not None:
+                    self._cluster.close()
+                raise
         else:
             try:
                 self._client = Client(scheduler, timeout=15)
