@@ -251,8 +251,8 @@ def compile_cached(prefix: str, files: dict[str, str], declarations: str, header
             except Exception as exc:  # no compiler, or one that refuses the flags
                 detail = str(exc).strip().splitlines()[-1] if str(exc).strip() else type(exc)
                 raise BuildError(f"cannot compile {what} with cffi: {detail}") from None
-            built = work / library.name
-            (work / (library.name + DIGEST_SUFFIX)).write_text(_digest(built) + "\n")
+            digest = _digest(work / library.name)
+            (work / (library.name + DIGEST_SUFFIX)).write_text(digest + "\n")
             if target.exists() and not _intact(library):  # a damaged build's folder
                 shutil.rmtree(target, ignore_errors=True)
             try:
