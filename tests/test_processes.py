@@ -14,17 +14,18 @@ pytestmark = [pytest.mark.skipif(sys.platform != "linux", reason="reads /proc"),
               pytest.mark.xdist_group("processes")]  # fmt: skip
 
 
-def children(pid: int) -> list[int]:
-    found = []
+def processes():
+    """(pid, the fields of /proc/pid/stat after the command name) of every process."""
     for entry in Path("/proc").iterdir():
         if entry.name.isdigit():
             try:
-                fields = (entry / "stat").read_text().rsplit(")", 1)[1].split()
-            except OSError:
+                yield int(entry.name), (entry / "stat").read_text().rsplit(")", 1)[1].split()
+            except OSError:  # it ended meanwhile
                 continue
-            if int(fields[1]) == pid:
-                found.append(int(entry.name))
-    return found
+
+
+def children(pid: int) -> list[int]:
+    return [child for child, fields in processes() if int(fields[1]) == pid]
 
 
 def alive(pid: int) -> bool:
@@ -64,16 +65,11 @@ def test_workers_exit_with_their_parent(tmp_path, signum, code):
 
 def in_group(group: int) -> list[int]:
     """The live (not zombie) processes of process group ``group``."""
-    found = []
-    for entry in Path("/proc").iterdir():
-        if entry.name.isdigit():
-            try:
-                fields = (entry / "stat").read_text().rsplit(")", 1)[1].split()
-            except OSError:
-                continue
-            if int(fields[2]) == group and fields[0] not in ("Z", "X"):
-                found.append(int(entry.name))
-    return found
+    return [
+        pid
+        for pid, fields in processes()
+        if int(fields[2]) == group and fields[0] not in ("Z", "X")
+    ]
 
 
 def workers_of(pid: int) -> list[int]:
