@@ -118,15 +118,21 @@ def input_folder(path: str | os.PathLike | None, flag: str, what: str) -> Path |
     if str(path).strip() == "":
         raise UserError(f"{flag}: the path is empty")
     path = Path(path)
+    check_folder(path, f"{flag} {path}", f"a folder of {what}")
+    return path
+
+
+def check_folder(path: Path, where: str, what: str, error=UserError) -> None:
+    """``error("WHERE: ...")`` unless ``path`` is an existing folder; ``what`` is what it
+    should be ("a run folder"), for the message."""
     try:
         mode = os.stat(path).st_mode
     except FileNotFoundError:
-        raise UserError(f"{flag} {path}: no such folder") from None
+        raise error(f"{where}: no such folder") from None
     except OSError as exc:
-        raise UserError(f"{flag} {path}: cannot read it ({exc.strerror})") from None
+        raise error(f"{where}: cannot read it ({exc.strerror})") from None
     if not stat.S_ISDIR(mode):
-        raise UserError(f"{flag} {path}: {describe_mode(mode)}, expected a folder of {what}")
-    return path
+        raise error(f"{where}: {describe_mode(mode)}, expected {what}")
 
 
 def output_dir(path: str | os.PathLike | None, flag: str) -> Path | None:

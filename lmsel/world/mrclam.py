@@ -40,7 +40,7 @@ from pathlib import Path
 import numpy as np
 
 from lmsel.errors import UserError
-from lmsel.io import describe_mode
+from lmsel.io import check_folder, describe_mode
 
 ROBOTS = range(1, 6)
 FIRST_LANDMARK_SUBJECT = 6
@@ -87,17 +87,6 @@ def _find(folder: Path, stem: str) -> Path:
             raise DataError(f"{path}: {describe_mode(mode)}, expected a data file")
         return path
     raise DataError(f"{folder / stem}: no such file (nor {stem}.gz)")
-
-
-def _check_folder(folder: Path) -> None:
-    try:
-        mode = os.stat(folder).st_mode
-    except FileNotFoundError:
-        raise DataError(f"{folder}: no such folder") from None
-    except OSError as exc:
-        raise DataError(f"{folder}: cannot read it ({exc.strerror})") from None
-    if not stat.S_ISDIR(mode):
-        raise DataError(f"{folder}: {describe_mode(mode)}, expected a run folder")
 
 
 def read_table(path: Path, columns: int) -> np.ndarray:
@@ -259,7 +248,7 @@ def load_landmarks(folder: Path) -> tuple[dict[int, int], np.ndarray, np.ndarray
 def load_robot(folder: str | Path, robot: int) -> RobotLog:
     """Read one robot of a run folder."""
     folder = Path(folder)
-    _check_folder(folder)
+    check_folder(folder, str(folder), "a run folder", DataError)
     if robot not in ROBOTS:
         raise DataError(f"robot must be one of {list(ROBOTS)}, got {robot!r}")
     to_subject, positions, subjects = load_landmarks(folder)
@@ -327,7 +316,7 @@ def load_run(folder: str | Path, robots=None) -> list[RobotLog]:
     """Every robot of a run folder that has its three files (``robots``: only those, each of
     which must be there; a DataError naming --robots otherwise)."""
     folder = Path(folder)
-    _check_folder(folder)
+    check_folder(folder, str(folder), "a run folder", DataError)
     present = []
     for robot in ROBOTS:
         stem = f"Robot{robot}_Odometry.dat"
