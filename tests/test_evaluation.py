@@ -110,3 +110,34 @@ def test_an_episode_plot_frames_the_whole_trajectory():
         assert (ax.get_aspect() == 1.0) == equal, ax.get_aspect()
         assert equal == (max((x1 - x0) / (y1 - y0), (y1 - y0) / (x1 - x0)) <= MAX_EQUAL_ASPECT)
         plt.close(fig)
+
+
+@pytest.mark.parametrize("engine", ["numpy", "c"])
+def test_a_policys_calibration_runs_on_the_evaluations_engine(engine, tmp_path, monkeypatch):
+    """N_visible (the random heuristic's acceptance rate; a k-NN policy's where its Q-values
+    tie) comes from rollouts on the engine the evaluation runs, as a training's and the
+    reproduction's do; `evaluate --engine c` had run 50 numpy rollouts for it (~1.5 s)."""
+    from lmsel.evaluation import policies
+    from lmsel.learning.training import TrainingSpec, train
+    from lmsel.native.engine import runner_for
+    from lmsel.selectors import calibration
+
+    config = Config().with_overrides(**{"world.n_landmarks": 12, "filter.capacity": 3,
+                                        "learning.episodes": 2})  # fmt: skip
+    (run,) = train(TrainingSpec(config, "single-goal", 0, 1, tmp_path / "t"), quiet=True)
+    seen = []
+    rollouts = calibration._rollouts
+
+    def spy(config, task_name, selector, seed, episodes, runner=None):
+        seen.append(runner)
+        return rollouts(config, task_name, selector, seed, episodes, runner)
+
+    monkeypatch.setattr(calibration, "_rollouts", spy)
+    for spec in ("random", str(run.parent)):
+        group = policies.resolve(spec, config, "single-goal", 0, engine, "double")
+        assert seen.pop() == runner_for(engine, "double") and not seen, spec
+        n_visible = calibration.expected_visible(config, "single-goal", 0,
+                                                 runner=runner_for(engine, "double"))  # fmt: skip
+        selector = group.members[0][1]
+        assert getattr(selector, "expected_visible", None) == n_visible, spec
+        seen.clear()

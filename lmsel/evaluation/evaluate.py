@@ -26,7 +26,7 @@ from lmsel.evaluation.stats import (
     summarize,
     two_sample_test,
 )
-from lmsel.native.engine import FirmwareRunner
+from lmsel.native.engine import runner_for
 from lmsel.progress import parallel
 from lmsel.seeding import Purpose, episode_seed
 from lmsel.selectors.registry import effective_config
@@ -157,8 +157,7 @@ def run_episodes(
     scalar: str = "float",
 ):
     task = make_task(config, task_name)
-    runner = None if engine == "numpy" else FirmwareRunner(engine, scalar)
-    episode = episode_function(config, task, selector, runner)
+    episode = episode_function(config, task, selector, runner_for(engine, scalar))
     rows = []
     for i in indices:
         result = episode(episode_seed(seed, Purpose.EVALUATION, i))
@@ -188,8 +187,7 @@ def evaluate_selector(
     config = effective_config(selector, config)
     jobs = max(1, min(jobs, episodes))
     if engine != "numpy":  # fail here, once, on a selector the firmware cannot run
-        runner = FirmwareRunner(engine, scalar)
-        episode_function(config, make_task(config, task_name), selector, runner)
+        episode_function(config, make_task(config, task_name), selector, runner_for(engine, scalar))
     if jobs == 1:
         rows = run_episodes(config, task_name, selector, seed, range(episodes), engine, scalar)
     else:
@@ -241,7 +239,7 @@ def evaluate(
     scalar: str = "float",
 ) -> GroupEvaluation:
     """Evaluate a policy as named on the command line (heuristic name or path)."""
-    group = resolve(policy, config, task_name, seed, engine)
+    group = resolve(policy, config, task_name, seed, engine, scalar)
     return evaluate_group(config, task_name, group, episodes, seed, jobs, engine, scalar)
 
 

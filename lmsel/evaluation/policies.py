@@ -15,6 +15,7 @@ from lmsel.errors import UserError
 from lmsel.exact.selectors import FIRMWARE_HEURISTICS, not_on_firmware
 from lmsel.learning.policy_file import check_runs_of_training, load_policy, run_dirs
 from lmsel.learning.replacing_policy import scenario_selector
+from lmsel.native.engine import runner_for
 from lmsel.native.planner import PLANNER, PLANNER_PARAMETERS, tuned_planner
 from lmsel.selectors.calibration import expected_visible
 from lmsel.selectors.oracle import ORACLE, HindsightOracle
@@ -50,10 +51,17 @@ def path_label(path: Path) -> str:
 
 
 def resolve(
-    spec: str, config: Config, task_name: str, seed: int, engine: str = "numpy"
+    spec: str,
+    config: Config,
+    task_name: str,
+    seed: int,
+    engine: str = "numpy",
+    scalar: str = "float",
 ) -> PolicyGroup:
-    """The policy ``spec`` names, for episodes on ``engine`` (only the planner asks: it is
-    refused on the firmware's engines before its margin is tuned)."""
+    """The policy ``spec`` names, for episodes on ``engine`` in ``scalar``. The calibration a
+    policy needs (N_visible: the random heuristic's acceptance rate, a k-NN policy's where its
+    Q-values tie) runs on that engine, as a training's and the reproduction's do; the planner
+    is refused on the firmware's engines before its margin is tuned."""
     if spec.partition(":")[0] == ORACLE:
         return _oracle(spec, config, task_name, seed)
     if spec.partition(":")[0] == PLANNER:
@@ -64,7 +72,8 @@ def resolve(
             )
         return _planner(spec, config, task_name, seed)
     if is_heuristic(spec):
-        return PolicyGroup(spec, [(spec, build_selector(spec, config, task_name, seed))], False)
+        selector = build_selector(spec, config, task_name, seed, runner_for(engine, scalar))
+        return PolicyGroup(spec, [(spec, selector)], False)
     path = Path(spec)
     try:
         path.stat()
@@ -99,7 +108,7 @@ def resolve(
     loaded_runs = [load_policy(run) for run in runs]  # every file checked before any work
     if training:
         check_runs_of_training(path, runs, loaded_runs)
-    n_visible = expected_visible(config, task_name, seed)
+    n_visible = expected_visible(config, task_name, seed, runner=runner_for(engine, scalar))
     members = []
     for loaded in loaded_runs:
         name = Path(loaded.name).name
@@ -175,6 +184,11 @@ def _compressed_members(path: Path) -> list[Path] | None:
             raise UserError(
                 f"{path}: arrays of a k-NN run, not a policy file; --policy takes the run's "
                 f"folder ({path.parent}) or its policy.json"
+            )
+        if path.name == "training.json" and run_dirs(path.parent):
+            raise UserError(
+                f"{path}: the record of a training, not a policy file; --policy takes the "
+                f"training's folder ({path.parent}) or one run's"
             )
         return None if path.name == "policy.json" else [path]
     if (path / "policy.json").exists():

@@ -25,7 +25,7 @@ from greenlet import getcurrent, greenlet
 
 from lmsel.errors import InputError
 from lmsel.features import FeatureSpec
-from lmsel.native.engine import FirmwareRunner
+from lmsel.native.engine import runner_for
 from lmsel.tasks import EpisodeInfo, EpisodeResult, episode_function
 
 
@@ -81,8 +81,7 @@ class AskingSelector:
 def episode_runner(config, task, features: FeatureSpec, engine: str, scalar: str):
     """``seed -> EpisodeResult`` on ``engine`` with every decision put to :func:`ask`."""
     selector = AskingSelector(features)
-    runner = None if engine == "numpy" else FirmwareRunner(engine, scalar)
-    return episode_function(config, task, selector, runner)
+    return episode_function(config, task, selector, runner_for(engine, scalar))
 
 
 class PausedEpisode:

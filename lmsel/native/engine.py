@@ -260,6 +260,12 @@ def episode_info(config: Config, task) -> EpisodeInfo:
     )
 
 
+def runner_for(engine: str, scalar: str) -> FirmwareRunner | None:
+    """What runs ``--engine``'s episodes: None for the numpy engine (the research code's own
+    episode loop), else the firmware's engine in ``scalar``."""
+    return None if engine == "numpy" else FirmwareRunner(engine, scalar)
+
+
 @dataclass(frozen=True)
 class FirmwareRunner:
     """A picklable factory of episode functions on the exact or the c engine.

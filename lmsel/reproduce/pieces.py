@@ -47,7 +47,7 @@ from lmsel.features import FeatureSpec
 from lmsel.learning.policy_file import load_policy
 from lmsel.learning.replacing_policy import scenario_selector
 from lmsel.learning.training import TrainingSpec, train_run
-from lmsel.native.engine import FirmwareRunner
+from lmsel.native.engine import runner_for
 from lmsel.native.planner import tuned_planner
 from lmsel.native.search_runner import SearchRunner
 from lmsel.selectors.calibration import (
@@ -93,7 +93,7 @@ def _config(params: dict) -> Config:
 def _runner(params: dict):
     """None for the numpy engine, else the firmware's engine (exact model or compiled C)."""
     engine = params.get("engine", "numpy")
-    return None if engine == "numpy" else FirmwareRunner(engine, params["scalar"])
+    return runner_for(engine, params["scalar"])
 
 
 def _read(folder: Path, *names: str) -> Files:

@@ -16,13 +16,14 @@ from lmsel.selectors.heuristics import (
 )
 
 
-def _random(config: Config, task_name: str, seed: int):
+def _random(config: Config, task_name: str, seed: int, runner=None):
     from lmsel.selectors.calibration import expected_visible
 
-    return RandomSelector(expected_visible(config, task_name, seed))
+    return RandomSelector(expected_visible(config, task_name, seed, runner=runner))
 
 
-def _information_gain(config: Config, task_name: str, seed: int):
+def _information_gain(config: Config, task_name: str, seed: int, runner=None):
+    # its threshold is calibrated on the numpy engine, the only one that runs it
     from lmsel.selectors.calibration import information_gain_threshold
     from lmsel.selectors.information_gain import InformationGainSelector
 
@@ -76,13 +77,14 @@ def _tuned(name: str, config: Config, task_name: str, seed: int, given: dict):
     return tune(name, config, task_name, seed, make, _parameters(name), given)
 
 
-# Every heuristic, by its --policy name: a builder (config, task name, seed) -> selector.
-# The order is the one help texts and tables list them in.
+# Every heuristic, by its --policy name: a builder (config, task name, seed, runner) ->
+# selector, ``runner`` the engine its calibration rollouts run on (None: numpy). The order is
+# the one help texts and tables list them in.
 _BUILDERS = {
-    "none": lambda config, task_name, seed: NoneSelector(),
-    "all": lambda config, task_name, seed: AllSelector(),
-    "m-first": lambda config, task_name, seed: MFirstSelector(),
-    "equidistant": lambda config, task_name, seed: EquidistantSelector(),
+    "none": lambda config, task_name, seed, runner: NoneSelector(),
+    "all": lambda config, task_name, seed, runner: AllSelector(),
+    "m-first": lambda config, task_name, seed, runner: MFirstSelector(),
+    "equidistant": lambda config, task_name, seed, runner: EquidistantSelector(),
     "random": _random,
     "information-gain": _information_gain,
     **{name: None for name in _TUNED},
@@ -95,8 +97,9 @@ def is_heuristic(spec: str) -> bool:
     return spec.partition(":")[0] in HEURISTICS
 
 
-def build_selector(spec: str, config: Config, task_name: str, seed: int):
-    """A fresh selector for a policy name. ``seed`` feeds calibration rollouts only.
+def build_selector(spec: str, config: Config, task_name: str, seed: int, runner=None):
+    """A fresh selector for a policy name. ``seed`` feeds calibration rollouts only; random's
+    (N_visible) run on ``runner``'s engine (None: numpy), as a training's do.
 
     A tuned baseline may fix parameters, ``spread:delta=3`` or
     ``anticipatory:horizon=8:threshold=1``; the others are tuned.
@@ -111,7 +114,7 @@ def build_selector(spec: str, config: Config, task_name: str, seed: int):
         return _tuned(name, config, task_name, seed, given)
     if rest:
         raise UserError(f"--policy {spec}: {name} takes no parameters")
-    return _BUILDERS[name](config, task_name, seed)
+    return _BUILDERS[name](config, task_name, seed, runner)
 
 
 def effective_config(selector, config: Config) -> Config:
