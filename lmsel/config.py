@@ -30,7 +30,7 @@ try:  # Python 3.11+
 except ModuleNotFoundError:  # pragma: no cover - exercised only on 3.10
     import tomli as tomllib  # type: ignore[no-redef]
 
-from lmsel.errors import ConfigError
+from lmsel.errors import ConfigError, clipped
 from lmsel.features import FEATURE_SETS
 from lmsel.io import finite_number
 
@@ -538,6 +538,11 @@ def load(path: str | Path) -> Config:
                 f"{path}: {size:,} bytes, more than a config can be ({CONFIG_BYTES:,})"
             )
         text = path.read_bytes().decode("utf-8")
+        if text.startswith("\ufeff"):  # tomllib's own message would be "Invalid statement"
+            raise ConfigError(
+                f"{path}: begins with a byte-order mark (U+FEFF), which TOML does not allow; "
+                "save it as UTF-8 without one"
+            )
         deep = _DEEP_KEY.search(text)
         if deep:
             line = text.count("\n", 0, deep.start()) + 1
@@ -554,7 +559,7 @@ def load(path: str | Path) -> Config:
     except UnicodeDecodeError as exc:
         raise ConfigError(f"{path}: not valid TOML: not UTF-8 text (byte {exc.start})") from None
     except (ValueError, RecursionError) as exc:  # e.g. a NUL byte, absurd nesting
-        raise ConfigError(f"{path}: not valid TOML: {str(exc)[:80]}") from None
+        raise ConfigError(f"{path}: not valid TOML: {clipped(exc)}") from None
     try:
         return from_mapping(data)
     except ConfigError as exc:

@@ -15,3 +15,13 @@ class InputError(UserError):
 
 class CapacityFullError(InputError):
     """The filter has no free landmark slot left."""
+
+
+def clipped(text: str, limit: int = 100) -> str:
+    """``text`` (a library's message quoted in ours) on one line of at most about ``limit``
+    characters, cut at a word's end with "..." if longer."""
+    text = " ".join(str(text).split())
+    if len(text) <= limit:
+        return text
+    cut = text.rfind(" ", 0, limit)
+    return text[: cut if cut > limit // 2 else limit].rstrip(" ,;:") + " ..."

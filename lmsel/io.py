@@ -14,6 +14,7 @@ import contextlib
 import json
 import math
 import os
+import re
 import signal
 import stat
 import tempfile
@@ -21,7 +22,7 @@ from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
 
-from lmsel.errors import UserError
+from lmsel.errors import UserError, clipped
 
 
 def _current_umask() -> int:
@@ -300,11 +301,43 @@ def read_json(path: str | Path, what: str = "JSON file", error=UserError) -> Any
     except UnicodeDecodeError as exc:
         raise error(f"{path}: not valid JSON (not UTF-8 text at byte {exc.start})") from None
     try:
-        return json.loads(text)
+        return json.loads(text, object_pairs_hook=_unique_keys)
     except json.JSONDecodeError as exc:
         raise error(f"{path}: not valid JSON ({exc.msg} at line {exc.lineno})") from None
+    except _DuplicateKey as exc:
+        raise error(
+            f"{path}: key {clipped(exc.args[0], 60)!r} appears twice in one object (JSON "
+            "readers disagree on which one counts)"
+        ) from None
     except (ValueError, RecursionError) as exc:
-        raise error(f"{path}: not valid JSON ({str(exc)[:80]})") from None
+        raise error(f"{path}: not valid JSON ({clipped(exc)})") from None
+
+
+class _DuplicateKey(ValueError):
+    pass
+
+
+def _unique_keys(pairs: list) -> dict:
+    """A JSON object as a dict, refusing a key given twice: Python's json would keep the last
+    silently, so a hand-edited file could say one thing and mean another."""
+    result = {}
+    for key, value in pairs:
+        if key in result:
+            raise _DuplicateKey(key)
+        result[key] = value
+    return result
+
+
+_DECIMAL = re.compile(r"\s*[+-]?[0-9]+\s*", re.ASCII)
+
+
+def decimal_integer(text: str) -> int:
+    """``text`` as an integer written in ASCII decimal digits (a sign and surrounding blanks
+    allowed); ValueError otherwise. Python's int() also reads 1_000 as 1000 and other
+    scripts' digits (U+0661 as 1), which no command line or id file means."""
+    if not _DECIMAL.fullmatch(text):
+        raise ValueError(f"not a decimal integer: {text!r}")
+    return int(text)
 
 
 def finite_number(value: Any) -> bool:

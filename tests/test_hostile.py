@@ -314,7 +314,8 @@ add(
         "--out",
         c.path("o"),
     ],
-    "'g_ant' is computed on the numpy engine only",
+    "--features 4g: feature 'g_ant' is computed on the numpy engine only, not by the firmware "
+    "of --engine c",
 )
 for flag, value in (
     ("--runs", "0"),
@@ -330,6 +331,12 @@ for flag, value in (
         lambda c, f=flag, v=value: ["train", f, v, "--out", c.path("o")],
         flag,
     )
+# int() also reads 1_0 and Arabic-Indic digits: both trained 10 episodes
+for value in ("1_0", "\u0661\u0660", "0x10"):
+    add(CLI, f"train --episodes {value!a}",
+        lambda c, v=value: ["train", "--episodes", v, "--out", c.path("o")],
+        f"--episodes: must be a positive integer, got {value!r}")  # fmt: skip
+add(CLI, "train --robots 1_0", ["train", "--robots", "1_0", "--out", "o"], "--robots")
 add(CLI, "train without --out", ["train"], "--out")
 add(
     CLI,
@@ -480,6 +487,9 @@ add(
     lambda c: ["simulate", "--plot", c.path("a.pdf")],
     "PNG",
 )
+# ".png" is a hidden file's name with no suffix; the message said "name the file .png"
+add(CLI, "simulate --plot .png", lambda c: ["simulate", "--plot", c.path(".png")],
+    "give the file a name that ends in .png")  # fmt: skip
 
 
 def _link_loop(c) -> str:
@@ -778,6 +788,28 @@ add(
     lambda c: ["verify", "--golden", c.dir("g/golden_vectors.h") and c.path("g/golden.c")],
     "golden_vectors.h",
 )
+# it trained into the run's folder, beside its policy.json
+add(
+    OUT,
+    "train --out a trained run",
+    lambda c: ["train", "--config", c.toml(TINY_TOML), *TRAIN_ARGS, "--out",
+               str(c.training() / "run-00")],
+    "a trained run (it holds policy.json)",
+)  # fmt: skip
+# the message said "not an lmsel compressed policy"
+add(
+    CLI,
+    "evaluate --policy a training.json",
+    lambda c: ["evaluate", "--policy", str(c.training() / "training.json")],
+    "the record of a training, not a policy file",
+)
+# Python's json keeps the second of two equal keys, silently
+add(
+    CLI,
+    "evaluate --policy a compressed file with a key twice",
+    lambda c: ["evaluate", "--policy", c.compressed(text='{"format": 1, "format": 2}')],
+    "key 'format' appears twice in one object",
+)
 add(
     OUT,
     "train --out already holds a training",
@@ -886,6 +918,10 @@ add(
     "c.toml",
 )
 add(TOML, "a directory", lambda c: ["config", "--config", c.dir("c.toml")], "c.toml")
+# a byte-order mark (as some editors save) was tomllib's "Invalid statement (at line 1...)"
+add(TOML, "a byte-order mark",
+    lambda c: ["config", "--config", c.write("c.toml", b"\xef\xbb\xbf[world]\nn_landmarks = 30\n")],
+    "c.toml: begins with a byte-order mark")  # fmt: skip
 # "4g" is quoted, so a quoted "2" looked right; the message said "one of 2, 4, 5, 4g, got '2'"
 add(TOML, "features as the string 2",
     lambda c: ["config", "--config", c.toml('[learning]\nfeatures = "2"\n')],
@@ -1330,7 +1366,7 @@ for label, prepare, expect in [
         lambda o: (o / "training.json").write_text(
             json.dumps({**json.loads((o / "training.json").read_text()), "seed": 9})
         ),
-        "another config",
+        "holds another training (seed: 9 there, 0 here)",
     ),
     (
         "policy.json garbage",
@@ -1467,6 +1503,12 @@ for label, files, expect in [
         "Landmark_Groundtruth",
     ),
     ("landmark subject 5", {"Landmark__Groundtruth": set_row(0, 0, "5")}, "Landmark_Groundtruth"),
+    # it blamed the measurement file for a ground truth cut short
+    (
+        "Landmark_Groundtruth.dat cut to 3 landmarks",
+        {"Landmark__Groundtruth": lambda rows: rows[:3]},
+        "Landmark_Groundtruth.dat: lists landmarks 6 to 8, but Robot",
+    ),
     ("landmark subject 6.5", {"Landmark__Groundtruth": set_row(0, 0, "6.5")}, "data row 1"),
     ("landmark x 1e300", {"Landmark__Groundtruth": set_row(2, 1, "1e300")}, "data row 3"),
     ("empty measurements", {"Robot3__Measurement": ""}, "Robot3_Measurement.dat"),
@@ -1634,6 +1676,11 @@ for label, ids in (("underscores", "1_00"), ("Arabic-Indic digits", "\u0661\u066
         lambda c, i=ids: ["export", "--id-map", c.write("ids.txt", ",".join([i] * 50)), "--out",
                           c.path("fw")],
         "is not an integer")  # fmt: skip
+# it said "sensor ids must be distinct integers", naming neither the id nor where it is
+add(CLI, "export --id-map with an id twice",
+    lambda c: ["export", "--id-map", c.write("ids.txt", " ".join(map(str, [*range(49), 7]))),
+               "--out", c.path("fw")],
+    "--id-map: sensor id 7 is given twice (landmarks 7 and 49)")  # fmt: skip
 add(
     CLI,
     "export --id-map a FIFO",
@@ -2045,6 +2092,17 @@ def test_a_relative_compile_cache_is_made_absolute(tmp_path, monkeypatch, capfd)
                      "--landmarks", "14", "--capacity", "2", "--out", "e.json"])  # fmt: skip
     assert code == 0 and capfd.readouterr().err == ""
     assert list((tmp_path / "relcache" / "ffi").glob("*/*.so"))
+
+
+def test_a_quoted_tilde_in_the_compile_cache_is_home(tmp_path, monkeypatch):
+    """LMSEL_CACHE='~/c' (quoted, so no shell expanded it) made a folder named ~ in the
+    working folder."""
+    from lmsel.native.build import cache_dir
+
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv("HOME", str(tmp_path / "home"))
+    monkeypatch.setenv("LMSEL_CACHE", "~/c")
+    assert cache_dir() == tmp_path / "home" / "c"
 
 
 def test_a_damaged_compile_cache_is_built_again(tmp_path):

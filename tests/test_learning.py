@@ -122,7 +122,9 @@ def test_training_refuses_to_overwrite_and_resumes_finished_runs(tmp_path):
     other = TrainingSpec(
         small_config(**{"learning.episodes": 6, "robot.drift": 0.02}), "single-goal", 1, 1, tmp_path
     )
-    with pytest.raises(UserError, match="another config"):
+    with pytest.raises(
+        UserError, match=r"holds another training \(robot\.drift: 0\.\d+ there, 0\.02 here\)"
+    ):
         train(other, resume=True, quiet=True)
     train(spec, resume=True, quiet=True)  # nothing left to do
     assert path.read_bytes() == before
@@ -243,7 +245,9 @@ def test_a_training_started_from_a_policy_begins_with_its_points(tmp_path):
     assert manifest["start_from"] == begun.start
     # the same seed without the start is another training, and resuming it says so
     other = TrainingSpec(config, "single-goal", 4, 1, tmp_path / "second")
-    with pytest.raises(UserError, match="another config"):
+    with pytest.raises(
+        UserError, match=r"another training \(start_from: \{.* there, absent here\)"
+    ):
         train(other, resume=True, quiet=True)
     # the same start spelt otherwise (the manifest, a link, a relative path) is the same
     # training to --resume: it was compared as typed

@@ -165,10 +165,11 @@ def test_a_log_training_killed_with_sigkill_resumes_bit_identically(tmp_path):
     other[other.index("--stride") + 1] = "5"
     refused = subprocess.run(other, capture_output=True, text=True, timeout=600)
     assert refused.returncode == 2
-    assert refused.stderr.strip().splitlines() == [
-        f"lmsel: error: {killed}: holds a training with another config, task, seed, engine, "
-        "windows or starting policy"
-    ]
+    (line,) = refused.stderr.strip().splitlines()
+    assert line.startswith(f"lmsel: error: {killed}: holds another training (stride_seconds: ")
+    assert line.endswith(
+        " there, 5.0 here); resume it with its own settings, or choose another --out"
+    )
     assert_same_policy(reference / "run-00", killed / "run-00")
 
 

@@ -15,6 +15,7 @@ from pathlib import Path
 from lmsel.config import LIMITS, TASKS, Config, load
 from lmsel.engines import ENGINES, SCALARS
 from lmsel.errors import UserError
+from lmsel.io import decimal_integer
 
 # The engines that run the firmware (its Python model or its C): all but the research one.
 FIRMWARE_ENGINES = tuple(engine for engine in ENGINES if engine != "numpy")
@@ -83,7 +84,7 @@ def int_at_least(minimum: int, kind: str, limit: int | None = None):
     def parse(text: str) -> int:
         """``text`` as an integer of at least ``minimum``."""
         try:
-            value = int(text)
+            value = decimal_integer(text)
         except ValueError:
             value = minimum - 1
         if value < minimum:
@@ -98,7 +99,7 @@ def int_at_least(minimum: int, kind: str, limit: int | None = None):
 def landmark_count(text: str) -> int:
     """--landmarks / --capacity: an integer (its range is the config's to check)."""
     try:
-        return int(text)
+        return decimal_integer(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"must be an integer, got {text!r}") from None
 
@@ -144,7 +145,7 @@ def robot_list(text: str) -> list[int]:
     robots = []
     for part in text.split(","):
         try:
-            robot = int(part.strip())
+            robot = decimal_integer(part)
         except ValueError:
             raise argparse.ArgumentTypeError(
                 f"must be comma-separated robot numbers, got {text!r}"

@@ -40,7 +40,10 @@ def run(args: argparse.Namespace) -> int:
 
     output_file(args.plot, "--plot", command_inputs(args))
     if args.plot is not None and Path(args.plot).suffix.lower() != ".png":
-        raise UserError(f"--plot {args.plot}: lmsel draws PNG; name the file .png")
+        raise UserError(
+            f"--plot {args.plot}: lmsel draws PNG; give the file a name that ends in .png "
+            "(e.g. episode.png)"
+        )
     config, policy, result, runs = _episode(args)
     summary = {
         "task": config.task.name,

@@ -92,7 +92,10 @@ def run(args: argparse.Namespace) -> int:
         print(f"DIVERGED: {exc}")
         return 1
     if recorder is not None:
-        recorder.write(args.golden)
+        try:
+            recorder.write(args.golden)
+        except UserError as exc:  # the harness's files beside it are named by their own path
+            raise UserError(f"--golden {args.golden}: {exc}") from None
     _print_report(args, spec, report)
     if recorder is not None:
         print(

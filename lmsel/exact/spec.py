@@ -395,8 +395,18 @@ def firmware_spec(
             raise ExportError(
                 f"--id-map: {len(id_map)} sensor ids for world.n_landmarks = {n} landmarks"
             )
-        if len(set(id_map)) != n or not all(0 <= v <= 2**31 - 1 for v in id_map):
-            raise ExportError("--id-map: sensor ids must be distinct integers in [0, 2^31)")
+        seen: dict[int, int] = {}
+        for landmark, sensor_id in enumerate(id_map):
+            if not 0 <= sensor_id <= 2**31 - 1:
+                raise ExportError(
+                    f"--id-map: landmark {landmark}'s sensor id {sensor_id} is outside [0, 2^31)"
+                )
+            if sensor_id in seen:
+                raise ExportError(
+                    f"--id-map: sensor id {sensor_id} is given twice (landmarks "
+                    f"{seen[sensor_id]} and {landmark}); the ids must be distinct"
+                )
+            seen[sensor_id] = landmark
     if heuristic is not None and theta is not None:
         raise ExportError("a firmware has one built-in selector: a network or a heuristic")
     return FirmwareSpec(

@@ -29,8 +29,8 @@ import numpy as np
 
 from lmsel import __version__
 from lmsel.config import Config
-from lmsel.errors import UserError
-from lmsel.features import FEATURE_SETS, REPLACEMENT_FEATURES, FeatureSpec
+from lmsel.errors import UserError, clipped
+from lmsel.features import FEATURE_SETS, REPLACEMENT_FEATURES, FeatureSpec, in_firmware
 from lmsel.io import atomic_write, finite_number, make_dir, output_dir, write_json
 from lmsel.learning.knn_policy import KnnPolicy
 from lmsel.learning.policy_file import (
@@ -96,13 +96,24 @@ class TrainingSpec:
     def matches(self, record: dict, config_field: str = "config") -> bool:
         """Whether a saved record (training.json, or a policy manifest, whose config is in
         ``training_config``) is of this training: same task, seed, config, engine and, on
-        logs, windows, and the same starting policy or none. A record without an engine is
-        of the numpy engine (its identity leaves it out)."""
+        logs, windows, and the same starting policy or none."""
+        return self.difference(record, config_field) is None
+
+    def difference(self, record: dict, config_field: str = "config") -> str | None:
+        """The first thing in which a saved record differs from this training, as
+        "FIELD: SAVED there, WANTED here" (a config field by its dotted name), or None. A
+        record without an engine is of the numpy engine (its identity leaves it out)."""
+        saved_engine = record.get("engine", "numpy")
+        if saved_engine != self.engine:
+            return f"engine: {saved_engine} there, {self.engine} here"
         identity = self.identity()
         keys = set(identity) | (PROVENANCE & set(record))  # a start this spec lacks differs
-        saved = {key: record.get(config_field if key == "config" else key) for key in keys}
-        wanted = {key: identity.get(key) for key in keys}
-        return saved == wanted and record.get("engine", "numpy") == self.engine
+        for key in sorted(keys - {"engine"}):
+            field = config_field if key == "config" else key
+            if record.get(field) != identity.get(key):
+                saved, wanted = record.get(field, _ABSENT), identity.get(key, _ABSENT)
+                return _first_difference("" if key == "config" else key, saved, wanted)
+        return None
 
     def identity(self) -> dict:
         """What a checkpoint or a finished run must match to be resumed or kept, in its JSON
@@ -118,6 +129,26 @@ class TrainingSpec:
                 }
             )
         )
+
+
+def _first_difference(name: str, saved, wanted) -> str:
+    """Where two unequal JSON values first differ: a nested field by its dotted name."""
+    if isinstance(saved, dict) and isinstance(wanted, dict):
+        for key in sorted(set(saved) | set(wanted)):
+            if saved.get(key, _ABSENT) != wanted.get(key, _ABSENT):
+                field = f"{name}.{key}" if name else key
+                return _first_difference(field, saved.get(key, _ABSENT), wanted.get(key, _ABSENT))
+    return f"{name}: {_shown(saved)} there, {_shown(wanted)} here"
+
+
+_ABSENT = object()  # a field one side lacks
+
+
+def _shown(value) -> str:
+    if value is _ABSENT:
+        return "absent"
+    text = json.dumps(value)
+    return text if len(text) <= 60 else text[:57] + "..."
 
 
 def run_dir(spec: TrainingSpec, run: int) -> Path:
@@ -275,7 +306,7 @@ def _load_checkpoint(path: Path, spec: TrainingSpec, run: int):
             arrays = {name: np.array(data[name]) for name in data.files}
         meta = json.loads(bytes(arrays.pop("meta")).decode())
     except Exception as exc:  # any unreadable checkpoint is the same problem to the user
-        raise UserError(f"{path}: unreadable checkpoint ({str(exc)[:80]})") from None
+        raise UserError(f"{path}: unreadable checkpoint ({clipped(exc)})") from None
     if not isinstance(meta, dict):
         raise UserError(f"{path}: unreadable checkpoint (its meta is not a JSON object)")
     if meta.get("identity") != spec.identity() or meta.get("run") != run:
@@ -303,7 +334,7 @@ def _load_checkpoint(path: Path, spec: TrainingSpec, run: int):
                 raise ValueError(problem)
             qs[prefix] = _q_of_arrays(spec, own, dim, meta["r_prior"])
     except (KeyError, ValueError, TypeError, IndexError, AttributeError) as exc:
-        raise UserError(f"{path}: damaged checkpoint ({str(exc)[:80]})") from None
+        raise UserError(f"{path}: damaged checkpoint ({clipped(exc)})") from None
     return qs, list(errors), meta
 
 
@@ -378,12 +409,25 @@ def train(
     spec: TrainingSpec, jobs: int = 1, resume: bool = False, quiet: bool = False
 ) -> list[Path]:
     """Train ``spec.runs`` independent runs; returns their policy.json paths in run order."""
-    if spec.config.learning.replacement != "none" and spec.engine != "numpy":
+    engine = getattr(spec.runner, "engine", "numpy")  # as --engine names it
+    if spec.config.learning.replacement != "none" and engine != "numpy":
         raise UserError(
             f"--replacement {spec.config.learning.replacement}: learns on the numpy engine only "
-            f"(the firmware's engines do not replace landmarks yet), not --engine {spec.engine}"
+            f"(the firmware's engines do not replace landmarks yet), not --engine {engine}"
+        )
+    features = spec.config.learning.features
+    outside = [name for name in FEATURE_SETS[features] if not in_firmware(name)]
+    if outside and engine != "numpy":
+        raise UserError(
+            f"--features {features}: feature {outside[0]!r} is computed on the numpy engine "
+            f"only, not by the firmware of --engine {engine}"
         )
     output_dir(spec.out, "--out")  # checked now, made once the calibration has run
+    if (spec.out / "policy.json").exists() or (spec.out / "policy.json").is_symlink():
+        raise UserError(
+            f"--out {spec.out}: a trained run (it holds policy.json), whose folder a training "
+            "would fill with runs of its own; choose another --out"
+        )
     invocation = spec.out / "training.json"
     record = {
         "format": spec.record_format,
@@ -404,10 +448,11 @@ def train(
         if not isinstance(previous, dict) or previous.get("format") != spec.record_format:
             raise UserError(f"{invocation}: not the record of an lmsel training "
                             f"{'on logs' if spec.source else 'in simulation'}")  # fmt: skip
-        if not spec.matches(previous):
+        difference = spec.difference(previous)
+        if difference is not None:
             raise UserError(
-                f"{spec.out}: holds a training with another config, task, seed, engine, windows "
-                "or starting policy"
+                f"{spec.out}: holds another training ({difference}); resume it with its own "
+                "settings, or choose another --out"
             )
     todo = [r for r in range(spec.runs) if not (resume and _finished(spec, r))]
     if resume:  # every checkpoint is read before anything is written

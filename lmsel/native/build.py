@@ -63,8 +63,10 @@ class NativeModule:
 
 def cache_dir() -> Path:
     """$LMSEL_CACHE, or ~/.cache/lmsel if it is unset or empty; absolute, as cffi compiles
-    from a folder of its own, where a relative path would name another place."""
-    return Path(os.environ.get("LMSEL_CACHE") or Path.home() / ".cache" / "lmsel").absolute()
+    from a folder of its own, where a relative path would name another place. A leading ~
+    is expanded: a quoted LMSEL_CACHE='~/x' reaches us so, and meant no folder named ~."""
+    given = os.environ.get("LMSEL_CACHE")
+    return (Path(given).expanduser() if given else Path.home() / ".cache" / "lmsel").absolute()
 
 
 # The generated headers cffi reads its declarations from, in include order, and the one that

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import re
 from importlib import resources
 from pathlib import Path
 
@@ -16,7 +15,7 @@ from lmsel.exact.spec import (
     firmware_spec,
 )
 from lmsel.features import FEATURE_SETS, FeatureSpec
-from lmsel.io import read_input
+from lmsel.io import decimal_integer, read_input
 from lmsel.tasks import make_task
 
 REFERENCE_POLICY = "reference_policy.json"
@@ -172,13 +171,13 @@ def with_id_map(spec: FirmwareSpec, path: str | None) -> FirmwareSpec:
         text = raw.decode("utf-8")
     except UnicodeDecodeError:
         raise ExportError(f"--id-map {path}: not UTF-8 text") from None
-    words = text.replace(",", " ").split()
-    # int() also reads 1_00 (100) and other scripts' digits (U+0661 as 1): a sensor id is
-    # written in ASCII digits, with an optional sign
-    odd = next((w for w in words if not re.fullmatch(r"[+-]?[0-9]+", w)), None)
-    if odd is not None:
-        raise ExportError(f"--id-map {path}: {odd!r} is not an integer (ASCII digits)")
-    ids = [int(v) for v in words]
+    ids = []
+    for word in text.replace(",", " ").split():
+        try:
+            ids.append(decimal_integer(word))
+        except ValueError:
+            message = f"--id-map {path}: {word!r} is not an integer (ASCII digits)"
+            raise ExportError(message) from None
     return firmware_spec(
         spec.config, spec.task, spec.features, spec.theta, spec.scalar, spec.policy_name, ids,
         spec.heuristic, spec.replacement,

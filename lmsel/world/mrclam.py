@@ -284,10 +284,13 @@ def load_robot(folder: str | Path, robot: int) -> RobotLog:
             f"unknown barcodes, {dropped['robot_sightings']} robot sightings dropped)"
         )
     not_listed = subject > subjects[-1]
-    if not_listed.any():
+    if not_listed.any():  # Barcodes.dat names a landmark that the ground truth lacks
+        first = int(np.flatnonzero(not_listed)[0])
         raise DataError(
-            f"{measurement_path}: subject {int(subject[not_listed][0])} is neither a robot nor "
-            "a landmark of Landmark_Groundtruth.dat"
+            f"{_find(folder, 'Landmark_Groundtruth.dat')}: lists landmarks {subjects[0]} to "
+            f"{subjects[-1]}, but {measurement_path.name} sights subject {subject[first]} "
+            f"(barcode {int(measurements[first, 1])} in Barcodes.dat), which is no robot; is "
+            "the file cut short?"
         )
 
     truth_path = _find(folder, f"Robot{robot}_Groundtruth.dat")
