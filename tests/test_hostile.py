@@ -2092,6 +2092,9 @@ def test_a_relative_compile_cache_is_made_absolute(tmp_path, monkeypatch, capfd)
                      "--landmarks", "14", "--capacity", "2", "--out", "e.json"])  # fmt: skip
     assert code == 0 and capfd.readouterr().err == ""
     assert list((tmp_path / "relcache" / "ffi").glob("*/*.so"))
+    # the build's object files are gone, and the folders of their absolute paths with them
+    assert not list((tmp_path / "relcache").rglob("*.o"))
+    assert all(p.is_file() for p in (tmp_path / "relcache" / "ffi").glob("*/*"))
 
 
 def test_a_quoted_tilde_in_the_compile_cache_is_home(tmp_path, monkeypatch):

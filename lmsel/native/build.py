@@ -11,6 +11,7 @@ the layout this lmsel expects (:func:`check_abi`).
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import importlib.util
 import os
@@ -253,6 +254,7 @@ def compile_cached(prefix: str, files: dict[str, str], declarations: str, header
             except Exception as exc:  # no compiler, or one that refuses the flags
                 detail = str(exc).strip().splitlines()[-1] if str(exc).strip() else type(exc)
                 raise BuildError(f"cannot compile {what} with cffi: {detail}") from None
+            _drop_intermediates(work)
             digest = _digest(work / library.name)
             (work / (library.name + DIGEST_SUFFIX)).write_text(digest + "\n")
             if target.exists() and not _intact(library):  # a damaged build's folder
@@ -267,6 +269,17 @@ def compile_cached(prefix: str, files: dict[str, str], declarations: str, header
             if work is not None:
                 shutil.rmtree(work, ignore_errors=True)
     return _load(name, library), target
+
+
+def _drop_intermediates(work: Path) -> None:
+    """The object files of a finished build, and the folders they leave empty: distutils
+    writes a source's object under a copy of its absolute path inside the build folder, and
+    they were about 60% of the cache's bytes. The sources and the library stay."""
+    for path in sorted(work.rglob("*.o")):
+        path.unlink()
+    for folder in sorted((p for p in work.rglob("*") if p.is_dir()), reverse=True):
+        with contextlib.suppress(OSError):  # not empty: kept
+            folder.rmdir()
 
 
 DIGEST_SUFFIX = ".sha256"  # beside a cached library: the SHA-256 of its bytes when built
