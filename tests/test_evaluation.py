@@ -141,3 +141,29 @@ def test_a_policys_calibration_runs_on_the_evaluations_engine(engine, tmp_path, 
         selector = group.members[0][1]
         assert getattr(selector, "expected_visible", None) == n_visible, spec
         seen.clear()
+
+
+def test_the_t_interval_and_tail_are_scipy_stats_bit_for_bit():
+    """summarize and the block test take the t quantile and tail from scipy.special, so that
+    a command that only summarises does not import scipy.stats (about a second); their
+    values must be scipy.stats' own, to the bit."""
+    from lmsel.evaluation.stats import t_interval, t_two_sided_p
+
+    rng = np.random.default_rng(5)
+    for _ in range(400):
+        df = int(rng.integers(1, 5000))
+        loc, scale = float(rng.normal(0, 10)), float(rng.lognormal(-2, 2))
+        low, high = stats.t.interval(0.95, df, loc=loc, scale=np.float64(scale))
+        assert t_interval(df, loc, scale) == (float(low), float(high))
+        statistic = float(rng.normal(0, 4))
+        assert t_two_sided_p(statistic, df) == float(2.0 * stats.t.sf(abs(statistic), df))
+
+
+def test_a_summary_alone_does_not_import_scipy_stats():
+    import subprocess
+    import sys
+
+    code = ("import sys; from lmsel.evaluation.stats import summarize; summarize([1.0, 2.0, 4.0]);"
+            "print('scipy.stats' in sys.modules)")  # fmt: skip
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert done.stdout.strip() == "False"

@@ -1,5 +1,10 @@
 """Statistics for comparing policies: scipy.stats' tests, and a block t-test for windows
-that overlap in time."""
+that overlap in time.
+
+scipy.stats is imported by the tests that need it, not with this module: it takes about a
+second, which a command that only summarises (one policy's evaluation) would pay for nothing.
+The t interval and tail come from scipy.special, with scipy.stats' own operations (see
+:func:`t_interval`), so their bits are the same."""
 
 from __future__ import annotations
 
@@ -8,7 +13,27 @@ import warnings
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import stats
+from scipy import special
+
+CONFIDENCE = 0.95
+
+
+def t_interval(df, loc, scale) -> tuple[float, float]:
+    """``scipy.stats.t.interval(CONFIDENCE, df, loc=loc, scale=scale)``, the same operations
+    in the same order (its quantiles are ``stdtrit(df, q) * scale + loc``, q the two tails),
+    so the same bits (tests/test_evaluation.py); for scale > 0 and finite df >= 1."""
+    alpha = np.asarray(CONFIDENCE)
+    low, high = (1.0 - alpha) / 2, (1.0 + alpha) / 2
+    scale, loc = np.asarray(scale, dtype=float), np.asarray(loc, dtype=float)
+    return (
+        float(special.stdtrit(df, low) * scale + loc),
+        float(special.stdtrit(df, high) * scale + loc),
+    )
+
+
+def t_two_sided_p(statistic: float, df) -> float:
+    """``2 * scipy.stats.t.sf(abs(statistic), df)`` (its sf is ``stdtr(df, -x)``)."""
+    return float(2.0 * special.stdtr(df, -abs(statistic)))
 
 
 @dataclass(frozen=True)
@@ -33,8 +58,7 @@ def summarize(values) -> Summary:
     sem = std / np.sqrt(count)
     if sem == 0.0:
         return Summary(mean, std, (mean, mean), count)
-    low, high = stats.t.interval(0.95, count - 1, loc=mean, scale=sem)
-    return Summary(mean, std, (float(low), float(high)), count)
+    return Summary(mean, std, t_interval(count - 1, mean, sem), count)
 
 
 @dataclass(frozen=True)
@@ -61,7 +85,7 @@ def paired_test(first, second) -> TestResult:
         "paired t-test",
         float(np.mean(difference)),
         _constant(difference),
-        lambda: stats.ttest_rel(first, second),
+        lambda: _stats().ttest_rel(first, second),
     )
 
 
@@ -72,7 +96,7 @@ def one_sample_test(values, reference: float) -> TestResult:
         "one-sample t-test",
         float(values.mean() - reference),
         _constant(values),
-        lambda: stats.ttest_1samp(values, reference),
+        lambda: _stats().ttest_1samp(values, reference),
     )
 
 
@@ -83,8 +107,14 @@ def two_sample_test(first, second) -> TestResult:
         "Welch two-sample t-test",
         float(first.mean() - second.mean()),
         _constant(first) and _constant(second),
-        lambda: stats.ttest_ind(first, second, equal_var=False),
+        lambda: _stats().ttest_ind(first, second, equal_var=False),
     )
+
+
+def _stats():
+    from scipy import stats
+
+    return stats
 
 
 def _constant(values: np.ndarray) -> bool:
@@ -169,8 +199,7 @@ def block_summary(values, blocks) -> Summary:
         return Summary(mean, std, (float("nan"), float("nan")), values.size)
     if sem == 0.0:
         return Summary(mean, std, (mean, mean), values.size)
-    low, high = stats.t.interval(0.95, count - 1, loc=mean, scale=sem)
-    return Summary(mean, std, (float(low), float(high)), values.size)
+    return Summary(mean, std, t_interval(count - 1, mean, sem), values.size)
 
 
 def block_test(first, second, blocks) -> TestResult:
@@ -186,5 +215,5 @@ def block_test(first, second, blocks) -> TestResult:
         p_value = 1.0 if mean == 0.0 else 0.0
     else:
         statistic = mean / sem
-        p_value = float(2.0 * stats.t.sf(abs(statistic), count - 1))
+        p_value = t_two_sided_p(statistic, count - 1)
     return TestResult(f"block t-test ({count} blocks)", float(statistic), p_value, mean)
