@@ -24,6 +24,7 @@ import jinja2
 import numpy as np
 from lmsel.codegen.backends import C_BACKEND, Backend, c_literal, get_backend
 from lmsel.codegen.sim_codes import SimCode
+from lmsel.codegen.template_cache import CompiledTemplates
 
 from lmsel.config import NOISE_PERIOD
 from lmsel.engines import LANDMARK_REJECTED, LANDMARK_UNSEEN
@@ -31,7 +32,7 @@ from lmsel.errors import UserError
 from lmsel.exact.selectors import SelectorKind
 from lmsel.exact.spec import FirmwareSpec
 from lmsel.exact.status import Status
-from lmsel.io import write_text
+from lmsel.io import cache_dir, write_text
 
 # The C backend's files (output file -> template), kept for existing callers.
 C_FILES = C_BACKEND.firmware_files
@@ -73,10 +74,11 @@ def horner(coeffs: list[str], z: str) -> str:
 def environment(template_dir: str = C_BACKEND.template_dir) -> jinja2.Environment:
     """One Environment per process and template folder: it caches compiled templates, and
     compiling them is most of the cost of rendering (an evaluation piece renders its
-    firmware to find its build)."""
+    firmware to find its build); between processes they are kept in lmsel's cache."""
     templates = resources.files("lmsel.codegen") / "templates" / template_dir
     env = jinja2.Environment(
         loader=jinja2.FileSystemLoader(str(templates)),
+        bytecode_cache=CompiledTemplates(cache_dir()),
         undefined=jinja2.StrictUndefined,
         trim_blocks=True,
         lstrip_blocks=True,

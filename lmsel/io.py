@@ -328,6 +328,15 @@ def _unique_keys(pairs: list) -> dict:
     return result
 
 
+def cache_dir() -> Path:
+    """Where lmsel keeps what it can rebuild (compiled firmware, compiled templates):
+    $LMSEL_CACHE, or ~/.cache/lmsel if it is unset or empty; absolute, as cffi compiles from a
+    folder of its own, where a relative path would name another place. A leading ~ is
+    expanded: a quoted LMSEL_CACHE='~/x' reaches us so, and meant no folder named ~."""
+    given = os.environ.get("LMSEL_CACHE")
+    return (Path(given).expanduser() if given else Path.home() / ".cache" / "lmsel").absolute()
+
+
 _DECIMAL = re.compile(r"\s*[+-]?[0-9]+\s*", re.ASCII)
 
 

@@ -61,6 +61,40 @@ def test_generation_is_reproducible_and_bannered():
         assert not re.search(r"20\d\d-\d\d-\d\d|\d\d:\d\d:\d\d", text), f"timestamp in {name}"
 
 
+def test_compiled_templates_kept_between_processes_change_no_byte(tmp_path):
+    """The template cache (codegen/template_cache.py) holds Jinja's compiled code between
+    processes: a render through it, cold or warm, equals one without it, and a damaged,
+    foreign or unwritable cache only means compiling again, never an error. (The golden
+    test renders the real templates through it.)"""
+    import jinja2
+    from lmsel.codegen.template_cache import CompiledTemplates
+
+    loader = jinja2.DictLoader({"t.j2": "{% for i in range(n) %}{{ i * i }},{% endfor %}"})
+
+    def rendered(folder: Path | None) -> str:
+        cache = CompiledTemplates(folder) if folder is not None else None
+        env = jinja2.Environment(loader=loader, bytecode_cache=cache)
+        return env.get_template("t.j2").render(n=5)
+
+    want = rendered(None)
+    assert want == "0,1,4,9,16,"
+    assert rendered(tmp_path) == want  # cold: compiles and writes
+    (code,) = tmp_path.glob("jinja-*/*.code")
+    whole = code.read_bytes()
+    assert rendered(tmp_path) == want and code.read_bytes() == whole  # warm: loads
+    for damage in (b"", b"garbage", whole[:40], whole[:-5], b"0" * 40 + whole[40:]):
+        code.write_bytes(damage)
+        assert rendered(tmp_path) == want
+        assert code.read_bytes() == whole  # written again whole
+    code.unlink()
+    code.mkdir()  # a folder where the file goes
+    assert rendered(tmp_path) == want
+    blocker = tmp_path / "file"
+    blocker.write_text("not a folder")
+    assert rendered(blocker) == want  # the cache cannot be made at all
+    assert not list(tmp_path.glob("jinja-*/*.tmp"))
+
+
 @pytest.mark.parametrize("scalar", ["float", "double"])
 def test_constants_are_exact_round_trip_literals(scalar):
     spec = reference_spec(scalar)

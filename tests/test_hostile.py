@@ -2100,7 +2100,7 @@ def test_a_relative_compile_cache_is_made_absolute(tmp_path, monkeypatch, capfd)
 def test_a_quoted_tilde_in_the_compile_cache_is_home(tmp_path, monkeypatch):
     """LMSEL_CACHE='~/c' (quoted, so no shell expanded it) made a folder named ~ in the
     working folder."""
-    from lmsel.native.build import cache_dir
+    from lmsel.io import cache_dir
 
     monkeypatch.chdir(tmp_path)
     monkeypatch.setenv("HOME", str(tmp_path / "home"))

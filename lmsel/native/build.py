@@ -28,6 +28,7 @@ import numpy as np
 from lmsel.codegen.generate import render_c, render_sim
 from lmsel.errors import UserError
 from lmsel.exact.spec import FORMAT_VERSION, FirmwareSpec
+from lmsel.io import cache_dir
 
 FIRMWARE_FLAGS = ("-std=c99", "-ffp-contract=off", "-fno-fast-math")
 # For the shared object only: the optimisation level, and no ELF interposition, so that the
@@ -60,14 +61,6 @@ class NativeModule:
     ffi: object
     lib: object
     path: Path
-
-
-def cache_dir() -> Path:
-    """$LMSEL_CACHE, or ~/.cache/lmsel if it is unset or empty; absolute, as cffi compiles
-    from a folder of its own, where a relative path would name another place. A leading ~
-    is expanded: a quoted LMSEL_CACHE='~/x' reaches us so, and meant no folder named ~."""
-    given = os.environ.get("LMSEL_CACHE")
-    return (Path(given).expanduser() if given else Path.home() / ".cache" / "lmsel").absolute()
 
 
 # The generated headers cffi reads its declarations from, in include order, and the one that

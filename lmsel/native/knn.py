@@ -8,7 +8,7 @@ points whose leaves also take the buffered points (see the template's header). I
 makes eq. 14's decision (``decide``, the twin of ``KnnPolicy.decide_state``).
 
 The C is rendered for one state dimension and compiled with :data:`KNN_FLAGS` into the
-compile cache (``lmsel.native.build.cache_dir()``), keyed by the sources, the flags, the
+compile cache (``lmsel.io.cache_dir()``), keyed by the sources, the flags, the
 compiler and Python; a build is written to a temporary folder and renamed into place, so
 parallel workers can share it.
 """
