@@ -220,7 +220,35 @@ def atomic_write(path: str | Path, write: Callable[[Path], None]) -> Path:
     A crash or an error leaves the previous file (if any) untouched. A path that exists and
     is not a regular file (a directory, /dev/full) is refused: the rename would replace it.
     """
-    path = Path(path)
+    return atomic_write_all([(path, write)])[0]
+
+
+def atomic_write_all(items: Iterable[tuple[str | Path, Callable[[Path], None]]]) -> list[Path]:
+    """:func:`atomic_write` for a tree of files (path, write) that must change together:
+    every file is written to its temporary beside it first, and only when all are written
+    whole (a full disk fails here) are they renamed into place. A failure before the renames
+    leaves every previous file as it was."""
+    staged: list[tuple[Path, Path]] = []
+    try:
+        for path, write in items:
+            path = Path(path)
+            staged.append((_staged(path, write), path))
+        for index, (tmp, path) in enumerate(staged):
+            try:
+                os.replace(tmp, path)
+            except OSError as exc:
+                raise UserError(f"{path}: cannot write it ({exc.strerror or exc})") from None
+            staged[index] = (path, path)  # in place: nothing to remove
+    except BaseException:
+        for tmp, path in staged:
+            if tmp != path:
+                tmp.unlink(missing_ok=True)
+        raise
+    return [path for _, path in staged]
+
+
+def _staged(path: Path, write: Callable[[Path], None]) -> Path:
+    """``write(tmp)`` on a new temporary file beside ``path``, flushed to disk; the file."""
     if str(path).strip() == "":
         raise UserError("output path is empty")
     try:
@@ -244,13 +272,12 @@ def atomic_write(path: str | Path, write: Callable[[Path], None]) -> Path:
             write(tmp)
             with open(tmp, "rb") as flushed:
                 os.fsync(flushed.fileno())
-            os.replace(tmp, path)
         except OSError as exc:
             raise UserError(f"{path}: cannot write it ({exc.strerror or exc})") from None
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
-    return path
+    return tmp
 
 
 def write_text(path: str | Path, text: str) -> Path:

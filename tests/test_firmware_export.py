@@ -224,18 +224,23 @@ def test_a_sigterm_while_an_export_writes_leaves_the_new_tree_whole(tmp_path, mo
     out = tmp_path / "fw"
     assert main(["export", "--out", str(out)]) == 0
     old = (out / "lmsel.h").read_text()
-    real, count = generate.write_text, []
+    real, count = generate._text_writer, []
 
-    def write_and_signal(path, text):
-        count.append(path)
-        if len(count) == 3:
-            os.kill(os.getpid(), signal.SIGTERM)
-        return real(path, text)
+    def writer_that_signals(text):
+        write = real(text)
 
-    monkeypatch.setattr(generate, "write_text", write_and_signal)
+        def counted(tmp):
+            count.append(tmp)
+            if len(count) == 3:
+                os.kill(os.getpid(), signal.SIGTERM)
+            write(tmp)
+
+        return counted
+
+    monkeypatch.setattr(generate, "_text_writer", writer_that_signals)
     assert main(["export", "--selector", "m-first", "--out", str(out)]) == 143
     assert (out / "lmsel.h").read_text() != old and len(count) > 3
-    monkeypatch.setattr(generate, "write_text", real)
+    monkeypatch.setattr(generate, "_text_writer", real)
     assert main(["export", "--selector", "m-first", "--out", str(tmp_path / "whole")]) == 0
     listed = json.loads((out / ".lmsel-export.json").read_text())["files"]
     assert len(listed) == len(count) - 1  # every file, then the manifest

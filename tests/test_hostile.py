@@ -788,6 +788,13 @@ add(
     lambda c: ["verify", "--golden", c.dir("g/golden_vectors.h") and c.path("g/golden.c")],
     "golden_vectors.h",
 )
+# an export into a folder of the user's own replaced their lmsel.c and CMakeLists.txt
+add(
+    OUT,
+    "export --out a folder with a lmsel.c of the user's",
+    lambda c: ["export", "--out", c.write("mine/lmsel.c", "int mine;\n") and c.path("mine")],
+    "lmsel.c is there already and no lmsel export wrote it",
+)
 # it trained into the run's folder, beside its policy.json
 add(
     OUT,
@@ -2264,6 +2271,21 @@ PIECE_DAMAGE = {
     "piece folder is a file": lambda f: (shutil.rmtree(f), f.write_text("x")),
     "piece.json without seconds": lambda f: _edit_json_drop(f / "piece.json", "seconds"),
     "piece.json seconds text": lambda f: _edit_json(f / "piece.json", seconds="x"),
+    # a FIFO hung the check for good; a link to /dev/zero would have read without end
+    "piece.json a FIFO": lambda f: (_delete(f / "piece.json"), os.mkfifo(f / "piece.json")),
+    "piece.json a link to /dev/zero": lambda f: (
+        _delete(f / "piece.json"),
+        (f / "piece.json").symlink_to("/dev/zero"),
+    ),
+    "file a link to /dev/zero": lambda f: (
+        _delete(f / "a.json"),
+        (f / "a.json").symlink_to("/dev/zero"),
+    ),
+    "file a link to a whole copy": lambda f: (
+        (f.parent / "copy.json").write_bytes((f / "a.json").read_bytes()),
+        _delete(f / "a.json"),
+        (f / "a.json").symlink_to(f.parent / "copy.json"),
+    ),
 }
 
 

@@ -20,6 +20,7 @@ import hashlib
 import json
 import os
 import shutil
+import stat
 from functools import lru_cache
 from pathlib import Path
 
@@ -77,6 +78,17 @@ def piece_key(kind: str, params: dict, input_keys: dict[str, str]) -> str:
     return hashlib.sha256(text.encode()).hexdigest()[:32]
 
 
+def _stored_bytes(path: Path) -> bytes:
+    """A cache file's bytes, if it is a regular file (not a link, which lmsel never writes):
+    a FIFO put in a piece's place hung the check, and a link to /dev/zero would read without
+    end. OSError otherwise, which the caller takes as "not stored whole"."""
+    with open(path, "rb", opener=lambda name, flags: os.open(name, flags | os.O_NOFOLLOW
+                                                            | os.O_NONBLOCK)) as file:  # fmt: skip
+        if not stat.S_ISREG(os.fstat(file.fileno()).st_mode):
+            raise OSError(f"{path}: not a regular file")
+        return file.read()
+
+
 class Store:
     def __init__(self, root: Path):
         self.root = Path(root) / "cache"
@@ -88,7 +100,7 @@ class Store:
         """Whether the piece is stored whole: its record, and files matching the record."""
         folder = self.folder(kind, key)
         try:
-            meta = json.loads((folder / "piece.json").read_text())
+            meta = json.loads(_stored_bytes(folder / "piece.json"))
             recorded, seconds = meta["files"], meta["seconds"]
         except (OSError, ValueError, KeyError, TypeError):
             return False
@@ -100,10 +112,7 @@ class Store:
             present = {p.name for p in folder.iterdir() if p.name != "piece.json"}
             if set(recorded) != present:
                 return False
-            return all(
-                (folder / name).is_file() and _sha256((folder / name).read_bytes()) == h
-                for name, h in recorded.items()
-            )
+            return all(_sha256(_stored_bytes(folder / name)) == h for name, h in recorded.items())
         except OSError:  # a file replaced by a directory, unreadable: not stored whole
             return False
 
