@@ -86,6 +86,11 @@ class WorldConfig:
 # results were computed there).
 NOISE_PERIOD = 0.5
 
+# The k-NN Q-function keeps each action's copy of the (normalised) state space this far
+# apart (lmsel.learning.qfunction.ACTION_GAP = 2 x this), so a radius from here on would
+# let one action's points answer for the other's.
+KNN_RADIUS_LIMIT = 5.0
+
 
 def chi_square_2(probability: float) -> float:
     """The chi-square quantile of 2 degrees of freedom, -2 ln(1 - p); infinite for p = 0
@@ -391,6 +396,8 @@ def validate(config: Config) -> None:
     _whole("learning.k_min", lc.k_min, 1)
     _check(lc.k_min <= lc.k, "learning.k_min", f"must be <= learning.k ({lc.k})", lc.k_min)
     _positive("learning.radius", lc.radius)
+    _check(lc.radius < KNN_RADIUS_LIMIT, "learning.radius", f"must be below {KNN_RADIUS_LIMIT}",
+           lc.radius)  # fmt: skip
     _finite("learning.epsilon", lc.epsilon)
     _check(0 <= lc.epsilon <= 1, "learning.epsilon", "must be in [0, 1]", lc.epsilon)
     _positive("learning.rebuild_fraction", lc.rebuild_fraction)
@@ -528,6 +535,35 @@ _DEEP_KEY = re.compile(
 )
 
 
+def _keys_only(text: str) -> str:
+    """``text`` with every string's contents and every comment blanked out (quotes and line
+    breaks kept), so that the dotted-key scan sees keys only: a comment or a string value
+    that looks like a.b.c... is no key (tomllib's cost grows only with a key's parts)."""
+    out, i, n = [], 0, len(text)
+    while i < n:
+        c = text[i]
+        if c == "#":
+            end = text.find("\n", i)
+            i = n if end < 0 else end
+            continue
+        if c in "\"'":
+            quote = c * 3 if text.startswith(c * 3, i) else c
+            j = i + len(quote)
+            while j < n and not text.startswith(quote, j):
+                if c == '"' and text[j] == "\\":
+                    j += 1  # an escape: the next character is the string's
+                elif text[j] == "\n" and len(quote) == 1:
+                    j -= len(quote)  # unterminated (tomllib will say so): the line break stays
+                    break
+                j += 1
+            out.append(quote + "\n" * text.count("\n", i, j) + quote)
+            i = j + len(quote)
+            continue
+        out.append(c)
+        i += 1
+    return "".join(out)
+
+
 def load(path: str | Path) -> Config:
     """Read a TOML config file; any problem becomes a one-line ConfigError naming the file."""
     path = Path(path)
@@ -543,9 +579,10 @@ def load(path: str | Path) -> Config:
                 f"{path}: begins with a byte-order mark (U+FEFF), which TOML does not allow; "
                 "save it as UTF-8 without one"
             )
-        deep = _DEEP_KEY.search(text)
+        keys = _keys_only(text)  # its lines are the text's
+        deep = _DEEP_KEY.search(keys)
         if deep:
-            line = text.count("\n", 0, deep.start()) + 1
+            line = keys.count("\n", 0, deep.start()) + 1
             raise ConfigError(
                 f"{path}: line {line}: a dotted key of more than {KEY_PARTS_LIMIT} parts"
             )

@@ -367,6 +367,20 @@ def cache_dir() -> Path:
 _DECIMAL = re.compile(r"\s*[+-]?[0-9]+\s*", re.ASCII)
 
 
+_DECIMAL_NUMBER = re.compile(
+    r"\s*[+-]?(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][+-]?[0-9]+)?\s*|\s*[+-]?(?:inf|infinity|nan)\s*",
+    re.ASCII | re.IGNORECASE,
+)
+
+
+def decimal_number(text: str) -> float:
+    """``text`` as a float written in ASCII (digits, point, exponent; inf and nan spelt out),
+    ValueError otherwise: float() also reads 1_0 and other scripts' digits, as int() does."""
+    if not _DECIMAL_NUMBER.fullmatch(text):
+        raise ValueError(f"not a decimal number: {text!r}")
+    return float(text)
+
+
 def decimal_integer(text: str) -> int:
     """``text`` as an integer written in ASCII decimal digits (a sign and surrounding blanks
     allowed); ValueError otherwise. Python's int() also reads 1_000 as 1000 and other

@@ -70,3 +70,18 @@ def test_bad_files_name_the_file(tmp_path):
     bad.write_text("[filter]\ncapacity = 0\n")
     with pytest.raises(ConfigError, match=r"bad.toml: filter.capacity: must be >= 1"):
         load(bad)
+
+
+def test_dots_in_a_comment_or_a_string_are_no_deep_key(tmp_path):
+    """The scan that refuses dotted keys of more than 64 parts (tomllib's cost grows with
+    their square) read comments and strings too: this valid config was refused."""
+    from lmsel.config import KEY_PARTS_LIMIT, load
+
+    dots = ".".join(["1"] * (KEY_PARTS_LIMIT + 6))
+    path = tmp_path / "c.toml"
+    path.write_text(f'# version {dots}\n[task]\nname = "single-goal" # {dots}\n'
+                    f'[world]\nn_landmarks = 30\n# """ {dots}\n')  # fmt: skip
+    assert load(path).world.n_landmarks == 30
+    path.write_text(f"[world]\n{'.'.join(['a'] * (KEY_PARTS_LIMIT + 1))} = 1\n")
+    with pytest.raises(ConfigError, match="line 2: a dotted key of more than 64 parts"):
+        load(path)

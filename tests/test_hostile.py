@@ -337,6 +337,16 @@ for value in ("1_0", "\u0661\u0660", "0x10"):
         lambda c, v=value: ["train", "--episodes", v, "--out", c.path("o")],
         f"--episodes: must be a positive integer, got {value!r}")  # fmt: skip
 add(CLI, "train --robots 1_0", ["train", "--robots", "1_0", "--out", "o"], "--robots")
+# float() and the policy parameters' int() read them too
+for argv, expect in (
+    (["verify", "--data", str(EXCERPT), "--segment-seconds", "1_0"], "--segment-seconds"),
+    (["verify", "--data", str(EXCERPT), "--segment-seconds", "\uff11\uff10"], "--segment-seconds"),
+    (["evaluate", "--policy", "track-length:k=\u0663"], "k must be an integer"),
+    (["evaluate", "--policy", "spread:delta=1_0"], "delta must be a number"),
+    (["train", "--features", "\u0664", "--out", "o"], "--features"),
+):  # fmt: skip
+    add(CLI, " ".join(argv[:2] + argv[-2:]).encode("ascii", "backslashreplace").decode(),
+        argv, expect)  # fmt: skip
 add(CLI, "train without --out", ["train"], "--out")
 add(
     CLI,
@@ -674,6 +684,8 @@ add(
     ],
     "telepathy",
 )
+# Path("") is the working folder: it ran there, with the caches of the run in ./cache
+add(CLI, "reproduce --out ''", ["reproduce", "--out", "", "--quick"], "--out: the path is empty")
 for flag, value in (("--jobs", "0"), ("--jobs", "1000"), ("--backend", "mpi"), ("--seed", "-1")):
     add(
         CLI,
@@ -782,6 +794,14 @@ add(
     lambda c: ["verify", "--golden", c.path("replay.c")],
     "harness",
 )
+# a replay.c of the user's beside the vectors was replaced, exit 0
+add(
+    OUT,
+    "verify --golden beside a replay.c of the user's",
+    lambda c: ["verify", "--episodes", "1", "--golden",
+               c.write("g/replay.c", "int main(void) { return 0; }\n") and c.path("g/golden.c")],
+    "replay.c is there already and lmsel did not write it",
+)  # fmt: skip
 add(
     OUT,
     "verify --golden beside a folder golden_vectors.h",
@@ -883,6 +903,8 @@ BAD_FIELDS = [
     ("learning", "checkpoint_every", "0", "learning.checkpoint_every"),
     ("learning", "calibration_episodes", "0", "learning.calibration_episodes"),
     ("learning", "radius", "-1.0", "learning.radius"),
+    # validated, then a traceback in train (KnnQ's own check); 5 is half the action gap
+    ("learning", "radius", "6.0", "learning.radius: must be below 5.0"),
     ("learning", "replacement", '"ahead"', "learning.replacement"),
     ("learning", "replacement", "5", "learning.replacement"),
     ("world", "colour", '"red"', "world.colour"),
@@ -1013,6 +1035,7 @@ for label, edit in [
     ("bounds edited", lambda m: m["features"]["high"].__setitem__(0, 99.0)),
     ("extra key", set_key("comment", "hi")),
     ("radius -1", set_key("radius", -1)),
+    ("radius 6 (beyond half the action gap)", set_key("radius", 6.0)),
     ("r_prior edited", set_key("r_prior", 0.0)),
     ("digest removed", drop_key("manifest_sha256")),
     ("digest garbage", set_key("manifest_sha256", "00")),
@@ -1863,9 +1886,10 @@ for label, argv in [
 ]:  # fmt: skip
     add(CLI, label, argv, label.split()[-2])
 # test, all, install: CMake's reserved target names (the package did not configure);
-# left_config: the configuration header of an export with --prefix left
+# left_config: the configuration header of an export with --prefix left; lmsel_selector,
+# lmsel_half: names of a default export (lmsel_selector_init, LMSEL_HALF_GOAL_TOLERANCE)
 for prefix in ("math", "string", "stdint", "f", "x", "mtx", "sem", "si", "golden", "test",
-               "all", "install", "left_config"):  # fmt: skip
+               "all", "install", "left_config", "lmsel_selector", "lmsel_half"):  # fmt: skip
     add(
         CLI,
         f"export --prefix {prefix}",
@@ -2039,6 +2063,7 @@ def test_a_hostile_input_is_one_line_and_harms_nothing(case, tmp_path, trained, 
     argv = case.build(Ctx(tmp_path, trained))
     capfd.readouterr()
     before = snapshot(tmp_path)
+    folders = {p for p in tmp_path.rglob("*") if p.is_dir()}
     device = os.stat("/dev/full").st_mode
     code = run_main(argv)
     _out, err = capfd.readouterr()
@@ -2054,6 +2079,8 @@ def test_a_hostile_input_is_one_line_and_harms_nothing(case, tmp_path, trained, 
     assert not [p for p in after if p.endswith(".tmp")], "temporary file left behind"
     new = sorted(set(after) - set(before))
     assert not new, f"a failed command left new files: {new[:3]}"
+    made = sorted(str(p) for p in tmp_path.rglob("*") if p.is_dir() and p not in folders)
+    assert not made, f"a failed command left new folders: {made[:3]}"
     assert stat.S_ISCHR(os.stat("/dev/full").st_mode) and os.stat("/dev/full").st_mode == device
 
 

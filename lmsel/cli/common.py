@@ -15,7 +15,7 @@ from pathlib import Path
 from lmsel.config import LIMITS, TASKS, Config, load
 from lmsel.engines import ENGINES, SCALARS
 from lmsel.errors import UserError
-from lmsel.io import decimal_integer
+from lmsel.io import decimal_integer, decimal_number
 
 # The engines that run the firmware (its Python model or its C): all but the research one.
 FIRMWARE_ENGINES = tuple(engine for engine in ENGINES if engine != "numpy")
@@ -120,7 +120,7 @@ def seconds(text: str) -> float:
     import math
 
     try:
-        value = float(text)
+        value = decimal_number(text)
     except ValueError:
         value = math.nan
     if not (math.isfinite(value) and value > 0):

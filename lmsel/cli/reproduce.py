@@ -59,11 +59,13 @@ def run(args: argparse.Namespace) -> int:
     ``args.argv``, the command's words as main() received them, goes into the record.
     """
     from lmsel.cli.common import input_file
+    from lmsel.io import output_dir
     from lmsel.native.build import BuildError
     from lmsel.reproduce.plan import FULL, QUICK, load_base
     from lmsel.reproduce.run import command_line, reproduce
 
     input_file(args.config, "--config")
+    output_dir(args.out, "--out")  # as typed: Path("") would be the working folder
     stored = []
     try:
         record = reproduce(

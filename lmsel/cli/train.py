@@ -22,7 +22,7 @@ NAME = "train"
 
 def feature_set(text: str):
     """A feature set's key as the command line writes it: 4 is the int key 4, 4g a name."""
-    return int(text) if text.isdigit() else text
+    return int(text) if text.isascii() and text.isdigit() else text  # not U+0664 as 4
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:

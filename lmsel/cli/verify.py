@@ -55,6 +55,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
 def run(args: argparse.Namespace) -> int:
     """Lock-step the C and the exact engine; exit 1 on the first difference."""
+    from lmsel.codegen.generate import ours_or_absent
     from lmsel.errors import UserError
     from lmsel.io import output_file
     from lmsel.native.golden import GoldenRecorder, harness_files
@@ -70,6 +71,12 @@ def run(args: argparse.Namespace) -> int:
             )
         for name in harness_files():  # written beside FILE
             output_file(golden.parent / name, "--golden", inputs)
+            if not ours_or_absent(golden.parent / name):
+                raise UserError(
+                    f"--golden {golden}: {golden.parent / name} is there already and lmsel did "
+                    "not write it (no lmsel banner); the harness goes beside the vectors, so "
+                    "move it or write the vectors to another folder"
+                )
     if args.data is None and args.segment_seconds is not None:
         raise UserError("--segment-seconds: only applies with --data (real segments)")
     for flag, value in (("--episodes", args.episodes), ("--forget-episodes", args.forget_episodes)):

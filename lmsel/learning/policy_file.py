@@ -32,6 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from lmsel import __version__
+from lmsel.config import KNN_RADIUS_LIMIT
 from lmsel.errors import UserError
 from lmsel.features import FeatureSpec
 from lmsel.io import atomic_write, finite_number, write_json
@@ -313,6 +314,8 @@ def load_policy(path: str | Path) -> LoadedPolicy:
     k = _number(path, manifest, "k", positive=True)
     k_min = _number(path, manifest, "k_min", positive=True)
     radius = _number(path, manifest, "radius", positive=True)
+    if not radius < KNN_RADIUS_LIMIT:
+        _fail(path, f"manifest field 'radius' must be below {KNN_RADIUS_LIMIT}, got {radius!r}")
     r_prior = _number(path, manifest, "r_prior")
     rebuild = _number(path, manifest, "rebuild_fraction", positive=True)
     arrays_info = manifest.get("arrays")

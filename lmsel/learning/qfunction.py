@@ -49,12 +49,14 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from lmsel.config import KNN_RADIUS_LIMIT
+
 if TYPE_CHECKING:
     from scipy.spatial import cKDTree
 
 REJECT, ACCEPT = 0, 1
 ACTIONS = (REJECT, ACCEPT)
-ACTION_GAP = 10.0  # distance between the two actions' copies of the state space
+ACTION_GAP = 2 * KNN_RADIUS_LIMIT  # distance between the two actions' copies of the state space
 BUFFER_TREE_MIN = 2048  # a buffer this large is searched through a kd-tree of its own
 LEAF_SIZE = 32  # measured: 5-10% faster k=50 queries than the default 16
 # A tree's distances are scipy's, not the canonical ones: they are trusted only to within this
@@ -73,8 +75,8 @@ class KnnQ:
         r_prior: float = 0.0,
         rebuild_fraction: float = 0.1,
     ):
-        if radius >= ACTION_GAP / 2:
-            raise ValueError(f"radius must be below {ACTION_GAP / 2}")
+        if radius >= KNN_RADIUS_LIMIT:
+            raise ValueError(f"radius must be below {KNN_RADIUS_LIMIT}")
         self.dim, self.k, self.k_min = dim, k, k_min
         self.radius, self.r_prior, self.rebuild_fraction = radius, float(r_prior), rebuild_fraction
         # Column-major (dim + 1, capacity): row `dim` holds ACTION_GAP * action, and the

@@ -23,7 +23,7 @@ import numpy as np
 
 from lmsel import __version__
 from lmsel.codegen.generate import environment
-from lmsel.learning.qfunction import ACTION_GAP
+from lmsel.config import KNN_RADIUS_LIMIT
 from lmsel.native.build import (
     SANITIZER_FLAGS,
     compile_cached,
@@ -102,8 +102,8 @@ class CKnnQ:
         leaf: int = LEAF_SIZE,
         sanitize: bool = False,
     ):
-        if radius >= ACTION_GAP / 2:  # KnnQ's limit, kept so that both accept the same
-            raise ValueError(f"radius must be below {ACTION_GAP / 2}")
+        if radius >= KNN_RADIUS_LIMIT:  # KnnQ's limit, kept so that both accept the same
+            raise ValueError(f"radius must be below {KNN_RADIUS_LIMIT}")
         if k < 1:
             raise ValueError("k must be at least 1")
         self.dim, self.k, self.k_min = dim, k, k_min

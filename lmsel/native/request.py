@@ -101,8 +101,10 @@ TARGET_FIELDS = (
 
 
 def _field(record: dict, dotted: str):
+    """A training config's field, or None where a section is no table (an edited file)."""
     section, name = dotted.split(".")
-    return record.get(section, {}).get(name)
+    table = record.get(section)
+    return table.get(name) if isinstance(table, dict) else None
 
 
 def matching_policy_commands(config: Config, config_file: str | None = None) -> str:
@@ -129,9 +131,8 @@ def check_policy_target(config: Config, policy: str | None, config_file: str | N
     compressed = load_compressed(path)
     fix = matching_policy_commands(config, config_file)
     source = compressed.manifest.get("source")
-    trained = (
-        source.get("manifest", {}).get("training_config") if isinstance(source, dict) else None
-    )
+    manifest = source.get("manifest") if isinstance(source, dict) else None
+    trained = manifest.get("training_config") if isinstance(manifest, dict) else None
     if not isinstance(trained, dict):
         raise ExportError(
             f"--policy {path}: the policy records no training configuration to check against "

@@ -75,13 +75,13 @@ def reproduce(
     command: str | None = None,
 ) -> dict:
     """Run (or resume) the whole reproduction into ``out``; returns the results.json record."""
-    from lmsel.io import make_dir
+    from lmsel.io import folder_for_results
 
     check_out(out)
-    out = make_dir(Path(out), "--out")
     plan = build_plan(sizes, seed, engine, scalar, base)
+    with folder_for_results(Path(out)) as out:  # a backend refused: no empty folder left
+        runner = make_backend(backend, jobs, scheduler)
     store = Store(out)
-    runner = make_backend(backend, jobs, scheduler)
     try:
         if not quiet:
             print(

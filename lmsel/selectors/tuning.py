@@ -20,7 +20,7 @@ import numpy as np
 
 from lmsel.config import Config
 from lmsel.errors import UserError
-from lmsel.io import finite_number
+from lmsel.io import decimal_integer, decimal_number, finite_number
 from lmsel.seeding import Purpose, episode_seed
 from lmsel.tasks import make_task, run_episode
 
@@ -39,8 +39,8 @@ class Parameter:
 
     def parse(self, policy: str, text: str) -> int | float:
         """The value of ``key=text`` in ``--policy policy``, or a UserError naming both."""
-        try:
-            value = self.kind(text)
+        try:  # ASCII only: int() and float() also read 1_0 and other scripts' digits
+            value = (decimal_integer if self.kind is int else decimal_number)(text)
         except ValueError:
             value = None
         if not finite_number(value) or not self.minimum <= value <= self.maximum:
