@@ -2131,6 +2131,27 @@ def test_a_relative_compile_cache_is_made_absolute(tmp_path, monkeypatch, capfd)
     assert all(p.is_file() for p in (tmp_path / "relcache" / "ffi").glob("*/*"))
 
 
+def test_the_environments_compiler_flags_do_not_reach_the_firmware(tmp_path):
+    """distutils adds CFLAGS and CPPFLAGS to every compile: -fbogus-flag printed 2 lines,
+    CPPFLAGS=-D... 20 warnings on success, and -Dfloat=double a 12-line traceback (the
+    struct no longer matched cffi's declarations); -ffast-math would have undone the
+    bit-exactness flags, and the cache key did not see any of them."""
+    import subprocess
+    import sys
+
+    argv = [sys.executable, "-m", "lmsel", "evaluate", "--engine", "c", "--policy", "m-first",
+            "--episodes", "2", "--landmarks", "12", "--capacity", "3", "--json"]  # fmt: skip
+    env = {**os.environ, "LMSEL_CACHE": str(tmp_path / "cache"), "OPENBLAS_NUM_THREADS": "1"}
+    clean = subprocess.run(argv, env=env, capture_output=True, text=True, check=True)
+    flags = {"CFLAGS": "-Dfloat=double -ffast-math -fbogus-flag", "CPPFLAGS": "-DX=1 -Wall"}
+    hostile = {**env, "LMSEL_CACHE": str(tmp_path / "other"), **flags}
+    done = subprocess.run(argv, env=hostile, capture_output=True, text=True)
+    assert done.returncode == 0 and done.stderr == "", done.stderr
+    same = ("mean_error", "std", "mean_steps")  # bits of the episodes' errors, as JSON prints them
+    ours, theirs = json.loads(done.stdout), json.loads(clean.stdout)
+    assert {k: ours[k] for k in same} == {k: theirs[k] for k in same}
+
+
 def test_a_quoted_tilde_in_the_compile_cache_is_home(tmp_path, monkeypatch):
     """LMSEL_CACHE='~/c' (quoted, so no shell expanded it) made a folder named ~ in the
     working folder."""

@@ -172,6 +172,8 @@ def _key(files: dict[str, str], declarations: str, flags: tuple[str, ...]) -> st
     digest.update(
         sysconfig.get_config_var("CC").encode() if sysconfig.get_config_var("CC") else b""
     )
+    for name in _COMPILER_CHOICE:  # the compiler the environment names builds it
+        digest.update(f"\0{name}={os.environ.get(name, '')}".encode())
     digest.update(sys.version.encode())
     return digest.hexdigest()[:20]
 
@@ -243,7 +245,8 @@ def compile_cached(prefix: str, files: dict[str, str], declarations: str, header
                 extra_link_args=list(SANITIZER_FLAGS[:1]) if sanitize else [],
             )
             try:
-                ffi.compile(tmpdir=str(work), verbose=False)
+                with _own_flags():
+                    ffi.compile(tmpdir=str(work), verbose=False)
             except Exception as exc:  # no compiler, or one that refuses the flags
                 detail = str(exc).strip().splitlines()[-1] if str(exc).strip() else type(exc)
                 raise BuildError(f"cannot compile {what} with cffi: {detail}") from None
@@ -262,6 +265,24 @@ def compile_cached(prefix: str, files: dict[str, str], declarations: str, header
             if work is not None:
                 shutil.rmtree(work, ignore_errors=True)
     return _load(name, library), target
+
+
+# distutils adds these from the environment to every compile and link. The firmware's flags
+# are its bit-exactness (-ffp-contract=off -fno-fast-math: CFLAGS=-ffast-math would undo
+# them) and its ABI (CFLAGS=-m32, -Dfloat=double), and the cache key does not see them, so
+# they are set aside while lmsel compiles. The compiler itself may be chosen (CC, LDSHARED):
+# it is part of the key.
+_FOREIGN_FLAGS = ("CFLAGS", "CPPFLAGS", "LDFLAGS", "ARFLAGS", "CCSHARED", "OPT", "BASECFLAGS")
+_COMPILER_CHOICE = ("CC", "LDSHARED")
+
+
+@contextlib.contextmanager
+def _own_flags():
+    saved = {name: os.environ.pop(name) for name in _FOREIGN_FLAGS if name in os.environ}
+    try:
+        yield
+    finally:
+        os.environ.update(saved)
 
 
 def _drop_intermediates(work: Path) -> None:
