@@ -506,7 +506,10 @@ def from_mapping(data: dict[str, Any], base: Config | None = None) -> Config:
     sections = {f.name: f for f in fields(Config)}
     for section_name, values in data.items():
         if section_name not in sections:
-            raise ConfigError(f"{section_name}: unknown section (known: {', '.join(sections)})")
+            raise ConfigError(
+                f"{clipped(section_name, 60)}: unknown section (known: "
+                f"{', '.join(sections)})"
+            )
         if not isinstance(values, dict):
             raise ConfigError(f"{section_name}: must be a table")
         section = getattr(config, section_name)
@@ -515,7 +518,10 @@ def from_mapping(data: dict[str, Any], base: Config | None = None) -> Config:
         for key, value in values.items():
             name = f"{section_name}.{key}"
             if key not in known:
-                raise ConfigError(f"{name}: unknown field (known: {', '.join(known)})")
+                raise ConfigError(
+                    f"{section_name}.{clipped(key, 60)}: unknown field (known: "
+                    f"{', '.join(known)})"
+                )
             updates[key] = _coerce(name, getattr(section, key), value)
         config = replace(config, **{section_name: replace(section, **updates)})
     validate(config)

@@ -44,6 +44,8 @@ def describe_mode(mode: int) -> str:
         return "is a FIFO"
     if stat.S_ISSOCK(mode):
         return "is a socket"
+    if stat.S_ISREG(mode):
+        return "is a file"
     return "is not a regular file"
 
 

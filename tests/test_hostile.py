@@ -348,6 +348,11 @@ for argv, expect in (
     add(CLI, " ".join(argv[:2] + argv[-2:]).encode("ascii", "backslashreplace").decode(),
         argv, expect)  # fmt: skip
 add(CLI, "train without --out", ["train"], "--out")
+# they said "no trained runs inside" and "no RobotN_Odometry.dat files", naming no option
+add(CLI, "compress a POLICY_DIR that is missing",
+    lambda c: ["compress", c.path("none"), "--out", c.path("o")], "POLICY_DIR")  # fmt: skip
+add(CLI, "verify --data a folder that is missing", lambda c: ["verify", "--data", c.path("none")],
+    "--data")  # fmt: skip
 add(
     CLI,
     "train capacity > landmarks",
@@ -927,6 +932,13 @@ add(
     "world.n_landmarks",
 )
 add(TOML, "unknown section", lambda c: ["config", "--config", c.toml("[gui]\nx = 1\n")], "gui")
+# the key was echoed whole: a 100 KB line; a key with a line break in it, two lines
+add(TOML, "an unknown key of 100,000 characters",
+    lambda c: ["config", "--config", c.toml("[world]\n" + "k" * 100_000 + " = 1\n")],
+    "world.kkkkkkkkkk")  # fmt: skip
+add(TOML, "an unknown quoted key with a line break",
+    lambda c: ["config", "--config", c.toml('[world]\n"a\\nb" = 1\n')],
+    "world.a b: unknown field")  # fmt: skip
 add(
     TOML,
     "section that is a value",
@@ -1011,6 +1023,12 @@ add(
 # ============================================================================================
 # k-NN policy files (policy.json + policy.npz)
 KNN = "k-NN policy files"
+
+
+def _npz_fifo(training: Path) -> str:
+    _delete(training / "run-00" / "policy.npz")
+    os.mkfifo(training / "run-00" / "policy.npz")
+    return str(training / "run-00")
 
 
 def evaluate_run(build):
@@ -1111,7 +1129,12 @@ for label, build, expect in [
     (
         "npz is a directory",
         lambda c: _to_dir(c.training() / "run-00" / "policy.npz"),
-        "policy.npz",
+        "policy.npz: array file named by the manifest is a directory",  # it said "missing"
+    ),
+    (
+        "npz is a FIFO",
+        lambda c: _npz_fifo(c.training()),
+        "policy.npz: array file named by the manifest is a FIFO",
     ),
     (
         "manifest garbage",

@@ -77,9 +77,10 @@ def run(args: argparse.Namespace) -> int:
 
     from lmsel.compression.compress import compress
     from lmsel.compression.search import SearchSettings
-    from lmsel.io import output_dir
+    from lmsel.io import input_folder, output_dir
 
     output_dir(args.out, "--out")
+    input_folder(args.policy_dir, "POLICY_DIR", "trained runs")  # "no runs inside" if missing
     _refuse_overwrite(args.policy_dir, Path(args.out))
     on_logs = _trained_on_logs(Path(args.policy_dir))
     _simulation_defaults(args, on_logs)

@@ -57,7 +57,7 @@ def run(args: argparse.Namespace) -> int:
     """Lock-step the C and the exact engine; exit 1 on the first difference."""
     from lmsel.codegen.generate import ours_or_absent
     from lmsel.errors import UserError
-    from lmsel.io import output_file
+    from lmsel.io import input_folder, output_file
     from lmsel.native.golden import GoldenRecorder, harness_files
     from lmsel.native.verify import DivergenceError
 
@@ -85,8 +85,7 @@ def run(args: argparse.Namespace) -> int:
                 f"{flag}: only applies to simulated episodes; --data replays every segment of "
                 "the run"
             )
-    if args.data is not None and args.data.strip() == "":
-        raise UserError("--data: the path is empty")
+    input_folder(args.data, "--data", "MRCLAM logs")
     if args.segment_seconds is None:
         args.segment_seconds = 60.0
     args.episodes = EPISODES if args.episodes is None else args.episodes

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 import zipfile
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -35,7 +36,7 @@ from lmsel import __version__
 from lmsel.config import KNN_RADIUS_LIMIT
 from lmsel.errors import UserError
 from lmsel.features import FeatureSpec
-from lmsel.io import atomic_write, finite_number, write_json
+from lmsel.io import atomic_write, describe_mode, finite_number, write_json
 from lmsel.learning.qfunction import KnnQ
 
 FORMAT = "lmsel-knn-policy"
@@ -325,7 +326,11 @@ def load_policy(path: str | Path) -> LoadedPolicy:
         _fail(path, "manifest field 'arrays' must be {file: policy.npz, sha256: ...}")
     npz = path.parent / Path(arrays_info["file"]).name
     if not npz.is_file():
-        _fail(npz, "array file named by the manifest is missing")
+        try:
+            what = describe_mode(os.stat(npz).st_mode)
+        except OSError:
+            what = "is missing"
+        _fail(npz, f"array file named by the manifest {what}")
     if sha256_of(npz) != arrays_info.get("sha256"):
         _fail(npz, "does not match the SHA-256 in its manifest (truncated or modified)")
     params = {"k": int(k), "k_min": int(k_min), "radius": float(radius),
@@ -418,7 +423,8 @@ def q_arrays_problem(own: dict, dim: int, prefix: str = "") -> str | None:
     if not (np.isfinite(points).all() and np.isfinite(returns).all()):
         return f"{prefix}points or {prefix}returns hold NaN or Inf"
     for name, array in (("points", points), ("returns", returns)):
-        if array.size and np.abs(array).max() > VALUE_BOUND:
+        # in double: float16 arrays would cast the bound to inf, with a warning
+        if array.size and float(np.abs(array).max()) > VALUE_BOUND:
             return (f"{prefix}{name} hold values beyond +-{VALUE_BOUND:g} (a Q-function's "
                     "sums and squared distances would overflow)")  # fmt: skip
     if not np.isin(actions, (0, 1)).all():
