@@ -507,8 +507,7 @@ def from_mapping(data: dict[str, Any], base: Config | None = None) -> Config:
     for section_name, values in data.items():
         if section_name not in sections:
             raise ConfigError(
-                f"{clipped(section_name, 60)}: unknown section (known: "
-                f"{', '.join(sections)})"
+                f"{clipped(section_name, 60)}: unknown section (known: {', '.join(sections)})"
             )
         if not isinstance(values, dict):
             raise ConfigError(f"{section_name}: must be a table")
@@ -519,8 +518,7 @@ def from_mapping(data: dict[str, Any], base: Config | None = None) -> Config:
             name = f"{section_name}.{key}"
             if key not in known:
                 raise ConfigError(
-                    f"{section_name}.{clipped(key, 60)}: unknown field (known: "
-                    f"{', '.join(known)})"
+                    f"{section_name}.{clipped(key, 60)}: unknown field (known: {', '.join(known)})"
                 )
             updates[key] = _coerce(name, getattr(section, key), value)
         config = replace(config, **{section_name: replace(section, **updates)})

@@ -322,7 +322,7 @@ class FeatureSpec:
             or len(set(names)) != len(names)
         ):
             raise ValueError(f"'features.names' must be distinct names among {list(FEATURES)}")
-        if count != len(names) or isinstance(count, bool):
+        if type(count) is not int or count != len(names):  # not 4.0, not true
             raise ValueError(f"'features.count' must be {len(names)}, the number of names")
         low, high = data.get("low"), data.get("high")
         if (

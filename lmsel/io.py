@@ -392,6 +392,18 @@ def decimal_integer(text: str) -> int:
     return int(text)
 
 
+def same_json(first: Any, second: Any) -> bool:
+    """Whether two parsed JSON values are equal with their types: Python's == takes 4.0 and
+    true for 4 and 1, which a file whose schema says integer does not mean."""
+    if type(first) is not type(second):
+        return False
+    if isinstance(first, dict):
+        return first.keys() == second.keys() and all(same_json(first[k], second[k]) for k in first)
+    if isinstance(first, list):
+        return len(first) == len(second) and all(map(same_json, first, second))
+    return first == second
+
+
 def finite_number(value: Any) -> bool:
     """Whether ``value`` is a number (not a bool) with a finite float value. JSON and TOML
     read 1e999 as inf, and 9999...9 as an int of any size, which no float holds (math and

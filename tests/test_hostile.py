@@ -1260,6 +1260,11 @@ for label, edit, expect in [
         "features.names",
     ),
     ("features count 3", lambda r: r["features"].update(count=3), "features.count"),
+    # == took 4.0 and true for 4 and 1
+    ("features count 4.0", lambda r: r["features"].update(count=4.0), "features.count"),
+    ("format_version 1.0", lambda r: r.update(format_version=1.0), "format version 1.0"),
+    ("architecture inputs 4.0", lambda r: r["architecture"].update(inputs=4.0), "architecture"),
+    ("architecture outputs true", lambda r: r["architecture"].update(outputs=True), "architecture"),
     ("lmsel_version 1", lambda r: r.update(lmsel_version=1), "lmsel_version"),
     ("training a list", lambda r: r.update(training=[]), "training"),
 ]:

@@ -28,7 +28,7 @@ from lmsel import __version__
 from lmsel.compression.network import HIDDEN, forward, parameter_count, unpack
 from lmsel.errors import UserError
 from lmsel.features import FeatureSpec
-from lmsel.io import write_json
+from lmsel.io import same_json, write_json
 from lmsel.learning.replacing_policy import PROPOSERS, farthest_behind
 from lmsel.tasks import DecisionContext, EpisodeInfo
 from lmsel.tasks.selection import Evict
@@ -222,7 +222,7 @@ def load_compressed(path: str | Path) -> CompressedPolicy:
     if not isinstance(record, dict) or record.get("format") != FORMAT:
         _fail(path, "not an lmsel compressed policy")
     version = record.get("format_version")
-    if isinstance(version, bool) or version not in (FORMAT_VERSION, REPLACING_VERSION):
+    if type(version) is not int or version not in (FORMAT_VERSION, REPLACING_VERSION):
         _fail(
             path,
             f"format version {record.get('format_version')!r} is not supported "
@@ -267,7 +267,7 @@ def _network(path: Path, record: dict, where: str) -> tuple[np.ndarray, FeatureS
         if not low < high:
             _fail(path, f"{where}feature {name!r}: bounds must have low < high, got "
                   f"[{low}, {high}]")  # fmt: skip
-    if record.get("architecture") != architecture(count):
+    if not same_json(record.get("architecture"), architecture(count)):
         _fail(
             path,
             f"'{where}architecture' must be {json.dumps(architecture(count))} for {count} "
