@@ -348,11 +348,15 @@ for argv, expect in (
     add(CLI, " ".join(argv[:2] + argv[-2:]).encode("ascii", "backslashreplace").decode(),
         argv, expect)  # fmt: skip
 add(CLI, "train without --out", ["train"], "--out")
-# they said "no trained runs inside" and "no RobotN_Odometry.dat files", naming no option
-add(CLI, "compress a POLICY_DIR that is missing",
-    lambda c: ["compress", c.path("none"), "--out", c.path("o")], "POLICY_DIR")  # fmt: skip
+# it ran the tuning, as if nothing had been written
+add(CLI, "evaluate --policy spread:", ["evaluate", "--policy", "spread:"], "nothing follows")
+# it named no option
 add(CLI, "verify --data a folder that is missing", lambda c: ["verify", "--data", c.path("none")],
     "--data")  # fmt: skip
+# it wrote run-00.json into the training's own run folder, beside its policy.json
+add(CLI, "compress --out a run of the training",
+    lambda c: ["compress", str(c.training()), "--out", str(c.tmp / "training" / "run-00")],
+    "is inside the training")  # fmt: skip
 add(
     CLI,
     "train capacity > landmarks",

@@ -77,10 +77,9 @@ def run(args: argparse.Namespace) -> int:
 
     from lmsel.compression.compress import compress
     from lmsel.compression.search import SearchSettings
-    from lmsel.io import input_folder, output_dir
+    from lmsel.io import output_dir
 
     output_dir(args.out, "--out")
-    input_folder(args.policy_dir, "POLICY_DIR", "trained runs")  # "no runs inside" if missing
     _refuse_overwrite(args.policy_dir, Path(args.out))
     on_logs = _trained_on_logs(Path(args.policy_dir))
     _simulation_defaults(args, on_logs)
@@ -251,10 +250,11 @@ def _refuse_overwrite(policy_dir, out) -> None:
     single = (policy_dir / "policy.json").exists()
     runs = [policy_dir] if single else run_dirs(policy_dir)
     training = (policy_dir.parent if single else policy_dir).resolve()
-    if out.resolve() == training:
-        # its run-XX.json files would stand beside the runs, and a later --policy of the
-        # training would read them as the policy
-        raise UserError(f"--out {out}: is the training {training}; choose another --out")
+    if out.resolve() == training or training in out.resolve().parents:
+        # its run-XX.json files would stand beside the runs (a later --policy of the training
+        # would read them as the policy), or inside a run's folder, beside its policy.json
+        where = "is" if out.resolve() == training else "is inside"
+        raise UserError(f"--out {out}: {where} the training {training}; choose another --out")
     for run in runs:
         target = out / f"{run.name}.json"
         if target.exists() or target.is_symlink():

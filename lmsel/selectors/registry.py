@@ -104,9 +104,13 @@ def build_selector(spec: str, config: Config, task_name: str, seed: int, runner=
     A tuned baseline may fix parameters, ``spread:delta=3`` or
     ``anticipatory:horizon=8:threshold=1``; the others are tuned.
     """
-    name, _, rest = spec.partition(":")
+    name, colon, rest = spec.partition(":")
     if name not in _BUILDERS:
         raise UserError(f"unknown policy {spec!r} (known: {', '.join(HEURISTICS)})")
+    if colon and not rest:
+        raise UserError(
+            f"--policy {spec!r}: nothing follows the ':' (NAME:key=value, or NAME alone)"
+        )
     if name in _TUNED:
         from lmsel.selectors.tuning import parse_given
 
