@@ -1565,6 +1565,12 @@ for label, files, expect in [
         "Landmark_Groundtruth",
     ),
     ("landmark subject 5", {"Landmark__Groundtruth": set_row(0, 0, "5")}, "Landmark_Groundtruth"),
+    # Python's "'ascii' codec can't decode byte 0xc3 in position 57", no line or row
+    (
+        "a non-ASCII digit in a data row",
+        {"Robot3__Measurement": set_row(4, 2, "\u0661.5")},
+        "Robot3_Measurement.dat: line ",
+    ),
     # it blamed the measurement file for a ground truth cut short
     (
         "Landmark_Groundtruth.dat cut to 3 landmarks",

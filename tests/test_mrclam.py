@@ -73,6 +73,16 @@ def test_plain_and_gzip_files_read_alike(tmp_path):
     assert np.array_equal(a.times, b.times) and np.array_equal(a.landmark_ids, b.landmark_ids)
 
 
+def test_a_comment_may_hold_any_bytes(tmp_path):
+    """A comment is dropped, so a name with an accent in a header (or after a row) is no
+    reason to refuse the file; before, any byte beyond ASCII did."""
+    edited = _corrupt(tmp_path, "Robot3_Measurement.dat.gz",
+                      lambda t: "# recorded by Jos\u00e9 \u2013 UTIAS\n" + t.replace(
+                          "\n", " # caf\u00e9\n", 3))  # fmt: skip
+    a, b = load_robot(EXCERPT, 3), load_robot(edited, 3)
+    assert np.array_equal(a.times, b.times) and np.array_equal(a.landmark_ids, b.landmark_ids)
+
+
 def _corrupt(tmp_path: Path, name: str, edit) -> Path:
     run = tmp_path / "run"
     shutil.copytree(EXCERPT, run)

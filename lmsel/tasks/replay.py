@@ -186,7 +186,8 @@ def cut_run(
         raise InputError(
             f"--segment-seconds: no segment of {length:g} s fits in {where} (the longest "
             f"robot log covered by odometry, measurements and ground truth is "
-            f"{max(spans):.1f} s)"
+            f"{max(spans):.3f} s, and a segment is whole control periods of "
+            f"{config.robot.dt:g} s within it)"
         )
     return cut
 

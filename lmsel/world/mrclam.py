@@ -89,17 +89,37 @@ def _find(folder: Path, stem: str) -> Path:
     raise DataError(f"{folder / stem}: no such file (nor {stem}.gz)")
 
 
+def _ascii_text(path: Path, raw: bytes) -> str:
+    """The file as text: a comment line may hold any bytes (a name with an accent; it is
+    dropped), a data row only ASCII, else a DataError naming its line."""
+    try:
+        return raw.decode("ascii")
+    except UnicodeDecodeError:
+        pass
+    kept = []
+    for number, line in enumerate(raw.split(b"\n"), start=1):
+        data, comment, _ = line.partition(b"#")
+        if not data.isascii():
+            byte = next(b for b in data if b > 127)
+            raise DataError(
+                f"{path}: line {number}: byte 0x{byte:02x} is not ASCII (a data row holds "
+                "numbers)"
+            )
+        kept.append(data + comment)
+    return b"\n".join(kept).decode("ascii")
+
+
 def read_table(path: Path, columns: int) -> np.ndarray:
     """A whitespace-separated numeric table with '#' comments, (rows, columns) float64."""
     try:
         raw = path.read_bytes()
         if path.suffix == ".gz":
             raw = gzip.decompress(raw)
-        text = raw.decode("ascii")
-    except (OSError, EOFError, zlib.error, UnicodeDecodeError) as exc:  # BadGzipFile: OSError
+    except (OSError, EOFError, zlib.error) as exc:  # BadGzipFile: OSError
         raise DataError(f"{path}: cannot read ({exc})") from None
     except MemoryError:  # a gzip bomb
         raise DataError(f"{path}: too large to decompress into memory") from None
+    text = _ascii_text(path, raw)
     if not any(line.split("#", 1)[0].strip() for line in text.splitlines()):
         return np.empty((0, columns))  # header only (np.loadtxt would warn)
     try:
