@@ -602,6 +602,9 @@ for value in ("0", "-1", "nan", "inf", "x", "10,", "10,0"):
 add(CLI, "realdata --horizon longer than the log", windows(str(EXCERPT), "--horizon", "1e9"),
     "--horizon")  # fmt: skip
 add(CLI, "realdata --horizon of 1 s", windows(str(EXCERPT), "--horizon", "1"), "--horizon")
+# 2.8 periods ran as 3 (1.5 s), reported as 1.4 s
+add(CLI, "realdata --horizon 1.4 (no whole number of periods)",
+    windows(str(EXCERPT), "--horizon", "1.4"), "no whole number of control periods")  # fmt: skip
 add(CLI, "realdata --horizon 33 values", windows(str(EXCERPT), "--horizon", ",".join(["10"] * 33)),
     "--horizon")  # fmt: skip
 add(CLI, "realdata --stride below a period",

@@ -136,15 +136,25 @@ def segment_periods(length: float, dt: float, flag: str = "--segment-seconds") -
 
 
 def _periods(seconds: float, dt: float, flag: str) -> int:
-    """round(seconds / dt), or an InputError naming ``flag`` when that is beyond any log
-    (1e308 s is a finite float whose quotient is not)."""
+    """seconds / dt control periods, or an InputError naming ``flag`` when that is beyond
+    any log (1e308 s is a finite float whose quotient is not) or no whole number: 1.4 s at
+    dt = 0.5 s ran as 1.5 s and was reported as 1.4 s. Below one period it is 0 (the callers
+    say what their minimum is)."""
     ratio = seconds / dt
     if not ratio <= MAX_PERIODS:
         raise InputError(
             f"{flag}: {seconds:g} s is more than {MAX_PERIODS:g} control periods of "
             f"robot.dt = {dt:g} s, longer than any log"
         )
-    return round(ratio)
+    periods = round(ratio)
+    if periods >= 1 and abs(ratio - periods) > 1e-9 * ratio:
+        low, high = math.floor(ratio), math.ceil(ratio)
+        options = " or ".join(f"{n * dt:g}" for n in (low, high) if n >= 1)
+        raise InputError(
+            f"{flag}: {seconds:g} s is no whole number of control periods of robot.dt = "
+            f"{dt:g} s ({ratio:.4g}); give {options} s"
+        )
+    return periods
 
 
 def stride_periods(stride: float, dt: float) -> int:

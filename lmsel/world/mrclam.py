@@ -102,8 +102,7 @@ def _ascii_text(path: Path, raw: bytes) -> str:
         if not data.isascii():
             byte = next(b for b in data if b > 127)
             raise DataError(
-                f"{path}: line {number}: byte 0x{byte:02x} is not ASCII (a data row holds "
-                "numbers)"
+                f"{path}: line {number}: byte 0x{byte:02x} is not ASCII (a data row holds numbers)"
             )
         kept.append(data + comment)
     return b"\n".join(kept).decode("ascii")
