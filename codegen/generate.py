@@ -431,7 +431,14 @@ def write_export(out: Path, files: dict[str, str], inputs=()) -> list[Path]:
     CMakeLists.txt builds against the new ones. Nothing else in ``out`` is touched."""
     import json
 
-    from lmsel.io import atomic_write_all, make_dir, output_tree, read_json, signals_deferred
+    from lmsel.io import (
+        atomic_write_all,
+        make_dir,
+        output_tree,
+        read_json,
+        signals_deferred,
+        text_writer,
+    )  # fmt: skip
 
     output_tree(out, [*files, EXPORT_MANIFEST], "--out", inputs)
     manifest = out / EXPORT_MANIFEST
@@ -458,8 +465,8 @@ def write_export(out: Path, files: dict[str, str], inputs=()) -> list[Path]:
     with signals_deferred():  # a SIGTERM mid-way left half the old firmware, half the new
         # every file written whole before any replaces its old one: a full disk fails first
         written = atomic_write_all(
-            [(out / name, _text_writer(text)) for name, text in files.items()]
-            + [(manifest, _text_writer(json.dumps({"files": sorted(files)}, indent=1) + "\n"))]
+            [(out / name, text_writer(text)) for name, text in files.items()]
+            + [(manifest, text_writer(json.dumps({"files": sorted(files)}, indent=1) + "\n"))]
         )[:-1]
         for name in stale:
             path = out / name
@@ -469,10 +476,6 @@ def write_export(out: Path, files: dict[str, str], inputs=()) -> list[Path]:
                 if folder.is_dir() and not any(folder.iterdir()):
                     folder.rmdir()
     return written
-
-
-def _text_writer(text: str):
-    return lambda tmp: tmp.write_text(text, encoding="utf-8")
 
 
 def ours_or_absent(path: Path) -> bool:

@@ -282,8 +282,14 @@ def _staged(path: Path, write: Callable[[Path], None]) -> Path:
     return tmp
 
 
+def text_writer(text: str) -> Callable[[Path], None]:
+    """The ``write(tmp)`` of :func:`atomic_write` and :func:`atomic_write_all` for UTF-8
+    text."""
+    return lambda tmp: tmp.write_text(text, encoding="utf-8")
+
+
 def write_text(path: str | Path, text: str) -> Path:
-    return atomic_write(path, lambda tmp: tmp.write_text(text, encoding="utf-8"))
+    return atomic_write(path, text_writer(text))
 
 
 def write_json(path: str | Path, data: Any) -> Path:

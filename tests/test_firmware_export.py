@@ -219,12 +219,12 @@ def test_a_sigterm_while_an_export_writes_leaves_the_new_tree_whole(tmp_path, mo
     import os
     import signal
 
-    import lmsel.codegen.generate as generate
+    import lmsel.io as generate_io
 
     out = tmp_path / "fw"
     assert main(["export", "--out", str(out)]) == 0
     old = (out / "lmsel.h").read_text()
-    real, count = generate._text_writer, []
+    real, count = generate_io.text_writer, []
 
     def writer_that_signals(text):
         write = real(text)
@@ -237,10 +237,10 @@ def test_a_sigterm_while_an_export_writes_leaves_the_new_tree_whole(tmp_path, mo
 
         return counted
 
-    monkeypatch.setattr(generate, "_text_writer", writer_that_signals)
+    monkeypatch.setattr(generate_io, "text_writer", writer_that_signals)
     assert main(["export", "--selector", "m-first", "--out", str(out)]) == 143
     assert (out / "lmsel.h").read_text() != old and len(count) > 3
-    monkeypatch.setattr(generate, "_text_writer", real)
+    monkeypatch.setattr(generate_io, "text_writer", real)
     assert main(["export", "--selector", "m-first", "--out", str(tmp_path / "whole")]) == 0
     listed = json.loads((out / ".lmsel-export.json").read_text())["files"]
     assert len(listed) == len(count) - 1  # every file, then the manifest

@@ -16,7 +16,7 @@ import numpy as np
 
 from lmsel import __version__
 from lmsel.exact.firmware import StepOutput
-from lmsel.io import write_text
+from lmsel.io import atomic_write_all, text_writer
 
 # What a golden record replays (golden_vectors.h, from codegen/templates/c/golden_vectors.h.j2)
 STEP, INIT_AT, PREDICT, OBSERVE, FORGET = 0, 1, 2, 3, 4
@@ -173,9 +173,10 @@ const int16_t golden_evicted[] = {{
         return with_prefix(render_check(), prefix) | {name: self.c_source()}
 
     def write(self, path: Path, prefix: str = "lmsel") -> Path:
-        """Write the vectors to ``path`` and their harness beside it (:meth:`files`)."""
+        """Write the vectors to ``path`` and their harness beside it (:meth:`files`), all of
+        them or none (a full disk leaves the earlier ones)."""
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
-        for name, text in self.files(path.name, prefix).items():
-            write_text(path.parent / name, text)
+        files = self.files(path.name, prefix).items()
+        atomic_write_all([(path.parent / name, text_writer(text)) for name, text in files])
         return path
