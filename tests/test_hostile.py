@@ -356,7 +356,7 @@ add(CLI, "verify --data a folder that is missing", lambda c: ["verify", "--data"
 # it wrote run-00.json into the training's own run folder, beside its policy.json
 add(CLI, "compress --out a run of the training",
     lambda c: ["compress", str(c.training()), "--out", str(c.tmp / "training" / "run-00")],
-    "is inside the training")  # fmt: skip
+    "is inside the run")  # fmt: skip
 add(
     CLI,
     "train capacity > landmarks",

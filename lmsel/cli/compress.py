@@ -250,11 +250,13 @@ def _refuse_overwrite(policy_dir, out) -> None:
     single = (policy_dir / "policy.json").exists()
     runs = [policy_dir] if single else run_dirs(policy_dir)
     training = (policy_dir.parent if single else policy_dir).resolve()
-    if out.resolve() == training or training in out.resolve().parents:
-        # its run-XX.json files would stand beside the runs (a later --policy of the training
-        # would read them as the policy), or inside a run's folder, beside its policy.json
-        where = "is" if out.resolve() == training else "is inside"
-        raise UserError(f"--out {out}: {where} the training {training}; choose another --out")
+    if out.resolve() == training:
+        # its run-XX.json files would stand beside the runs, and a later --policy of the
+        # training would read them as the policy
+        raise UserError(f"--out {out}: is the training {training}; choose another --out")
+    inside = [run for run in runs if run.resolve() in (out.resolve(), *out.resolve().parents)]
+    if inside:  # beside a run's policy.json, where --policy RUN would find two policies
+        raise UserError(f"--out {out}: is inside the run {inside[0]}; choose another --out")
     for run in runs:
         target = out / f"{run.name}.json"
         if target.exists() or target.is_symlink():

@@ -260,9 +260,9 @@ def episode_info(config: Config, task) -> EpisodeInfo:
     )
 
 
-def runner_for(engine: str, scalar: str) -> FirmwareRunner | None:
+def runner_for(engine: str, scalar: str | None) -> FirmwareRunner | None:
     """What runs ``--engine``'s episodes: None for the numpy engine (the research code's own
-    episode loop), else the firmware's engine in ``scalar``."""
+    episode loop; ``scalar`` is not read), else the firmware's engine in ``scalar``."""
     return None if engine == "numpy" else FirmwareRunner(engine, scalar)
 
 

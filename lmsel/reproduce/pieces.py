@@ -93,7 +93,7 @@ def _config(params: dict) -> Config:
 def _runner(params: dict):
     """None for the numpy engine, else the firmware's engine (exact model or compiled C)."""
     engine = params.get("engine", "numpy")
-    return runner_for(engine, params["scalar"])
+    return runner_for(engine, params.get("scalar"))  # a numpy piece has no scalar
 
 
 def _read(folder: Path, *names: str) -> Files:
