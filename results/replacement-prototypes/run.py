@@ -7,7 +7,8 @@ prototypes of this folder patched in (README, "Learned replacement": tried, not 
 VARIANT: unchanged, no-candidate-in-view or behind-rule-prior.
 
 Writes OUT/VARIANT/ (the training) and OUT/VARIANT.json (per-run mean errors, evictions and
-per-episode errors). Measured 2026-12-24: about 7-10 minutes per variant on one core.
+per-episode errors). Measured 2026-12-24: 8-12 minutes per variant on one core (train_seconds
+and evaluate_seconds in each output).
 """
 
 import json
