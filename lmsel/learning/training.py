@@ -147,8 +147,7 @@ _ABSENT = object()  # a field one side lacks
 def _shown(value) -> str:
     if value is _ABSENT:
         return "absent"
-    text = json.dumps(value)
-    return text if len(text) <= 60 else text[:57] + "..."
+    return clipped(json.dumps(value), 60)
 
 
 def run_dir(spec: TrainingSpec, run: int) -> Path:
