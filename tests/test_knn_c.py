@@ -133,6 +133,54 @@ def test_structures_and_parameters_agree_with_the_brute_force(name, kind):
         assert (values != params["r_prior"]).any()
 
 
+def _scaled(rng, scale: str, n: int) -> tuple[np.ndarray, float]:
+    """Points (n, 4) and a radius where a search's bounds have least room: neighbours a few
+    ulps apart, a large offset (a float box is 2^16 wide there), squares that underflow, flat
+    dimensions and subnormal steps, extents beyond DBL_MAX, and (``outside``) buffered points
+    far outside the static points' boxes."""
+    if scale == "ulps":
+        return 1.0 + rng.integers(0, 40, (n, 4)) * 2.0**-52, 1e-14
+    if scale == "offset":
+        return 1e12 + rng.random((n, 4)) * 1e-3, 2e-4
+    if scale == "underflow":
+        return rng.random((n, 4)) * 1e-160, 3e-161
+    if scale == "flat":
+        points = rng.random((n, 4))
+        points[:, 1] = 0.25
+        points[:, 3] = rng.integers(0, 2, n) * 2.0**-1070  # subnormal steps
+        return points, 0.2
+    if scale == "overflow":
+        points = rng.random((n, 4)) * 1e-3
+        points[rng.random(n) < 0.2] *= rng.choice([-1.7e305, 1.7e305], (4,))  # extent > DBL_MAX
+        return points, 4.0
+    return rng.random((n, 4)) * 3.0 - 1.0, 0.35  # "outside": buffered far beyond the static
+
+
+@pytest.mark.parametrize("scale", ["ulps", "offset", "underflow", "flat", "overflow", "outside"])
+def test_the_search_skips_no_member_at_any_scale(scale):
+    """The C skips a node by the bound of its box (floats rounded outwards): it must hold
+    through every rounding, so states on stored points and one ulp beside them, at extreme
+    scales, give KnnQ's and the brute force's bits, static and buffered points alike."""
+    rng = np.random.default_rng([11, len(scale)])
+    static_n = 40 if scale == "overflow" else 1500  # one leaf holds the huge and the small
+    points, radius = _scaled(rng, scale, static_n)
+    python, native = both(4, k=8, k_min=2, radius=radius, r_prior=-3.0, rebuild_fraction=10.0)
+    for batch_points in (points, _scaled(rng, scale, 120)[0] * (2.5 if scale == "outside" else 1)):
+        n = len(batch_points)
+        batch = (batch_points, rng.random(n) < 0.5, rng.normal(size=n))
+        python.insert(*batch)
+        native.insert(*batch)
+    assert 0 < python.static_count < python.total  # static and buffered points both queried
+    stored = python.to_arrays()["points"][rng.integers(0, python.total, 30)]
+    states = np.concatenate(
+        [stored, np.nextafter(stored, np.inf), np.nextafter(stored, -np.inf), stored + radius / 3]
+    )
+    with np.errstate(over="ignore"):  # "overflow": squared distances beyond DBL_MAX are inf
+        check(python, native, states, brute=len(states))
+    values = native.query(states)
+    assert (values != -3.0).any()  # some states have members: the test is not vacuous
+
+
 def test_thousands_tied_at_the_kth_are_all_members():
     """Exact duplicates far beyond k (the C's kept points outgrow their first allocation)."""
     rng = np.random.default_rng(9)
