@@ -43,6 +43,26 @@ def test_a_policy_trained_for_another_target_is_refused_naming_the_field(
     assert status == 0 and (out / "lmsel.c").exists()
 
 
+@pytest.mark.parametrize("overrides", [{}, {"world.goal": (40.0, 15.0)},
+                                       {"world.goal": (30.0, 20.0), "task.name": "round-trip"}])
+def test_the_firmware_normalises_features_as_evaluate_does_on_every_target(overrides):
+    """The bounds of an exported policy are those `lmsel evaluate` gives the same file in the
+    same scenario (selector_of), on its own target and on one --allow-mismatch lets through
+    (d_est's bound scales with the route): what was evaluated is what the robot runs."""
+    from lmsel.compression.mlp_policy import load_compressed, selector_of
+    from lmsel.native.request import reference_policy_path
+    from lmsel.tasks import make_task
+
+    config = Config().with_overrides(**overrides)
+    spec = spec_from_request(config, None, "double")
+    evaluated = selector_of("p", load_compressed(reference_policy_path()), config,
+                            make_task(config)).features  # fmt: skip
+    assert (spec.features.names, spec.features.low, spec.features.high) == (
+        evaluated.names, evaluated.low, evaluated.high)
+    trained = load_compressed(reference_policy_path()).features
+    assert (spec.features.high != trained.high) == bool(overrides)  # the test has a contrast
+
+
 def test_a_policy_for_another_sensor_range_is_refused_even_with_allow_mismatch(tmp_path, capsys):
     """d_l is normalised by the sensor's reach: the firmware cannot compute the policy's d_l."""
     config = tmp_path / "target.toml"

@@ -1344,7 +1344,7 @@ def _anticipatory_network(record: dict) -> None:
 
     config = Config()
     features = FeatureSpec.for_scenario(FEATURE_SETS["4g"], config, make_task(config))
-    record["features"] = features.to_dict()
+    record["features"] = record["source"]["manifest"]["features"] = features.to_dict()
     record["architecture"] = architecture(features.count)
     record["parameters"] = parameters_to_json(np.full(22, 0.125), features.count)
 
@@ -1358,9 +1358,9 @@ add(
 
 
 def _swap_first_two_features(record: dict) -> None:
-    for key in ("names", "low", "high"):
-        values = record["features"][key]
-        values[0], values[1] = values[1], values[0]
+    for features in (record["features"], record["source"]["manifest"]["features"]):
+        for key in ("names", "low", "high"):
+            features[key][0], features[key][1] = features[key][1], features[key][0]
 
 
 # it said "policy uses 4 features ... but the configuration provides learning.features = 4"
@@ -1369,6 +1369,37 @@ add(
     "export of a network whose features are in another order",
     lambda c: ["export", "--policy", c.compressed(_swap_first_two_features), "--out", c.path("fw")],
     "in another order (m, d_est, phi, d_l)",
+)
+
+
+
+def _edited_bound(record: dict) -> None:
+    record["features"]["high"][0] = 45.0  # d_est's, 44 in its run: plausible, and read by none
+
+
+def _edited_names(record: dict) -> None:
+    record["features"]["names"][0], record["features"]["names"][1] = "m", "d_est"
+
+
+for command, rest in (
+    ("evaluate", ["--episodes", "1"]),
+    ("export", ["--out", "fw"]),
+    ("verify", []),
+):
+    add(
+        MLP,
+        f"{command} of a network whose bounds were edited (not its source run's)",
+        lambda c, command=command, rest=rest: [
+            command, "--policy", c.compressed(_edited_bound),
+            *[c.path(v) if v == "fw" else v for v in rest],
+        ],  # fmt: skip
+        "feature 'd_est': bounds [0.0, 45.0] differ from its source run's [0.0, 44.0]",
+    )
+add(
+    MLP,
+    "evaluate of a network whose feature names were edited",
+    lambda c: ["evaluate", "--policy", c.compressed(_edited_names), "--episodes", "1"],
+    "its source run's (source.manifest) d_est, m, phi, d_l",
 )
 
 # ============================================================================================

@@ -38,7 +38,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         help="export a policy trained for another target (capacity, landmarks, dt, sensor "
         "range or field of view, task) without refusing it; its feature set must still be "
         "the configuration's (learning.features, by --config), and the bounds of features "
-        "that depend on the sensor (d_l) the configuration's",
+        "that depend on the sensor (d_l) the configuration's; the firmware normalises the "
+        "other features by the target's scenario, as lmsel evaluate does there",
     )
     parser.add_argument(
         "--with-check",

@@ -252,7 +252,41 @@ def load_compressed(path: str | Path) -> CompressedPolicy:
         replacement = CompressedReplacement(table["proposer"], replace_theta, replace_spec)
     elif "replacement" in record:
         _fail(path, f"'replacement' needs format version {REPLACING_VERSION}")
+    _same_bounds_as_source(path, record, spec, replacement)
     return CompressedPolicy(path.stem, theta, spec, record, replacement)
+
+
+def _same_bounds_as_source(path: Path, record: dict, spec: FeatureSpec,
+                           replacement: CompressedReplacement | None) -> None:  # fmt: skip
+    """A file's feature bounds are those of the k-NN run it was compressed from (its copy of
+    that run's manifest, ``source.manifest``): every command normalises a policy by the
+    scenario it runs in, as training did, and the bounds written here are that record, so a
+    file whose bounds were edited is refused rather than read by some commands (verify, the
+    export) and not by others (evaluate)."""
+    source = record.get("source")
+    manifest = source.get("manifest") if isinstance(source, dict) else None
+    if not isinstance(manifest, dict):
+        return  # compressed from no recorded run: nothing to compare with
+    pairs = [("", spec, manifest.get("features"))]
+    if replacement is not None:
+        table = manifest.get("replacement")
+        pairs.append(("replacement.", replacement.features,
+                      table.get("features") if isinstance(table, dict) else None))  # fmt: skip
+    for where, ours, recorded in pairs:
+        if recorded is None:
+            continue
+        try:
+            theirs = FeatureSpec.from_dict(recorded)
+        except ValueError as exc:
+            _fail(path, f"source.manifest.{where}{exc}")
+        if ours.names != theirs.names:
+            _fail(path, f"'{where}features' lists {', '.join(ours.names)}, its source run's "
+                  f"(source.manifest) {', '.join(theirs.names)}: edited")  # fmt: skip
+        for i, name in enumerate(ours.names):
+            if (ours.low[i], ours.high[i]) != (theirs.low[i], theirs.high[i]):
+                _fail(path, f"{where}feature {name!r}: bounds [{ours.low[i]}, {ours.high[i]}] "
+                      f"differ from its source run's [{theirs.low[i]}, {theirs.high[i]}] "
+                      "(source.manifest): edited")  # fmt: skip
 
 
 def _network(path: Path, record: dict, where: str) -> tuple[np.ndarray, FeatureSpec]:

@@ -374,7 +374,7 @@ def firmware_spec(
         )
     if theta is not None:
         theta = _checked_theta(theta, features, "policy")
-    _check_features(features, config, task, "policy")
+    check_policy_features(features, config, task, "policy")
     if replacement is not None:
         if theta is None:
             raise ExportError("a replacing firmware needs the accept decision's network too")
@@ -383,7 +383,7 @@ def firmware_spec(
                 f"replacement.proposer must be one of {', '.join(FIRMWARE_PROPOSERS)}, got "
                 f"{replacement.proposer!r}"
             )
-        _check_features(replacement.features, config, task, "replacement decision")
+        check_policy_features(replacement.features, config, task, "replacement decision")
         replace_theta = _checked_theta(replacement.theta, replacement.features,
                                        "replacement decision")  # fmt: skip
         replacement = FirmwareReplacement(replacement.proposer, replacement.features,
@@ -433,10 +433,11 @@ def check_firmware_features(features: FeatureSpec) -> None:
         )
 
 
-def _check_features(features: FeatureSpec, config: Config, task: Task, what: str) -> None:
+def check_policy_features(features: FeatureSpec, config: Config, task: Task, what: str) -> None:
     """Every feature computed by the firmware, and the bounds that come from the scenario
     equal to the scenario's (they depend on the sensor or are constants: a policy normalised
-    otherwise would see shifted features; the other bounds are the policy's own choice)."""
+    otherwise would see shifted features; the others, as d_est's, scale with the scenario,
+    and a policy's file records its training scenario's)."""
     check_firmware_features(features)
     expected = FeatureSpec.for_scenario(features.names, config, task)
     for i, feature in enumerate(features.features):

@@ -12,6 +12,7 @@ from lmsel.exact.spec import (
     FirmwareReplacement,
     FirmwareSpec,
     check_firmware_features,
+    check_policy_features,
     firmware_spec,
 )
 from lmsel.features import FEATURE_SETS, FeatureSpec
@@ -30,10 +31,6 @@ def spec_from_request(config: Config, policy: str | None, scalar: str) -> Firmwa
     """Load the policy (the reference one when None) and check it against the config."""
     path = Path(policy) if policy else reference_policy_path()
     compressed = load_compressed(path)
-    replacement = None
-    if compressed.replacement is not None:
-        table = compressed.replacement
-        replacement = FirmwareReplacement(table.proposer, table.features, tuple(table.theta))
     names = compressed.features.names
     try:  # a feature the firmware lacks is the reason, whatever the configuration says
         check_firmware_features(compressed.features)
@@ -56,10 +53,24 @@ def spec_from_request(config: Config, policy: str | None, scalar: str) -> Firmwa
             "the firmware computes the configuration's features, so no option exports it "
             "with another set"
         )
+    # The firmware normalises by the target's scenario, as `lmsel evaluate` does in it (the
+    # file's bounds are its training scenario's: the same, unless --allow-mismatch lets
+    # another target through, and then d_est's bound scales with the target's route); the
+    # bounds a scenario fixes (the sensor's) must be the file's, whatever the flags.
     task = make_task(config)
+    features = FeatureSpec.for_scenario(names, config, task)
+    replacement = None
     try:
+        check_policy_features(compressed.features, config, task, "policy")
+        if compressed.replacement is not None:
+            table = compressed.replacement
+            check_policy_features(table.features, config, task, "replacement decision")
+            replacement = FirmwareReplacement(
+                table.proposer, FeatureSpec.for_scenario(table.features.names, config, task),
+                tuple(table.theta),
+            )  # fmt: skip
         return firmware_spec(
-            config, task, compressed.features, compressed.theta, scalar, policy_name=path.name,
+            config, task, features, compressed.theta, scalar, policy_name=path.name,
             replacement=replacement,
         )  # fmt: skip
     except ExportError as exc:
@@ -151,7 +162,7 @@ def check_policy_target(config: Config, policy: str | None, config_file: str | N
         got = (compressed.features.low[i], compressed.features.high[i])
         want = (expected.low[i], expected.high[i])
         if got != want:
-            # lmsel.exact.spec._check_features refuses these whatever the flags
+            # lmsel.exact.spec.check_policy_features refuses these whatever the flags
             fixed = compressed.features.features[i].bounds_from_scenario
             anyway = "" if fixed else " (--allow-mismatch exports it anyway)"
             raise ExportError(
