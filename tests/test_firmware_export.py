@@ -43,8 +43,10 @@ def test_a_policy_trained_for_another_target_is_refused_naming_the_field(
     assert status == 0 and (out / "lmsel.c").exists()
 
 
-@pytest.mark.parametrize("overrides", [{}, {"world.goal": (40.0, 15.0)},
-                                       {"world.goal": (30.0, 20.0), "task.name": "round-trip"}])
+@pytest.mark.parametrize(
+    "overrides",
+    [{}, {"world.goal": (40.0, 15.0)}, {"world.goal": (30.0, 20.0), "task.name": "round-trip"}],
+)
 def test_the_firmware_normalises_features_as_evaluate_does_on_every_target(overrides):
     """The bounds of an exported policy are those `lmsel evaluate` gives the same file in the
     same scenario (selector_of), on its own target and on one --allow-mismatch lets through
@@ -58,7 +60,10 @@ def test_the_firmware_normalises_features_as_evaluate_does_on_every_target(overr
     evaluated = selector_of("p", load_compressed(reference_policy_path()), config,
                             make_task(config)).features  # fmt: skip
     assert (spec.features.names, spec.features.low, spec.features.high) == (
-        evaluated.names, evaluated.low, evaluated.high)
+        evaluated.names,
+        evaluated.low,
+        evaluated.high,
+    )
     trained = load_compressed(reference_policy_path()).features
     assert (spec.features.high != trained.high) == bool(overrides)  # the test has a contrast
 

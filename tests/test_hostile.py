@@ -1372,7 +1372,6 @@ add(
 )
 
 
-
 def _edited_bound(record: dict) -> None:
     record["features"]["high"][0] = 45.0  # d_est's, 44 in its run: plausible, and read by none
 
@@ -1390,9 +1389,11 @@ for command, rest in (
         MLP,
         f"{command} of a network whose bounds were edited (not its source run's)",
         lambda c, command=command, rest=rest: [
-            command, "--policy", c.compressed(_edited_bound),
+            command,
+            "--policy",
+            c.compressed(_edited_bound),
             *[c.path(v) if v == "fw" else v for v in rest],
-        ],  # fmt: skip
+        ],
         "feature 'd_est': bounds [0.0, 45.0] differ from its source run's [0.0, 44.0]",
     )
 add(
