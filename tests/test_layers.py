@@ -14,6 +14,7 @@ LAYERS = {
     "lmsel.seeding": 0,
     "lmsel.io": 0,
     "lmsel.progress": 0,
+    "lmsel.student_t": 0,
     "lmsel.world": 1,
     "lmsel.slam": 2,
     "lmsel.tasks": 3,

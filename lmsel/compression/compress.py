@@ -45,6 +45,7 @@ from lmsel.learning.policy_file import load_policy, run_dirs, sha256_of
 from lmsel.learning.replacing_policy import knn_selector
 from lmsel.progress import parallel, progress_bar
 from lmsel.seeding import Purpose, episode_seed
+from lmsel.student_t import t_interval
 from lmsel.tasks import episode_function, make_task
 from lmsel.tasks.selection import replaces
 
@@ -204,15 +205,13 @@ def episode_errors(config, task, selector, runner, seed: int, run: int, first: i
 
 def paired_difference(first: np.ndarray, second: np.ndarray) -> dict:
     """Mean of first - second over paired episodes with its 95% t-interval."""
-    from scipy import stats
-
     difference = np.asarray(first, float) - np.asarray(second, float)
     mean = float(difference.mean())
     sem = float(difference.std(ddof=1) / np.sqrt(difference.size)) if difference.size > 1 else 0.0
     if sem == 0.0:
         return {"mean": mean, "ci95": [mean, mean]}
-    low, high = stats.t.interval(0.95, difference.size - 1, loc=mean, scale=sem)
-    return {"mean": mean, "ci95": [float(low), float(high)]}
+    low, high = t_interval(difference.size - 1, mean, sem)
+    return {"mean": mean, "ci95": [low, high]}
 
 
 def verdict(difference: dict) -> str:
