@@ -117,6 +117,28 @@ def test_evo_ape_without_alignment_is_lmsel_error_on_the_written_trajectories(tm
             assert result["mean"] == pytest.approx(np.mean(errors), rel=1e-12)
 
 
+def test_a_second_run_into_the_trajectories_folder_leaves_only_its_own_windows(tmp_path, capsys):
+    """Another horizon and another policy set into the same folder: the first run's files
+    that the second did not write are gone (its index lists them), a user's file stays."""
+    from lmsel.cli import main
+
+    trajectories = tmp_path / "tum"
+    base = ["realdata", "--data", str(EXCERPT), "--capacity", "3", "--stride", "4",
+            "--out", str(tmp_path / "r.json"), "--trajectories", str(trajectories)]  # fmt: skip
+    assert main([*base, "--horizon", "8", "--policy", ",".join(POLICIES)]) == 0
+    first = {p.relative_to(trajectories) for p in trajectories.rglob("*.tum")}
+    (trajectories / "notes.txt").write_text("mine")
+    (tmp_path / "r.json").unlink()
+    assert main([*base, "--horizon", "12", "--policy", POLICIES[0]]) == 0
+    capsys.readouterr()
+    index = json.loads((trajectories / "index.json").read_text())["windows"]
+    written = {Path(e["folder"]) / n for e in index for n in [e["truth"], *e["estimates"].values()]}
+    now = {p.relative_to(trajectories) for p in trajectories.rglob("*.tum")}
+    assert now == written and not (now & first)  # 8 s windows all gone, 12 s ones all there
+    assert not (trajectories / "h8s").exists()
+    assert (trajectories / "notes.txt").read_text() == "mine"
+
+
 def test_a_tum_line_is_time_position_and_the_heading_as_a_quaternion_about_z():
     from lmsel.evaluation.trajectories import tum_text
 

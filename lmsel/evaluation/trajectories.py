@@ -10,7 +10,10 @@ written with ``repr``, which reads back to the same double.
 Layout of DIR: ``h<H>s/robot<R>-window<III>/truth.tum`` (Vicon) and ``<policy>.tum`` (each
 policy's estimate; the label with every character other than letters, digits, ``.``, ``-``
 and ``_`` replaced by ``_``), and ``index.json``: per window its horizon, robot, index,
-start, files and each policy's lmsel error.
+start, files and each policy's lmsel error. A second run into the same DIR removes the
+trajectories its ``index.json`` listed and this run did not write (another horizon, robot
+or policy), so that DIR holds one run's windows, as its index says; nothing else in DIR is
+touched.
 """
 
 from __future__ import annotations
@@ -23,6 +26,9 @@ import numpy as np
 from lmsel.io import make_dir, output_tree, write_json, write_text
 
 HEADER = "# timestamp x y z qx qy qz qw\n"
+# What an index.json of ours lists: only such paths are ever removed from DIR.
+OUR_FOLDER = re.compile(r"h[0-9.e+-]+s/robot[0-9]+-window[0-9]{3}")
+OUR_FILE = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]*\.tum")
 
 
 def tum_text(times, xy, heading) -> str:
@@ -85,9 +91,44 @@ def write_trajectories(directory, horizons) -> list[dict]:
                 }
             )
     output_tree(root, [*files, "index.json"], "--trajectories")
+    earlier = _listed(root / "index.json")
     make_dir(root, "--trajectories")
     for name, poses in files.items():
         (root / name).parent.mkdir(parents=True, exist_ok=True)
         write_text(root / name, tum_text(*poses))
     write_json(root / "index.json", {"windows": entries})
+    _remove_stale(root, earlier - set(files))
     return entries
+
+
+def _listed(index: Path) -> set[str]:
+    """The trajectory files an earlier run's index.json lists, of our own layout only (an
+    index that is not ours, or not readable, lists nothing)."""
+    import json
+
+    try:
+        windows = json.loads(index.read_text(encoding="utf-8"))["windows"]
+        listed = set()
+        for entry in windows:
+            folder = entry["folder"]
+            names = [entry["truth"], *entry["estimates"].values()]
+            if isinstance(folder, str) and OUR_FOLDER.fullmatch(folder):
+                listed |= {f"{folder}/{n}" for n in names
+                           if isinstance(n, str) and OUR_FILE.fullmatch(n)}  # fmt: skip
+        return listed
+    except (OSError, ValueError, TypeError, KeyError, AttributeError):
+        return set()
+
+
+def _remove_stale(root: Path, names: set[str]) -> None:
+    """Remove an earlier run's trajectory files, then the window and horizon folders they
+    leave empty."""
+    for name in sorted(names):
+        path = root / name
+        if path.is_file() and not path.is_symlink():
+            path.unlink()
+        for folder in (path.parent, path.parent.parent):
+            try:
+                folder.rmdir()  # only if empty
+            except OSError:
+                break
