@@ -49,6 +49,23 @@ def describe_mode(mode: int) -> str:
     return "is not a regular file"
 
 
+# The longest file or folder name, where the file system does not say (POSIX's NAME_MAX of
+# ext4, XFS, btrfs, tmpfs, APFS and NTFS alike).
+NAME_MAX = 255
+
+
+def check_names(path: Path, flag: str) -> None:
+    """Refuse a path with a folder or file name longer than its file system holds, naming
+    the flag: the checks below would meet it as an OSError, or a ``mkdir -p`` would create
+    the folders before it and then fail."""
+    for part in path.parts:
+        size = len(os.fsencode(part))
+        if size > NAME_MAX:
+            shown = part if len(part) <= 40 else f"{part[:20]}...{part[-12:]}"
+            raise UserError(f"{flag}: the name {shown!r} is {size} bytes long, over the "
+                            f"{NAME_MAX} a file system holds (file name too long)")  # fmt: skip
+
+
 def output_file(
     path: str | os.PathLike | None, flag: str, inputs: Iterable[str | os.PathLike] = ()
 ) -> Path | None:
@@ -63,6 +80,7 @@ def output_file(
     if str(path).endswith(("/", os.sep)):  # Path() would drop the slash and write a file
         raise UserError(f"{flag} {path}: ends with a slash, so names a folder; a file goes here")
     path = Path(path)
+    check_names(path, flag)
     _check_existing_output(path, f"{flag} {path}", _files_of(inputs))
     directory = path.parent if str(path.parent) else Path(".")
     if not directory.is_dir():
@@ -121,6 +139,7 @@ def input_folder(path: str | os.PathLike | None, flag: str, what: str) -> Path |
     if str(path).strip() == "":
         raise UserError(f"{flag}: the path is empty")
     path = Path(path)
+    check_names(path, flag)
     check_folder(path, f"{flag} {path}", f"a folder of {what}")
     return path
 
@@ -146,6 +165,7 @@ def output_dir(path: str | os.PathLike | None, flag: str) -> Path | None:
     if str(path).strip() == "":
         raise UserError(f"{flag}: the path is empty")
     path = Path(path)
+    check_names(path, flag)
     if path.exists() or path.is_symlink():
         if not path.is_dir():
             kind = "is a broken link" if not path.exists() else "exists and is not a directory"
@@ -164,11 +184,16 @@ def output_dir(path: str | os.PathLike | None, flag: str) -> Path | None:
 
 
 def make_dir(path: Path, flag: str = "--out") -> Path:
-    """``mkdir -p`` whose failure (a file in the way, no permission) is one line."""
+    """``mkdir -p`` whose failure (a file in the way, no permission, a name too long) is one
+    line, and leaves none of the folders it made on the way."""
     output_dir(path, flag)
+    missing = [folder for folder in (path, *path.parents) if not os.path.lexists(folder)]
     try:
         path.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
+        for folder in missing:  # deepest first
+            with contextlib.suppress(OSError):
+                folder.rmdir()
         raise UserError(f"{flag} {path}: cannot create it ({exc.strerror})") from None
     return path
 
@@ -321,6 +346,49 @@ def read_input(path: str | Path, what: str, error=UserError) -> bytes:
         return path.read_bytes()
     except OSError as exc:
         raise error(f"{path}: cannot read ({exc.strerror})") from None
+
+
+def read_npz(path: str | Path, names: Iterable[str] | None = None) -> dict[str, Any]:
+    """The arrays ``names`` (every array when None) of an .npz a user hands in, never as
+    pickles. Each member's header is read first and its declared size checked against the
+    bytes the member holds, so that a header that claims 10^10 rows is refused before numpy
+    allocates them; any other defect (a zip method or encryption zipfile cannot read, a
+    corrupt stream, a missing array) raises ValueError with the reason."""
+    import zipfile
+
+    import numpy as np
+    from numpy.lib import format as npy
+
+    try:
+        with zipfile.ZipFile(path) as archive:
+            members = {info.filename: info for info in archive.infolist()}
+            wanted = list(names) if names is not None else [
+                name[:-4] for name in members if name.endswith(".npy")]  # fmt: skip
+            arrays = {}
+            for name in wanted:
+                info = members.get(f"{name}.npy")
+                if info is None:
+                    raise ValueError(f"missing array {name!r}")
+                with archive.open(info) as member:
+                    version = npy.read_magic(member)
+                    if version not in ((1, 0), (2, 0)):  # what numpy.savez writes
+                        raise ValueError(f"array {name!r} is .npy format {version}")
+                    read_header = (npy.read_array_header_1_0 if version == (1, 0)
+                                   else npy.read_array_header_2_0)  # fmt: skip
+                    shape, _, dtype = read_header(member)
+                if dtype.hasobject:
+                    raise ValueError(f"array {name!r} holds Python objects")
+                declared = math.prod(shape) * dtype.itemsize
+                if declared > info.file_size:
+                    raise ValueError(f"array {name!r} claims {declared:,} bytes, its member "
+                                     f"holds {info.file_size:,}")  # fmt: skip
+                with archive.open(info) as member:
+                    arrays[name] = np.array(npy.read_array(member, allow_pickle=False))
+            return arrays
+    except ValueError:
+        raise
+    except Exception as exc:  # BadZipFile, NotImplementedError, RuntimeError, zlib.error, ...
+        raise ValueError(clipped(f"{type(exc).__name__}: {exc}")) from None
 
 
 def read_json(path: str | Path, what: str = "JSON file", error=UserError) -> Any:

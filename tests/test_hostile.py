@@ -747,6 +747,17 @@ for label, argv in FILE_OUTPUTS.items():
     add(OUT, f"{label} is ''", lambda c, a=argv: a(""), flag)
     add(OUT, f"{label} in a missing folder", lambda c, a=argv: a(c.path("no/such/x")), flag)
     add(OUT, f"{label} under a file", lambda c, a=argv: a(c.write("f", "keep") + "/x"), flag)
+LONG_NAME = "a" * 300  # a path component beyond the 255 bytes of most file systems
+for label, argv in {**FILE_OUTPUTS, **DIR_OUTPUTS}.items():
+    # a traceback (OSError: File name too long), and the folders on its way left behind
+    add(OUT, f"{label} with a name over 255 bytes",
+        lambda c, a=argv: a(c.path(LONG_NAME)), "name too long")  # fmt: skip
+    if label in DIR_OUTPUTS and label != "compress --out":  # its input is checked first
+        add(OUT, f"{label} in new folders, with a name over 255 bytes",
+            lambda c, a=argv: a(c.path(f"new/er/{LONG_NAME}")), "name too long")  # fmt: skip
+add(OUT, "compress --out of a training, with a name over 255 bytes",
+    lambda c: ["compress", str(c.training()), "--out", c.path(f"new/{LONG_NAME}")],
+    "name too long")  # fmt: skip
 for label, argv in DIR_OUTPUTS.items():
     flag = label.split()[1]
     add(OUT, f"{label} is a file", lambda c, a=argv: a(c.write("existing", "keep")), flag)
@@ -849,6 +860,16 @@ add(
     lambda c: ["evaluate", "--policy", c.compressed(text='{"format": 1, "format": 2}')],
     "key 'format' appears twice in one object",
 )
+for label, argv in {
+    "evaluate --policy": lambda c, p: ["evaluate", "--policy", p],
+    "compress RUNS": lambda c, p: ["compress", p, "--out", c.path("o")],
+    "train --start-from": lambda c, p: ["train", "--start-from", p, "--out", c.path("o")],
+    "evaluate --config": lambda c, p: ["evaluate", "--config", p, "--policy", "none"],
+    "realdata --data": lambda c, p: ["realdata", "--data", p, "--capacity", "3"],
+    "export --id-map": lambda c, p: ["export", "--id-map", p, "--out", c.path("o")],
+}.items():
+    add(CLI, f"{label} with a name over 255 bytes",
+        lambda c, a=argv: a(c, c.path(LONG_NAME)), "name too long")  # fmt: skip
 add(
     OUT,
     "train --out already holds a training",
@@ -1189,6 +1210,63 @@ for label, build, expect in [
     ),
 ]:
     add(KNN, label, evaluate_run(build), expect)
+
+
+def _crafted_npz(run: Path, how: str, npz: str = "policy.npz") -> None:
+    """Rewrite ``run/npz`` member by member (a header that claims 4e9 rows, a zip method
+    zipfile does not read, or the encryption flag), its content otherwise the same."""
+    import io
+    import zipfile
+
+    from numpy.lib import format as npy
+
+    path = run / npz
+    with np.load(path, allow_pickle=False) as data:
+        arrays = {name: np.array(data[name]) for name in data.files}
+    buffer = io.BytesIO()
+    with zipfile.ZipFile(buffer, "w") as archive:
+        for name, array in arrays.items():
+            member = io.BytesIO()
+            if how == "huge header" and array.ndim == 2:
+                header = {"descr": array.dtype.str, "fortran_order": False,
+                          "shape": (4_000_000_000, array.shape[1])}  # fmt: skip
+                npy.write_array_header_1_0(member, header)
+                member.write(array.tobytes())
+            else:
+                npy.write_array(member, array)
+            archive.writestr(f"{name}.npy", member.getvalue())
+    raw = bytearray(buffer.getvalue())
+    if how != "huge header":  # every local (PK\3\4) and central (PK\1\2) header
+        for signature, method_at, flags_at in ((b"PK\x03\x04", 8, 6), (b"PK\x01\x02", 10, 8)):
+            at = raw.find(signature)
+            while at >= 0:
+                if how == "deflate64":
+                    raw[at + method_at] = 9
+                else:
+                    raw[at + flags_at] |= 1
+                at = raw.find(signature, at + 4)
+    path.write_bytes(bytes(raw))
+
+
+def _crafted_policy(c, how: str) -> str:
+    from test_policy_files import rewrite_manifest
+
+    from lmsel.learning.policy_file import sha256_of
+
+    run = c.training() / "run-00"
+    _crafted_npz(run, how)
+    manifest = json.loads((run / "policy.json").read_text())
+    rewrite_manifest(run, arrays={**manifest["arrays"], "sha256": sha256_of(run / "policy.npz")})
+    return str(run)
+
+
+for how, expect in (
+    ("huge header", "claims 128,000,000,000 bytes"),  # numpy's MemoryError, a traceback
+    ("deflate64", "not a readable .npz"),  # zipfile's NotImplementedError
+    ("encrypted", "not a readable .npz"),  # zipfile's RuntimeError (password required)
+):
+    add(KNN, f"npz with checksums fixed: {how}", evaluate_run(lambda c, h=how: _crafted_policy(c, h)),
+        expect)  # fmt: skip
 
 
 def _truncate(path: Path) -> str:

@@ -32,7 +32,7 @@ from lmsel.cli import (  # _threads first: it must run before anything loads num
     verify,
 )
 from lmsel.cli.common import Parser, Terminated, check_worker_environment, resolve_engine
-from lmsel.errors import UserError
+from lmsel.errors import UserError, clipped
 
 # The commands in the order `lmsel --help` lists them.
 COMMANDS = (evaluate, train, compress, simulate, export, verify, realdata, reproduce, config)
@@ -138,6 +138,15 @@ def main(argv: list[str] | None = None) -> int:
                     _discard_stdout()
                 message = " ".join(str(exc).split()) or type(exc).__name__
                 print(f"lmsel: error: {message}", file=sys.stderr)
+                return 2
+            except OSError as exc:
+                if exc.errno != errno.ENAMETOOLONG:
+                    raise
+                # a path the file system cannot hold, met wherever a command first looks at
+                # it (an input's or an output's checks, before anything is written)
+                name = clipped(os.fsdecode(exc.filename or ""), 120)
+                print(f"lmsel: error: {name}: file name too long (a folder or file name over "
+                      "the file system's limit, 255 bytes on most)", file=sys.stderr)  # fmt: skip
                 return 2
         for warning in held:
             warnings.showwarning(

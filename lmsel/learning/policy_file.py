@@ -26,7 +26,6 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import zipfile
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -36,7 +35,7 @@ from lmsel import __version__
 from lmsel.config import KNN_RADIUS_LIMIT
 from lmsel.errors import UserError
 from lmsel.features import FeatureSpec
-from lmsel.io import atomic_write, describe_mode, finite_number, write_json
+from lmsel.io import atomic_write, describe_mode, finite_number, read_npz, write_json
 from lmsel.learning.qfunction import KnnQ
 
 FORMAT = "lmsel-knn-policy"
@@ -338,11 +337,8 @@ def load_policy(path: str | Path) -> LoadedPolicy:
     replacing = version == REPLACING_VERSION
     names = ARRAYS + tuple(REPLACE_PREFIX + name for name in ARRAYS if replacing)
     try:
-        with np.load(npz, allow_pickle=False) as data:
-            arrays = {name: np.array(data[name]) for name in names}
-    except KeyError as exc:
-        _fail(npz, f"missing array {exc}")
-    except (zipfile.BadZipFile, ValueError, OSError, EOFError) as exc:
+        arrays = read_npz(npz, names)
+    except ValueError as exc:
         _fail(npz, f"not a readable .npz ({exc})")
     q = _knn_of(path, npz, arrays, "", count, manifest.get("points"), params)
     replacement = None

@@ -31,7 +31,7 @@ from lmsel import __version__
 from lmsel.config import Config
 from lmsel.errors import UserError, clipped
 from lmsel.features import FEATURE_SETS, REPLACEMENT_FEATURES, FeatureSpec, in_firmware
-from lmsel.io import atomic_write, finite_number, make_dir, output_dir, write_json
+from lmsel.io import atomic_write, finite_number, make_dir, output_dir, read_npz, write_json
 from lmsel.learning.knn_policy import KnnPolicy
 from lmsel.learning.policy_file import (
     ARRAYS,
@@ -301,8 +301,7 @@ def _load_checkpoint(path: Path, spec: TrainingSpec, run: int):
     (unreadable, another training's, arrays that do not fit together) is one UserError
     naming the file."""
     try:
-        with np.load(path, allow_pickle=False) as data:
-            arrays = {name: np.array(data[name]) for name in data.files}
+        arrays = read_npz(path)
         meta = json.loads(bytes(arrays.pop("meta")).decode())
     except Exception as exc:  # any unreadable checkpoint is the same problem to the user
         raise UserError(f"{path}: unreadable checkpoint ({clipped(exc)})") from None
