@@ -1265,8 +1265,8 @@ for how, expect in (
     ("deflate64", "not a readable .npz"),  # zipfile's NotImplementedError
     ("encrypted", "not a readable .npz"),  # zipfile's RuntimeError (password required)
 ):
-    add(KNN, f"npz with checksums fixed: {how}", evaluate_run(lambda c, h=how: _crafted_policy(c, h)),
-        expect)  # fmt: skip
+    build = evaluate_run(lambda c, h=how: _crafted_policy(c, h))
+    add(KNN, f"npz with checksums fixed: {how}", build, expect)
 
 
 def _truncate(path: Path) -> str:
