@@ -664,6 +664,7 @@ add(CLI, "train --data --robots not in the folder", lambda c: [*LOG_TRAIN, "--ou
     "--robots", "4"], "--robots")  # fmt: skip
 add(CLI, "train --data --horizon longer than the log", lambda c: [*LOG_TRAIN, "--out",
     c.path("t"), "--horizon", "1e9"], "--horizon")  # fmt: skip
+
 add(CLI, "train --data ''", lambda c: ["train", "--data", "", "--capacity", "3", "--out",
     c.path("t")], "--data")  # fmt: skip
 SHIPPED_NETWORK = str(Path(__file__).parent.parent / "lmsel" / "data" / "reference_policy.json")
@@ -1643,6 +1644,32 @@ def _edit_json(path: Path, **changes) -> None:
 # ============================================================================================
 # MRCLAM run folders
 DATA = "MRCLAM folders"
+
+
+def _ranges(value: str):
+    def edit(rows):
+        return [[*row[:2], value, *row[3:]] for row in rows]
+
+    return edit
+
+
+def _diverging(c, command: str) -> list[str]:
+    data = c.mrclam(Robot3_Measurement=_ranges("1e-300"))
+    if command == "realdata":
+        return realdata(data)
+    return [*LOG_TRAIN[:2], data, *LOG_TRAIN[3:], "--horizon", "10", "--out", c.path("t")]
+
+
+# the message said "the filter diverged (... the filter diverged (...) ...) ...", and
+# training.json and run-00/ stayed, so the rerun on fixed logs was refused
+for command in ("train", "realdata"):
+    add(
+        DATA,
+        f"{command} on a log whose ranges of 1e-300 m make the filter diverge",
+        lambda c, command=command: _diverging(c, command),
+        "segment 1 (from log time 1248446214.649 s): observed sub-state covariance",
+    )
+
 HEADER = "# header\n# header\n# header\n# header\n"
 for label, files, expect in [
     ("no Barcodes.dat", {"Barcodes": None}, "Barcodes.dat"),

@@ -21,6 +21,8 @@ from __future__ import annotations
 
 import io
 import json
+import os
+import shutil
 from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
@@ -461,6 +463,7 @@ def train(
     # The calibration runs the first episodes: a scenario or an engine that cannot run them
     # fails here, before --out and its record exist (a record would block the rerun).
     n_visible, r_prior = calibrate(spec)
+    before = _present(spec)
     make_dir(spec.out)
     write_json(invocation, record)
     bar = progress_bar(len(todo) * spec.episodes,
@@ -480,9 +483,34 @@ def train(
         else:
             arguments = [(spec, r, n_visible, r_prior, resume) for r in todo]
             parallel(jobs, train_run, arguments, show)
+    except UserError:
+        # Found only by running (a log window the filter cannot take): what this command
+        # made goes, so that the fixed rerun is not refused as a training to --resume. An
+        # interruption keeps it all: its checkpoints are what --resume continues.
+        _remove_new(spec, before)
+        raise
     finally:
         bar.close()
     return [run_dir(spec, r) / "policy.json" for r in range(spec.runs)]
+
+
+def _present(spec: TrainingSpec) -> set[Path]:
+    """The training's folder, its record and its runs' folders that exist now."""
+    paths = [spec.out, spec.out / "training.json", *(run_dir(spec, r) for r in range(spec.runs))]
+    return {path for path in paths if os.path.lexists(path)}
+
+
+def _remove_new(spec: TrainingSpec, before: set[Path]) -> None:
+    """Remove the training's folder, record and run folders made since ``before``
+    (:func:`_present`); a folder that was there stays, and so does anything not lmsel's."""
+    if spec.out not in before:
+        shutil.rmtree(spec.out, ignore_errors=True)
+        return
+    if spec.out / "training.json" not in before:
+        (spec.out / "training.json").unlink(missing_ok=True)
+    for r in range(spec.runs):
+        if run_dir(spec, r) not in before:
+            shutil.rmtree(run_dir(spec, r), ignore_errors=True)
 
 
 def _finished(spec: TrainingSpec, run: int) -> bool:

@@ -30,7 +30,7 @@ from lmsel.config import Config
 from lmsel.engines import LANDMARK_UNSEEN
 from lmsel.errors import InputError
 from lmsel.features import FeatureSpec
-from lmsel.slam import UkfSlam
+from lmsel.slam import FilterDivergedError, UkfSlam
 from lmsel.tasks.episode import SightingStreaks, fuse_and_select
 from lmsel.tasks.selection import DecisionContext, EpisodeInfo, Selector, track_length
 from lmsel.tasks.tasks import Task
@@ -426,10 +426,11 @@ def run_replay(
         )  # fmt: skip
     except InputError as exc:  # a log the filter cannot take: say where it is
         source = f"{segment.source}: " if segment.source else ""
-        raise type(exc)(
-            f"{source}robot {segment.robot}, segment {segment.index} (from log time "
-            f"{segment.start:.3f} s): {exc}"
-        ) from None
+        where = (f"{source}robot {segment.robot}, segment {segment.index} (from log time "
+                 f"{segment.start:.3f} s)")  # fmt: skip
+        if isinstance(exc, FilterDivergedError):  # its own message wraps the problem
+            raise FilterDivergedError(f"{where}: {exc.problem}") from None
+        raise type(exc)(f"{where}: {exc}") from None
     after = slice(segment.selection_periods, None)
     error = float(np.mean(np.hypot(*(segment.true_xy[after] - est_xy[after]).T)))
     return ReplayResult(
