@@ -1653,6 +1653,19 @@ def _ranges(value: str):
     return edit
 
 
+def _beside_its_gzip(c) -> list[str]:
+    """Robot3_Odometry.dat and a .gz of another log (half of it) in one folder."""
+    folder = Path(c.mrclam())
+    plain = (folder / "Robot3_Odometry.dat").read_bytes()
+    (folder / "Robot3_Odometry.dat.gz").write_bytes(gzip.compress(plain[: len(plain) // 2]))
+    return realdata(str(folder))
+
+
+# the plain file was read in silence, and the error then blamed --segment-seconds
+add(DATA, "a .dat beside a .dat.gz of another log", _beside_its_gzip,
+    "Robot3_Odometry.dat and Robot3_Odometry.dat.gz are both there and differ")  # fmt: skip
+
+
 def _diverging(c, command: str) -> list[str]:
     data = c.mrclam(Robot3_Measurement=_ranges("1e-300"))
     if command == "realdata":

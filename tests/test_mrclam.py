@@ -73,6 +73,21 @@ def test_plain_and_gzip_files_read_alike(tmp_path):
     assert np.array_equal(a.times, b.times) and np.array_equal(a.landmark_ids, b.landmark_ids)
 
 
+def test_a_plain_file_beside_its_gzip_is_read_only_if_it_is_the_same_log(tmp_path):
+    """gunzip -k leaves X.dat beside X.dat.gz: the same bytes load; a plain file that is
+    another log (cut short here) is refused naming both, not read in silence."""
+    shutil.copytree(EXCERPT, tmp_path / "run")
+    packed = tmp_path / "run" / "Robot3_Odometry.dat.gz"
+    plain = tmp_path / "run" / "Robot3_Odometry.dat"
+    unpacked = gzip.decompress(packed.read_bytes())
+    plain.write_bytes(unpacked)
+    assert np.array_equal(load_robot(tmp_path / "run", 3).times, load_robot(EXCERPT, 3).times)
+    for other in (unpacked[: len(unpacked) // 2], unpacked + b"\n", b""):
+        plain.write_bytes(other)
+        with pytest.raises(DataError, match=r"Robot3_Odometry\.dat and Robot3_Odometry\.dat\.gz"):
+            load_robot(tmp_path / "run", 3)
+
+
 def test_a_comment_may_hold_any_bytes(tmp_path):
     """A comment is dropped, so a name with an accent in a header (or after a row) is no
     reason to refuse the file; before, any byte beyond ASCII did."""

@@ -85,8 +85,31 @@ def _find(folder: Path, stem: str) -> Path:
             raise DataError(f"{path}: cannot read it ({exc.strerror})") from None
         if not stat.S_ISREG(mode):
             raise DataError(f"{path}: {describe_mode(mode)}, expected a data file")
+        if name == stem and os.path.lexists(folder / (stem + ".gz")):
+            _same_as_gzip(path, folder / (stem + ".gz"))
         return path
     raise DataError(f"{folder / stem}: no such file (nor {stem}.gz)")
+
+
+def _same_as_gzip(plain: Path, packed: Path) -> None:
+    """Both ``X.dat`` and ``X.dat.gz``: the plain one is read, which is right only if it is
+    the other unpacked (``gunzip -k`` leaves both); two different logs of one name are
+    refused, naming both, rather than one of them read in silence."""
+    import gzip
+    import zlib
+
+    differ = DataError(f"{plain} and {packed.name} are both there and differ: lmsel would read "
+                       f"only {plain.name}; remove the one that is not the log")  # fmt: skip
+    try:
+        with open(plain, "rb") as left, gzip.open(packed, "rb") as right:
+            while True:
+                chunk = left.read(1 << 20)
+                if right.read(len(chunk) or 1) != chunk:
+                    raise differ
+                if not chunk:
+                    return
+    except (OSError, EOFError, zlib.error):  # an unreadable .gz is no copy of the plain file
+        raise differ from None
 
 
 def _ascii_text(path: Path, raw: bytes) -> str:
