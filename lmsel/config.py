@@ -30,7 +30,7 @@ try:  # Python 3.11+
 except ModuleNotFoundError:  # pragma: no cover - exercised only on 3.10
     import tomli as tomllib  # type: ignore[no-redef]
 
-from lmsel.errors import ConfigError, clipped
+from lmsel.errors import ConfigError, clipped, shown
 from lmsel.features import FEATURE_SETS
 from lmsel.io import finite_number
 
@@ -64,7 +64,7 @@ def check_limit(name: str, value: int, limit_name: str | None = None) -> int:
     (a field such as ``world.n_landmarks`` or a flag such as ``--episodes``)."""
     limit = LIMITS[limit_name or name]
     if value > limit:
-        raise ConfigError(f"{name}: must be <= {limit:,} (lmsel's limit), got {value!r}")
+        raise ConfigError(f"{name}: must be <= {limit:,} (lmsel's limit), got {shown(value)}")
     return value
 
 
@@ -257,7 +257,7 @@ class Config:
 
 def _check(ok: bool, name: str, message: str, value: Any) -> None:
     if not ok:
-        raise ConfigError(f"{name}: {message}, got {value!r}")
+        raise ConfigError(f"{name}: {message}, got {shown(value)}")
 
 
 def _finite(name: str, value: Any) -> None:
@@ -454,8 +454,8 @@ def _coerce(name: str, default: Any, value: Any) -> Any:
         if isinstance(value, str) and value.strip().isdigit() and value not in FEATURE_SETS:
             # "4g" is quoted, so "4" looks right: say that a number goes bare
             raise ConfigError(
-                f"{name}: must be one of {FEATURE_SET_VALUES}, got the string {value!r} "
-                f"(a number is written without quotes: features = {value.strip()})"
+                f"{name}: must be one of {FEATURE_SET_VALUES}, got the string {shown(value)} "
+                f"(a number is written without quotes: features = {clipped(value.strip(), 20)})"
             )
         _check(
             isinstance(value, (int, str)) and not isinstance(value, bool),

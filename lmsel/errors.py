@@ -25,3 +25,9 @@ def clipped(text: str, limit: int = 100) -> str:
         return text
     cut = text.rfind(" ", 0, limit)
     return text[: cut if cut > limit // 2 else limit].rstrip(" ,;:") + " ..."
+
+
+def shown(value) -> str:
+    """A value as an error line quotes it: its repr, cut short (a value of 100,000
+    characters, or a list of 50,000, is quoted by its start, not whole)."""
+    return clipped(repr(value), 80)

@@ -962,6 +962,15 @@ add(
 )
 add(TOML, "unknown section", lambda c: ["config", "--config", c.toml("[gui]\nx = 1\n")], "gui")
 # the key was echoed whole: a 100 KB line; a key with a line break in it, two lines
+for section, key, value in (
+    ("task", "name", '"' + "x" * 100_000 + '"'),
+    ("world", "start", "[" + ", ".join(["1.0"] * 50_000) + "]"),
+    ("learning", "replacement", '"' + "x" * 100_000 + '"'),
+    ("world", "width", '"' + "x" * 100_000 + '"'),
+):
+    add(TOML, f"{section}.{key} a value of {len(value):,} characters",
+        lambda c, s=section, k=key, v=value: ["config", "--config", c.toml(f"[{s}]\n{k} = {v}\n")],
+        f"{section}.{key}")  # fmt: skip
 add(TOML, "an unknown key of 100,000 characters",
     lambda c: ["config", "--config", c.toml("[world]\n" + "k" * 100_000 + " = 1\n")],
     "world.kkkkkkkkkk")  # fmt: skip
@@ -1843,6 +1852,7 @@ def _gz_garbage(c) -> str:
 # numbers, diverging filters on the firmware's engines, inputs that are not regular files,
 # an output that is one of the command's inputs
 HUGE = "9" * 400  # an integer no float holds: JSON and TOML read it as a Python int
+LINE_LIMIT = 1000  # characters of an error line, a temporary folder's path included
 
 
 def _manifest_fields(c, **changes) -> str:
@@ -2263,6 +2273,8 @@ def test_a_hostile_input_is_one_line_and_harms_nothing(case, tmp_path, trained, 
     assert len(lines) == 1, err
     assert lines[0].startswith("lmsel: error: "), err
     assert case.expect in lines[0], lines[0]
+    # a value is quoted by its start (errors.shown), never whole: 100 KB lines were
+    assert len(lines[0]) <= LINE_LIMIT, f"{len(lines[0])} characters: {lines[0][:300]}"
     assert "Traceback" not in err and "Warning" not in err
     after = snapshot(tmp_path)
     for path, data in before.items():

@@ -14,7 +14,7 @@ from pathlib import Path
 
 from lmsel.config import LIMITS, TASKS, Config, load
 from lmsel.engines import ENGINES, SCALARS
-from lmsel.errors import UserError
+from lmsel.errors import UserError, shown
 from lmsel.io import decimal_integer, decimal_number
 
 # The engines that run the firmware (its Python model or its C): all but the research one.
@@ -88,9 +88,11 @@ def int_at_least(minimum: int, kind: str, limit: int | None = None):
         except ValueError:
             value = minimum - 1
         if value < minimum:
-            raise argparse.ArgumentTypeError(f"must be a {kind} integer, got {text!r}")
+            raise argparse.ArgumentTypeError(f"must be a {kind} integer, got {shown(text)}")
         if limit is not None and value > limit:
-            raise argparse.ArgumentTypeError(f"must be <= {limit:,} (lmsel's limit), got {text!r}")
+            raise argparse.ArgumentTypeError(
+                f"must be <= {limit:,} (lmsel's limit), got {shown(text)}"
+            )
         return value
 
     return parse
@@ -101,7 +103,7 @@ def landmark_count(text: str) -> int:
     try:
         return decimal_integer(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"must be an integer, got {text!r}") from None
+        raise argparse.ArgumentTypeError(f"must be an integer, got {shown(text)}") from None
 
 
 seed = int_at_least(0, "non-negative", 2**63 - 1)
@@ -124,7 +126,9 @@ def seconds(text: str) -> float:
     except ValueError:
         value = math.nan
     if not (math.isfinite(value) and value > 0):
-        raise argparse.ArgumentTypeError(f"must be a finite number of seconds > 0, got {text!r}")
+        raise argparse.ArgumentTypeError(
+            f"must be a finite number of seconds > 0, got {shown(text)}"
+        )
     return value
 
 
@@ -148,7 +152,7 @@ def robot_list(text: str) -> list[int]:
             robot = decimal_integer(part)
         except ValueError:
             raise argparse.ArgumentTypeError(
-                f"must be comma-separated robot numbers, got {text!r}"
+                f"must be comma-separated robot numbers, got {shown(text)}"
             ) from None
         if robot in robots:
             raise argparse.ArgumentTypeError(f"robot {robot} is named twice in {text!r}")

@@ -26,7 +26,7 @@ import numpy as np
 
 from lmsel import __version__
 from lmsel.compression.network import HIDDEN, forward, parameter_count, unpack
-from lmsel.errors import UserError
+from lmsel.errors import UserError, shown
 from lmsel.features import FeatureSpec
 from lmsel.io import same_json, write_json
 from lmsel.learning.replacing_policy import PROPOSERS, farthest_behind
@@ -196,7 +196,7 @@ def _hex_values(path: Path, values, where: str) -> list[float]:
     out = []
     for value in values:
         if not isinstance(value, str):
-            _fail(path, f"{where}: parameters must be float.hex strings, got {value!r}")
+            _fail(path, f"{where}: parameters must be float.hex strings, got {shown(value)}")
         try:
             number = float.fromhex(value)
         except (ValueError, OverflowError):

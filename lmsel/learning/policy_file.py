@@ -33,7 +33,7 @@ import numpy as np
 
 from lmsel import __version__
 from lmsel.config import KNN_RADIUS_LIMIT
-from lmsel.errors import UserError
+from lmsel.errors import UserError, shown
 from lmsel.features import FeatureSpec
 from lmsel.io import atomic_write, describe_mode, finite_number, read_npz, write_json
 from lmsel.learning.qfunction import KnnQ
@@ -161,14 +161,14 @@ def _number(path: Path, manifest: dict, key: str, positive: bool = False) -> flo
     if not finite_number(value):
         _fail(path, f"manifest field '{key}' must be a finite number, got {str(value)[:40]}")
     if positive and value <= 0:
-        _fail(path, f"manifest field '{key}' must be > 0, got {value!r}")
+        _fail(path, f"manifest field '{key}' must be > 0, got {shown(value)}")
     return value
 
 
 def _integer(path: Path, manifest: dict, key: str, minimum: int) -> int:
     value = manifest.get(key)
     if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
-        _fail(path, f"manifest field '{key}' must be an integer >= {minimum}, got {value!r}")
+        _fail(path, f"manifest field '{key}' must be an integer >= {minimum}, got {shown(value)}")
     return value
 
 
@@ -228,7 +228,7 @@ def check_manifest(path: Path, manifest: dict, spec: FeatureSpec):
         if key in manifest:
             _number(path, manifest, key, positive=key == "n_visible")
     if "epsilon" in manifest and not 0 <= manifest["epsilon"] <= 1:
-        _fail(path, f"manifest field 'epsilon' must be in [0, 1], got {manifest['epsilon']!r}")
+        _fail(path, f"manifest field 'epsilon' must be in [0, 1], got {shown(manifest['epsilon'])}")
     engines = ["numpy"] + [f"{e}-{s}" for e in ENGINES if e != "numpy" for s in SCALARS]
     if "engine" in manifest and manifest["engine"] not in engines:
         _fail(path, f"manifest field 'engine' must be one of {', '.join(engines)}")
@@ -315,7 +315,9 @@ def load_policy(path: str | Path) -> LoadedPolicy:
     k_min = _number(path, manifest, "k_min", positive=True)
     radius = _number(path, manifest, "radius", positive=True)
     if not radius < KNN_RADIUS_LIMIT:
-        _fail(path, f"manifest field 'radius' must be below {KNN_RADIUS_LIMIT}, got {radius!r}")
+        _fail(
+            path, f"manifest field 'radius' must be below {KNN_RADIUS_LIMIT}, got {shown(radius)}"
+        )
     r_prior = _number(path, manifest, "r_prior")
     rebuild = _number(path, manifest, "rebuild_fraction", positive=True)
     arrays_info = manifest.get("arrays")
@@ -365,7 +367,7 @@ def _replacement_fields(path: Path, manifest: dict) -> tuple[FeatureSpec, str, d
     proposer = table["proposer"]
     if proposer not in PROPOSERS:
         _fail(path, f"manifest field 'replacement.proposer' must be one of "
-              f"{', '.join(PROPOSERS)}, got {proposer!r}")  # fmt: skip
+              f"{', '.join(PROPOSERS)}, got {shown(proposer)}")  # fmt: skip
     try:
         replace_spec = FeatureSpec.from_dict(table["features"])
     except ValueError as exc:

@@ -31,7 +31,7 @@ import numpy as np
 
 from lmsel import __version__
 from lmsel.config import Config
-from lmsel.errors import UserError, clipped
+from lmsel.errors import UserError, clipped, shown
 from lmsel.features import FEATURE_SETS, REPLACEMENT_FEATURES, FeatureSpec, in_firmware
 from lmsel.io import atomic_write, finite_number, make_dir, output_dir, read_npz, write_json
 from lmsel.learning.knn_policy import KnnPolicy
@@ -314,13 +314,16 @@ def _load_checkpoint(path: Path, spec: TrainingSpec, run: int):
     for key in ("n_visible", "r_prior"):
         value = meta.get(key)
         if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise UserError(f"{path}: checkpoint field {key!r} must be a number, got {value!r}")
+            raise UserError(
+                f"{path}: checkpoint field {key!r} must be a number, got {shown(value)}"
+            )
         if not finite_number(value):
-            shown = str(value)[:40]
-            raise UserError(f"{path}: checkpoint field {key!r} must be finite, got {shown}")
+            raise UserError(
+                f"{path}: checkpoint field {key!r} must be finite, got {clipped(str(value), 40)}"
+            )
     if not meta["n_visible"] > 0:  # as a policy file's manifest requires
         raise UserError(
-            f"{path}: checkpoint field 'n_visible' must be > 0, got {meta['n_visible']!r}"
+            f"{path}: checkpoint field 'n_visible' must be > 0, got {shown(meta['n_visible'])}"
         )
     try:
         errors = arrays.pop("errors")

@@ -46,7 +46,7 @@ from importlib import resources
 from lmsel.compression.weighting import DEFAULT_WEIGHTING
 from lmsel.config import Config, from_mapping, load, tomllib
 from lmsel.engines import ENGINES, SCALARS
-from lmsel.errors import ConfigError
+from lmsel.errors import ConfigError, shown
 from lmsel.exact.selectors import FIRMWARE_HEURISTICS
 from lmsel.features import PAPER_SETS, set_label
 from lmsel.native.planner import DEFAULT_SAMPLES, PLANNER
@@ -135,13 +135,15 @@ class Sizes:
         for name, value in asdict(self).items():
             if name in ("strong_baselines", "round_trip", "planner", "replacement"):
                 if not isinstance(value, bool):
-                    raise ConfigError(f"sizes.{name}: must be true or false, got {value!r}")
+                    raise ConfigError(f"sizes.{name}: must be true or false, got {shown(value)}")
                 continue
             if value is None:
                 continue
             minimum = 2 if name == "runs" else 1
             if not isinstance(value, int) or isinstance(value, bool) or value < minimum:
-                raise ConfigError(f"sizes.{name}: must be an integer >= {minimum}, got {value!r}")
+                raise ConfigError(
+                    f"sizes.{name}: must be an integer >= {minimum}, got {shown(value)}"
+                )
 
 
 FULL = Sizes()
@@ -263,11 +265,11 @@ def build_plan(
 def _check_arguments(seed: int, engine: str, scalar: str) -> None:
     """Refuse an unknown engine or scalar, or a seed that is not a non-negative integer."""
     if engine not in ENGINES:
-        raise ConfigError(f"engine: must be one of {', '.join(ENGINES)}, got {engine!r}")
+        raise ConfigError(f"engine: must be one of {', '.join(ENGINES)}, got {shown(engine)}")
     if scalar not in SCALARS:
-        raise ConfigError(f"scalar: must be one of {', '.join(SCALARS)}, got {scalar!r}")
+        raise ConfigError(f"scalar: must be one of {', '.join(SCALARS)}, got {shown(scalar)}")
     if not isinstance(seed, int) or seed < 0:
-        raise ConfigError(f"seed: must be a non-negative integer, got {seed!r}")
+        raise ConfigError(f"seed: must be a non-negative integer, got {shown(seed)}")
 
 
 def _scenario_bases(sizes: Sizes, base: Config | None, lab: Config | None) -> tuple[Config, Config]:

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from lmsel.config import Config
-from lmsel.errors import UserError
+from lmsel.errors import UserError, shown
 from lmsel.io import decimal_integer, decimal_number, finite_number
 from lmsel.seeding import Purpose, episode_seed
 from lmsel.tasks import make_task, run_episode
@@ -47,7 +47,7 @@ class Parameter:
             kind = "an integer" if self.kind is int else "a number"
             raise UserError(
                 f"--policy {policy}: {self.name} must be {kind} in "
-                f"[{self.minimum:g}, {self.maximum:g}], got {text!r}"
+                f"[{self.minimum:g}, {self.maximum:g}], got {shown(text)}"
             )
         return value
 
@@ -104,7 +104,7 @@ def parse_given(policy: str, parameters: dict[str, Parameter], pairs: list[str])
         if not equals or key not in parameters:
             raise UserError(
                 f"--policy {policy}: expected key=value with key one of "
-                f"{', '.join(parameters)}, got {pair!r}"
+                f"{', '.join(parameters)}, got {shown(pair)}"
             )
         if key in given:
             raise UserError(f"--policy {policy}: {key} given twice")
