@@ -1491,9 +1491,97 @@ add(
     "its source run's (source.manifest) d_est, m, phi, d_l",
 )
 
+
 # ============================================================================================
 # Training directories, checkpoints and --resume
 TRAIN = "training dirs and checkpoints"
+
+
+def _run_copied(c, name: str = "run-05", **manifest) -> Path:
+    """The tiny training with run-00 copied to ``name`` (its manifest changed, digest fixed)."""
+    from test_policy_files import rewrite_manifest
+
+    training = c.training()
+    shutil.copytree(training / "run-00", training / name)
+    if manifest:
+        rewrite_manifest(training / name, **manifest)
+    return training
+
+
+def _record(training: Path, text: str | None) -> Path:
+    """The training with its training.json deleted (None) or replaced by ``text``."""
+    if text is None:
+        (training / "training.json").unlink()
+    else:
+        (training / "training.json").write_text(text)
+    return training
+
+
+def _another_seed_no_record(c) -> Path:
+    return _record(_run_copied(c, "run-01", run=1, seed=7), None)
+
+
+def _runs_as_text(c) -> Path:
+    training = c.training()
+    record = (training / "training.json").read_text().replace('"runs": 1', '"runs": "1"')
+    return _record(training, record)
+
+
+def _reading(command: str, build):
+    """evaluate or compress of the training ``build`` makes."""
+    if command == "evaluate":
+        return lambda c: ["evaluate", "--policy", str(build(c)), "--episodes", "1"]
+    return lambda c: ["compress", str(build(c)), "--out", c.path("o"), *COMPRESS_TINY]
+
+
+COMPRESS_TINY = ["--rollouts", "2", "--search-generations", "0", "--guard-episodes", "0"]
+# compress took what evaluate refused (it wrote one network per copied run), and both took
+# a training.json that is no record
+for label, build, expect in (
+    ("a run copied to a second name", _run_copied, "holds run 0, not run 05"),
+    ("a run of another seed, no training.json", _another_seed_no_record,
+     "its seed differs from run-00's"),
+    ("a training.json that is a list", lambda c: _record(c.training(), "[]"), "not the record of"),
+    ("a training.json of runs '1'", _runs_as_text, "'runs' must be an integer"),
+):  # fmt: skip
+    for command in ("evaluate", "compress"):
+        add(TRAIN, f"{command} of a training with {label}", _reading(command, build), expect)
+
+
+def _networks(c, *names: str) -> str:
+    """A folder of copies of the reference network under ``names``."""
+    for name in names:
+        shutil.copyfile(REFERENCE, Path(c.dir("nets")) / name)
+    return c.path("nets")
+
+
+def _training_and_network(c) -> str:
+    training = c.training()
+    shutil.copyfile(REFERENCE, training / "run-00.json")
+    return str(training)
+
+
+def _another_training(c) -> str:
+    c.write("other/run-00/policy.json", "{}")
+    return c.path("other")
+
+
+# a network of run 0 named run-01.json was one more run
+add(MLP, "a folder of networks, one a copy under another run's name",
+    lambda c: ["evaluate", "--policy", _networks(c, "run-00.json", "run-01.json")],
+    "holds a network of run-00, not of run-01")  # fmt: skip
+# evaluate read the networks, compress the k-NN runs
+add(
+    MLP,
+    "a folder of a training and its networks",
+    lambda c: ["evaluate", "--policy", _training_and_network(c)],
+    "holds both a k-NN training",
+)
+add(OUT, "train --out a folder of networks", lambda c: ["train", "--config", c.toml(TINY_TOML),
+    *TRAIN_ARGS, "--out", _networks(c, "run-00.json")], "holds compressed networks")  # fmt: skip
+add(OUT, "compress --out another training",
+    lambda c: ["compress", str(c.training()), "--out", _another_training(c), *COMPRESS_TINY],
+    "holds a k-NN training")  # fmt: skip
 
 
 def resume(c, prepare):

@@ -173,7 +173,7 @@ def _compress_log_runs(args: argparse.Namespace) -> int:
 
     from lmsel.compression.from_logs import compress_log_run, compressible
     from lmsel.io import folder_for_results
-    from lmsel.learning.policy_file import run_dirs
+    from lmsel.learning.policy_file import check_runs_of_training, run_dirs
 
     policy_dir, out = Path(args.policy_dir), Path(args.out)
     runs = [policy_dir] if (policy_dir / "policy.json").exists() else run_dirs(policy_dir)
@@ -181,6 +181,8 @@ def _compress_log_runs(args: argparse.Namespace) -> int:
         raise UserError(f"{policy_dir}: no trained runs (run-XX/policy.json) inside")
     for run in runs:  # every refusal before anything is written
         compressible(run)
+    if runs != [policy_dir]:
+        check_runs_of_training(policy_dir, runs)
     with folder_for_results(out):
         paths = [compress_log_run(run, out / f"{run.name}.json", args.weighting) for run in runs]
     for path in paths:
@@ -254,6 +256,11 @@ def _refuse_overwrite(policy_dir, out) -> None:
         # its run-XX.json files would stand beside the runs, and a later --policy of the
         # training would read them as the policy
         raise UserError(f"--out {out}: is the training {training}; choose another --out")
+    if out.is_dir() and run_dirs(out):  # another training: its runs and these beside them
+        raise UserError(
+            f"--out {out}: holds a k-NN training (run-XX/), beside which these networks would "
+            "make --policy read one of the two; choose another --out"
+        )
     inside = [run for run in runs if run.resolve() in (out.resolve(), *out.resolve().parents)]
     if inside:  # beside a run's policy.json, where --policy RUN would find two policies
         raise UserError(f"--out {out}: is inside the run {inside[0]}; choose another --out")

@@ -41,7 +41,7 @@ from lmsel.config import from_mapping
 from lmsel.errors import UserError
 from lmsel.io import atomic_write, folder_for_results
 from lmsel.learning.knn_policy import KnnPolicy
-from lmsel.learning.policy_file import load_policy, run_dirs, sha256_of
+from lmsel.learning.policy_file import check_runs_of_training, load_policy, run_dirs, sha256_of
 from lmsel.learning.replacing_policy import knn_selector
 from lmsel.progress import parallel, progress_bar
 from lmsel.seeding import Purpose, episode_seed
@@ -440,6 +440,8 @@ def compress(
         raise UserError(f"{policy_dir}: no trained runs (run-XX/policy.json) inside")
     for run in runs:  # every run whole, and compressible here, before --out is made
         _loaded_for(run, runner, search_runner)
+    if runs != [policy_dir]:  # and each one run of the training, as evaluate checks them
+        check_runs_of_training(policy_dir, runs)
     tasks = [(run, out_dir / f"{run.name}.json") for run in runs]
     options = {
         "runner": runner,

@@ -29,6 +29,7 @@ from lmsel.compression.network import HIDDEN, forward, parameter_count, unpack
 from lmsel.errors import UserError, shown
 from lmsel.features import FeatureSpec
 from lmsel.io import same_json, write_json
+from lmsel.learning.policy_file import COMPRESSED_RUN
 from lmsel.learning.replacing_policy import PROPOSERS, farthest_behind
 from lmsel.tasks import DecisionContext, EpisodeInfo
 from lmsel.tasks.selection import Evict
@@ -332,5 +333,36 @@ def _network(path: Path, record: dict, where: str) -> tuple[np.ndarray, FeatureS
 
 
 def compressed_files(path: Path) -> list[Path]:
-    """The compressed runs in a directory (run-XX.json), in order."""
-    return sorted(path.glob("run-*.json"))
+    """The compressed runs in a directory (run-XX.json, as lmsel compress names them: a copy
+    such as "run-00 (copy).json" is no run), in order."""
+    return sorted(p for p in path.glob("run-*.json") if COMPRESSED_RUN.fullmatch(p.name))
+
+
+def check_compressed_runs(folder: Path, policies: list[CompressedPolicy]) -> None:
+    """The compressed runs of a folder are runs of one training, each in its own file: the
+    run its source manifest records is the file's run-XX, and task, seed and training
+    config are the first file's. A network copied in from another training was evaluated as
+    one more run of this one, as a k-NN run would have been refused
+    (lmsel.learning.policy_file.check_runs_of_training)."""
+    first = None
+    for policy in policies:
+        source = policy.manifest.get("source")
+        manifest = source.get("manifest") if isinstance(source, dict) else None
+        if not isinstance(manifest, dict):
+            continue  # compressed from no recorded run
+        name = f"run-{manifest.get('run')}"
+        if type(manifest.get("run")) is int:
+            name = f"run-{manifest['run']:02d}"
+        if policy.name != name:
+            raise CompressedPolicyError(
+                f"{folder / policy.name}.json: holds a network of {name}, not of {policy.name}"
+            )
+        identity = {key: manifest.get(key) for key in ("task", "seed", "training_config")}
+        if first is None:
+            first = (policy.name, identity)
+        for key, value in identity.items():
+            if value != first[1][key]:
+                raise CompressedPolicyError(
+                    f"{folder / policy.name}.json: not a run of the training of "
+                    f"{first[0]}.json (its source run's {key} differs)"
+                )

@@ -9,7 +9,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-from lmsel.compression.mlp_policy import compressed_files, load_compressed, selector_of
+from lmsel.compression.mlp_policy import (
+    check_compressed_runs,
+    compressed_files,
+    load_compressed,
+    selector_of,
+)
 from lmsel.config import Config
 from lmsel.errors import UserError
 from lmsel.exact.selectors import FIRMWARE_HEURISTICS, not_on_firmware
@@ -90,10 +95,10 @@ def resolve(
     label = path_label(path)
     compressed = _compressed_members(path)
     if compressed is not None:
-        members = []
-        for file in compressed:
-            policy = load_compressed(file)
-            members.append((file.stem, selector_of(file.stem, policy, config, task)))
+        policies = [load_compressed(file) for file in compressed]
+        if path.is_dir():
+            check_compressed_runs(path, policies)
+        members = [(p.name, selector_of(p.name, p, config, task)) for p in policies]
         return PolicyGroup(label, members, True)
     training = path.is_dir() and not (path / "policy.json").exists()
     if training:
@@ -107,7 +112,7 @@ def resolve(
         runs = [path]
     loaded_runs = [load_policy(run) for run in runs]  # every file checked before any work
     if training:
-        check_runs_of_training(path, runs, loaded_runs)
+        check_runs_of_training(path, runs)
     n_visible = expected_visible(config, task_name, seed, runner=runner_for(engine, scalar))
     members = []
     for loaded in loaded_runs:
@@ -194,4 +199,10 @@ def _compressed_members(path: Path) -> list[Path] | None:
     if (path / "policy.json").exists():
         return None
     files = compressed_files(path)
+    if files and run_dirs(path):
+        raise UserError(
+            f"{path}: holds both a k-NN training (run-XX/) and compressed networks "
+            "(run-XX.json), and --policy would read only one of them; keep each in its own "
+            "folder"
+        )
     return files or None

@@ -26,6 +26,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import re
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -441,30 +442,48 @@ def run_dirs(training_dir: Path) -> list[Path]:
 RUN_OF_TRAINING = {"task": "task", "seed": "seed", "training_config": "config"}
 
 
-def check_runs_of_training(training_dir: Path, runs: list[Path], loaded: list) -> None:
-    """Every loaded run (``loaded[i]`` of the folder ``runs[i]``) of ``training_dir`` one of
-    its training.json (when it has one): a run of its seed, task and config, whose folder
-    run-XX holds run XX of at most ``runs``. A run copied in from another training, or a run
-    copied to a second name, was evaluated as one more run of this one."""
-    record_path = Path(training_dir) / "training.json"
-    if not record_path.is_file():
-        return
+# A compressed run's file name, as lmsel compress writes it (lmsel.compression.mlp_policy):
+# a training's folder must not hold such files, nor a folder of them a training.
+COMPRESSED_RUN = re.compile(r"run-[0-9]{2,}\.json")
+
+# The formats of a training's record (training.json): in simulation, and on a log's windows.
+TRAINING_RECORDS = ("lmsel-training", "lmsel-log-training")
+
+
+def check_runs_of_training(training_dir: Path, runs: list[Path]) -> None:
+    """Every run folder ``runs[i]`` of ``training_dir`` one run of one training: its folder
+    run-XX holds run XX, and its seed, task and config are those of the training.json (of at
+    most its ``runs`` runs) or, with no record, of the first run. A run copied in from another
+    training, or a run copied to a second name, was evaluated (and compressed) as one more
+    run of this one. A training.json that is there must be one (not a list, a FIFO, ...).
+    Every command that reads a training's runs (evaluate, compress) checks them so."""
     from lmsel.io import read_json
 
-    record = read_json(record_path, "training record (JSON)")
-    if not isinstance(record, dict):
-        return
-    count = record.get("runs")
-    for folder, policy in zip(runs, loaded, strict=True):
-        manifest = policy.manifest
+    manifests = [read_manifest(run / "policy.json") for run in runs]
+    record_path = Path(training_dir) / "training.json"
+    record = None
+    if os.path.lexists(record_path):
+        record = read_json(record_path, "training record (JSON)")
+        if not isinstance(record, dict) or record.get("format") not in TRAINING_RECORDS:
+            raise UserError(f"{record_path}: not the record of an lmsel training")
+        count = record.get("runs")
+        if type(count) is not int or count < 1:
+            raise UserError(f"{record_path}: 'runs' must be an integer >= 1, got {shown(count)}")
+        reference, named = {theirs: record.get(theirs) for theirs in RUN_OF_TRAINING.values()}, True
+    else:
+        count = None
+        first = manifests[0] if manifests else {}
+        reference, named = {RUN_OF_TRAINING[k]: first.get(k) for k in RUN_OF_TRAINING}, False
+    for folder, manifest in zip(runs, manifests, strict=True):
         index = manifest.get("run")
-        if not isinstance(index, int) or folder.name != f"run-{index:02d}":
-            raise UserError(f"{folder}: holds run {index!r}, not run {folder.name[4:]}")
-        if isinstance(count, int) and index >= count:
+        if type(index) is not int or folder.name != f"run-{index:02d}":
+            raise UserError(f"{folder}: holds run {shown(index)}, not run {folder.name[4:]}")
+        if count is not None and index >= count:
             raise UserError(f"{folder}: the training ({record_path}) has {count} runs")
         for ours, theirs in RUN_OF_TRAINING.items():
-            if ours in manifest and theirs in record and manifest[ours] != record[theirs]:
+            wanted = reference[theirs]
+            if ours in manifest and wanted is not None and manifest[ours] != wanted:
+                against = f"{record_path.name}'s {theirs}" if named else f"{runs[0].name}'s"
                 raise UserError(
-                    f"{folder}: not a run of this training (its {ours} differs from "
-                    f"{record_path.name}'s {theirs})"
+                    f"{folder}: not a run of this training (its {ours} differs from {against})"
                 )

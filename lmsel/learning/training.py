@@ -37,6 +37,7 @@ from lmsel.io import atomic_write, finite_number, make_dir, output_dir, read_npz
 from lmsel.learning.knn_policy import KnnPolicy
 from lmsel.learning.policy_file import (
     ARRAYS,
+    COMPRESSED_RUN,
     LOG_FIELDS,
     REPLACE_PREFIX,
     q_arrays_problem,
@@ -430,6 +431,11 @@ def train(
         raise UserError(
             f"--out {spec.out}: a trained run (it holds policy.json), whose folder a training "
             "would fill with runs of its own; choose another --out"
+        )
+    if spec.out.is_dir() and any(COMPRESSED_RUN.fullmatch(p.name) for p in spec.out.iterdir()):
+        raise UserError(
+            f"--out {spec.out}: holds compressed networks (run-XX.json), beside which a "
+            "training's run-XX/ would make --policy read one of the two; choose another --out"
         )
     invocation = spec.out / "training.json"
     record = {
