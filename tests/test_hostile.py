@@ -468,6 +468,9 @@ add(CLI, "evaluate --policy one training by two paths",
     lambda c: ["evaluate", "--policy", f"{c.training()},{c.tmp}/./training"],
     "are one policy, named twice")  # fmt: skip
 # it was read as a compressed policy's JSON: "not UTF-8"
+add(CLI, "train --start-from run-00/policy.npz",  # it said "not valid JSON"
+    lambda c: ["train", "--start-from", f"{c.training()}/run-00/policy.npz", "--out", c.path("o")],
+    "arrays of a k-NN run, not a policy file")  # fmt: skip
 add(CLI, "evaluate --policy run-00/policy.npz",
     lambda c: ["evaluate", "--policy", f"{c.training()}/run-00/policy.npz"],
     "arrays of a k-NN run, not a policy file")  # fmt: skip

@@ -180,6 +180,11 @@ def _start(args: argparse.Namespace, config: Config) -> dict | None:
     path = args.start_from
     if path.strip() == "" or not Path(path).is_dir():  # a run directory holds its policy.json
         path = input_file(path, "--start-from")
+        if Path(path).suffix in (".npz", ".npy"):  # as --policy says it
+            raise UserError(
+                f"--start-from {path}: arrays of a k-NN run, not a policy file; name the run's "
+                f"folder ({Path(path).parent}) or its policy.json"
+            )
     elif not (Path(path) / "policy.json").exists() and (runs := run_dirs(Path(path))):
         raise UserError(
             f"--start-from {path}: a training folder, not a run; name the run to start from "
