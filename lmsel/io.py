@@ -15,6 +15,7 @@ import json
 import math
 import os
 import re
+import shutil
 import signal
 import stat
 import tempfile
@@ -196,6 +197,22 @@ def make_dir(path: Path, flag: str = "--out") -> Path:
                 folder.rmdir()
         raise UserError(f"{flag} {path}: cannot create it ({exc.strerror})") from None
     return path
+
+
+@contextlib.contextmanager
+def staged_folder(path: Path):
+    """A hidden folder inside ``path`` for a command's files, moved into ``path`` together
+    when the block succeeds and removed when it does not (a refusal found only by running,
+    Ctrl-C, SIGTERM): an interrupted command leaves none of its files, not some of them,
+    which a later command would read as the whole result."""
+    stage = Path(path) / f".lmsel-partial-{os.getpid()}"
+    stage.mkdir()
+    try:
+        yield stage
+        for item in sorted(stage.iterdir()):
+            os.replace(item, Path(path) / item.name)
+    finally:
+        shutil.rmtree(stage, ignore_errors=True)
 
 
 @contextlib.contextmanager

@@ -66,6 +66,30 @@ def test_compress_shows_its_episodes_on_a_terminal_and_writes_the_same(compresse
         assert (tmp_path / "a" / name).read_bytes() == (tmp_path / "b" / name).read_bytes()
 
 
+def test_an_interrupted_compress_leaves_no_file(compressed, tmp_path, monkeypatch):
+    """Files appear together at the end (io.staged_folder): a compress stopped after its
+    first run (here a KeyboardInterrupt in the second; SIGTERM is handled like it) leaves no
+    run-00.json that a later --policy would read as a one-run policy, and no hidden folder."""
+    import lmsel.compression.compress as module
+
+    real = module.compress_run
+
+    def stopping(run_dir, out_path, *args, **kwargs):
+        if run_dir.name == "run-01":
+            raise KeyboardInterrupt
+        return real(run_dir, out_path, *args, **kwargs)
+
+    monkeypatch.setattr(module, "compress_run", stopping)
+    out = tmp_path / "mlp"
+    with pytest.raises(KeyboardInterrupt):
+        compress(compressed[0] / "knn", out, rollouts=12, jobs=1, **TINY)
+    assert not out.exists()
+    out.mkdir()  # a folder the user made stays, empty
+    with pytest.raises(KeyboardInterrupt):
+        compress(compressed[0] / "knn", out, rollouts=12, jobs=1, **TINY)
+    assert out.is_dir() and not list(out.iterdir())
+
+
 def test_compression_is_deterministic(compressed, tmp_path):
     root, paths = compressed
     again = compress(root / "knn" / "run-00", tmp_path, rollouts=12, **TINY)

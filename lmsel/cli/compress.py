@@ -172,7 +172,7 @@ def _compress_log_runs(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from lmsel.compression.from_logs import compress_log_run, compressible
-    from lmsel.io import folder_for_results
+    from lmsel.io import folder_for_results, staged_folder
     from lmsel.learning.policy_file import check_runs_of_training, run_dirs
 
     policy_dir, out = Path(args.policy_dir), Path(args.out)
@@ -183,8 +183,10 @@ def _compress_log_runs(args: argparse.Namespace) -> int:
         compressible(run)
     if runs != [policy_dir]:
         check_runs_of_training(policy_dir, runs)
-    with folder_for_results(out):
-        paths = [compress_log_run(run, out / f"{run.name}.json", args.weighting) for run in runs]
+    with folder_for_results(out), staged_folder(out) as stage:  # all files, or none
+        for run in runs:
+            compress_log_run(run, stage / f"{run.name}.json", args.weighting)
+    paths = [out / f"{run.name}.json" for run in runs]
     for path in paths:
         training = json.loads(path.read_text())["training"]
         guard = training["guard_on_training_windows"]
