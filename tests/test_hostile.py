@@ -1753,6 +1753,24 @@ def _ranges(value: str):
     return edit
 
 
+def _logs_cut_after_training(c) -> list[str]:
+    """A log training on a copy of the excerpt, whose odometry is then cut short."""
+    data = c.tmp / "logs"
+    shutil.copytree(EXCERPT, data)
+    out = c.path("t")
+    assert main([*LOG_TRAIN[:2], str(data), *LOG_TRAIN[3:], "--horizon", "10", "--quiet",
+                 "--out", out]) == 0  # fmt: skip
+    odometry = data / "Robot3_Odometry.dat.gz"
+    lines = gzip.decompress(odometry.read_bytes()).splitlines(keepends=True)
+    odometry.write_bytes(gzip.compress(b"".join(lines[:1100])))
+    return ["compress", out, "--out", c.path("net")]
+
+
+# the compression distilled the windows the folder held now, 1 of the training's 2
+add(DATA, "compress of a log training whose logs were cut since", _logs_cut_after_training,
+    "its training drew from 2 windows of 10 s")  # fmt: skip
+
+
 def _beside_its_gzip(c) -> list[str]:
     """Robot3_Odometry.dat and a .gz of another log (half of it) in one folder."""
     folder = Path(c.mrclam())

@@ -133,7 +133,15 @@ def training_windows(training_dir: Path, config: Config) -> tuple[Segment, ...]:
         logs = load_run(data, robots)
     except UserError as exc:  # a relative data path recorded before they were made absolute
         raise UserError(f"{path}: the log it records: {exc}") from None
-    return tuple(_cut(logs, config, horizon, stride, data).windows)
+    windows = tuple(_cut(logs, config, horizon, stride, data).windows)
+    recorded = record.get("windows")
+    if type(recorded) is int and recorded != len(windows):
+        # the folder's logs changed since: a compression would distil other episodes
+        raise UserError(
+            f"{path}: its training drew from {recorded} windows of {horizon:g} s, but {data} "
+            f"now gives {len(windows)}: the logs changed since the training"
+        )
+    return windows
 
 
 def _cut(logs, config: Config, horizon: float, stride: float, data):
