@@ -1766,6 +1766,18 @@ def _logs_cut_after_training(c) -> list[str]:
     return ["compress", out, "--out", c.path("net")]
 
 
+def _shifted_rows(rows):
+    return [[f"{float(row[0]) - 100000:.3f}", *row[1:]] for row in rows]
+
+
+# segments replayed odometry alone and reported every policy tied (windows refused it)
+for command in ("realdata", "verify"):
+    add(DATA, f"{command} --segment-seconds on measurements 1e5 s before the odometry",
+        lambda c, command=command: (realdata(c.mrclam(Robot3_Measurement=_shifted_rows))
+            if command == "realdata" else ["verify", "--data", c.mrclam(
+                Robot3_Measurement=_shifted_rows), "--segment-seconds", "10"]),
+        "robot 3's log in")  # fmt: skip
+
 # the compression distilled the windows the folder held now, 1 of the training's 2
 add(DATA, "compress of a log training whose logs were cut since", _logs_cut_after_training,
     "its training drew from 2 windows of 10 s")  # fmt: skip

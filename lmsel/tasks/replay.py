@@ -187,12 +187,24 @@ def cut_run(
     logs: list[RobotLog], config: Config, length: float, selection_fraction: float, data=None
 ) -> list[Segment]:
     """Every robot's segments, in robot order; an InputError naming the data if none fits
-    (a log shorter than one segment): a replay of nothing is no result."""
+    (a log shorter than one segment), or naming --data if none of a robot's segments
+    observes a landmark while selection is allowed (its measurements lie outside the span
+    odometry and truth cover, as :func:`cut_windows` refuses it): a replay of nothing is no
+    result, and every policy's would be odometry alone."""
     _check_identities(logs, config)
-    cut = [s for log in logs for s in segments(log, config, length, selection_fraction)]
+    where = data if data is not None else (logs[0].source if logs else "the run")
+    cut = []
+    for log in logs:
+        mine = segments(log, config, length, selection_fraction)
+        if mine and not any(observes_in_selection(s) for s in mine):
+            raise InputError(
+                f"--data: robot {log.robot}'s log in {where} has no {length:g} s segment that "
+                "observes a landmark while selection is allowed (are its measurements' times "
+                "those of its odometry?)"
+            )
+        cut += mine
     if not cut:
         spans = [0.0, *(stop - start for start, stop in map(log_span, logs))]
-        where = data if data is not None else (logs[0].source if logs else "the run")
         raise InputError(
             f"--segment-seconds: no segment of {length:g} s fits in {where} (the longest "
             f"robot log covered by odometry, measurements and ground truth is "
