@@ -18,7 +18,7 @@ from types import MappingProxyType
 
 import numpy as np
 
-from lmsel.errors import UserError
+from lmsel.errors import UserError, shown
 
 
 def c_literal(value, scalar: str) -> str:
@@ -129,4 +129,4 @@ def get_backend(name: str) -> Backend:
         return BACKENDS[name]
     except (KeyError, TypeError):
         known = ", ".join(BACKENDS)
-        raise UserError(f"--target: unknown target {name!r} (known: {known})") from None
+        raise UserError(f"--target: unknown target {shown(name)} (known: {known})") from None

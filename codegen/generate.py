@@ -28,7 +28,7 @@ from lmsel.codegen.template_cache import CompiledTemplates
 
 from lmsel.config import NOISE_PERIOD
 from lmsel.engines import LANDMARK_REJECTED, LANDMARK_UNSEEN
-from lmsel.errors import UserError
+from lmsel.errors import UserError, shown
 from lmsel.exact.selectors import SelectorKind
 from lmsel.exact.spec import FirmwareSpec
 from lmsel.exact.status import Status
@@ -286,36 +286,36 @@ def check_prefix(prefix: str) -> str:
     """A symbol prefix for --prefix: a lower-case C identifier; UserError otherwise."""
     if not (isinstance(prefix, str) and PREFIX.fullmatch(prefix) and len(prefix) <= 24):
         raise UserError(
-            f"--prefix: {prefix!r} is not a lower-case C identifier of at most 24 characters "
+            f"--prefix: {shown(prefix)} is not a lower-case C identifier of at most 24 characters "
             "(letters, digits, single underscores; e.g. left_wheel)"
         )
     if prefix in C_STANDARD_HEADERS:
         raise UserError(
-            f"--prefix: {prefix!r} would name the export's header {prefix}.h, which hides the "
+            f"--prefix: {shown(prefix)} would name the export's header {prefix}.h, which hides the "
             f"C standard library's <{prefix}.h> from every file built beside it"
         )
     if prefix in CMAKE_RESERVED_TARGETS:
         raise UserError(
-            f"--prefix: {prefix!r} would name the export's CMake library target, a name CMake "
+            f"--prefix: {shown(prefix)} would name the export's CMake library target, a name CMake "
             "reserves; choose another (e.g. left_wheel)"
         )
     if prefix.endswith("_config"):
         other = prefix.removesuffix("_config")
         raise UserError(
-            f"--prefix: {prefix!r} would name the export's header {prefix}.h, which is also "
+            f"--prefix: {shown(prefix)} would name the export's header {prefix}.h, which is also "
             f"the configuration header of an export with --prefix {other}; the two could not "
             "be built together (choose another, e.g. left_wheel)"
         )
     if prefix.startswith("lmsel_"):  # its NAME_init is lmsel_..._init: a default export's
         raise UserError(
-            f"--prefix: {prefix!r} begins with lmsel_, so its names ({prefix}_init, "
+            f"--prefix: {shown(prefix)} begins with lmsel_, so its names ({prefix}_init, "
             f"{prefix.upper()}_...) may be those of an export without --prefix (e.g. "
             "lmsel_selector_init), which could not be linked beside it; choose another "
             "(e.g. left_wheel)"
         )
     if prefix in PREFIX_CLASHES:
         raise UserError(
-            f"--prefix: {prefix!r} gives names that clash with {PREFIX_CLASHES[prefix]}; "
+            f"--prefix: {shown(prefix)} gives names that clash with {PREFIX_CLASHES[prefix]}; "
             "choose a longer prefix (e.g. left_wheel)"
         )
     return prefix

@@ -864,6 +864,26 @@ add(
     lambda c: ["evaluate", "--policy", c.compressed(text='{"format": 1, "format": 2}')],
     "key 'format' appears twice in one object",
 )
+LONG_VALUE = "s" * 100_000  # a value quoted whole made a line of 100 KB
+for label, argv in {
+    "export --prefix": ["export", "--prefix", LONG_VALUE],
+    "export --target": ["export", "--target", LONG_VALUE],
+    "verify --selector": ["verify", "--selector", LONG_VALUE],
+    "evaluate --policy": ["evaluate", "--policy", LONG_VALUE],
+    "simulate --policy": ["simulate", "--policy", LONG_VALUE],
+    "evaluate --policy NAME:": ["evaluate", "--policy", f"random:{LONG_VALUE}=1"],
+    "reproduce --scheduler": ["reproduce", "--backend", "dask", "--scheduler", LONG_VALUE],
+}.items():
+    add(CLI, f"{label} of 100,000 characters", lambda c, a=argv: [*a, "--out", c.path("o")]
+        if a[0] in ("export", "reproduce") else a, label.split()[1])  # fmt: skip
+# a traceback: dask's TypeError for an address whose transport needs its own setup
+add(CLI, "reproduce --scheduler tls://", lambda c: ["reproduce", "--quick", "--out", c.path("o"),
+    "--backend", "dask", "--scheduler", "tls://127.0.0.1:1"], "--scheduler")  # fmt: skip
+add(CLI, "export --id-map with a word of 100,000 letters", lambda c: ["export", "--id-map",
+    c.write("ids.txt", "a" * 100_000), "--out", c.path("o")], "--id-map")  # fmt: skip
+# it said "is not an integer (ASCII digits)" of 5,000 ASCII digits (int()'s digit limit)
+add(CLI, "export --id-map with an id of 5,000 digits", lambda c: ["export", "--id-map",
+    c.write("ids.txt", "9" * 5000), "--out", c.path("o")], "an id of 5,000 digits")  # fmt: skip
 for label, argv in {
     "evaluate --policy": lambda c, p: ["evaluate", "--policy", p],
     "compress RUNS": lambda c, p: ["compress", p, "--out", c.path("o")],

@@ -34,6 +34,10 @@ from lmsel.cli import (  # _threads first: it must run before anything loads num
 from lmsel.cli.common import Parser, Terminated, check_worker_environment, resolve_engine
 from lmsel.errors import UserError, clipped
 
+# The longest error line's message: a value is quoted by its start (errors.shown), and a
+# message still longer keeps its beginning (what) and its end (why), not 100 KB of input.
+MESSAGE_LIMIT = 900
+
 # The commands in the order `lmsel --help` lists them.
 COMMANDS = (evaluate, train, compress, simulate, export, verify, realdata, reproduce, config)
 
@@ -137,6 +141,8 @@ def main(argv: list[str] | None = None) -> int:
                 if isinstance(exc, StdoutError) and stdout is sys.__stdout__:
                     _discard_stdout()
                 message = " ".join(str(exc).split()) or type(exc).__name__
+                if len(message) > MESSAGE_LIMIT:  # a value quoted whole somewhere: its ends
+                    message = f"{message[:580]} ... {message[-300:]}"
                 print(f"lmsel: error: {message}", file=sys.stderr)
                 return 2
             except OSError as exc:

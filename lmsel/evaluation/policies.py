@@ -16,7 +16,7 @@ from lmsel.compression.mlp_policy import (
     selector_of,
 )
 from lmsel.config import Config
-from lmsel.errors import UserError
+from lmsel.errors import UserError, shown
 from lmsel.exact.selectors import FIRMWARE_HEURISTICS, not_on_firmware
 from lmsel.learning.policy_file import check_runs_of_training, load_policy, run_dirs
 from lmsel.learning.replacing_policy import scenario_selector
@@ -89,7 +89,8 @@ def resolve(
         raise UserError(f"--policy {spec}: cannot read it ({exc.strerror})") from None
     if not path.exists():
         raise UserError(
-            f"unknown policy {spec!r}: neither a heuristic ({', '.join(HEURISTICS)}) nor a path"
+            f"unknown policy {shown(spec)}: neither a heuristic ({', '.join(HEURISTICS)}) "
+            "nor a path"
         )
     task = make_task(config, task_name)
     label = path_label(path)

@@ -7,6 +7,7 @@ from pathlib import Path
 
 from lmsel.compression.mlp_policy import load_compressed
 from lmsel.config import Config
+from lmsel.errors import shown
 from lmsel.exact.spec import (
     ExportError,
     FirmwareReplacement,
@@ -88,7 +89,7 @@ def spec_from_selector(
 
     if name not in FIRMWARE_HEURISTICS:
         raise ExportError(
-            f"--selector {name!r}: the firmware ships the heuristics "
+            f"--selector {shown(name)}: the firmware ships the heuristics "
             f"{', '.join(FIRMWARE_HEURISTICS)} (a learned policy goes in with --policy FILE.json)"
         )
     selector = build_selector(name, config, config.task.name, seed)
@@ -188,7 +189,10 @@ def with_id_map(spec: FirmwareSpec, path: str | None) -> FirmwareSpec:
         try:
             ids.append(decimal_integer(word))
         except ValueError:
-            message = f"--id-map {path}: {word!r} is not an integer (ASCII digits)"
+            if word.isascii() and word.lstrip("+-").isdigit():  # beyond int()'s 4300 digits
+                message = f"--id-map {path}: an id of {len(word):,} digits, beyond any marker's"
+            else:
+                message = f"--id-map {path}: {shown(word)} is not an integer (ASCII digits)"
             raise ExportError(message) from None
     return firmware_spec(
         spec.config, spec.task, spec.features, spec.theta, spec.scalar, spec.policy_name, ids,

@@ -27,7 +27,7 @@ import signal
 import threading
 import time
 
-from lmsel.errors import UserError
+from lmsel.errors import UserError, clipped, shown
 from lmsel.progress import children_ignore_ctrl_c
 from lmsel.reproduce.pieces import run_piece
 
@@ -137,8 +137,10 @@ class DaskBackend:
         else:
             try:
                 self._client = Client(scheduler, timeout=15)
-            except (OSError, TimeoutError, ValueError) as exc:
-                raise UserError(f"--scheduler {scheduler}: cannot connect ({exc})") from None
+            except Exception as exc:  # OSError, a TLS or UCX address without its setup, ...
+                raise UserError(
+                    f"--scheduler {shown(scheduler)}: cannot connect ({clipped(exc, 160)})"
+                ) from None
         self.address = self._client.scheduler.address
         self.workers = max(1, sum(self._client.nthreads().values()))
         self._shared: dict = {}
@@ -176,7 +178,7 @@ class DaskBackend:
 
 def make_backend(name: str, jobs: int, scheduler: str | None = None):
     if name not in BACKENDS:
-        raise UserError(f"--backend: must be one of {', '.join(BACKENDS)}, got {name!r}")
+        raise UserError(f"--backend: must be one of {', '.join(BACKENDS)}, got {shown(name)}")
     if scheduler is not None and name != "dask":
         raise UserError("--scheduler needs --backend dask")
     if jobs < 1:

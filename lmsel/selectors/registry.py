@@ -6,7 +6,7 @@ import importlib
 from functools import partial
 
 from lmsel.config import Config
-from lmsel.errors import UserError
+from lmsel.errors import UserError, shown
 from lmsel.selectors.heuristics import (
     AllSelector,
     EquidistantSelector,
@@ -106,10 +106,10 @@ def build_selector(spec: str, config: Config, task_name: str, seed: int, runner=
     """
     name, colon, rest = spec.partition(":")
     if name not in _BUILDERS:
-        raise UserError(f"unknown policy {spec!r} (known: {', '.join(HEURISTICS)})")
+        raise UserError(f"unknown policy {shown(spec)} (known: {', '.join(HEURISTICS)})")
     if colon and not rest:
         raise UserError(
-            f"--policy {spec!r}: nothing follows the ':' (NAME:key=value, or NAME alone)"
+            f"--policy {shown(spec)}: nothing follows the ':' (NAME:key=value, or NAME alone)"
         )
     if name in _TUNED:
         from lmsel.selectors.tuning import parse_given
