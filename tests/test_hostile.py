@@ -2663,6 +2663,9 @@ PIECE_DAMAGE = {
     "piece folder is a file": lambda f: (shutil.rmtree(f), f.write_text("x")),
     "piece.json without seconds": lambda f: _edit_json_drop(f / "piece.json", "seconds"),
     "piece.json seconds text": lambda f: _edit_json(f / "piece.json", seconds="x"),
+    # two of them made the report's time table print inf
+    "piece.json seconds 1e308": lambda f: _edit_json(f / "piece.json", seconds=1e308),
+    "piece.json seconds negative": lambda f: _edit_json(f / "piece.json", seconds=-5.0),
     # a FIFO hung the check for good; a link to /dev/zero would have read without end
     "piece.json a FIFO": lambda f: (_delete(f / "piece.json"), os.mkfifo(f / "piece.json")),
     "piece.json a link to /dev/zero": lambda f: (
@@ -2685,6 +2688,33 @@ def _edit_json_drop(path: Path, key: str) -> None:
     record = json.loads(path.read_text())
     record.pop(key)
     path.write_text(json.dumps(record))
+
+
+RUNS_DAMAGE = {  # runs.jsonl lines that are no invocation: a traceback, after results.json
+    "not UTF-8": b"\xff\xfe garbage\n",
+    "a number": b"3\n",
+    "phases a list": b'{"finished": "x", "command": "c", "backend": "b", "wall_seconds": 1, '
+    b'"phases": []}\n',
+    "worker seconds text": b'{"finished": "x", "command": "c", "backend": "b", '
+    b'"wall_seconds": 1, "phases": {"training": {"computed": 1, "worker_seconds": "x"}}}\n',
+}
+
+
+@pytest.mark.parametrize("damage", RUNS_DAMAGE, ids=list(RUNS_DAMAGE))
+def test_a_damaged_runs_history_line_is_dropped(damage, tmp_path):
+    """runs.jsonl is a record, not an input: a line that is no invocation is dropped when
+    the next invocation that computes is appended, and the report reads only whole ones."""
+    from lmsel.reproduce.run import _record_invocation
+
+    path = tmp_path / "runs.jsonl"
+    timing = {"backend": "loky", "wall_seconds": 2.0,
+              "phases": {"training": {"computed": 1, "cached": 0, "worker_seconds": 1.5,
+                                     "wall_span_seconds": 1.0}}}  # fmt: skip
+    _record_invocation(path, timing, "lmsel reproduce")
+    path.write_bytes(path.read_bytes() + RUNS_DAMAGE[damage])
+    history = _record_invocation(path, timing, "lmsel reproduce --quick")
+    assert [h["command"] for h in history] == ["lmsel reproduce", "lmsel reproduce --quick"]
+    assert len(path.read_text().splitlines()) == 2
 
 
 @pytest.mark.parametrize("damage", PIECE_DAMAGE, ids=list(PIECE_DAMAGE))

@@ -12,9 +12,9 @@ that did the work survives the reruns that only redraw the report).
 from __future__ import annotations
 
 import json
+import math
 import shlex
 import shutil
-import sys
 import time
 from collections import Counter
 from dataclasses import asdict
@@ -84,9 +84,8 @@ def reproduce(
     store = Store(out)
     try:
         if not quiet:
-            print(
-                f"lmsel reproduce: {len(plan.pieces)} pieces, {runner.describe()}", file=sys.stderr
-            )
+            # on stdout: stderr holds only the progress bar and, on bad input, the one line
+            print(f"lmsel reproduce: {len(plan.pieces)} pieces, {runner.describe()}", flush=True)
         log = execute(plan, store, runner, on_stored=on_stored, quiet=quiet)
     except BaseException:  # Ctrl-C, SIGTERM, a failed piece: no worker keeps computing
         runner.abort()
@@ -179,16 +178,43 @@ def _record_invocation(path: Path, timing: dict, command: str | None) -> list[di
         **timing,
     }
     history = []
-    if path.exists():
-        for line in path.read_text().splitlines():
+    if path.is_file():
+        # the history is a record, not an input: a line cut by a crash, or one edited into
+        # something else (not UTF-8, not an invocation), is dropped, never an error
+        for line in path.read_bytes().decode("utf-8", "replace").splitlines():
             try:
-                history.append(json.loads(line))
+                recorded = json.loads(line)
             except json.JSONDecodeError:
-                continue  # a line cut by a crash: the history is a record, not an input
+                continue
+            if _is_invocation(recorded):
+                history.append(recorded)
     history.append(entry)
     if any(phase["computed"] for phase in timing["phases"].values()):
         write_text(path, "".join(json.dumps(h, sort_keys=True) + "\n" for h in history))
     return history
+
+
+def _is_invocation(entry) -> bool:
+    """Whether a runs.jsonl line is what :func:`_record_invocation` writes, as the report
+    reads it: its time, command, backend and wall seconds, and per phase the pieces computed
+    and their worker seconds."""
+    if not isinstance(entry, dict) or not isinstance(entry.get("phases"), dict):
+        return False
+    numbers = (int, float)
+    return (
+        isinstance(entry.get("finished"), str)
+        and isinstance(entry.get("command"), (str, type(None)))
+        and isinstance(entry.get("backend"), str)
+        and isinstance(entry.get("wall_seconds"), numbers)
+        and all(
+            isinstance(phase, dict)
+            and type(phase.get("computed")) is int
+            and isinstance(phase.get("worker_seconds"), numbers)
+            and math.isfinite(phase["worker_seconds"])
+            for phase in entry["phases"].values()
+        )
+        and math.isfinite(entry["wall_seconds"])
+    )
 
 
 def command_line(argv: list[str]) -> str:

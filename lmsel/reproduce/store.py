@@ -46,6 +46,11 @@ _CODE = (
 )
 
 
+# The most seconds a stored piece may say it took (115 days; the longest take hours): a
+# record beyond, or negative, was edited, and the piece is computed again.
+PIECE_SECONDS_LIMIT = 1e7
+
+
 @lru_cache(maxsize=1)
 def code_fingerprint() -> str:
     """SHA-256 over the source (and the C templates) of everything that computes a piece."""
@@ -104,7 +109,8 @@ class Store:
             recorded, seconds = meta["files"], meta["seconds"]
         except (OSError, ValueError, KeyError, TypeError):
             return False
-        if not finite_number(seconds):  # the time tables add every piece's seconds
+        # the time tables add every piece's seconds: 1e308 twice would print inf
+        if not finite_number(seconds) or not 0 <= seconds <= PIECE_SECONDS_LIMIT:
             return False
         try:
             if not isinstance(recorded, dict):
