@@ -270,15 +270,27 @@ PREFIX_CLASHES = {
     **dict.fromkeys(("cnd", "mtx", "thrd", "tss"), "C11 <threads.h>'s cnd_init, mtx_init, ..."),
     "sem": "POSIX <semaphore.h>'s sem_init",
     "si": "<signal.h>'s si_status macro",
+    "atomic": "C11 <stdatomic.h>'s atomic_init macro",  # a hunt of 2026-12-25
     **dict.fromkeys(("golden", "golden_vectors"), "the names of --with-check's golden vectors"),
 }
 
 
-# Target names CMake reserves (policy CMP0037; "test" once CTest is on): the export's
-# CMakeLists.txt names its library target PREFIX, and would not configure
+# Beginnings of names the C library and POSIX reserve, where the export's PREFIX_init,
+# PREFIX_status, ... meet theirs (pthread_mutex gives pthread_mutex_init, posix_spawnattr
+# posix_spawnattr_init, inet6_opt inet6_opt_init, atomic_flag C11's atomic_ names).
+RESERVED_BEGINNINGS = {
+    "pthread": "POSIX <pthread.h>",
+    "posix": "POSIX (posix_spawnattr_init, ...)",
+    "inet6": "POSIX <netinet/in.h> (inet6_opt_init, ...)",
+    "atomic_": "C11 <stdatomic.h>",
+}
+
+# Target names CMake reserves (policy CMP0037; "test" once CTest is on), and the libraries
+# the export's CMakeLists.txt links (m: libm): it names its library target PREFIX, and
+# would not configure ("Target m links to itself")
 CMAKE_RESERVED_TARGETS = frozenset(
     "all clean depend edit_cache help install list_install_components package "
-    "package_source rebuild_cache test".split()
+    "package_source rebuild_cache test m".split()
 )
 
 
@@ -297,7 +309,7 @@ def check_prefix(prefix: str) -> str:
     if prefix in CMAKE_RESERVED_TARGETS:
         raise UserError(
             f"--prefix: {shown(prefix)} would name the export's CMake library target, a name CMake "
-            "reserves; choose another (e.g. left_wheel)"
+            "reserves or a library the export links (m); choose another (e.g. left_wheel)"
         )
     if prefix.endswith("_config"):
         other = prefix.removesuffix("_config")
@@ -313,6 +325,12 @@ def check_prefix(prefix: str) -> str:
             "lmsel_selector_init), which could not be linked beside it; choose another "
             "(e.g. left_wheel)"
         )
+    for beginning, owner in RESERVED_BEGINNINGS.items():
+        if prefix.startswith(beginning):
+            raise UserError(
+                f"--prefix: {shown(prefix)} begins with {beginning}, whose names {owner} "
+                f"reserves ({prefix}_init would be one); choose another (e.g. left_wheel)"
+            )
     if prefix in PREFIX_CLASHES:
         raise UserError(
             f"--prefix: {shown(prefix)} gives names that clash with {PREFIX_CLASHES[prefix]}; "

@@ -2230,8 +2230,11 @@ for label, argv in [
 # test, all, install: CMake's reserved target names (the package did not configure);
 # left_config: the configuration header of an export with --prefix left; lmsel_selector,
 # lmsel_half: names of a default export (lmsel_selector_init, LMSEL_HALF_GOAL_TOLERANCE)
+# m: the library target linked to libm, itself; atomic, pthread_mutex, posix_spawnattr,
+# inet6_opt, atomic_flag: names C11 and POSIX headers hold (atomic_init, pthread_mutex_init)
 for prefix in ("math", "string", "stdint", "f", "x", "mtx", "sem", "si", "golden", "test",
-               "all", "install", "left_config", "lmsel_selector", "lmsel_half"):  # fmt: skip
+               "all", "install", "left_config", "lmsel_selector", "lmsel_half", "m", "atomic",
+               "pthread_mutex", "posix_spawnattr", "inet6_opt", "atomic_flag"):  # fmt: skip
     add(
         CLI,
         f"export --prefix {prefix}",
