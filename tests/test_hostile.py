@@ -2499,6 +2499,19 @@ def test_the_environments_compiler_flags_do_not_reach_the_firmware(tmp_path):
     assert {k: ours[k] for k in same} == {k: theirs[k] for k in same}
 
 
+@pytest.mark.parametrize("cc", ["gcc -Dfloat=double", "gcc -m32", ""])
+def test_a_compiler_choice_that_carries_flags_is_one_line(tmp_path, monkeypatch, capsys, cc):
+    """CC='gcc -Dfloat=double' was a traceback (cffi's declarations no longer matched the C),
+    -m32 eight lines of compiler output, and an empty CC a line naming no variable."""
+    monkeypatch.setenv("LMSEL_CACHE", str(tmp_path / "cache"))
+    monkeypatch.setenv("CC", cc)
+    code = main(["evaluate", "--engine", "c", "--policy", "m-first", "--episodes", "1",
+                 "--landmarks", "13", "--capacity", "3"])  # fmt: skip
+    err = capsys.readouterr().err
+    assert code == 2 and len(err.splitlines()) == 1 and "CC=" in err, err
+    assert not (tmp_path / "cache").exists() or not any((tmp_path / "cache").rglob("*.so"))
+
+
 def test_a_quoted_tilde_in_the_compile_cache_is_home(tmp_path, monkeypatch):
     """LMSEL_CACHE='~/c' (quoted, so no shell expanded it) made a folder named ~ in the
     working folder."""

@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from lmsel.codegen.generate import render_c, render_sim
-from lmsel.errors import UserError
+from lmsel.errors import UserError, clipped
 from lmsel.exact.spec import FORMAT_VERSION, FirmwareSpec
 from lmsel.io import cache_dir
 
@@ -202,6 +202,7 @@ def compile_cached(prefix: str, files: dict[str, str], declarations: str, header
     ``what`` could not be compiled."""
     import cffi
 
+    _check_compiler_choice(what)
     key = _key(files, declarations, flags)
     name = f"{prefix}{key}"
     root = cache_dir() / "ffi"
@@ -274,6 +275,23 @@ def compile_cached(prefix: str, files: dict[str, str], declarations: str, header
 # it is part of the key.
 _FOREIGN_FLAGS = ("CFLAGS", "CPPFLAGS", "LDFLAGS", "ARFLAGS", "CCSHARED", "OPT", "BASECFLAGS")
 _COMPILER_CHOICE = ("CC", "LDSHARED")
+
+
+def _check_compiler_choice(what: str) -> None:
+    """CC names the compiler (a wrapper before it, ccache gcc, is fine), not flags: CC='gcc
+    -Dfloat=double' changed the C's types under cffi's declarations (a traceback), and flags
+    there would undo the bit-exactness as CFLAGS would. An empty CC named no compiler."""
+    if "CC" not in os.environ:
+        return
+    words = os.environ["CC"].split()
+    flags = [word for word in words if word.startswith("-")]
+    if not words or flags:
+        shown_cc = clipped(repr(os.environ["CC"]), 80)
+        why = "names no compiler" if not words else f"carries the flag {clipped(flags[0], 40)}"
+        raise BuildError(
+            f"cannot compile {what}: CC={shown_cc} {why}; CC names the compiler alone "
+            "(lmsel compiles with its own flags, for the same bits everywhere)"
+        )
 
 
 @contextlib.contextmanager
