@@ -2588,6 +2588,20 @@ def test_a_damaged_compile_cache_is_built_again(tmp_path):
             None,
             "LOKY_MAX_CPU_COUNT",
         ),
+        (  # loky's ModuleNotFoundError traceback at the first parallel call
+            "LOKY_PICKLER a module that is not there, --jobs 2",
+            ["evaluate", "--policy", "m-first", "--episodes", "2", "--jobs", "2"],
+            {"LOKY_PICKLER": "nonexistent"},
+            None,
+            "LOKY_PICKLER",
+        ),
+        (  # joblib's ValueError traceback (cannot find context for 'bogus')
+            "JOBLIB_START_METHOD bogus, --jobs 2",
+            ["evaluate", "--policy", "m-first", "--episodes", "2", "--jobs", "2"],
+            {"JOBLIB_START_METHOD": "bogus"},
+            None,
+            "JOBLIB_START_METHOD",
+        ),
     ],
 )
 def test_the_process_environment_adds_no_line(tmp_path, label, argv, env, stdout_path,

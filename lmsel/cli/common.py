@@ -240,18 +240,39 @@ def add_jobs(
 
 
 def check_worker_environment(environ) -> None:
-    """loky, which starts --jobs' worker processes, reads LOKY_MAX_CPU_COUNT with int() and
-    raises deep inside the first parallel call: refuse a value it cannot read, up front."""
+    """joblib and loky, which start --jobs' worker processes, read LOKY_MAX_CPU_COUNT with
+    int(), import the module LOKY_PICKLER names and look JOBLIB_START_METHOD up, all deep
+    inside the first parallel call: refuse a value they cannot use, up front."""
+    import importlib.util
+    import multiprocessing
+
     value = environ.get("LOKY_MAX_CPU_COUNT")
-    if value is None:
-        return
-    try:
-        int(value)
-    except ValueError:
+    if value is not None:
+        try:
+            int(value)
+        except ValueError:
+            raise UserError(
+                f"environment variable LOKY_MAX_CPU_COUNT: must be a whole number (loky reads "
+                f"it to start --jobs' workers), not {shown(value)}"
+            ) from None
+    pickler = environ.get("LOKY_PICKLER")
+    if pickler is not None and pickler not in ("", "cloudpickle", "pickle"):
+        try:
+            found = pickler.isidentifier() and importlib.util.find_spec(pickler) is not None
+        except (ImportError, ValueError):
+            found = False
+        if not found:
+            raise UserError(
+                f"environment variable LOKY_PICKLER: names no module loky can import "
+                f"({shown(pickler)}; cloudpickle or pickle)"
+            )
+    method = environ.get("JOBLIB_START_METHOD")
+    methods = {"", "loky", "loky_init_main", *multiprocessing.get_all_start_methods()}
+    if method is not None and method not in methods:
         raise UserError(
-            f"environment variable LOKY_MAX_CPU_COUNT: must be a whole number (loky reads it "
-            f"to start --jobs' workers), not {value!r}"
-        ) from None
+            f"environment variable JOBLIB_START_METHOD: must be one of "
+            f"{', '.join(sorted(methods - {''}))}, not {shown(method)}"
+        )
 
 
 def add_firmware(parser: argparse.ArgumentParser) -> None:
