@@ -994,6 +994,12 @@ for section, key, value in (
     add(TOML, f"{section}.{key} a value of {len(value):,} characters",
         lambda c, s=section, k=key, v=value: ["config", "--config", c.toml(f"[{s}]\n{k} = {v}\n")],
         f"{section}.{key}")  # fmt: skip
+# export wrote LMSEL_RANGE_VAR 0x0p+0f, and the example's every call failed
+for command in ("export", "verify"):
+    add(TOML, f"{command}: a range noise whose float variance is 0",
+        lambda c, command=command: [command, "--config", c.toml("[sensor]\nrange_noise = 1e-30\n"),
+            "--selector", "m-first", *(["--out", c.path("fw")] if command == "export" else
+            ["--episodes", "1"])], "sensor.range_noise = 1e-30")  # fmt: skip
 add(TOML, "an unknown key of 100,000 characters",
     lambda c: ["config", "--config", c.toml("[world]\n" + "k" * 100_000 + " = 1\n")],
     "world.kkkkkkkkkk")  # fmt: skip

@@ -409,9 +409,44 @@ def firmware_spec(
             seen[sensor_id] = landmark
     if heuristic is not None and theta is not None:
         raise ExportError("a firmware has one built-in selector: a network or a heuristic")
-    return FirmwareSpec(
+    spec = FirmwareSpec(
         scalar, config, task, features, theta, policy_name, id_map, heuristic, replacement
     )
+    _check_noise_in_scalar(spec)
+    return spec
+
+
+# The firmware's noise constants by the config field they come from: a positive one that the
+# scalar type rounds to zero or to a subnormal makes a filter that cannot work (a variance of
+# 0x0p+0f: every observation's innovation covariance singular), where the numpy engine's
+# doubles would still run.
+NOISE_CONSTANTS = {
+    "RANGE_STD": "sensor.range_noise", "RANGE_VAR": "sensor.range_noise",
+    "BEARING_STD": "sensor.bearing_noise", "BEARING_VAR": "sensor.bearing_noise",
+    "INITIAL_POSITION_VAR": "filter.initial_position_std",
+    "INITIAL_HEADING_VAR": "filter.initial_heading_std",
+    "SPEED_NOISE": "robot.speed_noise", "TURN_NOISE": "robot.turn_noise",
+    "TURN_NOISE_PER_METRE": "robot.turn_noise_per_metre",
+}  # fmt: skip
+
+
+def _check_noise_in_scalar(spec: FirmwareSpec) -> None:
+    tiny = float(np.finfo(np.float32 if spec.scalar == "float" else np.float64).tiny)
+    sections = spec.config.to_dict()
+    for name, value in spec.constants().items():
+        field = NOISE_CONSTANTS.get(name)
+        if field is None or abs(float(value)) >= tiny:
+            continue
+        section, key = field.split(".")
+        configured = sections[section][key]
+        if configured == 0.0:
+            continue  # no noise asked for: zero is what it is
+        raise ExportError(
+            f"{field} = {configured:g}: the firmware's {name} is "
+            f"{float(value):g} in --scalar {spec.scalar} (below its smallest normal number, "
+            f"{tiny:.3g}), and its filter cannot work with it; use a larger noise"
+            + (" or --scalar double" if spec.scalar == "float" else "")
+        )
 
 
 def _checked_theta(theta, features: FeatureSpec, what: str) -> tuple[float, ...]:
