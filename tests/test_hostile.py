@@ -994,6 +994,10 @@ for section, key, value in (
     add(TOML, f"{section}.{key} a value of {len(value):,} characters",
         lambda c, s=section, k=key, v=value: ["config", "--config", c.toml(f"[{s}]\n{k} = {v}\n")],
         f"{section}.{key}")  # fmt: skip
+# it named neither learning.features nor the config
+add(TOML, "export --selector with learning.features = '4g'", lambda c: ["export", "--config",
+    c.toml('[learning]\nfeatures = "4g"\n'), "--selector", "equidistant", "--out",
+    c.path("fw")], "learning.features = '4g'")  # fmt: skip
 # export wrote LMSEL_RANGE_VAR 0x0p+0f, and the example's every call failed
 for command in ("export", "verify"):
     add(TOML, f"{command}: a range noise whose float variance is 0",

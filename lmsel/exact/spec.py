@@ -495,6 +495,13 @@ def heuristic_spec(
     from lmsel.features import FEATURE_SETS
 
     features = FeatureSpec.for_scenario(FEATURE_SETS[config.learning.features], config, task)
+    try:  # the firmware computes the configuration's features, which a heuristic does not read
+        check_firmware_features(features)
+    except ExportError as exc:
+        raise ExportError(
+            f"learning.features = {config.learning.features!r}: {exc} (a heuristic's firmware "
+            "computes the configuration's features too; use a set of the firmware's, e.g. 4)"
+        ) from None
     return firmware_spec(
         config, task, features, None, scalar, heuristic.name,
         heuristic=heuristic if built_in else None,
