@@ -214,6 +214,9 @@ def test_bad_actions_steps_and_seeds_are_one_line_errors():
     env.step(np.int64(1))  # numpy integers are actions too
     with pytest.raises(ConfigError, match=r"^seed: must be an integer >= 0, got -3$"):
         env.reset(seed=-3)
+    for big in (2**63, 10**100):  # beyond what `lmsel evaluate --seed` replays
+        with pytest.raises(ConfigError, match=r"^seed: must be <= 9223372036854775807"):
+            LandmarkSelectionEnv(seed=big)
 
 
 @pytest.mark.parametrize("asynchronous", [False, True])

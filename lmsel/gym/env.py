@@ -36,7 +36,7 @@ from gymnasium import spaces
 
 from lmsel.config import Config, load
 from lmsel.engines import ENGINES, SCALARS
-from lmsel.errors import ConfigError, InputError
+from lmsel.errors import ConfigError, InputError, shown
 from lmsel.features import FeatureSpec
 from lmsel.gym.episodes import Decision, PausedEpisode, episode_runner
 from lmsel.seeding import Purpose, episode_seed
@@ -47,15 +47,22 @@ PURPOSES = {purpose.name.lower().replace("_", "-"): purpose for purpose in Purpo
 REJECT, ACCEPT = 0, 1
 
 
-def _whole(name: str, value, minimum: int) -> int:
+# The largest root seed, as `lmsel evaluate --seed` takes it: an environment's episodes are
+# the CLI's, replayable by it.
+SEED_LIMIT = 2**63 - 1
+
+
+def _whole(name: str, value, minimum: int, maximum: int | None = None) -> int:
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
-        raise ConfigError(f"{name}: must be an integer >= {minimum}, got {value!r}")
+        raise ConfigError(f"{name}: must be an integer >= {minimum}, got {shown(value)}")
+    if maximum is not None and value > maximum:
+        raise ConfigError(f"{name}: must be <= {maximum} (as --seed), got {shown(value)}")
     return int(value)
 
 
 def _choice(name: str, value, known) -> str:
     if value not in known:
-        raise ConfigError(f"{name}: must be one of {', '.join(known)}, got {value!r}")
+        raise ConfigError(f"{name}: must be one of {', '.join(known)}, got {shown(value)}")
     return value
 
 
@@ -120,7 +127,7 @@ class LandmarkSelectionEnv(gym.Env):
         self.config = environment_config(config, task, landmarks, capacity, features)
         self.engine = _choice("engine", engine, ENGINES)
         self.scalar = _choice("scalar", scalar, SCALARS)
-        self.root_seed = _whole("seed", seed, 0)
+        self.root_seed = _whole("seed", seed, 0, SEED_LIMIT)
         self.purpose = PURPOSES[_choice("purpose", purpose, tuple(PURPOSES))]
         self.run = _whole("run", run, 0)
         self.index_stride = _whole("index_stride", index_stride, 1)
@@ -147,7 +154,7 @@ class LandmarkSelectionEnv(gym.Env):
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         if seed is not None:
-            seed = _whole("seed", seed, 0)  # before gymnasium's own check, in lmsel's words
+            seed = _whole("seed", seed, 0, SEED_LIMIT)  # before gymnasium's, in lmsel's words
         super().reset(seed=seed)
         if self._episode is not None:
             self._episode.abandon()
