@@ -270,19 +270,20 @@ PREFIX_CLASHES = {
     **dict.fromkeys(("cnd", "mtx", "thrd", "tss"), "C11 <threads.h>'s cnd_init, mtx_init, ..."),
     "sem": "POSIX <semaphore.h>'s sem_init",
     "si": "<signal.h>'s si_status macro",
-    "atomic": "C11 <stdatomic.h>'s atomic_init macro",  # a hunt of 2026-12-25
     **dict.fromkeys(("golden", "golden_vectors"), "the names of --with-check's golden vectors"),
 }
 
 
 # Beginnings of names the C library and POSIX reserve, where the export's PREFIX_init,
 # PREFIX_status, ... meet theirs (pthread_mutex gives pthread_mutex_init, posix_spawnattr
-# posix_spawnattr_init, inet6_opt inet6_opt_init, atomic_flag C11's atomic_ names).
+# posix_spawnattr_init, inet6_opt inet6_opt_init, atomic atomic_init, C11's macro): every
+# export name begins PREFIX_, so the prefix and its underscore are compared (pthreadless and
+# posix2 are free).
 RESERVED_BEGINNINGS = {
-    "pthread": "POSIX <pthread.h>",
-    "posix": "POSIX (posix_spawnattr_init, ...)",
-    "inet6": "POSIX <netinet/in.h> (inet6_opt_init, ...)",
-    "atomic_": "C11 <stdatomic.h>",
+    "pthread_": "POSIX <pthread.h>",
+    "posix_": "POSIX (posix_spawnattr_init, ...)",
+    "inet6_": "POSIX <netinet/in.h> (inet6_opt_init, ...)",
+    "atomic_": "C11 <stdatomic.h> (atomic_init, ...)",
 }
 
 # Target names CMake reserves (policy CMP0037; "test" once CTest is on), and the libraries
@@ -326,9 +327,9 @@ def check_prefix(prefix: str) -> str:
             "(e.g. left_wheel)"
         )
     for beginning, owner in RESERVED_BEGINNINGS.items():
-        if prefix.startswith(beginning):
+        if f"{prefix}_".startswith(beginning):
             raise UserError(
-                f"--prefix: {shown(prefix)} begins with {beginning}, whose names {owner} "
+                f"--prefix: {shown(prefix)} gives names beginning {beginning}, which {owner} "
                 f"reserves ({prefix}_init would be one); choose another (e.g. left_wheel)"
             )
     if prefix in PREFIX_CLASHES:

@@ -205,12 +205,13 @@ def staged_folder(path: Path):
     when the block succeeds and removed when it does not (a refusal found only by running,
     Ctrl-C, SIGTERM): an interrupted command leaves none of its files, not some of them,
     which a later command would read as the whole result."""
-    stage = Path(path) / f".lmsel-partial-{os.getpid()}"
-    stage.mkdir()
+    # its own name (a folder a killed run left, under a PID used again, is no obstacle)
+    stage = Path(tempfile.mkdtemp(prefix=".lmsel-partial-", dir=path))
     try:
         yield stage
-        for item in sorted(stage.iterdir()):
-            os.replace(item, Path(path) / item.name)
+        with signals_deferred():  # all moved, or none: Ctrl-C waits for the last
+            for item in sorted(stage.iterdir()):
+                os.replace(item, Path(path) / item.name)
     finally:
         shutil.rmtree(stage, ignore_errors=True)
 

@@ -68,6 +68,32 @@ def test_the_firmware_normalises_features_as_evaluate_does_on_every_target(overr
     assert (spec.features.high != trained.high) == bool(overrides)  # the test has a contrast
 
 
+@pytest.mark.parametrize(
+    "toml",
+    [
+        "[filter]\ninitial_position_std = 1e-20\n",
+        "[filter]\ninitial_heading_std = 1e-20\n",
+        "[robot]\nturn_noise = 0.0\n",
+    ],
+)
+def test_tiny_initial_and_process_noise_still_export(tmp_path, capsys, toml):
+    """Only the observation variances must be normal numbers in the scalar type: a subnormal
+    initial variance or no process noise filters (the refusal once took them too)."""
+    config = tmp_path / "target.toml"
+    config.write_text(toml)
+    status, err, out = _export(tmp_path, capsys, "--config", str(config), "--allow-mismatch")
+    assert status == 0 and (out / "lmsel.c").exists(), err
+
+
+@pytest.mark.parametrize("prefix", ["pthreadless", "posix2", "inet6x", "atomics", "motor"])
+def test_prefixes_beside_the_reserved_beginnings_are_free(prefix):
+    """pthread_, posix_, inet6_ and atomic_ are reserved beginnings; a prefix that only
+    shares their letters gives no reserved name (its names begin PREFIX_)."""
+    from lmsel.codegen.generate import check_prefix
+
+    assert check_prefix(prefix) == prefix
+
+
 def test_a_policy_for_another_sensor_range_is_refused_even_with_allow_mismatch(tmp_path, capsys):
     """d_l is normalised by the sensor's reach: the firmware cannot compute the policy's d_l."""
     config = tmp_path / "target.toml"

@@ -24,6 +24,7 @@ import numpy as np
 import pytest
 
 from lmsel.cli import main
+from lmsel.errors import UserError
 
 ROOT = Path(__file__).parent
 EXCERPT = ROOT / "data" / "mrclam-excerpt"
@@ -998,6 +999,11 @@ for section, key, value in (
 add(TOML, "export --selector with learning.features = '4g'", lambda c: ["export", "--config",
     c.toml('[learning]\nfeatures = "4g"\n'), "--selector", "equidistant", "--out",
     c.path("fw")], "learning.features = '4g'")  # fmt: skip
+# a scale that makes the product tiny: it named sensor.range_noise alone, after the policy's path
+add(TOML, "export: an observation noise scale whose float variance is subnormal",
+    lambda c: ["export", "--config", c.toml("[filter]\nobservation_noise_scale = 1e-19\n"),
+               "--allow-mismatch", "--out", c.path("fw")],
+    "sensor.range_noise = 0.1 x filter.observation_noise_scale = 1e-19")  # fmt: skip
 # export wrote LMSEL_RANGE_VAR 0x0p+0f, and the example's every call failed
 for command in ("export", "verify"):
     add(TOML, f"{command}: a range noise whose float variance is 0",
@@ -2640,6 +2646,21 @@ def test_the_process_environment_adds_no_line(tmp_path, label, argv, env, stdout
     lines = done.stderr.splitlines()
     assert done.returncode == 2 and len(lines) == 1, (label, done.stderr)
     assert lines[0].startswith("lmsel: error: ") and expected in lines[0], lines[0]
+
+
+def test_the_worker_environment_check_takes_what_loky_takes():
+    """LOKY_PICKLER=json (a module without a Pickler) was loky's AttributeError traceback, and
+    the dotted cloudpickle.cloudpickle, which loky imports, was refused; joblib strips
+    JOBLIB_START_METHOD."""
+    from lmsel.cli.common import check_worker_environment
+
+    for fine in ({"LOKY_PICKLER": "cloudpickle.cloudpickle"}, {"LOKY_PICKLER": "pickle"},
+                 {"JOBLIB_START_METHOD": " spawn"}, {"JOBLIB_START_METHOD": "loky"}):  # fmt: skip
+        check_worker_environment(fine)
+    for bad, name in (({"LOKY_PICKLER": "json"}, "LOKY_PICKLER"),
+                      ({"JOBLIB_START_METHOD": "bogus"}, "JOBLIB_START_METHOD")):  # fmt: skip
+        with pytest.raises(UserError, match=name):
+            check_worker_environment(bad)
 
 
 def test_output_lines_survive_a_strict_encoding_and_a_bad_backend(tmp_path):

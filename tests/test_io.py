@@ -26,3 +26,29 @@ def test_a_tree_whose_last_file_fails_leaves_every_old_file(tmp_path):
     assert {p.name: p.read_text() for p in tmp_path.iterdir()} == old  # no temporary either
     atomic_write_all(items[:2])
     assert (tmp_path / "a.h").read_text() == "new a" and (tmp_path / "b.c").read_text() == "new b"
+
+
+def test_a_staged_folder_moves_its_files_together_and_a_stale_one_is_no_obstacle(tmp_path):
+    """A run killed with SIGKILL leaves its stage behind: the next one, even under the same
+    PID, stages in a folder of its own; a failed block leaves nothing in the output."""
+    import os
+
+    import pytest
+
+    from lmsel.io import staged_folder
+
+    (tmp_path / f".lmsel-partial-{os.getpid()}").mkdir()  # a killed run's, same PID
+    with staged_folder(tmp_path) as stage:
+        (stage / "run-00.json").write_text("a")
+        (stage / "run-01.json").write_text("b")
+        assert not (tmp_path / "run-00.json").exists()
+    assert (tmp_path / "run-00.json").read_text() == "a" and (tmp_path / "run-01.json").exists()
+    with pytest.raises(KeyboardInterrupt), staged_folder(tmp_path) as stage:
+        (stage / "run-02.json").write_text("c")
+        raise KeyboardInterrupt
+    assert not (tmp_path / "run-02.json").exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == [
+        f".lmsel-partial-{os.getpid()}",
+        "run-00.json",
+        "run-01.json",
+    ]

@@ -243,7 +243,7 @@ def check_worker_environment(environ) -> None:
     """joblib and loky, which start --jobs' worker processes, read LOKY_MAX_CPU_COUNT with
     int(), import the module LOKY_PICKLER names and look JOBLIB_START_METHOD up, all deep
     inside the first parallel call: refuse a value they cannot use, up front."""
-    import importlib.util
+    import importlib
     import multiprocessing
 
     value = environ.get("LOKY_MAX_CPU_COUNT")
@@ -257,18 +257,18 @@ def check_worker_environment(environ) -> None:
             ) from None
     pickler = environ.get("LOKY_PICKLER")
     if pickler is not None and pickler not in ("", "cloudpickle", "pickle"):
-        try:
-            found = pickler.isidentifier() and importlib.util.find_spec(pickler) is not None
-        except (ImportError, ValueError):
-            found = False
-        if not found:
+        try:  # loky imports it and takes its Pickler, as this does
+            usable = hasattr(importlib.import_module(pickler), "Pickler")
+        except Exception:  # not there, or failing to import: loky's traceback either way
+            usable = False
+        if not usable:
             raise UserError(
-                f"environment variable LOKY_PICKLER: names no module loky can import "
-                f"({shown(pickler)}; cloudpickle or pickle)"
+                f"environment variable LOKY_PICKLER: names no module with a Pickler that loky "
+                f"can import ({shown(pickler)}; cloudpickle or pickle)"
             )
     method = environ.get("JOBLIB_START_METHOD")
     methods = {"", "loky", "loky_init_main", *multiprocessing.get_all_start_methods()}
-    if method is not None and method not in methods:
+    if method is not None and method.strip() not in methods:  # joblib strips it
         raise UserError(
             f"environment variable JOBLIB_START_METHOD: must be one of "
             f"{', '.join(sorted(methods - {''}))}, not {shown(method)}"

@@ -74,7 +74,9 @@ def compress_log_run(run_dir: Path, out_path: Path, weighting: str = DEFAULT_WEI
         )
     except (KeyError, TypeError, ValueError) as exc:
         raise UserError(f"{run_dir}: manifest lacks the training details ({exc})") from None
-    windows = training_windows(run_dir.parent, config)
+    # the training's record: beside the runs, or inside a run shipped alone (lmsel/data's)
+    record_dir = run_dir if (run_dir / "training.json").is_file() else run_dir.parent
+    windows = training_windows(record_dir, config)
     greedy = KnnPolicy(run_dir.name, loaded.q, loaded.features, n_visible, epsilon=0.0, record=True)
     with one_blas_thread():
         knn_errors, logged = _replay_all(config, windows, greedy, seed, run)

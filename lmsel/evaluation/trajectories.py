@@ -27,7 +27,7 @@ from lmsel.io import make_dir, output_tree, write_json, write_text
 
 HEADER = "# timestamp x y z qx qy qz qw\n"
 # What an index.json of ours lists: only such paths are ever removed from DIR.
-OUR_FOLDER = re.compile(r"h[0-9.e+-]+s/robot[0-9]+-window[0-9]{3}")
+OUR_FOLDER = re.compile(r"h[0-9.e+-]+s/robot[0-9]+-window[0-9]{3,}")
 OUR_FILE = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]*\.tum")
 
 

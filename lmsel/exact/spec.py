@@ -416,35 +416,35 @@ def firmware_spec(
     return spec
 
 
-# The firmware's noise constants by the config field they come from: a positive one that the
-# scalar type rounds to zero or to a subnormal makes a filter that cannot work (a variance of
-# 0x0p+0f: every observation's innovation covariance singular), where the numpy engine's
-# doubles would still run.
-NOISE_CONSTANTS = {
-    "RANGE_STD": "sensor.range_noise", "RANGE_VAR": "sensor.range_noise",
-    "BEARING_STD": "sensor.bearing_noise", "BEARING_VAR": "sensor.bearing_noise",
-    "INITIAL_POSITION_VAR": "filter.initial_position_std",
-    "INITIAL_HEADING_VAR": "filter.initial_heading_std",
-    "SPEED_NOISE": "robot.speed_noise", "TURN_NOISE": "robot.turn_noise",
-    "TURN_NOISE_PER_METRE": "robot.turn_noise_per_metre",
-}  # fmt: skip
+class NoiseError(ExportError):
+    """A configuration the firmware's scalar type cannot hold: the config's, not the
+    policy's (lmsel.native.request does not put the policy's path before it)."""
+
+
+# The observation variances by the config fields whose product they square: one that the
+# scalar type rounds to zero or to a subnormal makes every innovation covariance singular
+# (sensor.range_noise = 1e-30 exported LMSEL_RANGE_VAR 0x0p+0f, and the firmware diverged),
+# where the numpy engine's doubles still run. The other noise constants may be tiny: a
+# subnormal initial variance or a zero process noise still filters (verified bit-exact).
+OBSERVATION_VARIANCES = {
+    "RANGE_VAR": ("sensor.range_noise", "filter.observation_noise_scale"),
+    "BEARING_VAR": ("sensor.bearing_noise", "filter.observation_noise_scale"),
+}
 
 
 def _check_noise_in_scalar(spec: FirmwareSpec) -> None:
     tiny = float(np.finfo(np.float32 if spec.scalar == "float" else np.float64).tiny)
     sections = spec.config.to_dict()
-    for name, value in spec.constants().items():
-        field = NOISE_CONSTANTS.get(name)
-        if field is None or abs(float(value)) >= tiny:
+    constants = spec.constants()
+    for name, fields in OBSERVATION_VARIANCES.items():
+        value = float(constants[name])
+        if value >= tiny:
             continue
-        section, key = field.split(".")
-        configured = sections[section][key]
-        if configured == 0.0:
-            continue  # no noise asked for: zero is what it is
-        raise ExportError(
-            f"{field} = {configured:g}: the firmware's {name} is "
-            f"{float(value):g} in --scalar {spec.scalar} (below its smallest normal number, "
-            f"{tiny:.3g}), and its filter cannot work with it; use a larger noise"
+        given = " x ".join(f"{f} = {sections[f.split('.')[0]][f.split('.')[1]]:g}" for f in fields)
+        raise NoiseError(
+            f"{given}: the firmware's {name} (their product, squared) is {value:g} in "
+            f"--scalar {spec.scalar}, below its smallest normal number ({tiny:.3g}), and its "
+            "filter cannot work with it; use a larger noise"
             + (" or --scalar double" if spec.scalar == "float" else "")
         )
 

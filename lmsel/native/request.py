@@ -12,6 +12,7 @@ from lmsel.exact.spec import (
     ExportError,
     FirmwareReplacement,
     FirmwareSpec,
+    NoiseError,
     check_firmware_features,
     check_policy_features,
     firmware_spec,
@@ -74,6 +75,8 @@ def spec_from_request(config: Config, policy: str | None, scalar: str) -> Firmwa
             config, task, features, compressed.theta, scalar, policy_name=path.name,
             replacement=replacement,
         )  # fmt: skip
+    except NoiseError:
+        raise  # the configuration's, not the policy's
     except ExportError as exc:
         raise ExportError(f"{path}: {exc}") from None
 
