@@ -995,6 +995,10 @@ for section, key, value in (
     add(TOML, f"{section}.{key} a value of {len(value):,} characters",
         lambda c, s=section, k=key, v=value: ["config", "--config", c.toml(f"[{s}]\n{k} = {v}\n")],
         f"{section}.{key}")  # fmt: skip
+# it named no field of the config that made it
+add(TOML, "train with a field of view of 1e-300 rad", lambda c: ["train", "--config",
+    c.toml("[sensor]\nfov = 1e-300\n"), *TRAIN_ARGS, "--out", c.path("t")],
+    "sensor.fov = 1e-300")  # fmt: skip
 # it named neither learning.features nor the config
 add(TOML, "export --selector with learning.features = '4g'", lambda c: ["export", "--config",
     c.toml('[learning]\nfeatures = "4g"\n'), "--selector", "equidistant", "--out",

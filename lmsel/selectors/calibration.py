@@ -65,7 +65,9 @@ def prior_return(
     if not returns:
         raise UserError(
             f"calibration: no landmark was offered to the selector in {episodes} calibration "
-            "episodes, so a decision's return is unknown (are landmarks within sensor range?)"
+            "episodes, so a decision's return is unknown: does the configuration let the robot "
+            f"see any (sensor.max_range = {config.sensor.max_range:g}, sensor.fov = "
+            f"{config.sensor.fov:g}, world.n_landmarks = {config.world.n_landmarks})?"
         )
     return float(np.concatenate(returns).mean())
 
