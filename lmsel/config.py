@@ -235,6 +235,11 @@ class Config:
     task: TaskConfig = field(default_factory=TaskConfig)
     learning: LearningConfig = field(default_factory=LearningConfig)
 
+    def field(self, dotted: str) -> Any:
+        """A field by its dotted name, as with_overrides takes it: ``"sensor.range_noise"``."""
+        section, _, name = dotted.partition(".")
+        return getattr(getattr(self, section), name)
+
     def with_overrides(self, **dotted: Any) -> Config:
         """Return a validated copy with fields replaced, e.g. ``{"filter.capacity": 5}``."""
         config = self

@@ -350,9 +350,8 @@ def check_compressed_runs(folder: Path, policies: list[CompressedPolicy]) -> Non
         manifest = source.get("manifest") if isinstance(source, dict) else None
         if not isinstance(manifest, dict):
             continue  # compressed from no recorded run
-        name = f"run-{manifest.get('run')}"
-        if type(manifest.get("run")) is int:
-            name = f"run-{manifest['run']:02d}"
+        run = manifest.get("run")
+        name = f"run-{run:02d}" if type(run) is int else f"run-{shown(run)}"
         if policy.name != name:
             raise CompressedPolicyError(
                 f"{folder / policy.name}.json: holds a network of {name}, not of {policy.name}"

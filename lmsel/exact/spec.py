@@ -434,13 +434,12 @@ OBSERVATION_VARIANCES = {
 
 def _check_noise_in_scalar(spec: FirmwareSpec) -> None:
     tiny = float(np.finfo(np.float32 if spec.scalar == "float" else np.float64).tiny)
-    sections = spec.config.to_dict()
     constants = spec.constants()
     for name, fields in OBSERVATION_VARIANCES.items():
         value = float(constants[name])
         if value >= tiny:
             continue
-        given = " x ".join(f"{f} = {sections[f.split('.')[0]][f.split('.')[1]]:g}" for f in fields)
+        given = " x ".join(f"{f} = {spec.config.field(f):g}" for f in fields)
         raise NoiseError(
             f"{given}: the firmware's {name} (their product, squared) is {value:g} in "
             f"--scalar {spec.scalar}, below its smallest normal number ({tiny:.3g}), and its "

@@ -461,7 +461,6 @@ def check_runs_of_training(training_dir: Path, runs: list[Path]) -> None:
 
     manifests = [read_manifest(run / "policy.json") for run in runs]
     record_path = Path(training_dir) / "training.json"
-    record = None
     if os.path.lexists(record_path):
         record = read_json(record_path, "training record (JSON)")
         if not isinstance(record, dict) or record.get("format") not in TRAINING_RECORDS:
@@ -469,21 +468,24 @@ def check_runs_of_training(training_dir: Path, runs: list[Path]) -> None:
         count = record.get("runs")
         if type(count) is not int or count < 1:
             raise UserError(f"{record_path}: 'runs' must be an integer >= 1, got {shown(count)}")
-        reference, named = {theirs: record.get(theirs) for theirs in RUN_OF_TRAINING.values()}, True
+        # by the manifest's name of each: what every run must hold, and whose it is
+        wanted = {ours: record.get(theirs) for ours, theirs in RUN_OF_TRAINING.items()}
+        source = {
+            ours: f"{record_path.name}'s {theirs}" for ours, theirs in RUN_OF_TRAINING.items()
+        }
     else:
         count = None
         first = manifests[0] if manifests else {}
-        reference, named = {RUN_OF_TRAINING[k]: first.get(k) for k in RUN_OF_TRAINING}, False
+        wanted = {ours: first.get(ours) for ours in RUN_OF_TRAINING}
+        source = dict.fromkeys(RUN_OF_TRAINING, f"{runs[0].name}'s" if runs else "")
     for folder, manifest in zip(runs, manifests, strict=True):
         index = manifest.get("run")
         if type(index) is not int or folder.name != f"run-{index:02d}":
             raise UserError(f"{folder}: holds run {shown(index)}, not run {folder.name[4:]}")
         if count is not None and index >= count:
             raise UserError(f"{folder}: the training ({record_path}) has {count} runs")
-        for ours, theirs in RUN_OF_TRAINING.items():
-            wanted = reference[theirs]
-            if ours in manifest and wanted is not None and manifest[ours] != wanted:
-                against = f"{record_path.name}'s {theirs}" if named else f"{runs[0].name}'s"
+        for key, value in wanted.items():
+            if key in manifest and value is not None and manifest[key] != value:
                 raise UserError(
-                    f"{folder}: not a run of this training (its {ours} differs from {against})"
+                    f"{folder}: not a run of this training (its {key} differs from {source[key]})"
                 )
