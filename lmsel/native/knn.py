@@ -42,7 +42,8 @@ KNN_FLAGS = (
 )
 # Most static points per kd-tree leaf: measured (benchmarks/bench_qfunction.py, --leaf). Leaves
 # of 16 scan fewer points and miss less in callgrind's cache model, but are ~25% slower on
-# the machine: a query pays per leaf it enters, and short blocks defeat the prefetcher.
+# the machine: a query pays per leaf it enters, and short blocks defeat the prefetcher. From
+# 32 to 512 the time is flat (README, Benchmarks); 64 stays.
 LEAF_SIZE = 64
 FILES = {"lmsel_knn.h": "knn.h.j2", "lmsel_knn.c": "knn.c.j2"}
 OK, ERR_MEMORY, ERR_ARGUMENT = 0, -1, -2
