@@ -232,6 +232,36 @@ def test_a_user_file_with_fast_math_may_include_the_header(tmp_path):
                     str(tmp_path / "user.o")], check=True)  # fmt: skip
 
 
+def test_the_heuristic_callback_without_its_selector_is_refused(tmp_path):
+    """lmsel_decide_heuristic's user must be an lmsel_selector: given NULL, observe and
+    step_external dereferenced it (a segfault); now ERR_NULL, the state untouched. In C, as
+    a callback's address through cffi is its wrapper's, not the function's."""
+    write_c(reference_spec(), tmp_path)
+    driver = tmp_path / "driver.c"
+    driver.write_text("""#include <string.h>
+#include "lmsel.h"
+int main(void)
+{
+    static lmsel_state st, copy;
+    lmsel_output out;
+    const lmsel_scalar goal[2] = {52.0f, 15.0f};
+    int32_t ids[1] = {3};
+    lmsel_scalar ranges[1] = {2.0f}, bearings[1] = {0.1f};
+    if (lmsel_init(&st) != LMSEL_OK) return 3;
+    copy = st;
+    if (lmsel_observe(&st, 1, ids, ranges, bearings, goal, 1, lmsel_decide_heuristic, NULL,
+                      &out) != LMSEL_ERR_NULL) return 4;
+    if (lmsel_step_external(&st, 1, ids, ranges, bearings, lmsel_decide_heuristic, NULL,
+                            &out) != LMSEL_ERR_NULL) return 5;
+    return memcmp(&st, &copy, sizeof st) == 0 ? 0 : 6;
+}
+""")
+    binary = tmp_path / "driver"
+    subprocess.run(["gcc", *WARNINGS, f"-I{tmp_path}", str(driver), str(tmp_path / "lmsel.c"),
+                    "-lm", "-o", str(binary)], check=True)  # fmt: skip
+    assert subprocess.run([str(binary)]).returncode == 0
+
+
 def test_resources_are_reported_and_bounded():
     r = measure(reference_spec(**{"filter.capacity": 10}), opt="-Os")
     assert r.data == 0 and r.bss == 0  # all state is the caller's struct
@@ -312,7 +342,7 @@ def test_fuzz_under_address_and_undefined_sanitizers(policy, calls):
     forgets = result.stdout.split("forget: ")[1].splitlines()[0]
     for status in (0, 3, 9):  # forgets removed, and met an id out of range and one without slot
         assert f"{{{status}: " in forgets or f" {status}: " in forgets, forgets
-    for status in (2, 3, 4, 6, 8, 9):  # garbage really reached the checks
+    for status in (2, 3, 4, 6, 8, 9, 14, 15):  # garbage really reached the checks
         assert f" {status}: " in result.stdout or f"{{{status}: " in result.stdout
 
 

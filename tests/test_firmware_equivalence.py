@@ -338,6 +338,67 @@ def test_every_documented_failure_of_the_c_api_leaves_the_state_as_it_was():
     assert lib.lmsel_add_landmark(state, 0, 3.0, 0.0) == Status.ERR_ALREADY_INTEGRATED
 
 
+# finite arguments whose prediction overflows the scalar, per scalar: (v, w, dt)
+OVERFLOWING = {
+    "float": [(0.0, 2e4, 1.0), (1e10, 0.0, 0.5), (1.0, 0.0, 1e30), (3e38, 3e38, 1.0)],
+    "double": [(0.0, 1e300, 1.0), (1e200, 0.0, 0.5), (1.0, 0.0, 1e300), (1e308, 1e308, 1.0)],
+}
+SUBNORMAL_DT = {"float": 1e-40, "double": 1e-310}
+
+
+@pytest.mark.parametrize("scalar", ["float", "double"])
+def test_hostile_finite_arguments_are_refused_alike_and_change_nothing(scalar):
+    """Found by a hunt through the C API: finite arguments that drove the filter to NaN with
+    LMSEL_OK (a subnormal dt, a turn beyond the angle functions' reach, a speed or dt whose
+    square overflows), a NaN goal that lost the frame's first sightings for good, init_at's
+    bad pose after the reset, lmsel_features with a NaN range. The C and the model return
+    the same status, and neither changes its state (the C byte for byte)."""
+    spec = spec_from_request(Config(), None, scalar)
+    model, c = FirmwareModel(spec), CFirmware(spec)
+    ffi, lib = c.ffi, c.lib
+    for engine in (model, c):
+        assert engine.init_at(3.0, 4.0, 0.5) == Status.OK
+        assert engine.add_landmark(0, 4.0, 0.2) == Status.OK
+        assert engine.predict(0.4, 0.1, 0.05) == Status.OK
+
+    def refused(call, status):
+        before = (c.snapshot(), model.snapshot())
+        assert call(c) == status and call(model) == status
+        assert (c.snapshot(), model.snapshot()) == before
+
+    refused(lambda e: e.predict(0.0, 0.0, SUBNORMAL_DT[scalar]), Status.ERR_DT)
+    for v, w, dt in OVERFLOWING[scalar]:
+        refused(lambda e, v=v, w=w, dt=dt: e.predict(v, w, dt), Status.ERR_OVERFLOW)
+    refused(lambda e: e.init_at(1.0, 2.0, 4.0), Status.ERR_OBSERVATION)
+    refused(lambda e: e.init_at(float("nan"), 2.0, 0.0), Status.ERR_OBSERVATION)
+    for goal in [(float("nan"), 15.0), (52.0, float("inf"))]:
+        refused(lambda e, g=goal: e.observe([3, 4], [2.0, 3.0], [0.1, 0.2], g, True).status,
+                Status.ERR_GOAL)  # fmt: skip
+    # the first sightings of the refused frame are still new: offered on a good goal
+    for engine in (model, c):
+        out = engine.observe([3, 4], [2.0, 3.0], [0.1, 0.2], (52.0, 15.0), True)
+        assert out.status == Status.OK and sorted(out.decision_ids) == [3, 4]
+    assert c.snapshot() == model.snapshot()
+    features = ffi.new("lmsel_scalar[]", spec.feature_count)
+    for rng, bearing in [(float("nan"), 0.1), (2.0, float("inf")), (-1.0, 0.0), (1e30, 0.0)]:
+        before = c.snapshot()
+        assert lib.lmsel_features(c.state, rng, bearing, features) == Status.ERR_OBSERVATION
+        assert c.snapshot() == before
+
+
+def test_forget_on_a_state_never_initialised_writes_nothing():
+    """A zeroed state (a static lmsel_state before lmsel_init) names slot 0 for every
+    identity; lmsel_forget took that as integrated and wrote before the state's start."""
+    c = CFirmware(spec_from_request(Config(), None, "float"))
+    ffi, lib = c.ffi, c.lib
+    arena = ffi.new("char[]", 3 * ffi.sizeof("lmsel_state"))  # the state amid guard bytes
+    state = ffi.cast("lmsel_state *", arena + ffi.sizeof("lmsel_state"))
+    before = bytes(ffi.buffer(arena))
+    for landmark in (7, 8, 0):
+        assert lib.lmsel_forget(state, landmark) == Status.ERR_NOT_INTEGRATED
+    assert bytes(ffi.buffer(arena)) == before
+
+
 @pytest.mark.parametrize("scalar", ["float", "double"])
 @pytest.mark.parametrize("gate", [0.0, 0.999])
 def test_lmsel_update_and_the_step_pieces_are_bit_identical_in_c_and_model(scalar, gate):

@@ -141,13 +141,14 @@ class FirmwareModel:
             self.rng = s.heuristic.seed
 
     def init_at(self, x, y, theta) -> Status:
-        """lmsel_init_at: the start pose given, the configured initial uncertainty."""
-        self.init()
+        """lmsel_init_at: the start pose given, the configured initial uncertainty; a bad
+        one is refused before the reset, so the state it had is kept."""
         T, num = self.T, self.num
         x, y, theta = T(x), T(y), T(theta)
         finite = all(v - v == num.zero for v in (x, y, theta))
         if not (finite and num.abs(theta) <= num.pi):
             return Status.ERR_OBSERVATION
+        self.init()
         self.mean[:3] = (x, y, theta)
         return Status.OK
 
@@ -296,6 +297,12 @@ class FirmwareModel:
     # -- predict ---------------------------------------------------------------------------
 
     def predict(self, v, w, dt) -> Status:
+        """lmsel_predict. An overflow is one of its checked outcomes (ERR_OVERFLOW), so numpy
+        is not to warn of it."""
+        with np.errstate(over="ignore", invalid="ignore"):
+            return self._predict(v, w, dt)
+
+    def _predict(self, v, w, dt) -> Status:
         num, k, T = self.num, self.k, self.T
         v, w, dt = T(v), T(w), T(dt)
         if not (dt - dt == num.zero and dt > num.zero):
@@ -304,6 +311,8 @@ class FirmwareModel:
             return Status.ERR_CONTROL
         n = self.dim
         scale = np.sqrt(k["NOISE_PERIOD"] / dt)  # a density: exactly 1 at dt = NOISE_PERIOD
+        if not scale - scale == num.zero:
+            return Status.ERR_DT  # a subnormal dt
         std_v = (k["SPEED_NOISE"] * num.abs(v)) * scale
         std_w = (k["TURN_NOISE_PER_METRE"] * num.abs(v) + k["TURN_NOISE"] * num.abs(w)) * scale
         lower = self.pose_lower(std_v, std_w)
@@ -324,6 +333,7 @@ class FirmwareModel:
         moved[:, 2] = p[:, 2] + turn
         new_pose = self.weighted_mean(moved, 5)
         dev = moved - new_pose
+        cross = np.zeros((3, n - 3), dtype=T)
         if n > 3:
             paired = dev[1:4] - dev[6:9]  # (pair i, component r)
             basis = self.solve_lower(lower3, self.full([0, 1, 2], list(range(3, n))))
@@ -331,9 +341,13 @@ class FirmwareModel:
             for i in range(3):
                 acc = acc + paired[i][:, None] * basis[i][None, :]
             cross = acc * k["INV_TWO_ROOT_C"]
-            # P[3 + j][r] lives in the lower triangle
+        pose_cov = self.weighted_cov(dev, 5)
+        # computed whole before anything is written: a NaN or Inf anywhere is refused
+        if not all(np.all(a - a == num.zero) for a in (new_pose, cross, pose_cov)):
+            return Status.ERR_OVERFLOW
+        if n > 3:  # P[3 + j][r] lives in the lower triangle
             self._write_block(list(range(3, n)), [0, 1, 2], cross.T)
-        self._write_block([0, 1, 2], [0, 1, 2], self.weighted_cov(dev, 5))
+        self._write_block([0, 1, 2], [0, 1, 2], pose_cov)
         self.mean[0], self.mean[1] = new_pose[0], new_pose[1]
         self.mean[2] = num.wrap(new_pose[2])
         return Status.OK
@@ -508,7 +522,7 @@ class FirmwareModel:
         if not 0 <= landmark < self.spec.n_ids:
             return Status.ERR_ID
         slot = int(self.status[landmark])
-        if slot < 0:
+        if not 0 <= slot < self.n_landmarks:  # the C's second test guards a zeroed state
             return Status.ERR_NOT_INTEGRATED
         n, m = self.dim, self.n_landmarks
         first = 3 + 2 * slot
@@ -808,7 +822,12 @@ class FirmwareModel:
         bearings = [T(b) for b in bearings]
         goal = (T(goal[0]), T(goal[1]))
         out = StepOutput(Status.OK, self.v, self.w, *self.mean[:3], done=self.done)
-        status = self.screen_observations(ids, ranges, bearings, out)
+        with np.errstate(invalid="ignore"):  # Inf - Inf is the NaN this test looks for
+            finite_goal = all(g - g == self.num.zero for g in goal)
+        if not finite_goal:
+            status = Status.ERR_GOAL  # refused before anything changes
+        else:
+            status = self.screen_observations(ids, ranges, bearings, out)
         if status == Status.OK:
             kept = self._screened(ids, ranges, bearings, out)
             status = self._observe(*kept, goal, bool(allow_selection), out)

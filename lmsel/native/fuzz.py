@@ -4,7 +4,8 @@ Each call is one of the API functions with arguments drawn to hit both sides of 
 valid observations and garbage (NaN, Inf, negative or huge ranges, bearings past pi, ids out
 of range, unsorted or repeated ids, too many observations), good and bad commands and dt,
 adds to a full filter, forgets of integrated, unknown and out-of-range identities, and the
-own math functions on arbitrary bit patterns. After every call
+own math functions on arbitrary bit patterns, predictions of any magnitude (a speed, turn or
+dt that overflows the scalar), frames towards a NaN or Inf goal. After every call
 the state must be sound: slot counts in range, identity tables consistent, and the mean and
 covariance finite (no NaN spreads silently). Run as
 ``python -m lmsel.native.fuzz --calls 100000`` with the sanitizer runtime preloaded.
@@ -30,6 +31,13 @@ def _garbage(rng: np.random.Generator, size: int, scale: float) -> np.ndarray:
     values[(special >= 0.03) & (special < 0.05)] = np.inf
     values[(special >= 0.05) & (special < 0.07)] = -np.inf
     return values
+
+
+def _extreme(rng: np.random.Generator) -> tuple[float, float, float]:
+    """A finite command and dt of any magnitude: speeds and turns up to 1e40 (Inf in float),
+    a dt from 1e-320 (subnormal, or 0 in float) to 1e3 s."""
+    v, w = rng.choice([-1.0, 1.0], 2) * 10.0 ** rng.uniform(-3, 40, 2)
+    return float(v), float(w), float(10.0 ** rng.uniform(-320, 3))
 
 
 def check_sound(native, state) -> None:
@@ -111,7 +119,10 @@ def fuzz(calls: int, seed: int, scalar: str = "float", capacity: int = 3, saniti
                 if out.obs_status[i]:
                     counts[int(out.obs_status[i])] = counts.get(int(out.obs_status[i]), 0) + 1
         elif kind == 4:
-            v, w, dt = _garbage(rng, 3, 3.0) if garbage else (*rng.uniform(-1, 1, 2), 0.5)
+            if garbage:
+                v, w, dt = _garbage(rng, 3, 3.0) if rng.random() < 0.5 else _extreme(rng)
+            else:
+                v, w, dt = (*rng.uniform(-1, 1, 2), 0.5)
             status = lib.lmsel_predict(state, v, w, dt)
         elif kind == 5:
             landmark = int(rng.integers(-2, n_ids + 2))
@@ -148,8 +159,19 @@ def fuzz(calls: int, seed: int, scalar: str = "float", capacity: int = 3, saniti
                 landmark = int(rng.integers(-2, n_ids + 2))
             status = lib.lmsel_forget(state, landmark)
             forgets[int(status)] = forgets.get(int(status), 0) + 1
-        else:
-            status = lib.lmsel_init(state) if rng.random() < 0.05 else 0
+        elif rng.random() < 0.1:
+            status = lib.lmsel_init(state)
+        else:  # a frame towards a goal, NaN or Inf one time in five
+            count = int(rng.integers(0, 4))
+            ids[:count] = np.sort(rng.choice(n_ids, size=count, replace=False))
+            ranges[:count] = rng.uniform(0, float(spec.config.sensor.max_range), count)
+            bearings[:count] = rng.uniform(-np.pi, np.pi, count)
+            goal = ffi.new("lmsel_scalar[2]", list(_garbage(rng, 2, 50.0)))
+            if rng.random() < 0.2:
+                goal[int(rng.integers(0, 2))] = float(rng.choice([np.nan, np.inf, -np.inf]))
+            status = lib.lmsel_observe(
+                state, count, ids_p, ranges_p, bearings_p, goal, 1, ffi.NULL, ffi.NULL, out
+            )
         counts[int(status)] = counts.get(int(status), 0) + 1
         check_sound(native, state)
     return counts, forgets, replaced

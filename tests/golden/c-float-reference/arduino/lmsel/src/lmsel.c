@@ -411,12 +411,16 @@ lmsel_status lmsel_init(lmsel_state *st)
 /* twin: lmsel.exact.firmware.FirmwareModel.init_at */
 lmsel_status lmsel_init_at(lmsel_state *st, T x, T y, T theta)
 {
-    lmsel_status status = lmsel_init(st);
-    if (status != LMSEL_OK) {
-        return status;
+    lmsel_status status;
+    if (st == NULL) {
+        return LMSEL_ERR_NULL;
     }
     if (!(FINITE(x) && FINITE(y) && FINITE(theta) && lmsel_abs(theta) <= 0x1.921fb6p+1f)) {
-        return LMSEL_ERR_OBSERVATION;
+        return LMSEL_ERR_OBSERVATION; /* before the reset: the state it had is kept */
+    }
+    status = lmsel_init(st);
+    if (status != LMSEL_OK) {
+        return status;
     }
     st->mean[0] = x;
     st->mean[1] = y;
@@ -482,9 +486,12 @@ lmsel_status lmsel_predict(lmsel_state *st, T v, T w, T dt)
     T centre[LMSEL_MAX_SUB];
     T moved[11][3];
     T new_pose[3];
+    T pose_cov[6];
     T paired[3][3];
     T std_v, std_w, scale;
+    T (*basis)[LMSEL_STATE_DIM];
     int32_t n, p, i, r, c, j;
+    int finite;
     if (st == NULL) {
         return LMSEL_ERR_NULL;
     }
@@ -499,6 +506,9 @@ lmsel_status lmsel_predict(lmsel_state *st, T v, T w, T dt)
     /* the noise is a density stated over LMSEL_NOISE_PERIOD s: scaled by sqrt(period / dt),
      * exactly 1 at dt = LMSEL_NOISE_PERIOD */
     scale = SQRT(LMSEL_NOISE_PERIOD / dt);
+    if (!FINITE(scale)) {
+        return LMSEL_ERR_DT; /* a subnormal dt */
+    }
     std_v = (LMSEL_SPEED_NOISE * lmsel_abs(v)) * scale;
     std_w = (LMSEL_TURN_NOISE_PER_METRE * lmsel_abs(v) + LMSEL_TURN_NOISE * lmsel_abs(w)) * scale;
     if (!pose_lower(st, std_v, std_w, sc->lower)) {
@@ -528,14 +538,18 @@ lmsel_status lmsel_predict(lmsel_state *st, T v, T w, T dt)
             moved[p][c] = moved[p][c] - new_pose[c];  /* deviations from here on */
         }
     }
+    /* The whole prediction is computed before any of it is written: one that comes out NaN
+     * or Inf (a speed or step that overflows the scalar, a turn beyond the angle functions'
+     * reach) is refused with the state as it was. */
+    finite = FINITE(new_pose[0]) && FINITE(new_pose[1]) && FINITE(new_pose[2]);
+    basis = sc->shared.gain_t; /* free during a prediction */
     if (n > 3) {
-        /* basis = L^-1 P_pl, then P_pl <- (1 / 2 sqrt c) D^T basis */
+        /* basis = L^-1 P_pl, then P_pl' = (1 / 2 sqrt c) D^T basis, column by column in place */
         for (i = 0; i < 3; ++i) {
             for (r = 0; r < 3; ++r) {
                 paired[i][r] = moved[1 + i][r] - moved[6 + i][r];
             }
         }
-        T (*basis)[LMSEL_STATE_DIM] = sc->shared.gain_t; /* free during a prediction */
         for (i = 0; i < 3; ++i) {
             for (j = 0; j < n - 3; ++j) {
                 T t = cov_get(st, i, 3 + j);
@@ -545,19 +559,38 @@ lmsel_status lmsel_predict(lmsel_state *st, T v, T w, T dt)
                 basis[i][j] = t / sc->lower[i][i];
             }
         }
-        for (r = 0; r < 3; ++r) {
-            for (j = 0; j < n - 3; ++j) {
+        for (j = 0; j < n - 3; ++j) {
+            T column[3];
+            for (i = 0; i < 3; ++i) {
+                column[i] = basis[i][j];
+            }
+            for (r = 0; r < 3; ++r) {
                 T acc = ZERO;
                 for (i = 0; i < 3; ++i) {
-                    acc = acc + paired[i][r] * basis[i][j];
+                    acc = acc + paired[i][r] * column[i];
                 }
-                st->cov[PIDX(3 + j, r)] = acc * LMSEL_INV_TWO_ROOT_C;
+                basis[r][j] = acc * LMSEL_INV_TWO_ROOT_C;
+                finite = finite && FINITE(basis[r][j]);
             }
         }
     }
-    for (r = 0; r < 3; ++r) {
-        for (c = 0; c <= r; ++c) {
-            st->cov[PIDX(r, c)] = weighted_cov(&moved[0][0], 3, r, c, 5, LMSEL_WC0_5);
+    for (r = 0, i = 0; r < 3; ++r) {
+        for (c = 0; c <= r; ++c, ++i) {
+            pose_cov[i] = weighted_cov(&moved[0][0], 3, r, c, 5, LMSEL_WC0_5);
+            finite = finite && FINITE(pose_cov[i]);
+        }
+    }
+    if (!finite) {
+        return LMSEL_ERR_OVERFLOW;
+    }
+    for (j = 0; j < n - 3; ++j) {
+        for (r = 0; r < 3; ++r) {
+            st->cov[PIDX(3 + j, r)] = basis[r][j];
+        }
+    }
+    for (r = 0, i = 0; r < 3; ++r) {
+        for (c = 0; c <= r; ++c, ++i) {
+            st->cov[PIDX(r, c)] = pose_cov[i];
         }
     }
     st->mean[0] = new_pose[0];
@@ -978,7 +1011,7 @@ lmsel_status lmsel_forget(lmsel_state *st, int32_t id)
         return LMSEL_ERR_ID;
     }
     slot = st->status[id];
-    if (slot < 0) {
+    if (slot < 0 || slot >= st->n_landmarks) { /* the second: a state never initialised */
         return LMSEL_ERR_NOT_INTEGRATED;
     }
     m = st->n_landmarks;
@@ -1066,6 +1099,9 @@ lmsel_status lmsel_features(lmsel_state *st, T range, T bearing, T u[LMSEL_FEATU
     }
     if (st->leg < 0 || st->leg >= LMSEL_N_SUBGOALS) {
         return LMSEL_ERR_FINISHED; /* no subgoal left to measure d_est against */
+    }
+    if (!observation_ok(range, bearing)) {
+        return LMSEL_ERR_OBSERVATION;
     }
     return features_towards(st, lmsel_subgoal[st->leg], range, bearing, u);
 }
@@ -1302,8 +1338,11 @@ lmsel_status lmsel_observe(lmsel_state *st, int32_t count, const int32_t *ids, c
     out->n_decisions = 0;
     out->n_observations = 0;
     out->n_refused = 0;
-    if (decide == NULL && LMSEL_SELECTOR == LMSEL_SELECTOR_EXTERNAL) {
+    if ((decide == NULL && LMSEL_SELECTOR == LMSEL_SELECTOR_EXTERNAL)
+        || (decide == lmsel_decide_heuristic && user == NULL)) {
         status = LMSEL_ERR_NULL;
+    } else if (!(FINITE(goal[0]) && FINITE(goal[1]))) {
+        status = LMSEL_ERR_GOAL; /* d_est would be NaN, and the frame's sightings lost */
     } else {
         status = screen_observations(count, ids, ranges, bearings, out);
         if (status == LMSEL_OK) {
@@ -1334,7 +1373,8 @@ lmsel_status lmsel_step_external(lmsel_state *st, int32_t count, const int32_t *
     out->x = st->mean[0];
     out->y = st->mean[1];
     out->theta = st->mean[2];
-    if (decide == NULL && LMSEL_SELECTOR == LMSEL_SELECTOR_EXTERNAL) {
+    if ((decide == NULL && LMSEL_SELECTOR == LMSEL_SELECTOR_EXTERNAL)
+        || (decide == lmsel_decide_heuristic && user == NULL)) {
         return finish(st, out, LMSEL_ERR_NULL);
     }
     if (st->done) {

@@ -29,14 +29,16 @@ typedef enum {
     LMSEL_ERR_ID = 3,  /* a landmark identity outside [0, N) */
     LMSEL_ERR_ORDER = 4,  /* identities not strictly ascending */
     LMSEL_ERR_COUNT = 5,  /* a count < 0 or > N (more observations than identities) */
-    LMSEL_ERR_DT = 6,  /* dt <= 0, NaN or Inf */
+    LMSEL_ERR_DT = 6,  /* dt <= 0, NaN, Inf, or so small that the noise's sqrt(period / dt) overflows */
     LMSEL_ERR_CONTROL = 7,  /* v or w NaN or Inf */
     LMSEL_ERR_FULL = 8,  /* no free landmark slot */
     LMSEL_ERR_NOT_INTEGRATED = 9,  /* an update or forget names a landmark without a slot */
     LMSEL_ERR_ALREADY_INTEGRATED = 10,  /* a landmark added twice */
     LMSEL_ERR_DIVERGED = 11,  /* a covariance lost positive definiteness (Cholesky failed) */
     LMSEL_ERR_FINISHED = 12,  /* called after the task's last subgoal was reached */
-    LMSEL_ERR_FEATURES = 13  /* a feature came out NaN (only if the state is corrupt) */
+    LMSEL_ERR_FEATURES = 13,  /* a feature came out NaN (only if the state is corrupt) */
+    LMSEL_ERR_OVERFLOW = 14,  /* a prediction came out NaN or Inf (v, w or dt too large for the scalar) */
+    LMSEL_ERR_GOAL = 15  /* the goal NaN or Inf */
 } lmsel_status;
 
 /* What a landmark identity is to the filter: a slot >= 0, or one of these. */
@@ -158,20 +160,26 @@ typedef struct {
  * Every function that can fail returns an lmsel_status (the enum above); on an error the
  * state stays a valid filter state. */
 
-/* Reset to a given start pose (theta in [-pi, pi]), with the configured initial uncertainty. */
+/* Reset to a given start pose (theta in [-pi, pi]), with the configured initial uncertainty.
+ * A start pose NaN, Inf or with |theta| > pi: LMSEL_ERR_OBSERVATION, the state kept. */
 lmsel_status lmsel_init_at(lmsel_state *state, lmsel_scalar x, lmsel_scalar y, lmsel_scalar theta);
 /* Reset to the start pose of the configured task. */
 lmsel_status lmsel_init(lmsel_state *state);
 
-/* Propagate the estimate by one interval of measured motion: v (m/s), w (rad/s), dt > 0 (s). */
+/* Propagate the estimate by one interval of measured motion: v (m/s), w (rad/s), dt > 0 (s).
+ * The prediction is computed whole before it is written: one that comes out NaN or Inf
+ * (v, w or dt too large for the scalar type, or |w dt| beyond the angle functions' reach)
+ * is LMSEL_ERR_OVERFLOW, and the state is as it was. */
 lmsel_status lmsel_predict(lmsel_state *state, lmsel_scalar v, lmsel_scalar w, lmsel_scalar dt);
 
 /* Fuse one frame of observations (count <= LMSEL_N_IDS; arrays of count entries) and put
  * first sightings to the selector while allow_selection is non-zero and a slot is free, d_est
  * measured towards goal[2] (x, y). decide NULL: the built-in selector (LMSEL_SELECTOR: the
  * network, or the heuristic the export chose; LMSEL_ERR_NULL if none is built in);
- * otherwise decide(user, landmark, features) returns 1 to integrate. out (required) reports
- * the estimate after the frame, the decisions and each observation's status. */
+ * otherwise decide(user, landmark, features) returns 1 to integrate (decide =
+ * lmsel_decide_heuristic with user NULL: LMSEL_ERR_NULL). A goal NaN or Inf: LMSEL_ERR_GOAL,
+ * before anything changes. out (required) reports the estimate after the frame, the
+ * decisions and each observation's status. */
 lmsel_status lmsel_observe(lmsel_state *state, int32_t count, const int32_t *ids,
                            const lmsel_scalar *ranges, const lmsel_scalar *bearings,
                            const lmsel_scalar goal[2], int32_t allow_selection,
@@ -216,8 +224,10 @@ lmsel_status lmsel_step_external(lmsel_state *state, int32_t count, const int32_
                                  lmsel_decide_fn decide, void *user, lmsel_output *out);
 
 /* ==== The pieces, for firmware that schedules them itself ============================= */
-/* Fuse observations of integrated landmarks only (all-or-nothing: one bad observation fails
- * the call); no selection. */
+/* Fuse observations of integrated landmarks only; no selection. Checked first, whole: one bad
+ * observation fails the call before anything is fused. Then fused in batches of
+ * LMSEL_UPDATE_BATCH, each all-or-nothing: if a later batch fails (LMSEL_ERR_DIVERGED), the
+ * batches before it stay fused. */
 lmsel_status lmsel_update(lmsel_state *state, int32_t count, const int32_t *ids,
                           const lmsel_scalar *ranges, const lmsel_scalar *bearings);
 lmsel_status lmsel_add_landmark(lmsel_state *state, int32_t id, lmsel_scalar range,
@@ -231,7 +241,8 @@ lmsel_status lmsel_add_landmark(lmsel_state *state, int32_t id, lmsel_scalar ran
  * or already forgotten); on either the state is unchanged. Not from inside a decide
  * callback on the same state. */
 lmsel_status lmsel_forget(lmsel_state *state, int32_t id);
-/* The normalised features of a first sighting (d_est towards the task's current subgoal). */
+/* The normalised features of a first sighting (d_est towards the task's current subgoal).
+ * A range or bearing NaN, Inf or out of bounds: LMSEL_ERR_OBSERVATION. */
 lmsel_status lmsel_features(lmsel_state *state, lmsel_scalar range, lmsel_scalar bearing,
                             lmsel_scalar features[LMSEL_FEATURE_COUNT]);
 lmsel_status lmsel_select(const lmsel_scalar features[LMSEL_FEATURE_COUNT], int32_t *accept);
