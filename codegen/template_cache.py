@@ -14,11 +14,14 @@ import contextlib
 import hashlib
 import marshal
 import os
+import stat
 import sys
 import tempfile
 from pathlib import Path
 
 import jinja2
+
+CODE_LIMIT = 1 << 26  # bytes: a template's compiled code is tens of kilobytes
 
 
 class CompiledTemplates(jinja2.BytecodeCache):
@@ -30,8 +33,13 @@ class CompiledTemplates(jinja2.BytecodeCache):
         return self.folder / f"{bucket.key}.code"
 
     def load_bytecode(self, bucket: jinja2.bccache.Bucket) -> None:
+        path = self._path(bucket)
         try:
-            raw = self._path(bucket).read_bytes()
+            # a FIFO in its place would block the read for ever, a link to /dev/zero never end
+            status = os.stat(path)
+            if not stat.S_ISREG(status.st_mode) or status.st_size > CODE_LIMIT:
+                return
+            raw = path.read_bytes()
         except OSError:  # none yet, a folder in its place, unreadable
             return
         header, _, code = raw.partition(b"\n")

@@ -2575,6 +2575,62 @@ def test_a_damaged_compile_cache_is_built_again(tmp_path):
     assert (tmp_path / "first.json").read_text().count("mean_error") >= 1
 
 
+def test_cache_files_that_block_or_never_end_are_damage_built_again(tmp_path):
+    """A FIFO in place of a cached library's digest, or of the library, hung every later
+    command; a link to /dev/zero read without end (a MemoryError traceback under a limit).
+    The same for a compiled template of the Jinja cache. Each is built again."""
+    import os
+    import subprocess
+    import sys
+
+    env = {**os.environ, "LMSEL_CACHE": str(tmp_path / "cache"), "OPENBLAS_NUM_THREADS": "1"}
+    argv = [sys.executable, "-m", "lmsel", "evaluate", "--engine", "c", "--policy", "m-first",
+            "--episodes", "2", "--landmarks", "15", "--capacity", "2", "--json"]  # fmt: skip
+
+    def run() -> str:
+        done = subprocess.run(argv, env=env, capture_output=True, text=True, timeout=120)
+        assert done.returncode == 0 and done.stderr == "", done.stderr
+        return json.loads(done.stdout)["mean_error"]
+
+    first = run()
+    (library,) = (tmp_path / "cache" / "ffi").glob("*/*.so")
+    digest = library.with_name(library.name + ".sha256")
+    for damaged, how in [(digest, "fifo"), (library, "fifo"), (digest, "zero"), (library, "zero")]:
+        damaged.unlink()
+        os.mkfifo(damaged) if how == "fifo" else damaged.symlink_to("/dev/zero")
+        assert run() == first, (damaged.name, how)
+        assert library.is_file() and not library.is_symlink() and digest.is_file()
+    template = next((tmp_path / "cache").glob("jinja-*/*.code"))
+    template.unlink()
+    os.mkfifo(template)
+    assert run() == first
+
+
+@pytest.mark.parametrize(
+    ("variable", "value", "said"),
+    [("CC", "/bin/true", "wrote no library"), ("LDSHARED", "gcc -shared -Wl,--bogus", "--bogus")],
+)
+def test_a_compiler_that_builds_nothing_or_a_linker_that_fails_is_one_line(
+    tmp_path, variable, value, said
+):
+    """CC=/bin/true "succeeded" and left no library (a FileNotFoundError traceback); a
+    linker refusing LDSHARED's flag printed its own lines before lmsel's. The compiler's
+    output is now collected, and the one line names its cause."""
+    import os
+    import subprocess
+    import sys
+
+    env = {**os.environ, "LMSEL_CACHE": str(tmp_path / "cache"), "OPENBLAS_NUM_THREADS": "1",
+           variable: value}  # fmt: skip
+    done = subprocess.run(
+        [sys.executable, "-m", "lmsel", "evaluate", "--engine", "c", "--policy", "m-first",
+         "--episodes", "2", "--landmarks", "15", "--capacity", "2"],
+        env=env, capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert done.returncode == 2 and len(done.stderr.splitlines()) == 1, done.stderr
+    assert done.stderr.startswith("lmsel: error: cannot compile") and said in done.stderr
+
+
 @pytest.mark.parametrize(
     ("label", "argv", "env", "stdout_path", "expected"),
     [

@@ -28,7 +28,7 @@ import numpy as np
 from lmsel.codegen.generate import render_c, render_sim
 from lmsel.errors import UserError, clipped
 from lmsel.exact.spec import FORMAT_VERSION, FirmwareSpec
-from lmsel.io import cache_dir
+from lmsel.io import cache_dir, read_input
 
 FIRMWARE_FLAGS = ("-std=c99", "-ffp-contract=off", "-fno-fast-math")
 # For the shared object only: the optimisation level, and no ELF interposition, so that the
@@ -233,8 +233,11 @@ def compile_cached(prefix: str, files: dict[str, str], declarations: str, header
         except OSError as exc:
             raise unusable(exc) from None
         try:
-            for file_name, text in files.items():
-                (work / file_name).write_text(text)
+            try:
+                for file_name, text in files.items():
+                    (work / file_name).write_text(text)
+            except OSError as exc:  # a full disk
+                raise unusable(exc) from None
             ffi = cffi.FFI()
             ffi.cdef(declarations)
             ffi.set_source(
@@ -246,14 +249,23 @@ def compile_cached(prefix: str, files: dict[str, str], declarations: str, header
                 extra_link_args=list(SANITIZER_FLAGS[:1]) if sanitize else [],
             )
             try:
-                with _own_flags():
+                with _own_flags(), _compiler_output() as output:
                     ffi.compile(tmpdir=str(work), verbose=False)
-            except Exception as exc:  # no compiler, or one that refuses the flags
-                detail = str(exc).strip().splitlines()[-1] if str(exc).strip() else type(exc)
+            except Exception as exc:  # no compiler, one that refuses the flags, a full TMPDIR
+                printed = b"".join(output).decode(errors="replace")
+                detail = _cause(printed) or _cause(str(exc)) or type(exc).__name__
                 raise BuildError(f"cannot compile {what} with cffi: {detail}") from None
-            _drop_intermediates(work)
-            digest = _digest(work / library.name)
-            (work / (library.name + DIGEST_SUFFIX)).write_text(digest + "\n")
+            if not (work / library.name).is_file():  # CC=/bin/true "succeeds"
+                raise BuildError(
+                    f"cannot compile {what}: the compiler (CC={os.environ.get('CC', 'default')!r}"
+                    f", LDSHARED={os.environ.get('LDSHARED', 'default')!r}) wrote no library"
+                )
+            try:
+                _drop_intermediates(work)
+                digest = _digest(work / library.name)
+                (work / (library.name + DIGEST_SUFFIX)).write_text(digest + "\n")
+            except OSError as exc:  # a full disk
+                raise unusable(exc) from None
             if target.exists() and not _intact(library):  # a damaged build's folder
                 shutil.rmtree(target, ignore_errors=True)
             try:
@@ -321,15 +333,72 @@ def _digest(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
+class _Damaged(Exception):
+    """A cache file that is no regular file of bounded size (lmsel.io.read_input's test)."""
+
+
 def _intact(library: Path) -> bool:
     """Whether a cached library is whole: its bytes hash to the digest written beside it when
     it was built. One cut short (a copy, a full disk) may load, and then crash the process
-    with SIGBUS when its missing pages are touched, which no exception would catch."""
+    with SIGBUS when its missing pages are touched, which no exception would catch. A FIFO
+    or a link to /dev/zero in place of either file is damage too (a read would block, or
+    never end)."""
+    digest_file = library.with_name(library.name + DIGEST_SUFFIX)
     try:
-        recorded = library.with_name(library.name + DIGEST_SUFFIX).read_text().strip()
-        return recorded == _digest(library)
-    except OSError:
+        recorded = read_input(digest_file, "digest", error=_Damaged).decode().strip()
+        return recorded == hashlib.sha256(read_input(library, "library", _Damaged)).hexdigest()
+    except (OSError, UnicodeDecodeError, _Damaged):
         return False
+
+
+# lines of a compiler's output that say where, not what: a function's name, notes, the
+# quoted source and its caret, gcc's closing words
+_CONTEXT_LINE = re.compile(
+    r"In function|In file included|note:|compilation terminated|^\s*\d*\s*\||^\s*\^"
+)
+
+
+def _cause(text: str) -> str:
+    """The line of a compiler's (or cffi's) output that names the failure: the first one that
+    is not context."""
+    lines = [line.strip() for line in text.splitlines() if line.strip()]
+    causes = [line for line in lines if not _CONTEXT_LINE.search(line)]
+    return clipped((causes or lines or [""])[0], 300)
+
+
+@contextlib.contextmanager
+def _compiler_output():
+    """The chunks the compiler and linker write to file descriptor 2 while the block runs
+    (cffi lets them print there), so that a failed build's one error line carries their
+    cause instead. A pipe drained by a thread: no file is needed (TMPDIR may be the full
+    disk that failed the build)."""
+    import threading
+
+    chunks: list[bytes] = []
+    try:
+        read_end, write_end = os.pipe()
+        saved = os.dup(2)
+    except OSError:  # no descriptors left: the compiler prints where it always did
+        yield chunks
+        return
+
+    def drain():
+        while chunk := os.read(read_end, 65536):
+            chunks.append(chunk)
+
+    reader = threading.Thread(target=drain, daemon=True)
+    reader.start()
+    sys.stderr.flush()
+    os.dup2(write_end, 2)
+    os.close(write_end)
+    try:
+        yield chunks
+    finally:
+        sys.stderr.flush()
+        os.dup2(saved, 2)
+        os.close(saved)
+        reader.join(timeout=10)
+        os.close(read_end)
 
 
 def _load(name: str, path: Path):
