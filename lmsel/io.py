@@ -217,6 +217,36 @@ def staged_folder(path: Path):
 
 
 @contextlib.contextmanager
+def folder_held(path: Path, flag: str = "--out"):
+    """An exclusive hold on the folder ``path`` (an advisory flock on the folder itself, no
+    file made in it) while the block runs: a second lmsel command writing the same folder at
+    the same time is refused in one line, instead of both succeeding over each other's
+    files. Where flock does not exist (Windows), no hold is taken."""
+    try:
+        import fcntl
+    except ImportError:
+        yield path
+        return
+    try:
+        handle = os.open(path, os.O_RDONLY | getattr(os, "O_DIRECTORY", 0))
+    except OSError as exc:
+        raise UserError(f"{flag} {path}: cannot open it ({exc.strerror})") from None
+    try:
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise UserError(
+                f"{flag} {path}: another lmsel command is writing it now; wait for it to "
+                "finish, or choose another folder"
+            ) from None
+        except OSError:  # a file system without locks (some network ones): no hold
+            pass
+        yield path
+    finally:
+        os.close(handle)  # releases the lock
+
+
+@contextlib.contextmanager
 def folder_for_results(path: Path, flag: str = "--out"):
     """:func:`make_dir` for a command's results. If the block fails (a refusal found only by
     running, Ctrl-C) and the folder was made here and is still empty, it is removed: an empty
@@ -335,8 +365,13 @@ def write_text(path: str | Path, text: str) -> Path:
     return atomic_write(path, text_writer(text))
 
 
+def json_writer(data: Any) -> Callable[[Path], None]:
+    """:func:`text_writer` of ``data`` as lmsel writes JSON files."""
+    return text_writer(json.dumps(data, indent=2, sort_keys=False) + "\n")
+
+
 def write_json(path: str | Path, data: Any) -> Path:
-    return write_text(path, json.dumps(data, indent=2, sort_keys=False) + "\n")
+    return atomic_write(path, json_writer(data))
 
 
 # The largest file lmsel reads whole (manifests, compressed policies, id maps: kilobytes)

@@ -127,3 +127,32 @@ def test_a_terminals_ctrl_c_ends_a_command_in_one_line(tmp_path, name, delay):
         if in_group(process.pid):
             os.killpg(process.pid, signal.SIGKILL)
         process.wait()
+
+
+def test_two_trainings_into_one_folder_at_once_leave_one_whole_training(tmp_path):
+    """Both passed the check for an earlier training before either wrote one, and both
+    succeeded over each other's runs (a hunt found training.json of seed 2 beside a run of
+    seed 1). Whatever their timing, one training wins whole and the other is refused in one
+    line: the folder is held (io.folder_held) and checked again once held."""
+    config = tmp_path / "t.toml"
+    config.write_text("[learning]\nepisodes = 40\ncalibration_episodes = 2\ncheckpoint_every = 5\n")
+    out = tmp_path / "out"
+    commands = [
+        [sys.executable, "-m", "lmsel", "train", "--landmarks", "12", "--capacity", "3", "--runs",
+         "2", "--seed", str(seed), "--quiet", "--config", str(config), "--out", str(out)]
+        for seed in (1, 2)
+    ]  # fmt: skip
+    for _ in range(3):
+        started = [subprocess.Popen(c, stderr=subprocess.PIPE, text=True) for c in commands]
+        results = [(p.wait(timeout=300), p.stderr.read()) for p in started]
+        assert sorted(code for code, _ in results) == [0, 2], results
+        (refusal,) = [err for code, err in results if code == 2]
+        assert len(refusal.splitlines()) == 1 and refusal.startswith("lmsel: error: "), refusal
+        winner = next(seed for (code, _), seed in zip(results, (1, 2), strict=True) if code == 0)
+        evaluated = subprocess.run(
+            [sys.executable, "-m", "lmsel", "evaluate", "--policy", str(out), "--episodes", "2",
+             "--landmarks", "12", "--capacity", "3", "--config", str(config)],
+            capture_output=True, text=True,
+        )  # fmt: skip
+        assert evaluated.returncode == 0, (winner, evaluated.stderr)
+        subprocess.run(["rm", "-rf", str(out)], check=True)

@@ -139,6 +139,40 @@ def test_a_second_run_into_the_trajectories_folder_leaves_only_its_own_windows(t
     assert (trajectories / "notes.txt").read_text() == "mine"
 
 
+@pytest.mark.parametrize("failing", [".png", ".tum", "r.json"])
+def test_a_rerun_that_fails_writing_leaves_every_earlier_output_as_it_was(
+    tmp_path, capsys, monkeypatch, failing
+):
+    """A full disk in a rerun (a hunt's tmpfs) wrote some new trajectories and index.json,
+    then failed on the plot: outputs of two runs side by side. --trajectories, --plot and
+    --out are now written together; a failure at any file leaves all of them as they were."""
+    from lmsel import io
+    from lmsel.cli import main
+    from lmsel.errors import UserError
+
+    def argv(capacity):
+        outputs = ["--out", str(tmp_path / "r.json"), "--trajectories", str(tmp_path / "tum"),
+                   "--plot", str(tmp_path / "plots")]  # fmt: skip
+        return ["realdata", "--data", str(EXCERPT), "--capacity", str(capacity), "--policy",
+                ",".join(POLICIES), "--segment-seconds", "10", *outputs]  # fmt: skip
+
+    assert main(argv(3)) == 0
+    capsys.readouterr()
+    before = {p: p.read_bytes() for p in tmp_path.rglob("*") if p.is_file()}
+    staged = io._staged
+
+    def full_disk(path, write):
+        if str(path).endswith(failing):
+            raise UserError(f"{path}: cannot write it (No space left on device)")
+        return staged(path, write)
+
+    monkeypatch.setattr(io, "_staged", full_disk)
+    assert main(argv(2)) == 2
+    assert capsys.readouterr().err.count("\n") == 1
+    after = {p: p.read_bytes() for p in tmp_path.rglob("*") if p.is_file()}
+    assert after == before
+
+
 def test_a_tum_line_is_time_position_and_the_heading_as_a_quaternion_about_z():
     from lmsel.evaluation.trajectories import tum_text
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 from pathlib import Path
 
 from lmsel import __version__
@@ -18,7 +19,7 @@ from lmsel.cli.common import (
     shipped,
     split_policies,
 )
-from lmsel.cli.output import Column, header, interval, print_json, print_tests, row, save_json
+from lmsel.cli.output import Column, header, interval, print_json, print_tests, row
 
 NAME = "realdata"
 # In lmsel.data: the default policy, the k-NN trained on the logs of all five robots of
@@ -155,11 +156,9 @@ def _run_segments(args: argparse.Namespace, config, logs, policies: list[str]) -
         config, logs, policies, seed=args.seed, length=length
     )
     report.update(version=__version__, data=str(args.data), config=config.to_dict())
-    if args.trajectories:
-        _write_trajectories(args, [(Windows(length, length, cut, {}), results)])
-    if args.plot:
-        _plot(args, config, logs, policies, length)
-    save_json(args.out, report)  # last: a failure above leaves an earlier --out as it was
+    with _outputs(args, report, [(Windows(length, length, cut, {}), results)]):
+        if args.plot:
+            _plot(args, config, logs, policies, length)
     if args.json:
         print_json(report)
         return 0
@@ -185,21 +184,18 @@ def _run_horizons(args, config, logs, policies: list[str], protocol) -> int:
         "data": str(args.data),
         "config": config.to_dict(),
     }
-    if args.trajectories:
-        _write_trajectories(args, replayed)
-    if args.plot:
-        _plot(args, config, logs, policies, protocol[0][0])
-        if len(reports) > 1:
-            from lmsel.evaluation.plots import plot_error_against_horizon
+    with _outputs(args, payload, replayed):
+        if args.plot:
+            _plot(args, config, logs, policies, protocol[0][0])
+            if len(reports) > 1:
+                from lmsel.evaluation.plots import plot_error_against_horizon
 
-            path = plot_error_against_horizon(
-                reports,
-                Path(args.plot) / f"error-vs-horizon-M{args.capacity}.png",
-                f"MRCLAM {Path(args.data).name}, M={args.capacity}",
-                {"seed": args.seed, "version": __version__, "data": str(args.data)},
-            )
-            print(f"wrote {path}")
-    save_json(args.out, payload)  # last: a failure above leaves an earlier --out as it was
+                plot_error_against_horizon(
+                    reports,
+                    Path(args.plot) / f"error-vs-horizon-M{args.capacity}.png",
+                    f"MRCLAM {Path(args.data).name}, M={args.capacity}",
+                    {"seed": args.seed, "version": __version__, "data": str(args.data)},
+                )
     if args.json:
         print_json(payload)
         return 0
@@ -208,20 +204,38 @@ def _run_horizons(args, config, logs, policies: list[str], protocol) -> int:
     return 0
 
 
-def _write_trajectories(args: argparse.Namespace, replayed) -> None:
-    from lmsel.evaluation.trajectories import write_trajectories
+@contextlib.contextmanager
+def _outputs(args: argparse.Namespace, payload: dict, replayed):
+    """The figures the block draws into --plot, the trajectories of ``replayed`` into
+    --trajectories and ``payload`` into --out, written together at the end of the block:
+    all of them or (a full disk, a refusal, Ctrl-C) none, so that an earlier run's outputs
+    never end up half replaced by this one's."""
+    from lmsel.cli.output import standard_json
+    from lmsel.evaluation.plots import figures_deferred
+    from lmsel.evaluation.trajectories import stage_trajectories
+    from lmsel.io import atomic_write_all, json_writer
 
-    entries = write_trajectories(args.trajectories, replayed)
-    print(f"wrote {len(entries)} windows' trajectories (TUM) into {args.trajectories}")
+    with figures_deferred() as figures:
+        yield
+    items, stale, entries = list(figures), None, []
+    if args.trajectories:
+        staged, entries, stale = stage_trajectories(args.trajectories, replayed)
+        items += staged
+    if args.out:
+        items.append((Path(args.out), json_writer(standard_json(payload))))
+    atomic_write_all(items)
+    if stale is not None:
+        stale.remove()
+        print(f"wrote {len(entries)} windows' trajectories (TUM) into {args.trajectories}")
+    for path, _ in figures:
+        print(f"wrote {path}")
 
 
 def _plot(args: argparse.Namespace, config, logs, policies: list[str], length: float) -> None:
     """Plot one segment's trajectories, every policy, into --plot."""
     from lmsel.evaluation.realdata import plot_segment
 
-    paths = plot_segment(config, logs, policies, args.seed, Path(args.plot), length=length)
-    for path in paths:
-        print(f"wrote {path}")
+    plot_segment(config, logs, policies, args.seed, Path(args.plot), length=length)
 
 
 def _print_table(report: dict) -> None:

@@ -2,7 +2,11 @@
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
+import io
 import json
+import logging
 import os
 import tempfile
 from pathlib import Path
@@ -28,6 +32,9 @@ def _quiet_matplotlib_setup() -> None:
 
 
 _quiet_matplotlib_setup()
+# a config folder that is writable but on a full disk: matplotlib logs "Could not save
+# font_manager cache" through Python's last-resort handler, a warning beside lmsel's output
+logging.getLogger("matplotlib").setLevel(logging.ERROR)
 import matplotlib  # noqa: E402
 
 matplotlib.use("Agg")
@@ -47,14 +54,39 @@ def _ellipse(mean_xy, cov_xy, sigmas: float = 2.0, **style) -> Ellipse:
     return Ellipse(mean_xy, width, height, angle=angle, **style)
 
 
+# Inside figures_deferred(): where the figures drawn go, as (path, write) items
+_deferred: contextvars.ContextVar[list | None] = contextvars.ContextVar("deferred", default=None)
+
+
+@contextlib.contextmanager
+def figures_deferred():
+    """Within the block, a figure is drawn but not written: its PNG's (path, write) item is
+    appended to the list yielded, for ``io.atomic_write_all`` with a command's other outputs
+    (so that a full disk leaves all of them as they were, not some)."""
+    items: list = []
+    token = _deferred.set(items)
+    try:
+        yield items
+    finally:
+        _deferred.reset(token)
+
+
 def _save_png(fig, path: str | Path, dpi: int, metadata: dict | None = None) -> Path:
-    """Write the figure atomically, ``metadata`` in the PNG's text chunks, and close it."""
+    """Write the figure atomically, ``metadata`` in the PNG's text chunks, and close it
+    (inside :func:`figures_deferred`: its bytes, kept for the block's caller to write)."""
     text = {
         key: value if isinstance(value, str) else json.dumps(value, default=str)
         for key, value in (metadata or {}).items()
     }
     path = Path(path)
-    atomic_write(path, lambda tmp: fig.savefig(tmp, format="png", dpi=dpi, metadata=text))
+    deferred = _deferred.get()
+    if deferred is None:
+        atomic_write(path, lambda tmp: fig.savefig(tmp, format="png", dpi=dpi, metadata=text))
+    else:
+        png = io.BytesIO()
+        fig.savefig(png, format="png", dpi=dpi, metadata=text)
+        data = png.getvalue()
+        deferred.append((path, lambda tmp: tmp.write_bytes(data)))
     plt.close(fig)
     return path
 

@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from lmsel.io import make_dir, output_tree, write_json, write_text
+from lmsel.io import atomic_write_all, json_writer, make_dir, output_tree, text_writer
 
 HEADER = "# timestamp x y z qx qy qz qw\n"
 # What an index.json of ours lists: only such paths are ever removed from DIR.
@@ -47,10 +47,22 @@ def file_name(label: str) -> str:
 
 
 def write_trajectories(directory, horizons) -> list[dict]:
-    """Write every window's truth and each policy's estimate under ``directory``;
-    ``horizons``: [(Windows, [PolicyOnRealData, ...]), ...]. Returns index.json's entries.
-    Every path is checked against what is in the way (``io.output_tree``) before the first
-    file is written; the texts are made one at a time, as they are written."""
+    """Write every window's truth and each policy's estimate under ``directory``, all of
+    them or (a full disk, Ctrl-C) none; ``horizons``: [(Windows, [PolicyOnRealData, ...]),
+    ...]. Returns index.json's entries."""
+    items, entries, stale = stage_trajectories(directory, horizons)
+    atomic_write_all(items)
+    stale.remove()
+    return entries
+
+
+def stage_trajectories(directory, horizons) -> tuple[list, list[dict], StaleFiles]:
+    """The files of :func:`write_trajectories` before they are written, for a command that
+    writes them together with its other outputs: (path, write) items for
+    ``io.atomic_write_all``, index.json's entries, and the earlier run's files to remove
+    (``stale.remove()``) once the new ones are in place. Every
+    path is checked against what is in the way (``io.output_tree``) before anything is
+    made; the texts are made one at a time, as they are written."""
     root = Path(directory)
     names: dict[str, str] = {}
     files: dict[str, tuple] = {}  # name -> (times, xy, heading), made into text when written
@@ -93,12 +105,12 @@ def write_trajectories(directory, horizons) -> list[dict]:
     output_tree(root, [*files, "index.json"], "--trajectories")
     earlier = _listed(root / "index.json")
     make_dir(root, "--trajectories")
+    items = []
     for name, poses in files.items():
         (root / name).parent.mkdir(parents=True, exist_ok=True)
-        write_text(root / name, tum_text(*poses))
-    write_json(root / "index.json", {"windows": entries})
-    _remove_stale(root, earlier - set(files))
-    return entries
+        items.append((root / name, lambda tmp, poses=poses: text_writer(tum_text(*poses))(tmp)))
+    items.append((root / "index.json", json_writer({"windows": entries})))
+    return items, entries, StaleFiles(root, earlier - set(files))
 
 
 def _listed(index: Path) -> set[str]:
@@ -120,9 +132,18 @@ def _listed(index: Path) -> set[str]:
         return set()
 
 
+class StaleFiles:
+    """An earlier run's trajectory files that this run did not write: removed (with the
+    window and horizon folders they leave empty) once the new ones are in place."""
+
+    def __init__(self, root: Path, names: set[str]):
+        self.root, self.names = root, names
+
+    def remove(self) -> None:
+        _remove_stale(self.root, self.names)
+
+
 def _remove_stale(root: Path, names: set[str]) -> None:
-    """Remove an earlier run's trajectory files, then the window and horizon folders they
-    leave empty."""
     for name in sorted(names):
         path = root / name
         if path.is_file() and not path.is_symlink():

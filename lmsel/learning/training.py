@@ -33,7 +33,15 @@ from lmsel import __version__
 from lmsel.config import Config
 from lmsel.errors import UserError, clipped, shown
 from lmsel.features import FEATURE_SETS, REPLACEMENT_FEATURES, FeatureSpec, in_firmware
-from lmsel.io import atomic_write, finite_number, make_dir, output_dir, read_npz, write_json
+from lmsel.io import (
+    atomic_write,
+    finite_number,
+    folder_held,
+    make_dir,
+    output_dir,
+    read_npz,
+    write_json,
+)
 from lmsel.learning.knn_policy import KnnPolicy
 from lmsel.learning.policy_file import (
     ARRAYS,
@@ -449,10 +457,7 @@ def train(
         from lmsel.io import read_json
 
         if not resume:
-            raise UserError(
-                f"{spec.out}: already holds a training; pass --resume to continue it "
-                "or choose another --out"
-            )
+            raise _already_trained(spec)
         previous = read_json(invocation, "training record (JSON)")
         if not isinstance(previous, dict) or previous.get("format") != spec.record_format:
             raise UserError(f"{invocation}: not the record of an lmsel training "
@@ -474,6 +479,15 @@ def train(
     n_visible, r_prior = calibrate(spec)
     before = _present(spec)
     make_dir(spec.out)
+    with folder_held(spec.out):
+        return _train_held(spec, jobs, resume, quiet, todo, record, before, n_visible, r_prior)
+
+
+def _train_held(spec, jobs, resume, quiet, todo, record, before, n_visible, r_prior):
+    """:func:`train` once --out is held: the record written, and the runs trained."""
+    invocation = spec.out / "training.json"
+    if not resume and (invocation.exists() or invocation.is_symlink()):
+        raise _already_trained(spec)  # by a command that started after this one's check
     write_json(invocation, record)
     bar = progress_bar(len(todo) * spec.episodes,
                        "train on logs" if spec.source else f"train {spec.task}", quiet)  # fmt: skip
@@ -501,6 +515,13 @@ def train(
     finally:
         bar.close()
     return [run_dir(spec, r) / "policy.json" for r in range(spec.runs)]
+
+
+def _already_trained(spec: TrainingSpec) -> UserError:
+    return UserError(
+        f"{spec.out}: already holds a training; pass --resume to continue it "
+        "or choose another --out"
+    )
 
 
 def _present(spec: TrainingSpec) -> set[Path]:
