@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from lmsel.io import atomic_write_all, json_writer, make_dir, output_tree, text_writer
+from lmsel.io import json_writer, make_dir, output_tree, text_writer
 
 HEADER = "# timestamp x y z qx qy qz qw\n"
 # What an index.json of ours lists: only such paths are ever removed from DIR.
@@ -46,23 +46,14 @@ def file_name(label: str) -> str:
     return re.sub(r"[^A-Za-z0-9._-]", "_", label).strip("._") + ".tum"
 
 
-def write_trajectories(directory, horizons) -> list[dict]:
-    """Write every window's truth and each policy's estimate under ``directory``, all of
-    them or (a full disk, Ctrl-C) none; ``horizons``: [(Windows, [PolicyOnRealData, ...]),
-    ...]. Returns index.json's entries."""
-    items, entries, stale = stage_trajectories(directory, horizons)
-    atomic_write_all(items)
-    stale.remove()
-    return entries
-
-
 def stage_trajectories(directory, horizons) -> tuple[list, list[dict], StaleFiles]:
-    """The files of :func:`write_trajectories` before they are written, for a command that
-    writes them together with its other outputs: (path, write) items for
+    """Every window's truth and each policy's estimate under ``directory``, ``horizons``:
+    [(Windows, [PolicyOnRealData, ...]), ...], not yet written, for a command that writes
+    them together with its other outputs (all or none): (path, write) items for
     ``io.atomic_write_all``, index.json's entries, and the earlier run's files to remove
-    (``stale.remove()``) once the new ones are in place. Every
-    path is checked against what is in the way (``io.output_tree``) before anything is
-    made; the texts are made one at a time, as they are written."""
+    (``stale.remove()``) once the new ones are in place. Every path is checked against what
+    is in the way (``io.output_tree``) before anything is made; the texts are made one at a
+    time, as they are written."""
     root = Path(directory)
     names: dict[str, str] = {}
     files: dict[str, tuple] = {}  # name -> (times, xy, heading), made into text when written

@@ -248,6 +248,7 @@ def compile_cached(prefix: str, files: dict[str, str], declarations: str, header
                 extra_compile_args=list(flags),
                 extra_link_args=list(SANITIZER_FLAGS[:1]) if sanitize else [],
             )
+            output: list[bytes] = []  # what the compiler printed, if it ran
             try:
                 with _own_flags(), _compiler_output() as output:
                     ffi.compile(tmpdir=str(work), verbose=False)
@@ -377,8 +378,14 @@ def _compiler_output():
     chunks: list[bytes] = []
     try:
         read_end, write_end = os.pipe()
-        saved = os.dup(2)
     except OSError:  # no descriptors left: the compiler prints where it always did
+        yield chunks
+        return
+    try:
+        saved = os.dup(2)
+    except OSError:
+        os.close(read_end)
+        os.close(write_end)
         yield chunks
         return
 
