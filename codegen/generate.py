@@ -452,6 +452,7 @@ def write_export(out: Path, files: dict[str, str], inputs=()) -> list[Path]:
 
     from lmsel.io import (
         atomic_write_all,
+        folder_held,
         make_dir,
         output_tree,
         read_json,
@@ -479,21 +480,24 @@ def write_export(out: Path, files: dict[str, str], inputs=()) -> list[Path]:
                 "another --out"
             )
     make_dir(out)
-    for name in files:
-        make_dir((out / name).parent)
-    with signals_deferred():  # a SIGTERM mid-way left half the old firmware, half the new
-        # every file written whole before any replaces its old one: a full disk fails first
-        written = atomic_write_all(
-            [(out / name, text_writer(text)) for name, text in files.items()]
-            + [(manifest, text_writer(json.dumps({"files": sorted(files)}, indent=1) + "\n"))]
-        )[:-1]
-        for name in stale:
-            path = out / name
-            if path.is_file() and not path.is_symlink():
-                path.unlink()
-            for folder in path.parents[: len(Path(name).parts) - 1]:
-                if folder.is_dir() and not any(folder.iterdir()):
-                    folder.rmdir()
+    # held: two exports at once would interleave their renames into one mixed tree; signals
+    # deferred: a SIGTERM mid-way left half the old firmware, half the new
+    with folder_held(out):
+        for name in files:
+            make_dir((out / name).parent)
+        with signals_deferred():
+            # every file written whole before any replaces its old one: a full disk fails first
+            written = atomic_write_all(
+                [(out / name, text_writer(text)) for name, text in files.items()]
+                + [(manifest, text_writer(json.dumps({"files": sorted(files)}, indent=1) + "\n"))]
+            )[:-1]
+            for name in stale:
+                path = out / name
+                if path.is_file() and not path.is_symlink():
+                    path.unlink()
+                for folder in path.parents[: len(Path(name).parts) - 1]:
+                    if folder.is_dir() and not any(folder.iterdir()):
+                        folder.rmdir()
     return written
 
 

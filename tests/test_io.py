@@ -52,3 +52,35 @@ def test_a_staged_folder_moves_its_files_together_and_a_stale_one_is_no_obstacle
         "run-00.json",
         "run-01.json",
     ]
+
+
+@pytest.mark.parametrize("command", ["export", "train", "compress"])
+def test_a_folder_another_command_is_writing_is_refused_in_one_line(tmp_path, capsys, command):
+    """Two commands writing one folder at once both succeeded over each other's files (two
+    trainings: a record of one seed beside a run of the other). Each of train, compress and
+    export holds its output folder while it writes it (io.folder_held); here the test holds
+    it, as a second command would, and the command is refused before it writes."""
+    from lmsel.cli import main
+    from lmsel.io import folder_held
+
+    out = tmp_path / "out"
+    out.mkdir()
+    small = ["--landmarks", "12", "--capacity", "3"]
+    if command == "compress":  # a training to compress, made before the folder is held
+        config = tmp_path / "t.toml"
+        config.write_text("[learning]\nepisodes = 20\ncalibration_episodes = 2\n")
+        assert main(["train", *small, "--runs", "2", "--quiet", "--config", str(config),
+                     "--out", str(tmp_path / "tr")]) == 0  # fmt: skip
+    argv = {
+        "export": ["export", "--selector", "m-first", *small, "--out", str(out)],
+        "train": ["train", *small, "--runs", "2", "--episodes", "10", "--quiet", "--out", str(out)],
+        "compress": ["compress", str(tmp_path / "tr"), "--rollouts", "2", "--search-generations",
+                     "1", "--search-episodes", "1", "--guard-episodes", "2", "--quiet", "--out",
+                     str(out)],
+    }[command]  # fmt: skip
+    capsys.readouterr()
+    with folder_held(out):
+        assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "another lmsel command is writing it" in err, err
+    assert list(out.iterdir()) == []
