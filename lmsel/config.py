@@ -167,6 +167,12 @@ class FilterConfig:
     # reading after a landmark comes into view is 1.1-3.9x as wrong as the later ones (MRCLAM,
     # training robots), and a landmark placed too confidently drags the pose. 1: the noise.
     init_noise_scale: float = 1.0
+    # m per sqrt(s): every integrated landmark's position takes a random walk of this
+    # density in the filter (variance landmark_noise^2 * dt added to its x and y at each
+    # prediction). It bounds how certain the map becomes, which a float firmware needs for
+    # runs of hours or a sensor far more precise than centimetres (README, "What a float
+    # build holds": 1e-4 held 10^6 periods). 0: none, and every result's bits are as before.
+    landmark_noise: float = 0.0
 
     @property
     def gate_threshold(self) -> float:
@@ -373,6 +379,7 @@ def validate(config: Config) -> None:
         f.robust_probability,
     )
     _positive("filter.init_noise_scale", f.init_noise_scale)
+    _non_negative("filter.landmark_noise", f.landmark_noise)
 
     _positive("controller.heading_gain", c.heading_gain)
     _positive("controller.goal_tolerance", c.goal_tolerance)

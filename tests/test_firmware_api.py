@@ -67,3 +67,29 @@ def test_the_exported_example_builds_as_c_and_cxx_and_runs(tmp_path):
         result = subprocess.run([str(binary)], capture_output=True, text=True)
         assert result.returncode == 0, result.stdout
         assert "0 failed calls" in result.stdout and "landmarks of 10" in result.stdout
+
+
+@pytest.mark.parametrize(
+    "overrides",
+    [{}, {"sensor.range_noise": 1e-4, "sensor.bearing_noise": 1e-4}],
+    ids=["default", "precise-sensor"],
+)
+def test_a_float_build_with_the_landmark_walk_holds_a_long_run(tmp_path, overrides):
+    """The float example failed with ERR_DIVERGED from period 133,690 of its circle on the
+    default configuration (double: never in 10^6), and from period 98 with a 0.1 mm range
+    noise: the map became more certain than float can hold. filter.landmark_noise = 1e-4
+    m/sqrt(s) bounds that; 150,000 periods (2 hours at 20 Hz) then run without a failed
+    call, and stay within 0.1 m of the truth."""
+    config = Config().with_overrides(**overrides, **{"filter.landmark_noise": 1e-4})
+    write(spec_from_request(config, None, "float"), tmp_path, package=True)
+    robot = (tmp_path / "examples" / "robot.c").read_text()
+    assert "#define PERIODS 1200\n" in robot
+    long_run = tmp_path / "robot_long.c"
+    long_run.write_text(robot.replace("#define PERIODS 1200\n", "#define PERIODS 150000\n"))
+    binary = tmp_path / "robot_long"
+    subprocess.run(["gcc", "-std=c99", "-O2", f"-I{tmp_path}", str(long_run),
+                    str(tmp_path / "lmsel.c"), "-lm", "-o", str(binary)], check=True)  # fmt: skip
+    result = subprocess.run([str(binary)], capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0 and "0 failed calls" in result.stdout, result.stdout
+    worst = float(result.stdout.split("worst error ")[1].split()[0])
+    assert worst < 0.1, result.stdout

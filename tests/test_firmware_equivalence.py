@@ -386,6 +386,33 @@ def test_hostile_finite_arguments_are_refused_alike_and_change_nothing(scalar):
         assert c.snapshot() == before
 
 
+@pytest.mark.parametrize("scalar", ["float", "double"])
+def test_the_landmark_walk_is_bit_identical_in_c_and_model_and_adds_its_variance(scalar):
+    """filter.landmark_noise: each prediction adds rate * dt to every landmark's x and y
+    variance and to nothing else, in the C as in the model, byte for byte; closed-loop
+    episodes and forgets stay bit-identical with it."""
+    config = Config().with_overrides(**{"filter.landmark_noise": 1e-3})
+    spec = spec_from_request(config, None, scalar)
+    assert spec.has_landmark_noise
+    assert not spec_from_request(Config(), None, scalar).has_landmark_noise
+    model, c = FirmwareModel(spec), CFirmware(spec)
+    for engine in (model, c):
+        assert engine.add_landmark(0, 4.0, 0.2) == Status.OK
+        assert engine.add_landmark(1, 5.0, -0.3) == Status.OK
+    before = model.cov.copy()
+    for engine in (model, c):
+        assert engine.predict(0.0, 0.0, 0.5) == Status.OK  # standing still: only the walk
+    assert c.snapshot() == model.snapshot()
+    T = spec.numerics.dtype.type
+    walk = T(spec.constants()["LANDMARK_VAR_RATE"]) * T(0.5)
+    diagonal = [i * (i + 1) // 2 + i for i in range(3, 7)]
+    assert (model.cov[diagonal] == before[diagonal] + walk).all() and walk > 0
+    others = [i * (i + 1) // 2 + j for i in range(4, 7) for j in range(3, i)]  # off-diagonal
+    assert (model.cov[others] == before[others]).all()
+    report = verify(spec, episodes=2, seed=1, forget_episodes=1)
+    assert report.accepted > 0
+
+
 def test_forget_on_a_state_never_initialised_writes_nothing():
     """A zeroed state (a static lmsel_state before lmsel_init) names slot 0 for every
     identity; lmsel_forget took that as integrated and wrote before the state's start."""

@@ -198,3 +198,18 @@ def test_episode_at_full_capacity_stops_asking_the_selector(config):
     )
     assert calls == [0, 1]
     assert result.n_integrated == 2 and result.success
+
+
+def test_the_landmark_walk_adds_its_variance_to_every_landmark_and_only_there():
+    """filter.landmark_noise in the numpy engine: rate * dt on each landmark's x and y
+    variance at a prediction, the rest of the landmark block untouched; 0 adds nothing."""
+    from lmsel.config import Config
+    from lmsel.slam import UkfSlam
+
+    for noise in (0.0, 1e-3):
+        slam = UkfSlam.from_config(Config().with_overrides(**{"filter.landmark_noise": noise}))
+        slam.add_landmark(0, 4.0, 0.2)
+        slam.add_landmark(1, 5.0, -0.3)
+        before = slam.cov[3:7, 3:7].copy()
+        slam.predict(0.0, 0.0, 0.5)
+        assert np.array_equal(slam.cov[3:7, 3:7], before + np.eye(4) * (noise**2 * 0.5))

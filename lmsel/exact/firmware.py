@@ -342,12 +342,16 @@ class FirmwareModel:
                 acc = acc + paired[i][:, None] * basis[i][None, :]
             cross = acc * k["INV_TWO_ROOT_C"]
         pose_cov = self.weighted_cov(dev, 5)
+        walk = k["LANDMARK_VAR_RATE"] * dt if self.spec.has_landmark_noise else num.zero
         # computed whole before anything is written: a NaN or Inf anywhere is refused
-        if not all(np.all(a - a == num.zero) for a in (new_pose, cross, pose_cov)):
+        if not all(np.all(a - a == num.zero) for a in (new_pose, cross, pose_cov, walk)):
             return Status.ERR_OVERFLOW
         if n > 3:  # P[3 + j][r] lives in the lower triangle
             self._write_block(list(range(3, n)), [0, 1, 2], cross.T)
         self._write_block([0, 1, 2], [0, 1, 2], pose_cov)
+        if self.spec.has_landmark_noise:  # every landmark's x and y variance, in index order
+            diagonal = self._packed[np.arange(3, n), np.arange(3, n)]
+            self.cov[diagonal] = self.cov[diagonal] + walk
         self.mean[0], self.mean[1] = new_pose[0], new_pose[1]
         self.mean[2] = num.wrap(new_pose[2])
         return Status.OK

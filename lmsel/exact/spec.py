@@ -163,6 +163,11 @@ class FirmwareSpec:
         return self.config.filter.init_noise_scale != 1.0
 
     @property
+    def has_landmark_noise(self) -> bool:
+        """Whether the prediction adds a random walk to every landmark (filter.landmark_noise)."""
+        return self.config.filter.landmark_noise > 0
+
+    @property
     def uses_log(self) -> bool:
         replace_log = self.replacement is not None and self.replacement.features.needs_log
         return self.features.needs_log or replace_log
@@ -213,6 +218,8 @@ class FirmwareSpec:
         if self.has_init_noise_scale:  # the numpy engine's order: (noise * scale_r) * scale
             out["INIT_RANGE_STD"] = r(sensor.range_noise * scale_r * f.init_noise_scale)
             out["INIT_BEARING_STD"] = r(sensor.bearing_noise * scale_r * f.init_noise_scale)
+        if self.has_landmark_noise:  # a variance per second: times dt at each prediction
+            out["LANDMARK_VAR_RATE"] = r(f.landmark_noise**2)
         if self.heuristic is not None:
             out["SELECTOR_SPACING"] = r(self.heuristic.spacing)
             out["SELECTOR_PROBABILITY"] = r(self.heuristic.probability)
@@ -323,11 +330,12 @@ class FirmwareSpec:
 
 
 # options added after the first firmwares, with their defaults ("off"): the filter's of issue
-# 16, and issue 17's learning.replacement (a replacing firmware is told by its policy's
-# replacement network, FirmwareSpec.replacement, whatever the configuration says)
+# 16 and the float builds' landmark_noise, and issue 17's learning.replacement (a replacing
+# firmware is told by its policy's replacement network, FirmwareSpec.replacement, whatever
+# the configuration says)
 LATER_OPTIONS = {
     **{("filter", name): getattr(FilterConfig(), name)
-       for name in ("robust_probability", "init_noise_scale")},
+       for name in ("robust_probability", "init_noise_scale", "landmark_noise")},
     ("learning", "replacement"): LearningConfig().replacement,
 }  # fmt: skip
 

@@ -92,6 +92,7 @@ class UkfSlam:
         gate_threshold: float = math.inf,
         robust_threshold: float = math.inf,
         init_noise_scale: float = 1.0,
+        landmark_noise: float = 0.0,
     ):
         if capacity < 1:
             raise InputError(f"capacity must be >= 1, got {capacity}")
@@ -107,6 +108,7 @@ class UkfSlam:
         self.robust_threshold = float(robust_threshold)
         self.n_inflated = 0  # observations the robust update fused with inflated noise
         self.init_noise_scale = float(init_noise_scale)
+        self.landmark_var_rate = float(landmark_noise) ** 2  # m^2/s, the landmarks' walk
         self._inv_two_root_c = 1.0 / (2.0 * math.sqrt(self.spread))
         self._root_c = math.sqrt(self.spread)
         self._wm5, self._wc5 = weights(5, self.spread, self.beta)
@@ -143,6 +145,7 @@ class UkfSlam:
             gate_threshold=f.gate_threshold,
             robust_threshold=f.robust_threshold,
             init_noise_scale=f.init_noise_scale,
+            landmark_noise=f.landmark_noise,
         )
 
     def copy(self) -> UkfSlam:
@@ -197,7 +200,9 @@ class UkfSlam:
 
         Sigma points over [pose, n_v, n_w] (d = 5). The pose-landmark block becomes
         A P_pl, A = C^T P_pp^-1 = (1/(2 sqrt c)) D^T L^-1 with D the paired differences of
-        the moved pose over the three pose sigma pairs; the landmark block is unchanged.
+        the moved pose over the three pose sigma pairs; the landmark block is unchanged, but
+        for a random walk of every landmark (filter.landmark_noise: its variance rate times dt
+        added to each landmark's x and y) when one is configured.
         """
         if not (math.isfinite(v) and math.isfinite(w)):
             raise InputError(f"control must be finite, got v={v!r}, w={w!r}")
@@ -230,6 +235,9 @@ class UkfSlam:
             cov[:3, 3:n] = cross
             cov[3:n, :3] = cross.T
         cov[:3, :3] = (deviations.T * self._wc5) @ deviations
+        if self.landmark_var_rate > 0 and n > 3:
+            diagonal = np.arange(3, n)
+            cov[diagonal, diagonal] += self.landmark_var_rate * dt
 
     # -- update ----------------------------------------------------------------------------
 
