@@ -219,9 +219,11 @@ def staged_folder(path: Path):
 @contextlib.contextmanager
 def folder_held(path: Path, flag: str = "--out"):
     """An exclusive hold on the folder ``path`` (an advisory flock on the folder itself, no
-    file made in it) while the block runs: a second lmsel command writing the same folder at
-    the same time is refused in one line, instead of both succeeding over each other's
-    files. Where flock does not exist (Windows), no hold is taken."""
+    file made in it) while the block runs: a second command that takes the hold on the same
+    folder (train, compress, export) is refused in one line, instead of both succeeding over
+    each other's files. The lock belongs to the open folder, so a process forked inside the
+    block holds it too, as long as it lives: the block's own helpers are spawned. Where flock
+    does not exist (Windows), no hold is taken."""
     try:
         import fcntl
     except ImportError:
@@ -301,19 +303,20 @@ def atomic_write(path: str | Path, write: Callable[[Path], None]) -> Path:
 def atomic_write_all(items: Iterable[tuple[str | Path, Callable[[Path], None]]]) -> list[Path]:
     """:func:`atomic_write` for a tree of files (path, write) that must change together:
     every file is written to its temporary beside it first, and only when all are written
-    whole (a full disk fails here) are they renamed into place. A failure before the renames
-    leaves every previous file as it was."""
+    whole (a full disk fails here) are they renamed into place, Ctrl-C and SIGTERM held
+    until the last. A failure before the renames leaves every previous file as it was."""
     staged: list[tuple[Path, Path]] = []
     try:
         for path, write in items:
             path = Path(path)
             staged.append((_staged(path, write), path))
-        for index, (tmp, path) in enumerate(staged):
-            try:
-                os.replace(tmp, path)
-            except OSError as exc:
-                raise UserError(f"{path}: cannot write it ({exc.strerror or exc})") from None
-            staged[index] = (path, path)  # in place: nothing to remove
+        with signals_deferred():  # a Ctrl-C between two renames would leave old beside new
+            for index, (tmp, path) in enumerate(staged):
+                try:
+                    os.replace(tmp, path)
+                except OSError as exc:
+                    raise UserError(f"{path}: cannot write it ({exc.strerror or exc})") from None
+                staged[index] = (path, path)  # in place: nothing to remove
     except BaseException:
         for tmp, path in staged:
             if tmp != path:

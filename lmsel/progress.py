@@ -156,7 +156,9 @@ def parallel(
         )
     import multiprocessing
 
-    with multiprocessing.Manager() as manager:
+    # spawned, not forked: a forked manager would inherit every open file of this process,
+    # the --out folder's hold (io.folder_held) among them, and outlive a killed parent with it
+    with multiprocessing.get_context("spawn").Manager() as manager:
         queue = manager.Queue()
 
         def consume() -> None:

@@ -2606,6 +2606,23 @@ def test_cache_files_that_block_or_never_end_are_damage_built_again(tmp_path):
     assert run() == first
 
 
+def test_the_c_engine_builds_with_standard_error_closed(tmp_path):
+    """A command started with 2>&- (a daemon, a cron job) has no sys.stderr: collecting the
+    compiler's output flushed it, and the build failed ("'NoneType' object has no attribute
+    'flush'"), where it had worked before. With no fd 2, nothing is collected."""
+    import os
+    import shlex
+    import subprocess
+    import sys
+
+    env = {**os.environ, "LMSEL_CACHE": str(tmp_path / "cache"), "OPENBLAS_NUM_THREADS": "1"}
+    argv = [sys.executable, "-m", "lmsel", "evaluate", "--engine", "c", "--policy", "m-first",
+            "--episodes", "2", "--landmarks", "15", "--capacity", "2", "--json"]  # fmt: skip
+    closed = ["bash", "-c", "exec 2>&-; exec " + shlex.join(argv)]
+    done = subprocess.run(closed, env=env, stdout=subprocess.PIPE, text=True, timeout=120)
+    assert done.returncode == 0 and "mean_error" in json.loads(done.stdout), done.stdout
+
+
 @pytest.mark.parametrize(
     ("variable", "value", "said"),
     [("CC", "/bin/true", "wrote no library"), ("LDSHARED", "gcc -shared -Wl,--bogus", "--bogus")],

@@ -488,6 +488,8 @@ def _train_held(spec, jobs, resume, quiet, todo, record, before, n_visible, r_pr
     invocation = spec.out / "training.json"
     if not resume and (invocation.exists() or invocation.is_symlink()):
         raise _already_trained(spec)  # by a command that started after this one's check
+    if resume:  # a resume that finished meanwhile may have done some of the runs
+        todo = [r for r in todo if not _finished(spec, r)]
     write_json(invocation, record)
     bar = progress_bar(len(todo) * spec.episodes,
                        "train on logs" if spec.source else f"train {spec.task}", quiet)  # fmt: skip

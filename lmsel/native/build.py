@@ -16,10 +16,12 @@ import hashlib
 import importlib.util
 import os
 import re
+import select
 import shutil
 import sys
 import sysconfig
 import tempfile
+import threading
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -250,7 +252,7 @@ def compile_cached(prefix: str, files: dict[str, str], declarations: str, header
             )
             output: list[bytes] = []  # what the compiler printed, if it ran
             try:
-                with _own_flags(), _compiler_output() as output:
+                with _compiler_output() as output, _own_flags():  # one build at a time
                     ffi.compile(tmpdir=str(work), verbose=False)
             except Exception as exc:  # no compiler, one that refuses the flags, a full TMPDIR
                 printed = b"".join(output).decode(errors="replace")
@@ -367,45 +369,64 @@ def _cause(text: str) -> str:
     return clipped((causes or lines or [""])[0], 300)
 
 
+# One capture of fd 2 at a time: it is the process's, and two builds in threads (a Dask
+# worker with threads) would swap their outputs and restore it out of order.
+_CAPTURE = threading.Lock()
+
+
 @contextlib.contextmanager
 def _compiler_output():
     """The chunks the compiler and linker write to file descriptor 2 while the block runs
     (cffi lets them print there), so that a failed build's one error line carries their
     cause instead. A pipe drained by a thread: no file is needed (TMPDIR may be the full
-    disk that failed the build)."""
-    import threading
+    disk that failed the build). Without an fd 2 (a command started with 2>&-), nothing is
+    captured."""
+    with _CAPTURE:
+        chunks: list[bytes] = []
+        try:
+            os.fstat(2)
+            read_end, write_end = os.pipe()
+        except OSError:  # no fd 2, or no descriptors left: nothing to capture
+            yield chunks
+            return
+        try:
+            saved = os.dup(2)
+        except OSError:
+            os.close(read_end)
+            os.close(write_end)
+            yield chunks
+            return
+        done = threading.Event()
 
-    chunks: list[bytes] = []
-    try:
-        read_end, write_end = os.pipe()
-    except OSError:  # no descriptors left: the compiler prints where it always did
-        yield chunks
-        return
-    try:
-        saved = os.dup(2)
-    except OSError:
-        os.close(read_end)
+        def drain():  # until the block is over and the pipe empty, or its writers gone
+            try:
+                while True:
+                    ready, _, _ = select.select([read_end], [], [], 0.05)
+                    if ready:
+                        chunk = os.read(read_end, 65536)
+                        if not chunk:
+                            return
+                        chunks.append(chunk)
+                    elif done.is_set():
+                        return  # a compiler's helper may keep the pipe open: not waited for
+            finally:
+                os.close(read_end)
+
+        reader = threading.Thread(target=drain, daemon=True)
+        reader.start()
+        if sys.stderr is not None:
+            sys.stderr.flush()
+        os.dup2(write_end, 2)
         os.close(write_end)
-        yield chunks
-        return
-
-    def drain():
-        while chunk := os.read(read_end, 65536):
-            chunks.append(chunk)
-
-    reader = threading.Thread(target=drain, daemon=True)
-    reader.start()
-    sys.stderr.flush()
-    os.dup2(write_end, 2)
-    os.close(write_end)
-    try:
-        yield chunks
-    finally:
-        sys.stderr.flush()
-        os.dup2(saved, 2)
-        os.close(saved)
-        reader.join(timeout=10)
-        os.close(read_end)
+        try:
+            yield chunks
+        finally:
+            if sys.stderr is not None:
+                sys.stderr.flush()
+            os.dup2(saved, 2)
+            os.close(saved)
+            done.set()
+            reader.join()
 
 
 def _load(name: str, path: Path):

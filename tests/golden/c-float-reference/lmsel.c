@@ -507,7 +507,7 @@ lmsel_status lmsel_predict(lmsel_state *st, T v, T w, T dt)
      * exactly 1 at dt = LMSEL_NOISE_PERIOD */
     scale = SQRT(LMSEL_NOISE_PERIOD / dt);
     if (!FINITE(scale)) {
-        return LMSEL_ERR_DT; /* a subnormal dt */
+        return LMSEL_ERR_DT; /* a dt so small (subnormal) that period / dt overflows */
     }
     std_v = (LMSEL_SPEED_NOISE * lmsel_abs(v)) * scale;
     std_w = (LMSEL_TURN_NOISE_PER_METRE * lmsel_abs(v) + LMSEL_TURN_NOISE * lmsel_abs(w)) * scale;
@@ -1100,7 +1100,7 @@ lmsel_status lmsel_features(lmsel_state *st, T range, T bearing, T u[LMSEL_FEATU
     if (st->leg < 0 || st->leg >= LMSEL_N_SUBGOALS) {
         return LMSEL_ERR_FINISHED; /* no subgoal left to measure d_est against */
     }
-    if (!observation_ok(range, bearing)) {
+    if (!observation_ok(range, bearing)) { /* the C's own: its twin sees screened ones only */
         return LMSEL_ERR_OBSERVATION;
     }
     return features_towards(st, lmsel_subgoal[st->leg], range, bearing, u);
