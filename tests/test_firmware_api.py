@@ -93,3 +93,31 @@ def test_a_float_build_with_the_landmark_walk_holds_a_long_run(tmp_path, overrid
     assert result.returncode == 0 and "0 failed calls" in result.stdout, result.stdout
     worst = float(result.stdout.split("worst error ")[1].split()[0])
     assert worst < 0.1, result.stdout
+
+
+def test_an_exception_in_a_python_decision_is_raised_after_the_call_not_swallowed(capfd):
+    """cffi prints an exception raised in a callback and returns 0: a Ctrl-C or SIGTERM that
+    arrived in a Python decision on the c engine (the oracle over a k-NN, the gym) was a
+    45-line traceback, and the command went on to exit 0. The exception is now raised once
+    the C returns, and the C is told to reject until then, without calling back again."""
+    import numpy as np
+
+    from lmsel.native.engine import FusedEngine
+
+    spec = spec_from_request(Config(), None, "float")
+    calls = []
+
+    def interrupted(landmark, features, *uniforms):
+        calls.append(landmark)
+        raise KeyboardInterrupt
+
+    firmware = CFirmware(spec, decide=interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        firmware.step([3, 4, 5], [2.0, 3.0, 4.0], [0.1, 0.2, 0.3])
+    assert len(calls) == 1 and firmware.pending is None
+    calls.clear()
+    engine = FusedEngine(spec, decide=interrupted)
+    with pytest.raises(KeyboardInterrupt):  # the whole episode in C: raised when it returns
+        engine.run(np.random.SeedSequence(0))
+    assert len(calls) == 1
+    assert "Exception ignored" not in capfd.readouterr().err

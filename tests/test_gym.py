@@ -219,11 +219,19 @@ def test_bad_actions_steps_and_seeds_are_one_line_errors():
             LandmarkSelectionEnv(seed=big)
 
 
-@pytest.mark.parametrize("asynchronous", [False, True])
-def test_a_vector_environment_plays_consecutive_episodes(asynchronous):
+@pytest.mark.parametrize("make", ["sync", "async", "make_vec", "make_vec sync, strided"])
+def test_a_vector_environment_plays_consecutive_episodes(make):
     """Two sub-environments reset with seed 10 play 10, 12, ... and 11, 13, ...: each
-    episode the one a single environment plays with that seed."""
-    vector = make_vector_env(2, asynchronous=asynchronous, capacity=3)
+    episode the one a single environment plays with that seed. gym.make_vec's default is
+    the same vector (its sync mode without index_stride played each episode twice)."""
+    vector = {
+        "sync": lambda: make_vector_env(2, asynchronous=False, capacity=3),
+        "async": lambda: make_vector_env(2, asynchronous=True, capacity=3),
+        "make_vec": lambda: gym.make_vec(ENV_ID, num_envs=2, capacity=3),
+        "make_vec sync, strided": lambda: gym.make_vec(
+            ENV_ID, num_envs=2, vectorization_mode="sync", capacity=3, index_stride=2
+        ),
+    }[make]()
     single = LandmarkSelectionEnv(capacity=3)
     expected = {i: play(single, seed=i, agent=lambda o, u: True)[1]["error"] for i in range(10, 14)}
     vector.reset(seed=10)
@@ -231,6 +239,7 @@ def test_a_vector_environment_plays_consecutive_episodes(asynchronous):
     for _ in range(200):
         _, reward, terminated, _, infos = vector.step(np.ones(2, dtype=np.int64))
         for k in np.flatnonzero(terminated):
+            assert int(infos["episode_index"][k]) not in finished  # no episode played twice
             finished[int(infos["episode_index"][k])] = float(infos["error"][k])
             assert reward[k] == -infos["error"][k]
         if len(finished) >= 4:

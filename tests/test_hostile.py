@@ -2866,3 +2866,19 @@ def test_a_damaged_cache_piece_is_computed_again(damage, tmp_path):
     assert not store.has("eval", "k1")
     store.write("eval", "k1", {"a.json": b'{"x": 1}'}, {"seconds": 1.0})
     assert store.has("eval", "k1") and store.read("eval", "k1") == {"a.json": b'{"x": 1}'}
+
+
+def test_a_guard_of_one_episode_is_refused(tmp_path, capsys):
+    """compress --guard-episodes 1 printed a 95% CI of zero width ([0.928, 0.928]) and a
+    verdict from one episode; a reproduction's sizes.guard_episodes = 1 would do the same."""
+    from lmsel.cli import main
+    from lmsel.errors import ConfigError
+    from lmsel.reproduce.plan import Sizes
+
+    (tmp_path / "runs").mkdir()  # refused before its runs are read
+    code = main(["compress", str(tmp_path / "runs"), "--out", str(tmp_path / "c"),
+                 "--guard-episodes", "1", "--quiet"])  # fmt: skip
+    err = capsys.readouterr().err
+    assert code == 2 and err.count("\n") == 1 and "--guard-episodes" in err, err
+    with pytest.raises(ConfigError, match=r"sizes\.guard_episodes: must be an integer >= 2"):
+        Sizes(guard_episodes=1)

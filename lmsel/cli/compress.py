@@ -81,6 +81,11 @@ def run(args: argparse.Namespace) -> int:
 
     output_dir(args.out, "--out")
     _refuse_overwrite(args.policy_dir, Path(args.out))
+    if args.guard_episodes == 1:  # the guard's verdict rests on a 95% CI of the difference
+        raise UserError(
+            "--guard-episodes: 1 episode has no confidence interval to judge by; give 0 (no "
+            "guard) or at least 2"
+        )
     on_logs = _trained_on_logs(Path(args.policy_dir))
     _simulation_defaults(args, on_logs)
     if args.search_generations > 0 and args.search_episodes == 0:

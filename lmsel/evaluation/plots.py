@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import atexit
 import contextlib
 import contextvars
 import io
 import json
 import logging
 import os
+import shutil
 import tempfile
 from pathlib import Path
 
@@ -28,7 +30,9 @@ def _quiet_matplotlib_setup() -> None:
     except OSError:
         usable = False
     if not usable:
-        os.environ["MPLCONFIGDIR"] = tempfile.mkdtemp(prefix="lmsel-matplotlib-")
+        temporary = tempfile.mkdtemp(prefix="lmsel-matplotlib-")
+        os.environ["MPLCONFIGDIR"] = temporary
+        atexit.register(shutil.rmtree, temporary, ignore_errors=True)  # 40 KB left per run
 
 
 _quiet_matplotlib_setup()

@@ -25,7 +25,14 @@ from lmsel.gym.env import (
 ENV_ID = "lmsel/LandmarkSelection-v0"
 
 if ENV_ID not in gymnasium.registry:
-    gymnasium.register(id=ENV_ID, entry_point="lmsel.gym.env:LandmarkSelectionEnv")
+    # gym.make_vec's default builds make_vector_env's strided sub-environments: its "sync"
+    # and "async" modes make identical ones, which replay each other's episodes unless
+    # index_stride=num_envs is passed
+    gymnasium.register(
+        id=ENV_ID,
+        entry_point="lmsel.gym.env:LandmarkSelectionEnv",
+        vector_entry_point="lmsel.gym.env:make_vector_env",
+    )
 
 __all__ = [
     "ACCEPT",

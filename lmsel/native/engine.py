@@ -174,6 +174,7 @@ class FusedEngine:
         status = self.lib.lmsel_step_external(
             self.firmware.state, 0, null, null, null, decide, user, out
         )
+        self.firmware.raise_pending()
         if status != Status.OK:
             raise FirmwareFault.of(status, f"rollout at step {t}")
         self.true_xy[t] = start.pose[:2]
@@ -229,6 +230,7 @@ class FusedEngine:
                 self._ptr("int16_t *", self.decision_evicted),
                 self._ptr("uint64_t *", self.hashes) if hashes else self.ffi.NULL,
             )
+            self.firmware.raise_pending()
             if code == SIM_NEED_ROOM:
                 self._decision_arrays(2 * self.accepted.shape[0])
             elif code == SIM_NEED_NOISE:

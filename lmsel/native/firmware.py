@@ -27,9 +27,19 @@ def _register_callback(native: NativeModule) -> None:
 
     @ffi.def_extern(name="lmsel_python_decide")
     def _decide(user, landmark, features):
+        # cffi prints an exception raised here and returns 0 ("reject"), and the C goes on:
+        # a Ctrl-C or SIGTERM arriving in a decision was a traceback, and the command went
+        # on to exit 0. The exception is kept instead, the C told to reject until it
+        # returns, and raised then (CFirmware.raise_pending).
         firmware = ffi.from_handle(user)
-        values = np.frombuffer(ffi.buffer(features, count * dtype.itemsize), dtype=dtype).copy()
-        return 1 if firmware.decide(int(landmark), values) else 0
+        if firmware.pending is not None:
+            return 0
+        try:
+            values = np.frombuffer(ffi.buffer(features, count * dtype.itemsize), dtype=dtype)
+            return 1 if firmware.decide(int(landmark), values.copy()) else 0
+        except BaseException as exc:  # raised again once the C returns
+            firmware.pending = exc
+            return 0
 
     _REGISTERED.add(id(native.ffi))
 
@@ -46,6 +56,7 @@ class CFirmware:
         self.ffi, self.lib = native.ffi, native.lib
         self.T = self.spec.numerics.T
         self.decide = decide
+        self.pending: BaseException | None = None  # raised in a callback, for raise_pending
         ffi = self.ffi
         self.state = ffi.new("lmsel_state *")
         self.out = ffi.new("lmsel_output *")
@@ -63,6 +74,12 @@ class CFirmware:
 
     def init(self) -> None:
         self.lib.lmsel_init(self.state)
+
+    def raise_pending(self) -> None:
+        """After a C call that may have called ``decide`` back: raise what it raised."""
+        if self.pending is not None:
+            exc, self.pending = self.pending, None
+            raise exc
 
     def callback(self) -> tuple:
         """``(decide, user)``, the last arguments of every C entry point that takes an
@@ -89,6 +106,7 @@ class CFirmware:
             self.state, count, self._ids_p, self._ranges_p, self._bearings_p, goal_c,
             int(bool(allow_selection)), decide, user, self.out,
         )  # fmt: skip
+        self.raise_pending()
         return self._output(status)
 
     def mean_xy(self):
@@ -141,6 +159,7 @@ class CFirmware:
                 self._handle,
                 out,
             )
+            self.raise_pending()
         return self._output(status)
 
     def _output(self, status) -> StepOutput:

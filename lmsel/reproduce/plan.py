@@ -139,7 +139,8 @@ class Sizes:
                 continue
             if value is None:
                 continue
-            minimum = 2 if name == "runs" else 1
+            # two runs for a test between them; two guard episodes for its confidence interval
+            minimum = 2 if name in ("runs", "guard_episodes") else 1
             if not isinstance(value, int) or isinstance(value, bool) or value < minimum:
                 raise ConfigError(
                     f"sizes.{name}: must be an integer >= {minimum}, got {shown(value)}"
