@@ -276,3 +276,13 @@ def test_an_episode_that_raised_is_over_until_the_next_reset():
     with pytest.raises(InputError, match=r"^step: the episode ended with an error; call reset"):
         paused.answer(True)
     paused.abandon()  # nothing left to run
+
+
+def test_render_mode_none_is_accepted_and_another_is_one_line():
+    """gym.make(ENV_ID, render_mode=None), as Gymnasium's tools pass it, was a raw TypeError
+    (an unexpected keyword); a mode this environment cannot render is one ConfigError line."""
+    env = gym.make(ENV_ID, render_mode=None, capacity=3)
+    env.reset(seed=0)
+    env.close()
+    with pytest.raises(ConfigError, match=r"^render_mode: this environment renders nothing"):
+        LandmarkSelectionEnv(render_mode="rgb_array")

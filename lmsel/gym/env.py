@@ -123,7 +123,13 @@ class LandmarkSelectionEnv(gym.Env):
         purpose: str = "evaluation",
         run: int = 0,
         index_stride: int = 1,
+        render_mode: str | None = None,
     ):
+        if render_mode is not None:  # Gymnasium's convention: None is accepted, and means none
+            raise ConfigError(
+                f"render_mode: this environment renders nothing, got {shown(render_mode)}"
+            )
+        self.render_mode = None
         self.config = environment_config(config, task, landmarks, capacity, features)
         self.engine = _choice("engine", engine, ENGINES)
         self.scalar = _choice("scalar", scalar, SCALARS)
