@@ -312,7 +312,7 @@ class FirmwareModel:
         n = self.dim
         scale = np.sqrt(k["NOISE_PERIOD"] / dt)  # a density: exactly 1 at dt = NOISE_PERIOD
         if not scale - scale == num.zero:
-            return Status.ERR_DT  # a subnormal dt
+            return Status.ERR_DT  # a dt so small (subnormal) that period / dt overflows
         std_v = (k["SPEED_NOISE"] * num.abs(v)) * scale
         std_w = (k["TURN_NOISE_PER_METRE"] * num.abs(v) + k["TURN_NOISE"] * num.abs(w)) * scale
         lower = self.pose_lower(std_v, std_w)
