@@ -199,21 +199,29 @@ def make_dir(path: Path, flag: str = "--out") -> Path:
     return path
 
 
+STAGE_PREFIX = ".lmsel-partial-"
+
+
 @contextlib.contextmanager
-def staged_folder(path: Path):
+def staged_folder(path: Path, flag: str = "--out"):
     """A hidden folder inside ``path`` for a command's files, moved into ``path`` together
     when the block succeeds and removed when it does not (a refusal found only by running,
     Ctrl-C, SIGTERM): an interrupted command leaves none of its files, not some of them,
-    which a later command would read as the whole result."""
-    # its own name (a folder a killed run left, under a PID used again, is no obstacle)
-    stage = Path(tempfile.mkdtemp(prefix=".lmsel-partial-", dir=path))
-    try:
-        yield stage
-        with signals_deferred():  # all moved, or none: Ctrl-C waits for the last
-            for item in sorted(stage.iterdir()):
-                os.replace(item, Path(path) / item.name)
-    finally:
-        shutil.rmtree(stage, ignore_errors=True)
+    which a later command would read as the whole result. ``path`` is held meanwhile
+    (:func:`folder_held`), so a stage that is there already is a killed run's (SIGKILL
+    leaves it): removed."""
+    with folder_held(Path(path), flag):
+        for left in Path(path).glob(f"{STAGE_PREFIX}*"):
+            if left.is_dir() and not left.is_symlink():
+                shutil.rmtree(left, ignore_errors=True)
+        stage = Path(tempfile.mkdtemp(prefix=STAGE_PREFIX, dir=path))
+        try:
+            yield stage
+            with signals_deferred():  # all moved, or none: Ctrl-C waits for the last
+                for item in sorted(stage.iterdir()):
+                    os.replace(item, Path(path) / item.name)
+        finally:
+            shutil.rmtree(stage, ignore_errors=True)
 
 
 @contextlib.contextmanager

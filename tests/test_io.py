@@ -28,9 +28,10 @@ def test_a_tree_whose_last_file_fails_leaves_every_old_file(tmp_path):
     assert (tmp_path / "a.h").read_text() == "new a" and (tmp_path / "b.c").read_text() == "new b"
 
 
-def test_a_staged_folder_moves_its_files_together_and_a_stale_one_is_no_obstacle(tmp_path):
+def test_a_staged_folder_moves_its_files_together_and_a_stale_one_is_removed(tmp_path):
     """A run killed with SIGKILL leaves its stage behind: the next one, even under the same
-    PID, stages in a folder of its own; a failed block leaves nothing in the output."""
+    PID, stages in a folder of its own and, holding the folder, removes the stale one (it
+    was left for good); a failed block leaves nothing in the output."""
     import os
 
     import pytest
@@ -47,11 +48,7 @@ def test_a_staged_folder_moves_its_files_together_and_a_stale_one_is_no_obstacle
         (stage / "run-02.json").write_text("c")
         raise KeyboardInterrupt
     assert not (tmp_path / "run-02.json").exists()
-    assert sorted(p.name for p in tmp_path.iterdir()) == [
-        f".lmsel-partial-{os.getpid()}",
-        "run-00.json",
-        "run-01.json",
-    ]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run-00.json", "run-01.json"]
 
 
 @pytest.mark.parametrize("command", ["export", "train", "compress"])

@@ -177,7 +177,7 @@ def _compress_log_runs(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from lmsel.compression.from_logs import compress_log_run, compressible
-    from lmsel.io import folder_for_results, folder_held, staged_folder
+    from lmsel.io import folder_for_results, staged_folder
     from lmsel.learning.policy_file import check_runs_of_training, run_dirs
 
     policy_dir, out = Path(args.policy_dir), Path(args.out)
@@ -188,7 +188,7 @@ def _compress_log_runs(args: argparse.Namespace) -> int:
         compressible(run)
     if runs != [policy_dir]:
         check_runs_of_training(policy_dir, runs)
-    with folder_for_results(out), folder_held(out), staged_folder(out) as stage:  # all, or none
+    with folder_for_results(out), staged_folder(out) as stage:  # all files, or none
         for run in runs:
             compress_log_run(run, stage / f"{run.name}.json", args.weighting)
     paths = [out / f"{run.name}.json" for run in runs]

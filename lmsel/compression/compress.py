@@ -39,7 +39,7 @@ from lmsel.compression.search import GUARD_EPISODES, SearchSettings, cma_search
 from lmsel.compression.weighting import DEFAULT_WEIGHTING, UNIFORM, WEIGHTINGS, decision_weights
 from lmsel.config import from_mapping
 from lmsel.errors import UserError
-from lmsel.io import atomic_write, folder_for_results, folder_held, staged_folder
+from lmsel.io import atomic_write, folder_for_results, staged_folder
 from lmsel.learning.knn_policy import KnnPolicy
 from lmsel.learning.policy_file import check_runs_of_training, load_policy, run_dirs, sha256_of
 from lmsel.learning.replacing_policy import knn_selector
@@ -456,7 +456,7 @@ def compress(
     try:
         # every run's file appears at the end, together: an interrupted compress leaves none
         # (a folder of some would evaluate as a policy of fewer runs)
-        with folder_for_results(out_dir), folder_held(out_dir), staged_folder(out_dir) as stage:
+        with folder_for_results(out_dir), staged_folder(out_dir) as stage:
             staged = [(run, stage / out.name, rollouts) for run, out in tasks]
             if jobs <= 1 or len(tasks) == 1:
                 for arguments in staged:
